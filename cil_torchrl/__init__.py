@@ -1,0 +1,13 @@
+"""cil_torchrl: causal imitation learning under unobserved confounding, TorchRL-native.
+
+Layers, in the one direction data flows:
+
+* :mod:`cil_torchrl.identify` — causal diagrams and (sequential) π-backdoor criteria (no torch);
+* :mod:`cil_torchrl.envs` — confounded SCM environments as TorchRL ``EnvBase``\\ s;
+* :mod:`cil_torchrl.transforms` — the :class:`AdjustmentSetTransform` that masks a learner's view;
+* :mod:`cil_torchrl.policies` — imitators (BC, conditional GAN) and their losses;
+* :mod:`cil_torchrl.pipeline` — collection, training, interventional evaluation, reports.
+"""
+__version__ = "0.1.0"
+
+__all__ = ["__version__"]

@@ -1,0 +1,40 @@
+"""The ``cil-torchrl`` command line: one module per subcommand, each with ``add_parser``."""
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+__all__ = ["main", "build_parser"]
+
+#: subcommand modules under ``cil_torchrl.cli``; each defines ``add_parser(subparsers)``
+#: which registers its parser with ``set_defaults(func=...)``.
+_COMMANDS = ("identify",)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The top-level argument parser with every subcommand registered."""
+    parser = argparse.ArgumentParser(
+        prog="cil-torchrl",
+        description="Causal imitation learning under unobserved confounding (TorchRL-native).",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for name in _COMMANDS:
+        importlib.import_module(f"cil_torchrl.cli.{name}").add_parser(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``cil-torchrl`` console script; returns the exit status."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except (ValueError, FileNotFoundError) as err:
+        print(f"cil-torchrl {args.command}: error: {err}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,62 @@
+"""Confounded SCM environments as TorchRL ``EnvBase``\\ s.
+
+The environment classes are imported lazily, so ``import cil_torchrl.envs`` does not start
+highway-env (and pygame) until an environment is actually used.
+"""
+from __future__ import annotations
+
+import importlib
+
+from cil_torchrl.envs.common import ConfoundedEnv, Variable
+from cil_torchrl.envs.expert import ExpertPolicy, SwitchPolicy
+
+__all__ = [
+    "ConfoundedEnv",
+    "Variable",
+    "ExpertPolicy",
+    "SwitchPolicy",
+    "MNISTDigitsEnv",
+    "SingleStepHighwayEnv",
+    "HighwayEnv",
+    "HighwayMDPEnv",
+    "RacetrackEnv",
+    "ENVIRONMENTS",
+    "make_env",
+]
+
+_LAZY = {
+    "MNISTDigitsEnv": "cil_torchrl.envs.mnist",
+    "SingleStepHighwayEnv": "cil_torchrl.envs.single_step_highway",
+    "HighwayEnv": "cil_torchrl.envs.highway",
+    "HighwayMDPEnv": "cil_torchrl.envs.highway_mdp",
+    "RacetrackEnv": "cil_torchrl.envs.racetrack",
+}
+
+#: command-line name -> environment class name
+ENVIRONMENTS = {
+    "mnist": "MNISTDigitsEnv",
+    "single-step-highway": "SingleStepHighwayEnv",
+    "highway": "HighwayEnv",
+    "highway-mdp": "HighwayMDPEnv",
+    "racetrack": "RacetrackEnv",
+}
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        return getattr(importlib.import_module(_LAZY[name]), name)
+    raise AttributeError(f"module 'cil_torchrl.envs' has no attribute {name!r}")
+
+
+def make_env(name: str, **kwargs) -> ConfoundedEnv:
+    """Builds an environment from its command-line name (see :data:`ENVIRONMENTS`).
+
+    Examples:
+        >>> from cil_torchrl.envs import make_env
+        >>> env = make_env("highway", horizon=5, backend="torch", seed=0)
+        >>> env.horizon
+        5
+    """
+    if name not in ENVIRONMENTS:
+        raise ValueError(f"unknown environment {name!r}; choose one of {sorted(ENVIRONMENTS)}")
+    return __getattr__(ENVIRONMENTS[name])(**kwargs)

@@ -1,0 +1,302 @@
+"""The base class of every confounded SCM environment.
+
+A :class:`ConfoundedEnv` is a batched :class:`torchrl.envs.EnvBase` whose TensorDicts carry the
+nodes of a structural causal model (SCM) at the current step:
+
+=============================  ===========================================================
+key                            meaning
+=============================  ===========================================================
+``("observed", name)``         SCM nodes the imitator may see at this step
+``("latent", name)``           nodes hidden from the imitator (confounders, privileged cues)
+``"expert_action"``            what the expert (behaviour policy) does now
+``"action"``                   the action actually taken (expert or imitator)
+``"reward"``                   the latent reward of the step (for evaluation only)
+``"done"``, ``"terminated"``,  TorchRL's standard done keys
+``"truncated"``
+``"step_count"``               number of steps taken in the episode
+=============================  ===========================================================
+
+Subclasses declare their per-step variables (:class:`Variable`) and implement the SCM's
+mechanisms in :meth:`ConfoundedEnv._scm_reset` and :meth:`ConfoundedEnv._scm_step`, each
+returning the new node values; the base class builds the specs, validates actions, counts
+steps, truncates at the horizon, and owns the random stream (one :class:`torch.Generator`
+per env, so seeding is exact and rendering can never consume it).
+"""
+from __future__ import annotations
+
+import abc
+import dataclasses
+from collections.abc import Mapping, Sequence
+from typing import TYPE_CHECKING, Literal
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Bounded, Categorical, Composite, Unbounded
+from torchrl.envs import EnvBase
+
+if TYPE_CHECKING:  # identify never imports torch, envs may import identify
+    from cil_torchrl.identify import CausalDiagram
+
+__all__ = ["Variable", "ConfoundedEnv"]
+
+
+@dataclasses.dataclass(frozen=True)
+class Variable:
+    """One per-step variable of an SCM environment.
+
+    Args:
+        name: the variable's name; the node of step ``t`` in the unrolled causal diagram is
+            ``f"{name}{t}"`` (sequential envs) or ``name`` (single-step envs).
+        kind: ``"discrete"`` (integer categories ``0..n-1``) or ``"continuous"``.
+        observed: whether the imitator may see it (``("observed", name)``) or not
+            (``("latent", name)``).
+        n: number of categories of a discrete variable.
+        shape: event shape (``()`` for a scalar, ``(1, 28, 28)`` for an MNIST image).
+        low: lower bound of a continuous variable (used for specs and normalisation).
+        high: upper bound of a continuous variable.
+        description: one line saying what the variable means.
+
+    Examples:
+        >>> from cil_torchrl.envs import Variable
+        >>> Variable("L", "discrete", observed=True, n=4, description="perceived lane")
+        Variable(name='L', kind='discrete', observed=True, n=4, shape=(), low=None, high=None, description='perceived lane')
+    """
+
+    name: str
+    kind: Literal["discrete", "continuous"]
+    observed: bool
+    n: int | None = None
+    shape: tuple[int, ...] = ()
+    low: float | None = None
+    high: float | None = None
+    description: str = ""
+
+    def __post_init__(self) -> None:
+        if self.kind not in ("discrete", "continuous"):
+            raise ValueError(f"Variable {self.name!r}: kind must be 'discrete' or 'continuous', got {self.kind!r}")
+        if self.kind == "discrete" and (self.n is None or self.n < 2):
+            raise ValueError(f"Variable {self.name!r}: a discrete variable needs n >= 2 categories")
+
+    def spec(self, batch_size: torch.Size, device: torch.device | str | None = None):
+        """The TorchRL spec of this variable for a batch of environments."""
+        shape = torch.Size([*batch_size, *self.shape])
+        if self.kind == "discrete":
+            return Categorical(self.n, shape=shape, dtype=torch.int64, device=device)
+        if self.low is not None and self.high is not None:
+            return Bounded(self.low, self.high, shape=shape, dtype=torch.float32, device=device)
+        return Unbounded(shape=shape, dtype=torch.float32, device=device)
+
+
+class ConfoundedEnv(EnvBase):
+    """Base class of the confounded SCM environments (batched, exactly seeded).
+
+    Subclasses set the class attributes :attr:`variables` (per-step SCM variables other than
+    the action) and :attr:`action` (the action variable, named ``"X"``), and implement
+    :meth:`_scm_reset`, :meth:`_scm_step`, :meth:`causal_diagram`.
+
+    Args:
+        horizon: number of decisions per episode (``1`` for single-step envs).
+        batch_size: ``()`` or ``(N,)`` independent environments.
+        seed: seed of the env's random stream (``None``: drawn from torch's global RNG).
+        device: where tensors live.
+        confounding_strength: in ``[0, 1]``; 0 removes the confounding bias, 1 is the
+            strongest (each env documents how it maps the knob to its probabilities).
+
+    The SCM random stream is :attr:`generator`; subclasses must draw every SCM sample from it
+    (``torch.rand(..., generator=self.generator)``) and nothing else may draw from it.
+    """
+
+    variables: tuple[Variable, ...] = ()
+    action: Variable
+    outcome: str = "Y"
+
+    def __init__(
+        self,
+        *,
+        horizon: int = 1,
+        batch_size: Sequence[int] | torch.Size = (),
+        seed: int | None = None,
+        device: torch.device | str | None = "cpu",
+        confounding_strength: float = 1.0,
+    ) -> None:
+        if isinstance(horizon, bool) or not isinstance(horizon, int) or horizon < 1:
+            raise ValueError(f"horizon must be an integer >= 1, got {horizon!r}")
+        strength = float(confounding_strength)
+        if not 0.0 <= strength <= 1.0:  # also rejects NaN
+            raise ValueError(f"confounding_strength must lie in [0, 1], got {confounding_strength!r}")
+        batch_size = torch.Size(batch_size)
+        if len(batch_size) > 1:
+            raise ValueError(f"batch_size must be () or (N,), got {tuple(batch_size)}")
+        super().__init__(device=device, batch_size=batch_size)
+        self.horizon = horizon
+        self.confounding_strength = strength
+        self.generator = torch.Generator(device=self.device)
+        self._make_specs()
+        self._step_count = torch.zeros((*self.batch_size, 1), dtype=torch.int64, device=self.device)
+        if seed is None:
+            seed = int(torch.randint(0, 2**62, (), dtype=torch.int64).item())
+        self.set_seed(seed)
+
+    # ------------------------------------------------------------------ metadata
+    @classmethod
+    def observed_variables(cls) -> tuple[str, ...]:
+        """Names of the per-step variables the imitator may see (action included)."""
+        return tuple(v.name for v in cls.variables if v.observed) + (cls.action.name,)
+
+    @classmethod
+    def latent_variables(cls) -> tuple[str, ...]:
+        """Names of the per-step variables hidden from the imitator (reward included)."""
+        return tuple(v.name for v in cls.variables if not v.observed) + (cls.outcome,)
+
+    @classmethod
+    def variable(cls, name: str) -> Variable:
+        """The :class:`Variable` called ``name`` (the action included)."""
+        for v in (*cls.variables, cls.action):
+            if v.name == name:
+                return v
+        raise KeyError(f"{cls.__name__} has no variable {name!r}; it has {[v.name for v in (*cls.variables, cls.action)]}")
+
+    @abc.abstractmethod
+    def causal_diagram(self, horizon: int | None = None) -> CausalDiagram:
+        """The causal diagram of the implemented mechanisms, outcome node included."""
+
+    def action_nodes(self, horizon: int | None = None) -> list[str]:
+        """Action nodes of the diagram in temporal order (``X0 .. X{T-1}``, or ``X``)."""
+        horizon = self._check_horizon(horizon)
+        if self.is_single_step:
+            return [self.action.name]
+        return [f"{self.action.name}{t}" for t in range(horizon)]
+
+    def outcome_node(self, horizon: int | None = None) -> str:
+        """The outcome node of the diagram (``Y{T}``, or ``Y``)."""
+        horizon = self._check_horizon(horizon)
+        return self.outcome if self.is_single_step else f"{self.outcome}{horizon}"
+
+    @property
+    def is_single_step(self) -> bool:
+        """Whether the env makes one decision per episode (nodes carry no time suffix)."""
+        return False
+
+    def _check_horizon(self, horizon: int | None) -> int:
+        horizon = self.horizon if horizon is None else horizon
+        if isinstance(horizon, bool) or not isinstance(horizon, int) or horizon < 1:
+            raise ValueError(f"horizon must be an integer >= 1, got {horizon!r}")
+        return horizon
+
+    def expert_policy(self):
+        """The expert as a TensorDictModule: copies ``"expert_action"`` into ``"action"``."""
+        from cil_torchrl.envs.expert import ExpertPolicy
+
+        return ExpertPolicy(self.action_spec)
+
+    # ------------------------------------------------------------------ specs
+    def _make_specs(self) -> None:
+        bs, dev = self.batch_size, self.device
+        observed = {v.name: v.spec(bs, dev) for v in self.variables if v.observed}
+        latent = {v.name: v.spec(bs, dev) for v in self.variables if not v.observed}
+        self.action_spec = self.action.spec(bs, dev)
+        self.observation_spec = Composite(
+            observed=Composite(observed, shape=bs, device=dev),
+            latent=Composite(latent, shape=bs, device=dev),
+            expert_action=self.action.spec(bs, dev),
+            step_count=Bounded(0, self.horizon, shape=(*bs, 1), dtype=torch.int64, device=dev),
+            shape=bs,
+            device=dev,
+        )
+        self.reward_spec = Unbounded(shape=(*bs, 1), dtype=torch.float32, device=dev)
+        self.done_spec = Composite(
+            done=Categorical(2, shape=(*bs, 1), dtype=torch.bool, device=dev),
+            terminated=Categorical(2, shape=(*bs, 1), dtype=torch.bool, device=dev),
+            truncated=Categorical(2, shape=(*bs, 1), dtype=torch.bool, device=dev),
+            shape=bs,
+            device=dev,
+        )
+
+    # ------------------------------------------------------------------ SCM hooks
+    @abc.abstractmethod
+    def _scm_reset(self, mask: torch.Tensor) -> Mapping[str, torch.Tensor]:
+        """Start new episodes where ``mask`` (shape ``batch_size``) is True.
+
+        Returns the values of every variable (observed and latent) and ``"expert_action"``
+        for the whole batch, shaped ``(*batch_size, *variable.shape)``; entries outside
+        ``mask`` must be the unchanged current values.
+        """
+
+    @abc.abstractmethod
+    def _scm_step(self, action: torch.Tensor) -> tuple[Mapping[str, torch.Tensor], torch.Tensor, torch.Tensor]:
+        """Apply ``action`` (validated) and return ``(values, reward, terminated)``.
+
+        ``values`` as in :meth:`_scm_reset`, for the next step; ``reward`` shaped
+        ``(*batch_size,)`` float; ``terminated`` shaped ``(*batch_size,)`` bool (a crash).
+        """
+
+    # ------------------------------------------------------------------ EnvBase
+    def _set_seed(self, seed: int | None) -> None:
+        if seed is None:
+            seed = int(torch.randint(0, 2**62, (), dtype=torch.int64).item())
+        self.generator.manual_seed(int(seed))
+
+    def _pack(self, values: Mapping[str, torch.Tensor]) -> TensorDict:
+        missing = {v.name for v in self.variables} - set(values)
+        if missing or "expert_action" not in values:
+            raise RuntimeError(f"{type(self).__name__} SCM hook did not return {sorted(missing) or ['expert_action']}")
+        out = TensorDict(
+            {
+                **{("observed", v.name): values[v.name] for v in self.variables if v.observed},
+                **{("latent", v.name): values[v.name] for v in self.variables if not v.observed},
+                "expert_action": values["expert_action"],
+                "step_count": self._step_count.clone(),
+            },
+            batch_size=self.batch_size,
+            device=self.device,
+        )
+        return out
+
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        mask = None if tensordict is None else tensordict.get("_reset", None)
+        if mask is None:
+            mask = torch.ones(self.batch_size, dtype=torch.bool, device=self.device)
+        else:
+            mask = mask.reshape(self.batch_size)
+        self._step_count[mask] = 0
+        out = self._pack(self._scm_reset(mask))
+        false = torch.zeros((*self.batch_size, 1), dtype=torch.bool, device=self.device)
+        out.update({"done": false, "terminated": false.clone(), "truncated": false.clone()})
+        return out
+
+    def _validate_action(self, action: torch.Tensor) -> torch.Tensor:
+        expected = self.action_spec.shape
+        if action.shape != expected:
+            raise ValueError(f"{type(self).__name__}: action must have shape {tuple(expected)}, got {tuple(action.shape)}")
+        if self.action.kind == "discrete":
+            if action.is_floating_point() or action.dtype == torch.bool:
+                raise ValueError(f"{type(self).__name__}: a discrete action must be an integer tensor, got {action.dtype}")
+            bad = (action < 0) | (action >= self.action.n)
+            if bad.any():
+                raise ValueError(f"{type(self).__name__}: actions must lie in 0..{self.action.n - 1}, got {action[bad].tolist()}")
+            return action.to(torch.int64)
+        if not action.is_floating_point():
+            raise ValueError(f"{type(self).__name__}: a continuous action must be a float tensor, got {action.dtype}")
+        if torch.isnan(action).any():
+            raise ValueError(f"{type(self).__name__}: action contains NaN")
+        low, high = self.action.low, self.action.high
+        if low is not None and high is not None and ((action < low) | (action > high)).any():
+            raise ValueError(f"{type(self).__name__}: actions must lie in [{low}, {high}], got {action.flatten().tolist()[:8]}")
+        return action.to(torch.float32)
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        action = self._validate_action(tensordict.get("action"))
+        values, reward, terminated = self._scm_step(action)
+        self._step_count += 1
+        out = self._pack(values)
+        terminated = terminated.reshape(*self.batch_size, 1).to(torch.bool)
+        truncated = (self._step_count >= self.horizon) & ~terminated
+        out.update(
+            {
+                "reward": reward.reshape(*self.batch_size, 1).to(torch.float32),
+                "terminated": terminated,
+                "truncated": truncated,
+                "done": terminated | truncated,
+            }
+        )
+        return out

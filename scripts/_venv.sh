@@ -1,0 +1,24 @@
+# Sourced by the set-up scripts: creates ./.venv once and installs the package into it.
+# Usage: source scripts/_venv.sh [extras]   (e.g. "test")
+set -euo pipefail
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+VENV="${CIL_VENV:-$ROOT/.venv}"
+PY="${PYTHON:-python3}"
+if [ ! -x "$VENV/bin/python" ]; then
+    "$PY" -m venv "$VENV"
+fi
+extras="${1:-}"
+spec="$ROOT"
+[ -n "$extras" ] && spec="$ROOT[$extras]"
+stamp="$VENV/.installed-$(cat "$ROOT/pyproject.toml" "$ROOT/constraints.txt" | sha1sum | cut -c1-12)-${extras:-base}"
+if [ ! -f "$stamp" ]; then
+    "$VENV/bin/python" -m pip install --quiet --upgrade pip
+    "$VENV/bin/python" -m pip install --quiet -c "$ROOT/constraints.txt" -e "$spec"
+    touch "$stamp"
+fi
+export PATH="$VENV/bin:$PATH"
+export SDL_VIDEODRIVER="${SDL_VIDEODRIVER:-dummy}"
+export WANDB_MODE="${WANDB_MODE:-offline}"
+export WANDB_SILENT="${WANDB_SILENT:-true}"
+export RL_WARNINGS="${RL_WARNINGS:-0}"
+export RL_LOGGING_LEVEL="${RL_LOGGING_LEVEL:-WARNING}"
