@@ -1,0 +1,54 @@
+"""``cil-torchrl envs``: list the confounded environments and their SCM variables."""
+from __future__ import annotations
+
+import argparse
+import json
+
+__all__ = ["add_parser", "run", "describe_environments"]
+
+
+def describe_environments() -> list[dict]:
+    """One record per environment: name, class, observed and latent variables, action."""
+    import cil_torchrl.envs as envs
+
+    rows = []
+    for name, class_name in envs.ENVIRONMENTS.items():
+        cls = getattr(envs, class_name)
+        doc = (cls.__doc__ or "").strip().splitlines()
+        rows.append(
+            {
+                "name": name,
+                "class": class_name,
+                "summary": doc[0] if doc else "",
+                "observed": list(cls.observed_variables()),
+                "latent": list(cls.latent_variables()),
+                "action": {"name": cls.action.name, "kind": cls.action.kind, "n": cls.action.n,
+                           "low": cls.action.low, "high": cls.action.high},
+            }
+        )
+    return rows
+
+
+def run(args: argparse.Namespace) -> int:
+    rows = describe_environments()
+    if args.json:
+        print(json.dumps(rows, indent=2))
+        return 0
+    for row in rows:
+        action = row["action"]
+        kind = f"{action['n']} choices" if action["kind"] == "discrete" else f"[{action['low']}, {action['high']}]"
+        print(f"{row['name']:<20} {row['class']}: {row['summary']}")
+        print(f"{'':<20}   observed: {', '.join(row['observed'])}")
+        print(f"{'':<20}   latent:   {', '.join(row['latent'])}")
+        print(f"{'':<20}   action:   {action['name']} ({action['kind']}, {kind})")
+    return 0
+
+
+def add_parser(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "envs",
+        help="list the confounded environments",
+        description="List the confounded environments with their observed and latent SCM variables.",
+    )
+    parser.add_argument("--json", action="store_true", help="print machine-readable JSON")
+    parser.set_defaults(func=run)
