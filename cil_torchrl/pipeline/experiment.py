@@ -1,0 +1,380 @@
+"""One experiment, end to end: identify -> collect -> train -> evaluate -> report.
+
+The paper's protocol (§3, §5) with its evaluation flaws fixed:
+
+1. **identify** the π-backdoor sets of the env's causal diagram (sequential criterion for
+   multi-step envs, single-step criterion otherwise);
+2. **collect** expert episodes with a TorchRL collector (observational data, seed ``s``);
+3. **train** every method on the same expert buffer, each in its own view of the data
+   (:class:`~cil_torchrl.transforms.AdjustmentSetTransform`: π-backdoor sets or all observed);
+4. **evaluate** by interventional rollouts (the imitator acts) on **held-out** env seeds
+   (``EVAL_SEED_OFFSET + s``, never used for training data), next to the expert on the same
+   seeds; confusion matrices of imitator vs expert actions on held-out expert trajectories;
+   action variation across ``W = 0 / 1``;
+5. **report**: ``results.json`` (returns with 95 % intervals over training seeds), plots,
+   ``summary.md`` and a dashboard (wandb offline by default).
+"""
+from __future__ import annotations
+
+import dataclasses
+import inspect
+import json
+import time
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import torch
+from tensordict import TensorDictBase
+from torchrl.envs import TransformedEnv
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+from tqdm.auto import tqdm
+
+import cil_torchrl.envs as envs
+from cil_torchrl.evaluation import (
+    Dashboard,
+    action_histogram,
+    action_variation,
+    aggregate_returns,
+    binned_histogram,
+    confusion_matrix,
+    continuous_action_variation,
+    format_table,
+    l1_distance,
+    paired_gap,
+    plot_action_variation,
+    plot_causal_diagram,
+    plot_confusion_matrices,
+    plot_histograms,
+    plot_learning_curves,
+    plot_returns,
+    total_variation,
+    write_results,
+    write_summary,
+)
+from cil_torchrl.identify import find_pi_backdoor, find_sequential_pi_backdoor
+from cil_torchrl.pipeline.collect import MASK_KEY, collect_episodes, episode_returns
+from cil_torchrl.pipeline.dataset import ExpertDataset
+from cil_torchrl.pipeline.methods import get_method, learner_steps
+from cil_torchrl.transforms import AdjustmentSetTransform
+
+__all__ = ["ExperimentConfig", "run_experiment", "identify_env", "print_report", "EVAL_SEED_OFFSET"]
+
+#: evaluation env seeds are ``EVAL_SEED_OFFSET + training seed``: disjoint from training data.
+EVAL_SEED_OFFSET = 1_000_003
+
+#: bins of the continuous-action histogram (racetrack steering in [-1, 1])
+_CONTINUOUS_BINS = 20
+
+
+@dataclasses.dataclass
+class ExperimentConfig:
+    """Settings of :func:`run_experiment` (the ``cil-torchrl experiment`` options).
+
+    Attributes:
+        env: environment name (``cil_torchrl.envs.ENVIRONMENTS``).
+        horizon: decisions per episode (``None``: the env's default).
+        episodes: expert episodes per training seed.
+        eval_episodes: evaluation episodes per method and training seed.
+        seeds: training seeds (CIs are over these).
+        strength: ``confounding_strength`` of the env.
+        backend: traffic backend of the highway envs (``"torch"`` or ``"highway-env"``).
+        methods: method names (``None``: causal-bc and naive-bc; the GANs for single-step highway).
+        num_envs: environments stepped side by side when collecting and evaluating.
+        epochs, batch_size, lr, hidden, shared, patience: BC training settings.
+        window: ``None`` for exact history, or a fixed window length (an approximation).
+        logger: ``"wandb"`` (offline), ``"csv"``, ``"tensorboard"`` or ``"none"``.
+        out: output folder.
+        save_data: also save each seed's expert dataset under ``out/data``.
+        env_kwargs: extra env constructor arguments (e.g. ``{"fog": "markov"}``).
+        progress: progress bars.
+    """
+
+    env: str = "highway"
+    horizon: int | None = None
+    episodes: int = 200
+    eval_episodes: int = 200
+    seeds: Sequence[int] = (0, 1, 2)
+    strength: float = 1.0
+    backend: str = "torch"
+    methods: Sequence[str] | None = None
+    num_envs: int = 64
+    epochs: int = 100
+    batch_size: int = 256
+    lr: float = 1e-3
+    hidden: Sequence[int] = (128, 128)
+    shared: bool = True
+    patience: int = 10
+    window: int | None = None
+    logger: str = "wandb"
+    out: str | Path = "outputs/experiment"
+    save_data: bool = False
+    env_kwargs: Mapping[str, Any] = dataclasses.field(default_factory=dict)
+    progress: bool = True
+
+    def __post_init__(self) -> None:
+        if self.env not in envs.ENVIRONMENTS:
+            raise ValueError(f"unknown environment {self.env!r}; choose one of {', '.join(envs.ENVIRONMENTS)}")
+        for name in ("episodes", "eval_episodes", "num_envs", "epochs", "batch_size", "patience"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+        seeds = list(self.seeds)
+        if not seeds or len(set(seeds)) != len(seeds) or not all(isinstance(s, int) and s >= 0 for s in seeds):
+            raise ValueError(f"seeds must be distinct non-negative integers, got {self.seeds!r}")
+        self.seeds = tuple(seeds)
+        if self.methods is None:
+            self.methods = ("causal-gan", "naive-gan") if self.env == "single-step-highway" else ("causal-bc", "naive-bc")
+        self.methods = tuple(self.methods)
+        for name in self.methods:
+            get_method(name)
+        views = {get_method(name).view for name in self.methods}
+        if views != {"causal", "naive"}:
+            raise ValueError(f"methods must include at least one causal and one naive method, got {list(self.methods)}")
+        if self.env == "mnist":
+            raise ValueError("the MNIST experiment has no π-backdoor set; run it with run_mnist_experiment")
+
+    def env_arguments(self) -> dict[str, Any]:
+        """Constructor arguments of the env (those its class accepts)."""
+        cls = getattr(envs, envs.ENVIRONMENTS[self.env])
+        accepted = inspect.signature(cls.__init__).parameters
+        kwargs: dict[str, Any] = {"confounding_strength": self.strength, **self.env_kwargs}
+        if self.horizon is not None:
+            kwargs["horizon"] = self.horizon
+        if "backend" in accepted:
+            kwargs.setdefault("backend", self.backend)
+        unknown = sorted(set(kwargs) - set(accepted))
+        if unknown:
+            raise ValueError(f"{cls.__name__} does not take {unknown}")
+        return kwargs
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready settings."""
+        out = dataclasses.asdict(self)
+        out["out"] = str(self.out)
+        return json.loads(json.dumps(out, default=list))
+
+
+def identify_env(env) -> Any:
+    """The π-backdoor result for ``env``'s diagram (single-step or sequential criterion)."""
+    diagram = env.causal_diagram()
+    actions = env.action_nodes()
+    if env.is_single_step:
+        return find_pi_backdoor(diagram, actions[0], env.outcome_node())
+    return find_sequential_pi_backdoor(diagram, actions, env.outcome_node())
+
+
+def _split_variable(env) -> str | None:
+    """The binary observed variable whose influence Fig. 10 measures (``W``), if any."""
+    for var in env.variables:
+        if var.name == "W" and var.observed and var.kind == "discrete" and var.n == 2:
+            return "W"
+    return None
+
+
+def _deterministic_actions(policy, steps: TensorDictBase) -> torch.Tensor:
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        return policy(steps.exclude("action").clone()).get("action")
+
+
+class _SeedRun:
+    """Everything one training seed produces, for aggregation across seeds."""
+
+    def __init__(self) -> None:
+        self.returns: dict[str, torch.Tensor] = {}
+        self.actions: dict[str, tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]] = {}
+        self.confusion: dict[str, torch.Tensor] = {}
+        self.history: dict[str, dict[str, list[float]]] = {}
+        self.budget: dict[str, dict[str, Any]] = {}
+
+
+def _rollout_record(episodes: TensorDictBase, split: str | None):
+    mask = episodes.get(MASK_KEY)
+    w = episodes.get(("observed", split)) if split is not None else None
+    return episode_returns(episodes), (episodes.get("action"), mask, w)
+
+
+def _run_seed(config: ExperimentConfig, seed: int, make_env: Callable[..., Any], views, dash: Dashboard) -> _SeedRun:
+    run = _SeedRun()
+    progress = config.progress
+    env = make_env(seed=seed)
+    split = _split_variable(env)
+    episodes = collect_episodes(env, env.expert_policy(), config.episodes, progress=progress and f"seed {seed}: expert data")
+    env.close()
+    dataset = ExpertDataset(episodes, {"env": config.env, "seed": seed, "horizon": env.horizon})
+    if config.save_data:
+        dataset.save(Path(config.out) / "data" / f"seed{seed}")
+    eval_seed = EVAL_SEED_OFFSET + seed
+    env = make_env(seed=eval_seed)
+    expert_eval = collect_episodes(env, env.expert_policy(), config.eval_episodes, progress=progress and f"seed {seed}: expert eval")
+    env.close()
+    run.returns["expert"], run.actions["expert"] = _rollout_record(expert_eval, split)
+    settings = {
+        "epochs": config.epochs, "batch_size": config.batch_size, "lr": config.lr, "hidden": tuple(config.hidden),
+        "shared": config.shared, "patience": config.patience, "progress": progress,
+    }
+    for name in config.methods:
+        method = get_method(name)
+        view = views[method.view]
+        steps = learner_steps(view, dataset.episodes)
+
+        def make_view_env(view=view):
+            return TransformedEnv(make_env(seed=eval_seed), view.clone())
+
+        trained = method.train(make_view_env, steps, settings, seed)
+        run.history[name], run.budget[name] = trained.history, trained.budget
+        for epoch in range(len(next(iter(trained.history.values()), []))):
+            dash.log_scalars({f"seed{seed}/{name}/{k}": v[epoch] for k, v in trained.history.items()}, step=epoch)
+        eval_env = make_view_env()
+        rollouts = collect_episodes(eval_env, trained.policy, config.eval_episodes, progress=progress and f"seed {seed}: {name} eval")
+        eval_env.close()
+        run.returns[name], run.actions[name] = _rollout_record(rollouts, split)
+        expert_view = learner_steps(view, expert_eval)
+        run.confusion[name] = torch.stack([expert_view.get("action"), _deterministic_actions(trained.policy, expert_view)])
+    return run
+
+
+def _histogram(action_var, actions: torch.Tensor, mask: torch.Tensor) -> list[float]:
+    if action_var.kind == "discrete":
+        return action_histogram(actions, action_var.n, mask=mask)
+    return binned_histogram(actions[..., 0] if actions.dim() > mask.dim() else actions, _CONTINUOUS_BINS,
+                            (action_var.low, action_var.high), mask=mask)
+
+
+def _result_keys(methods: Sequence[str]) -> dict[str, str]:
+    """Method name -> its key in the results: the first causal and the first naive method are
+    ``"causal"`` and ``"naive"`` (the comparison the report leads with), others keep their name."""
+    keys = {"expert": "expert"}
+    for name in methods:
+        view = get_method(name).view
+        keys[name] = view if view not in keys.values() else name
+    return keys
+
+
+def _aggregate(config: ExperimentConfig, env, runs: list[_SeedRun], z_sets, elapsed: float) -> dict[str, Any]:
+    action_var = env.action
+    keys = _result_keys(config.methods)
+    results: dict[str, Any] = {
+        "env": config.env,
+        "horizon": env.horizon,
+        "episodes": config.episodes,
+        "eval_episodes": config.eval_episodes,
+        "seeds": list(config.seeds),
+        "eval_seeds": [EVAL_SEED_OFFSET + s for s in config.seeds],
+        "confounding_strength": config.strength,
+        "z_sets": {a: sorted(z) for a, z in z_sets.items()},
+        "config": config.to_dict(),
+        "wall_time_s": elapsed,
+    }
+    pooled = {}
+    for name in keys:
+        actions = torch.cat([r.actions[name][0].reshape(-1, *r.actions[name][0].shape[2:]) for r in runs])
+        mask = torch.cat([r.actions[name][1].reshape(-1) for r in runs])
+        pooled[name] = (actions, mask, [r.actions[name][2] for r in runs])
+    expert_hist = _histogram(action_var, pooled["expert"][0], pooled["expert"][1])
+    for name, key in keys.items():
+        stats = aggregate_returns([r.returns[name] for r in runs], over="episodes" if name == "expert" else "seeds")
+        hist = _histogram(action_var, pooled[name][0], pooled[name][1])
+        stats["action_histogram"] = hist
+        if name != "expert":
+            stats.update(
+                method=name,
+                view=get_method(name).view,
+                l1=l1_distance(expert_hist, hist),
+                tv=total_variation(expert_hist, hist),
+                budget=[r.budget[name] for r in runs],
+            )
+            if action_var.kind == "discrete":
+                pairs = torch.cat([r.confusion[name] for r in runs], 1)
+                stats["confusion"] = confusion_matrix(pairs[0], pairs[1], action_var.n)
+        if pooled[name][2][0] is not None:
+            w = torch.cat([x.reshape(-1) for x in pooled[name][2]])
+            actions, mask = pooled[name][0], pooled[name][1]
+            if action_var.kind == "discrete":
+                stats["w_variation"] = action_variation(actions, w, action_var.n, mask=mask)
+            else:
+                stats["w_variation"] = continuous_action_variation(actions.reshape(w.shape[0], -1)[:, 0], w, mask=mask)
+        results[key] = stats
+    per_seed = {view: torch.stack([r.returns[name].mean() for r in runs]) for name, view in keys.items() if view in ("causal", "naive")}
+    results["gap"] = paired_gap(per_seed["causal"], per_seed["naive"])
+    return results
+
+
+def _plots(out: Path, env, results: Mapping[str, Any], runs: list[_SeedRun], diagram, methods) -> dict[str, Path]:
+    keys = _result_keys(methods)
+    names = list(keys.values())
+    imitators = names[1:]
+    plots = {"Expected return (95% CI over training seeds)": plot_returns({n: results[n] for n in names}, out / "returns.png")}
+    action_names = getattr(env, "action_names", None)
+    if env.action.kind == "discrete":
+        plots["Confusion on held-out expert trajectories"] = plot_confusion_matrices(
+            {n: results[n]["confusion"] for n in imitators}, out / "confusion.png", action_names=action_names)
+        plots["Action histograms"] = plot_histograms({n: results[n]["action_histogram"] for n in names}, out / "actions.png",
+                                                     bin_labels=action_names, xlabel="action",
+                                                     title="Action distribution: expert vs imitators")
+    if "w_variation" in results["expert"] and env.action.kind == "discrete":
+        plots["Action variation across W"] = plot_action_variation(
+            {n: results[n]["w_variation"] for n in names}, out / "w_variation.png", action_names=action_names)
+    curves = {keys[n]: {k: v for k, v in runs[0].history[n].items() if k in ("train", "val")} for n in methods}
+    plots["Learning curves (first seed)"] = plot_learning_curves(curves, out / "learning_curves.png")
+    if env.horizon <= 6 or env.is_single_step:
+        plots["Causal diagram"] = plot_causal_diagram(diagram, out / "causal_diagram.png")
+    return plots
+
+
+def run_experiment(config: ExperimentConfig) -> dict[str, Any]:
+    """Runs the whole protocol for ``config``; writes the outputs under ``config.out``.
+
+    Returns:
+        The results dictionary also written to ``out/results.json``.
+
+    Examples:
+        >>> import tempfile
+        >>> config = ExperimentConfig(env="highway", horizon=3, episodes=16, eval_episodes=16, seeds=(0,),
+        ...                           num_envs=16, epochs=2, logger="none", out=tempfile.mkdtemp(), progress=False)
+        >>> results = run_experiment(config)
+        >>> sorted(results["z_sets"])
+        ['X0', 'X1', 'X2']
+    """
+    start = time.perf_counter()
+    out = Path(config.out)
+    out.mkdir(parents=True, exist_ok=True)
+    env_kwargs = config.env_arguments()
+    cls = getattr(envs, envs.ENVIRONMENTS[config.env])
+
+    def make_env(seed: int):
+        return cls(batch_size=[config.num_envs], seed=seed, **env_kwargs)
+
+    probe = make_env(seed=0)
+    result = identify_env(probe)
+    if not result.imitable:
+        raise ValueError(f"{config.env} is not imitable by the π-backdoor criterion: {result.reason}")
+    z_sets = {a: frozenset(result.z_sets.get(a, ())) for a in probe.action_nodes()}
+    views = {
+        "causal": AdjustmentSetTransform.from_env(probe, z_sets, window=config.window),
+        "naive": AdjustmentSetTransform.naive(probe, window=config.window),
+    }
+    diagram = probe.causal_diagram()
+    probe.close()
+    dash = Dashboard.create(config.logger, f"{config.env}-s{config.strength:g}", out / "logs", config=config.to_dict())
+    try:
+        runs = [
+            _run_seed(config, seed, make_env, views, dash)
+            for seed in tqdm(config.seeds, desc="training seeds", disable=not config.progress)
+        ]
+        results = _aggregate(config, probe, runs, z_sets, time.perf_counter() - start)
+        plots = _plots(out, probe, results, runs, diagram, config.methods)
+        write_results(out, results)
+        write_summary(out, results, {caption: path for caption, path in plots.items()})
+        dash.log_results(results)
+        for caption, path in plots.items():
+            dash.log_image(Path(path).stem, path)
+    finally:
+        dash.finish()
+    return results
+
+
+def print_report(results: Mapping[str, Any], out: str | Path) -> None:
+    """Prints the comparison table and where the outputs are."""
+    print(format_table(results))
+    print(f"\nresults: {Path(out) / 'results.json'}\nsummary: {Path(out) / 'summary.md'}")

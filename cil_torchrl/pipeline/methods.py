@@ -1,0 +1,141 @@
+"""The imitation methods an experiment can compare, behind one registry.
+
+A method is a *view* (which :class:`~cil_torchrl.transforms.AdjustmentSetTransform` the
+learner sees: ``"causal"`` = the π-backdoor sets, ``"naive"`` = every observed node) and a
+*trainer* that turns the expert's steps in that view into a TensorDict policy. Every method is
+trained on the same expert buffer and evaluated by the same interventional rollouts.
+"""
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable, Mapping
+from typing import Any, Literal
+
+import torch
+from tensordict import TensorDictBase
+from torchrl.envs import EnvBase
+
+from cil_torchrl.policies import fit_bc, fit_gan, make_bc_actor, make_discriminator, make_gan_actor
+
+__all__ = ["Method", "TrainedPolicy", "METHODS", "get_method", "learner_steps"]
+
+View = Literal["causal", "naive"]
+
+
+@dataclasses.dataclass
+class TrainedPolicy:
+    """A fitted imitator and what its training did.
+
+    Attributes:
+        policy: TensorDict policy reading the view's ``"observation"`` keys, writing ``"action"``.
+        history: per-epoch (or per-iteration) training curves, name -> values.
+        budget: the training budget actually used (epochs, frames, ...), for the results file.
+    """
+
+    policy: torch.nn.Module
+    history: dict[str, list[float]]
+    budget: dict[str, Any]
+
+
+#: trainer(view_env_factory, steps, settings, seed) -> TrainedPolicy; ``view_env_factory()``
+#: builds a fresh TransformedEnv in the method's view (for on-policy methods).
+Trainer = Callable[[Callable[[], EnvBase], TensorDictBase, Mapping[str, Any], int], TrainedPolicy]
+
+
+@dataclasses.dataclass(frozen=True)
+class Method:
+    """One entry of :data:`METHODS`.
+
+    Attributes:
+        name: command-line name (``causal-bc``, ``naive-bc``, ...).
+        view: ``"causal"`` or ``"naive"``.
+        train: the trainer (see :data:`Trainer`).
+        description: one line for ``--help`` and reports.
+        single_step_only: only meaningful for one-decision envs (the conditional GAN).
+    """
+
+    name: str
+    view: View
+    train: Trainer
+    description: str
+    single_step_only: bool = False
+
+
+def learner_steps(view, episodes: TensorDictBase, *, chunk: int = 256) -> TensorDictBase:
+    """The expert's real steps ``[N]`` in a learner's view (observation, mask, step, action).
+
+    Episodes are transformed ``chunk`` at a time, so the per-step histories (``F`` features
+    per step) are never materialised for padded steps.
+    """
+    keys = [*view.in_keys, "action", ("collector", "mask")]
+    parts = []
+    for start in range(0, episodes.batch_size[0], chunk):
+        block = view(episodes[start : start + chunk].select(*keys, strict=False).clone())
+        mask = block.get(("collector", "mask"))
+        parts.append(block[mask].select("observation", "observation_mask", "step_count", "action"))
+    return torch.cat(parts, 0)
+
+
+def _train_bc(make_view_env, steps, settings, seed) -> TrainedPolicy:
+    env = make_view_env()
+    base = env.base_env
+    view = env.transform
+    actor = make_bc_actor(
+        view.observation_size,
+        base.action,
+        base.horizon,
+        shared=settings.get("shared", True),
+        hidden=settings.get("hidden", (128, 128)),
+    )
+    env.close()
+    fit = fit_bc(
+        actor,
+        steps,
+        epochs=settings.get("epochs", 100),
+        batch_size=settings.get("batch_size", 256),
+        lr=settings.get("lr", 1e-3),
+        patience=settings.get("patience", 10),
+        seed=seed,
+        progress=settings.get("progress", True),
+    )
+    return TrainedPolicy(actor, fit.history, {"epochs": fit.epochs, "best_epoch": fit.best_epoch})
+
+
+def _train_gan(make_view_env, steps, settings, seed) -> TrainedPolicy:
+    env = make_view_env()
+    base, view = env.base_env, env.transform
+    hidden = settings.get("gan_hidden", 32)
+    actor = make_gan_actor(view.observation_size, base.action, hidden=hidden)
+    discriminator = make_discriminator(view.observation_size, base.action, hidden=hidden)
+    env.close()
+    fit = fit_gan(
+        actor,
+        discriminator,
+        steps,
+        epochs=settings.get("gan_epochs", 60),
+        batch_size=settings.get("gan_batch_size", 64),
+        seed=seed,
+        progress=settings.get("progress", True),
+    )
+    return TrainedPolicy(actor, fit.history, {"epochs": fit.epochs, "best_epoch": fit.best_epoch})
+
+
+def _registry() -> dict[str, Method]:
+    methods = [
+        Method("causal-bc", "causal", _train_bc, "behavioural cloning of P(x_t | z_t) on the π-backdoor sets"),
+        Method("naive-bc", "naive", _train_bc, "behavioural cloning on every observed node"),
+        Method("causal-gan", "causal", _train_gan, "conditional GAN for P(x | z) (paper §3.1)", True),
+        Method("naive-gan", "naive", _train_gan, "conditional GAN on every observed node", True),
+    ]
+    return {m.name: m for m in methods}
+
+
+#: name -> :class:`Method`
+METHODS: dict[str, Method] = _registry()
+
+
+def get_method(name: str) -> Method:
+    """The registered method called ``name`` (a clear error listing the choices otherwise)."""
+    if name not in METHODS:
+        raise ValueError(f"unknown method {name!r}; choose from {', '.join(METHODS)}")
+    return METHODS[name]

@@ -1,0 +1,260 @@
+"""The MNIST digits experiment: imitation through a surrogate when no π-backdoor set exists.
+
+The imitator sees nothing before acting (``Pa(Π) = ∅``) and ``X <-> S`` is confounded, so no
+π-backdoor set exists (Zhang et al. 2020; ``pi-backdoor.md`` §6.3). The data-dependent route:
+
+1. :func:`~cil_torchrl.identify.find_imitation_surrogate` finds the i-surrogate ``{S}`` and
+   identifies ``P(s | do(x))`` by the front-door formula through the image ``W``;
+2. a digit classifier on ``W`` (logistic regression on MNIST 0/1 images) stands in for the
+   mediator's content, and the formula is evaluated on the empirical ``P(x, ŵ, s)`` of the
+   expert's data;
+3. the imitating policy solves ``Σ_x π(x) P(s | do(x)) = P(s)`` (a linear feasibility problem
+   in ``π``; least squares on the simplex, exact when feasible);
+4. naive BC copies the expert's marginal ``P(X)``.
+
+Both are evaluated by interventional rollouts and against the exact values implied by the SCM.
+"""
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+from tqdm.auto import tqdm
+
+from cil_torchrl.envs import MNISTDigitsEnv
+from cil_torchrl.envs.mnist_data import load_mnist
+from cil_torchrl.evaluation import (
+    aggregate_returns,
+    l1_distance,
+    paired_gap,
+    plot_histograms,
+    plot_returns,
+    write_results,
+    write_summary,
+)
+from cil_torchrl.identify import find_imitation_surrogate
+from cil_torchrl.pipeline.experiment import EVAL_SEED_OFFSET
+
+__all__ = ["ConstantPolicy", "fit_digit_classifier", "solve_surrogate_policy", "exact_mnist_values", "run_mnist_experiment"]
+
+
+class ConstantPolicy(TensorDictModuleBase):
+    """An input-free stochastic policy ``π(x)``: samples ``"action"`` from fixed probabilities.
+
+    Args:
+        probs: ``π(x)`` for each action value.
+        seed: seed of the policy's own sampling stream.
+
+    Examples:
+        >>> from tensordict import TensorDict
+        >>> policy = ConstantPolicy([0.0, 1.0], seed=0)
+        >>> policy(TensorDict({}, batch_size=[3]))["action"]
+        tensor([1, 1, 1])
+    """
+
+    in_keys: list = []
+    out_keys = ["action"]
+
+    def __init__(self, probs: Sequence[float], seed: int = 0) -> None:
+        super().__init__()
+        probs = torch.as_tensor(probs, dtype=torch.float64)
+        if probs.dim() != 1 or (probs < 0).any() or abs(float(probs.sum()) - 1.0) > 1e-6:
+            raise ValueError(f"probs must be a probability vector, got {probs.tolist()}")
+        self.probs = probs
+        self.generator = torch.Generator().manual_seed(seed)
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        n = tensordict.batch_size.numel()
+        action = torch.multinomial(self.probs.expand(max(n, 1), -1), 1, replacement=True, generator=self.generator)
+        tensordict.set("action", action.reshape(tensordict.batch_size).to(tensordict.device or "cpu"))
+        return tensordict
+
+
+def fit_digit_classifier(root: str | Path, split: str = "t10k", *, epochs: int = 30, seed: int = 0) -> torch.nn.Module:
+    """Logistic regression on MNIST images of 0 and 1 (the mediator's content ``D`` from ``W``).
+
+    Returns a module mapping images ``[..., 1, 28, 28]`` in ``[0, 1]`` to ``P(D=1)``.
+    """
+    images, labels = load_mnist(root, split)
+    keep = labels <= 1
+    x = images[keep].reshape(-1, 784).float() / 255.0
+    y = labels[keep].float()
+    gen = torch.Generator().manual_seed(seed)
+    model = torch.nn.Linear(784, 1)
+    with torch.no_grad():
+        model.weight.normal_(0, 0.01, generator=gen)
+        model.bias.zero_()
+    opt = torch.optim.LBFGS(model.parameters(), lr=0.5, max_iter=epochs)
+
+    def closure():
+        opt.zero_grad()
+        loss = torch.nn.functional.binary_cross_entropy_with_logits(model(x)[:, 0], y) + 1e-4 * model.weight.square().sum()
+        loss.backward()
+        return loss
+
+    opt.step(closure)
+    return torch.nn.Sequential(torch.nn.Flatten(-3), model, torch.nn.Sigmoid())
+
+
+def solve_surrogate_policy(p_s_do_x: torch.Tensor, p_s: torch.Tensor, *, iters: int = 2000) -> tuple[torch.Tensor, float]:
+    """``π`` on the simplex minimising ``‖Σ_x π(x) P(s | do(x)) − P(s)‖²``.
+
+    Args:
+        p_s_do_x: ``[n_x, n_s]`` with rows ``P(s | do(x))``.
+        p_s: ``[n_s]`` the expert's ``P(s)``.
+
+    Returns:
+        ``(π, residual)``: the policy and the L1 norm of the remaining mismatch (0 when the
+        linear system has a solution on the simplex).
+    """
+    a = p_s_do_x.double().T  # [n_s, n_x]
+    b = p_s.double()
+    n = a.shape[1]
+    if n == 2:  # closed form on the segment
+        d = a[:, 1] - a[:, 0]
+        q = float(((b - a[:, 0]) @ d) / (d @ d)) if float(d @ d) > 0 else 0.5
+        pi = torch.tensor([1 - min(max(q, 0.0), 1.0), min(max(q, 0.0), 1.0)], dtype=torch.float64)
+    else:  # projected gradient on the simplex
+        pi = torch.full((n,), 1.0 / n, dtype=torch.float64)
+        step = 1.0 / max(float(torch.linalg.matrix_norm(a, 2)) ** 2, 1e-12)
+        for _ in range(iters):
+            pi = _project_simplex(pi - step * (a.T @ (a @ pi - b)))
+    return pi, float((a @ pi - b).abs().sum())
+
+
+def _project_simplex(v: torch.Tensor) -> torch.Tensor:
+    u, _ = torch.sort(v, descending=True)
+    css = u.cumsum(0) - 1
+    idx = torch.arange(1, v.numel() + 1, dtype=v.dtype)
+    rho = int((u - css / idx > 0).nonzero().max())
+    return (v - css[rho] / (rho + 1)).clamp_min(0)
+
+
+def exact_mnist_values(env: MNISTDigitsEnv) -> dict[str, Any]:
+    """The values the SCM implies: ``P(S=1 | do(x))``, ``P(S=1)``, the imitating policy, BC's."""
+    pu, acc, noise = env.u_prob, env.digit_accuracy, env.surrogate_noise
+    p0, p1 = env.expert_probabilities()
+
+    def p_s1_do(x: int) -> float:
+        total = 0.0
+        for u, p_u in ((0, 1 - pu), (1, pu)):
+            for d in (0, 1):
+                p_d = acc if d == x else 1 - acc
+                total += p_u * p_d * ((1 - noise) if (u ^ d) else noise)
+        return total
+
+    do = torch.tensor([[1 - p_s1_do(0), p_s1_do(0)], [1 - p_s1_do(1), p_s1_do(1)]], dtype=torch.float64)
+    # expert: P(S=1) = Σ_u P(u) Σ_x P(x|u) P(S=1 | u, do(x))
+    p_s1 = 0.0
+    for u, p_u in ((0, 1 - pu), (1, pu)):
+        px1 = p1 if u else p0
+        for x, p_x in ((0, 1 - px1), (1, px1)):
+            for d in (0, 1):
+                p_d = acc if d == x else 1 - acc
+                p_s1 += p_u * p_x * p_d * ((1 - noise) if (u ^ d) else noise)
+    p_s = torch.tensor([1 - p_s1, p_s1], dtype=torch.float64)
+    pi, _ = solve_surrogate_policy(do, p_s)
+    p_x1 = (1 - pu) * p0 + pu * p1
+    bc_s1 = (1 - p_x1) * float(do[0, 1]) + p_x1 * float(do[1, 1])
+    return {
+        "p_s1_do_x": [float(do[0, 1]), float(do[1, 1])],
+        "p_s1": p_s1,
+        "expert_ey": 1 - p_s1,
+        "imitating_pi_x1": float(pi[1]),
+        "bc_pi_x1": p_x1,
+        "bc_ey": 1 - bc_s1,
+        "bc_l1_y": 2 * abs(bc_s1 - p_s1),
+    }
+
+
+def run_mnist_experiment(
+    root: str | Path,
+    *,
+    episodes: int = 5000,
+    eval_episodes: int = 5000,
+    seeds: Sequence[int] = (0, 1, 2),
+    strength: float = 1.0,
+    out: str | Path = "outputs/mnist",
+    split: str = "t10k",
+    progress: bool = True,
+) -> dict[str, Any]:
+    """Runs the surrogate route against naive BC on MNIST digits; writes ``out/results.json``.
+
+    Examples:
+        >>> import os, tempfile
+        >>> r = run_mnist_experiment(os.environ.get("CIL_MNIST_ROOT", "../shared/data/mnist"), episodes=2000,
+        ...                          eval_episodes=2000, seeds=(0,), out=tempfile.mkdtemp(), progress=False)
+        >>> r["causal"]["pi_x1"] > 0.95, round(r["exact"]["bc_l1_y"], 4)
+        (True, 0.1843)
+    """
+    start = time.perf_counter()
+    out = Path(out)
+    probe = MNISTDigitsEnv(root, seed=0, split=split, confounding_strength=strength)
+    diagram = probe.causal_diagram()
+    surrogate = find_imitation_surrogate(diagram, "X", "Y")
+    if not surrogate:
+        raise ValueError(f"MNIST: no imitation surrogate: {surrogate.reason}")
+    exact = exact_mnist_values(probe)
+    classifier = fit_digit_classifier(root, split)
+    runs = {"expert": [], "causal": [], "naive": []}
+    estimates = []
+    for seed in tqdm(seeds, desc="training seeds", disable=not progress):
+        env = MNISTDigitsEnv(root, batch_size=[episodes], seed=seed, split=split, confounding_strength=strength)
+        data = env.rollout(1, env.expert_policy())
+        x = data.get("action").reshape(-1)
+        with torch.no_grad():
+            w_hat = (classifier(data.get(("next", "observed", "W")).reshape(-1, 1, 28, 28)) > 0.5).long().reshape(-1)
+        s = data.get(("next", "observed", "S")).reshape(-1)
+        joint: dict[tuple, float] = {}
+        for key in zip(x.tolist(), w_hat.tolist(), s.tolist()):
+            joint[key] = joint.get(key, 0.0) + 1.0 / x.numel()
+        p_do = surrogate.formula.evaluate(joint)
+        p_s_do_x = torch.tensor([[p_do[xv].get(sv, 0.0) for sv in (0, 1)] for xv in (0, 1)], dtype=torch.float64)
+        p_s = torch.bincount(s, minlength=2).double() / s.numel()
+        pi, residual = solve_surrogate_policy(p_s_do_x, p_s)
+        pi_bc = torch.bincount(x, minlength=2).double() / x.numel()
+        estimates.append({"seed": seed, "p_s1_do_x": p_s_do_x[:, 1].tolist(), "p_s1": float(p_s[1]),
+                          "pi_x1": float(pi[1]), "residual": residual, "bc_pi_x1": float(pi_bc[1])})
+        eval_seed = EVAL_SEED_OFFSET + seed
+        for name, policy in (("expert", None), ("causal", ConstantPolicy(pi.tolist(), seed)), ("naive", ConstantPolicy(pi_bc.tolist(), seed))):
+            env = MNISTDigitsEnv(root, batch_size=[eval_episodes], seed=eval_seed, split=split, confounding_strength=strength)
+            rollout = env.rollout(1, policy or env.expert_policy())
+            runs[name].append(rollout.get(("next", "reward")).reshape(-1))
+    results: dict[str, Any] = {
+        "env": "mnist", "horizon": 1, "episodes": episodes, "eval_episodes": eval_episodes, "seeds": list(seeds),
+        "eval_seeds": [EVAL_SEED_OFFSET + s for s in seeds], "confounding_strength": strength,
+        "z_sets": {"X": []},
+        "identification": {"pi_backdoor": False, "surrogate": sorted(surrogate.surrogate),
+                           "formula": str(surrogate.formula), "reason": surrogate.reason},
+        "exact": exact, "estimates": estimates,
+    }
+    expert_y = torch.cat(runs["expert"]).mean()
+    for name in runs:
+        stats = aggregate_returns(runs[name], over="episodes" if name == "expert" else "seeds")
+        p_y1 = torch.cat(runs[name]).mean()
+        stats["y_histogram"] = [1 - float(p_y1), float(p_y1)]
+        if name != "expert":
+            stats["l1"] = l1_distance([1 - float(expert_y), float(expert_y)], stats["y_histogram"])
+            key = "pi_x1" if name == "causal" else "bc_pi_x1"
+            stats["pi_x1"] = sum(e[key] for e in estimates) / len(estimates)
+            # the fitted policy's outcome distribution under the true SCM, against the expert's
+            fitted = stats["pi_x1"]
+            exact_s1 = (1 - fitted) * exact["p_s1_do_x"][0] + fitted * exact["p_s1_do_x"][1]
+            stats["exact_l1_y"] = 2 * abs(exact_s1 - exact["p_s1"])
+        results[name] = stats
+    results["gap"] = paired_gap(torch.stack([r.mean() for r in runs["causal"]]), torch.stack([r.mean() for r in runs["naive"]]))
+    results["wall_time_s"] = time.perf_counter() - start
+    plots = {
+        "E[Y] (95% CI over training seeds)": plot_returns({k: results[k] for k in runs}, out / "returns.png",
+                                                           title="MNIST digits: E[Y]", ylabel="E[Y]"),
+        "P(Y)": plot_histograms({k: results[k]["y_histogram"] for k in runs}, out / "outcome.png", bin_labels=["Y=0", "Y=1"],
+                                xlabel="Y"),
+    }
+    write_results(out, results)
+    write_summary(out, results, plots)
+    return results
