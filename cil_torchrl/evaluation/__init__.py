@@ -1,0 +1,90 @@
+"""Evaluation: metrics, figures, loggers and reports of causal vs naive imitation.
+
+Independent of how the data was produced: everything takes plain tensors, arrays, TensorDict
+entries or dicts, so the pipeline composes it after its interventional rollouts.
+
+* :mod:`~cil_torchrl.evaluation.metrics` — returns with 95 % intervals over training seeds,
+  paired gaps, L1 / total-variation distances, histograms, confusion matrices, action variation;
+* :mod:`~cil_torchrl.evaluation.plots` — the paper's figures (Fig. 8-11, 13) as PNG files;
+* :mod:`~cil_torchrl.evaluation.logging` — TorchRL loggers (wandb offline by default, CSV,
+  TensorBoard) and a :class:`Dashboard` for tables, histograms, images and config;
+* :mod:`~cil_torchrl.evaluation.report` — ``results.json`` (validated), ``summary.md`` and a
+  terminal table.
+"""
+from __future__ import annotations
+
+from cil_torchrl.evaluation.logging import LOGGER_KINDS, Dashboard, make_logger
+from cil_torchrl.evaluation.metrics import (
+    MeanCI,
+    action_histogram,
+    action_variation,
+    aggregate_returns,
+    binned_histogram,
+    confusion_matrix,
+    continuous_action_variation,
+    l1_distance,
+    mean_ci95,
+    paired_gap,
+    t_critical_value,
+    total_variation,
+)
+from cil_torchrl.evaluation.plots import (
+    METHOD_COLORS,
+    method_color,
+    plot_action_variation,
+    plot_causal_diagram,
+    plot_confusion_matrices,
+    plot_histograms,
+    plot_learning_curves,
+    plot_returns,
+    plot_strength_sweep,
+)
+from cil_torchrl.evaluation.report import (
+    REQUIRED_METHODS,
+    format_table,
+    load_results,
+    method_names,
+    to_jsonable,
+    validate_results,
+    write_results,
+    write_summary,
+)
+
+__all__ = [
+    # metrics
+    "MeanCI",
+    "t_critical_value",
+    "mean_ci95",
+    "aggregate_returns",
+    "paired_gap",
+    "l1_distance",
+    "total_variation",
+    "action_histogram",
+    "binned_histogram",
+    "confusion_matrix",
+    "action_variation",
+    "continuous_action_variation",
+    # plots
+    "METHOD_COLORS",
+    "method_color",
+    "plot_returns",
+    "plot_confusion_matrices",
+    "plot_action_variation",
+    "plot_histograms",
+    "plot_learning_curves",
+    "plot_strength_sweep",
+    "plot_causal_diagram",
+    # logging
+    "LOGGER_KINDS",
+    "make_logger",
+    "Dashboard",
+    # report
+    "REQUIRED_METHODS",
+    "to_jsonable",
+    "validate_results",
+    "method_names",
+    "write_results",
+    "load_results",
+    "format_table",
+    "write_summary",
+]
