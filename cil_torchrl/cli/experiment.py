@@ -1,0 +1,120 @@
+"""``cil-torchrl experiment ENV``: identify -> collect -> train -> evaluate -> report."""
+from __future__ import annotations
+
+import argparse
+import os
+
+__all__ = ["add_parser", "run", "parse_seeds"]
+
+_EPILOG = """\
+examples:
+  cil-torchrl experiment highway --horizon 20 --episodes 200 --seeds 3
+  cil-torchrl experiment highway --fog markov --strength 0.5 --logger csv --out outputs/markov
+  cil-torchrl experiment single-step-highway --episodes 128 --seeds 10
+  cil-torchrl experiment racetrack --horizon 50 --methods causal-bc,naive-bc
+  cil-torchrl experiment mnist --mnist-root ../shared/data/mnist
+
+Outputs under --out: results.json, summary.md, PNG plots, logs/ (wandb offline run:
+`wandb sync <out>/logs/wandb/offline-run-*` uploads it later).
+"""
+
+
+def parse_seeds(text: str) -> tuple[int, ...]:
+    """``"3"`` -> ``(0, 1, 2)``; ``"4,7"`` -> ``(4, 7)``."""
+    try:
+        if "," in text:
+            seeds = tuple(int(s) for s in text.split(",") if s.strip())
+        else:
+            seeds = tuple(range(int(text)))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--seeds takes a count (3) or a comma list (0,4,7), got {text!r}") from None
+    if not seeds or any(s < 0 for s in seeds):
+        raise argparse.ArgumentTypeError(f"--seeds needs at least one non-negative seed, got {text!r}")
+    return seeds
+
+
+def _int_list(text: str) -> tuple[int, ...]:
+    try:
+        return tuple(int(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated integers, got {text!r}") from None
+
+
+def run(args: argparse.Namespace) -> int:
+    from cil_torchrl.pipeline import ExperimentConfig, print_report, run_experiment
+
+    if args.env == "mnist":
+        from cil_torchrl.pipeline.mnist import run_mnist_experiment
+
+        root = args.mnist_root or os.environ.get("CIL_MNIST_ROOT")
+        if root is None:
+            raise ValueError("the mnist experiment needs --mnist-root (or $CIL_MNIST_ROOT) pointing at the MNIST IDX files")
+        results = run_mnist_experiment(
+            root, episodes=args.episodes, eval_episodes=args.eval_episodes, seeds=args.seeds,
+            strength=args.strength, out=args.out, progress=not args.no_progress,
+        )
+        print_report(results, args.out)
+        return 0
+    env_kwargs = {}
+    if args.fog is not None:
+        env_kwargs["fog"] = args.fog
+    config = ExperimentConfig(
+        env=args.env,
+        horizon=args.horizon,
+        episodes=args.episodes,
+        eval_episodes=args.eval_episodes,
+        seeds=args.seeds,
+        strength=args.strength,
+        backend=args.backend,
+        methods=args.methods.split(",") if args.methods else None,
+        num_envs=args.num_envs,
+        epochs=args.epochs,
+        batch_size=args.batch_size,
+        lr=args.lr,
+        hidden=args.hidden,
+        window=args.window,
+        logger=args.logger,
+        out=args.out,
+        save_data=args.save_data,
+        env_kwargs=env_kwargs,
+        progress=not args.no_progress,
+    )
+    results = run_experiment(config)
+    print_report(results, args.out)
+    return 0
+
+
+def add_parser(subparsers) -> None:
+    from cil_torchrl.envs import ENVIRONMENTS
+
+    parser = subparsers.add_parser(
+        "experiment",
+        help="run causal vs naive imitation on a confounded env",
+        description="Identify the π-backdoor sets of ENV, collect expert episodes, train causal and naive "
+        "imitators on the same data, evaluate them by interventional rollouts on held-out seeds, and report.",
+        epilog=_EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("env", choices=sorted(ENVIRONMENTS), metavar="ENV", help=f"one of: {', '.join(ENVIRONMENTS)}")
+    parser.add_argument("--horizon", type=int, default=None, help="decisions per episode (default: the env's, 100 for highway)")
+    parser.add_argument("--episodes", type=int, default=200, help="expert episodes per training seed (default: 200)")
+    parser.add_argument("--eval-episodes", type=int, default=200, help="evaluation episodes per method and seed (default: 200)")
+    parser.add_argument("--seeds", type=parse_seeds, default=(0, 1, 2), help="training seeds: a count or a comma list (default: 3)")
+    parser.add_argument("--strength", type=float, default=1.0, help="confounding_strength in [0, 1] (default: 1)")
+    parser.add_argument("--backend", choices=("torch", "highway-env"), default="torch",
+                        help="traffic simulator of the highway envs (default: torch, vectorised)")
+    parser.add_argument("--fog", choices=("per_step", "episode", "markov"), default=None, help="how fog is drawn (highway, racetrack)")
+    parser.add_argument("--methods", default=None, help="comma list of methods (default: causal-bc,naive-bc; GANs for single-step)")
+    parser.add_argument("--num-envs", type=int, default=64, help="envs stepped side by side (default: 64)")
+    parser.add_argument("--epochs", type=int, default=100, help="max BC epochs, early stopping on validation (default: 100)")
+    parser.add_argument("--batch-size", type=int, default=256, help="BC minibatch size (default: 256)")
+    parser.add_argument("--lr", type=float, default=1e-3, help="learning rate (default: 1e-3)")
+    parser.add_argument("--hidden", type=_int_list, default=(128, 128), help="hidden widths, e.g. 128,128")
+    parser.add_argument("--window", type=int, default=None, help="fixed history window (approximation; default: exact history)")
+    parser.add_argument("--logger", choices=("wandb", "csv", "tensorboard", "none"), default="wandb",
+                        help="dashboard backend (default: wandb, offline)")
+    parser.add_argument("--out", default="outputs/experiment", help="output folder (default: outputs/experiment)")
+    parser.add_argument("--save-data", action="store_true", help="also save the expert datasets under OUT/data")
+    parser.add_argument("--mnist-root", default=None, help="folder of the MNIST IDX files (mnist only)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bars")
+    parser.set_defaults(func=run)
