@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import abc
 import dataclasses
+import math
 
 import numpy as np
 import torch
@@ -107,6 +108,9 @@ class TrafficBackend(abc.ABC):
     actions taken.
     """
 
+    #: longest episode (simulated seconds) the backend can run faithfully (e.g. a finite road).
+    max_episode_seconds: float = math.inf
+
     def __init__(self, batch_size: int, config: TrafficConfig, device: torch.device | str = "cpu") -> None:
         if batch_size < 1:
             raise ValueError(f"batch_size must be >= 1, got {batch_size}")
@@ -134,8 +138,9 @@ class TrafficBackend(abc.ABC):
     @abc.abstractmethod
     def render(self, index: int) -> tuple[np.ndarray, dict[str, tuple[float, float]]]:
         """An RGB frame (``H x W x 3`` uint8) of simulation ``index`` and the pixel positions
-        of the ``"ego"`` and (if any) ``"front"`` vehicles, for SCM overlays. Must not touch
-        any random stream."""
+        of the ``"ego"`` and (if any) ``"front"`` vehicles, plus ``"lane{k}"`` for every lane
+        ``k``: the pixel position of lane ``k``'s centre line level with the ego (overlays use
+        it to draw a lane reading and to size their marks). Must not touch any random stream."""
 
     def close(self) -> None:
         """Release simulator resources."""

@@ -1,0 +1,172 @@
+"""Environment throughput: expert frames per second, each next to its baseline measured in the same run.
+
+Rows are named; every run merges its rows into ``benchmarks/results/envs.json`` (a row with the
+same name is replaced), so other benchmarks add theirs with :func:`record_rows`. A row reports
+``frames_per_s`` and, where it has one, ``baseline`` (the name of the row it is compared with)
+and ``overhead`` (``baseline fps / fps - 1``: the fraction of extra time per frame). Highway rows
+also give ``overhead_in_run``: time outside highway-env's own ``reset``/``step`` over time inside
+them, measured within the same rollout, which the load of a shared machine cannot skew.
+
+    python benchmarks/bench_envs.py --highway --vehicles 50 --frames 30
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import torch
+
+os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+
+RESULTS = Path(__file__).resolve().parent / "results" / "envs.json"
+
+__all__ = ["measure_fps", "expert_fps", "record_rows", "highway_rows", "RESULTS"]
+
+
+def measure_fps(run: Callable[[], int]) -> float:
+    """Frames per second of one call of ``run`` (which returns how many frames it produced)."""
+    start = time.perf_counter()
+    frames = run()
+    return frames / (time.perf_counter() - start)
+
+
+def expert_fps(env, frames: int, repeats: int = 1) -> float:
+    """Frames per second of expert rollouts of ``env`` (all batch entries counted)."""
+    run = _expert_run(env, frames)
+    return max(measure_fps(run) for _ in range(repeats))
+
+
+def record_rows(rows: list[dict], path: Path = RESULTS) -> dict:
+    """Merges ``rows`` (each with a unique ``"name"``) into the JSON results file and returns it."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    data = json.loads(path.read_text()) if path.exists() else {"rows": []}
+    names = {r["name"] for r in rows}
+    data["rows"] = [r for r in data["rows"] if r["name"] not in names] + rows
+    data["machine"] = {"platform": platform.platform(), "cpus": os.cpu_count(), "torch_threads": torch.get_num_threads()}
+    path.write_text(json.dumps(data, indent=2) + "\n")
+    return data
+
+
+def _raw_highway_run(config, frames: int, resets_per_frame: bool) -> Callable[[], int]:
+    """Raw ``highway-v0`` (gymnasium, same configuration) stepping a constant FASTER action."""
+    import gymnasium as gym
+    import highway_env  # noqa: F401
+
+    from cil_torchrl.envs.backends.highway_env import highway_env_config
+
+    env = gym.make("highway-v0", config=highway_env_config(config))
+    env.reset(seed=0)
+    seed = [0]
+
+    def run() -> int:
+        for _ in range(frames):
+            if resets_per_frame:
+                seed[0] += 1
+                env.reset(seed=seed[0])
+            _, _, terminated, _, _ = env.step(3)
+            if terminated and not resets_per_frame:
+                seed[0] += 1
+                env.reset(seed=seed[0])
+        return frames
+
+    return run
+
+
+def _time_inside_simulator(env, run: Callable[[], int]) -> tuple[float, float]:
+    """``(total, inside)``: wall time of ``run`` and the part spent inside highway-env's own
+    ``reset`` / ``step`` (timed by wrapping them), so the overhead is measured within one run."""
+    inside = [0.0]
+
+    def timed(fn):
+        def wrapper(*args, **kwargs):
+            start = time.perf_counter()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                inside[0] += time.perf_counter() - start
+
+        return wrapper
+
+    for sim in env.backend.simulations:
+        sim.step, sim.reset = timed(sim.step), timed(sim.reset)
+    start = time.perf_counter()
+    run()
+    total = time.perf_counter() - start
+    for sim in env.backend.simulations:
+        del sim.step, sim.reset
+    return total, inside[0]
+
+
+def _expert_run(env, frames: int) -> Callable[[], int]:
+    steps = max(frames // max(env.batch_size.numel(), 1), 1)
+    policy = env.expert_policy()
+    env.rollout(1, policy, break_when_any_done=False)  # warm-up
+    return lambda: env.rollout(steps, policy, break_when_any_done=False).numel()
+
+
+def highway_rows(vehicles: int, frames: int, repeats: int) -> list[dict]:
+    """The three highway envs on the highway-env backend next to raw ``highway-v0``.
+
+    The runs are interleaved round by round and each row keeps its best round, so a noisy,
+    shared machine biases every row alike."""
+    from cil_torchrl.envs import HighwayEnv, HighwayMDPEnv, SingleStepHighwayEnv
+    from cil_torchrl.envs.backends import TrafficConfig
+
+    config = TrafficConfig(vehicles_count=vehicles)
+    tag = f"vehicles={vehicles}"
+    raw_seq, raw_single = f"highway-v0 raw step ({tag})", f"highway-v0 raw reset+step ({tag})"
+    envs = {
+        f"HighwayEnv highway-env N=1 ({tag})": (HighwayEnv(horizon=100, traffic_config=config, seed=0), raw_seq),
+        f"HighwayMDPEnv highway-env N=1 ({tag})": (HighwayMDPEnv(horizon=100, traffic_config=config, seed=0), raw_seq),
+        f"SingleStepHighwayEnv highway-env N=1 ({tag})": (SingleStepHighwayEnv(traffic_config=config, seed=0), raw_single),
+    }
+    runs = {raw_seq: _raw_highway_run(config, frames, False), raw_single: _raw_highway_run(config, frames, True)}
+    runs.update({name: _expert_run(env, frames) for name, (env, _) in envs.items()})
+    best = dict.fromkeys(runs, 0.0)
+    for _ in range(repeats):
+        for name, run in runs.items():
+            best[name] = max(best[name], measure_fps(run))
+    rows = [{"name": raw_seq, "frames_per_s": best[raw_seq]}, {"name": raw_single, "frames_per_s": best[raw_single]}]
+    for name, (env, baseline) in envs.items():
+        fps = best[name]
+        total, inside = _time_inside_simulator(env, runs[name])
+        rows.append(
+            {
+                "name": name,
+                "frames_per_s": fps,
+                "baseline": baseline,
+                "overhead": best[baseline] / fps - 1.0,
+                "overhead_in_run": total / inside - 1.0,
+            }
+        )
+        env.close()
+    return rows
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--highway", action="store_true", help="benchmark the highway envs (highway-env backend)")
+    parser.add_argument("--vehicles", type=int, default=50)
+    parser.add_argument("--frames", type=int, default=30)
+    parser.add_argument("--repeats", type=int, default=2)
+    args = parser.parse_args()
+    rows: list[dict] = []
+    if args.highway:
+        rows += highway_rows(args.vehicles, args.frames, args.repeats)
+    if not rows:
+        parser.error("choose at least one group of rows (e.g. --highway)")
+    record_rows(rows)
+    for r in rows:
+        extra = f"  overhead {100 * r['overhead']:+.1f}% vs {r['baseline']}" if "overhead" in r else ""
+        if "overhead_in_run" in r:
+            extra += f" (in-run {100 * r['overhead_in_run']:+.1f}%)"
+        print(f"{r['name']:<55} {r['frames_per_s']:8.2f} frames/s{extra}")
+
+
+if __name__ == "__main__":
+    main()

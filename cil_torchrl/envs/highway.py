@@ -1,0 +1,273 @@
+"""Sequential highway (paper §4.2.2, Fig. 4): fog, a noisy lane sensor, a privileged brake
+light and a red-herring dashboard warning, on highway-env traffic.
+
+Per step ``t`` (the physical traffic state ``S_t`` is the backend's state, latent):
+
+* ``U_t`` fog ~ :class:`~cil_torchrl.envs._highway_scm.FogProcess` (per step, per episode or Markov);
+* ``D_t`` = tailgating (front gap < 20 m) — from ``S_t``;
+* ``L_t`` = lane reading: the true lane, in fog shifted by ``{-1, 0, +1} ~ l_dist`` — ``S_t, U_t``;
+* ``I_t`` = brake light: ``Bern(i_prob)`` when the front car really brakes (commanded acceleration
+  below -1 m/s²), ``Bern(1 - i_prob)`` otherwise — ``S_t`` (``brake_light="exogenous"``: pure noise);
+* ``A_t`` / ``B_t`` = room to merge left / right of the *perceived* lane — ``S_t, L_t``;
+* ``W_t`` ~ ``Bern(P(W | I_t, U_t))`` dashboard warning — ``I_t, U_t`` (fog-free at strength 0);
+* ``X_t`` = action (expert: ``X_{t-1}, L_{t-1}, L_t, I_t, D_t, A_t, B_t``);
+* ``S_{t+1}`` = highway-env dynamics of ``S_t`` under ``X_t``;
+* reward ``r_t`` from ``X_t, D_t, A_t, B_t, U_t`` and the ego's speed in ``S_{t+1}``; the outcome
+  ``Y_T = Σ_t r_t`` (a crash ends the episode).
+"""
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import TYPE_CHECKING
+
+import numpy as np
+import torch
+
+from cil_torchrl.envs import _highway_scm as scm
+from cil_torchrl.envs.backends import TrafficBackend, TrafficConfig
+from cil_torchrl.envs.common import ConfoundedEnv, Variable
+from cil_torchrl.envs.rendering import draw_traffic_overlays
+
+if TYPE_CHECKING:
+    from cil_torchrl.identify import CausalDiagram, StepTemplate
+
+__all__ = ["HighwayEnv", "highway_variables"]
+
+_ACTION = Variable("X", "discrete", observed=True, n=5, description="meta-action: LANE_LEFT, IDLE, LANE_RIGHT, FASTER, SLOWER")
+
+
+def highway_variables(lanes: int) -> tuple[Variable, ...]:
+    """The per-step variables of the sequential highway SCM on a road of ``lanes`` lanes."""
+    return (
+        Variable("D", "discrete", observed=True, n=2, description="tailgating: front gap below 20 m"),
+        Variable("L", "discrete", observed=True, n=lanes, description="lane reading (noisy in fog)"),
+        Variable("A", "discrete", observed=True, n=2, description="left lane (of the reading) open"),
+        Variable("B", "discrete", observed=True, n=2, description="right lane (of the reading) open"),
+        Variable("W", "discrete", observed=True, n=2, description="dashboard warning light (red herring)"),
+        Variable("I", "discrete", observed=False, n=2, description="front car's brake light (expert only)"),
+        Variable("U", "discrete", observed=False, n=2, description="fog"),
+        Variable("lane", "discrete", observed=False, n=lanes, description="true lane of the ego (part of S)"),
+        Variable("brake", "discrete", observed=False, n=2, description="front car really braking (part of S)"),
+        Variable("speed", "continuous", observed=False, description="ego speed in m/s (part of S)"),
+    )
+
+
+class HighwayEnv(ConfoundedEnv):
+    """The sequential highway SCM (paper Fig. 4) as a batched TorchRL environment.
+
+    Args:
+        horizon: decisions per episode (paper: 100); highway-env never truncates earlier.
+        batch_size: ``()`` or ``(N,)`` independent highways.
+        seed: seed of the SCM stream (episode seeds for the simulator are drawn from it).
+        device: where tensors live.
+        backend: ``"highway-env"`` (faithful, a few steps/s), ``"torch"`` (vectorised), or a
+            :class:`TrafficBackend` instance holding ``N`` simulations.
+        traffic_config: a :class:`TrafficConfig`, a dict of its fields, or ``None`` (highway-v0).
+        confounding_strength: ``s`` in [0, 1]: ``P(W | I, U) = (1-s) w̄(I) + s w(I, U)`` with
+            ``w̄(I)`` the fog-averaged table, so at 0 the warning light carries no information
+            about the fog (and the diagram drops ``U → W``); at 1 it is the reference's table.
+        u_prob: ``P(U_t = 1)``.
+        l_dist: lane-reading offset ``(-1, 0, +1)`` probabilities in fog.
+        i_prob: brake-light accuracy.
+        w_probs: reference ``P(W=1)`` for ``(I,U) = (1,1), (1,0), (0,1), (0,0)``.
+        fog: ``"per_step"`` (reference), ``"episode"`` or ``"markov"``.
+        fog_persistence: Markov fog: probability that ``U_t = U_{t-1}`` (else redrawn).
+        brake_light: ``"physical"`` (``I`` follows the front car's real braking) or
+            ``"exogenous"`` (``I`` independent noise, the reference's effective behaviour: see
+            ``docs/environments.md`` for why only this variant is π-backdoor imitable).
+
+    Examples:
+        >>> env = HighwayEnv(horizon=3, batch_size=[2], backend="torch", seed=0)
+        >>> td = env.rollout(3, env.expert_policy(), break_when_any_done=False)
+        >>> td["next", "observed", "L"].shape, td["next", "reward"].shape
+        (torch.Size([2, 3]), torch.Size([2, 3, 1]))
+        >>> sorted(td["observed"].keys())
+        ['A', 'B', 'D', 'L', 'W']
+    """
+
+    variables = highway_variables(4)
+    action = _ACTION
+
+    def __init__(
+        self,
+        *,
+        horizon: int = 100,
+        batch_size: Sequence[int] | torch.Size = (),
+        seed: int | None = None,
+        device: torch.device | str | None = "cpu",
+        backend: str | TrafficBackend = "highway-env",
+        traffic_config: TrafficConfig | Mapping | None = None,
+        confounding_strength: float = 1.0,
+        u_prob: float = 0.2,
+        l_dist: Sequence[float] = (0.2, 0.6, 0.2),
+        i_prob: float = 0.9,
+        w_probs: Sequence[float] = (0.9, 0.6, 0.4, 0.1),
+        fog: str = "per_step",
+        fog_persistence: float = 0.9,
+        brake_light: str = "physical",
+    ) -> None:
+        given = backend.config if isinstance(backend, TrafficBackend) and traffic_config is None else traffic_config
+        self.traffic_config = scm.resolve_traffic_config(given)
+        self.u_prob = scm.check_probability("u_prob", u_prob)
+        self.l_dist = scm.check_distribution("l_dist", l_dist, 3, normalised=True)
+        self.i_prob = scm.check_probability("i_prob", i_prob)
+        self.w_probs = scm.check_distribution("w_probs", w_probs, 4, normalised=False)
+        self.fog = scm.check_choice("fog mode", fog, scm.FOG_MODES)
+        self.fog_persistence = scm.check_probability("fog_persistence", fog_persistence)
+        self.brake_light = scm.check_choice("brake_light", brake_light, scm.BRAKE_LIGHT_MODES)
+        self.variables = highway_variables(self.traffic_config.lanes_count)
+        super().__init__(
+            horizon=horizon, batch_size=batch_size, seed=seed, device=device, confounding_strength=confounding_strength
+        )
+        n = max(self.batch_size.numel(), 1)
+        self.backend = scm.build_backend(backend, n, traffic_config, self.device, horizon)
+        self._warning = scm.warning_table(self.w_probs, self.u_prob, self.confounding_strength)
+        self._fog = scm.FogProcess(self.fog, self.u_prob, self.fog_persistence, n, self.generator)
+        zeros = torch.zeros(n, dtype=torch.int64, device=self.device)
+        self._nodes: dict[str, torch.Tensor] = {
+            v.name: zeros.clone() if v.kind == "discrete" else zeros.float() for v in self.variables
+        }
+        self._nodes["expert_action"] = zeros.clone()
+        self._prev_action = zeros.clone()
+        self._prev_lane = zeros.clone()
+        self._has_prev = torch.zeros(n, dtype=torch.bool, device=self.device)
+
+    # ------------------------------------------------------------------ SCM
+    def _sample_nodes(self, state, fog: torch.Tensor) -> dict[str, torch.Tensor]:
+        """Every node of the current step from the physical state ``S_t`` and the fog ``U_t``."""
+        lanes, g = self.traffic_config.lanes_count, self.generator
+        lane = state["ego_lane"]
+        reading = scm.perceive_lane(lane, fog, self.l_dist, lanes, g)
+        brake = scm.brake_light(state, self.i_prob, self.brake_light, g)
+        warning = scm.warning_light(brake, fog, self._warning, g)
+        left, right = scm.lanes_open(state, reading, lanes)
+        return {
+            "D": scm.tailgating(state).long(),
+            "L": reading,
+            "A": left.long(),
+            "B": right.long(),
+            "W": warning.long(),
+            "I": brake.long(),
+            "U": fog.long(),
+            "lane": lane,
+            "brake": scm.front_braking(state).long(),
+            "speed": state["ego_speed"].to(torch.float32),
+        }
+
+    def _expert(self) -> torch.Tensor:
+        n = self._nodes
+        return scm.expert_action(
+            prev_action=self._prev_action,
+            prev_lane=self._prev_lane,
+            has_prev=self._has_prev,
+            lane=n["L"],
+            brake=n["I"].bool(),
+            tailgate=n["D"].bool(),
+            left_open=n["A"].bool(),
+            right_open=n["B"].bool(),
+            lanes=self.traffic_config.lanes_count,
+        )
+
+    def _publish(self) -> dict[str, torch.Tensor]:
+        return {k: v.reshape(self.batch_size) for k, v in self._nodes.items()}
+
+    def _scm_reset(self, mask: torch.Tensor) -> dict[str, torch.Tensor]:
+        mask = mask.reshape(-1)
+        seeds = torch.randint(0, 2**31 - 1, mask.shape, generator=self.generator, device=self.device)
+        self.backend.reset(mask, seeds)
+        fresh = self._sample_nodes(self.backend.state(), self._fog.reset(mask))
+        for name, value in fresh.items():
+            self._nodes[name] = torch.where(mask, value, self._nodes[name])
+        self._has_prev = self._has_prev & ~mask
+        self._nodes["expert_action"] = self._expert()
+        return self._publish()
+
+    def _scm_step(self, action: torch.Tensor) -> tuple[dict[str, torch.Tensor], torch.Tensor, torch.Tensor]:
+        action = action.reshape(-1)
+        self.backend.step(action)
+        state = self.backend.state()
+        n = self._nodes
+        reward = scm.step_reward(action, n["D"].bool(), n["A"].bool(), n["B"].bool(), n["U"].bool(), state["ego_speed"])
+        self._prev_action, self._prev_lane = action.clone(), n["L"].clone()
+        self._has_prev = torch.ones_like(self._has_prev)
+        self._nodes = self._sample_nodes(state, self._fog.step())
+        self._nodes["expert_action"] = self._expert()
+        return self._publish(), reward.reshape(self.batch_size), state["crashed"].reshape(self.batch_size)
+
+    # ------------------------------------------------------------------ causal diagram
+    def step_template(self) -> StepTemplate:
+        """The per-step structure of the implemented mechanisms (see the module docstring).
+
+        ``S`` (latent) is the physical traffic state: it causes ``D, L, A, B`` (and ``I`` when the
+        brake light is physical), evolves as ``S_{t-1}, X_{t-1} → S_t``, and feeds the reward
+        (ego speed after the action, crashes). The fog is a :class:`Confounder` of ``L``, ``Y``
+        and, when ``confounding_strength > 0``, ``W``.
+        """
+        from cil_torchrl.identify import Confounder, StepTemplate
+
+        edges = [
+            ("S", "D", 0), ("S", "L", 0), ("S", "A", 0), ("S", "B", 0),
+            ("L", "A", 0), ("L", "B", 0), ("I", "W", 0),
+            ("D", "X", 0), ("L", "X", 0), ("I", "X", 0), ("A", "X", 0), ("B", "X", 0),
+            ("X", "X", 1), ("L", "X", 1),
+            ("S", "S", 1), ("X", "S", 1),
+        ]  # fmt: skip
+        if self.brake_light == "physical":
+            edges.append(("S", "I", 0))
+        fog_children = ["L", "Y"] + (["W"] if self.confounding_strength > 0 else [])
+        return StepTemplate(
+            variables=["S", "D", "L", "I", "A", "B", "W", "X"],
+            edges=edges,
+            latent=["S", "I"],
+            confounders=[Confounder("U", children=fog_children, mode=self.fog)],
+            outcome=self.outcome,
+            outcome_parents=["X", "D", "A", "B", "S"],
+            outcome_mode=self._outcome_mode,
+        )
+
+    _outcome_mode = "terminal"
+
+    def causal_diagram(self, horizon: int | None = None) -> CausalDiagram:
+        """The time-unrolled diagram of :meth:`step_template` over ``horizon`` steps.
+
+        Examples:
+            >>> env = HighwayEnv(horizon=2, backend="torch", seed=0, brake_light="exogenous")
+            >>> from cil_torchrl.identify import find_sequential_pi_backdoor
+            >>> g = env.causal_diagram()
+            >>> sorted(find_sequential_pi_backdoor(g, env.action_nodes(), env.outcome_node()).z_sets["X1"])
+            ['A0', 'A1', 'B0', 'B1', 'D0', 'D1', 'L0', 'L1', 'X0']
+        """
+        from cil_torchrl.identify import unroll
+
+        return unroll(self.step_template(), self._check_horizon(horizon))
+
+    # ------------------------------------------------------------------ rendering
+    def render(self, index: int = 0, view: str = "truth") -> np.ndarray:
+        """An ``rgb_array`` frame of env ``index`` with the SCM overlays of the paper's Fig. 3.
+
+        ``view`` is ``"truth"`` (fog haze drawn), ``"expert"`` or ``"imitator"`` (no brake light).
+        Rendering never draws from the SCM stream.
+        """
+        frame, pixels = self.backend.render(index)
+        n = {k: int(v[index]) for k, v in self._nodes.items() if k != "speed"}
+        cfg = self.traffic_config
+        text = f"t={int(self._step_count.reshape(-1)[index])} L={n['L']} D={n['D']} A={n['A']} B={n['B']} W={n['W']}"
+        if view != "imitator":
+            text += f" I={n['I']}"
+        return draw_traffic_overlays(
+            frame,
+            pixels,
+            lane_width=cfg.lane_width,
+            vehicle_length=cfg.vehicle_length,
+            view=view,
+            fog=bool(n["U"]),
+            true_lane=n["lane"],
+            perceived_lane=n["L"],
+            brake_light=bool(n["I"]),
+            warning=bool(n["W"]),
+            text=text,
+        )
+
+    def close(self, *, raise_if_closed: bool = True) -> None:
+        self.backend.close()
+        super().close(raise_if_closed=raise_if_closed)
