@@ -58,6 +58,8 @@ def run(args: argparse.Namespace) -> int:
     env_kwargs = {}
     if args.fog is not None:
         env_kwargs["fog"] = args.fog
+    if args.env in ("highway", "highway-mdp"):
+        env_kwargs["brake_light"] = args.brake_light
     config = ExperimentConfig(
         env=args.env,
         horizon=args.horizon,
@@ -104,6 +106,12 @@ def add_parser(subparsers) -> None:
     parser.add_argument("--backend", choices=("torch", "highway-env"), default="torch",
                         help="traffic simulator of the highway envs (default: torch, vectorised)")
     parser.add_argument("--fog", choices=("per_step", "episode", "markov"), default=None, help="how fog is drawn (highway, racetrack)")
+    parser.add_argument(
+        "--brake-light", choices=("exogenous", "physical"), default="exogenous",
+        help="highway brake light: 'exogenous' (default; the paper's SCM, where the π-backdoor sets exist) or "
+        "'physical' (real braking of the front car; its honest diagram is not π-backdoor imitable, see "
+        "docs/environments.md)",
+    )
     parser.add_argument("--methods", default=None, help="comma list of methods (default: causal-bc,naive-bc; GANs for single-step)")
     parser.add_argument("--num-envs", type=int, default=64, help="envs stepped side by side (default: 64)")
     parser.add_argument("--epochs", type=int, default=100, help="max BC epochs, early stopping on validation (default: 100)")
