@@ -113,8 +113,8 @@ class ExperimentConfig:
     progress: bool = True
 
     def __post_init__(self) -> None:
-        if self.env not in envs.ENVIRONMENTS:
-            raise ValueError(f"unknown environment {self.env!r}; choose one of {', '.join(envs.ENVIRONMENTS)}")
+        if not isinstance(self.env, str) or not self.env:
+            raise ValueError(f"env must be a non-empty name, got {self.env!r}")
         for name in ("episodes", "eval_episodes", "num_envs", "epochs", "batch_size", "patience"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
@@ -135,7 +135,9 @@ class ExperimentConfig:
             raise ValueError("the MNIST experiment has no π-backdoor set; run it with run_mnist_experiment")
 
     def env_arguments(self) -> dict[str, Any]:
-        """Constructor arguments of the env (those its class accepts)."""
+        """Constructor arguments of the registered env (those its class accepts)."""
+        if self.env not in envs.ENVIRONMENTS:
+            raise ValueError(f"unknown environment {self.env!r}; choose one of {', '.join(envs.ENVIRONMENTS)}")
         cls = getattr(envs, envs.ENVIRONMENTS[self.env])
         accepted = inspect.signature(cls.__init__).parameters
         kwargs: dict[str, Any] = {"confounding_strength": self.strength, **self.env_kwargs}
@@ -197,7 +199,7 @@ def _rollout_record(episodes: TensorDictBase, split: str | None):
 def _run_seed(config: ExperimentConfig, seed: int, make_env: Callable[..., Any], views, dash: Dashboard) -> _SeedRun:
     run = _SeedRun()
     progress = config.progress
-    env = make_env(seed=seed)
+    env = make_env(seed)
     split = _split_variable(env)
     episodes = collect_episodes(env, env.expert_policy(), config.episodes, progress=progress and f"seed {seed}: expert data")
     env.close()
@@ -205,7 +207,7 @@ def _run_seed(config: ExperimentConfig, seed: int, make_env: Callable[..., Any],
     if config.save_data:
         dataset.save(Path(config.out) / "data" / f"seed{seed}")
     eval_seed = EVAL_SEED_OFFSET + seed
-    env = make_env(seed=eval_seed)
+    env = make_env(eval_seed)
     expert_eval = collect_episodes(env, env.expert_policy(), config.eval_episodes, progress=progress and f"seed {seed}: expert eval")
     env.close()
     run.returns["expert"], run.actions["expert"] = _rollout_record(expert_eval, split)
@@ -219,7 +221,7 @@ def _run_seed(config: ExperimentConfig, seed: int, make_env: Callable[..., Any],
         steps = learner_steps(view, dataset.episodes)
 
         def make_view_env(view=view):
-            return TransformedEnv(make_env(seed=eval_seed), view.clone())
+            return TransformedEnv(make_env(eval_seed), view.clone())
 
         trained = method.train(make_view_env, steps, settings, seed)
         run.history[name], run.budget[name] = trained.history, trained.budget
@@ -322,8 +324,13 @@ def _plots(out: Path, env, results: Mapping[str, Any], runs: list[_SeedRun], dia
     return plots
 
 
-def run_experiment(config: ExperimentConfig) -> dict[str, Any]:
+def run_experiment(config: ExperimentConfig, make_env: Callable[[int], Any] | None = None) -> dict[str, Any]:
     """Runs the whole protocol for ``config``; writes the outputs under ``config.out``.
+
+    Args:
+        config: the settings.
+        make_env: ``seed -> ConfoundedEnv`` with ``batch_size=[config.num_envs]``, for an env
+            outside the registry (default: ``config.env`` built with ``config.env_arguments()``).
 
     Returns:
         The results dictionary also written to ``out/results.json``.
@@ -339,13 +346,14 @@ def run_experiment(config: ExperimentConfig) -> dict[str, Any]:
     start = time.perf_counter()
     out = Path(config.out)
     out.mkdir(parents=True, exist_ok=True)
-    env_kwargs = config.env_arguments()
-    cls = getattr(envs, envs.ENVIRONMENTS[config.env])
+    if make_env is None:
+        env_kwargs = config.env_arguments()
+        cls = getattr(envs, envs.ENVIRONMENTS[config.env])
 
-    def make_env(seed: int):
-        return cls(batch_size=[config.num_envs], seed=seed, **env_kwargs)
+        def make_env(seed: int):
+            return cls(batch_size=[config.num_envs], seed=seed, **env_kwargs)
 
-    probe = make_env(seed=0)
+    probe = make_env(0)
     result = identify_env(probe)
     if not result.imitable:
         raise ValueError(f"{config.env} is not imitable by the π-backdoor criterion: {result.reason}")

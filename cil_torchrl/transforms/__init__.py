@@ -1,0 +1,5 @@
+"""Learners' views of confounded envs: TorchRL transforms masking the history to Z sets."""
+from cil_torchrl.transforms._layout import Slot
+from cil_torchrl.transforms.adjustment import AdjustmentSetTransform
+
+__all__ = ["AdjustmentSetTransform", "Slot"]

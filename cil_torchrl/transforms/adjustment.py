@@ -1,0 +1,323 @@
+"""The learner's view of a confounded env: the observed history masked to an adjustment set.
+
+For the decision ``X_t`` a π-backdoor criterion names a set ``Z_t`` of observed nodes before
+``X_t``; an imitator that fits ``P(x_t | z_t)`` and samples from it reproduces the expert's
+outcome distribution. :class:`AdjustmentSetTransform` turns an episode's observed nodes into
+that input: a fixed-size float vector ``"observation"`` holding exactly the nodes of ``Z_t``
+(zeros elsewhere) and a boolean ``"observation_mask"`` marking them, so one network can tell
+"absent" from "zero". Latent nodes are never read; optionally they are also removed from the
+TensorDict (``exclude_latent=True``).
+
+The same transform works online (inside a :class:`~torchrl.envs.TransformedEnv`, with a
+per-env history buffer of the slot values only) and offline (``forward`` on whole episodes
+``[..., T]``, e.g. as a replay-buffer sample transform, so one expert buffer serves every
+learner). Both compute the per-step vector on demand; nothing quadratic in the horizon is
+stored beyond the membership table ``[T + 1, slots]``, which is the size of the sets.
+"""
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.utils import NestedKey
+from torchrl.data import Binary, Composite, Unbounded
+from torchrl.envs.transforms import Transform
+from torchrl.envs.transforms.utils import _get_reset
+
+from cil_torchrl.envs.common import Variable
+from cil_torchrl.transforms._layout import Slot, SlotLayout, encode, normalise_z_sets, resolve_nodes
+
+__all__ = ["AdjustmentSetTransform"]
+
+
+class AdjustmentSetTransform(Transform):
+    """Masks a learner's input to the adjustment set ``Z_t`` of the action at ``step_count``.
+
+    Slots, encoding and the mask follow ``docs/architecture.md``: in exact mode a slot is an
+    observed node ``(variable, time)`` appearing in some ``Z`` set; in window mode
+    (``window=k``) a slot is ``(variable, lag)`` with ``lag < k``, and nodes of ``Z_t`` older
+    than ``k`` steps are dropped (an approximation of the exact criterion; see
+    :attr:`dropped`). Discrete nodes are one-hot encoded, continuous ones scaled to ``[-1, 1]``
+    by the variable's bounds (unbounded ones pass unchanged), images flattened. The node
+    ``V{s}`` is read from ``("observed", "V")`` of step ``s`` (the action ``X{s}`` from
+    ``"action"`` of step ``s``).
+
+    Args:
+        z_sets: action node -> its conditioning set (e.g. ``ImitationResult.z_sets``; an
+            ``ImitationResult`` itself is accepted). Actions without an entry get the empty set.
+        diagram_or_node_index: the env's causal diagram (``variable_of`` / ``time_of``), or a
+            mapping ``node -> (variable, time)``.
+        variables: the env's per-step variables, the action variable included.
+        horizon: decisions per episode.
+        window: ``None`` for the exact history, or the window length ``k >= 1``.
+        out_key: where the observation vector goes.
+        mask_key: where the mask goes.
+        exclude_latent: also drop the ``("latent", ...)`` sub-tree from outputs and specs.
+
+    Raises:
+        ValueError: latent or unknown nodes in a ``Z`` set, a node not before its action,
+            action nodes outside the horizon, bad horizon or window.
+
+    Examples:
+        >>> import torch
+        >>> from cil_torchrl.envs import Variable
+        >>> from tensordict import TensorDict
+        >>> variables = (Variable("Z", "discrete", observed=True, n=2),
+        ...              Variable("X", "discrete", observed=True, n=2))
+        >>> index = {"Z0": ("Z", 0), "Z1": ("Z", 1), "X0": ("X", 0), "X1": ("X", 1)}
+        >>> t = AdjustmentSetTransform({"X0": {"Z0"}, "X1": {"Z1", "X0"}}, index, variables, horizon=2)
+        >>> t.slots
+        (Slot(variable='Z', position=0), Slot(variable='Z', position=1), Slot(variable='X', position=0))
+        >>> episode = TensorDict({("observed", "Z"): torch.tensor([[1, 0]]),
+        ...                       "action": torch.tensor([[1, 1]])}, batch_size=[1, 2])
+        >>> out = t(episode)
+        >>> out["observation"]
+        tensor([[[0., 1., 0., 0., 0., 0.],
+                 [0., 0., 1., 0., 0., 1.]]])
+        >>> out["observation_mask"].int()
+        tensor([[[1, 1, 0, 0, 0, 0],
+                 [0, 0, 1, 1, 1, 1]]], dtype=torch.int32)
+    """
+
+    def __init__(
+        self,
+        z_sets: Any,
+        diagram_or_node_index: Any,
+        variables: Sequence[Variable],
+        horizon: int,
+        window: int | None = None,
+        out_key: NestedKey = "observation",
+        mask_key: NestedKey = "observation_mask",
+        *,
+        exclude_latent: bool = False,
+    ) -> None:
+        layout = SlotLayout(z_sets, diagram_or_node_index, variables, horizon, window)
+        observed_keys = [b.key for b in layout.blocks if b.key != "action"]
+        super().__init__(in_keys=[*observed_keys, "step_count"], out_keys=[out_key, mask_key])
+        self.layout = layout
+        self.exclude_latent = exclude_latent
+        self.register_buffer("_member", layout.member, persistent=False)
+        self.register_buffer("_feature_slot", layout.feature_slot, persistent=False)
+        for i, block in enumerate(layout.blocks):
+            self.register_buffer(f"_positions{i}", block.positions, persistent=False)
+        # per block: [B, rows, width] slot values of the running episodes (TransformedEnv only)
+        self._history: list[torch.Tensor] | None = None
+        self._n_envs = 0
+
+    # ------------------------------------------------------------------ constructors
+    @classmethod
+    def from_env(cls, env, z_sets: Any, window: int | None = None, **kwargs) -> AdjustmentSetTransform:
+        """The transform for ``env`` (a ``ConfoundedEnv``, possibly transformed) and ``z_sets``.
+
+        Examples:
+            >>> from cil_torchrl.envs import HighwayEnv
+            >>> env = HighwayEnv(horizon=3, backend="torch", seed=0)
+            >>> t = AdjustmentSetTransform.naive(env)
+            >>> t.horizon
+            3
+        """
+        z_sets = normalise_z_sets(z_sets)
+        actions = env.action_nodes()
+        unknown = sorted(set(z_sets) - set(actions))
+        if unknown:
+            raise ValueError(f"z_sets names {unknown}, which are not action nodes of the env {actions}")
+        z_sets = {a: z_sets.get(a, frozenset()) for a in actions}
+        variables = (*env.variables, env.action)
+        return cls(z_sets, env.causal_diagram(), variables, env.horizon, window, **kwargs)
+
+    @classmethod
+    def naive(cls, env, window: int | None = None, **kwargs) -> AdjustmentSetTransform:
+        """The naive learner's transform: ``Z_t`` = every observed node before ``X_t``.
+
+        That is every observed variable of steps ``<= t`` and every past action (the "all
+        observed" baseline of the paper). In a single-step env the observed nodes are those
+        that are not descendants of the action.
+        """
+        diagram = env.causal_diagram()
+        variables = (*env.variables, env.action)
+        index, latent, descendants = resolve_nodes(diagram, variables)
+        observed = {v.name for v in variables if v.observed or v.name == env.action.name}
+        z_sets = {}
+        for action in env.action_nodes():
+            t = index[action][1]
+            after = set(descendants(action))
+            z_sets[action] = {
+                node
+                for node, (var, s) in index.items()
+                if var in observed
+                and node not in latent
+                and node not in after
+                and (s < t or (s == t and var != env.action.name))
+            }
+        return cls(z_sets, diagram, variables, env.horizon, window, **kwargs)
+
+    # ------------------------------------------------------------------ introspection
+    @property
+    def horizon(self) -> int:
+        """Decisions per episode."""
+        return self.layout.horizon
+
+    @property
+    def window(self) -> int | None:
+        """Window length (``None``: exact history)."""
+        return self.layout.window
+
+    @property
+    def observation_size(self) -> int:
+        """``F``, the number of features of ``"observation"``."""
+        return self.layout.size
+
+    @property
+    def slots(self) -> tuple[Slot, ...]:
+        """The slots in feature order: ``(variable, time)`` exact, ``(variable, lag)`` window."""
+        return self.layout.slots
+
+    @property
+    def z_sets(self) -> dict[str, frozenset[str]]:
+        """The validated conditioning sets, action node -> nodes."""
+        return dict(self.layout.z_sets)
+
+    @property
+    def dropped(self) -> dict[str, frozenset[str]]:
+        """Window mode: action node -> conditioning nodes older than the window (not seen)."""
+        return dict(self.layout.dropped)
+
+    def feature_mask(self, step: torch.Tensor) -> torch.Tensor:
+        """``[*step.shape, F]`` bool: the features of ``Z_t`` for the actions at ``step``.
+
+        Steps at or after the horizon (no decision left) get an all-False mask.
+        """
+        step = step.clamp(0, self.horizon)
+        return self._member[step][..., self._feature_slot]
+
+    # ------------------------------------------------------------------ offline
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """Per-step observations ``[..., T, F]`` of whole episodes ``[..., T]``.
+
+        Time is the last batch dim and starts at step 0 (``T <= horizon``); padded steps are
+        allowed (their entries are never read for the real steps before them).
+        """
+        if tensordict.batch_dims < 1:
+            raise ValueError("forward expects episodes with time as the last batch dim, got an unbatched TensorDict")
+        T = tensordict.batch_size[-1]
+        if T > self.horizon:
+            raise ValueError(
+                f"episodes of {T} steps exceed the horizon {self.horizon}; time must be the last batch dim "
+                "(unsqueeze(-1) single-step data)"
+            )
+        if "step_count" in tensordict.keys() and (tensordict.get("step_count")[..., 0, :] != 0).any():
+            raise ValueError("episodes must start at step 0 (step_count of the first step is not 0)")
+        steps = torch.arange(T, device=self._member.device)
+        nd = tensordict.batch_dims
+        parts = []
+        for i, block in enumerate(self.layout.blocks):
+            values = encode(block.variable, tensordict.get(block.key), nd)  # [..., T, w]
+            positions = getattr(self, f"_positions{i}")
+            if self.window is None:  # the slot's absolute time, the same for every step
+                gathered = values[..., positions.clamp(max=T - 1), :]
+                gathered = gathered.unsqueeze(-3).expand(*values.shape[:-2], T, *gathered.shape[-2:])
+            else:  # the value `lag` steps back
+                gathered = values[..., (steps[:, None] - positions[None, :]).clamp(min=0), :]
+            parts.append(gathered.flatten(-2))
+        mask = self.feature_mask(steps).expand(*tensordict.batch_size, self.observation_size)
+        observation = _masked_cat(parts, mask)
+        return self._write(tensordict, observation, mask)
+
+    # ------------------------------------------------------------------ online
+    def _rows_of(self, i: int) -> int:
+        """History rows of block ``i``: one per slot (exact) or a ring of max-lag + 1 steps."""
+        positions = getattr(self, f"_positions{i}")
+        return positions.numel() if self.window is None else int(positions[-1]) + 1
+
+    def _rows(self, i: int, time: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """History rows holding block ``i``'s node at ``time`` ([B] long), and which exist."""
+        positions = getattr(self, f"_positions{i}")
+        if self.window is not None:  # ring buffer indexed by time modulo its length
+            return time % self._rows_of(i), torch.ones_like(time, dtype=torch.bool)
+        row = torch.searchsorted(positions, time).clamp(max=positions.numel() - 1)
+        return row, positions[row] == time
+
+    def _record(self, i: int, value: torch.Tensor, time: torch.Tensor, which: torch.Tensor) -> None:
+        """Stores the encoded ``value`` [B, w] of block ``i`` at ``time`` for envs ``which``."""
+        row, exists = self._rows(i, time)
+        envs = (which & exists).nonzero().squeeze(-1)
+        self._history[i][envs, row[envs]] = value[envs]
+
+    def _observe(self, step: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``([B, F] observation, [B, F] mask)`` of the running episodes at ``step`` [B]."""
+        parts = []
+        for i, history in enumerate(self._history):
+            if self.window is None:
+                parts.append(history.flatten(-2))
+                continue
+            positions = getattr(self, f"_positions{i}")
+            rows = (step[:, None] - positions[None, :]) % history.shape[1]
+            parts.append(history[torch.arange(step.numel(), device=step.device)[:, None], rows].flatten(-2))
+        mask = self.feature_mask(step)
+        return _masked_cat(parts, mask), mask
+
+    def _record_observed(self, tensordict: TensorDictBase, which: torch.Tensor) -> torch.Tensor:
+        step = tensordict.get("step_count").reshape(-1)
+        for i, block in enumerate(self.layout.blocks):
+            if block.key != "action":
+                value = encode(block.variable, tensordict.get(block.key).reshape(-1, *block.variable.shape), 1)
+                self._record(i, value, step, which)
+        return step
+
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
+        batch = tensordict_reset.batch_size
+        n_envs = batch.numel()
+        reset = _get_reset("_reset", tensordict).reshape(-1).expand(n_envs)
+        if self._history is None or self._n_envs != n_envs:
+            device = tensordict_reset.device or self._member.device
+            self._history = [
+                torch.zeros(n_envs, self._rows_of(i), b.width, device=device) for i, b in enumerate(self.layout.blocks)
+            ]
+            self._n_envs = n_envs
+        for history in self._history:
+            history[reset] = 0.0
+        step = self._record_observed(tensordict_reset, reset)
+        observation, mask = self._observe(step)
+        return self._write(tensordict_reset, observation.reshape(*batch, -1), mask.reshape(*batch, -1))
+
+    def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
+        if self._history is None:
+            raise RuntimeError("AdjustmentSetTransform: the env must be reset before it is stepped")
+        batch = next_tensordict.batch_size
+        step = next_tensordict.get("step_count").reshape(-1)
+        every = torch.ones_like(step, dtype=torch.bool)
+        for i, block in enumerate(self.layout.blocks):
+            if block.key == "action":
+                action = tensordict.get("action").reshape(-1, *block.variable.shape)
+                self._record(i, encode(block.variable, action, 1), step - 1, every)
+        self._record_observed(next_tensordict, every)
+        observation, mask = self._observe(step)
+        return self._write(next_tensordict, observation.reshape(*batch, -1), mask.reshape(*batch, -1))
+
+    # ------------------------------------------------------------------ outputs and specs
+    def _write(self, tensordict: TensorDictBase, observation: torch.Tensor, mask: torch.Tensor) -> TensorDictBase:
+        tensordict.set(self.out_keys[0], observation)
+        tensordict.set(self.out_keys[1], mask)
+        if self.exclude_latent:
+            tensordict = tensordict.exclude("latent")
+        return tensordict
+
+    def transform_observation_spec(self, observation_spec: Composite) -> Composite:
+        shape = (*observation_spec.shape, self.observation_size)
+        device = observation_spec.device
+        observation_spec[self.out_keys[0]] = Unbounded(shape=shape, dtype=torch.float32, device=device)
+        observation_spec[self.out_keys[1]] = Binary(
+            n=self.observation_size, shape=shape, dtype=torch.bool, device=device
+        )
+        if self.exclude_latent and "latent" in observation_spec.keys():
+            del observation_spec["latent"]
+        return observation_spec
+
+
+def _masked_cat(parts: list[torch.Tensor], mask: torch.Tensor) -> torch.Tensor:
+    """Concatenates the blocks' features and zeroes those outside the mask."""
+    if not parts:
+        return torch.zeros(mask.shape, dtype=torch.float32, device=mask.device)
+    return torch.cat(parts, -1) * mask

@@ -1,0 +1,96 @@
+"""End-to-end: the protocol separates causal from naive imitation where the theory says it must."""
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from cil_torchrl.evaluation import load_results
+from cil_torchrl.pipeline import ExperimentConfig, run_experiment
+from tests.pipeline._toy_env import ColliderToyEnv
+
+
+@pytest.fixture(scope="module")
+def collider_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("collider")
+    config = ExperimentConfig(
+        env="toy-collider", horizon=5, episodes=256, eval_episodes=500, seeds=(0, 1), num_envs=250,
+        epochs=15, logger="wandb", out=out, progress=False,
+    )
+    results = run_experiment(config, make_env=lambda seed: ColliderToyEnv(horizon=5, batch_size=[250], seed=seed))
+    return out, results
+
+
+def test_causal_matches_the_expert_and_beats_naive(collider_run):
+    _, results = collider_run
+    # Z_t holds past actions only: the collider W never reaches the causal learner
+    assert all(all(node.startswith("X") for node in z) for z in results["z_sets"].values())
+    expert, causal, naive = (results[k]["mean_return"] for k in ("expert", "causal", "naive"))
+    # exact values: expert = causal = 5 * 0.2 = 1.0 per episode, naive ~= 5 * 0.076 = 0.38
+    assert abs(expert - 1.0) < 0.15
+    assert abs(causal - expert) < 0.2
+    assert naive < 0.65
+    gap = results["gap"]
+    assert gap["ci95"][0] > 0.25, gap  # a margin well outside the noise of two seeds
+    # Fig. 10: the naive imitator turns W into a cause of its actions; the causal one ignores it
+    assert abs(results["causal"]["w_variation"]["variation"][1]) < 0.05
+    assert results["naive"]["w_variation"]["variation"][1] > 0.3
+    assert results["causal"]["confusion"]["n"] == 2 * 500 * 5
+
+
+def test_outputs_are_written(collider_run):
+    out, results = collider_run
+    loaded = load_results(out / "results.json")
+    assert loaded["seeds"] == [0, 1] and loaded["eval_seeds"] != loaded["seeds"]
+    assert loaded["causal"]["method"] == "causal-bc" and loaded["naive"]["method"] == "naive-bc"
+    summary = (out / "summary.md").read_text()
+    assert "causal" in summary and "returns.png" in summary
+    for name in ("returns", "confusion", "actions", "w_variation", "learning_curves", "causal_diagram"):
+        assert (out / f"{name}.png").stat().st_size > 5_000, name
+    # the wandb offline run holds the logged metrics
+    runs = list((out / "logs").rglob("*.wandb"))
+    assert runs and runs[0].stat().st_size > 1_000
+    assert b"causal-bc" in runs[0].read_bytes()
+
+
+def test_config_rejects_bad_settings():
+    with pytest.raises(ValueError, match="episodes"):
+        ExperimentConfig(env="highway", episodes=0)
+    with pytest.raises(ValueError, match="seeds"):
+        ExperimentConfig(env="highway", seeds=(1, 1))
+    with pytest.raises(ValueError, match="unknown method"):
+        ExperimentConfig(env="highway", methods=("causal-bc", "magic"))
+    with pytest.raises(ValueError, match="one causal and one naive"):
+        ExperimentConfig(env="highway", methods=("causal-bc",))
+    with pytest.raises(ValueError, match="unknown environment"):
+        ExperimentConfig(env="nope").env_arguments()
+    with pytest.raises(ValueError, match="does not take"):
+        ExperimentConfig(env="racetrack", backend="torch", env_kwargs={"brake_light": "physical"}).env_arguments()
+    with pytest.raises(ValueError, match="surrogate|run_mnist_experiment"):
+        ExperimentConfig(env="mnist")
+
+
+def test_non_imitable_env_is_refused(tmp_path):
+    from cil_torchrl.envs import HighwayEnv
+
+    config = ExperimentConfig(env="highway", horizon=2, episodes=2, eval_episodes=2, seeds=(0,), num_envs=2,
+                              logger="none", out=tmp_path, progress=False)
+    with pytest.raises(ValueError, match="not imitable.*X0"):
+        run_experiment(config, make_env=lambda seed: HighwayEnv(horizon=2, batch_size=[2], seed=seed, backend="torch",
+                                                                 brake_light="physical"))
+
+
+def test_mnist_surrogate_route(mnist_root, tmp_path):
+    from cil_torchrl.pipeline import run_mnist_experiment
+
+    results = run_mnist_experiment(mnist_root, episodes=4000, eval_episodes=4000, seeds=(0, 1), out=tmp_path, progress=False)
+    assert results["identification"]["surrogate"] == ["S"] and results["z_sets"] == {"X": []}
+    exact = results["exact"]
+    assert exact["p_s1_do_x"] == pytest.approx([189 / 250, 61 / 250])
+    assert exact["imitating_pi_x1"] == pytest.approx(1.0) and exact["bc_l1_y"] == pytest.approx(0.18432)
+    assert results["causal"]["pi_x1"] > 0.95
+    assert results["causal"]["exact_l1_y"] < 0.03 < 0.15 < results["naive"]["exact_l1_y"]
+    assert abs(results["causal"]["mean_return"] - 0.756) < 0.03
+    assert abs(results["naive"]["mean_return"] - 0.664) < 0.03
+    assert results["gap"]["ci95"][0] > 0
+    assert json.loads((tmp_path / "results.json").read_text())["env"] == "mnist"
