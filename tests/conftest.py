@@ -5,12 +5,17 @@ import os
 from pathlib import Path
 
 import pytest
+import torch
 
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 os.environ.setdefault("WANDB_MODE", "offline")
 os.environ.setdefault("WANDB_SILENT", "true")
 os.environ.setdefault("RL_WARNINGS", "0")
 os.environ.setdefault("RL_LOGGING_LEVEL", "WARNING")
+
+# pytest-xdist runs one worker per core: one torch thread each (tiny ops slow down ~20x when
+# two workers' thread pools fight over two cores).
+torch.set_num_threads(1)
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 #: ``shared/`` lies beside the repository (development machines and CI alike).
