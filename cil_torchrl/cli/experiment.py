@@ -79,6 +79,7 @@ def run(args: argparse.Namespace) -> int:
         out=args.out,
         save_data=args.save_data,
         env_kwargs=env_kwargs,
+        baseline_options={"frames": args.frames} if args.frames else {},
         progress=not args.no_progress,
     )
     results = run_experiment(config)
@@ -112,7 +113,11 @@ def add_parser(subparsers) -> None:
         "'physical' (real braking of the front car; its honest diagram is not π-backdoor imitable, see "
         "docs/environments.md)",
     )
-    parser.add_argument("--methods", default=None, help="comma list of methods (default: causal-bc,naive-bc; GANs for single-step)")
+    parser.add_argument("--methods", default=None,
+                        help="comma list of causal-bc, naive-bc, causal-gan, naive-gan, causal-gail, gail, ppo-reward "
+                        "(default: causal-bc,naive-bc; the GANs for single-step-highway)")
+    parser.add_argument("--frames", type=int, default=None,
+                        help="env frames for the on-policy baselines gail, causal-gail, ppo-reward (default: 20000)")
     parser.add_argument("--num-envs", type=int, default=64, help="envs stepped side by side (default: 64)")
     parser.add_argument("--epochs", type=int, default=100, help="max BC epochs, early stopping on validation (default: 100)")
     parser.add_argument("--batch-size", type=int, default=256, help="BC minibatch size (default: 256)")

@@ -87,7 +87,7 @@ def collect_episodes(
                 batches.append(batch)
                 bar.update(min(n_envs, num_episodes - bar.n))
     finally:
-        collector.shutdown()
+        collector.shutdown(close_env=False)
     return torch.cat(batches, 0)[:num_episodes]
 
 

@@ -87,6 +87,8 @@ class ExperimentConfig:
         out: output folder.
         save_data: also save each seed's expert dataset under ``out/data``.
         env_kwargs: extra env constructor arguments (e.g. ``{"fog": "markov"}``).
+        baseline_options: budget options of the TorchRL baselines (``{"frames": 20000}``; see
+            :class:`~cil_torchrl.baselines.GAILConfig`, :class:`~cil_torchrl.baselines.PPOConfig`).
         progress: progress bars.
     """
 
@@ -110,6 +112,7 @@ class ExperimentConfig:
     out: str | Path = "outputs/experiment"
     save_data: bool = False
     env_kwargs: Mapping[str, Any] = dataclasses.field(default_factory=dict)
+    baseline_options: Mapping[str, Any] = dataclasses.field(default_factory=dict)
     progress: bool = True
 
     def __post_init__(self) -> None:
@@ -214,6 +217,7 @@ def _run_seed(config: ExperimentConfig, seed: int, make_env: Callable[..., Any],
     settings = {
         "epochs": config.epochs, "batch_size": config.batch_size, "lr": config.lr, "hidden": tuple(config.hidden),
         "shared": config.shared, "patience": config.patience, "progress": progress,
+        "baseline": dict(config.baseline_options),
     }
     for name in config.methods:
         method = get_method(name)
@@ -318,7 +322,9 @@ def _plots(out: Path, env, results: Mapping[str, Any], runs: list[_SeedRun], dia
         plots["Action variation across W"] = plot_action_variation(
             {n: results[n]["w_variation"] for n in names}, out / "w_variation.png", action_names=action_names)
     curves = {keys[n]: {k: v for k, v in runs[0].history[n].items() if k in ("train", "val")} for n in methods}
-    plots["Learning curves (first seed)"] = plot_learning_curves(curves, out / "learning_curves.png")
+    curves = {n: c for n, c in curves.items() if c}
+    if curves:
+        plots["Learning curves (first seed)"] = plot_learning_curves(curves, out / "learning_curves.png")
     if env.horizon <= 6 or env.is_single_step:
         plots["Causal diagram"] = plot_causal_diagram(diagram, out / "causal_diagram.png")
     return plots

@@ -120,12 +120,29 @@ def _train_gan(make_view_env, steps, settings, seed) -> TrainedPolicy:
     return TrainedPolicy(actor, fit.history, {"epochs": fit.epochs, "best_epoch": fit.best_epoch})
 
 
+def _baseline_trainer(baseline) -> Trainer:
+    """Adapts a :class:`~cil_torchrl.baselines.BaselineMethod` (on-policy, in the view env)."""
+
+    def train(make_view_env, steps, settings, seed) -> TrainedPolicy:
+        env = make_view_env()
+        options = {"seed": seed, **settings.get("baseline", {})}
+        result = baseline.fit(env, steps if baseline.uses_expert else None, progress=settings.get("progress", True), **options)
+        env.close()
+        history = {str(k): v.tolist() for k, v in result.history.items() if v.dim() == 1}
+        return TrainedPolicy(result.policy, history, dict(result.budget))
+
+    return train
+
+
 def _registry() -> dict[str, Method]:
+    from cil_torchrl.baselines import BASELINE_METHODS
+
     methods = [
         Method("causal-bc", "causal", _train_bc, "behavioural cloning of P(x_t | z_t) on the π-backdoor sets"),
         Method("naive-bc", "naive", _train_bc, "behavioural cloning on every observed node"),
         Method("causal-gan", "causal", _train_gan, "conditional GAN for P(x | z) (paper §3.1)", True),
         Method("naive-gan", "naive", _train_gan, "conditional GAN on every observed node", True),
+        *(Method(b.name, b.view, _baseline_trainer(b), b.description) for b in BASELINE_METHODS.values()),
     ]
     return {m.name: m for m in methods}
 
