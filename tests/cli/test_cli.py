@@ -1,0 +1,98 @@
+"""The ``cil-torchrl`` command line: help, listing, experiments, bad input."""
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from cil_torchrl.cli import build_parser, main
+
+
+def test_help_lists_every_subcommand(capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        main(["--help"])
+    assert exit_info.value.code == 0
+    out = capsys.readouterr().out
+    for command in ("identify", "envs", "experiment", "bench"):
+        assert command in out
+
+
+def test_experiment_help_shows_examples(capsys):
+    with pytest.raises(SystemExit):
+        main(["experiment", "--help"])
+    out = capsys.readouterr().out
+    assert "--brake-light" in out and "examples:" in out and "wandb sync" in out
+
+
+def test_envs_lists_observed_and_latent_variables(capsys):
+    assert main(["envs", "--json"]) == 0
+    rows = {row["name"]: row for row in json.loads(capsys.readouterr().out)}
+    assert set(rows) == {"mnist", "single-step-highway", "highway", "highway-mdp", "racetrack"}
+    assert "W" in rows["highway"]["observed"] and "I" in rows["highway"]["latent"]
+    assert rows["racetrack"]["action"]["kind"] == "continuous"
+    assert "D" in rows["racetrack"]["latent"] and "U" in rows["mnist"]["latent"]
+
+
+def test_experiment_highway_end_to_end(tmp_path, capsys):
+    out = tmp_path / "run"
+    code = main([
+        "experiment", "highway", "--horizon", "3", "--episodes", "16", "--eval-episodes", "16", "--seeds", "2",
+        "--num-envs", "16", "--epochs", "2", "--logger", "csv", "--out", str(out), "--no-progress",
+    ])
+    assert code == 0
+    printed = capsys.readouterr().out
+    assert "causal" in printed and "naive" in printed and "results.json" in printed
+    results = json.loads((out / "results.json").read_text())
+    assert results["env"] == "highway" and results["horizon"] == 3 and results["seeds"] == [0, 1]
+    # the causal sets never contain the warning light W; the naive view is every observed node
+    assert not any(node.startswith("W") for z in results["z_sets"].values() for node in z)
+    assert results["config"]["env_kwargs"] == {"brake_light": "exogenous"}
+    assert (out / "summary.md").exists() and (out / "returns.png").exists()
+
+
+def test_experiment_mnist_needs_data(monkeypatch, capsys):
+    monkeypatch.delenv("CIL_MNIST_ROOT", raising=False)
+    assert main(["experiment", "mnist", "--no-progress"]) == 2
+    assert "--mnist-root" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["experiment", "highway", "--seeds", "x"], "--seeds"),
+        (["experiment", "highway", "--hidden", "a,b"], "comma-separated"),
+        (["experiment", "nowhere"], "invalid choice"),
+    ],
+)
+def test_bad_arguments_are_rejected(argv, message, capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        main(argv)
+    assert exit_info.value.code == 2
+    assert message in capsys.readouterr().err
+
+
+def test_bad_values_exit_with_status_2(tmp_path, capsys):
+    code = main(["experiment", "highway", "--episodes", "0", "--out", str(tmp_path), "--no-progress"])
+    assert code == 2
+    assert "episodes must be an integer >= 1" in capsys.readouterr().err
+
+
+def test_bench_lists_scripts(capsys, monkeypatch):
+    from tests.conftest import REPO_ROOT
+
+    monkeypatch.chdir(REPO_ROOT)
+    assert main(["bench", "list"]) == 0
+    assert "envs" in capsys.readouterr().out
+    assert main(["bench", "no-such-benchmark"]) == 2
+
+
+def test_bench_outside_a_checkout(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    assert main(["bench", "list"]) == 2
+    assert "source checkout" in capsys.readouterr().err
+
+
+def test_parser_builds_without_side_effects():
+    parser = build_parser()
+    args = parser.parse_args(["experiment", "racetrack", "--seeds", "4,7", "--hidden", "32,32"])
+    assert args.seeds == (4, 7) and args.hidden == (32, 32)
