@@ -1,0 +1,739 @@
+"""Sequential π-backdoor (Kumor, Zhang & Bareinboim, NeurIPS 2021), on the latent projection.
+
+Actions ``X_1 ≺ ... ≺ X_n`` are imitable, with ``π_i(x_i | z_i) = P(x_i | z_i)``, iff sets
+``Z_i ⊆ O ∩ before(X_i)`` satisfy Def. 2.3: for each ``i``, ``(X_i ⊥ Y | Z_i)`` in ``G'_i``
+with ``X_i``'s outgoing edges cut, or ``X_i ∉ An(Y)`` in ``G'_i`` (``G'_i``: edges into every
+later action replaced by ``Z_j -> X_j``). The search (pi-backdoor.md §5.2):
+
+0. actions that are not ancestors of ``Y`` get ``Z_i = ∅`` (any policy);
+1. ``H``: latent projection of ``G[An(Y)]`` onto ``(O ∩ An(Y)) ∪ {Y}``; a set of outcome nodes
+   is first joined into one latent sink (imitating their joint distribution);
+2. ``O^X`` by FINDOX with the clarified test HVC* (cut the tested action's own out-edges,
+   condition on the earlier parents of the c-component, cut the later actions already in
+   ``O^X``); stop when a pass adds no key;
+3. not imitable iff an action misses ``O^X`` (K21 Thms 3.3, 4.1);
+4. ``Z_i = (MB ∪ X^B) ∩ before(X_i)`` with ``MB`` the Markov boundary of ``O^X`` in ``H`` with
+   the out-edges of ``X' = O^X ∩ X`` cut (Lemma 3.1) and ``X^B`` the boundary actions;
+5. the sets are re-checked against Def. 2.3 (a cheap safety net); 6. optional SHRINK.
+
+Cost on ``H`` with ``n`` nodes and ``m`` edges: projection linear for bounded latent reaches;
+each HVC* first answers from the uncut c-component in amortised ``O(1)`` (no node of it after
+``X_i`` is outside ``O^X``) and otherwise runs one Bayes-ball on the c-factor, ``O(n + m)``;
+FINDOX makes at most ``n + 1`` passes (in practice 2-3). The sets ``Z_i`` are prefixes of one
+ordered list, kept as such (:class:`PrefixZSets`), so memory stays linear in the horizon.
+"""
+from __future__ import annotations
+
+from bisect import bisect_left, bisect_right
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+
+from cil_torchrl.identify._dag import Dag, ancestors_mask, bayes_ball, districts, format_trail, project, trail_to
+from cil_torchrl.identify._inputs import resolve_problem
+from cil_torchrl.identify.diagram import CausalDiagram, as_node_set
+from cil_torchrl.identify.result import ImitationResult, PrefixZSets
+
+__all__ = [
+    "find_sequential_pi_backdoor",
+    "check_sequential_pi_backdoor",
+    "shrink_z_sets",
+    "temporal_order",
+    "ancestral_graph",
+    "ch_plus",
+    "pa_plus",
+    "find_ox",
+    "markov_boundary",
+    "boundary_actions",
+    "construct_z_sets",
+]
+
+
+# ============================================================================ the projected problem
+class _Projection:
+    """``H``: the latent projection of ``G[An(Y)]`` onto ``(O ∩ An(Y)) ∪ {Y}``.
+
+    ``H`` ids ``0 .. n-1`` are the kept nodes in the diagram's order (so "before" is "smaller
+    id"), the outcome last (several outcome nodes are joined in one latent sink, whose
+    distribution is their joint); ids from ``n`` on are confounder roots.
+    """
+
+    def __init__(self, diagram: CausalDiagram, ys: list[int]) -> None:
+        dag = diagram._dag
+        if len(ys) == 1:
+            graph, target = dag, ys[0]
+        else:
+            graph, target = dag.with_sink(ys, "(" + ",".join(dag.names[y] for y in ys) + ")")
+        self.region = ancestors_mask(graph, [target])
+        self.keep = [v for v in range(graph.n_nodes) if self.region[v] and (not graph.latent[v] or v == target)]
+        self.h, self.new_id = project(graph, self.region, self.keep)
+        self.target = self.new_id[target]
+
+
+class _Problem(_Projection):
+    """A sequential problem on ``H``: the actions that are ancestors of the outcome, as ``H`` ids."""
+
+    def __init__(self, diagram: CausalDiagram, actions: str | Iterable[str], outcome: str | Iterable[str]) -> None:
+        act, ys = resolve_problem(diagram, actions, outcome)
+        super().__init__(diagram, ys)
+        self.diagram = diagram
+        self.g = diagram._dag
+        self.g_actions = act
+        self.g_outcomes = ys
+        self.outcome_names = tuple(self.g.names[y] for y in ys)
+        self.non_ancestors = [a for a in act if not self.region[a]]
+        self.h_of = {a: self.new_id[a] for a in act if self.region[a]}
+        self.actions = sorted(self.h_of.values())
+        self.is_action = bytearray(self.h.n_nodes)
+        for a in self.actions:
+            self.is_action[a] = 1
+        self.comp = districts(self.h)
+
+    def name(self, v: int) -> str:
+        return self.h.names[v]
+
+    def names(self, ids: Iterable[int]) -> frozenset[str]:
+        return frozenset(self.h.names[i] for i in ids)
+
+    def fmt(self, ids: Iterable[int]) -> str:
+        return "{" + ", ".join(self.h.names[i] for i in sorted(ids)) + "}"
+
+    def ids(self, nodes: Iterable[str], what: str) -> list[int]:
+        """``H`` ids of nodes named by the caller; they must be observed ancestors of the outcome."""
+        pos = {self.h.names[i]: i for i in range(self.h.n_nodes) if i != self.target}
+        names = as_node_set(nodes, what)
+        bad = [n for n in names if n not in pos]
+        if bad:
+            raise ValueError(f"{what}: {sorted(bad)} are not observed ancestors of the outcome")
+        return sorted(pos[n] for n in names)
+
+
+# ============================================================================ FINDOX with HVC*
+class _FindOX:
+    """FINDOX (K21 Alg. 1) with the clarified HASVALIDCONDITIONING of pi-backdoor.md §5.2."""
+
+    def __init__(self, p: _Problem) -> None:
+        self.p = p
+        self.ox: dict[int, int] = {}
+        self.last_failure: dict[int, int] = {}
+        # per c-component of H: its members not yet in O^X, ascending (popped from the end)
+        self.pending: dict[int, list[int]] = {}
+        for v in range(p.h.n_nodes):
+            self.pending.setdefault(p.comp[v], []).append(v)
+
+    def run(self) -> dict[int, int]:
+        p, ox = self.p, self.ox
+        ch = p.h.children
+        while True:
+            added = False
+            for v in range(p.h.n_nodes - 1, -1, -1):
+                if v == p.target:
+                    continue
+                kids = ch[v]
+                if kids and all(k in ox for k in kids):
+                    xi = min(ox[k] for k in kids)
+                elif p.is_action[v]:
+                    xi = v
+                else:
+                    continue
+                if ox.get(v) == xi:
+                    continue
+                if self.valid(v, xi):
+                    added |= v not in ox
+                    ox[v] = xi
+                else:
+                    self.last_failure[v] = xi
+            if not added:
+                return ox
+
+    def _late_pending(self, v: int, xi: int) -> bool:
+        """Whether the uncut c-component of ``v`` has a node after ``xi`` outside ``O^X ∪ {v}``."""
+        ox = self.ox
+        lst = self.pending[self.p.comp[v]]
+        while lst and lst[-1] in ox:
+            lst.pop()
+        if lst and lst[-1] == v:
+            lst.pop()
+            while lst and lst[-1] in ox:
+                lst.pop()
+            top = lst[-1] if lst else -1
+            lst.append(v)
+        else:
+            top = lst[-1] if lst else -1
+        return top > xi
+
+    def valid(self, v: int, xi: int) -> bool:
+        """HVC*(H, O^X, v, X_i); cheap exact accept when the uncut c-component has nothing late."""
+        return not self._late_pending(v, xi) or self.c_factor_test(v, xi)[0]
+
+    def c_factor_test(self, v: int, xi: int) -> tuple[bool, str]:
+        """The full HVC* test; returns ``(passed, witness)`` with an open path when it fails."""
+        p, ox = self.p, self.ox
+        h = p.h
+        n = h.n_nodes
+        is_action = p.is_action
+
+        def cut(u: int) -> bool:  # (c): later actions already in O^X lose their incoming edges
+            return u > xi and is_action[u] and u in ox
+
+        comp = [v]
+        in_c = {v}
+        seen_roots = set()
+        for u in comp:
+            for r in h.parents[u]:
+                if r >= n and r not in seen_roots:
+                    seen_roots.add(r)
+                    for m in h.children[r]:
+                        if m not in in_c and not cut(m):
+                            in_c.add(m)
+                            comp.append(m)
+        rest = [u for u in comp if u not in ox and u != v]
+        late = {u for u in rest if u > xi}
+        if not late:
+            return True, ""
+        outer = {q for u in comp for q in h.parents[u] if q < n and q not in in_c}
+        cond = {u for u in rest if u < xi} | {q for q in outer if q < xi and q not in ox}
+        own = v == xi  # (a): the tested action's own outgoing edges are causal, not back-door
+
+        def parents(u: int) -> tuple[int, ...]:
+            if u not in in_c:
+                return ()
+            ps = h.parents[u]
+            return tuple(q for q in ps if q != v) if own and v in ps else ps
+
+        def children(u: int) -> list[int]:
+            if own and u == v:
+                return []
+            return [c for c in h.children[u] if c in in_c]
+
+        hit, pred = bayes_ball([v], cond, parents, children, late)
+        if hit is None:
+            return True, ""
+        path = format_trail(h, trail_to(pred, hit), children)
+        return False, f"{path} is open given {p.fmt(cond)} in the c-factor of {p.fmt(comp)}"
+
+
+# ============================================================================ construction (K21 §3)
+@dataclass(frozen=True)
+class _Construction:
+    base: list[int]  # (MB ∪ X^B) ∩ O, ascending H ids
+    markov_boundary: list[int]
+    boundary_actions: list[int]
+
+
+def _construct(p: _Problem, ox: Mapping[int, int]) -> _Construction:
+    """Markov boundary (Lemma 3.1, in ``H`` with the out-edges of ``X'`` cut) and ``X^B`` (Def. 3.1)."""
+    h = p.h
+    n = h.n_nodes
+    keys = set(ox)
+    acts = {a for a in keys if p.is_action[a]}
+    touched = set(keys)
+    for k in keys - acts:
+        touched.update(h.children[k])
+    comps = {p.comp[v] for v in touched}
+    members = [v for v in range(n) if p.comp[v] in comps]
+    mb = set(members)
+    for c in members:
+        mb.update(q for q in h.parents[c] if q < n and q not in acts)
+    mb -= keys
+    xb = [a for a in sorted(acts) if any(c not in keys for c in h.children[a])]
+    base = sorted((mb | set(xb)) - {p.target})
+    return _Construction(base, sorted(mb - {p.target}), xb)
+
+
+# ============================================================================ Def. 2.3 checker
+class _ExplicitZ:
+    """Conditioning sets given explicitly (per action rank), with the inverse index for ``Z_j -> X_j``."""
+
+    def __init__(self, actions: list[int], sets: list[set[int]]) -> None:
+        self.actions = actions
+        self.sets = sets
+        self.sorted = [tuple(sorted(s)) for s in sets]
+        self.inverse: dict[int, list[int]] = {}
+        for r, s in enumerate(self.sorted):
+            for v in s:
+                self.inverse.setdefault(v, []).append(r)
+
+    def member(self, i: int) -> set[int]:
+        return self.sets[i]
+
+    def parents_of(self, r: int) -> tuple[int, ...]:
+        return self.sorted[r]
+
+    def children_after(self, v: int, i: int) -> list[int]:
+        ranks = self.inverse.get(v)
+        if not ranks:
+            return []
+        return [self.actions[r] for r in ranks[bisect_right(ranks, i):]]
+
+    def replace(self, r: int, new: set[int]) -> None:
+        for v in self.sets[r] - new:
+            self.inverse[v].remove(r)
+        self.sets[r] = new
+        self.sorted[r] = tuple(sorted(new))
+
+
+class _PrefixMember:
+    __slots__ = ("where", "cut")
+
+    def __init__(self, where: dict[int, int], cut: int) -> None:
+        self.where, self.cut = where, cut
+
+    def __contains__(self, v: object) -> bool:
+        k = self.where.get(v)
+        return k is not None and k < self.cut
+
+
+class _PrefixZ:
+    """``Z_r = base[:cuts[r]]`` (the construction's sets) without materialising them."""
+
+    def __init__(self, actions: list[int], base: list[int], cuts: list[int], reach: list[int]) -> None:
+        self.actions, self.base, self.cuts = actions, base, cuts
+        self.reach = reach  # non-decreasing: reach[r] = |base ∩ before(X_r)|
+        self.where = {v: k for k, v in enumerate(base)}
+
+    def member(self, i: int) -> _PrefixMember:
+        return _PrefixMember(self.where, self.cuts[i])
+
+    def parents_of(self, r: int) -> list[int]:
+        return self.base[: self.cuts[r]]
+
+    def children_after(self, v: int, i: int) -> list[int]:
+        k = self.where.get(v)
+        if k is None:
+            return []
+        start = max(i + 1, bisect_right(self.reach, k))
+        return [self.actions[r] for r in range(start, len(self.actions)) if self.cuts[r] > k]
+
+
+class _Checker:
+    """Def. 2.3 tests on the full diagram's DAG, one Bayes-ball per action over re-wired adjacency."""
+
+    def __init__(self, dag: Dag, actions: list[int], targets: set[int]) -> None:
+        self.dag, self.actions, self.targets = dag, actions, targets
+        self.rank = {a: r for r, a in enumerate(actions)}
+        # per node with an action child: the rank of its latest action child
+        self.last_action_kid: dict[int, int] = {}
+        for r, a in enumerate(actions):
+            for v in dag.parents[a]:
+                self.last_action_kid[v] = r
+
+    def holds(self, i: int, cond, z) -> bool:
+        """Def. 2.3 for action ``i`` given ``Z_i = cond`` and the later sets in ``z``.
+
+        ``(X_i ⊥ Y | Z_i)`` in ``G'_i`` with ``X_i``'s out-edges cut, or ``X_i ∉ An(Y)`` in ``G'_i``.
+        """
+        dag, rank, last_kid = self.dag, self.rank, self.last_action_kid
+        x = self.actions[i]
+
+        def parents(v: int):
+            r = rank.get(v, -1)
+            return z.parents_of(r) if r > i else dag.parents[v]
+
+        def children_full(v: int):
+            kids = dag.children[v]
+            if last_kid.get(v, -1) > i:
+                kids = [c for c in kids if rank.get(c, -1) <= i]
+            extra = z.children_after(v, i)
+            return [*kids, *extra] if extra else kids
+
+        def children(v: int):
+            return () if v == x else children_full(v)
+
+        targets = self.targets
+        if bayes_ball([x], cond, parents, children, targets)[0] is None:
+            return True
+        stack, seen = [x], {x}
+        while stack:
+            for c in children_full(stack.pop()):
+                if c in targets:
+                    return False
+                if c not in seen:
+                    seen.add(c)
+                    stack.append(c)
+        return True
+
+    def first_failure(self, z) -> int | None:
+        """Rank of the first action whose test fails, or ``None``."""
+        for i in range(len(self.actions)):
+            if not self.holds(i, z.member(i), z):
+                return i
+        return None
+
+
+def _explicit_sets(diagram: CausalDiagram, act: list[int], z_sets: Mapping[str, Iterable[str]]) -> list[set[int]] | None:
+    """Validated ``z_sets`` as id sets per action; ``None`` if some set is not admissible."""
+    if not isinstance(z_sets, Mapping):
+        raise ValueError(f"z_sets must map each action to a collection of nodes, got {type(z_sets).__name__}")
+    names = diagram.nodes
+    wanted = {names[a] for a in act}
+    missing = sorted(wanted - set(z_sets), key=diagram.index)
+    extra = sorted(set(z_sets) - wanted)
+    if missing or extra:
+        raise ValueError(f"z_sets must have exactly one entry per action; missing {missing}, not actions {extra}")
+    out = []
+    for a in act:
+        ids = set(diagram.ids(z_sets[names[a]], f"z_sets[{names[a]!r}]"))
+        if any(v >= a or names[v] in diagram.latent for v in ids):
+            return None
+        out.append(ids)
+    return out
+
+
+def check_sequential_pi_backdoor(
+    diagram: CausalDiagram,
+    actions: str | Iterable[str],
+    outcome: str | Iterable[str],
+    z_sets: Mapping[str, Iterable[str]],
+) -> bool:
+    """Whether ``z_sets`` satisfy the sequential π-backdoor (K21 Def. 2.3) on the full diagram.
+
+    Each ``Z_i`` must be observed nodes before ``X_i``; then for each action, in ``G'_i`` (edges
+    into later actions replaced by ``Z_j -> X_j``) either ``Z_i`` separates ``X_i`` from the
+    outcome once ``X_i``'s outgoing edges are cut, or ``X_i`` is not an ancestor of the outcome.
+    No graph is copied: each test is one Bayes-ball over re-wired adjacency, ``O(|V| + |E|)``.
+
+    Raises:
+        ValueError: unknown nodes, or keys that are not exactly the actions.
+
+    Examples:
+        >>> from cil_torchrl.identify import CausalDiagram
+        >>> g = CausalDiagram([("X1", "W"), ("W", "X2"), ("X2", "Y"), ("Z", "Y")], bidirected=[("Z", "X1")],
+        ...                   latent=["Y"], order=["X1", "Z", "W", "X2", "Y"])
+        >>> check_sequential_pi_backdoor(g, ["X1", "X2"], "Y", {"X1": [], "X2": ["Z"]})
+        True
+        >>> check_sequential_pi_backdoor(g, ["X1", "X2"], "Y", {"X1": [], "X2": []})
+        False
+    """
+    act, ys = resolve_problem(diagram, actions, outcome)
+    sets = _explicit_sets(diagram, act, z_sets)
+    if sets is None:
+        return False
+    return _Checker(diagram._dag, act, set(ys)).first_failure(_ExplicitZ(act, sets)) is None
+
+
+def shrink_z_sets(
+    diagram: CausalDiagram,
+    actions: str | Iterable[str],
+    outcome: str | Iterable[str],
+    z_sets: Mapping[str, Iterable[str]],
+) -> dict[str, frozenset[str]]:
+    """SHRINK: drops covariates while Def. 2.3 holds; the result is coordinate-wise minimal.
+
+    Removing inputs of ``X_j`` only removes edges of ``G'_i`` for ``i < j``, which keeps every
+    separation, so each action's test depends on its own set and the later ones: one pass from
+    the last action to the first, dropping the earliest covariates first, suffices. Costs one
+    Def. 2.3 test per covariate.
+
+    Raises:
+        ValueError: the given sets do not satisfy Def. 2.3, or malformed input.
+    """
+    act, ys = resolve_problem(diagram, actions, outcome)
+    sets = _explicit_sets(diagram, act, z_sets)
+    if sets is None or _Checker(diagram._dag, act, set(ys)).first_failure(_ExplicitZ(act, sets)) is not None:
+        raise ValueError("z_sets do not satisfy the sequential pi-backdoor criterion; nothing to shrink")
+    return _shrink(diagram, act, set(ys), sets)
+
+
+def _shrink(diagram: CausalDiagram, act: list[int], targets: set[int], sets: list[set[int]]) -> dict[str, frozenset[str]]:
+    z = _ExplicitZ(act, [set(s) for s in sets])
+    checker = _Checker(diagram._dag, act, targets)
+    for i in range(len(act) - 1, -1, -1):
+        current = set(z.sets[i])
+        for v in sorted(current):
+            trial = current - {v}
+            if checker.holds(i, trial, z):
+                current = trial
+        z.replace(i, current)
+    names = diagram.nodes
+    return {names[a]: frozenset(names[v] for v in z.sets[r]) for r, a in enumerate(act)}
+
+
+# ============================================================================ public pieces
+def temporal_order(diagram: CausalDiagram, nodes: Iterable[str] | None = None) -> tuple[str, ...]:
+    """The diagram's order ``≺`` (restricted to ``nodes`` if given).
+
+    Examples:
+        >>> from cil_torchrl.identify import CausalDiagram
+        >>> temporal_order(CausalDiagram([("B", "A"), ("A", "C")]), ["C", "B"])
+        ('B', 'C')
+    """
+    if nodes is None:
+        return diagram.order
+    return tuple(diagram.nodes[i] for i in sorted(diagram.ids(nodes)))
+
+
+def ancestral_graph(diagram: CausalDiagram, outcome: str | Iterable[str]) -> CausalDiagram:
+    """``G^Y`` projected: the latent projection of ``G[An(Y)]`` onto ``(O ∩ An(Y)) ∪ {Y}``.
+
+    This is the diagram the sequential algorithm works on; several outcome nodes are joined in
+    one latent sink named ``"(Y1,Y2,...)"`` (their joint distribution is the target).
+
+    Examples:
+        >>> from cil_torchrl.identify import CausalDiagram
+        >>> g = CausalDiagram([("I", "X"), ("I", "W"), ("X", "Y"), ("W", "Q")], latent=["I", "Y"])
+        >>> h = ancestral_graph(g, "Y")
+        >>> h.nodes, h.bidirected
+        (('X', 'Y'), ())
+    """
+    ys = sorted(diagram.ids(outcome, "outcome"))
+    if not ys:
+        raise ValueError("at least one outcome node is required")
+    proj = _Projection(diagram, ys)
+    h = proj.h
+    names = h.names[: h.n_nodes]
+    sink = proj.target if len(ys) > 1 else None
+    time = None
+    if diagram.time is not None:
+        time = {n: diagram.time[n] for i, n in enumerate(names) if i != sink}
+        if sink is not None:
+            time[names[sink]] = max(diagram.time[diagram.nodes[y]] for y in ys)
+    variables = None
+    if diagram.variables is not None:
+        variables = {n: diagram.variables[n] for i, n in enumerate(names) if i != sink and n in diagram.variables}
+    return CausalDiagram(
+        [(names[a], names[b]) for a in range(h.n_nodes) for b in h.children[a]],
+        bidirected=[
+            (names[m[i]], names[m[j]])
+            for r in range(h.n_nodes, h.size)
+            for m in [h.children[r]]
+            for i in range(len(m))
+            for j in range(i + 1, len(m))
+        ],
+        latent=[names[proj.target]],
+        time=time,
+        order=names,
+        variables=variables,
+    )
+
+
+def ch_plus(diagram: CausalDiagram, nodes: str | Iterable[str]) -> frozenset[str]:
+    """Effective children ``ch⁺``: observed nodes reached from ``nodes`` by directed paths whose
+    internal nodes are all latent (``nodes`` excluded).
+
+    Examples:
+        >>> from cil_torchrl.identify import CausalDiagram
+        >>> sorted(ch_plus(CausalDiagram([("A", "L"), ("L", "B"), ("A", "C")], latent=["L"]), "A"))
+        ['B', 'C']
+    """
+    return _effective(diagram, nodes, diagram._dag.children)
+
+
+def pa_plus(diagram: CausalDiagram, nodes: str | Iterable[str]) -> frozenset[str]:
+    """Effective parents ``pa⁺``: observed nodes with a directed path into ``nodes`` whose
+    internal nodes are all latent (``nodes`` excluded).
+
+    Examples:
+        >>> from cil_torchrl.identify import CausalDiagram
+        >>> sorted(pa_plus(CausalDiagram([("A", "L"), ("L", "B"), ("C", "B")], latent=["L"]), "B"))
+        ['A', 'C']
+    """
+    dag = diagram._dag
+    n = dag.n_nodes
+    return _effective(diagram, nodes, [tuple(q for q in ps if q < n) for ps in dag.parents])
+
+
+def _effective(diagram: CausalDiagram, nodes: str | Iterable[str], step) -> frozenset[str]:
+    seeds = set(diagram.ids(nodes))
+    dag = diagram._dag
+    found, seen = set(), set()
+    stack = [w for s in seeds for w in step[s]]
+    while stack:
+        v = stack.pop()
+        if v in seen:
+            continue
+        seen.add(v)
+        if dag.latent[v]:
+            stack.extend(step[v])
+        elif v not in seeds:
+            found.add(v)
+    return frozenset(dag.names[v] for v in found)
+
+
+def find_ox(diagram: CausalDiagram, actions: str | Iterable[str], outcome: str | Iterable[str]) -> dict[str, str]:
+    """``O^X`` of FINDOX with HVC* (pi-backdoor.md §5.2): node -> the action it is absorbed into.
+
+    Keys come in the diagram's order. Actions that are not ancestors of the outcome are ignored.
+
+    Examples:
+        >>> from cil_torchrl.identify import CausalDiagram
+        >>> g = CausalDiagram([("X1", "W"), ("W", "X2"), ("X2", "Y"), ("Z", "Y")], bidirected=[("Z", "X1")],
+        ...                   latent=["Y"], order=["X1", "Z", "W", "X2", "Y"])
+        >>> find_ox(g, ["X1", "X2"], "Y")
+        {'X1': 'X2', 'W': 'X2', 'X2': 'X2'}
+    """
+    p = _Problem(diagram, actions, outcome)
+    ox = _FindOX(p).run()
+    return {p.name(k): p.name(ox[k]) for k in sorted(ox)}
+
+
+def _given_ox(p: _Problem, ox: Mapping[str, str] | None) -> dict[int, int]:
+    if ox is None:
+        return _FindOX(p).run()
+    keys = p.ids(list(ox), "ox")
+    values = p.ids(list(dict.fromkeys(ox.values())), "ox values")
+    if any(not p.is_action[v] for v in values):
+        raise ValueError("ox values must be actions that are ancestors of the outcome")
+    pos = {p.name(k): k for k in keys}
+    return {pos[k]: p.ids([v], "ox values")[0] for k, v in ox.items()}
+
+
+def markov_boundary(
+    diagram: CausalDiagram,
+    actions: str | Iterable[str],
+    outcome: str | Iterable[str],
+    ox: Mapping[str, str] | None = None,
+) -> frozenset[str]:
+    """The Markov boundary ``Pa(C(Ch(O^X))) \\ O^X`` in ``H`` with the out-edges of ``O^X ∩ X`` cut (K21 Lemma 3.1).
+
+    Args:
+        ox: an absorption map (default: :func:`find_ox`).
+
+    Examples:
+        >>> from cil_torchrl.identify import CausalDiagram
+        >>> g = CausalDiagram([("X1", "W"), ("W", "X2"), ("X2", "Y"), ("Z", "Y")], bidirected=[("Z", "X1")],
+        ...                   latent=["Y"], order=["X1", "Z", "W", "X2", "Y"])
+        >>> sorted(markov_boundary(g, ["X1", "X2"], "Y"))
+        ['Z']
+    """
+    p = _Problem(diagram, actions, outcome)
+    return p.names(_construct(p, _given_ox(p, ox)).markov_boundary)
+
+
+def boundary_actions(
+    diagram: CausalDiagram,
+    actions: str | Iterable[str],
+    outcome: str | Iterable[str],
+    ox: Mapping[str, str] | None = None,
+) -> frozenset[str]:
+    """``X^B``: actions in ``O^X`` with a child in ``H`` outside ``O^X`` (K21 Def. 3.1).
+
+    Examples:
+        >>> from cil_torchrl.identify import CausalDiagram
+        >>> g = CausalDiagram([("X1", "W"), ("W", "X2"), ("X2", "Y"), ("Z", "Y")], bidirected=[("Z", "X1")],
+        ...                   latent=["Y"], order=["X1", "Z", "W", "X2", "Y"])
+        >>> sorted(boundary_actions(g, ["X1", "X2"], "Y"))
+        ['X2']
+    """
+    p = _Problem(diagram, actions, outcome)
+    return p.names(_construct(p, _given_ox(p, ox)).boundary_actions)
+
+
+def construct_z_sets(
+    diagram: CausalDiagram,
+    actions: str | Iterable[str],
+    outcome: str | Iterable[str],
+    ox: Mapping[str, str] | None = None,
+) -> dict[str, frozenset[str]]:
+    """``Z_i = (MB ∪ X^B) ∩ O ∩ before(X_i)`` (K21 Thm 3.1); ``∅`` for non-ancestor actions.
+
+    Valid (Def. 2.3) whenever every action that is an ancestor of the outcome is in ``O^X``.
+
+    Examples:
+        >>> from cil_torchrl.identify import CausalDiagram
+        >>> g = CausalDiagram([("X1", "W"), ("W", "X2"), ("X2", "Y"), ("Z", "Y")], bidirected=[("Z", "X1")],
+        ...                   latent=["Y"], order=["X1", "Z", "W", "X2", "Y"])
+        >>> {a: sorted(z) for a, z in construct_z_sets(g, ["X1", "X2"], "Y").items()}
+        {'X1': [], 'X2': ['Z']}
+    """
+    p = _Problem(diagram, actions, outcome)
+    z = _prefix_sets(p, _construct(p, _given_ox(p, ox)))
+    return dict(z.items())
+
+
+def _prefix_sets(p: _Problem, c: _Construction) -> PrefixZSets:
+    """The construction's sets by name: prefixes of ``base`` (empty for non-ancestor actions)."""
+    g_names, h_names = p.g.names, p.h.names
+    cuts = {g_names[a]: bisect_left(c.base, p.h_of[a]) if a in p.h_of else 0 for a in p.g_actions}
+    return PrefixZSets([h_names[b] for b in c.base], cuts)
+
+
+# ============================================================================ the search
+def find_sequential_pi_backdoor(
+    diagram: CausalDiagram,
+    actions: str | Iterable[str],
+    outcome: str | Iterable[str],
+    *,
+    shrink: bool = False,
+) -> ImitationResult:
+    """Finds sequential π-backdoor sets ``Z_i`` for the actions, or proves there are none.
+
+    Args:
+        diagram: the causal diagram (explicit latents are projected away first).
+        actions: the action nodes (any order; they are sorted by the diagram's order).
+        outcome: the outcome node, or several (their joint distribution is imitated).
+        shrink: greedily drop covariates while Def. 2.3 holds (coordinate-wise minimal sets;
+            one Def. 2.3 test per covariate, meant for small and medium diagrams).
+
+    Returns:
+        An :class:`ImitationResult`. ``z_sets`` is a :class:`PrefixZSets` (linear memory)
+        unless ``shrink``; ``ox``, ``markov_boundary`` and ``boundary_actions`` hold the
+        intermediate sets; when not imitable, ``failed_actions`` lists the actions outside
+        ``O^X`` and ``reason`` gives, for each, a path its test could not block.
+
+    Raises:
+        ValueError: malformed input (see :func:`check_sequential_pi_backdoor`).
+
+    Examples:
+        >>> from cil_torchrl.identify import CausalDiagram
+        >>> g = CausalDiagram([("X1", "W"), ("W", "X2"), ("X2", "Y"), ("Z", "Y")], bidirected=[("Z", "X1")],
+        ...                   latent=["Y"], order=["X1", "Z", "W", "X2", "Y"])
+        >>> r = find_sequential_pi_backdoor(g, ["X1", "X2"], "Y")
+        >>> {a: sorted(z) for a, z in r.z_sets.items()}, sorted(r.ox)
+        ({'X1': [], 'X2': ['Z']}, ['W', 'X1', 'X2'])
+        >>> late = CausalDiagram(g.directed, bidirected=g.bidirected, latent=["Y"], order=["X1", "W", "X2", "Z", "Y"])
+        >>> find_sequential_pi_backdoor(late, ["X1", "X2"], "Y").imitable
+        False
+    """
+    p = _Problem(diagram, actions, outcome)
+    search = _FindOX(p)
+    ox = search.run()
+    g_names = p.g.names
+    common = dict(
+        diagram=diagram,
+        actions=tuple(g_names[a] for a in p.g_actions),
+        outcome=p.outcome_names,
+        criterion="sequential-pi-backdoor",
+        method="findox",
+        non_ancestor_actions=frozenset(g_names[a] for a in p.non_ancestors),
+        ox={p.name(k): p.name(ox[k]) for k in sorted(ox)},
+    )
+    missing = [a for a in p.actions if a not in ox]
+    if missing:
+        lines = []
+        for a in missing:
+            xi = search.last_failure[a]
+            _, why = search.c_factor_test(a, xi)
+            lines.append(f"{p.name(a)} cannot enter O^X: {why}")
+        return ImitationResult(
+            imitable=False,
+            z_sets={},
+            reason="not imitable (K21 Thms 3.3, 4.1): " + "; ".join(lines),
+            failed_actions=tuple(p.name(a) for a in missing),
+            **common,
+        )
+    c = _construct(p, ox)
+    z = _prefix_sets(p, c)
+    act = p.g_actions
+    g_base = [p.keep[b] for b in c.base]
+    reach = [bisect_left(g_base, a) for a in act]
+    cuts = [reach[r] if a in p.h_of else 0 for r, a in enumerate(act)]
+    failure = _Checker(p.g, act, set(p.g_outcomes)).first_failure(_PrefixZ(act, g_base, cuts, reach))
+    if failure is not None:
+        raise RuntimeError(
+            f"internal error: the constructed set for {g_names[act[failure]]} fails Def. 2.3; please report this diagram"
+        )
+    if shrink:
+        z = _shrink(diagram, act, set(p.g_outcomes), [set(g_base[: cuts[r]]) for r in range(len(act))])
+    n_trivial = len(p.non_ancestors)
+    return ImitationResult(
+        imitable=True,
+        z_sets=z,
+        reason=(
+            f"every action is in O^X ({len(ox)} nodes); Z_i = (MB ∪ X^B) ∩ before(X_i) satisfies the sequential "
+            f"pi-backdoor" + (" after SHRINK" if shrink else "")
+            + (f"; {n_trivial} action(s) are not ancestors of the outcome (any policy)" if n_trivial else "")
+        ),
+        markov_boundary=p.names(c.markov_boundary),
+        boundary_actions=p.names(c.boundary_actions),
+        **common,
+    )
