@@ -8,6 +8,7 @@ also give ``overhead_in_run``: time outside highway-env's own ``reset``/``step``
 them, measured within the same rollout, which the load of a shared machine cannot skew.
 
     python benchmarks/bench_envs.py --highway --vehicles 50 --frames 30
+    python benchmarks/bench_envs.py --racetrack --mnist ../shared/data/mnist
 """
 from __future__ import annotations
 
@@ -25,7 +26,7 @@ os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 
 RESULTS = Path(__file__).resolve().parent / "results" / "envs.json"
 
-__all__ = ["measure_fps", "expert_fps", "record_rows", "highway_rows", "RESULTS"]
+__all__ = ["measure_fps", "expert_fps", "record_rows", "highway_rows", "racetrack_rows", "mnist_rows", "RESULTS"]
 
 
 def measure_fps(run: Callable[[], int]) -> float:
@@ -148,9 +149,62 @@ def highway_rows(vehicles: int, frames: int, repeats: int) -> list[dict]:
     return rows
 
 
+def _raw_racetrack_run(sim_config: dict, frames: int) -> Callable[[], int]:
+    """Raw ``racetrack-v0`` (same simulator configuration) steering straight ahead."""
+    import gymnasium as gym
+    import highway_env  # noqa: F401
+    import numpy as np
+
+    env = gym.make("racetrack-v0", config=sim_config)
+    env.reset(seed=0)
+    seed = [0]
+    action = np.zeros(env.action_space.shape, dtype=np.float32)
+
+    def run() -> int:
+        for _ in range(frames):
+            _, _, terminated, truncated, _ = env.step(action)
+            if terminated or truncated:
+                seed[0] += 1
+                env.reset(seed=seed[0])
+        return frames
+
+    return run
+
+
+def racetrack_rows(frames: int, repeats: int) -> list[dict]:
+    """RacetrackEnv (N = 1 and 8 simulations) next to raw ``racetrack-v0`` stepping."""
+    from cil_torchrl.envs import RacetrackEnv
+
+    probe = RacetrackEnv(horizon=100, seed=0)
+    raw = "racetrack-v0 raw step"
+    runs = {raw: _raw_racetrack_run(probe.sim_config, frames)}
+    probe.close()
+    envs = {f"RacetrackEnv N={n}": RacetrackEnv(horizon=100, batch_size=[n], seed=0) for n in (1, 8)}
+    runs.update({name: _expert_run(env, frames) for name, env in envs.items()})
+    best = dict.fromkeys(runs, 0.0)
+    for _ in range(repeats):
+        for name, run in runs.items():
+            best[name] = max(best[name], measure_fps(run))
+    rows = [{"name": raw, "frames_per_s": best[raw]}]
+    for name, env in envs.items():
+        rows.append({"name": name, "frames_per_s": best[name], "baseline": raw, "overhead": best[raw] / best[name] - 1.0})
+        env.close()
+    return rows
+
+
+def mnist_rows(root: str, episodes: int, repeats: int) -> list[dict]:
+    """MNISTDigitsEnv: expert episodes per second in one batch (one step each)."""
+    from cil_torchrl.envs import MNISTDigitsEnv
+
+    env = MNISTDigitsEnv(root, batch_size=[episodes], seed=0)
+    return [{"name": f"MNISTDigitsEnv N={episodes}", "frames_per_s": expert_fps(env, episodes, repeats)}]
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--highway", action="store_true", help="benchmark the highway envs (highway-env backend)")
+    parser.add_argument("--racetrack", action="store_true", help="benchmark the racetrack env (highway-env)")
+    parser.add_argument("--mnist", default=None, metavar="ROOT", help="benchmark MNIST digits with the IDX files in ROOT")
     parser.add_argument("--vehicles", type=int, default=50)
     parser.add_argument("--frames", type=int, default=30)
     parser.add_argument("--repeats", type=int, default=2)
@@ -158,8 +212,12 @@ def main() -> None:
     rows: list[dict] = []
     if args.highway:
         rows += highway_rows(args.vehicles, args.frames, args.repeats)
+    if args.racetrack:
+        rows += racetrack_rows(max(args.frames, 200), args.repeats)
+    if args.mnist:
+        rows += mnist_rows(args.mnist, 20_000, args.repeats)
     if not rows:
-        parser.error("choose at least one group of rows (e.g. --highway)")
+        parser.error("choose at least one group of rows (--highway, --racetrack, --mnist ROOT)")
     record_rows(rows)
     for r in rows:
         extra = f"  overhead {100 * r['overhead']:+.1f}% vs {r['baseline']}" if "overhead" in r else ""
