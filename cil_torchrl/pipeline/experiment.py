@@ -8,7 +8,8 @@ The paper's protocol (§3, §5) with its evaluation flaws fixed:
 3. **train** every method on the same expert buffer, each in its own view of the data
    (:class:`~cil_torchrl.transforms.AdjustmentSetTransform`: π-backdoor sets or all observed);
 4. **evaluate** by interventional rollouts (the imitator acts) on **held-out** env seeds
-   (``EVAL_SEED_OFFSET + s``, never used for training data), next to the expert on the same
+   (``EVAL_SEED_OFFSET + s``, never used for training data, nor for the on-policy methods'
+   own interaction, which uses ``INTERACTION_SEED_OFFSET + s``), next to the expert on the same
    seeds; confusion matrices of imitator vs expert actions on held-out expert trajectories;
    action variation across ``W = 0 / 1``;
 5. **report**: ``results.json`` (returns with 95 % intervals over training seeds), plots,
@@ -21,6 +22,7 @@ import inspect
 import json
 import time
 from collections.abc import Callable, Mapping, Sequence
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -58,10 +60,13 @@ from cil_torchrl.pipeline.dataset import ExpertDataset
 from cil_torchrl.pipeline.methods import get_method, learner_steps
 from cil_torchrl.transforms import AdjustmentSetTransform
 
-__all__ = ["ExperimentConfig", "run_experiment", "identify_env", "print_report", "EVAL_SEED_OFFSET"]
+__all__ = ["ExperimentConfig", "run_experiment", "identify_env", "print_report", "EVAL_SEED_OFFSET", "INTERACTION_SEED_OFFSET"]
 
 #: evaluation env seeds are ``EVAL_SEED_OFFSET + training seed``: disjoint from training data.
 EVAL_SEED_OFFSET = 1_000_003
+#: on-policy methods (GAIL, PPO) interact with envs seeded ``INTERACTION_SEED_OFFSET + seed``,
+#: disjoint from both the expert data and the evaluation seeds.
+INTERACTION_SEED_OFFSET = 2_000_003
 
 #: bins of the continuous-action histogram (racetrack steering in [-1, 1])
 _CONTINUOUS_BINS = 20
@@ -224,14 +229,14 @@ def _run_seed(config: ExperimentConfig, seed: int, make_env: Callable[..., Any],
         view = views[method.view]
         steps = learner_steps(view, dataset.episodes)
 
-        def make_view_env(view=view):
-            return TransformedEnv(make_env(eval_seed), view.clone())
+        def make_view_env(env_seed: int, view=view):
+            return TransformedEnv(make_env(env_seed), view.clone())
 
-        trained = method.train(make_view_env, steps, settings, seed)
+        trained = method.train(partial(make_view_env, INTERACTION_SEED_OFFSET + seed), steps, settings, seed)
         run.history[name], run.budget[name] = trained.history, trained.budget
         for epoch in range(len(next(iter(trained.history.values()), []))):
             dash.log_scalars({f"seed{seed}/{name}/{k}": v[epoch] for k, v in trained.history.items()}, step=epoch)
-        eval_env = make_view_env()
+        eval_env = make_view_env(eval_seed)
         rollouts = collect_episodes(eval_env, trained.policy, config.eval_episodes, progress=progress and f"seed {seed}: {name} eval")
         eval_env.close()
         run.returns[name], run.actions[name] = _rollout_record(rollouts, split)
