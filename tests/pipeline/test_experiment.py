@@ -14,7 +14,7 @@ from tests.pipeline._toy_env import ColliderToyEnv
 def collider_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("collider")
     config = ExperimentConfig(
-        env="toy-collider", horizon=5, episodes=256, eval_episodes=500, seeds=(0, 1), num_envs=250,
+        env="toy-collider", horizon=5, episodes=256, eval_episodes=500, seeds=(0, 1, 2), num_envs=250,
         epochs=15, logger="wandb", out=out, progress=False,
     )
     results = run_experiment(config, make_env=lambda seed: ColliderToyEnv(horizon=5, batch_size=[250], seed=seed))
@@ -31,17 +31,19 @@ def test_causal_matches_the_expert_and_beats_naive(collider_run):
     assert abs(causal - expert) < 0.2
     assert naive < 0.65
     gap = results["gap"]
-    assert gap["ci95"][0] > 0.25, gap  # a margin well outside the noise of two seeds
+    # a margin well outside the noise: every seed's gap is large and the paired 95% CI excludes 0
+    assert min(gap["per_seed"]) > 0.3, gap
+    assert gap["ci95"][0] > 0.1, gap
     # Fig. 10: the naive imitator turns W into a cause of its actions; the causal one ignores it
     assert abs(results["causal"]["w_variation"]["variation"][1]) < 0.05
     assert results["naive"]["w_variation"]["variation"][1] > 0.3
-    assert results["causal"]["confusion"]["n"] == 2 * 500 * 5
+    assert results["causal"]["confusion"]["n"] == 3 * 500 * 5
 
 
 def test_outputs_are_written(collider_run):
     out, results = collider_run
     loaded = load_results(out / "results.json")
-    assert loaded["seeds"] == [0, 1] and loaded["eval_seeds"] != loaded["seeds"]
+    assert loaded["seeds"] == [0, 1, 2] and not set(loaded["eval_seeds"]) & set(loaded["seeds"])
     assert loaded["causal"]["method"] == "causal-bc" and loaded["naive"]["method"] == "naive-bc"
     summary = (out / "summary.md").read_text()
     assert "causal" in summary and "returns.png" in summary
