@@ -4,6 +4,7 @@ from __future__ import annotations
 import math
 
 import pytest
+import numpy as np
 import torch
 from tensordict import TensorDict
 
@@ -51,7 +52,7 @@ class RandomTrafficBackend(TrafficBackend):
         return self._state.clone()
 
     def render(self, index):
-        raise NotImplementedError
+        return np.zeros((8, 8, 3), dtype=np.uint8), {}
 
 
 def _gen(seed: int = 0) -> torch.Generator:

@@ -280,15 +280,6 @@ class TestBadInput:
             make(naive_z_sets(T))(nan)
 
 
-@pytest.fixture
-def identify():
-    try:
-        from cil_torchrl.identify import CausalDiagram  # noqa: F401
-    except ImportError:
-        pytest.skip("cil_torchrl.identify.CausalDiagram is not available yet")
-
-
-@pytest.mark.usefixtures("identify")
 class TestFromEnv:
     def test_from_env_matches_the_node_index(self, episodes):
         env = MockConfoundedEnv(horizon=T, seed=0)
