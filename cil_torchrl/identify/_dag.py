@@ -141,38 +141,30 @@ def minimal_separator(
     return [v for v in z1 if v in near_y]
 
 
-def ancestors_mask(dag: Dag, seeds: Iterable[int], parents: Neighbours | None = None) -> bytearray:
-    """``mask[v] == 1`` iff ``v`` is an ancestor of a seed (seeds included); roots included."""
-    get = parents or dag.parents.__getitem__
-    mask = bytearray(dag.size)
+def _reach_mask(size: int, seeds: Iterable[int], step: Neighbours) -> bytearray:
+    """``mask[v] == 1`` iff ``v`` is reachable from a seed by repeated ``step`` (seeds included)."""
+    mask = bytearray(size)
     stack = []
     for s in seeds:
         if not mask[s]:
             mask[s] = 1
             stack.append(s)
     while stack:
-        for p in get(stack.pop()):
-            if not mask[p]:
-                mask[p] = 1
-                stack.append(p)
+        for v in step(stack.pop()):
+            if not mask[v]:
+                mask[v] = 1
+                stack.append(v)
     return mask
+
+
+def ancestors_mask(dag: Dag, seeds: Iterable[int], parents: Neighbours | None = None) -> bytearray:
+    """``mask[v] == 1`` iff ``v`` is an ancestor of a seed (seeds included); roots included."""
+    return _reach_mask(dag.size, seeds, parents or dag.parents.__getitem__)
 
 
 def descendants_mask(dag: Dag, seeds: Iterable[int], children: Neighbours | None = None) -> bytearray:
     """``mask[v] == 1`` iff ``v`` is a descendant of a seed (seeds included)."""
-    get = children or dag.children.__getitem__
-    mask = bytearray(dag.size)
-    stack = []
-    for s in seeds:
-        if not mask[s]:
-            mask[s] = 1
-            stack.append(s)
-    while stack:
-        for c in get(stack.pop()):
-            if not mask[c]:
-                mask[c] = 1
-                stack.append(c)
-    return mask
+    return _reach_mask(dag.size, seeds, children or dag.children.__getitem__)
 
 
 def bayes_ball(
