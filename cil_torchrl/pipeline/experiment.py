@@ -246,10 +246,11 @@ def _run_seed(config: ExperimentConfig, seed: int, make_env: Callable[..., Any],
 
 
 def _histogram(action_var, actions: torch.Tensor, mask: torch.Tensor) -> list[float]:
+    """Action frequencies: per category (discrete) or on equal bins over the bounds (continuous)."""
     if action_var.kind == "discrete":
         return action_histogram(actions, action_var.n, mask=mask)
-    return binned_histogram(actions[..., 0] if actions.dim() > mask.dim() else actions, _CONTINUOUS_BINS,
-                            (action_var.low, action_var.high), mask=mask)
+    scalar = actions.reshape(mask.shape[0], -1)[:, 0]
+    return binned_histogram(scalar, _CONTINUOUS_BINS, (action_var.low, action_var.high), mask=mask)["probs"]
 
 
 def _result_keys(methods: Sequence[str]) -> dict[str, str]:

@@ -96,3 +96,16 @@ def test_mnist_surrogate_route(mnist_root, tmp_path):
     assert abs(results["naive"]["mean_return"] - 0.664) < 0.03
     assert results["gap"]["ci95"][0] > 0
     assert json.loads((tmp_path / "results.json").read_text())["env"] == "mnist"
+
+
+def test_continuous_actions_end_to_end(tmp_path):
+    """Racetrack (continuous steering): histograms on bins, W-variation of the mean action."""
+    config = ExperimentConfig(env="racetrack", horizon=3, episodes=4, eval_episodes=4, seeds=(0,), num_envs=4,
+                              epochs=1, logger="none", out=tmp_path, progress=False)
+    results = run_experiment(config)
+    for key in ("expert", "causal", "naive"):
+        hist = results[key]["action_histogram"]
+        assert len(hist) == 20 and abs(sum(hist) - 1) < 1e-9
+    assert 0 <= results["causal"]["l1"] <= 2 and "confusion" not in results["causal"]
+    assert not any(node.startswith("W") for z in results["z_sets"].values() for node in z)
+    assert (tmp_path / "returns.png").exists()
