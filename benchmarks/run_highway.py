@@ -1,0 +1,68 @@
+"""Paper §5.1, Fig. 8-10: expert vs causal vs naive behavioural cloning on sequential highway.
+
+The paper's SCM (exogenous brake light), horizon 100, π-backdoor sets from the unrolled diagram,
+per-step sampling imitators, interventional evaluation on held-out env seeds, 95 % intervals over
+training seeds; confusion matrices on held-out expert trajectories (Fig. 9) and the action
+variation across ``W = 0 / 1`` (Fig. 10). Also records the identification verdict for the
+physical brake light, whose honest diagram is not π-backdoor imitable.
+
+Usage::
+
+    python benchmarks/run_highway.py                 # default scale (~8 min on 2 CPU cores)
+    python benchmarks/run_highway.py --scale full    # the paper's: 1000 expert / 1000 eval episodes
+"""
+from __future__ import annotations
+
+from _common import headline, make_parser, prune_outputs, setup, timed, write_json, write_run_record
+
+SCALES = {
+    "default": {"horizon": 100, "episodes": 200, "eval_episodes": 200, "seeds": (0, 1, 2), "epochs": 30, "num_envs": 200},
+    "full": {"horizon": 100, "episodes": 1000, "eval_episodes": 1000, "seeds": (0, 1, 2), "epochs": 100, "num_envs": 500},
+}
+
+
+def physical_brake_light_identification(horizon: int) -> dict:
+    """The π-backdoor verdict for the physical brake light (``S -> I``), and how long it took."""
+    from cil_torchrl.envs import HighwayEnv
+    from cil_torchrl.pipeline.experiment import identify_env
+
+    env = HighwayEnv(horizon=horizon, batch_size=[1], backend="torch", seed=0, brake_light="physical")
+    result, seconds = timed(lambda: identify_env(env))
+    env.close()
+    clauses = result.reason.split("; ")
+    return {
+        "brake_light": "physical", "horizon": horizon, "imitable": result.imitable,
+        "failed_actions": sum("cannot enter" in c for c in clauses),
+        "first_reason": clauses[0].split(" in the c-factor")[0],
+        "identify_time_s": seconds,
+    }
+
+
+def main() -> None:
+    parser = make_parser(__doc__.splitlines()[0], "highway")
+    parser.add_argument("--backend", choices=("torch", "highway-env"), default="torch", help="traffic backend")
+    args = parser.parse_args()
+    setup(args.threads)
+    from cil_torchrl.pipeline import ExperimentConfig, run_experiment
+
+    settings = {**SCALES[args.scale], "backend": args.backend, "brake_light": "exogenous"}
+    config = ExperimentConfig(
+        env="highway", horizon=settings["horizon"], episodes=settings["episodes"],
+        eval_episodes=settings["eval_episodes"], seeds=settings["seeds"], epochs=settings["epochs"],
+        num_envs=settings["num_envs"], backend=args.backend, env_kwargs={"brake_light": "exogenous"},
+        logger="none", out=args.out, progress=args.progress,
+    )
+    results, seconds = timed(lambda: run_experiment(config))
+    prune_outputs(args.out)
+    physical = physical_brake_light_identification(settings["horizon"])
+    write_json(args.out / "brake_light_physical.json", physical)
+    summary = headline(results)
+    write_run_record(args.out, args.scale, seconds, settings, {"headline": summary})
+    for key, stats in summary.items():
+        print(f"{key:7s} {stats['mean']:9.1f}  95% CI {stats['ci95']}")
+    print(f"physical brake light imitable: {physical['imitable']} ({physical['first_reason']})")
+    print(f"wall time {seconds:.0f} s")
+
+
+if __name__ == "__main__":
+    main()
