@@ -10,6 +10,7 @@ Usage::
 
     python benchmarks/run_highway.py                 # default scale (~8 min on 2 CPU cores)
     python benchmarks/run_highway.py --scale full    # the paper's: 1000 expert / 1000 eval episodes
+    python benchmarks/run_highway.py --window 2 --out benchmarks/results/highway_window2   # 2-step views
 """
 from __future__ import annotations
 
@@ -41,15 +42,17 @@ def physical_brake_light_identification(horizon: int) -> dict:
 def main() -> None:
     parser = make_parser(__doc__.splitlines()[0], "highway")
     parser.add_argument("--backend", choices=("torch", "highway-env"), default="torch", help="traffic backend")
+    parser.add_argument("--window", type=int, default=None,
+                        help="history window of both views (default: the exact full history)")
     args = parser.parse_args()
     setup(args.threads)
     from cil_torchrl.pipeline import ExperimentConfig, run_experiment
 
-    settings = {**SCALES[args.scale], "backend": args.backend, "brake_light": "exogenous"}
+    settings = {**SCALES[args.scale], "backend": args.backend, "brake_light": "exogenous", "window": args.window}
     config = ExperimentConfig(
         env="highway", horizon=settings["horizon"], episodes=settings["episodes"],
         eval_episodes=settings["eval_episodes"], seeds=settings["seeds"], epochs=settings["epochs"],
-        num_envs=settings["num_envs"], backend=args.backend, env_kwargs={"brake_light": "exogenous"},
+        num_envs=settings["num_envs"], backend=args.backend, env_kwargs={"brake_light": "exogenous"}, window=args.window,
         logger="none", out=args.out, progress=args.progress,
     )
     results, seconds = timed(lambda: run_experiment(config))
