@@ -1,9 +1,9 @@
 """Paper §5.2, Fig. 11: expert vs causal vs naive behavioural cloning on racetrack (continuous steering).
 
-Two settings: the reference's defaults, where causal and naive imitation are not expected to
-differ (docs/environments.md explains why), and the documented knob setting where they should:
-``u_prob=0.5``, ``w_probs=(0.95, 0.05, 0.05, 0.05)``, ``drunk_noise=0.3``, sampling imitators
-with a current-step window (``window=1``). Racetrack runs on highway-env only (one simulator per
+Two settings, both with current-step views (``window=1``): the reference's defaults, where causal
+and naive imitation are not expected to differ (docs/environments.md explains why), and the
+documented knob setting where they should: ``u_prob=0.5``, ``w_probs=(0.95, 0.05, 0.05, 0.05)``,
+``drunk_noise=0.3``. Racetrack runs on highway-env only (one simulator per
 batch entry).
 
 Usage::
@@ -20,9 +20,11 @@ SCALES = {
     "full": {"horizon": 200, "episodes": 500, "eval_episodes": 500, "seeds": (0, 1, 2), "epochs": 100, "num_envs": 100},
 }
 
-#: setting name -> (env constructor arguments, history window)
+#: setting name -> (env constructor arguments, history window). The expert steers from the current
+#: C_t and H_t only, so a one-step window keeps what it reads; with the exact 200-step history,
+#: 40 episodes were far too few and both imitators left the road at once (returns 10 vs 132).
 SETTINGS = {
-    "defaults": ({}, None),
+    "defaults": ({}, 1),
     "knob": ({"u_prob": 0.5, "w_probs": (0.95, 0.05, 0.05, 0.05), "drunk_noise": 0.3}, 1),
 }
 
