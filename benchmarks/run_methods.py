@@ -4,7 +4,8 @@ Methods: causal-bc, naive-bc (behavioural cloning on the π-backdoor sets / ever
 causal-gail, gail (TorchRL GAILLoss + ClipPPOLoss in the causal / naive view) and ppo-reward (PPO
 on the env reward: not imitation, an upper reference). All are trained on the same expert buffer
 per seed and evaluated by interventional rollouts on held-out seeds, with 95 % intervals over
-training seeds.
+training seeds. Views are fixed windows (2 steps on highway, the current step on racetrack): the
+experts read no further back, and the exact full history is too wide for these data sizes.
 
 Usage::
 
@@ -19,15 +20,15 @@ METHODS = ("causal-bc", "naive-bc", "causal-gail", "gail", "ppo-reward")
 SCALES = {
     "default": {
         "highway": {"horizon": 20, "episodes": 200, "eval_episodes": 100, "seeds": (0, 1, 2), "epochs": 30,
-                    "num_envs": 100, "frames": 10_000},
+                    "num_envs": 100, "frames": 10_000, "window": 2},
         "racetrack": {"horizon": 50, "episodes": 20, "eval_episodes": 20, "seeds": (0, 1, 2), "epochs": 30,
-                      "num_envs": 20, "frames": 2_000},
+                      "num_envs": 20, "frames": 2_000, "window": 1},
     },
     "full": {
         "highway": {"horizon": 100, "episodes": 1000, "eval_episodes": 1000, "seeds": (0, 1, 2), "epochs": 100,
-                    "num_envs": 500, "frames": 200_000},
+                    "num_envs": 500, "frames": 200_000, "window": 2},
         "racetrack": {"horizon": 200, "episodes": 500, "eval_episodes": 500, "seeds": (0, 1, 2), "epochs": 100,
-                      "num_envs": 100, "frames": 100_000},
+                      "num_envs": 100, "frames": 100_000, "window": 1},
     },
 }
 
@@ -50,6 +51,7 @@ def main() -> None:
         config = ExperimentConfig(
             env=env, horizon=scale["horizon"], episodes=scale["episodes"], eval_episodes=scale["eval_episodes"],
             seeds=scale["seeds"], epochs=scale["epochs"], num_envs=scale["num_envs"], methods=METHODS,
+            window=scale["window"],
             env_kwargs={"brake_light": "exogenous"} if env == "highway" else {},
             baseline_options={"frames": scale["frames"]}, logger="none", out=out, progress=args.progress,
         )
