@@ -1,5 +1,6 @@
 # Sourced by the set-up scripts: creates ./.venv once and installs the package into it.
-# Usage: source scripts/_venv.sh [extras]   (e.g. "test")
+# Usage: source scripts/_venv.sh EXTRAS   ("test", or "none" for the package alone). The argument
+# is required: a sourced script without one would see its caller's arguments instead.
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 VENV="${CIL_VENV:-$ROOT/.venv}"
@@ -7,10 +8,10 @@ PY="${PYTHON:-python3}"
 if [ ! -x "$VENV/bin/python" ]; then
     "$PY" -m venv "$VENV"
 fi
-extras="${1:-}"
+extras="${1:?usage: source scripts/_venv.sh EXTRAS (test|none)}"
 spec="$ROOT"
-[ -n "$extras" ] && spec="$ROOT[$extras]"
-stamp="$VENV/.installed-$(cat "$ROOT/pyproject.toml" "$ROOT/constraints.txt" | sha1sum | cut -c1-12)-${extras:-base}"
+[ "$extras" != "none" ] && spec="$ROOT[$extras]"
+stamp="$VENV/.installed-$(cat "$ROOT/pyproject.toml" "$ROOT/constraints.txt" | sha1sum | cut -c1-12)-${extras}"
 if [ ! -f "$stamp" ]; then
     "$VENV/bin/python" -m pip install --quiet --upgrade pip
     "$VENV/bin/python" -m pip install --quiet -c "$ROOT/constraints.txt" -e "$spec"

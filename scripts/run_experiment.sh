@@ -4,7 +4,7 @@
 # 2 CPU cores and prints the comparison table; outputs go to outputs/quickstart/.
 # Extra arguments go to `cil-torchrl experiment`, e.g. `bash scripts/run_experiment.sh --seeds 5`.
 set -euo pipefail
-source "$(dirname "$0")/_venv.sh"
+source "$(dirname "$0")/_venv.sh" none
 cd "$ROOT"
 exec cil-torchrl experiment highway \
     --horizon 10 --episodes 256 --eval-episodes 256 --seeds 3 \
