@@ -13,8 +13,13 @@ spec="$ROOT"
 [ "$extras" != "none" ] && spec="$ROOT[$extras]"
 stamp="$VENV/.installed-$(cat "$ROOT/pyproject.toml" "$ROOT/constraints.txt" | sha1sum | cut -c1-12)-${extras}"
 if [ ! -f "$stamp" ]; then
-    "$VENV/bin/python" -m pip install --quiet --upgrade pip
-    "$VENV/bin/python" -m pip install --quiet -c "$ROOT/constraints.txt" -e "$spec"
+    echo "installing cil-torchrl into $VENV (first run: a few minutes; log: $VENV/install.log)" >&2
+    if ! { "$VENV/bin/python" -m pip install --upgrade pip &&
+           "$VENV/bin/python" -m pip install -c "$ROOT/constraints.txt" -e "$spec"; } > "$VENV/install.log" 2>&1; then
+        tail -n 40 "$VENV/install.log" >&2
+        echo "installation failed; full log: $VENV/install.log" >&2
+        exit 1
+    fi
     touch "$stamp"
 fi
 export PATH="$VENV/bin:$PATH"
