@@ -4,6 +4,8 @@ For every fog mode (``per_step``, ``episode``, ``markov``) and strength ``s`` in
 0.75, 1 the full protocol runs (exogenous brake light, held-out evaluation seeds); the paired
 causal - naive gap and its 95 % interval over training seeds are plotted against ``s``. At
 ``s = 0`` the warning light carries no information about the fog, so the gap should vanish.
+Both views are 2-step windows (the expert reads nothing older), so the imitators are fitted well
+enough for the bias through ``W`` to be visible against the imitation error.
 
 Usage::
 
@@ -20,8 +22,10 @@ from _common import headline, make_parser, setup, timed, write_json, write_run_r
 STRENGTHS = (0.0, 0.25, 0.5, 0.75, 1.0)
 FOG_MODES = ("per_step", "episode", "markov")
 SCALES = {
-    "default": {"horizon": 10, "episodes": 100, "eval_episodes": 100, "seeds": (0, 1, 2), "epochs": 20, "num_envs": 100},
-    "full": {"horizon": 100, "episodes": 1000, "eval_episodes": 1000, "seeds": (0, 1, 2), "epochs": 100, "num_envs": 500},
+    "default": {"horizon": 20, "episodes": 300, "eval_episodes": 300, "seeds": (0, 1, 2), "epochs": 30, "num_envs": 300,
+                "window": 2},
+    "full": {"horizon": 100, "episodes": 1000, "eval_episodes": 1000, "seeds": (0, 1, 2), "epochs": 100, "num_envs": 500,
+             "window": 2},
 }
 
 
@@ -41,7 +45,7 @@ def main() -> None:
                 config = ExperimentConfig(
                     env="highway", horizon=scale["horizon"], episodes=scale["episodes"],
                     eval_episodes=scale["eval_episodes"], seeds=scale["seeds"], epochs=scale["epochs"],
-                    num_envs=scale["num_envs"], strength=strength,
+                    num_envs=scale["num_envs"], strength=strength, window=scale["window"],
                     env_kwargs={"brake_light": "exogenous", "fog": fog}, logger="none", out=Path(tmp),
                     progress=args.progress,
                 )
