@@ -21,8 +21,8 @@ SCALES = {
     "default": {
         "highway": {"horizon": 20, "episodes": 200, "eval_episodes": 100, "seeds": (0, 1, 2), "epochs": 30,
                     "num_envs": 100, "frames": 10_000, "window": 2},
-        "racetrack": {"horizon": 50, "episodes": 20, "eval_episodes": 20, "seeds": (0, 1, 2), "epochs": 30,
-                      "num_envs": 20, "frames": 2_000, "window": 1},
+        "racetrack": {"horizon": 50, "episodes": 80, "eval_episodes": 40, "seeds": (0, 1, 2), "epochs": 60,
+                      "num_envs": 40, "frames": 4_000, "window": 1},
     },
     "full": {
         "highway": {"horizon": 100, "episodes": 1000, "eval_episodes": 1000, "seeds": (0, 1, 2), "epochs": 100,
