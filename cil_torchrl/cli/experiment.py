@@ -41,7 +41,13 @@ def _int_list(text: str) -> tuple[int, ...]:
 
 
 def run(args: argparse.Namespace) -> int:
+    import torch
+
     from cil_torchrl.pipeline import ExperimentConfig, print_report, run_experiment
+
+    if args.threads < 1:
+        raise ValueError(f"--threads must be >= 1, got {args.threads}")
+    torch.set_num_threads(args.threads)
 
     if args.env == "mnist":
         from cil_torchrl.pipeline.mnist import run_mnist_experiment
@@ -129,5 +135,8 @@ def add_parser(subparsers) -> None:
     parser.add_argument("--out", default="outputs/experiment", help="output folder (default: outputs/experiment)")
     parser.add_argument("--save-data", action="store_true", help="also save the expert datasets under OUT/data")
     parser.add_argument("--mnist-root", default=None, help="folder of the MNIST IDX files (mnist only)")
+    parser.add_argument("--threads", type=int, default=1,
+                        help="torch threads (default: 1 — fastest for these small networks on few cores, "
+                        "and runs repeat bit for bit)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
     parser.set_defaults(func=run)

@@ -232,12 +232,17 @@ def _run_seed(config: ExperimentConfig, seed: int, make_env: Callable[..., Any],
         def make_view_env(env_seed: int, view=view):
             return TransformedEnv(make_env(env_seed), view.clone())
 
-        trained = method.train(partial(make_view_env, INTERACTION_SEED_OFFSET + seed), steps, settings, seed)
+        with torch.random.fork_rng(devices=[]):  # network initialisation draws from torch's RNG
+            torch.manual_seed(seed)
+            trained = method.train(partial(make_view_env, INTERACTION_SEED_OFFSET + seed), steps, settings, seed)
         run.history[name], run.budget[name] = trained.history, trained.budget
         for epoch in range(len(next(iter(trained.history.values()), []))):
             dash.log_scalars({f"seed{seed}/{name}/{k}": v[epoch] for k, v in trained.history.items()}, step=epoch)
         eval_env = make_view_env(eval_seed)
-        rollouts = collect_episodes(eval_env, trained.policy, config.eval_episodes, progress=progress and f"seed {seed}: {name} eval")
+        with torch.random.fork_rng(devices=[]):  # the imitator samples its actions from torch's RNG
+            torch.manual_seed(eval_seed)
+            rollouts = collect_episodes(eval_env, trained.policy, config.eval_episodes,
+                                        progress=progress and f"seed {seed}: {name} eval")
         eval_env.close()
         run.returns[name], run.actions[name] = _rollout_record(rollouts, split)
         expert_view = learner_steps(view, expert_eval)

@@ -109,3 +109,17 @@ def test_continuous_actions_end_to_end(tmp_path):
     assert 0 <= results["causal"]["l1"] <= 2 and "confusion" not in results["causal"]
     assert not any(node.startswith("W") for z in results["z_sets"].values() for node in z)
     assert (tmp_path / "returns.png").exists()
+
+
+def test_experiments_repeat_bit_for_bit(tmp_path):
+    """Network initialisation and the imitators' action sampling are seeded from the training seed."""
+
+    def once(out):
+        config = ExperimentConfig(env="toy-collider", horizon=3, episodes=32, eval_episodes=32, seeds=(0, 1),
+                                  num_envs=32, epochs=3, logger="none", out=out, progress=False)
+        return run_experiment(config, make_env=lambda seed: ColliderToyEnv(horizon=3, batch_size=[32], seed=seed))
+
+    first, second = once(tmp_path / "a"), once(tmp_path / "b")
+    for key in ("expert", "causal", "naive"):
+        assert first[key]["per_seed"] == second[key]["per_seed"]
+    assert first["causal"]["confusion"]["counts"] == second["causal"]["confusion"]["counts"]
