@@ -19,6 +19,9 @@ def build_parser() -> argparse.ArgumentParser:
         prog="cil-torchrl",
         description="Causal imitation learning under unobserved confounding (TorchRL-native).",
     )
+    from cil_torchrl import __version__
+
+    parser.add_argument("--version", action="version", version=f"cil-torchrl {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for name in _COMMANDS:
         importlib.import_module(f"cil_torchrl.cli.{name}").add_parser(sub)

@@ -96,3 +96,12 @@ def test_parser_builds_without_side_effects():
     parser = build_parser()
     args = parser.parse_args(["experiment", "racetrack", "--seeds", "4,7", "--hidden", "32,32"])
     assert args.seeds == (4, 7) and args.hidden == (32, 32)
+
+
+def test_version(capsys):
+    from cil_torchrl import __version__
+
+    with pytest.raises(SystemExit) as exit_info:
+        main(["--version"])
+    assert exit_info.value.code == 0
+    assert capsys.readouterr().out.strip() == f"cil-torchrl {__version__}"
