@@ -19,6 +19,8 @@ from torchrl.data import Bounded, Categorical
 from torchrl.envs import EnvBase
 from torchrl.modules import MLP, NormalParamExtractor, ProbabilisticActor, TanhNormal, ValueOperator
 
+from cil_torchrl.transforms import learner_steps
+
 __all__ = [
     "OBSERVATION_KEY",
     "MASK_KEY",
@@ -281,10 +283,10 @@ def expert_steps_from_episodes(episodes: TensorDictBase, transform=None) -> Tens
         >>> steps.batch_size == torch.Size([int(episodes["collector", "mask"].sum())])
         True
     """
+    if transform is not None:
+        return learner_steps(transform, episodes)
     if ("collector", "mask") not in episodes.keys(include_nested=True):
         raise ValueError("episodes lack ('collector', 'mask'); collect them with collect_episodes")
-    if transform is not None:
-        episodes = transform(episodes.clone(False))
     missing = [k for k in (OBSERVATION_KEY, MASK_KEY, STEP_KEY, "action") if k not in episodes.keys()]
     if missing:
         raise ValueError(f"episodes lack {missing}; pass the learner's transform")

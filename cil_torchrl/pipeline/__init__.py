@@ -11,7 +11,8 @@ It composes the library's layers and owns no math of its own:
 from cil_torchrl.pipeline.collect import collect_episodes, episode_mask, episode_returns
 from cil_torchrl.pipeline.dataset import DatasetError, ExpertDataset
 from cil_torchrl.pipeline.experiment import EVAL_SEED_OFFSET, ExperimentConfig, identify_env, print_report, run_experiment
-from cil_torchrl.pipeline.methods import METHODS, Method, TrainedPolicy, get_method, learner_steps
+from cil_torchrl.pipeline.methods import METHODS, Method, TrainContext, TrainedPolicy, get_method
+from cil_torchrl.transforms import learner_steps  # re-exported: the pipeline's way from episodes to fit data
 
 __all__ = [
     "collect_episodes",
@@ -26,6 +27,7 @@ __all__ = [
     "run_experiment",
     "METHODS",
     "Method",
+    "TrainContext",
     "TrainedPolicy",
     "get_method",
     "learner_steps",

@@ -57,8 +57,8 @@ from cil_torchrl.evaluation import (
 from cil_torchrl.identify import find_pi_backdoor, find_sequential_pi_backdoor
 from cil_torchrl.pipeline.collect import MASK_KEY, collect_episodes, episode_returns
 from cil_torchrl.pipeline.dataset import ExpertDataset
-from cil_torchrl.pipeline.methods import get_method, learner_steps
-from cil_torchrl.transforms import AdjustmentSetTransform
+from cil_torchrl.pipeline.methods import TrainContext, get_method
+from cil_torchrl.transforms import AdjustmentSetTransform, learner_steps
 
 __all__ = ["ExperimentConfig", "run_experiment", "identify_env", "print_report", "EVAL_SEED_OFFSET", "INTERACTION_SEED_OFFSET"]
 
@@ -234,7 +234,8 @@ def _run_seed(config: ExperimentConfig, seed: int, make_env: Callable[..., Any],
 
         with torch.random.fork_rng(devices=[]):  # network initialisation draws from torch's RNG
             torch.manual_seed(seed)
-            trained = method.train(partial(make_view_env, INTERACTION_SEED_OFFSET + seed), steps, settings, seed)
+            context = TrainContext(view, env.action, env.horizon, partial(make_view_env, INTERACTION_SEED_OFFSET + seed))
+            trained = method.train(context, steps, settings, seed)
         run.history[name], run.budget[name] = trained.history, trained.budget
         for epoch in range(len(next(iter(trained.history.values()), []))):
             dash.log_scalars({f"seed{seed}/{name}/{k}": v[epoch] for k, v in trained.history.items()}, step=epoch)

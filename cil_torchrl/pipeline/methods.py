@@ -17,7 +17,7 @@ from torchrl.envs import EnvBase
 
 from cil_torchrl.policies import fit_bc, fit_gan, make_bc_actor, make_discriminator, make_gan_actor
 
-__all__ = ["Method", "TrainedPolicy", "METHODS", "get_method", "learner_steps"]
+__all__ = ["Method", "TrainContext", "TrainedPolicy", "METHODS", "get_method"]
 
 View = Literal["causal", "naive"]
 
@@ -37,9 +37,26 @@ class TrainedPolicy:
     budget: dict[str, Any]
 
 
-#: trainer(view_env_factory, steps, settings, seed) -> TrainedPolicy; ``view_env_factory()``
-#: builds a fresh TransformedEnv in the method's view (for on-policy methods).
-Trainer = Callable[[Callable[[], EnvBase], TensorDictBase, Mapping[str, Any], int], TrainedPolicy]
+@dataclasses.dataclass(frozen=True)
+class TrainContext:
+    """What a trainer may use besides the expert's steps.
+
+    Attributes:
+        view: the method's :class:`~cil_torchrl.transforms.AdjustmentSetTransform`.
+        action: the env's action variable.
+        horizon: decisions per episode.
+        make_env: builds a fresh ``TransformedEnv`` in the view (on-policy methods only; the
+            offline ones never pay for building simulators).
+    """
+
+    view: Any
+    action: Any
+    horizon: int
+    make_env: Callable[[], EnvBase]
+
+
+#: trainer(context, steps, settings, seed) -> TrainedPolicy
+Trainer = Callable[[TrainContext, TensorDictBase, Mapping[str, Any], int], TrainedPolicy]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -61,33 +78,14 @@ class Method:
     single_step_only: bool = False
 
 
-def learner_steps(view, episodes: TensorDictBase, *, chunk: int = 256) -> TensorDictBase:
-    """The expert's real steps ``[N]`` in a learner's view (observation, mask, step, action).
-
-    Episodes are transformed ``chunk`` at a time, so the per-step histories (``F`` features
-    per step) are never materialised for padded steps.
-    """
-    keys = [*view.in_keys, "action", ("collector", "mask")]
-    parts = []
-    for start in range(0, episodes.batch_size[0], chunk):
-        block = view(episodes[start : start + chunk].select(*keys, strict=False).clone())
-        mask = block.get(("collector", "mask"))
-        parts.append(block[mask].select("observation", "observation_mask", "step_count", "action"))
-    return torch.cat(parts, 0)
-
-
-def _train_bc(make_view_env, steps, settings, seed) -> TrainedPolicy:
-    env = make_view_env()
-    base = env.base_env
-    view = env.transform
+def _train_bc(context: TrainContext, steps, settings, seed) -> TrainedPolicy:
     actor = make_bc_actor(
-        view.observation_size,
-        base.action,
-        base.horizon,
+        context.view.observation_size,
+        context.action,
+        context.horizon,
         shared=settings.get("shared", True),
         hidden=settings.get("hidden", (128, 128)),
     )
-    env.close()
     fit = fit_bc(
         actor,
         steps,
@@ -101,13 +99,10 @@ def _train_bc(make_view_env, steps, settings, seed) -> TrainedPolicy:
     return TrainedPolicy(actor, fit.history, {"epochs": fit.epochs, "best_epoch": fit.best_epoch})
 
 
-def _train_gan(make_view_env, steps, settings, seed) -> TrainedPolicy:
-    env = make_view_env()
-    base, view = env.base_env, env.transform
+def _train_gan(context: TrainContext, steps, settings, seed) -> TrainedPolicy:
     hidden = settings.get("gan_hidden", 32)
-    actor = make_gan_actor(view.observation_size, base.action, hidden=hidden)
-    discriminator = make_discriminator(view.observation_size, base.action, hidden=hidden)
-    env.close()
+    actor = make_gan_actor(context.view.observation_size, context.action, hidden=hidden)
+    discriminator = make_discriminator(context.view.observation_size, context.action, hidden=hidden)
     fit = fit_gan(
         actor,
         discriminator,
@@ -123,8 +118,8 @@ def _train_gan(make_view_env, steps, settings, seed) -> TrainedPolicy:
 def _baseline_trainer(baseline) -> Trainer:
     """Adapts a :class:`~cil_torchrl.baselines.BaselineMethod` (on-policy, in the view env)."""
 
-    def train(make_view_env, steps, settings, seed) -> TrainedPolicy:
-        env = make_view_env()
+    def train(context: TrainContext, steps, settings, seed) -> TrainedPolicy:
+        env = context.make_env()
         options = {"seed": seed, **settings.get("baseline", {})}
         result = baseline.fit(env, steps if baseline.uses_expert else None, progress=settings.get("progress", True), **options)
         env.close()

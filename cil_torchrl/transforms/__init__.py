@@ -1,5 +1,5 @@
 """Learners' views of confounded envs: TorchRL transforms masking the history to Z sets."""
 from cil_torchrl.transforms._layout import Slot
-from cil_torchrl.transforms.adjustment import AdjustmentSetTransform
+from cil_torchrl.transforms.adjustment import AdjustmentSetTransform, learner_steps
 
-__all__ = ["AdjustmentSetTransform", "Slot"]
+__all__ = ["AdjustmentSetTransform", "Slot", "learner_steps"]

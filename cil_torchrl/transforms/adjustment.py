@@ -29,7 +29,7 @@ from torchrl.envs.transforms.utils import _get_reset
 from cil_torchrl.envs.common import Variable
 from cil_torchrl.transforms._layout import Slot, SlotLayout, encode, normalise_z_sets, resolve_nodes
 
-__all__ = ["AdjustmentSetTransform"]
+__all__ = ["AdjustmentSetTransform", "learner_steps"]
 
 
 class AdjustmentSetTransform(Transform):
@@ -321,3 +321,26 @@ def _masked_cat(parts: list[torch.Tensor], mask: torch.Tensor) -> torch.Tensor:
     if not parts:
         return torch.zeros(mask.shape, dtype=torch.float32, device=mask.device)
     return torch.cat(parts, -1) * mask
+
+
+def learner_steps(view: AdjustmentSetTransform, episodes: TensorDictBase, *, chunk: int = 256) -> TensorDictBase:
+    """The real steps ``[N]`` of episodes ``[E, T]`` in a learner's view.
+
+    Returns ``"observation"``, ``"observation_mask"``, ``"step_count"`` and ``"action"`` of every
+    step marked by ``("collector", "mask")`` (as
+    :func:`~cil_torchrl.pipeline.collect.collect_episodes` returns them) — the data imitators fit
+    on. Episodes are transformed ``chunk`` at a time, so per-step views (``F`` features each) are
+    never materialised for more than ``chunk`` padded episodes at once.
+
+    Raises:
+        ValueError: the episodes carry no ``("collector", "mask")``.
+    """
+    if ("collector", "mask") not in episodes.keys(include_nested=True):
+        raise ValueError("episodes lack ('collector', 'mask'); collect them with collect_episodes")
+    keys = [*view.in_keys, "action", ("collector", "mask")]
+    parts = []
+    for start in range(0, episodes.batch_size[0], chunk):
+        block = view(episodes[start : start + chunk].select(*keys, strict=False).clone())
+        mask = block.get(("collector", "mask"))
+        parts.append(block[mask].select(view.out_keys[0], view.out_keys[1], "step_count", "action"))
+    return torch.cat(parts, 0)
