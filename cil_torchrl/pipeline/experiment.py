@@ -224,10 +224,15 @@ def _run_seed(config: ExperimentConfig, seed: int, make_env: Callable[..., Any],
         "shared": config.shared, "patience": config.patience, "progress": progress,
         "baseline": dict(config.baseline_options),
     }
+    used = {get_method(name).view for name in config.methods}
+    # each view of the expert data (for fitting) and of the held-out expert episodes (for the
+    # confusion matrices) is computed once, however many methods share it
+    train_steps = {v: learner_steps(views[v], dataset.episodes) for v in used}
+    eval_steps = {v: learner_steps(views[v], expert_eval) for v in used}
     for name in config.methods:
         method = get_method(name)
         view = views[method.view]
-        steps = learner_steps(view, dataset.episodes)
+        steps = train_steps[method.view]
 
         def make_view_env(env_seed: int, view=view):
             return TransformedEnv(make_env(env_seed), view.clone())
@@ -246,7 +251,7 @@ def _run_seed(config: ExperimentConfig, seed: int, make_env: Callable[..., Any],
                                         progress=progress and f"seed {seed}: {name} eval")
         eval_env.close()
         run.returns[name], run.actions[name] = _rollout_record(rollouts, split)
-        expert_view = learner_steps(view, expert_eval)
+        expert_view = eval_steps[method.view]
         run.confusion[name] = torch.stack([expert_view.get("action"), _deterministic_actions(trained.policy, expert_view)])
     return run
 
