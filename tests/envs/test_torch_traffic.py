@@ -9,6 +9,7 @@ import torch
 
 from cil_torchrl.envs.backends import TRAFFIC_STATE_KEYS, TrafficConfig, make_backend
 from cil_torchrl.envs.backends._torch_rng import counter_uniform, seed_key
+from cil_torchrl.envs.backends._torch_road import MAX_VEHICLES, LaneIndex
 from cil_torchrl.envs.backends.torch_traffic import TorchTrafficBackend
 
 LEFT, IDLE, RIGHT, FASTER, SLOWER = range(5)
@@ -29,7 +30,7 @@ def _set(sim: TorchTrafficBackend, **columns) -> None:
         t = getattr(sim, name).clone()
         t[0] = torch.as_tensor(values, dtype=t.dtype)
         setattr(sim, name, t)
-    sim._sort()
+    sim._index_road()
 
 
 def _snapshot(sim: TorchTrafficBackend) -> dict[str, torch.Tensor]:
@@ -214,14 +215,51 @@ def test_invariants_over_random_driving():
     assert int((quiet >= 3 * cfg.simulation_frequency).sum()) > n * sim.n_vehicles // 2
 
 
-def test_sorted_and_dense_neighbour_search_agree():
-    sims = [TorchTrafficBackend(4, TrafficConfig(), neighbour_search=m) for m in ("sorted", "dense")]
-    for sim in sims:
-        sim.reset(torch.ones(4, dtype=torch.bool), torch.arange(4))
-        for a in (FASTER, LEFT, IDLE):
-            sim.step(torch.full((4,), a))
-    for name in STATE_NAMES:
-        assert torch.equal(getattr(sims[0], name), getattr(sims[1], name)), name
+def _neighbours_by_loop(x, y, i, lane, lane_width=4.0, margin=1.0):
+    """highway-env's ``Road.neighbour_vehicles`` for vehicle ``i`` on ``lane``: one loop over all."""
+    front = rear = None
+    for j in range(len(x)):
+        if j == i or abs(y[j] - lane * lane_width) > lane_width / 2 + margin:
+            continue
+        if x[j] >= x[i] and (front is None or x[j] <= x[front]):
+            front = j
+        if x[j] < x[i] and (rear is None or x[j] > x[rear]):
+            rear = j
+    return front, rear
+
+
+@pytest.mark.parametrize("v", [2, 17, MAX_VEHICLES])
+def test_lane_index_matches_a_loop_over_all_vehicles(v):
+    gen = torch.Generator().manual_seed(v)
+    n, lanes = 6, 4
+    x = torch.rand(n, v, generator=gen) * 200
+    # lane centres, lane boundaries, margins and off-road positions all occur
+    y = torch.rand(n, v, generator=gen) * 22 - 5
+    y[:, ::3] = (torch.randint(0, lanes, (n, (v + 2) // 3), generator=gen) * 4).float()
+    y[:, 1::5] = torch.tensor([-3.0, 1.0, 2.0, 3.0, 15.0, -3.5, 15.5])[torch.randint(0, 7, (n, (v + 3) // 5), generator=gen)]
+    road = LaneIndex(x, y, lanes=lanes, lane_width=4.0, margin=1.0)
+    env = torch.arange(n)[:, None]
+    for lane in range(lanes):
+        query = road.query(env, road.rank)
+        lane_t = torch.full((n, v), lane)
+        front, rear = query.ahead(lane_t), query.behind(lane_t)
+        for e in range(n):
+            for i in range(v):
+                want = _neighbours_by_loop(x[e].tolist(), y[e].tolist(), i, lane)
+                got = tuple(None if int(t[e, i]) == v else int(t[e, i]) for t in (front, rear))
+                assert got == want, (e, i, lane)
+    # flat queries of a subset give the same answers
+    pick = torch.tensor([0, v - 1, (v // 2)])
+    flat = road.query(env[:, 0].repeat_interleave(3), road.rank[:, pick].reshape(-1)).ahead(torch.ones(3 * n, dtype=torch.int64))
+    full = road.query(env, road.rank).ahead(torch.ones(n, v, dtype=torch.int64))
+    assert torch.equal(flat.view(n, 3), full[:, pick])
+
+
+def test_lane_index_rejects_what_it_cannot_hold():
+    with pytest.raises(ValueError, match="at most"):
+        LaneIndex(torch.zeros(1, MAX_VEHICLES + 1), torch.zeros(1, MAX_VEHICLES + 1), lanes=2, lane_width=4.0, margin=1.0)
+    with pytest.raises(ValueError, match="lane_width"):
+        LaneIndex(torch.zeros(1, 3), torch.zeros(1, 3), lanes=2, lane_width=2.0, margin=1.0)
 
 
 def test_recycling_keeps_traffic_around_a_fast_ego():
@@ -299,8 +337,10 @@ def test_bad_input_raises_value_error():
     sim.reset(torch.ones(2, dtype=torch.bool), torch.arange(2))
     with pytest.raises(ValueError, match="action"):
         sim.step(torch.tensor([0, 5]))
-    with pytest.raises(ValueError, match="neighbour_search"):
-        TorchTrafficBackend(2, TrafficConfig(), neighbour_search="grid")
+    with pytest.raises(ValueError, match="at most 61 other vehicles"):
+        TorchTrafficBackend(2, TrafficConfig(vehicles_count=62))
+    with pytest.raises(ValueError, match="lane_width"):
+        TorchTrafficBackend(2, TrafficConfig(lane_width=1.5))
     with pytest.raises(ValueError, match="index"):
         sim.render(2)
 

@@ -1,8 +1,10 @@
 """Vehicle models of highway-env 1.12.1 as batched tensor functions.
 
-* :func:`idm_acceleration` — the Intelligent Driver Model of ``IDMVehicle.acceleration``
-  (free-road term ``a (1 - (v / v0)^delta)`` minus the interaction term
-  ``a (d* / d)^2`` with ``d* = d0 + v T + v dv / (2 sqrt(a b))``, ``d`` the centre distance);
+* :func:`idm_free_acceleration` and :func:`idm_interaction` — the Intelligent Driver Model of
+  ``IDMVehicle.acceleration``: the free-road term ``a (1 - (v / v0)^delta)`` minus, behind a
+  leader, the interaction term ``a (d* / d)^2`` with ``d* = d0 + v T + v dv / (2 sqrt(a b))``
+  and ``d`` the centre distance (split, so that one follower's free-road term serves several
+  candidate leaders);
 * :func:`mobil_gain` — the MOBIL incentive and safety criteria of ``IDMVehicle.mobil``;
 * :func:`steering_control` — ``ControlledVehicle.steering_control``: lateral position
   → lateral speed → heading → heading rate → steering angle, proportional gains;
@@ -17,8 +19,11 @@ import math
 
 import torch
 
-__all__ = ["DriverParams", "not_zero", "idm_acceleration", "desired_gap", "mobil_gain",
+__all__ = ["DriverParams", "not_zero", "idm_free_acceleration", "idm_interaction", "desired_gap", "mobil_gain",
            "steering_control", "bicycle_step"]
+
+#: highway-env's ``utils.not_zero`` threshold.
+_EPS = 1e-2
 
 
 @dataclasses.dataclass(frozen=True)
@@ -72,7 +77,7 @@ class DriverParams:
             raise ValueError("time constants and lane_change_delay must be positive")
 
 
-def not_zero(x: torch.Tensor, eps: float = 1e-2) -> torch.Tensor:
+def not_zero(x: torch.Tensor, eps: float = _EPS) -> torch.Tensor:
     """highway-env's ``utils.not_zero``: values within ``eps`` of 0 become ``±eps``."""
     return torch.where(x.abs() > eps, x, torch.where(x >= 0, eps, -eps))
 
@@ -84,69 +89,80 @@ def desired_gap(p: DriverParams, speed: torch.Tensor, dv: torch.Tensor) -> torch
     return p.distance_wanted + speed * p.time_wanted + speed * dv / (2.0 * math.sqrt(ab))
 
 
-def idm_acceleration(
+def idm_free_acceleration(
     p: DriverParams,
     speed: torch.Tensor,
     target_speed: torch.Tensor,
     delta: torch.Tensor,
-    gap: torch.Tensor,
-    dv: torch.Tensor,
-    has_leader: torch.Tensor,
     speed_limit: float,
 ) -> torch.Tensor:
-    """IDM acceleration of a follower (``IDMVehicle.acceleration``).
+    """The free-road term ``a (1 - (v / v0)^delta)`` of ``IDMVehicle.acceleration``.
 
     Args:
         p: driver constants.
         speed: follower speed.
-        target_speed: follower target speed (clipped to ``[0, speed_limit]`` as on a lane with
-            a speed limit).
+        target_speed: follower target speed ``v0`` (clipped to ``[0, speed_limit]`` as on a
+            lane with a speed limit, and away from 0 by ``not_zero``).
         delta: the velocity exponent (highway-env uses the *deciding* vehicle's ``DELTA``).
-        gap: leader minus follower longitudinal centre position (ignored without leader).
-        dv: projected closing speed ``(v_f - v_l) . dir_f``.
-        has_leader: bool, whether the interaction term applies.
         speed_limit: the lane speed limit.
-
-    Returns:
-        The unclipped IDM acceleration.
 
     Examples:
         >>> import torch
         >>> t = torch.tensor
-        >>> a = idm_acceleration(DriverParams(), t([25.0]), t([25.0]), t([4.0]), t([0.0]),
-        ...                      t([0.0]), t([False]), 30.0)
-        >>> float(a)
+        >>> float(idm_free_acceleration(DriverParams(), t([25.0]), t([25.0]), t([4.0]), 30.0))
         0.0
     """
-    v0 = not_zero(target_speed.clamp(0.0, speed_limit)).abs()
-    # float32 ``pow`` differs in the last bit between vectorised and scalar kernels (so between
-    # batch sizes); in float64 the rounded result does not.
-    ratio_pow = torch.pow((speed.clamp(min=0.0) / v0).double(), delta.double()).to(speed.dtype)
-    free = p.comfort_acc_max * (1.0 - ratio_pow)
-    interaction = p.comfort_acc_max * torch.square(desired_gap(p, speed, dv) / not_zero(gap))
-    return free - torch.where(has_leader, interaction, torch.zeros_like(interaction))
+    v0 = target_speed.clamp(min=_EPS, max=speed_limit)
+    # (v / v0)^delta as exp(delta log(v / v0)) in float64: float32 transcendentals differ in
+    # the last bit between vectorised and scalar kernels (so between batch sizes); rounded to
+    # float32 from float64 they do not.
+    ratio = (speed.clamp(min=0.0) / v0).double()
+    ratio_pow = torch.exp(delta.double() * torch.log(ratio)).to(speed.dtype)
+    return p.comfort_acc_max * (1.0 - ratio_pow)
+
+
+def idm_interaction(p: DriverParams, speed: torch.Tensor, gap: torch.Tensor, dv: torch.Tensor) -> torch.Tensor:
+    """The braking term ``a (d* / d)^2`` of ``IDMVehicle.acceleration`` behind a leader.
+
+    Args:
+        p: driver constants.
+        speed: follower speed.
+        gap: leader minus follower longitudinal centre position ``d >= 0`` (kept away from 0
+            as by ``not_zero``).
+        dv: projected closing speed ``(v_f - v_l) . dir_f``.
+
+    Returns:
+        The non-negative braking term; the IDM acceleration is the free-road term minus it.
+
+    Examples:
+        >>> import torch
+        >>> t = torch.tensor
+        >>> float(idm_interaction(DriverParams(), t([0.0]), t([20.0]), t([0.0])))  # d* = 10 m
+        0.75
+    """
+    return p.comfort_acc_max * torch.square(desired_gap(p, speed, dv) / gap.clamp(min=_EPS))
 
 
 def mobil_gain(
     p: DriverParams,
-    self_pred_a: torch.Tensor,
-    self_a: torch.Tensor,
+    self_gain: torch.Tensor,
     new_following_pred_a: torch.Tensor,
-    new_following_a: torch.Tensor,
-    old_following_pred_a: torch.Tensor,
-    old_following_a: torch.Tensor,
+    courtesy: torch.Tensor | float,
 ) -> torch.Tensor:
     """Whether MOBIL recommends the lane change (``IDMVehicle.mobil`` without a route).
 
+    Args:
+        p: driver constants.
+        self_gain: the deciding vehicle's acceleration on the new lane minus on its lane.
+        new_following_pred_a: the new follower's acceleration behind the deciding vehicle.
+        courtesy: the followers' gains, ``new_following_pred_a - new_following_a +
+            old_following_pred_a - old_following_a`` (may be 0 when ``politeness`` is 0).
+
     Safe if the new follower brakes less than ``lane_change_max_braking_imposed``; worth it if
-    ``self_pred_a - self_a + politeness * (new-follower and old-follower gains)`` reaches
-    ``lane_change_min_acc_gain``.
+    ``self_gain + politeness * courtesy`` reaches ``lane_change_min_acc_gain``.
     """
     safe = new_following_pred_a >= -p.lane_change_max_braking_imposed
-    jerk = self_pred_a - self_a + p.politeness * (
-        new_following_pred_a - new_following_a + old_following_pred_a - old_following_a
-    )
-    return safe & (jerk >= p.lane_change_min_acc_gain)
+    return safe & (self_gain + p.politeness * courtesy >= p.lane_change_min_acc_gain)
 
 
 def steering_control(
@@ -176,7 +192,7 @@ def steering_control(
     heading_rate_command = heading_error / p.tau_heading
     slip_angle = torch.asin((length / 2 / speed_nz * heading_rate_command).clamp(-1.0, 1.0))
     # atan(2 tan(slip)), written so that slip = ±pi/2 in float32 keeps its sign; float64 for
-    # the same batch-size independence as in :func:`idm_acceleration`.
+    # the same batch-size independence as in :func:`idm_free_acceleration`.
     slip = slip_angle.double()
     steering = torch.atan2(2 * torch.sin(slip), torch.cos(slip).abs()).to(slip_angle.dtype)
     return steering.clamp(-p.max_steering_angle, p.max_steering_angle)

@@ -1,15 +1,16 @@
-"""Batched road queries on a straight multi-lane road: neighbours and collisions.
+"""Batched road queries on a straight multi-lane road: lane neighbours and collisions.
 
 Vehicles are columns ``0 .. V-1`` of ``[N, V]`` tensors; index ``V`` is the sentinel "no
 vehicle" throughout.
 
-* :func:`neighbours_sorted` / :func:`neighbours_dense` — for every vehicle ``i`` and every
-  group ``k`` of a membership mask ``[N, V, K]`` (e.g. "on lane k"), the nearest member ahead
-  and behind along the road, as highway-env's ``Road.neighbour_vehicles`` does with one
-  Python loop per query. The sorted variant orders each simulation by ``x`` once
-  (``O(N V log V)``) and scans each group with a cumulative min / max (``O(N V K)``); the dense
-  variant takes masked minima over all pairs (``O(N V^2 K)``). They agree except on exact ties
-  in ``x``.
+* :class:`LaneIndex` — for any vehicle and any lane, the nearest vehicle on that lane ahead
+  and behind along the road, as highway-env's ``Road.neighbour_vehicles`` finds with one
+  Python loop over all vehicles per query. Each simulation's vehicles are sorted by ``x``
+  once; each lane of each simulation becomes one int64 bitmask over the sorted positions (bit
+  ``p``: the ``p``-th vehicle from the back is on the lane), so a query is a few integer
+  operations — clear the bits at or behind the querying vehicle, isolate the lowest remaining
+  bit (``m & -m``), read its index from the float32 exponent. Building the masks is
+  ``O(N V)``; a query is ``O(1)``; nothing loops over vehicles or simulations.
 * :func:`collisions` — highway-env's separating-axis test (``utils.are_polygons_intersecting``)
   between rotated rectangles, with the one-tick look-ahead that produces an impact, on the
   ``window`` nearest vehicles in ``x`` order of each vehicle (a collision needs overlapping
@@ -19,22 +20,13 @@ from __future__ import annotations
 
 import torch
 
-__all__ = ["compact", "gather_rows", "inverse_permutation", "neighbours_sorted", "neighbours_dense", "collisions"]
+__all__ = ["MAX_VEHICLES", "LaneIndex", "LaneQuery", "take", "compact", "collisions"]
 
-
-def gather_rows(table: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
-    """Rows of a per-simulation table: ``table[n, index[n, ...]]``.
-
-    Args:
-        table: ``[N, R, F]``.
-        index: int64 ``[N, *S]`` with values in ``[0, R)``.
-
-    Returns:
-        ``[N, *S, F]``.
-    """
-    n, r, f = table.shape
-    offset = torch.arange(n, device=index.device).view(-1, *([1] * (index.dim() - 1))) * r
-    return table.reshape(n * r, f)[(index + offset).reshape(-1)].view(*index.shape, f)
+#: Most vehicles per simulation a :class:`LaneIndex` supports: bits ``0 .. V-1`` of an int64
+#: hold the vehicles, bit ``V`` a sentinel, bit 63 is the sign.
+MAX_VEHICLES = 62
+#: float32 exponent field: ``float(2**k)`` has the bits of ``(k + 127) << 23``.
+_MANTISSA_BITS, _EXPONENT_BIAS = 23, 127
 
 
 def compact(mask: torch.Tensor, budget: int | None = None) -> tuple[torch.Tensor, torch.Tensor]:
@@ -56,72 +48,107 @@ def compact(mask: torch.Tensor, budget: int | None = None) -> tuple[torch.Tensor
     return index, torch.ones_like(index, dtype=torch.bool)
 
 
-def inverse_permutation(order: torch.Tensor) -> torch.Tensor:
-    """``rank`` with ``rank[n, order[n, p]] = p`` for a batch of permutations ``[N, V]``."""
-    positions = torch.arange(order.shape[1], device=order.device).expand_as(order)
-    return torch.empty_like(order).scatter_(1, order, positions)
+def take(flat: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
+    """``flat[index]`` for a 1-D ``flat`` and an int64 ``index`` of any shape (``index_select``,
+    the fastest CPU gather of these)."""
+    return flat.index_select(0, index.reshape(-1)).view(index.shape)
 
 
-def neighbours_sorted(
-    order: torch.Tensor, rank: torch.Tensor, member: torch.Tensor
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """Nearest member ahead / behind of each vehicle, per group, by sorted scan.
+def _exponent_bits(mask: torch.Tensor) -> torch.Tensor:
+    """``k + 127`` (int32) for the lowest set bit ``k`` of each nonzero int64 in ``[0, 2**62]``
+    (exact: a power of two is a float32 with an all-zero mantissa)."""
+    return (mask & -mask).to(torch.float32).view(torch.int32) >> _MANTISSA_BITS
+
+
+class LaneIndex:
+    """Nearest vehicle ahead / behind on a lane, for batches of queries.
+
+    A vehicle is *on* lane ``k`` when its centre is within ``lane_width / 2 + margin`` of the
+    lane centre ``k * lane_width`` (highway-env's ``on_lane(margin=1)`` in neighbour
+    searches), so it can be on two lanes while changing. "Ahead" and "behind" follow the
+    order by ``x``; exact ties in ``x`` break by that order. A vehicle is never its own
+    neighbour.
 
     Args:
-        order: int64 ``[N, V]``, vehicles sorted by increasing ``x``.
-        rank: int64 ``[N, V]``, its inverse permutation.
-        member: bool ``[N, V, K]``, vehicle ``j`` belongs to group ``k``.
+        x, y: float ``[N, V]`` vehicle positions, ``V <= MAX_VEHICLES``.
+        lanes: number of lanes.
+        lane_width: lane width (m), more than ``2 * margin``.
+        margin: lateral margin beyond half a lane width (m).
 
-    Returns:
-        ``(front, rear)``: int64 ``[N, V, K]`` vehicle indices (``V``: none). A vehicle is never
-        its own neighbour.
+    Attributes:
+        order: int64 ``[N, V]``, vehicle ids by increasing ``x``.
+        xs: float ``[N, V]``, the sorted ``x``.
+        rank: int64 ``[N, V]``, the sorted position of each vehicle (inverse of ``order``).
 
     Examples:
         >>> import torch
-        >>> x = torch.tensor([[0.0, 10.0, 5.0]])
-        >>> order = x.argsort(1)
-        >>> member = torch.ones(1, 3, 1, dtype=torch.bool)
-        >>> front, rear = neighbours_sorted(order, inverse_permutation(order), member)
-        >>> front[0, :, 0].tolist(), rear[0, :, 0].tolist()
-        ([2, 3, 1], [3, 2, 0])
+        >>> x = torch.tensor([[0.0, 10.0, 5.0, 20.0]])
+        >>> y = torch.tensor([[0.0, 0.0, 4.0, 0.0]])  # vehicle 2 is on lane 1
+        >>> road = LaneIndex(x, y, lanes=2, lane_width=4.0, margin=1.0)
+        >>> every = road.query(torch.zeros(1, 1, dtype=torch.int64), road.rank)
+        >>> lane0 = torch.zeros(1, 4, dtype=torch.int64)
+        >>> every.ahead(lane0).tolist()  # on lane 0: 0 -> 1 -> 3; 4 = none
+        [[1, 3, 1, 4]]
+        >>> every.behind(lane0).tolist()
+        [[4, 0, 0, 1]]
     """
-    n, v, k = member.shape
-    # Scans run along the last (contiguous) dimension of a [N, K, V] layout.
-    sorted_member = member.transpose(1, 2).gather(2, order[:, None, :].expand(n, k, v))
-    pos = torch.arange(v, device=order.device)
-    ahead = torch.where(sorted_member, pos, v).flip(2).cummin(2).values.flip(2)
-    ahead = torch.cat([ahead[..., 1:], torch.full_like(ahead[..., :1], v)], 2)
-    behind = torch.where(sorted_member, pos, -1).cummax(2).values
-    behind = torch.cat([torch.full_like(behind[..., :1], v), behind[..., :-1]], 2)
-    behind = torch.where(behind < 0, v, behind)
-    order_pad = torch.cat([order, torch.full_like(order[:, :1], v)], 1)
-    at_rank = rank[:, None, :].expand(n, k, v)
 
-    def to_vehicles(sorted_pos: torch.Tensor) -> torch.Tensor:
-        ids = order_pad.gather(1, sorted_pos.gather(2, at_rank).reshape(n, k * v)).view(n, k, v)
-        return ids.transpose(1, 2).contiguous()
+    def __init__(self, x: torch.Tensor, y: torch.Tensor, *, lanes: int, lane_width: float, margin: float) -> None:
+        n, v = x.shape
+        if v > MAX_VEHICLES:
+            raise ValueError(f"a LaneIndex holds at most {MAX_VEHICLES} vehicles per simulation, got {v}")
+        if lane_width <= 2 * margin:
+            raise ValueError(f"lane_width must exceed 2 * margin = {2 * margin}, got {lane_width}")
+        self.n_vehicles, self.lanes = v, lanes
+        self.xs, self.order = x.sort(1)
+        positions = torch.arange(v, device=x.device).expand(n, v)
+        self.rank = torch.empty_like(self.order).scatter_(1, self.order, positions)
+        sentinel = torch.full((n, 1), v, dtype=torch.int64, device=x.device)
+        self._order_pad = torch.cat([sentinel, self.order, sentinel], 1).view(-1)
+        # A vehicle is on the lanes k in [lo, hi], hi - lo in {0, 1} as lane_width > 2 margin.
+        # Mask column k + 1 holds lane k; columns 0 and lanes + 1 collect off-road memberships.
+        reach = lane_width / 2 + margin
+        first = torch.ceil((y + (lane_width - reach)) / lane_width).clamp(0, lanes + 1).to(torch.int64)  # lo + 1
+        second = torch.floor((y + (lane_width + reach)) / lane_width).clamp(0, lanes + 1).to(torch.int64)  # hi + 1
+        two = second - first  # 1 where the vehicle is on a second lane: add its bit there too
+        self._one = torch.ones((), dtype=torch.int64, device=x.device)
+        masks = []
+        for bit in (self._one << self.rank, self._one << (v - 1 - self.rank)):  # forward, reversed positions
+            m = torch.full((n, lanes + 2), 1 << v, dtype=torch.int64, device=x.device)  # sentinel bit v
+            m.scatter_add_(1, first, bit).scatter_add_(1, second, bit * two)
+            masks.append(m.view(-1))
+        self._ahead_masks, self._behind_masks = masks
 
-    return to_vehicles(ahead), to_vehicles(behind)
+    def query(self, env: torch.Tensor, pos: torch.Tensor) -> LaneQuery:
+        """Queries from the vehicles at sorted positions ``pos`` of simulations ``env``
+        (broadcastable int64 tensors), to be asked about any lanes."""
+        return LaneQuery(self, env, pos)
 
 
-def neighbours_dense(x: torch.Tensor, member: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """Nearest member ahead / behind of each vehicle, per group, by masked pairwise minima.
+class LaneQuery:
+    """Nearest vehicles on given lanes ahead of / behind fixed querying vehicles
+    (:meth:`LaneIndex.query`); the per-vehicle work is done once for all lanes asked."""
 
-    Same contract as :func:`neighbours_sorted` with ``x`` (float ``[N, V]``) in place of the
-    ordering.
-    """
-    n, v, k = member.shape
-    dx = x[:, None, :] - x[:, :, None]  # [N, i, j]: x_j - x_i
-    other = ~torch.eye(v, dtype=torch.bool, device=x.device)
-    cand = member[:, None, :, :] & other[None, :, :, None]  # [N, i, j, K]
-    inf = torch.tensor(float("inf"), device=x.device)
-    ahead = torch.where(cand & (dx >= 0)[..., None], dx[..., None], inf)
-    best, front = ahead.min(2)
-    front = torch.where(torch.isinf(best), v, front)
-    behind = torch.where(cand & (dx < 0)[..., None], -dx[..., None], inf)
-    best, rear = behind.min(2)
-    rear = torch.where(torch.isinf(best), v, rear)
-    return front, rear
+    def __init__(self, index: LaneIndex, env: torch.Tensor, pos: torch.Tensor) -> None:
+        v = index.n_vehicles
+        self._index = index
+        self._word = env * (index.lanes + 2) + 1  # + lane: the lane's mask
+        self._keep_ahead = -(index._one << (pos + 1))  # bits (positions) beyond pos
+        self._keep_behind = -(index._one << (v - pos))  # reversed bits beyond pos
+        row = env * (v + 2)
+        self._ahead_base = row + 1 - _EXPONENT_BIAS  # + k + 127 -> order_pad[row + 1 + k]
+        self._behind_base = row + v + _EXPONENT_BIAS  # - (k + 127) -> order_pad[row + v - k]
+
+    def ahead(self, lane: torch.Tensor) -> torch.Tensor:
+        """The nearest vehicle on ``lane`` (in ``[0, lanes)``) ahead of each querying vehicle;
+        ``V`` where there is none (the sentinel bit ``V`` is then the lowest one kept)."""
+        word = take(self._index._ahead_masks, self._word + lane)
+        return take(self._index._order_pad, self._ahead_base + _exponent_bits(word & self._keep_ahead))
+
+    def behind(self, lane: torch.Tensor) -> torch.Tensor:
+        """The nearest vehicle on ``lane`` behind each querying vehicle; ``V`` where none."""
+        word = take(self._index._behind_masks, self._word + lane)
+        return take(self._index._order_pad, self._behind_base - _exponent_bits(word & self._keep_behind))
 
 
 def _interval_distance(min_a, max_a, min_b, max_b):
@@ -166,11 +193,11 @@ def _separating_axis_test(a: torch.Tensor, b: torch.Tensor, length: float, width
 
 
 def collisions(
+    road: LaneIndex,
     x: torch.Tensor,
     y: torch.Tensor,
     heading: torch.Tensor,
     speed: torch.Tensor,
-    order: torch.Tensor,
     length: float,
     width: float,
     dt: float,
@@ -181,15 +208,14 @@ def collisions(
     ``x`` order.
 
     A cheap bounding-box test (boxes grown by their tick's displacement and ``margin``) selects
-    the candidate pairs; the
-    exact test runs on those only. For a pair ``(a, b)`` (``a`` the lower vehicle index, as in
-    highway-env's loop) it reports whether the rectangles intersect now and whether they will
-    within ``dt`` at constant velocity; in the latter case ``a`` receives half the minimal
-    separating translation and ``b`` the opposite (summed over pairs).
+    the candidate pairs; the exact test runs on those only. For a pair ``(a, b)`` (``a`` the
+    lower vehicle index, as in highway-env's loop) it reports whether the rectangles intersect
+    now and whether they will within ``dt`` at constant velocity; in the latter case ``a``
+    receives half the minimal separating translation and ``b`` the opposite (summed over pairs).
 
     Args:
+        road: the :class:`LaneIndex` of the current positions (its ``x`` order).
         x, y, heading, speed: float ``[N, V]`` vehicle states.
-        order: int64 ``[N, V]``, vehicles sorted by ``x``.
         length, width: rectangle size (m).
         dt: look-ahead (s).
         window: how many successors in ``x`` order are tested.
@@ -209,29 +235,39 @@ def collisions(
         return zeros_b, zeros_b, torch.zeros_like(x), torch.zeros_like(x)
     hl, hw = length / 2, width / 2
     c, s = torch.cos(heading), torch.sin(heading)
-    ext_x = hl * c.abs() + hw * s.abs()
-    ext_y = hl * s.abs() + hw * c.abs()
-    table = torch.stack([x, y, c, s, speed, ext_x, ext_y, speed * c * dt, speed * s * dt], -1)
-    srt = table.gather(1, order[..., None].expand(n, v, table.shape[-1]))
-    xs, ys = srt[..., 0], srt[..., 1]
-    reach_x = srt[..., 5] + srt[..., 7].abs() + margin / 2
-    reach_y = srt[..., 6] + srt[..., 8].abs() + margin / 2
-    near = torch.zeros(n, v, window, dtype=torch.bool, device=x.device)
-    for j in range(1, window + 1):
-        near_x = (xs[:, j:] - xs[:, :-j]) <= reach_x[:, j:] + reach_x[:, :-j]
-        near_y = (ys[:, j:] - ys[:, :-j]).abs() <= reach_y[:, j:] + reach_y[:, :-j]
-        near[:, :-j, j - 1] = near_x & near_y
+    ac, as_ = c.abs(), s.abs()
+    reach_x = hl * ac + hw * as_ + (speed * dt * ac).abs() + margin / 2
+    reach_y = hl * as_ + hw * ac + (speed * dt * as_).abs() + margin / 2
+    order = road.order
+    # [V, N] layout (sorted position first): the shifted slices below are contiguous.
+    ys, rx, ry = (t.gather(1, order).t().contiguous() for t in (y, reach_x, reach_y))
+    xs = road.xs.t().contiguous()
+    x_lo, x_hi, y_lo, y_hi = xs - rx, xs + rx, ys - ry, ys + ry
+    near = torch.zeros(window, v, n, dtype=torch.bool, device=x.device)
+    for j in range(1, window + 1):  # boxes of the vehicles at sorted positions p and p + j
+        near[j - 1, :-j] = (x_lo[j:] <= x_hi[:-j]) & (y_lo[j:] <= y_hi[:-j]) & (y_lo[:-j] <= y_hi[j:])
+    near = near.view(-1)
     if x.is_cuda:
-        pairs = torch.nonzero_static(near, size=n * v, fill_value=0)
+        pairs = torch.nonzero_static(near, size=n * v, fill_value=0)[:, 0]
         used = torch.arange(n * v, device=x.device) < near.sum()
     else:
-        pairs = near.nonzero()
+        pairs = near.nonzero()[:, 0]
+        if pairs.numel() == 0:
+            zeros_b = torch.zeros(n, v, dtype=torch.bool, device=x.device)
+            return zeros_b, zeros_b, torch.zeros_like(x), torch.zeros_like(x)
         used = torch.ones(pairs.shape[0], dtype=torch.bool, device=x.device)
-    env, pos, step = pairs.unbind(1)
-    p_idx, q_idx = order[env, pos], order[env, (pos + step + 1).clamp(max=v - 1)]
+    step, rest = pairs // (v * n), pairs % (v * n)
+    pos, env = rest // n, rest % n
+    first = env * v + pos
+    order_flat = order.view(-1)
+    p_idx, q_idx = take(order_flat, first), take(order_flat, first + step + 1)
     a_idx, b_idx = torch.minimum(p_idx, q_idx), torch.maximum(p_idx, q_idx)
-    intersecting, will, translation = _separating_axis_test(
-        table[env, a_idx, :5], table[env, b_idx, :5], length, width, dt)
+
+    def rows(idx: torch.Tensor) -> torch.Tensor:
+        flat = env * v + idx
+        return torch.stack([take(t.view(-1), flat) for t in (x, y, c, s, speed)], -1)
+
+    intersecting, will, translation = _separating_axis_test(rows(a_idx), rows(b_idx), length, width, dt)
 
     # Scatter the pair results onto both vehicles; unused slots land on a sentinel column.
     acc = torch.zeros(n * (v + 1), 4, dtype=x.dtype, device=x.device)

@@ -17,9 +17,11 @@ decision), in highway-env's order:
    ``-v`` (stops exponentially); a pending impact is applied and marks the vehicle crashed;
 3. *collisions* — separating-axis test of rotated rectangles with one tick of look-ahead.
 
-Neighbour queries (nearest vehicle ahead / behind on each lane, with highway-env's 1 m lane
-margin) use one ``argsort`` by ``x`` per tick and cumulative min / max scans; nothing loops
-over vehicles or simulations.
+Neighbour queries (nearest vehicle ahead / behind on a lane, with highway-env's 1 m lane
+margin) use one sort by ``x`` per tick and per-lane bitmasks over the sorted positions
+(:class:`~cil_torchrl.envs.backends._torch_road.LaneIndex`); only the queries the models
+make are answered (every vehicle's own and target lane; left, own and right lane for the few
+vehicles taking a MOBIL decision this tick). Nothing loops over vehicles or simulations.
 
 Deviations from highway-env, all deliberate:
 
@@ -43,6 +45,7 @@ Deviations from highway-env, all deliberate:
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 import torch
@@ -52,19 +55,13 @@ from cil_torchrl.envs.backends._torch_idm import (
     DriverParams,
     bicycle_step,
     desired_gap,
-    idm_acceleration,
+    idm_free_acceleration,
+    idm_interaction,
     mobil_gain,
     steering_control,
 )
 from cil_torchrl.envs.backends._torch_rng import counter_uniform, seed_key
-from cil_torchrl.envs.backends._torch_road import (
-    collisions,
-    compact,
-    gather_rows,
-    inverse_permutation,
-    neighbours_dense,
-    neighbours_sorted,
-)
+from cil_torchrl.envs.backends._torch_road import MAX_VEHICLES, LaneIndex, collisions, compact, take
 from cil_torchrl.envs.backends.base import META_ACTIONS, TrafficBackend, TrafficConfig
 
 __all__ = ["TorchTrafficBackend", "DriverParams"]
@@ -72,8 +69,6 @@ __all__ = ["TorchTrafficBackend", "DriverParams"]
 LANE_LEFT, IDLE, LANE_RIGHT, FASTER, SLOWER = range(len(META_ACTIONS))
 #: highway-env's ``on_lane(margin=1)`` in neighbour searches (m beyond half a lane width).
 _LANE_MARGIN = 1.0
-#: columns of the per-tick kinematic table used for IDM queries.
-_X, _SPEED, _COS, _SIN, _TARGET_SPEED, _EXISTS = range(6)
 #: uniforms drawn per vehicle at each spawn: lane, speed, spacing, delta.
 _DRAWS = 4
 
@@ -82,6 +77,20 @@ _SCREEN_W, _SCREEN_H, _SCALING, _CENTERING = 600, 150, 5.5, (0.3, 0.5)
 _GRASS, _ROAD, _LINE = (100, 100, 100), (150, 150, 150), (255, 255, 255)
 _EGO, _OTHER, _CRASHED = (50, 200, 0), (100, 200, 255), (255, 100, 100)
 _STRIPE_LENGTH, _STRIPE_SPACING = 3.0, 5.0
+
+
+class _Kinematics(NamedTuple):
+    """Vehicle kinematics used by the IDM / MOBIL queries (any common shape)."""
+
+    x: torch.Tensor
+    speed: torch.Tensor
+    cos: torch.Tensor
+    sin: torch.Tensor
+    target_speed: torch.Tensor
+
+    def own(self, v: int) -> _Kinematics:
+        """The ``[N, V]`` views of flat per-tick kinematics with a sentinel entry per simulation."""
+        return _Kinematics(*(t.view(-1, v + 1)[:, :v] for t in self))
 
 
 class TorchTrafficBackend(TrafficBackend):
@@ -97,8 +106,6 @@ class TorchTrafficBackend(TrafficBackend):
         recycle_ahead: distance ahead of the ego beyond which a vehicle re-enters behind the
             rearmost vehicle (m); ``None``: the expected length of the spawned traffic plus
             ``recycle_behind``.
-        neighbour_search: ``"sorted"`` (argsort + scans, ``O(V log V)`` per simulation) or
-            ``"dense"`` (masked pairwise minima, ``O(V^2)``); identical results.
 
     The state tensors (``[N, V]``, ``V = vehicles_count + 1``, ego in column 0) are public
     attributes: ``x``, ``y``, ``speed``, ``heading``, ``lane``, ``target_lane``,
@@ -126,17 +133,18 @@ class TorchTrafficBackend(TrafficBackend):
         driver: DriverParams | None = None,
         recycle_behind: float = 200.0,
         recycle_ahead: float | None = None,
-        neighbour_search: str = "sorted",
     ) -> None:
         super().__init__(batch_size, config, device)
-        if neighbour_search not in ("sorted", "dense"):
-            raise ValueError(f"neighbour_search must be 'sorted' or 'dense', got {neighbour_search!r}")
+        if config.vehicles_count + 1 > MAX_VEHICLES:
+            raise ValueError(f"the torch backend simulates at most {MAX_VEHICLES - 1} other vehicles, "
+                             f"got vehicles_count={config.vehicles_count}")
+        if config.lane_width <= 2 * _LANE_MARGIN:
+            raise ValueError(f"lane_width must exceed {2 * _LANE_MARGIN} m (twice the lane margin), got {config.lane_width}")
         if len(config.target_speeds) < 1 or list(config.target_speeds) != sorted(config.target_speeds):
             raise ValueError(f"target_speeds must be a non-empty increasing sequence, got {config.target_speeds}")
         if recycle_behind <= 0:
             raise ValueError(f"recycle_behind must be positive, got {recycle_behind}")
         self.driver = driver or DriverParams()
-        self.neighbour_search = neighbour_search
         self.dt = 1.0 / config.simulation_frequency
         self.ticks_per_step = config.simulation_frequency // config.policy_frequency
         self.n_vehicles = config.vehicles_count + 1
@@ -150,7 +158,7 @@ class TorchTrafficBackend(TrafficBackend):
         self._target_speeds = torch.tensor(config.target_speeds, dtype=torch.float32, device=self.device)
         self._is_ego = torch.zeros(self.n_vehicles, dtype=torch.bool, device=self.device)
         self._is_ego[0] = True
-        self._lane_centres = torch.arange(config.lanes_count, device=self.device, dtype=torch.float32) * config.lane_width
+        self._lanes = torch.arange(config.lanes_count, device=self.device)[None, :]
 
         n, v = self.batch_size, self.n_vehicles
         f32 = dict(dtype=torch.float32, device=self.device)
@@ -170,8 +178,9 @@ class TorchTrafficBackend(TrafficBackend):
         self.speed_index = torch.zeros(n, dtype=torch.int64, device=self.device)
         self._key = torch.zeros(n, dtype=torch.int64, device=self.device)
         self._counter = torch.zeros(n, dtype=torch.int64, device=self.device)
-        self._order = torch.arange(v, device=self.device).expand(n, v).clone()
-        self._rank = self._order.clone()
+        self._batch = torch.arange(n, device=self.device)[:, None]
+        self._sides = torch.tensor([[-1], [1]], device=self.device)
+        self._index_road()
         self._has_reset = False
 
     # ------------------------------------------------------------------ public API
@@ -199,7 +208,7 @@ class TorchTrafficBackend(TrafficBackend):
         self._key = torch.where(mask, key, self._key)
         self._counter = torch.where(mask, counter, self._counter)
         self._has_reset = True
-        self._sort()
+        self._index_road()
 
     def step(self, action: torch.Tensor) -> None:
         """Advances every simulation by one decision (``ticks_per_step`` physics ticks)."""
@@ -217,20 +226,18 @@ class TorchTrafficBackend(TrafficBackend):
     def state(self) -> TensorDict:
         """The SCM quantities of :data:`~cil_torchrl.envs.backends.base.TRAFFIC_STATE_KEYS`."""
         cfg = self.config
-        n, v, lanes = self.batch_size, self.n_vehicles, cfg.lanes_count
-        front, rear = self._lane_neighbours()
+        n, v = self.batch_size, self.n_vehicles
+        road, kin = self._road, self._kinematics()
+        ego = road.query(self._batch, road.rank[:, :1])
+        front, rear = ego.ahead(self._lanes), ego.behind(self._lanes)  # [N, lanes]
         ego_lane = self.lane[:, 0]
-        table = self._kinematics()
-        ego_front = front[:, 0].gather(1, ego_lane[:, None])[:, 0]
-        exists = ego_front < v
+        ego_front = front.gather(1, ego_lane[:, None])
+        exists = ego_front[:, 0] < v
         ego_x = self.x[:, 0]
-        x_pad = table[..., _X]
-        front_x = x_pad.gather(1, ego_front[:, None])[:, 0]
+        x_pad, speed_pad = kin.x.view(n, v + 1), kin.speed.view(n, v + 1)
+        front_x = x_pad.gather(1, ego_front)[:, 0]
         inf = torch.full_like(ego_x, float("inf"))
-        accel = self._accelerations(front, table)
-        accel_pad = torch.cat([accel, torch.zeros(n, 1, device=self.device)], 1)
-        lane_front_x = x_pad.gather(1, front[:, 0])
-        lane_rear_x = x_pad.gather(1, rear[:, 0])
+        accel_pad = torch.cat([self._accelerations(kin), torch.zeros(n, 1, device=self.device)], 1)
         length = cfg.vehicle_length
         return TensorDict(
             {
@@ -242,13 +249,11 @@ class TorchTrafficBackend(TrafficBackend):
                 "crashed": self.crashed[:, 0].clone(),
                 "front_exists": exists,
                 "front_gap": torch.where(exists, front_x - ego_x - length, inf),
-                "front_speed": torch.where(exists, table[..., _SPEED].gather(1, ego_front[:, None])[:, 0],
+                "front_speed": torch.where(exists, speed_pad.gather(1, ego_front)[:, 0],
                                            torch.full_like(ego_x, float("nan"))),
-                "front_accel": accel_pad.gather(1, ego_front[:, None])[:, 0],
-                "lane_front_gap": torch.where(front[:, 0] < v, lane_front_x - ego_x[:, None] - length,
-                                              inf[:, None].expand(n, lanes)),
-                "lane_rear_gap": torch.where(rear[:, 0] < v, ego_x[:, None] - lane_rear_x - length,
-                                             inf[:, None].expand(n, lanes)),
+                "front_accel": accel_pad.gather(1, ego_front)[:, 0],
+                "lane_front_gap": torch.where(front < v, x_pad.gather(1, front) - ego_x[:, None] - length, inf[:, None]),
+                "lane_rear_gap": torch.where(rear < v, ego_x[:, None] - x_pad.gather(1, rear) - length, inf[:, None]),
             },
             batch_size=[n],
             device=self.device,
@@ -263,8 +268,8 @@ class TorchTrafficBackend(TrafficBackend):
         cfg = self.config
         x, y = self.x[index].cpu().numpy(), self.y[index].cpu().numpy()
         crashed = self.crashed[index].cpu().numpy()
-        state = self.state()[index]
-        front_idx = int(self._lane_neighbours()[0][index, 0, int(state["ego_lane"])])
+        one = torch.tensor([index], device=self.device)
+        front_idx = int(self._road.query(one, self._road.rank[index, :1]).ahead(self.lane[index, :1]))
         origin_x = x[0] - _CENTERING[0] * _SCREEN_W / _SCALING
         origin_y = y[0] - _CENTERING[1] * _SCREEN_H / _SCALING
 
@@ -297,14 +302,12 @@ class TorchTrafficBackend(TrafficBackend):
     # ------------------------------------------------------------------ dynamics
     def _tick(self) -> None:
         p, cfg = self.driver, self.config
-        lanes = cfg.lanes_count
-        front, rear = self._lane_neighbours()
-        table = self._kinematics()
+        kin = self._kinematics()
         idm = ~self._is_ego & ~self.crashed
-        self._lane_change_policy(front, rear, table, idm)
+        self._lane_change_policy(kin, idm)
         steering = steering_control(p, self.y - self.target_lane.to(torch.float32) * cfg.lane_width,
                                     self.heading, self.speed, cfg.vehicle_length)
-        accel = self._accelerations(front, table)
+        accel = self._accelerations(kin)
         # ``Vehicle.clip_actions``: a crashed vehicle brakes to a stop without steering.
         steering = steering.masked_fill(self.crashed, 0.0)
         accel = torch.where(self.speed > p.max_speed, torch.minimum(accel, p.max_speed - self.speed), accel)
@@ -317,10 +320,10 @@ class TorchTrafficBackend(TrafficBackend):
         self.heading, self.speed = heading, speed
         self.timer = self.timer + self.dt
         self.lane = self._closest_lane(self.y)
-        self._sort()
+        self._index_road()
         hit, will, impact_x, impact_y = collisions(
-            self.x, self.y, self.heading, self.speed, self._order, cfg.vehicle_length, cfg.vehicle_width,
-            self.dt, window=2 * lanes,
+            self._road, self.x, self.y, self.heading, self.speed, cfg.vehicle_length, cfg.vehicle_width,
+            self.dt, window=2 * cfg.lanes_count,
         )
         self.crashed = self.crashed | hit
         self.impact_pending, self.impact_x, self.impact_y = will, impact_x, impact_y
@@ -343,14 +346,13 @@ class TorchTrafficBackend(TrafficBackend):
         target_lane[:, 0] = torch.where(reachable, candidate, self.target_lane[:, 0])
         self.target_lane = target_lane
 
-    def _lane_change_policy(self, front, rear, table, idm) -> None:
+    def _lane_change_policy(self, kin: _Kinematics, idm: torch.Tensor) -> None:
         """``IDMVehicle.change_lane_policy`` for the active IDM vehicles that need it this
         tick, gathered into flat index sets (most vehicles need nothing most ticks)."""
-        p, cfg = self.driver, self.config
+        p, cfg, road = self.driver, self.config, self._road
         v, lanes = self.n_vehicles, cfg.lanes_count
         changing = self.lane != self.target_lane
         decide = idm & ~changing & (self.timer > p.lane_change_delay)
-        rows = table.view(-1, table.shape[-1])
         lane_flat, target = self.lane.view(-1), self.target_lane.reshape(-1).clone()
 
         # An ongoing change is aborted when some vehicle ahead, not yet on the target lane but
@@ -364,64 +366,80 @@ class TorchTrafficBackend(TrafficBackend):
         abort = used & (merging & (gap > 0) & (gap < desired_gap(p, speed, dv))).any(1)
         target[f] = torch.where(abort, lane_flat[f], target[f])
 
-        # Otherwise, once per ``lane_change_delay``: MOBIL on the left, then the right lane.
+        # Otherwise, once per ``lane_change_delay``: MOBIL on the left, then the right lane
+        # (evaluated together, rows 0 and 1; the right one wins if both are worth it). Every
+        # IDM evaluation of ``IDMVehicle.mobil`` uses the deciding vehicle's ``DELTA``.
         f, used = compact(decide.view(-1))
-        base, me = (f // v) * (v + 1), rows[(f // v) * (v + 1) + f % v]
+        env, me_id = f // v, f % v
         lane, delta, y = lane_flat[f], self.delta.view(-1)[f], self.y.view(-1)[f]
-        front_f, rear_f = front.view(-1, lanes)[f], rear.view(-1, lanes)[f]
-        old_pre = rows[base + front_f.gather(1, lane[:, None])[:, 0]]
-        old_fol = rows[base + rear_f.gather(1, lane[:, None])[:, 0]]
-        self_a = self._idm(me, old_pre, delta)
-        old_following_a = self._idm(old_fol, me, delta)
-        old_following_pred_a = self._idm(old_fol, old_pre, delta)
-        new_target = target[f]
-        for side in (-1, 1):
-            candidate = lane + side
-            lane_c = candidate.clamp(0, lanes - 1)
-            new_pre = rows[base + front_f.gather(1, lane_c[:, None])[:, 0]]
-            new_fol = rows[base + rear_f.gather(1, lane_c[:, None])[:, 0]]
-            ok = mobil_gain(
-                p,
-                self_pred_a=self._idm(me, new_pre, delta),
-                self_a=self_a,
-                new_following_pred_a=self._idm(new_fol, me, delta),
-                new_following_a=self._idm(new_fol, new_pre, delta),
-                old_following_pred_a=old_following_pred_a,
-                old_following_a=old_following_a,
-            )
-            reachable = (y - lane_c.to(torch.float32) * cfg.lane_width).abs() <= 2 * cfg.lane_width
-            on_road = (candidate >= 0) & (candidate < lanes)
-            new_target = torch.where(on_road & reachable & (me[:, _SPEED].abs() >= 1.0) & ok, lane_c, new_target)
+        me = self._vehicles(kin, env, me_id)
+        near = road.query(env, road.rank.view(-1)[f])
+
+        def acceleration(follower_ids: torch.Tensor, follower: _Kinematics, leader: _Kinematics) -> torch.Tensor:
+            a = idm_free_acceleration(p, follower.speed, follower.target_speed, delta, cfg.speed_limit)
+            return torch.where(follower_ids < v, a - self._braking_behind(follower, leader), 0.0)
+
+        free_me = idm_free_acceleration(p, me.speed, me.target_speed, delta, cfg.speed_limit)
+        old_pre_ids = near.ahead(lane)
+        self_a = free_me - self._braking(kin, me, env, old_pre_ids)
+        candidate = lane + self._sides  # [2, M]
+        lane_c = candidate.clamp(0, lanes - 1)
+        new_pre_ids, new_fol_ids = near.ahead(lane_c), near.behind(lane_c)
+        new_fol = self._vehicles(kin, env, new_fol_ids)
+        new_following_pred_a = acceleration(new_fol_ids, new_fol, me)
+        courtesy = 0.0
+        if p.politeness != 0.0:  # otherwise the followers' gains do not count
+            old_fol_ids = near.behind(lane)
+            old_fol = self._vehicles(kin, env, old_fol_ids)
+            new_pre, old_pre = self._vehicles(kin, env, new_pre_ids), self._vehicles(kin, env, old_pre_ids)
+            courtesy = (new_following_pred_a - acceleration(new_fol_ids, new_fol, new_pre)
+                        + acceleration(old_fol_ids, old_fol, old_pre) - acceleration(old_fol_ids, old_fol, me))
+        self_pred_a = free_me - self._braking(kin, me, env, new_pre_ids)
+        ok = mobil_gain(p, self_pred_a - self_a, new_following_pred_a, courtesy)
+        reachable = (y - lane_c.to(torch.float32) * cfg.lane_width).abs() <= 2 * cfg.lane_width
+        ok = ok & reachable & (candidate >= 0) & (candidate < lanes) & (me.speed.abs() >= 1.0)
+        new_target = torch.where(ok[1], lane_c[1], torch.where(ok[0], lane_c[0], target[f]))
         target[f] = torch.where(used, new_target, target[f])
         timer = self.timer.reshape(-1).clone()
         timer[f] = torch.where(used, 0.0, timer[f].double())
         self.timer = timer.view_as(self.timer)
         self.target_lane = target.view_as(self.target_lane)
 
-    def _accelerations(self, front: torch.Tensor, table: torch.Tensor) -> torch.Tensor:
+    def _accelerations(self, kin: _Kinematics) -> torch.Tensor:
         """The longitudinal command of every vehicle now: the ego's speed controller, IDM
         towards the leader (and the target-lane leader while changing lanes) for the others,
         ``-v`` for crashed vehicles."""
-        p, v = self.driver, self.n_vehicles
-        self_row = table[:, :v]
-        lead = gather_rows(table, front.gather(2, self.lane[..., None])[..., 0])
-        accel = self._idm(self_row, lead, self.delta)
-        target_lead = gather_rows(table, front.gather(2, self.target_lane[..., None])[..., 0])
-        accel = torch.where(self.lane != self.target_lane,
-                            torch.minimum(accel, self._idm(self_row, target_lead, self.delta)), accel)
-        accel = accel.clamp(-p.acc_max, p.acc_max)
+        p, v, road = self.driver, self.n_vehicles, self._road
+        me = kin.own(v)
+        free = idm_free_acceleration(p, self.speed, self.target_speed, self.delta, self.config.speed_limit)
+        braking = self._braking(kin, me, self._batch, road.query(self._batch, road.rank).ahead(self.lane)).view(-1)
+        # While changing lanes: the min of the IDM accelerations behind both leaders, i.e. the
+        # free-road term minus the larger braking term.
+        f, used = compact((self.lane != self.target_lane).view(-1), budget=braking.numel())
+        env, before = f // v, braking[f]
+        target_leader = road.query(env, road.rank.view(-1)[f]).ahead(self.target_lane.view(-1)[f])
+        target_braking = self._braking(kin, self._vehicles(kin, env, f % v), env, target_leader)
+        braking = braking.index_put((f,), torch.where(used, torch.maximum(before, target_braking), before))
+        braking = braking.view_as(free)
+        accel = (free - braking).clamp(-p.acc_max, p.acc_max)
         ego = (self.target_speed - self.speed) / p.tau_acc
         accel = torch.where(self._is_ego, ego, accel)
         return torch.where(self.crashed, -self.speed, accel)
 
-    def _idm(self, follower: torch.Tensor, leader: torch.Tensor, delta: torch.Tensor) -> torch.Tensor:
-        """IDM acceleration of ``follower`` rows behind ``leader`` rows (0 without follower)."""
-        dv = follower[..., _SPEED] - leader[..., _SPEED] * (
-            leader[..., _COS] * follower[..., _COS] + leader[..., _SIN] * follower[..., _SIN])
-        a = idm_acceleration(self.driver, follower[..., _SPEED], follower[..., _TARGET_SPEED], delta,
-                             leader[..., _X] - follower[..., _X], dv, leader[..., _EXISTS] > 0,
-                             self.config.speed_limit)
-        return torch.where(follower[..., _EXISTS] > 0, a, 0.0)
+    def _braking(self, kin: _Kinematics, follower: _Kinematics, env: torch.Tensor, leader_ids: torch.Tensor) -> torch.Tensor:
+        """IDM braking term of ``follower`` behind the vehicles ``leader_ids`` of simulations
+        ``env`` (0 behind the sentinel ``V``, which is infinitely far ahead)."""
+        return self._braking_behind(follower, self._vehicles(kin, env, leader_ids))
+
+    def _braking_behind(self, follower: _Kinematics, leader: _Kinematics) -> torch.Tensor:
+        dv = follower.speed - leader.speed * (leader.cos * follower.cos + leader.sin * follower.sin)
+        return idm_interaction(self.driver, follower.speed, leader.x - follower.x, dv)
+
+    def _vehicles(self, kin: _Kinematics, env: torch.Tensor, ids: torch.Tensor) -> _Kinematics:
+        """The kinematics of vehicles ``ids`` of simulations ``env`` (the sentinel ``V``: at
+        ``x = inf``, zeros otherwise)."""
+        flat = env * (self.n_vehicles + 1) + ids
+        return _Kinematics(*(take(t, flat) for t in kin))
 
     def _recycle(self) -> None:
         """Re-spawns vehicles far behind the ego at the head of the traffic and vehicles far
@@ -439,7 +457,7 @@ class TorchTrafficBackend(TrafficBackend):
         x = torch.where(behind, head + torch.where(behind, offset, 0.0).cumsum(1),
                         tail - torch.where(ahead, offset, 0.0).cumsum(1))
         self._place(moved, x, lane, speed, speed, delta)
-        self._sort()
+        self._index_road()
 
     def _place(self, where: torch.Tensor, x, lane, speed, target_speed, delta) -> None:
         """Puts fresh vehicles (heading 0 on their lane centre, not crashed, the IDM timer of a
@@ -483,29 +501,18 @@ class TorchTrafficBackend(TrafficBackend):
         """The lane with the nearest centre (ties to the lower index, like ``argmin``)."""
         return torch.ceil(y / self.config.lane_width - 0.5).clamp(0, self.config.lanes_count - 1).to(torch.int64)
 
-    def _sort(self) -> None:
-        self._order = self.x.argsort(1)
-        self._rank = inverse_permutation(self._order)
+    def _index_road(self) -> None:
+        """Re-sorts the vehicles and rebuilds the lane index after positions changed."""
+        self._road = LaneIndex(self.x, self.y, lanes=self.config.lanes_count, lane_width=self.config.lane_width,
+                               margin=_LANE_MARGIN)
 
-    def _neighbours(self, member: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        if self.neighbour_search == "dense":
-            return neighbours_dense(self.x, member)
-        return neighbours_sorted(self._order, self._rank, member)
-
-    def _on_lane(self) -> torch.Tensor:
-        """bool ``[N, V, lanes]``: within highway-env's neighbour-search margin of lane ``k``."""
-        return (self.y[..., None] - self._lane_centres).abs() <= self.config.lane_width / 2 + _LANE_MARGIN
-
-    def _lane_neighbours(self) -> tuple[torch.Tensor, torch.Tensor]:
-        """Nearest vehicle ahead / behind on every lane, ``[N, V, lanes]`` (``V``: none)."""
-        return self._neighbours(self._on_lane())
-
-    def _kinematics(self) -> torch.Tensor:
-        """``[N, V + 1, 6]``: x, speed, cos / sin heading, target speed, exists; row ``V`` is
-        the "no vehicle" sentinel."""
-        rows = torch.stack([self.x, self.speed, torch.cos(self.heading), torch.sin(self.heading),
-                            self.target_speed, torch.ones_like(self.x)], -1)
-        return torch.cat([rows, torch.zeros_like(rows[:, :1])], 1)
+    def _kinematics(self) -> _Kinematics:
+        """This tick's kinematics, flat with a "no vehicle" entry ``V`` per simulation, at
+        ``x = inf`` (no IDM braking behind it) and zero otherwise."""
+        zero = torch.zeros(self.batch_size, 1, device=self.device)
+        columns = (self.x, self.speed, torch.cos(self.heading), torch.sin(self.heading), self.target_speed)
+        pads = (zero + float("inf"),) + (zero,) * 4
+        return _Kinematics(*(torch.cat([t, pad], 1).view(-1) for t, pad in zip(columns, pads)))
 
     def _check_batch(self, t: torch.Tensor, dtype: torch.dtype, name: str) -> torch.Tensor:
         t = torch.as_tensor(t, device=self.device)
