@@ -7,7 +7,12 @@ and ``overhead`` (``baseline fps / fps - 1``: the fraction of extra time per fra
 also give ``overhead_in_run``: time outside highway-env's own ``reset``/``step`` over time inside
 them, measured within the same rollout, which the load of a shared machine cannot skew.
 
+The ``--torch`` rows put ``HighwayEnv(backend="torch")`` at ``N = 1, 64, 1024, 4096`` (and each
+torch thread count asked for) next to ``HighwayEnv`` on the highway-env backend, all stepping
+the expert in the same run, and report ``ratio`` = torch frames/s over highway-env frames/s.
+
     python benchmarks/bench_envs.py --highway --vehicles 50 --frames 30
+    python benchmarks/bench_envs.py --torch --threads 1 2
     python benchmarks/bench_envs.py --racetrack --mnist ../shared/data/mnist
 """
 from __future__ import annotations
@@ -26,7 +31,8 @@ os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 
 RESULTS = Path(__file__).resolve().parent / "results" / "envs.json"
 
-__all__ = ["measure_fps", "expert_fps", "record_rows", "highway_rows", "racetrack_rows", "mnist_rows", "RESULTS"]
+__all__ = ["measure_fps", "expert_fps", "record_rows", "highway_rows", "torch_rows", "racetrack_rows", "mnist_rows",
+           "RESULTS"]
 
 
 def measure_fps(run: Callable[[], int]) -> float:
@@ -149,6 +155,43 @@ def highway_rows(vehicles: int, frames: int, repeats: int) -> list[dict]:
     return rows
 
 
+def torch_rows(vehicles: int, sizes: list[int], threads: list[int], frames: int, repeats: int) -> list[dict]:
+    """``HighwayEnv`` on the torch backend (each ``N`` in ``sizes``, each torch thread count in
+    ``threads``) next to ``HighwayEnv`` on the highway-env backend, expert rollouts, interleaved
+    round by round (best round kept, as in :func:`highway_rows`).
+
+    ``frames`` is the highway-env row's frame count; a torch run of ``N`` simulations steps
+    ``max(3, min(40, 8192 // N))`` times (several resets of crashed simulations included)."""
+    from cil_torchrl.envs import HighwayEnv
+    from cil_torchrl.envs.backends import TrafficConfig
+
+    config = TrafficConfig(vehicles_count=vehicles)
+    tag = f"vehicles={vehicles}"
+    baseline = f"HighwayEnv highway-env N=1 ({tag})"
+    envs = {baseline: (HighwayEnv(horizon=100, traffic_config=config, seed=0), 1)}
+    for n in sizes:
+        for t in threads:
+            env = HighwayEnv(horizon=100, batch_size=[n], traffic_config=config, backend="torch", seed=0)
+            envs[f"HighwayEnv torch N={n} threads={t} ({tag})"] = (env, t)
+    runs = {}
+    for name, (env, t) in envs.items():
+        torch.set_num_threads(t)
+        n = env.batch_size.numel()
+        runs[name] = _expert_run(env, frames if name == baseline else n * max(3, min(40, 8192 // n)))
+    best = dict.fromkeys(runs, 0.0)
+    for _ in range(repeats):
+        for name, run in runs.items():
+            torch.set_num_threads(envs[name][1])
+            best[name] = max(best[name], measure_fps(run))
+    rows = [{"name": baseline, "frames_per_s": best[baseline]}]
+    for name, (env, t) in envs.items():
+        if name != baseline:
+            rows.append({"name": name, "frames_per_s": best[name], "baseline": baseline, "torch_threads": t,
+                         "overhead": best[baseline] / best[name] - 1.0, "ratio": best[name] / best[baseline]})
+        env.close()
+    return rows
+
+
 def _raw_racetrack_run(sim_config: dict, frames: int) -> Callable[[], int]:
     """Raw ``racetrack-v0`` (same simulator configuration) steering straight ahead."""
     import gymnasium as gym
@@ -203,6 +246,10 @@ def mnist_rows(root: str, episodes: int, repeats: int) -> list[dict]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--highway", action="store_true", help="benchmark the highway envs (highway-env backend)")
+    parser.add_argument("--torch", action="store_true",
+                        help="HighwayEnv on the torch backend at --sizes next to the highway-env backend")
+    parser.add_argument("--sizes", type=int, nargs="+", default=[1, 64, 1024, 4096], help="batch sizes of --torch")
+    parser.add_argument("--threads", type=int, nargs="+", default=[1], help="torch thread counts of --torch")
     parser.add_argument("--racetrack", action="store_true", help="benchmark the racetrack env (highway-env)")
     parser.add_argument("--mnist", default=None, metavar="ROOT", help="benchmark MNIST digits with the IDX files in ROOT")
     parser.add_argument("--vehicles", type=int, default=50)
@@ -212,15 +259,19 @@ def main() -> None:
     rows: list[dict] = []
     if args.highway:
         rows += highway_rows(args.vehicles, args.frames, args.repeats)
+    if args.torch:
+        rows += torch_rows(args.vehicles, args.sizes, args.threads, args.frames, args.repeats)
     if args.racetrack:
         rows += racetrack_rows(max(args.frames, 200), args.repeats)
     if args.mnist:
         rows += mnist_rows(args.mnist, 20_000, args.repeats)
     if not rows:
-        parser.error("choose at least one group of rows (--highway, --racetrack, --mnist ROOT)")
+        parser.error("choose at least one group of rows (--highway, --torch, --racetrack, --mnist ROOT)")
     record_rows(rows)
     for r in rows:
         extra = f"  overhead {100 * r['overhead']:+.1f}% vs {r['baseline']}" if "overhead" in r else ""
+        if "ratio" in r:
+            extra = f"  {r['ratio']:8.1f}x {r['baseline']}"
         if "overhead_in_run" in r:
             extra += f" (in-run {100 * r['overhead_in_run']:+.1f}%)"
         print(f"{r['name']:<55} {r['frames_per_s']:8.2f} frames/s{extra}")

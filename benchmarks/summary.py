@@ -48,12 +48,12 @@ def throughput_rows(torch_backend: Any, envs: Any) -> list[dict[str, Any]]:
     if torch_backend:
         rows.append({"name": "highway-env highway-v0, 1 simulation", "frames_per_s": torch_backend["highway_env_steps_per_s"],
                      "source": "bench_torch_backend.json"})
-        rows += [{"name": f"TorchTrafficBackend N={r['N']}", "frames_per_s": r["steps_per_s"],
+        rows += [{"name": f"TorchTrafficBackend N={r['N']} threads={r['torch_threads']}", "frames_per_s": r["steps_per_s"],
                   "ratio_vs_baseline": r["ratio_vs_highway_env"], "source": "bench_torch_backend.json"}
                  for r in torch_backend["torch"]]
     if envs:
-        rows += [{"name": r["name"], "frames_per_s": r["frames_per_s"], "overhead_in_run": r.get("overhead_in_run"),
-                  "source": "envs.json"} for r in envs["rows"]]
+        rows += [{"name": r["name"], "frames_per_s": r["frames_per_s"], "ratio_vs_baseline": r.get("ratio"),
+                  "overhead_in_run": r.get("overhead_in_run"), "source": "envs.json"} for r in envs["rows"]]
     return rows
 
 

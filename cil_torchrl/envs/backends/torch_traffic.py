@@ -188,9 +188,10 @@ class TorchTrafficBackend(TrafficBackend):
         """Re-seeds and re-spawns the simulations where ``mask`` is True (others untouched)."""
         mask, seeds = self._check_batch(mask, torch.bool, "mask"), self._check_batch(seeds, torch.int64, "seeds")
         cfg = self.config
-        key = seed_key(seeds)
+        rows = mask.nonzero()[:, 0]  # only the simulations that restart draw and place traffic
+        key = seed_key(seeds[rows])
         counter = torch.zeros_like(key)
-        u = counter_uniform(key, counter, self.n_vehicles * _DRAWS).view(self.batch_size, self.n_vehicles, _DRAWS)
+        u = counter_uniform(key, counter, self.n_vehicles * _DRAWS).view(-1, self.n_vehicles, _DRAWS)
         lane, speed, offset, delta = self._spawn_draws(u)
         # The ego: ``Vehicle.create_random(speed=ego_initial_speed, spacing=ego_spacing)`` on an
         # empty road, then an ``MDPVehicle`` whose target speed is the nearest allowed speed.
@@ -203,10 +204,8 @@ class TorchTrafficBackend(TrafficBackend):
         speed_index = self._speed_to_index(speed[:, 0])
         target_speed = speed.clone()
         target_speed[:, 0] = self._target_speeds[speed_index]
-        self._place(mask[:, None].expand_as(x), x, lane, speed, target_speed, delta)
-        self.speed_index = torch.where(mask, speed_index, self.speed_index)
-        self._key = torch.where(mask, key, self._key)
-        self._counter = torch.where(mask, counter, self._counter)
+        self._place(rows, x, lane, speed, target_speed, delta)
+        self.speed_index[rows], self._key[rows], self._counter[rows] = speed_index, key, counter
         self._has_reset = True
         self._index_road()
 
@@ -461,16 +460,20 @@ class TorchTrafficBackend(TrafficBackend):
 
     def _place(self, where: torch.Tensor, x, lane, speed, target_speed, delta) -> None:
         """Puts fresh vehicles (heading 0 on their lane centre, not crashed, the IDM timer of a
-        new ``IDMVehicle``) into the slots where ``where`` (bool ``[N, V]``) is True."""
+        new ``IDMVehicle``) into the slots ``where``: a bool ``[N, V]`` mask with ``[N, V]``
+        values, or int64 simulation indices whose rows are replaced by ``[R, V]`` values."""
         y = lane.to(torch.float32) * self.config.lane_width
+        no, zero = torch.zeros_like(x, dtype=torch.bool), torch.zeros_like(x)
         new = {
-            "x": x, "y": y, "speed": speed, "heading": torch.zeros_like(x), "target_speed": target_speed,
+            "x": x, "y": y, "speed": speed, "heading": zero, "target_speed": target_speed,
             "delta": delta, "timer": self._initial_timer(x, y), "lane": lane, "target_lane": lane,
-            "crashed": torch.zeros_like(where), "impact_pending": torch.zeros_like(where),
-            "impact_x": torch.zeros_like(x), "impact_y": torch.zeros_like(x),
+            "crashed": no, "impact_pending": no, "impact_x": zero, "impact_y": zero,
         }
         for name, value in new.items():
-            setattr(self, name, torch.where(where, value, getattr(self, name)))
+            if where.dtype == torch.bool:
+                setattr(self, name, torch.where(where, value, getattr(self, name)))
+            else:
+                getattr(self, name)[where] = value
 
     # ------------------------------------------------------------------ helpers
     def _spawn_draws(self, u: torch.Tensor):
