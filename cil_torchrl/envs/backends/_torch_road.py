@@ -18,6 +18,8 @@ vehicle" throughout.
 """
 from __future__ import annotations
 
+import functools
+
 import torch
 
 __all__ = ["MAX_VEHICLES", "LaneIndex", "LaneQuery", "take", "compact", "collisions"]
@@ -130,25 +132,32 @@ class LaneQuery:
     (:meth:`LaneIndex.query`); the per-vehicle work is done once for all lanes asked."""
 
     def __init__(self, index: LaneIndex, env: torch.Tensor, pos: torch.Tensor) -> None:
-        v = index.n_vehicles
-        self._index = index
+        self._index, self._env, self._pos = index, env, pos
         self._word = env * (index.lanes + 2) + 1  # + lane: the lane's mask
-        self._keep_ahead = -(index._one << (pos + 1))  # bits (positions) beyond pos
-        self._keep_behind = -(index._one << (v - pos))  # reversed bits beyond pos
-        row = env * (v + 2)
-        self._ahead_base = row + 1 - _EXPONENT_BIAS  # + k + 127 -> order_pad[row + 1 + k]
-        self._behind_base = row + v + _EXPONENT_BIAS  # - (k + 127) -> order_pad[row + v - k]
+
+    @functools.cached_property
+    def _ahead_keep_and_base(self) -> tuple[torch.Tensor, torch.Tensor]:
+        keep = -(self._index._one << (self._pos + 1))  # bits (sorted positions) beyond pos
+        return keep, self._env * (self._index.n_vehicles + 2) + (1 - _EXPONENT_BIAS)  # + k + 127 -> row + 1 + k
+
+    @functools.cached_property
+    def _behind_keep_and_base(self) -> tuple[torch.Tensor, torch.Tensor]:
+        v = self._index.n_vehicles
+        keep = -(self._index._one << (v - self._pos))  # reversed bits beyond pos
+        return keep, self._env * (v + 2) + (v + _EXPONENT_BIAS)  # - (k + 127) -> row + v - k
 
     def ahead(self, lane: torch.Tensor) -> torch.Tensor:
         """The nearest vehicle on ``lane`` (in ``[0, lanes)``) ahead of each querying vehicle;
         ``V`` where there is none (the sentinel bit ``V`` is then the lowest one kept)."""
+        keep, base = self._ahead_keep_and_base
         word = take(self._index._ahead_masks, self._word + lane)
-        return take(self._index._order_pad, self._ahead_base + _exponent_bits(word & self._keep_ahead))
+        return take(self._index._order_pad, base + _exponent_bits(word & keep))
 
     def behind(self, lane: torch.Tensor) -> torch.Tensor:
         """The nearest vehicle on ``lane`` behind each querying vehicle; ``V`` where none."""
+        keep, base = self._behind_keep_and_base
         word = take(self._index._behind_masks, self._word + lane)
-        return take(self._index._order_pad, self._behind_base - _exponent_bits(word & self._keep_behind))
+        return take(self._index._order_pad, base - _exponent_bits(word & keep))
 
 
 def _interval_distance(min_a, max_a, min_b, max_b):

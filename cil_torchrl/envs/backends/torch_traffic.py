@@ -313,8 +313,8 @@ class TorchTrafficBackend(TrafficBackend):
         accel = torch.where(self.speed < -p.max_speed, torch.maximum(accel, -p.max_speed - self.speed), accel)
         x, y, heading, speed = bicycle_step(self.x, self.y, self.heading, self.speed, steering, accel,
                                             self.dt, cfg.vehicle_length)
-        self.x = x + self.impact_x * self.impact_pending
-        self.y = y + self.impact_y * self.impact_pending
+        self.x = x + self.impact_x  # impacts are 0 but where pending
+        self.y = y + self.impact_y
         self.crashed = self.crashed | self.impact_pending
         self.heading, self.speed = heading, speed
         self.timer = self.timer + self.dt
