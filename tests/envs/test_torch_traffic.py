@@ -61,6 +61,25 @@ def test_episode_depends_only_on_its_seed_and_actions():
         assert torch.equal(getattr(big, name)[1], getattr(small, name)[0]), name
 
 
+def test_sync_free_path_of_accelerators_gives_the_same_episodes(monkeypatch):
+    """The ``nonzero_static`` compaction used off the CPU, run on the CPU: same states bit for bit."""
+    from cil_torchrl.envs.backends import _torch_road
+
+    gen = torch.Generator().manual_seed(3)
+    actions = [torch.randint(0, 5, (8,), generator=gen) for _ in range(6)]
+    runs = []
+    for static in (False, True):
+        monkeypatch.setattr(_torch_road, "static_shapes", lambda t, static=static: static)
+        sim = _sim(8, vehicles_count=30, vehicles_density=2.0)  # dense traffic: lane changes and crashes
+        spawn_lane = sim.lane.clone()
+        for a in actions:
+            sim.step(a)
+        runs.append(_snapshot(sim))
+    assert bool(runs[0]["crashed"].any()) and bool((runs[0]["lane"][:, 1:] != spawn_lane[:, 1:]).any())
+    for name in STATE_NAMES:
+        assert torch.equal(runs[0][name], runs[1][name]), name
+
+
 def test_same_seed_same_episode_different_seed_different_traffic():
     a, b = _sim(2, seeds=[5, 5]), _sim(1, seeds=[6])
     assert torch.equal(a.x[0], a.x[1]) and not torch.equal(a.x[0], b.x[0])

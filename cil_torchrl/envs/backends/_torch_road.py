@@ -22,7 +22,7 @@ import functools
 
 import torch
 
-__all__ = ["MAX_VEHICLES", "LaneIndex", "LaneQuery", "take", "compact", "collisions"]
+__all__ = ["MAX_VEHICLES", "LaneIndex", "LaneQuery", "static_shapes", "take", "compact", "collisions"]
 
 #: Most vehicles per simulation a :class:`LaneIndex` supports: bits ``0 .. V-1`` of an int64
 #: hold the vehicles, bit ``V`` a sentinel, bit 63 is the sign.
@@ -31,18 +31,24 @@ MAX_VEHICLES = 62
 _MANTISSA_BITS, _EXPONENT_BIAS = 23, 127
 
 
-def compact(mask: torch.Tensor, budget: int | None = None) -> tuple[torch.Tensor, torch.Tensor]:
-    """Flat indices of the True entries of a 1-D mask whose index 0 is never True.
+def static_shapes(t: torch.Tensor) -> bool:
+    """Whether work on tensors like ``t`` keeps data-independent shapes (``nonzero_static``),
+    so that it never waits for the device: everywhere but on the CPU."""
+    return t.device.type != "cpu"
 
-    On CPU this is ``mask.nonzero()``. On CUDA it is ``nonzero_static`` with ``budget``
-    slots (default ``len(mask) // 4 + 1``), which avoids a host synchronisation; unused slots
-    hold index 0 and are flagged False in ``used``, and entries beyond the budget are left for
-    the caller's next call.
+
+def compact(mask: torch.Tensor, budget: int | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    """Flat indices of the True entries of a 1-D mask whose index 0 never needs them.
+
+    On CPU this is ``mask.nonzero()``. Off the CPU (:func:`static_shapes`) it is
+    ``nonzero_static`` with ``budget`` slots (default ``len(mask) // 4 + 1``), which avoids a
+    host synchronisation; unused slots hold index 0 and are flagged False in ``used`` (so is a
+    True index 0), and entries beyond the budget are left for the caller's next call.
 
     Returns:
         ``(index, used)``: int64 and bool ``[M]``.
     """
-    if mask.is_cuda:
+    if static_shapes(mask):
         size = budget if budget is not None else mask.numel() // 4 + 1
         index = torch.nonzero_static(mask, size=size, fill_value=0)[:, 0]
         return index, index > 0
@@ -234,8 +240,8 @@ def collisions(
         ``(intersecting, will_intersect, impact_x, impact_y)``: bool ``[N, V]`` (vehicle is in
         an intersecting / will-intersect pair) and float ``[N, V]`` impact translations.
 
-    On CUDA the candidates are compacted with ``nonzero_static`` (no host synchronisation),
-    keeping at most ``N * V`` of them — far more than physically possible.
+    Off the CPU the candidates are compacted with ``nonzero_static`` (no host
+    synchronisation), keeping at most ``N * V`` of them — far more than physically possible.
     """
     n, v = x.shape
     window = min(window, v - 1)
@@ -256,7 +262,7 @@ def collisions(
     for j in range(1, window + 1):  # boxes of the vehicles at sorted positions p and p + j
         near[j - 1, :-j] = (x_lo[j:] <= x_hi[:-j]) & (y_lo[j:] <= y_hi[:-j]) & (y_lo[:-j] <= y_hi[j:])
     near = near.view(-1)
-    if x.is_cuda:
+    if static_shapes(x):
         pairs = torch.nonzero_static(near, size=n * v, fill_value=0)[:, 0]
         used = torch.arange(n * v, device=x.device) < near.sum()
     else:

@@ -413,7 +413,8 @@ class TorchTrafficBackend(TrafficBackend):
         free = idm_free_acceleration(p, self.speed, self.target_speed, self.delta, self.config.speed_limit)
         braking = self._braking(kin, me, self._batch, road.query(self._batch, road.rank).ahead(self.lane)).view(-1)
         # While changing lanes: the min of the IDM accelerations behind both leaders, i.e. the
-        # free-road term minus the larger braking term.
+        # free-road term minus the larger braking term (index 0, the ego of simulation 0, may
+        # be flagged unused: the ego's speed controller replaces its IDM command anyway).
         f, used = compact((self.lane != self.target_lane).view(-1), budget=braking.numel())
         env, before = f // v, braking[f]
         target_leader = road.query(env, road.rank.view(-1)[f]).ahead(self.target_lane.view(-1)[f])
