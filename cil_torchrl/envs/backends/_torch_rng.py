@@ -6,7 +6,8 @@ overflows. Simulation ``i`` therefore draws exactly the same numbers whatever th
 the device, or the other simulations in the batch — the property that makes a batched
 episode a function of its own seed and actions only.
 
-Cost: ``O(N * K)`` integer operations for ``K`` slots of ``N`` simulations, no state.
+Cost: ``O(N * K)`` integer operations for ``K`` draws of ``N`` simulations, no state; any
+subset of the draws can be computed alone.
 """
 from __future__ import annotations
 
@@ -47,17 +48,18 @@ def seed_key(seeds: torch.Tensor) -> torch.Tensor:
     return _mix32(lo ^ _mix32(hi ^ 0x9E3779B9))
 
 
-def counter_uniform(key: torch.Tensor, counter: torch.Tensor, slots: int) -> torch.Tensor:
-    """Uniforms in ``[0, 1)`` for draws ``0 .. slots - 1`` of each stream at ``counter``.
+def counter_uniform(key: torch.Tensor, counter: torch.Tensor, slots: int | torch.Tensor) -> torch.Tensor:
+    """Uniforms in ``[0, 1)`` for draws of each stream at ``counter``.
 
     Args:
-        key: int64 ``[N]`` stream keys from :func:`seed_key`.
-        counter: int64 ``[N]`` per-stream counters (e.g. the step index).
-        slots: number of uniforms per stream.
+        key: int64 stream keys from :func:`seed_key`, shape ``S``.
+        counter: int64 per-stream counters (e.g. the step index), shape ``S``.
+        slots: how many draws per stream (draws ``0 .. slots - 1``), or an int64 tensor of
+            draw indices of shape ``S + [K]`` (or broadcastable to it), to compute only those.
 
     Returns:
-        float32 ``[N, slots]``; entry ``[i, k]`` depends only on ``key[i]``, ``counter[i]``
-        and ``k``.
+        float32 ``S + [K]``; entry ``[..., k]`` depends only on the stream's key, counter and
+        draw index.
 
     Examples:
         >>> import torch
@@ -65,8 +67,12 @@ def counter_uniform(key: torch.Tensor, counter: torch.Tensor, slots: int) -> tor
         >>> u = counter_uniform(key, torch.zeros(2, dtype=torch.int64), 3)
         >>> torch.equal(u[1], counter_uniform(key[1:], torch.zeros(1, dtype=torch.int64), 3)[0])
         True
+        >>> torch.equal(u[:, 2:], counter_uniform(key, torch.zeros(2, dtype=torch.int64), torch.tensor([[2], [2]])))
+        True
     """
+    if isinstance(slots, int):
+        slots = torch.arange(slots, device=key.device, dtype=torch.int64)
     h = _mix32(key ^ _mix32((counter & _M32) ^ 0x85EBCA6B))
-    s = _mix32((torch.arange(slots, device=key.device, dtype=torch.int64) + 0x27D4EB2F) & _M32)
-    h = _mix32(h[:, None] ^ s[None, :])
+    s = _mix32((slots + 0x27D4EB2F) & _M32)
+    h = _mix32(h[..., None] ^ s)
     return (h >> 8).to(torch.float32) * (1.0 / (1 << 24))

@@ -448,9 +448,14 @@ class TorchTrafficBackend(TrafficBackend):
         behind = ~self._is_ego & (rel < -self.recycle_behind)
         ahead = ~self._is_ego & (rel > self.recycle_ahead)
         moved = behind | ahead
-        u = counter_uniform(self._key, self._counter, self.n_vehicles * _DRAWS).view(
-            self.batch_size, self.n_vehicles, _DRAWS)
-        lane, speed, offset, delta = self._spawn_draws(u)
+        # Draws of the moved vehicles only (the same numbers as drawing every slot).
+        n, v = self.batch_size, self.n_vehicles
+        f, used = compact(moved.view(-1), budget=moved.numel())  # the ego (index 0) never moves
+        env, slot = f // v, (f % v)[:, None] * _DRAWS + torch.arange(_DRAWS, device=self.device)
+        draws = self._spawn_draws(counter_uniform(self._key[env], self._counter[env], slot))
+        lane, speed, offset, delta = (
+            torch.zeros(n * v, dtype=d.dtype, device=self.device).index_put_((f,), torch.where(used, d, 0)).view(n, v)
+            for d in draws)
         inf = torch.tensor(float("inf"), device=self.device)
         head = torch.where(moved, -inf, self.x).amax(1, keepdim=True)
         tail = torch.where(moved, inf, self.x).amin(1, keepdim=True)
