@@ -38,12 +38,12 @@ def static_shapes(t: torch.Tensor) -> bool:
 
 
 def compact(mask: torch.Tensor, budget: int | None = None) -> tuple[torch.Tensor, torch.Tensor]:
-    """Flat indices of the True entries of a 1-D mask whose index 0 never needs them.
+    """Flat indices of the True entries of a 1-D mask, in increasing order.
 
     On CPU this is ``mask.nonzero()``. Off the CPU (:func:`static_shapes`) it is
     ``nonzero_static`` with ``budget`` slots (default ``len(mask) // 4 + 1``), which avoids a
-    host synchronisation; unused slots hold index 0 and are flagged False in ``used`` (so is a
-    True index 0), and entries beyond the budget are left for the caller's next call.
+    host synchronisation; unused slots hold index 0 and are flagged False in ``used``, and
+    entries beyond the budget are left out (``budget=len(mask)`` keeps them all).
 
     Returns:
         ``(index, used)``: int64 and bool ``[M]``.
@@ -51,7 +51,7 @@ def compact(mask: torch.Tensor, budget: int | None = None) -> tuple[torch.Tensor
     if static_shapes(mask):
         size = budget if budget is not None else mask.numel() // 4 + 1
         index = torch.nonzero_static(mask, size=size, fill_value=0)[:, 0]
-        return index, index > 0
+        return index, torch.arange(size, device=mask.device) < mask.sum()
     index = mask.nonzero()[:, 0]
     return index, torch.ones_like(index, dtype=torch.bool)
 
@@ -258,24 +258,33 @@ def collisions(
     ys, rx, ry = (t.gather(1, order).t().contiguous() for t in (y, reach_x, reach_y))
     xs = road.xs.t().contiguous()
     x_lo, x_hi, y_lo, y_hi = xs - rx, xs + rx, ys - ry, ys + ry
-    near = torch.zeros(window, v, n, dtype=torch.bool, device=x.device)
-    for j in range(1, window + 1):  # boxes of the vehicles at sorted positions p and p + j
-        near[j - 1, :-j] = (x_lo[j:] <= x_hi[:-j]) & (y_lo[j:] <= y_hi[:-j]) & (y_lo[:-j] <= y_hi[j:])
-    near = near.view(-1)
-    if static_shapes(x):
-        pairs = torch.nonzero_static(near, size=n * v, fill_value=0)[:, 0]
-        used = torch.arange(n * v, device=x.device) < near.sum()
-    else:
-        pairs = near.nonzero()[:, 0]
-        if pairs.numel() == 0:
-            zeros_b = torch.zeros(n, v, dtype=torch.bool, device=x.device)
-            return zeros_b, zeros_b, torch.zeros_like(x), torch.zeros_like(x)
-        used = torch.ones(pairs.shape[0], dtype=torch.bool, device=x.device)
-    step, rest = pairs // (v * n), pairs % (v * n)
-    pos, env = rest // n, rest % n
+    # Sorted neighbours p, p + 1 first; partners further up the order need three vehicles
+    # within twice the largest reach, so only those (few) positions are tested further.
+    near = (x_lo[1:] <= x_hi[:-1]) & (y_lo[1:] <= y_hi[:-1]) & (y_lo[:-1] <= y_hi[1:])
+    found, used = compact(near.view(-1), budget=near.numel())
+    pos, env, step = found // n, found % n, torch.ones_like(found)
+    if window >= 2:
+        crowded = ((xs[2:] - xs[:-2]) <= 2 * rx.max()).view(-1)
+        start, start_used = compact(crowded, budget=crowded.numel())
+        partner = start[:, None] + torch.arange(2, window + 1, device=x.device) * n  # [C, W - 1]
+        ok = start_used[:, None] & (partner < v * n)
+        partner = partner.clamp(max=v * n - 1)
+        lo_x, hi_x, lo_y, hi_y = (t.view(-1) for t in (x_lo, x_hi, y_lo, y_hi))
+        own = start[:, None]
+        far = ok & (take(lo_x, partner) <= take(hi_x, own)) & (take(lo_y, partner) <= take(hi_y, own)) & (
+            take(lo_y, own) <= take(hi_y, partner))
+        found, far_used = compact(far.view(-1), budget=far.numel())
+        first = take(start, found // (window - 1))
+        pos = torch.cat([pos, first // n])
+        env = torch.cat([env, first % n])
+        step = torch.cat([step, found % (window - 1) + 2])
+        used = torch.cat([used, far_used])
+    if not static_shapes(x) and pos.numel() == 0:
+        zeros_b = torch.zeros(n, v, dtype=torch.bool, device=x.device)
+        return zeros_b, zeros_b, torch.zeros_like(x), torch.zeros_like(x)
     first = env * v + pos
     order_flat = order.view(-1)
-    p_idx, q_idx = take(order_flat, first), take(order_flat, first + step + 1)
+    p_idx, q_idx = take(order_flat, first), take(order_flat, (first + step).clamp(max=n * v - 1))
     a_idx, b_idx = torch.minimum(p_idx, q_idx), torch.maximum(p_idx, q_idx)
 
     def rows(idx: torch.Tensor) -> torch.Tensor:

@@ -358,21 +358,28 @@ class TorchTrafficBackend(TrafficBackend):
         # merging into it, is within the desired gap.
         f, used = compact((idm & changing).view(-1))
         env = f // v
-        speed = self.speed.view(-1)[f, None]
-        gap = self.x[env] - self.x.view(-1)[f, None]
-        dv = speed - self.speed[env] * torch.cos(self.heading[env] - self.heading.view(-1)[f, None])
-        merging = (self.target_lane[env] == target[f, None]) & changing[env]
+
+        def mine(t: torch.Tensor) -> torch.Tensor:  # [M, 1]: the changing vehicles' values
+            return take(t.view(-1), f)[:, None]
+
+        def theirs(t: torch.Tensor) -> torch.Tensor:  # [M, V]: every vehicle of their simulation
+            return t.index_select(0, env)
+
+        speed, my_target = mine(self.speed), take(target, f)
+        gap = theirs(self.x) - mine(self.x)
+        dv = speed - theirs(self.speed) * torch.cos(theirs(self.heading) - mine(self.heading))
+        merging = (theirs(self.target_lane) == my_target[:, None]) & theirs(changing)
         abort = used & (merging & (gap > 0) & (gap < desired_gap(p, speed, dv))).any(1)
-        target[f] = torch.where(abort, lane_flat[f], target[f])
+        target[f] = torch.where(abort, take(lane_flat, f), my_target)
 
         # Otherwise, once per ``lane_change_delay``: MOBIL on the left, then the right lane
         # (evaluated together, rows 0 and 1; the right one wins if both are worth it). Every
         # IDM evaluation of ``IDMVehicle.mobil`` uses the deciding vehicle's ``DELTA``.
         f, used = compact(decide.view(-1))
         env, me_id = f // v, f % v
-        lane, delta, y = lane_flat[f], self.delta.view(-1)[f], self.y.view(-1)[f]
+        lane, delta, y = take(lane_flat, f), take(self.delta.view(-1), f), take(self.y.view(-1), f)
         me = self._vehicles(kin, env, me_id)
-        near = road.query(env, road.rank.view(-1)[f])
+        near = road.query(env, take(road.rank.view(-1), f))
 
         def acceleration(follower_ids: torch.Tensor, follower: _Kinematics, leader: _Kinematics) -> torch.Tensor:
             a = idm_free_acceleration(p, follower.speed, follower.target_speed, delta, cfg.speed_limit)
@@ -397,10 +404,11 @@ class TorchTrafficBackend(TrafficBackend):
         ok = mobil_gain(p, self_pred_a - self_a, new_following_pred_a, courtesy)
         reachable = (y - lane_c.to(torch.float32) * cfg.lane_width).abs() <= 2 * cfg.lane_width
         ok = ok & reachable & (candidate >= 0) & (candidate < lanes) & (me.speed.abs() >= 1.0)
-        new_target = torch.where(ok[1], lane_c[1], torch.where(ok[0], lane_c[0], target[f]))
-        target[f] = torch.where(used, new_target, target[f])
+        current = take(target, f)
+        new_target = torch.where(ok[1], lane_c[1], torch.where(ok[0], lane_c[0], current))
+        target[f] = torch.where(used, new_target, current)
         timer = self.timer.reshape(-1).clone()
-        timer[f] = torch.where(used, 0.0, timer[f].double())
+        timer[f] = torch.where(used, 0.0, take(timer, f))
         self.timer = timer.view_as(self.timer)
         self.target_lane = target.view_as(self.target_lane)
 
@@ -416,8 +424,8 @@ class TorchTrafficBackend(TrafficBackend):
         # free-road term minus the larger braking term (index 0, the ego of simulation 0, may
         # be flagged unused: the ego's speed controller replaces its IDM command anyway).
         f, used = compact((self.lane != self.target_lane).view(-1), budget=braking.numel())
-        env, before = f // v, braking[f]
-        target_leader = road.query(env, road.rank.view(-1)[f]).ahead(self.target_lane.view(-1)[f])
+        env, before = f // v, take(braking, f)
+        target_leader = road.query(env, take(road.rank.view(-1), f)).ahead(take(self.target_lane.view(-1), f))
         target_braking = self._braking(kin, self._vehicles(kin, env, f % v), env, target_leader)
         braking = braking.index_put((f,), torch.where(used, torch.maximum(before, target_braking), before))
         braking = braking.view_as(free)
