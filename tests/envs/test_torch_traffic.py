@@ -274,6 +274,18 @@ def test_lane_index_matches_a_loop_over_all_vehicles(v):
     assert torch.equal(flat.view(n, 3), full[:, pick])
 
 
+def test_lane_index_from_an_earlier_order_equals_a_fresh_sort():
+    gen = torch.Generator().manual_seed(0)
+    x, y = torch.rand(32, 20, generator=gen) * 100, torch.rand(32, 20, generator=gen) * 12
+    earlier = x.argsort(1)
+    x = x + torch.rand(32, 20, generator=gen) * torch.tensor([0.0, 30.0]).repeat(16)[:, None]  # half the rows reorder
+    fresh = LaneIndex(x, y, lanes=4, lane_width=4.0, margin=1.0)
+    reused = LaneIndex(x, y, lanes=4, lane_width=4.0, margin=1.0, order=earlier)
+    assert not torch.equal(earlier, fresh.order)
+    for name in ("xs", "order", "rank"):
+        assert torch.equal(getattr(fresh, name), getattr(reused, name)), name
+
+
 def test_lane_index_rejects_what_it_cannot_hold():
     with pytest.raises(ValueError, match="at most"):
         LaneIndex(torch.zeros(1, MAX_VEHICLES + 1), torch.zeros(1, MAX_VEHICLES + 1), lanes=2, lane_width=4.0, margin=1.0)

@@ -56,6 +56,21 @@ def compact(mask: torch.Tensor, budget: int | None = None) -> tuple[torch.Tensor
     return index, torch.ones_like(index, dtype=torch.bool)
 
 
+def _sort(x: torch.Tensor, order: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor]:
+    """``x.sort(1)``, re-using ``order`` where it still sorts ``x`` (CPU only: it syncs)."""
+    if order is None or static_shapes(x):
+        return x.sort(1)
+    xs = x.gather(1, order)
+    stale = (xs[:, 1:] < xs[:, :-1]).any(1).nonzero()[:, 0]
+    if stale.numel() == 0:
+        return xs, order
+    xs_stale, moved = xs[stale].sort(1)
+    order = order.clone()
+    order[stale] = order[stale].gather(1, moved)
+    xs[stale] = xs_stale
+    return xs, order
+
+
 def take(flat: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
     """``flat[index]`` for a 1-D ``flat`` and an int64 ``index`` of any shape (``index_select``,
     the fastest CPU gather of these)."""
@@ -82,6 +97,8 @@ class LaneIndex:
         lanes: number of lanes.
         lane_width: lane width (m), more than ``2 * margin``.
         margin: lateral margin beyond half a lane width (m).
+        order: an earlier ``x`` order (e.g. of the previous physics tick): on the CPU only the
+            simulations it no longer sorts are sorted again (a few per tick).
 
     Attributes:
         order: int64 ``[N, V]``, vehicle ids by increasing ``x``.
@@ -101,14 +118,15 @@ class LaneIndex:
         [[4, 0, 0, 1]]
     """
 
-    def __init__(self, x: torch.Tensor, y: torch.Tensor, *, lanes: int, lane_width: float, margin: float) -> None:
+    def __init__(self, x: torch.Tensor, y: torch.Tensor, *, lanes: int, lane_width: float, margin: float,
+                 order: torch.Tensor | None = None) -> None:
         n, v = x.shape
         if v > MAX_VEHICLES:
             raise ValueError(f"a LaneIndex holds at most {MAX_VEHICLES} vehicles per simulation, got {v}")
         if lane_width <= 2 * margin:
             raise ValueError(f"lane_width must exceed 2 * margin = {2 * margin}, got {lane_width}")
         self.n_vehicles, self.lanes = v, lanes
-        self.xs, self.order = x.sort(1)
+        self.xs, self.order = _sort(x, order)
         positions = torch.arange(v, device=x.device).expand(n, v)
         self.rank = torch.empty_like(self.order).scatter_(1, self.order, positions)
         sentinel = torch.full((n, 1), v, dtype=torch.int64, device=x.device)

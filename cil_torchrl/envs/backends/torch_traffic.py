@@ -178,6 +178,7 @@ class TorchTrafficBackend(TrafficBackend):
         self.speed_index = torch.zeros(n, dtype=torch.int64, device=self.device)
         self._key = torch.zeros(n, dtype=torch.int64, device=self.device)
         self._counter = torch.zeros(n, dtype=torch.int64, device=self.device)
+        self._road: LaneIndex | None = None
         self._batch = torch.arange(n, device=self.device)[:, None]
         self._sides = torch.tensor([[-1], [1]], device=self.device)
         self._index_road()
@@ -520,8 +521,9 @@ class TorchTrafficBackend(TrafficBackend):
 
     def _index_road(self) -> None:
         """Re-sorts the vehicles and rebuilds the lane index after positions changed."""
+        previous = None if self._road is None else self._road.order
         self._road = LaneIndex(self.x, self.y, lanes=self.config.lanes_count, lane_width=self.config.lane_width,
-                               margin=_LANE_MARGIN)
+                               margin=_LANE_MARGIN, order=previous)
 
     def _kinematics(self) -> _Kinematics:
         """This tick's kinematics, flat with a "no vehicle" entry ``V`` per simulation, at
