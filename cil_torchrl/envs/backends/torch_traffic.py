@@ -80,7 +80,8 @@ _STRIPE_LENGTH, _STRIPE_SPACING = 3.0, 5.0
 
 
 class _Kinematics(NamedTuple):
-    """Vehicle kinematics used by the IDM / MOBIL queries (any common shape)."""
+    """Vehicle kinematics used by the IDM / MOBIL queries (any common shape): views of the
+    rows of a ``[5, ...]`` table, so that one ``index_select`` looks up all five."""
 
     x: torch.Tensor
     speed: torch.Tensor
@@ -88,9 +89,9 @@ class _Kinematics(NamedTuple):
     sin: torch.Tensor
     target_speed: torch.Tensor
 
-    def own(self, v: int) -> _Kinematics:
-        """The ``[N, V]`` views of flat per-tick kinematics with a sentinel entry per simulation."""
-        return _Kinematics(*(t.view(-1, v + 1)[:, :v] for t in self))
+    @classmethod
+    def of(cls, table: torch.Tensor) -> _Kinematics:
+        return cls(*table.unbind(0))
 
 
 class TorchTrafficBackend(TrafficBackend):
@@ -227,7 +228,8 @@ class TorchTrafficBackend(TrafficBackend):
         """The SCM quantities of :data:`~cil_torchrl.envs.backends.base.TRAFFIC_STATE_KEYS`."""
         cfg = self.config
         n, v = self.batch_size, self.n_vehicles
-        road, kin = self._road, self._kinematics()
+        road, table = self._road, self._kinematics()
+        kin = _Kinematics.of(table)  # flat [N * (V + 1)] rows
         ego = road.query(self._batch, road.rank[:, :1])
         front, rear = ego.ahead(self._lanes), ego.behind(self._lanes)  # [N, lanes]
         ego_lane = self.lane[:, 0]
@@ -237,7 +239,7 @@ class TorchTrafficBackend(TrafficBackend):
         x_pad, speed_pad = kin.x.view(n, v + 1), kin.speed.view(n, v + 1)
         front_x = x_pad.gather(1, ego_front)[:, 0]
         inf = torch.full_like(ego_x, float("inf"))
-        accel_pad = torch.cat([self._accelerations(kin), torch.zeros(n, 1, device=self.device)], 1)
+        accel_pad = torch.cat([self._accelerations(table), torch.zeros(n, 1, device=self.device)], 1)
         length = cfg.vehicle_length
         return TensorDict(
             {
@@ -302,12 +304,12 @@ class TorchTrafficBackend(TrafficBackend):
     # ------------------------------------------------------------------ dynamics
     def _tick(self) -> None:
         p, cfg = self.driver, self.config
-        kin = self._kinematics()
+        table = self._kinematics()
         idm = ~self._is_ego & ~self.crashed
-        self._lane_change_policy(kin, idm)
+        self._lane_change_policy(table, idm)
         steering = steering_control(p, self.y - self.target_lane.to(torch.float32) * cfg.lane_width,
                                     self.heading, self.speed, cfg.vehicle_length)
-        accel = self._accelerations(kin)
+        accel = self._accelerations(table)
         # ``Vehicle.clip_actions``: a crashed vehicle brakes to a stop without steering.
         steering = steering.masked_fill(self.crashed, 0.0)
         accel = torch.where(self.speed > p.max_speed, torch.minimum(accel, p.max_speed - self.speed), accel)
@@ -346,7 +348,7 @@ class TorchTrafficBackend(TrafficBackend):
         target_lane[:, 0] = torch.where(reachable, candidate, self.target_lane[:, 0])
         self.target_lane = target_lane
 
-    def _lane_change_policy(self, kin: _Kinematics, idm: torch.Tensor) -> None:
+    def _lane_change_policy(self, table: torch.Tensor, idm: torch.Tensor) -> None:
         """``IDMVehicle.change_lane_policy`` for the active IDM vehicles that need it this
         tick, gathered into flat index sets (most vehicles need nothing most ticks)."""
         p, cfg, road = self.driver, self.config, self._road
@@ -379,7 +381,7 @@ class TorchTrafficBackend(TrafficBackend):
         f, used = compact(decide.view(-1))
         env, me_id = f // v, f % v
         lane, delta, y = take(lane_flat, f), take(self.delta.view(-1), f), take(self.y.view(-1), f)
-        me = self._vehicles(kin, env, me_id)
+        me = self._vehicles(table, env, me_id)
         near = road.query(env, take(road.rank.view(-1), f))
 
         def acceleration(follower_ids: torch.Tensor, follower: _Kinematics, leader: _Kinematics) -> torch.Tensor:
@@ -388,20 +390,20 @@ class TorchTrafficBackend(TrafficBackend):
 
         free_me = idm_free_acceleration(p, me.speed, me.target_speed, delta, cfg.speed_limit)
         old_pre_ids = near.ahead(lane)
-        self_a = free_me - self._braking(kin, me, env, old_pre_ids)
+        self_a = free_me - self._braking(table, me, env, old_pre_ids)
         candidate = lane + self._sides  # [2, M]
         lane_c = candidate.clamp(0, lanes - 1)
         new_pre_ids, new_fol_ids = near.ahead(lane_c), near.behind(lane_c)
-        new_fol = self._vehicles(kin, env, new_fol_ids)
+        new_fol = self._vehicles(table, env, new_fol_ids)
         new_following_pred_a = acceleration(new_fol_ids, new_fol, me)
         courtesy = 0.0
         if p.politeness != 0.0:  # otherwise the followers' gains do not count
             old_fol_ids = near.behind(lane)
-            old_fol = self._vehicles(kin, env, old_fol_ids)
-            new_pre, old_pre = self._vehicles(kin, env, new_pre_ids), self._vehicles(kin, env, old_pre_ids)
+            old_fol = self._vehicles(table, env, old_fol_ids)
+            new_pre, old_pre = self._vehicles(table, env, new_pre_ids), self._vehicles(table, env, old_pre_ids)
             courtesy = (new_following_pred_a - acceleration(new_fol_ids, new_fol, new_pre)
                         + acceleration(old_fol_ids, old_fol, old_pre) - acceleration(old_fol_ids, old_fol, me))
-        self_pred_a = free_me - self._braking(kin, me, env, new_pre_ids)
+        self_pred_a = free_me - self._braking(table, me, env, new_pre_ids)
         ok = mobil_gain(p, self_pred_a - self_a, new_following_pred_a, courtesy)
         reachable = (y - lane_c.to(torch.float32) * cfg.lane_width).abs() <= 2 * cfg.lane_width
         ok = ok & reachable & (candidate >= 0) & (candidate < lanes) & (me.speed.abs() >= 1.0)
@@ -413,21 +415,21 @@ class TorchTrafficBackend(TrafficBackend):
         self.timer = timer.view_as(self.timer)
         self.target_lane = target.view_as(self.target_lane)
 
-    def _accelerations(self, kin: _Kinematics) -> torch.Tensor:
+    def _accelerations(self, table: torch.Tensor) -> torch.Tensor:
         """The longitudinal command of every vehicle now: the ego's speed controller, IDM
         towards the leader (and the target-lane leader while changing lanes) for the others,
         ``-v`` for crashed vehicles."""
         p, v, road = self.driver, self.n_vehicles, self._road
-        me = kin.own(v)
+        me = _Kinematics.of(table.view(len(_Kinematics._fields), self.batch_size, v + 1)[..., :v])
         free = idm_free_acceleration(p, self.speed, self.target_speed, self.delta, self.config.speed_limit)
-        braking = self._braking(kin, me, self._batch, road.query(self._batch, road.rank).ahead(self.lane)).view(-1)
+        braking = self._braking(table, me, self._batch, road.query(self._batch, road.rank).ahead(self.lane)).view(-1)
         # While changing lanes: the min of the IDM accelerations behind both leaders, i.e. the
         # free-road term minus the larger braking term (index 0, the ego of simulation 0, may
         # be flagged unused: the ego's speed controller replaces its IDM command anyway).
         f, used = compact((self.lane != self.target_lane).view(-1), budget=braking.numel())
         env, before = f // v, take(braking, f)
         target_leader = road.query(env, take(road.rank.view(-1), f)).ahead(take(self.target_lane.view(-1), f))
-        target_braking = self._braking(kin, self._vehicles(kin, env, f % v), env, target_leader)
+        target_braking = self._braking(table, self._vehicles(table, env, f % v), env, target_leader)
         braking = braking.index_put((f,), torch.where(used, torch.maximum(before, target_braking), before))
         braking = braking.view_as(free)
         accel = (free - braking).clamp(-p.acc_max, p.acc_max)
@@ -435,20 +437,20 @@ class TorchTrafficBackend(TrafficBackend):
         accel = torch.where(self._is_ego, ego, accel)
         return torch.where(self.crashed, -self.speed, accel)
 
-    def _braking(self, kin: _Kinematics, follower: _Kinematics, env: torch.Tensor, leader_ids: torch.Tensor) -> torch.Tensor:
+    def _braking(self, table: torch.Tensor, follower: _Kinematics, env: torch.Tensor, leader_ids: torch.Tensor) -> torch.Tensor:
         """IDM braking term of ``follower`` behind the vehicles ``leader_ids`` of simulations
         ``env`` (0 behind the sentinel ``V``, which is infinitely far ahead)."""
-        return self._braking_behind(follower, self._vehicles(kin, env, leader_ids))
+        return self._braking_behind(follower, self._vehicles(table, env, leader_ids))
 
     def _braking_behind(self, follower: _Kinematics, leader: _Kinematics) -> torch.Tensor:
         dv = follower.speed - leader.speed * (leader.cos * follower.cos + leader.sin * follower.sin)
         return idm_interaction(self.driver, follower.speed, leader.x - follower.x, dv)
 
-    def _vehicles(self, kin: _Kinematics, env: torch.Tensor, ids: torch.Tensor) -> _Kinematics:
+    def _vehicles(self, table: torch.Tensor, env: torch.Tensor, ids: torch.Tensor) -> _Kinematics:
         """The kinematics of vehicles ``ids`` of simulations ``env`` (the sentinel ``V``: at
-        ``x = inf``, zeros otherwise)."""
+        ``x = inf``, zeros otherwise) from this tick's table."""
         flat = env * (self.n_vehicles + 1) + ids
-        return _Kinematics(*(take(t, flat) for t in kin))
+        return _Kinematics.of(table.index_select(1, flat.reshape(-1)).view(len(_Kinematics._fields), *flat.shape))
 
     def _recycle(self) -> None:
         """Re-spawns vehicles far behind the ego at the head of the traffic and vehicles far
@@ -525,13 +527,18 @@ class TorchTrafficBackend(TrafficBackend):
         self._road = LaneIndex(self.x, self.y, lanes=self.config.lanes_count, lane_width=self.config.lane_width,
                                margin=_LANE_MARGIN, order=previous)
 
-    def _kinematics(self) -> _Kinematics:
-        """This tick's kinematics, flat with a "no vehicle" entry ``V`` per simulation, at
-        ``x = inf`` (no IDM braking behind it) and zero otherwise."""
-        zero = torch.zeros(self.batch_size, 1, device=self.device)
-        columns = (self.x, self.speed, torch.cos(self.heading), torch.sin(self.heading), self.target_speed)
-        pads = (zero + float("inf"),) + (zero,) * 4
-        return _Kinematics(*(torch.cat([t, pad], 1).view(-1) for t, pad in zip(columns, pads)))
+    def _kinematics(self) -> torch.Tensor:
+        """This tick's kinematics table ``[5, N * (V + 1)]`` (rows: the fields of
+        :class:`_Kinematics`), with a "no vehicle" entry ``V`` per simulation at ``x = inf`` (no
+        IDM braking behind it) and zero otherwise."""
+        n, v = self.batch_size, self.n_vehicles
+        table = torch.empty(len(_Kinematics._fields), n, v + 1, device=self.device)
+        for row, column in zip(table, (self.x, self.speed, torch.cos(self.heading), torch.sin(self.heading),
+                                       self.target_speed)):
+            row[:, :v] = column
+        table[:, :, v] = 0.0
+        table[0, :, v] = float("inf")
+        return table.view(len(_Kinematics._fields), -1)
 
     def _check_batch(self, t: torch.Tensor, dtype: torch.dtype, name: str) -> torch.Tensor:
         t = torch.as_tensor(t, device=self.device)
