@@ -191,6 +191,22 @@ def test_idm_follower_converges_to_leader_speed_and_equilibrium_gap():
     assert abs(gap - equilibrium) / equilibrium < 0.01
 
 
+@pytest.mark.parametrize("politeness, changes", [(0.0, True), (1.0, False)])
+def test_mobil_politeness_weighs_the_new_followers_loss(politeness, changes):
+    # vehicle 1 (lane 0) follows a slightly slower car 70 m ahead; lane 1 is free ahead of it but
+    # a fast car 80 m behind would have to brake by ~1.85 m/s^2 (safe: above -2) if it merged
+    from cil_torchrl.envs.backends.torch_traffic import DriverParams
+
+    sim = TorchTrafficBackend(1, TrafficConfig(vehicles_count=3, lanes_count=2), driver=DriverParams(politeness=politeness),
+                              recycle_behind=1e9, recycle_ahead=1e9)
+    sim.reset(torch.ones(1, dtype=torch.bool), torch.zeros(1, dtype=torch.int64))
+    _set(sim, x=[5000.0, 100.0, 170.0, 20.0], y=[0.0, 0.0, 0.0, 4.0], lane=[0, 0, 0, 1], target_lane=[0, 0, 0, 1],
+         speed=[25.0, 25.0, 24.0, 28.0], target_speed=[25.0, 25.0, 24.0, 28.0], delta=[4.0] * 4,
+         timer=[0.0, 1.5, 0.0, 0.0])
+    sim._tick()
+    assert int(sim.target_lane[0, 1]) == (1 if changes else 0)
+
+
 def test_invariants_over_random_driving():
     n, cfg = 16, TrafficConfig()
     sim = _sim(n)

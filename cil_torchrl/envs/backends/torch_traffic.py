@@ -424,8 +424,7 @@ class TorchTrafficBackend(TrafficBackend):
         free = idm_free_acceleration(p, self.speed, self.target_speed, self.delta, self.config.speed_limit)
         braking = self._braking(table, me, self._batch, road.query(self._batch, road.rank).ahead(self.lane)).view(-1)
         # While changing lanes: the min of the IDM accelerations behind both leaders, i.e. the
-        # free-road term minus the larger braking term (index 0, the ego of simulation 0, may
-        # be flagged unused: the ego's speed controller replaces its IDM command anyway).
+        # free-road term minus the larger braking term.
         f, used = compact((self.lane != self.target_lane).view(-1), budget=braking.numel())
         env, before = f // v, take(braking, f)
         target_leader = road.query(env, take(road.rank.view(-1), f)).ahead(take(self.target_lane.view(-1), f))
@@ -443,6 +442,8 @@ class TorchTrafficBackend(TrafficBackend):
         return self._braking_behind(follower, self._vehicles(table, env, leader_ids))
 
     def _braking_behind(self, follower: _Kinematics, leader: _Kinematics) -> torch.Tensor:
+        """IDM braking term of ``follower`` behind ``leader`` (closing speed projected on the
+        follower's heading, as ``IDMVehicle.desired_gap``)."""
         dv = follower.speed - leader.speed * (leader.cos * follower.cos + leader.sin * follower.sin)
         return idm_interaction(self.driver, follower.speed, leader.x - follower.x, dv)
 
