@@ -10,7 +10,7 @@ import torch
 from cil_torchrl.envs.backends import TRAFFIC_STATE_KEYS, TrafficConfig, make_backend
 from cil_torchrl.envs.backends._torch_rng import counter_uniform, seed_key
 from cil_torchrl.envs.backends._torch_road import MAX_VEHICLES, LaneIndex
-from cil_torchrl.envs.backends.torch_traffic import TorchTrafficBackend
+from cil_torchrl.envs.backends.torch_traffic import DriverParams, TorchTrafficBackend
 
 LEFT, IDLE, RIGHT, FASTER, SLOWER = range(5)
 STATE_NAMES = ("x", "y", "speed", "heading", "lane", "target_lane", "target_speed", "delta", "timer",
@@ -195,8 +195,6 @@ def test_idm_follower_converges_to_leader_speed_and_equilibrium_gap():
 def test_mobil_politeness_weighs_the_new_followers_loss(politeness, changes):
     # vehicle 1 (lane 0) follows a slightly slower car 70 m ahead; lane 1 is free ahead of it but
     # a fast car 80 m behind would have to brake by ~1.85 m/s^2 (safe: above -2) if it merged
-    from cil_torchrl.envs.backends.torch_traffic import DriverParams
-
     sim = TorchTrafficBackend(1, TrafficConfig(vehicles_count=3, lanes_count=2), driver=DriverParams(politeness=politeness),
                               recycle_behind=1e9, recycle_ahead=1e9)
     sim.reset(torch.ones(1, dtype=torch.bool), torch.zeros(1, dtype=torch.int64))
