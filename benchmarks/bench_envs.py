@@ -167,7 +167,7 @@ def torch_rows(vehicles: int, sizes: list[int], threads: list[int], frames: int,
 
     config = TrafficConfig(vehicles_count=vehicles)
     tag = f"vehicles={vehicles}"
-    baseline = f"HighwayEnv highway-env N=1 ({tag})"
+    baseline = f"HighwayEnv highway-env N=1 ({tag}, torch comparison)"
     envs = {baseline: (HighwayEnv(horizon=100, traffic_config=config, seed=0), 1)}
     for n in sizes:
         for t in threads:
@@ -186,8 +186,8 @@ def torch_rows(vehicles: int, sizes: list[int], threads: list[int], frames: int,
     rows = [{"name": baseline, "frames_per_s": best[baseline]}]
     for name, (env, t) in envs.items():
         if name != baseline:
-            rows.append({"name": name, "frames_per_s": best[name], "baseline": baseline, "torch_threads": t,
-                         "overhead": best[baseline] / best[name] - 1.0, "ratio": best[name] / best[baseline]})
+            rows.append({"name": name, "frames_per_s": best[name], "baseline": baseline,
+                         "baseline_frames_per_s": best[baseline], "torch_threads": t, "ratio": best[name] / best[baseline]})
         env.close()
     return rows
 
