@@ -39,6 +39,8 @@ Deviations from highway-env, all deliberate:
   same tick); here all decide from the same state. Impacts of several simultaneous collisions
   are summed instead of overwritten; exact ties in ``x`` are broken by sort order.
 * **The road is unbounded** (highway-env's lanes are 10 km long, never reached in practice).
+* **At most 61 other vehicles** per simulation (``MAX_VEHICLES``: a lane's membership is one
+  int64 bitmask); highway-v0 uses 50.
 * **Randomness** is counter-based per simulation (:mod:`._torch_rng`), so episodes do not
   reproduce highway-env's numpy streams, only their distributions.
 """
