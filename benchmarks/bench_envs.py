@@ -31,8 +31,8 @@ os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 
 RESULTS = Path(__file__).resolve().parent / "results" / "envs.json"
 
-__all__ = ["measure_fps", "expert_fps", "record_rows", "highway_rows", "torch_rows", "racetrack_rows", "mnist_rows",
-           "RESULTS"]
+__all__ = ["measure_fps", "expert_fps", "best_of_rounds", "record_rows", "highway_rows", "torch_rows",
+           "racetrack_rows", "mnist_rows", "RESULTS"]
 
 
 def measure_fps(run: Callable[[], int]) -> float:
@@ -46,6 +46,26 @@ def expert_fps(env, frames: int, repeats: int = 1) -> float:
     """Frames per second of expert rollouts of ``env`` (all batch entries counted)."""
     run = _expert_run(env, frames)
     return max(measure_fps(run) for _ in range(repeats))
+
+
+def best_of_rounds(runs: dict[str, Callable[[], int]], repeats: int) -> dict[str, float]:
+    """Best frames per second of each run over ``repeats`` rounds, the runs interleaved within
+    each round, so a noisy, shared machine biases every run alike."""
+    best = dict.fromkeys(runs, 0.0)
+    for _ in range(repeats):
+        for name, run in runs.items():
+            best[name] = max(best[name], measure_fps(run))
+    return best
+
+
+def _with_threads(threads: int, run: Callable[[], int]) -> Callable[[], int]:
+    """``run`` under ``torch.set_num_threads(threads)``."""
+
+    def threaded() -> int:
+        torch.set_num_threads(threads)
+        return run()
+
+    return threaded
 
 
 def record_rows(rows: list[dict], path: Path = RESULTS) -> dict:
@@ -134,10 +154,7 @@ def highway_rows(vehicles: int, frames: int, repeats: int) -> list[dict]:
     }
     runs = {raw_seq: _raw_highway_run(config, frames, False), raw_single: _raw_highway_run(config, frames, True)}
     runs.update({name: _expert_run(env, frames) for name, (env, _) in envs.items()})
-    best = dict.fromkeys(runs, 0.0)
-    for _ in range(repeats):
-        for name, run in runs.items():
-            best[name] = max(best[name], measure_fps(run))
+    best = best_of_rounds(runs, repeats)
     rows = [{"name": raw_seq, "frames_per_s": best[raw_seq]}, {"name": raw_single, "frames_per_s": best[raw_single]}]
     for name, (env, baseline) in envs.items():
         fps = best[name]
@@ -177,12 +194,8 @@ def torch_rows(vehicles: int, sizes: list[int], threads: list[int], frames: int,
     for name, (env, t) in envs.items():
         torch.set_num_threads(t)
         n = env.batch_size.numel()
-        runs[name] = _expert_run(env, frames if name == baseline else n * max(3, min(40, 8192 // n)))
-    best = dict.fromkeys(runs, 0.0)
-    for _ in range(repeats):
-        for name, run in runs.items():
-            torch.set_num_threads(envs[name][1])
-            best[name] = max(best[name], measure_fps(run))
+        runs[name] = _with_threads(t, _expert_run(env, frames if name == baseline else n * max(3, min(40, 8192 // n))))
+    best = best_of_rounds(runs, repeats)
     rows = [{"name": baseline, "frames_per_s": best[baseline]}]
     for name, (env, t) in envs.items():
         if name != baseline:
@@ -224,10 +237,7 @@ def racetrack_rows(frames: int, repeats: int) -> list[dict]:
     probe.close()
     envs = {f"RacetrackEnv N={n}": RacetrackEnv(horizon=100, batch_size=[n], seed=0) for n in (1, 8)}
     runs.update({name: _expert_run(env, frames) for name, env in envs.items()})
-    best = dict.fromkeys(runs, 0.0)
-    for _ in range(repeats):
-        for name, run in runs.items():
-            best[name] = max(best[name], measure_fps(run))
+    best = best_of_rounds(runs, repeats)
     rows = [{"name": raw, "frames_per_s": best[raw]}]
     for name, env in envs.items():
         rows.append({"name": name, "frames_per_s": best[name], "baseline": raw, "overhead": best[raw] / best[name] - 1.0})
