@@ -13,7 +13,7 @@ the expert in the same run, and report ``ratio`` = torch frames/s over highway-e
 
     python benchmarks/bench_envs.py --highway --vehicles 50 --frames 30
     python benchmarks/bench_envs.py --torch --threads 1 2
-    python benchmarks/bench_envs.py --racetrack --mnist ../shared/data/mnist
+    python benchmarks/bench_envs.py --racetrack --mnist tests/data/mnist
 """
 from __future__ import annotations
 

@@ -7,7 +7,7 @@ evaluated by interventional rollouts on held-out seeds against the SCM's exact v
 
 Usage::
 
-    python benchmarks/run_mnist.py --mnist-root ../shared/data/mnist
+    python benchmarks/run_mnist.py --mnist-root tests/data/mnist
     python benchmarks/run_mnist.py --scale full
 """
 from __future__ import annotations
@@ -24,7 +24,7 @@ SCALES = {
 
 def main() -> None:
     parser = make_parser(__doc__.splitlines()[0], "mnist")
-    parser.add_argument("--mnist-root", type=Path, default=REPO.parent / "shared" / "data" / "mnist",
+    parser.add_argument("--mnist-root", type=Path, default=REPO / "tests" / "data" / "mnist",
                         help="folder of the MNIST IDX files")
     args = parser.parse_args()
     setup(args.threads)

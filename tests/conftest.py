@@ -18,25 +18,19 @@ os.environ.setdefault("RL_LOGGING_LEVEL", "WARNING")
 torch.set_num_threads(1)
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
-#: ``shared/`` lies beside the repository (development machines and CI alike).
-SHARED = Path(os.environ.get("CIL_SHARED_DIR", REPO_ROOT.parent / "shared"))
+#: the repository's own test data (``tests/data/README.md``): MNIST t10k, the π-backdoor cases
+DATA = Path(__file__).resolve().parent / "data"
+MNIST_ROOT = DATA / "mnist"
+PI_BACKDOOR_CASES = DATA / "pi_backdoor_cases.json"
 
 
 @pytest.fixture(scope="session")
-def shared_dir() -> Path:
-    """The project's shared folder (docs, MNIST t10k, π-backdoor cases)."""
-    if not SHARED.is_dir():
-        pytest.fail(f"shared folder not found at {SHARED}; set CIL_SHARED_DIR")
-    return SHARED
-
-
-@pytest.fixture(scope="session")
-def mnist_root(shared_dir: Path) -> Path:
+def mnist_root() -> Path:
     """Folder holding the real MNIST t10k IDX files (gzip)."""
-    return shared_dir / "data" / "mnist"
+    return MNIST_ROOT
 
 
 @pytest.fixture(scope="session")
-def pi_backdoor_cases_path(shared_dir: Path) -> Path:
-    """The machine-readable π-backdoor test cases."""
-    return shared_dir / "data" / "pi_backdoor_cases.json"
+def pi_backdoor_cases_path() -> Path:
+    """The machine-readable π-backdoor test cases of ``docs/pi-backdoor.md`` §6."""
+    return PI_BACKDOOR_CASES

@@ -12,7 +12,7 @@ examples:
   cil-torchrl experiment highway --fog markov --strength 0.5 --logger csv --out outputs/markov
   cil-torchrl experiment single-step-highway --episodes 128 --seeds 10
   cil-torchrl experiment racetrack --horizon 50 --methods causal-bc,naive-bc
-  cil-torchrl experiment mnist --mnist-root ../shared/data/mnist
+  cil-torchrl experiment mnist --mnist-root tests/data/mnist
 
 Outputs under --out: results.json, summary.md, PNG plots, logs/ (wandb offline run:
 `wandb sync <out>/logs/wandb/offline-run-*` uploads it later).

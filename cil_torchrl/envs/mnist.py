@@ -93,7 +93,7 @@ class MNISTDigitsEnv(ConfoundedEnv):
     Examples:
         >>> import os
         >>> from cil_torchrl.envs import MNISTDigitsEnv
-        >>> env = MNISTDigitsEnv(os.environ.get("CIL_MNIST_ROOT", "../shared/data/mnist"),
+        >>> env = MNISTDigitsEnv(os.environ.get("CIL_MNIST_ROOT", "tests/data/mnist"),
         ...                      batch_size=(4,), seed=0)
         >>> td = env.rollout(1, env.expert_policy())
         >>> td["next", "observed", "W"].shape

@@ -8,7 +8,7 @@ that header against what MNIST must be (unsigned bytes, ``28 x 28`` images, as m
 images, labels in ``0..9``, no missing or trailing bytes) and names the offending file in the
 error, so a truncated download never turns into silently wrong data.
 
-No network access: the files must already be on disk (the repository's ``shared/data/mnist``
+No network access: the files must already be on disk (the repository's ``tests/data/mnist``
 holds the t10k split).
 """
 from __future__ import annotations
@@ -118,7 +118,7 @@ def load_mnist(root: str | os.PathLike, split: str = "t10k") -> tuple[torch.Tens
 
     Examples:
         >>> import os
-        >>> root = os.environ.get("CIL_MNIST_ROOT", "../shared/data/mnist")
+        >>> root = os.environ.get("CIL_MNIST_ROOT", "tests/data/mnist")
         >>> images, labels = load_mnist(root, "t10k")  # doctest: +SKIP
         >>> images.shape, labels.shape  # doctest: +SKIP
         (torch.Size([10000, 28, 28]), torch.Size([10000]))

@@ -187,7 +187,7 @@ def run_mnist_experiment(
 
     Examples:
         >>> import os, tempfile
-        >>> r = run_mnist_experiment(os.environ.get("CIL_MNIST_ROOT", "../shared/data/mnist"), episodes=2000,
+        >>> r = run_mnist_experiment(os.environ.get("CIL_MNIST_ROOT", "tests/data/mnist"), episodes=2000,
         ...                          eval_episodes=2000, seeds=(0,), out=tempfile.mkdtemp(), progress=False)
         >>> r["causal"]["pi_x1"] > 0.95, round(r["exact"]["bc_l1_y"], 4)
         (True, 0.1843)

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import gzip
+import hashlib
 import shutil
 import struct
 
@@ -34,6 +35,19 @@ def small_split(tmp_path):
     labels = torch.tensor([0, 1, 7])
     _write_split(tmp_path, images, labels)
     return tmp_path, images.to(torch.uint8), labels
+
+
+#: the official release's MD5s (torchvision's ``MNIST.resources``) and sizes
+OFFICIAL = {
+    "t10k-images-idx3-ubyte.gz": ("9fb629c4189551a2d022fa330f9573f3", 1_648_877),
+    "t10k-labels-idx1-ubyte.gz": ("ec29112dd5afa0611ce80d1b7f02629c", 4_542),
+}
+
+
+@pytest.mark.parametrize("name", sorted(OFFICIAL))
+def test_shipped_files_match_the_official_checksums(mnist_root, name):
+    data = (mnist_root / name).read_bytes()
+    assert (hashlib.md5(data).hexdigest(), len(data)) == OFFICIAL[name]
 
 
 def test_real_t10k(mnist_root):

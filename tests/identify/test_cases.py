@@ -1,4 +1,4 @@
-"""The 26 verified cases of pi-backdoor.md §6 (data/pi_backdoor_cases.json), asserted per §6.4."""
+"""The 26 verified cases of docs/pi-backdoor.md §6 (tests/data/pi_backdoor_cases.json), asserted per §6.4."""
 from __future__ import annotations
 
 import itertools
@@ -14,7 +14,7 @@ from cil_torchrl.identify import (
     find_sequential_pi_backdoor,
 )
 
-from ..conftest import SHARED
+from ..conftest import PI_BACKDOOR_CASES
 from ._oracle import max_gap, nx_check_sequential, subsets
 
 
@@ -32,7 +32,7 @@ def _diagram(c) -> CausalDiagram:
 
 
 def _names() -> list[str]:
-    return [c["name"] for c in _load(SHARED / "data" / "pi_backdoor_cases.json")]
+    return [c["name"] for c in _load(PI_BACKDOOR_CASES)]
 
 
 SINGLE = [n for n in _names() if n.startswith("T")]
