@@ -12,6 +12,7 @@ examples:
   cil-torchrl experiment highway --fog markov --strength 0.5 --logger csv --out outputs/markov
   cil-torchrl experiment single-step-highway --episodes 128 --seeds 10
   cil-torchrl experiment racetrack --horizon 50 --methods causal-bc,naive-bc
+  cil-torchrl experiment highway --imitator gru --episodes 1000 --seeds 5
   cil-torchrl experiment mnist --mnist-root tests/data/mnist
 
 Outputs under --out: results.json, summary.md, PNG plots, logs/ (wandb offline run:
@@ -80,6 +81,8 @@ def run(args: argparse.Namespace) -> int:
         batch_size=args.batch_size,
         lr=args.lr,
         hidden=args.hidden,
+        imitator=args.imitator,
+        sequence_batch_size=args.sequence_batch_size,
         window=args.window,
         logger=args.logger,
         out=args.out,
@@ -95,6 +98,8 @@ def run(args: argparse.Namespace) -> int:
 
 def add_parser(subparsers) -> None:
     from cil_torchrl.envs import ENVIRONMENTS
+    from cil_torchrl.pipeline.experiment import ExperimentConfig
+    from cil_torchrl.policies import IMITATORS
 
     parser = subparsers.add_parser(
         "experiment",
@@ -130,6 +135,13 @@ def add_parser(subparsers) -> None:
     parser.add_argument("--lr", type=float, default=1e-3, help="learning rate (default: 1e-3)")
     parser.add_argument("--hidden", type=_int_list, default=(128, 128), help="hidden widths, e.g. 128,128")
     parser.add_argument("--window", type=int, default=None, help="fixed history window (approximation; default: exact history)")
+    parser.add_argument(
+        "--imitator", choices=IMITATORS, default=ExperimentConfig.imitator,
+        help=f"network of the BC methods: 'mlp' over the whole Z_t, or a sequence imitator ('gru', 'lstm') reading "
+        f"each step's own slots once, for exact histories of any length (default: {ExperimentConfig.imitator})",
+    )
+    parser.add_argument("--sequence-batch-size", type=int, default=ExperimentConfig.sequence_batch_size,
+                        help=f"episodes per minibatch of a sequence imitator (default: {ExperimentConfig.sequence_batch_size})")
     parser.add_argument("--logger", choices=("wandb", "csv", "tensorboard", "none"), default="wandb",
                         help="dashboard backend (default: wandb, offline)")
     parser.add_argument("--out", default="outputs/experiment", help="output folder (default: outputs/experiment)")

@@ -30,6 +30,7 @@ import torch
 from tensordict import TensorDictBase
 from torchrl.envs import TransformedEnv
 from torchrl.envs.utils import ExplorationType, set_exploration_type
+from torchrl.modules import set_recurrent_mode
 from tqdm.auto import tqdm
 
 import cil_torchrl.envs as envs
@@ -58,7 +59,8 @@ from cil_torchrl.identify import find_pi_backdoor, find_sequential_pi_backdoor
 from cil_torchrl.pipeline.collect import MASK_KEY, collect_episodes, episode_returns
 from cil_torchrl.pipeline.dataset import ExpertDataset
 from cil_torchrl.pipeline.methods import TrainContext, get_method
-from cil_torchrl.transforms import AdjustmentSetTransform, learner_steps
+from cil_torchrl.policies import IMITATORS, sequence_env_transforms
+from cil_torchrl.transforms import AdjustmentSetTransform, StepSlotTransform, learner_episodes, learner_steps
 
 __all__ = ["ExperimentConfig", "run_experiment", "identify_env", "print_report", "EVAL_SEED_OFFSET", "INTERACTION_SEED_OFFSET"]
 
@@ -87,6 +89,12 @@ class ExperimentConfig:
         methods: method names (``None``: causal-bc and naive-bc; the GANs for single-step highway).
         num_envs: environments stepped side by side when collecting and evaluating.
         epochs, batch_size, lr, hidden, shared, patience: BC training settings.
+        imitator: the BC methods' network (``cil_torchrl.policies.IMITATORS``): ``"mlp"`` over
+            the whole ``Z_t`` at each step, or a sequence imitator (``"gru"``, ``"lstm"``) reading
+            each step's own slots once (:class:`~cil_torchrl.transforms.StepSlotTransform`),
+            for exact histories that grow with the horizon; its recurrent width is
+            ``hidden[0]``, its head's ``hidden[1:]``.
+        sequence_batch_size: episodes per minibatch of a sequence imitator.
         window: ``None`` for exact history, or a fixed window length (an approximation).
         logger: ``"wandb"`` (offline), ``"csv"``, ``"tensorboard"`` or ``"none"``.
         out: output folder.
@@ -112,6 +120,8 @@ class ExperimentConfig:
     hidden: Sequence[int] = (128, 128)
     shared: bool = True
     patience: int = 10
+    imitator: str = "mlp"
+    sequence_batch_size: int = 16
     window: int | None = None
     logger: str = "wandb"
     out: str | Path = "outputs/experiment"
@@ -123,7 +133,7 @@ class ExperimentConfig:
     def __post_init__(self) -> None:
         if not isinstance(self.env, str) or not self.env:
             raise ValueError(f"env must be a non-empty name, got {self.env!r}")
-        for name in ("episodes", "eval_episodes", "num_envs", "epochs", "batch_size", "patience"):
+        for name in ("episodes", "eval_episodes", "num_envs", "epochs", "batch_size", "patience", "sequence_batch_size"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
@@ -141,6 +151,14 @@ class ExperimentConfig:
             raise ValueError(f"methods must include at least one causal and one naive method, got {list(self.methods)}")
         if self.env == "mnist":
             raise ValueError("the MNIST experiment has no π-backdoor set; run it with run_mnist_experiment")
+        if self.imitator not in IMITATORS:
+            raise ValueError(f"unknown imitator {self.imitator!r}; choose one of {', '.join(IMITATORS)}")
+        if self.imitator != "mlp":
+            if self.window is not None:
+                raise ValueError(f"the {self.imitator} imitator remembers the history itself; it takes no window")
+            others = [name for name in self.methods if self.imitator not in get_method(name).imitators]
+            if others:
+                raise ValueError(f"imitator={self.imitator!r} applies to the BC methods only, not to {others}")
 
     def env_arguments(self) -> dict[str, Any]:
         """Constructor arguments of the registered env (those its class accepts)."""
@@ -182,9 +200,19 @@ def _split_variable(env) -> str | None:
     return None
 
 
-def _deterministic_actions(policy, steps: TensorDictBase) -> torch.Tensor:
-    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
-        return policy(steps.exclude("action").clone()).get("action")
+def _action_pairs(policy, data: TensorDictBase) -> torch.Tensor:
+    """``[2, N]``: the expert's and the policy's deterministic actions on held-out expert data.
+
+    ``data`` is flat steps (an MLP view) or whole episodes with their mask (a step view, run
+    in recurrent mode).
+    """
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC), set_recurrent_mode(True):
+        actions = policy(data.exclude("action").clone()).get("action")
+    expert = data.get("action")
+    if MASK_KEY in data.keys(True):
+        mask = data.get(MASK_KEY)
+        expert, actions = expert[mask], actions[mask]
+    return torch.stack([expert, actions])
 
 
 class _SeedRun:
@@ -221,14 +249,16 @@ def _run_seed(config: ExperimentConfig, seed: int, make_env: Callable[..., Any],
     run.returns["expert"], run.actions["expert"] = _rollout_record(expert_eval, split)
     settings = {
         "epochs": config.epochs, "batch_size": config.batch_size, "lr": config.lr, "hidden": tuple(config.hidden),
-        "shared": config.shared, "patience": config.patience, "progress": progress,
+        "shared": config.shared, "patience": config.patience, "progress": progress, "imitator": config.imitator,
+        "sequence_batch_size": config.sequence_batch_size,
         "baseline": dict(config.baseline_options),
     }
     used = {get_method(name).view for name in config.methods}
     # each view of the expert data (for fitting) and of the held-out expert episodes (for the
     # confusion matrices) is computed once, however many methods share it
-    train_steps = {v: learner_steps(views[v], dataset.episodes) for v in used}
-    eval_steps = {v: learner_steps(views[v], expert_eval) for v in used}
+    prepare = learner_episodes if config.imitator != "mlp" else learner_steps
+    train_steps = {v: prepare(views[v], dataset.episodes) for v in used}
+    eval_steps = {v: prepare(views[v], expert_eval) for v in used}
     for name in config.methods:
         method = get_method(name)
         view = views[method.view]
@@ -245,14 +275,15 @@ def _run_seed(config: ExperimentConfig, seed: int, make_env: Callable[..., Any],
         for epoch in range(len(next(iter(trained.history.values()), []))):
             dash.log_scalars({f"seed{seed}/{name}/{k}": v[epoch] for k, v in trained.history.items()}, step=epoch)
         eval_env = make_view_env(eval_seed)
+        if config.imitator != "mlp":  # episode starts and the recurrent state, carried step to step
+            eval_env.append_transform(sequence_env_transforms(trained.policy))
         with torch.random.fork_rng(devices=[]):  # the imitator samples its actions from torch's RNG
             torch.manual_seed(eval_seed)
             rollouts = collect_episodes(eval_env, trained.policy, config.eval_episodes,
                                         progress=progress and f"seed {seed}: {name} eval")
         eval_env.close()
         run.returns[name], run.actions[name] = _rollout_record(rollouts, split)
-        expert_view = eval_steps[method.view]
-        run.confusion[name] = torch.stack([expert_view.get("action"), _deterministic_actions(trained.policy, expert_view)])
+        run.confusion[name] = _action_pairs(trained.policy, eval_steps[method.view])
     return run
 
 
@@ -385,6 +416,8 @@ def run_experiment(config: ExperimentConfig, make_env: Callable[[int], Any] | No
         "causal": AdjustmentSetTransform.from_env(probe, z_sets, window=config.window),
         "naive": AdjustmentSetTransform.naive(probe, window=config.window),
     }
+    if config.imitator != "mlp":  # the same sets, each node read once at its own step
+        views = {name: StepSlotTransform.from_view(view) for name, view in views.items()}
     diagram = probe.causal_diagram()
     probe.close()
     dash = Dashboard.create(config.logger, f"{config.env}-s{config.strength:g}", out / "logs", config=config.to_dict())

@@ -15,7 +15,16 @@ import torch
 from tensordict import TensorDictBase
 from torchrl.envs import EnvBase
 
-from cil_torchrl.policies import fit_bc, fit_gan, make_bc_actor, make_discriminator, make_gan_actor
+from cil_torchrl.policies import (
+    IMITATORS,
+    fit_bc,
+    fit_gan,
+    fit_sequence_bc,
+    make_bc_actor,
+    make_discriminator,
+    make_gan_actor,
+    make_sequence_actor,
+)
 
 __all__ = ["Method", "TrainContext", "TrainedPolicy", "METHODS", "get_method"]
 
@@ -69,6 +78,8 @@ class Method:
         train: the trainer (see :data:`Trainer`).
         description: one line for ``--help`` and reports.
         single_step_only: only meaningful for one-decision envs (the conditional GAN).
+        imitators: the networks it can fit (``settings["imitator"]``;
+            :data:`~cil_torchrl.policies.IMITATORS` for BC, the MLP only otherwise).
     """
 
     name: str
@@ -76,15 +87,20 @@ class Method:
     train: Trainer
     description: str
     single_step_only: bool = False
+    imitators: tuple[str, ...] = ("mlp",)
 
 
 def _train_bc(context: TrainContext, steps, settings, seed) -> TrainedPolicy:
+    imitator = settings.get("imitator", "mlp")
+    hidden = tuple(settings.get("hidden", (128, 128)))
+    if imitator != "mlp":  # a sequence imitator on whole episodes of the step view
+        return _train_sequence_bc(context, steps, settings, seed, imitator, hidden)
     actor = make_bc_actor(
         context.view.observation_size,
         context.action,
         context.horizon,
         shared=settings.get("shared", True),
-        hidden=settings.get("hidden", (128, 128)),
+        hidden=hidden,
     )
     fit = fit_bc(
         actor,
@@ -96,7 +112,26 @@ def _train_bc(context: TrainContext, steps, settings, seed) -> TrainedPolicy:
         seed=seed,
         progress=settings.get("progress", True),
     )
-    return TrainedPolicy(actor, fit.history, {"epochs": fit.epochs, "best_epoch": fit.best_epoch})
+    return TrainedPolicy(actor, fit.history, {"epochs": fit.epochs, "best_epoch": fit.best_epoch, "imitator": "mlp"})
+
+
+def _train_sequence_bc(context: TrainContext, episodes, settings, seed, cell: str, hidden) -> TrainedPolicy:
+    """The first hidden width is the recurrent state's, the others the head's."""
+    actor = make_sequence_actor(
+        context.view.observation_size, context.action, context.horizon, cell=cell, recurrent_size=hidden[0],
+        hidden=hidden[1:],
+    )
+    fit = fit_sequence_bc(
+        actor,
+        episodes,
+        epochs=settings.get("epochs", 100),
+        batch_size=settings.get("sequence_batch_size", 16),
+        lr=settings.get("lr", 1e-3),
+        patience=settings.get("patience", 10),
+        seed=seed,
+        progress=settings.get("progress", True),
+    )
+    return TrainedPolicy(actor, fit.history, {"epochs": fit.epochs, "best_epoch": fit.best_epoch, "imitator": cell})
 
 
 def _train_gan(context: TrainContext, steps, settings, seed) -> TrainedPolicy:
@@ -133,8 +168,9 @@ def _registry() -> dict[str, Method]:
     from cil_torchrl.baselines import BASELINE_METHODS
 
     methods = [
-        Method("causal-bc", "causal", _train_bc, "behavioural cloning of P(x_t | z_t) on the π-backdoor sets"),
-        Method("naive-bc", "naive", _train_bc, "behavioural cloning on every observed node"),
+        Method("causal-bc", "causal", _train_bc, "behavioural cloning of P(x_t | z_t) on the π-backdoor sets",
+               imitators=IMITATORS),
+        Method("naive-bc", "naive", _train_bc, "behavioural cloning on every observed node", imitators=IMITATORS),
         Method("causal-gan", "causal", _train_gan, "conditional GAN for P(x | z) (paper §3.1)", True),
         Method("naive-gan", "naive", _train_gan, "conditional GAN on every observed node", True),
         *(Method(b.name, b.view, _baseline_trainer(b), b.description) for b in BASELINE_METHODS.values()),

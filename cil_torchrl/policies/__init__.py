@@ -2,11 +2,13 @@
 
 Every imitator reads a learner's view (``"observation"``, ``"observation_mask"`` and, for
 sequential problems, ``"step_count"``) produced by
-:class:`~cil_torchrl.transforms.AdjustmentSetTransform`, writes ``"action"``, and samples from
-its fitted conditional by default.
+:class:`~cil_torchrl.transforms.AdjustmentSetTransform` (MLP imitators: the whole ``Z_t`` at
+each step) or :class:`~cil_torchrl.transforms.StepSlotTransform` (sequence imitators: each
+step's own slots, remembered in a recurrent state), writes ``"action"``, and samples from its
+fitted conditional by default.
 """
 from cil_torchrl.policies.bc import DEFAULT_IN_KEYS, GaussianHead, make_bc_actor
-from cil_torchrl.policies.fit import FitResult, fit_bc, fit_gan
+from cil_torchrl.policies.fit import FitResult, fit_bc, fit_gan, fit_sequence_bc
 from cil_torchrl.policies.gan import (
     GAN_IN_KEYS,
     ConditionalGenerator,
@@ -17,6 +19,7 @@ from cil_torchrl.policies.gan import (
 )
 from cil_torchrl.policies.losses import BehaviourCloningLoss, ConditionalGANLoss
 from cil_torchrl.policies.networks import ImitatorNetwork
+from cil_torchrl.policies.sequence import IMITATORS, SEQUENCE_CELLS, make_sequence_actor, sequence_env_transforms
 
 __all__ = [
     "DEFAULT_IN_KEYS",
@@ -24,6 +27,10 @@ __all__ = [
     "ImitatorNetwork",
     "GaussianHead",
     "make_bc_actor",
+    "IMITATORS",
+    "SEQUENCE_CELLS",
+    "make_sequence_actor",
+    "sequence_env_transforms",
     "ConditionalGenerator",
     "Discriminator",
     "make_gan_actor",
@@ -34,4 +41,5 @@ __all__ = [
     "FitResult",
     "fit_bc",
     "fit_gan",
+    "fit_sequence_bc",
 ]

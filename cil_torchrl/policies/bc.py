@@ -8,6 +8,7 @@ one) takes precedence, as everywhere in TorchRL.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Sequence
 from typing import Literal
@@ -21,7 +22,7 @@ from torchrl.modules import IndependentNormal, ProbabilisticActor, TanhNormal
 from cil_torchrl.envs.common import Variable
 from cil_torchrl.policies.networks import ImitatorNetwork
 
-__all__ = ["make_bc_actor", "GaussianHead", "DEFAULT_IN_KEYS"]
+__all__ = ["make_bc_actor", "GaussianHead", "DEFAULT_IN_KEYS", "ActionHead", "action_head", "probabilistic_actor"]
 
 #: what an imitator reads: the transform's outputs and the env's step counter
 DEFAULT_IN_KEYS: tuple[NestedKey, ...] = ("observation", "observation_mask", "step_count")
@@ -97,45 +98,85 @@ def make_bc_actor(
         >>> actor(td)["action"].shape
         torch.Size([5])
     """
-    if not isinstance(action, Variable):
-        raise ValueError(f"action must be a Variable, got {type(action).__name__}")
     in_keys = list(in_keys)
     if len(in_keys) != 3:
         raise ValueError(f"in_keys must name (observation, mask, step count), got {in_keys}")
-    net_kwargs = {"shared": shared, "hidden": hidden, "time_embedding": time_embedding}
+    head = action_head(action, distribution)
+    net = ImitatorNetwork(observation_size, head.out_features, horizon, shared=shared, hidden=hidden,
+                          time_embedding=time_embedding)
+    if head.event_shape is not None:
+        net = GaussianHead(net, head.event_shape)
+    return probabilistic_actor(TensorDictModule(net, in_keys=in_keys, out_keys=head.dist_keys), action, head,
+                               deterministic)
+
+
+@dataclasses.dataclass(frozen=True)
+class ActionHead:
+    """How a network's output becomes an action distribution (see :func:`action_head`).
+
+    Attributes:
+        out_features: width of the network's output (logits, or ``2 d`` Gaussian parameters).
+        dist_keys: the distribution's parameter keys (``["logits"]`` or ``["loc", "scale"]``).
+        event_shape: ``None`` for logits, else the action's shape (wrap the net in
+            :class:`GaussianHead`).
+        dist_class, dist_kwargs: the distribution of :class:`~torchrl.modules.ProbabilisticActor`.
+        safe: project samples onto the action spec (clipping a ``"normal"`` to its bounds).
+    """
+
+    out_features: int
+    dist_keys: list[str]
+    event_shape: tuple[int, ...] | None
+    dist_class: type
+    dist_kwargs: dict
+    safe: bool
+
+
+def action_head(action: Variable, distribution: Distribution | None = None) -> ActionHead:
+    """The output head of a BC actor for ``action``: categorical, normal or tanh-normal.
+
+    Raises:
+        ValueError: unsupported action shape or distribution.
+
+    Examples:
+        >>> from cil_torchrl.envs import Variable
+        >>> action_head(Variable("X", "discrete", observed=True, n=5)).out_features
+        5
+        >>> action_head(Variable("A", "continuous", observed=True, low=-1.0, high=1.0)).dist_keys
+        ['loc', 'scale']
+    """
+    if not isinstance(action, Variable):
+        raise ValueError(f"action must be a Variable, got {type(action).__name__}")
     if action.kind == "discrete":
         if distribution not in (None, "categorical"):
             raise ValueError(f"a discrete action needs distribution='categorical', got {distribution!r}")
         if action.shape != ():
             raise ValueError(f"discrete actions must be scalars, got shape {action.shape}")
-        net = ImitatorNetwork(observation_size, action.n, horizon, **net_kwargs)
-        module = TensorDictModule(net, in_keys=in_keys, out_keys=["logits"])
-        dist_keys, dist_class, dist_kwargs, safe = ["logits"], torch.distributions.Categorical, {}, False
-    else:
-        distribution = distribution or "normal"
-        if len(action.shape) > 1:
-            raise ValueError(f"continuous actions must be scalars or vectors, got shape {action.shape}")
-        bounded = action.low is not None and action.high is not None
-        width = action.shape[0] if action.shape else 1
-        net = GaussianHead(ImitatorNetwork(observation_size, 2 * width, horizon, **net_kwargs), action.shape)
-        module = TensorDictModule(net, in_keys=in_keys, out_keys=["loc", "scale"])
-        dist_keys = ["loc", "scale"]
-        if distribution == "normal":
-            dist_class, dist_kwargs, safe = IndependentNormal, {"event_dim": len(action.shape)}, bounded
-        elif distribution == "tanh_normal":
-            if not bounded:
-                raise ValueError(f"distribution='tanh_normal' needs a bounded action; {action.name!r} has no low/high")
-            dist_class, safe = TanhNormal, False
-            dist_kwargs = {"low": action.low, "high": action.high, "event_dims": len(action.shape)}
-        else:
-            raise ValueError(f"a continuous action needs distribution 'normal' or 'tanh_normal', got {distribution!r}")
+        return ActionHead(action.n, ["logits"], None, torch.distributions.Categorical, {}, False)
+    distribution = distribution or "normal"
+    if len(action.shape) > 1:
+        raise ValueError(f"continuous actions must be scalars or vectors, got shape {action.shape}")
+    bounded = action.low is not None and action.high is not None
+    width = action.shape[0] if action.shape else 1
+    keys, shape = ["loc", "scale"], tuple(action.shape)
+    if distribution == "normal":
+        return ActionHead(2 * width, keys, shape, IndependentNormal, {"event_dim": len(shape)}, bounded)
+    if distribution == "tanh_normal":
+        if not bounded:
+            raise ValueError(f"distribution='tanh_normal' needs a bounded action; {action.name!r} has no low/high")
+        kwargs = {"low": action.low, "high": action.high, "event_dims": len(shape)}
+        return ActionHead(2 * width, keys, shape, TanhNormal, kwargs, False)
+    raise ValueError(f"a continuous action needs distribution 'normal' or 'tanh_normal', got {distribution!r}")
+
+
+def probabilistic_actor(module, action: Variable, head: ActionHead, deterministic: bool = False) -> ProbabilisticActor:
+    """Wraps ``module`` (writing ``head.dist_keys``) into a ``ProbabilisticActor`` writing ``"action"``."""
     return ProbabilisticActor(
         module,
-        in_keys=dist_keys,
+        in_keys=head.dist_keys,
         out_keys=["action"],
         spec=action.spec(torch.Size([])),
-        safe=safe,
-        distribution_class=dist_class,
-        distribution_kwargs=dist_kwargs,
+        safe=head.safe,
+        distribution_class=head.dist_class,
+        distribution_kwargs=head.dist_kwargs,
         default_interaction_type=InteractionType.DETERMINISTIC if deterministic else InteractionType.RANDOM,
     )

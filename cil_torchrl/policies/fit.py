@@ -1,10 +1,12 @@
-"""Fitting imitators on flat expert steps: full-batch tensors, validation split, early stopping.
+"""Fitting imitators on expert data: validation split, shuffled minibatches, early stopping.
 
-Both fitters take a TensorDict of expert steps ``[N]`` (observation, mask, step count, action
-— e.g. an :class:`~cil_torchrl.transforms.AdjustmentSetTransform`'s output flattened to the
-real steps), hold out ``val_fraction`` of them, iterate over shuffled minibatches by plain
-tensor indexing (no ``DataLoader``), keep the parameters of the best validation epoch, and
-are deterministic given ``seed`` (the global RNG is forked, never mutated).
+:func:`fit_bc` and :func:`fit_gan` take a TensorDict of expert steps ``[N]`` (observation, mask,
+step count, action — e.g. an :class:`~cil_torchrl.transforms.AdjustmentSetTransform`'s output
+flattened to the real steps); :func:`fit_sequence_bc` takes whole episodes ``[E, T]`` in a
+step view (:func:`~cil_torchrl.transforms.learner_episodes`) and splits and batches them by
+episode. All hold out ``val_fraction`` of the data, iterate over shuffled minibatches by plain
+tensor indexing (no ``DataLoader``), keep the parameters of the best validation epoch, and are
+deterministic given ``seed`` (the global RNG is forked, never mutated).
 """
 from __future__ import annotations
 
@@ -17,13 +19,13 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.utils import NestedKey
 from torch import nn
-from torchrl.modules import ProbabilisticActor
+from torchrl.modules import GRUModule, LSTMModule, ProbabilisticActor, set_recurrent_mode
 from tqdm.auto import tqdm
 
 from cil_torchrl.policies.gan import gan_action_probs
 from cil_torchrl.policies.losses import BehaviourCloningLoss, ConditionalGANLoss
 
-__all__ = ["FitResult", "fit_bc", "fit_gan"]
+__all__ = ["FitResult", "fit_bc", "fit_gan", "fit_sequence_bc"]
 
 
 @dataclasses.dataclass
@@ -58,20 +60,25 @@ def _positive_int(name: str, value, allow_none: bool = False) -> None:
         raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
 
 
-def _prepare(data: TensorDictBase, keys: Sequence[NestedKey], val_fraction: float, generator: torch.Generator):
-    """Validated ``(train, val)`` splits of the flat steps holding ``keys``."""
+def _prepare(
+    data: TensorDictBase, keys: Sequence[NestedKey], val_fraction: float, generator: torch.Generator, *, episodes: bool = False
+):
+    """Validated ``(train, val)`` splits of the flat steps (or whole episodes) holding ``keys``."""
+    unit = "episodes" if episodes else "steps"
     if not isinstance(data, TensorDictBase):
-        raise ValueError(f"data must be a TensorDict of expert steps, got {type(data).__name__}")
+        raise ValueError(f"data must be a TensorDict of expert {unit}, got {type(data).__name__}")
     missing = [k for k in keys if k not in data.keys(True)]
     if missing:
         raise ValueError(f"data lacks the keys {missing} (needs {list(keys)})")
     if not 0.0 <= val_fraction < 1.0:
         raise ValueError(f"val_fraction must lie in [0, 1), got {val_fraction!r}")
-    data = data.select(*keys).reshape(-1)
+    if episodes and data.batch_dims != 2:
+        raise ValueError(f"expected expert episodes [E, T], got batch size {tuple(data.batch_size)}")
+    data = data.select(*keys) if episodes else data.select(*keys).reshape(-1)
     n = data.batch_size[0]
     n_val = math.ceil(n * val_fraction) if val_fraction > 0 else 0
     if n - n_val < 1:
-        raise ValueError(f"{n} expert steps are too few for a validation fraction of {val_fraction}")
+        raise ValueError(f"{n} expert {unit} are too few for a validation fraction of {val_fraction}")
     order = torch.randperm(n, generator=generator)
     return data[order[n_val:]].contiguous(), data[order[:n_val]].contiguous() if n_val else None
 
@@ -191,6 +198,89 @@ def fit_bc(
         return _train(
             actor, step, evaluate, train, val, epochs=epochs, batch_size=batch_size, patience=patience,
             generator=generator, desc="fit_bc", progress=progress,
+        )
+
+
+def fit_sequence_bc(
+    actor: ProbabilisticActor,
+    episodes: TensorDictBase,
+    *,
+    epochs: int = 100,
+    batch_size: int = 16,
+    lr: float = 1e-3,
+    val_fraction: float = 0.1,
+    patience: int | None = 10,
+    seed: int = 0,
+    progress: bool = True,
+    action_key: NestedKey = "action",
+    mask_key: NestedKey = ("collector", "mask"),
+) -> FitResult:
+    """Fits a sequence BC actor on whole episodes, in recurrent mode, by masked NLL with Adam.
+
+    Minibatches are whole episodes ``[batch_size, T]``; the recurrent modules run over the time
+    dim (restarting at ``"is_init"``) and the loss is :class:`BehaviourCloningLoss`'s
+    per-step NLL averaged over the steps marked by ``mask_key`` (padding after an episode's
+    end never counts). Per-epoch ``"train"`` is the mean of the minibatch losses weighted by
+    their number of episodes; ``"val"`` is the exact step-average on the held-out episodes.
+
+    Args:
+        actor: e.g. from :func:`~cil_torchrl.policies.make_sequence_actor`; trained in place.
+        episodes: ``[E, T]`` in a step view (:func:`~cil_torchrl.transforms.learner_episodes`):
+            the actor's inputs, ``"is_init"``, the expert action and ``mask_key``.
+        epochs, lr, val_fraction, patience, seed, progress, action_key: as in :func:`fit_bc`
+            (the validation split holds out whole episodes).
+        batch_size: episodes per minibatch.
+        mask_key: the boolean ``[E, T]`` marking real steps.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from cil_torchrl.envs import Variable
+        >>> from cil_torchrl.policies import make_sequence_actor
+        >>> z = torch.randint(0, 2, (64, 5))
+        >>> episodes = TensorDict({"observation": torch.nn.functional.one_hot(z, 2).float(),
+        ...                        "observation_mask": torch.ones(64, 5, 2, dtype=torch.bool),
+        ...                        "step_count": torch.arange(5).expand(64, 5).unsqueeze(-1),
+        ...                        "is_init": (torch.arange(5) == 0).expand(64, 5).unsqueeze(-1),
+        ...                        "action": z, ("collector", "mask"): torch.ones(64, 5, dtype=torch.bool)}, [64, 5])
+        >>> actor = make_sequence_actor(2, Variable("X", "discrete", observed=True, n=2), horizon=5, recurrent_size=16)
+        >>> result = fit_sequence_bc(actor, episodes, epochs=40, batch_size=8, lr=1e-2, progress=False)
+        >>> result.best_val < 0.1
+        True
+    """
+    _positive_int("epochs", epochs)
+    _positive_int("batch_size", batch_size)
+    _positive_int("patience", patience, allow_none=True)
+    loss_module = BehaviourCloningLoss(actor, reduction="none")
+    loss_module.set_keys(action=action_key)
+    # recurrent states start at zero at each episode start: never read from the data
+    states = {k for m in actor.modules() if isinstance(m, (GRUModule, LSTMModule)) for k in m.in_keys[1:-1]}
+    keys = sorted({*loss_module.in_keys, "is_init", mask_key} - states, key=str)
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        generator = torch.Generator().manual_seed(seed)
+        train, val = _prepare(episodes, keys, val_fraction, generator, episodes=True)
+        optimiser = torch.optim.Adam(loss_module.parameters(), lr=lr)
+
+        def masked_loss(batch: TensorDictBase) -> torch.Tensor:
+            with set_recurrent_mode(True):
+                loss = loss_module(batch)["loss_bc"]
+            mask = batch.get(mask_key).to(loss.dtype)
+            return (loss * mask).sum() / mask.sum().clamp_min(1.0)
+
+        def step(batch: TensorDictBase) -> dict[str, torch.Tensor]:
+            loss = masked_loss(batch)
+            optimiser.zero_grad()
+            loss.backward()
+            optimiser.step()
+            return {"train": loss.detach()}
+
+        def evaluate(split: TensorDictBase) -> float:
+            return float(masked_loss(split))
+
+        return _train(
+            actor, step, evaluate, train, val, epochs=epochs, batch_size=batch_size, patience=patience,
+            generator=generator, desc="fit_sequence_bc", progress=progress,
         )
 
 

@@ -98,6 +98,19 @@ def test_parser_builds_without_side_effects():
     assert args.seeds == (4, 7) and args.hidden == (32, 32)
 
 
+def test_imitator_option_shares_the_config_defaults(capsys):
+    from cil_torchrl.pipeline import ExperimentConfig
+
+    parser = build_parser()
+    args = parser.parse_args(["experiment", "highway"])
+    assert (args.imitator, args.sequence_batch_size) == (ExperimentConfig.imitator, ExperimentConfig.sequence_batch_size)
+    args = parser.parse_args(["experiment", "highway", "--imitator", "lstm", "--sequence-batch-size", "8"])
+    assert (args.imitator, args.sequence_batch_size) == ("lstm", 8)
+    with pytest.raises(SystemExit):
+        parser.parse_args(["experiment", "highway", "--imitator", "cnn"])
+    assert "invalid choice" in capsys.readouterr().err
+
+
 def test_version(capsys):
     from cil_torchrl import __version__
 

@@ -123,3 +123,28 @@ def test_experiments_repeat_bit_for_bit(tmp_path):
     for key in ("expert", "causal", "naive"):
         assert first[key]["per_seed"] == second[key]["per_seed"]
     assert first["causal"]["confusion"]["counts"] == second["causal"]["confusion"]["counts"]
+
+
+def test_sequence_imitator_end_to_end(tmp_path):
+    """--imitator gru: both views read step by step, the causal GRU matches the expert, the naive one
+    copies the collider (exact per-episode values: expert = causal = 1.0, naive ≈ 0.38)."""
+    config = ExperimentConfig(env="toy-collider", horizon=5, episodes=256, eval_episodes=300, seeds=(0, 1), num_envs=150,
+                              epochs=10, logger="none", out=tmp_path, progress=False, imitator="gru")
+    results = run_experiment(config, make_env=lambda seed: ColliderToyEnv(horizon=5, batch_size=[150], seed=seed))
+    expert, causal, naive = (results[k]["mean_return"] for k in ("expert", "causal", "naive"))
+    assert abs(causal - expert) < 0.2 and naive < causal - 0.25, (expert, causal, naive)
+    assert [b["imitator"] for b in results["causal"]["budget"]] == ["gru", "gru"]
+    assert results["config"]["imitator"] == "gru"
+    assert results["causal"]["confusion"]["n"] == 2 * 300 * 5  # every real step of the held-out expert episodes
+
+
+def test_config_rejects_bad_imitators():
+    assert ExperimentConfig(env="highway").imitator == "mlp"
+    with pytest.raises(ValueError, match="unknown imitator 'transformer'"):
+        ExperimentConfig(env="highway", imitator="transformer")
+    with pytest.raises(ValueError, match="takes no window"):
+        ExperimentConfig(env="highway", imitator="gru", window=2)
+    with pytest.raises(ValueError, match=r"BC methods only, not to \['gail'\]"):
+        ExperimentConfig(env="highway", imitator="lstm", methods=("causal-bc", "gail"))
+    with pytest.raises(ValueError, match="sequence_batch_size"):
+        ExperimentConfig(env="highway", sequence_batch_size=0)
