@@ -34,7 +34,13 @@ from torchrl.modules import MLP, GRUModule, LSTMModule, ProbabilisticActor
 from torchrl.modules.utils import get_primers_from_module
 
 from cil_torchrl.envs.common import Variable
-from cil_torchrl.policies.bc import DEFAULT_IN_KEYS, Distribution, GaussianHead, action_head, probabilistic_actor
+from cil_torchrl.policies.bc import (
+    DEFAULT_IN_KEYS,
+    Distribution,
+    GaussianHead,
+    action_head,
+    probabilistic_actor,
+)
 from cil_torchrl.policies.networks import check_sizes, masked_input
 
 __all__ = ["IMITATORS", "SEQUENCE_CELLS", "SequenceHead", "StepInput", "make_sequence_actor", "sequence_env_transforms"]

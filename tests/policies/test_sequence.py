@@ -18,7 +18,12 @@ from cil_torchrl.policies import (
     make_sequence_actor,
     sequence_env_transforms,
 )
-from cil_torchrl.transforms import AdjustmentSetTransform, StepSlotTransform, learner_episodes, learner_steps
+from cil_torchrl.transforms import (
+    AdjustmentSetTransform,
+    StepSlotTransform,
+    learner_episodes,
+    learner_steps,
+)
 from tests.policies._data import TABLE
 from tests.transforms._mock_env import MockConfoundedEnv, naive_z_sets, node_index
 
@@ -191,3 +196,14 @@ def test_bad_arguments():
         fit_sequence_bc(actor, data.reshape(-1), progress=False)
     with pytest.raises(ValueError, match="lacks the keys"):
         fit_sequence_bc(actor, data.exclude("is_init"), progress=False)
+
+
+def test_torchrl_recurrent_mode_does_not_infer_episode_starts():
+    """Pins a TorchRL 0.14 limitation worked around by StepSlotTransform.forward, which writes
+    ``"is_init"`` (``step_count == 0``) into offline episodes: GRUModule in recurrent mode
+    needs the key and does not derive it from the data."""
+    from torchrl.modules import GRUModule
+
+    gru = GRUModule(input_size=2, hidden_size=3, in_key="x", out_key="y", default_recurrent_mode=True)
+    with pytest.raises(KeyError, match="is_init"):
+        gru(TensorDict({"x": torch.zeros(2, 4, 2)}, [2, 4]))
