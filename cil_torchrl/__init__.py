@@ -6,8 +6,15 @@ Layers, in the one direction data flows:
 * :mod:`cil_torchrl.envs` — confounded SCM environments as TorchRL ``EnvBase``\\ s;
 * :mod:`cil_torchrl.transforms` — the :class:`AdjustmentSetTransform` that masks a learner's view;
 * :mod:`cil_torchrl.policies` — imitators (BC, conditional GAN) and their losses;
-* :mod:`cil_torchrl.pipeline` — collection, training, interventional evaluation, reports.
+* :mod:`cil_torchrl.pipeline` — collection, training, interventional evaluation, reports;
+* :mod:`cil_torchrl.interop` — gymnasium views, CausalGym's PCH interface, Minari datasets.
+
+Importing the package registers the gymnasium ids ``cil_torchrl/<Name>-v0`` (cheaply: no torch).
 """
+from cil_torchrl.interop.registration import register_gym_envs as _register_gym_envs
+
 __version__ = "0.1.0"
 
 __all__ = ["__version__"]
+
+_register_gym_envs()
