@@ -239,18 +239,8 @@ class ConfoundedGymEnv(gymnasium.Env):
 
     # ------------------------------------------------------------------ spaces
     def _observation_space(self) -> spaces.Space:
-        env = self.base_env
         if self.view is None:
-            observed = {v.name: variable_space(v) for v in env.variables if v.observed}
-            latent = {v.name: variable_space(v) for v in env.variables if not v.observed}
-            return spaces.Dict(
-                {
-                    "observed": spaces.Dict(observed),
-                    "latent": spaces.Dict(latent),
-                    "expert_action": variable_space(env.action),
-                    "step_count": spaces.Discrete(env.horizon + 1),
-                }
-            )
+            return self.expert_space
         low, high = _feature_bounds(self.view)
         if self.include_mask:
             ones = np.ones_like(low)
@@ -259,15 +249,18 @@ class ConfoundedGymEnv(gymnasium.Env):
 
     # ------------------------------------------------------------------ conversion
     def _observation(self, td: TensorDictBase) -> Any:
-        env = self.base_env
         if self.view is None:
-            return {
-                "observed": {v.name: _to_numpy(v, td.get(("observed", v.name))) for v in env.variables if v.observed},
-                "latent": {v.name: _to_numpy(v, td.get(("latent", v.name))) for v in env.variables if not v.observed},
-                "expert_action": _to_numpy(env.action, td.get("expert_action")),
-                "step_count": np.int64(td.get("step_count").item()),
-            }
+            return self._expert_observation(td)
         return view_features(self.view, td, include_mask=self.include_mask).detach().cpu().numpy().copy()
+
+    def _expert_observation(self, td: TensorDictBase) -> dict[str, Any]:
+        env = self.base_env
+        return {
+            "observed": {v.name: _to_numpy(v, td.get(("observed", v.name))) for v in env.variables if v.observed},
+            "latent": {v.name: _to_numpy(v, td.get(("latent", v.name))) for v in env.variables if not v.observed},
+            "expert_action": _to_numpy(env.action, td.get("expert_action")),
+            "step_count": np.int64(td.get("step_count").item()),
+        }
 
     def _info(self, td: TensorDictBase) -> dict[str, Any]:
         env, info = self.base_env, {}
@@ -289,7 +282,20 @@ class ConfoundedGymEnv(gymnasium.Env):
             raise ValueError(f"a {var.name} action must have shape {tuple(var.shape)}, got {value.shape}")
         return torch.as_tensor(value.reshape(var.shape), device=self.base_env.device)
 
-    # ------------------------------------------------------------------ gymnasium API
+    # ------------------------------------------------------------------ the whole step
+    @property
+    def expert_space(self) -> spaces.Dict:
+        """The space of the ``"expert"`` view: observed and latent nodes, expert action, step."""
+        env = self.base_env
+        return spaces.Dict(
+            {
+                "observed": spaces.Dict({v.name: variable_space(v) for v in env.variables if v.observed}),
+                "latent": spaces.Dict({v.name: variable_space(v) for v in env.variables if not v.observed}),
+                "expert_action": variable_space(env.action),
+                "step_count": spaces.Discrete(env.horizon + 1),
+            }
+        )
+
     @property
     def current(self) -> TensorDictBase:
         """The TorchRL TensorDict of the current step (every node, latents included)."""
@@ -297,6 +303,20 @@ class ConfoundedGymEnv(gymnasium.Env):
             raise RuntimeError("call reset() first")
         return self._td
 
+    def observation(self) -> Any:
+        """The current step in this env's view (what ``reset`` / ``step`` last returned)."""
+        return self._observation(self.current)
+
+    def expert_observation(self) -> dict[str, Any]:
+        """The current step in the ``"expert"`` view (what the expert's rule may read), whatever
+        the env's own view is."""
+        return self._expert_observation(self.current)
+
+    def expert_action(self) -> Any:
+        """What the expert does at the current step (its natural action), as a gymnasium action."""
+        return _to_numpy(self.base_env.action, self.current.get("expert_action"))
+
+    # ------------------------------------------------------------------ gymnasium API
     def reset(self, *, seed: int | None = None, options: Mapping[str, Any] | None = None) -> tuple[Any, dict]:
         """Starts an episode; ``seed`` re-seeds the env's SCM stream (exactly reproducible)."""
         super().reset(seed=seed)

@@ -6,7 +6,7 @@ import importlib
 
 import pytest
 
-MODULES = ["registration", "gym"]
+MODULES = ["registration", "gym", "pch"]
 
 
 @pytest.mark.parametrize("name", MODULES)
