@@ -25,7 +25,6 @@ __all__ = [
     "from_minari",
     "gym_id",
     "make_view",
-    "minari_observation_space",
     "register_gym_envs",
     "to_minari",
 ]
@@ -38,7 +37,6 @@ _LAZY = {
     "LEARNING_REGIMES": "cil_torchrl.interop.pch",
     "to_minari": "cil_torchrl.interop.minari",
     "from_minari": "cil_torchrl.interop.minari",
-    "minari_observation_space": "cil_torchrl.interop.minari",
 }
 
 

@@ -40,7 +40,7 @@ from torchrl.envs import TransformedEnv
 from cil_torchrl.envs import ConfoundedEnv, Variable, make_env
 from cil_torchrl.transforms import AdjustmentSetTransform
 
-__all__ = ["VIEWS", "ConfoundedGymEnv", "make_view", "variable_space", "view_features"]
+__all__ = ["VIEWS", "ConfoundedGymEnv", "make_view", "variable_space", "view_features", "view_space"]
 
 #: the views a :class:`ConfoundedGymEnv` can show
 VIEWS = ("causal", "naive", "expert")
@@ -136,8 +136,15 @@ def _to_numpy(var: Variable, value: torch.Tensor) -> Any:
     return value.detach().cpu().numpy().astype(np.float32).reshape(var.shape)
 
 
-def _feature_bounds(view: AdjustmentSetTransform) -> tuple[np.ndarray, np.ndarray]:
-    """Per-feature bounds of the view's ``"observation"`` (the encoding of ``_layout.encode``)."""
+def view_space(view: AdjustmentSetTransform, *, include_mask: bool = True) -> spaces.Box:
+    """The ``Box`` of :func:`view_features`: ``[0, 1]`` for one-hot and mask features, ``[-1, 1]``
+    for bounded continuous ones, unbounded otherwise (the encoding of ``transforms._layout.encode``).
+
+    Examples:
+        >>> from cil_torchrl.envs import SingleStepHighwayEnv
+        >>> view_space(make_view(SingleStepHighwayEnv(backend="torch", seed=0), "causal"))
+        Box([-1.  0.], [1. 1.], (2,), float32)
+    """
     low, high = [], []
     for block in view.layout.blocks:
         var = block.variable
@@ -149,8 +156,11 @@ def _feature_bounds(view: AdjustmentSetTransform) -> tuple[np.ndarray, np.ndarra
             lo, hi = -np.inf, np.inf
         low.append(np.full(block.size, lo, dtype=np.float32))
         high.append(np.full(block.size, hi, dtype=np.float32))
+    if include_mask:
+        low.append(np.zeros(view.observation_size, dtype=np.float32))
+        high.append(np.ones(view.observation_size, dtype=np.float32))
     empty = np.zeros(0, dtype=np.float32)
-    return np.concatenate([empty, *low]), np.concatenate([empty, *high])
+    return spaces.Box(np.concatenate([empty, *low]), np.concatenate([empty, *high]), dtype=np.float32)
 
 
 class ConfoundedGymEnv(gymnasium.Env):
@@ -241,11 +251,7 @@ class ConfoundedGymEnv(gymnasium.Env):
     def _observation_space(self) -> spaces.Space:
         if self.view is None:
             return self.expert_space
-        low, high = _feature_bounds(self.view)
-        if self.include_mask:
-            ones = np.ones_like(low)
-            low, high = np.concatenate([low, 0 * ones]), np.concatenate([high, ones])
-        return spaces.Box(low, high, dtype=np.float32)
+        return view_space(self.view, include_mask=self.include_mask)
 
     # ------------------------------------------------------------------ conversion
     def _observation(self, td: TensorDictBase) -> Any:

@@ -148,6 +148,20 @@ class ExpertDataset:
         episodes = TensorDict.load_memmap(path / "episodes", allow_pickle=False).clone()
         return cls(episodes, metadata, scratch_dir=scratch_dir)
 
+    def to_minari(self, dataset_id: str, **kwargs: Any):
+        """Writes the episodes as a Minari dataset: :func:`cil_torchrl.interop.minari.to_minari`."""
+        from cil_torchrl.interop.minari import to_minari
+
+        return to_minari(self, dataset_id, **kwargs)
+
+    @classmethod
+    def from_minari(cls, dataset: Any, *, scratch_dir: str | Path | None = None) -> ExpertDataset:
+        """Reads a Minari dataset written by :meth:`to_minari` (numbers only, nothing unpickled):
+        :func:`cil_torchrl.interop.minari.from_minari`."""
+        from cil_torchrl.interop.minari import from_minari
+
+        return from_minari(dataset, scratch_dir=scratch_dir)
+
 
 # ---------------------------------------------------------------------------- validation on load
 def _read_json(file: Path) -> Any:
