@@ -143,7 +143,7 @@ def view_space(view: AdjustmentSetTransform, *, include_mask: bool = True) -> sp
     Examples:
         >>> from cil_torchrl.envs import SingleStepHighwayEnv
         >>> view_space(make_view(SingleStepHighwayEnv(backend="torch", seed=0), "causal"))
-        Box([-1.  0.], [1. 1.], (2,), float32)
+        Box([-1.  0.], 1.0, (2,), float32)
     """
     low, high = [], []
     for block in view.layout.blocks:

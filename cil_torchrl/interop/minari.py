@@ -50,7 +50,7 @@ if TYPE_CHECKING:
     from cil_torchrl.envs import ConfoundedEnv
     from cil_torchrl.transforms import AdjustmentSetTransform
 
-__all__ = ["METADATA_KEY", "to_minari", "from_minari"]
+__all__ = ["METADATA_KEY", "from_minari", "to_minari"]
 
 TRAJ_KEY = ("collector", "traj_ids")
 
@@ -180,8 +180,8 @@ def to_minari(
         out[rows, lengths] = after
         return out
 
-    observed = {k: states(("observed", k)) for k in episodes.get("observed").keys()}
-    latent = {k: states(("latent", k)) for k in episodes.get("latent").keys()}
+    observed = {k: states(("observed", k)) for k in episodes.get("observed").keys()}  # noqa: SIM118 (a TensorDict iterates its batch)
+    latent = {k: states(("latent", k)) for k in episodes.get("latent").keys()}  # noqa: SIM118
     expert_action, step_count = states("expert_action"), states("step_count")[..., 0]
     buffers = []
     for e in range(E):
@@ -324,34 +324,32 @@ def from_minari(dataset: Any, *, scratch_dir=None) -> ExpertDataset:
             if value.shape != (n,):
                 raise DatasetError(f"{name}: {key} has shape {tuple(value.shape)}, expected ({n},)")
 
-        def state(sl: slice) -> dict:
-            return {
-                "observed": {k: v[sl] for k, v in observed.items()},
-                "latent": {k: v[sl] for k, v in latent.items()},
-                "expert_action": expert_action[sl],
-                "step_count": step_count[sl, None],
-            }
-
+        states = TensorDict(
+            {"observed": observed, "latent": latent, "expert_action": expert_action, "step_count": step_count[:, None]},
+            batch_size=[n + 1],
+        )
         false = torch.zeros(n, 1, dtype=torch.bool)
         done = (columns["terminated"] | columns["truncated"])[:, None]
-        td = TensorDict(
+        td = states[:n].update(
             {
-                **state(slice(0, n)),
                 "action": action,
                 "done": false,
                 "terminated": false.clone(),
                 "truncated": false.clone(),
-                "next": {
-                    **state(slice(1, n + 1)),
+                MASK_KEY: torch.ones(n, dtype=torch.bool),
+                TRAJ_KEY: torch.full((n,), len(episodes), dtype=torch.int64),
+            }
+        )
+        td.set(
+            "next",
+            states[1:].update(
+                {
                     "reward": columns["reward"][:, None],
                     "done": done,
                     "terminated": columns["terminated"][:, None],
                     "truncated": columns["truncated"][:, None],
-                },
-                MASK_KEY: torch.ones(n, dtype=torch.bool),
-                TRAJ_KEY: torch.full((n,), len(episodes), dtype=torch.int64),
-            },
-            batch_size=[n],
+                }
+            ),
         )
         episodes.append(td)
     if not episodes:

@@ -141,8 +141,8 @@ def test_torchrl_minari_experience_replay_values(highway, tmp_path):
 
 
 def test_import_refuses_foreign_and_non_numeric_data(tmp_path):
-    from minari.data_collector import EpisodeBuffer
     from gymnasium import spaces
+    from minari.data_collector import EpisodeBuffer
 
     marker = tmp_path / "pwned"
 

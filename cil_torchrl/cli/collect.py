@@ -1,0 +1,109 @@
+"""``cil-torchrl collect``: expert episodes of one env, saved as an ExpertDataset and/or to Minari."""
+from __future__ import annotations
+
+import argparse
+import inspect
+import os
+from pathlib import Path
+from typing import Any
+
+__all__ = ["add_parser", "env_arguments", "run"]
+
+
+def env_arguments(args: argparse.Namespace) -> dict[str, Any]:
+    """Constructor arguments of ``args.env`` from the command line (those its class accepts)."""
+    from cil_torchrl import envs
+
+    cls = getattr(envs, envs.ENVIRONMENTS[args.env])
+    accepted = inspect.signature(cls.__init__).parameters
+    kwargs: dict[str, Any] = {"confounding_strength": args.strength}
+    if args.horizon is not None:
+        if "horizon" not in accepted:
+            raise ValueError(f"{args.env} is a single-step env: it takes no --horizon")
+        kwargs["horizon"] = args.horizon
+    if "backend" in accepted:
+        kwargs["backend"] = args.backend
+    if "brake_light" in accepted:
+        kwargs["brake_light"] = args.brake_light
+    if args.fog is not None:
+        if "fog" not in accepted:
+            raise ValueError(f"{args.env} has no fog setting")
+        kwargs["fog"] = args.fog
+    if args.env == "mnist" and (args.mnist_root or os.environ.get("CIL_MNIST_ROOT")):
+        kwargs["root"] = args.mnist_root or os.environ["CIL_MNIST_ROOT"]
+    return kwargs
+
+
+def _check_destinations(args: argparse.Namespace) -> None:
+    """Refuses unusable destinations before anything is collected."""
+    if args.out is None and args.minari_id is None:
+        raise ValueError("nothing to write: give --out DIR and/or --minari-id ID")
+    if args.episodes < 1 or args.num_envs < 1:
+        raise ValueError("--episodes and --num-envs must be >= 1")
+    if args.view is not None and args.minari_id is None:
+        raise ValueError("--view is stored in the Minari dataset: it needs --minari-id")
+    if args.out is not None:
+        out = Path(args.out)
+        if out.exists() and (not out.is_dir() or any(out.iterdir())):
+            raise ValueError(f"--out {out} must be an empty or new folder")
+    if args.minari_id is not None:
+        import minari
+
+        if args.minari_id in minari.list_local_datasets():
+            raise ValueError(f"Minari dataset {args.minari_id} already exists under MINARI_DATASETS_PATH")
+
+
+def run(args: argparse.Namespace) -> int:
+    import torch
+
+    torch.set_num_threads(1)
+    _check_destinations(args)
+    from cil_torchrl.envs import make_env
+    from cil_torchrl.pipeline import ExpertDataset, collect_episodes
+
+    kwargs = env_arguments(args)
+    env = make_env(args.env, batch_size=[min(args.num_envs, args.episodes)], seed=args.seed, **kwargs)
+    try:
+        episodes = collect_episodes(env, env.expert_policy(), args.episodes, progress=not args.no_progress)
+        metadata = {"env": args.env, "seed": args.seed, "num_envs": env.batch_size[0], "horizon": env.horizon,
+                    "env_kwargs": {k: v for k, v in kwargs.items() if k != "root"}}
+        data = ExpertDataset(episodes, metadata)
+        if args.out is not None:
+            print(f"saved {data.num_episodes} episodes ({data.num_steps} steps) to {data.save(args.out)}")
+        if args.minari_id is not None:
+            exported = data.to_minari(args.minari_id, env=env, view=args.view, author=args.author)
+            print(f"wrote Minari dataset {args.minari_id}: {exported.total_episodes} episodes, {exported.total_steps} steps")
+    finally:
+        env.close()
+    return 0
+
+
+def add_parser(subparsers) -> None:
+    from cil_torchrl.envs import ENVIRONMENTS
+
+    parser = subparsers.add_parser(
+        "collect",
+        help="collect expert episodes (an ExpertDataset folder and/or a Minari dataset)",
+        description="Collect expert (observational, `see`) episodes of ENV and write them as an ExpertDataset "
+        "folder (--out) and/or a Minari dataset under $MINARI_DATASETS_PATH (--minari-id): observed nodes "
+        "as observations, latents under infos['latent'], optionally a learner view's features (--view).",
+    )
+    parser.add_argument("env", choices=sorted(ENVIRONMENTS), metavar="ENV", help=f"one of: {', '.join(ENVIRONMENTS)}")
+    parser.add_argument("--episodes", type=int, default=200, help="episodes to collect (default: 200)")
+    parser.add_argument("--horizon", type=int, default=None, help="decisions per episode (default: the env's)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the env's SCM stream (default: 0)")
+    parser.add_argument("--strength", type=float, default=1.0, help="confounding_strength in [0, 1] (default: 1)")
+    parser.add_argument("--backend", choices=("torch", "highway-env"), default="torch",
+                        help="traffic simulator of the highway envs (default: torch)")
+    parser.add_argument("--brake-light", choices=("exogenous", "physical"), default="exogenous",
+                        help="highway brake light (default: exogenous, where the π-backdoor sets exist)")
+    parser.add_argument("--fog", choices=("per_step", "episode", "markov"), default=None, help="how fog is drawn")
+    parser.add_argument("--num-envs", type=int, default=64, help="envs stepped side by side (default: 64)")
+    parser.add_argument("--out", default=None, help="write an ExpertDataset folder here (new or empty)")
+    parser.add_argument("--minari-id", default=None, help="write a Minari dataset with this id, e.g. cil_torchrl/highway-expert-v0")
+    parser.add_argument("--view", choices=("causal", "naive"), default=None,
+                        help="also store this learner view's features as observations['view'] (Minari only)")
+    parser.add_argument("--author", default=None, help="Minari author field")
+    parser.add_argument("--mnist-root", default=None, help="folder of the MNIST IDX files (mnist only)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bars")
+    parser.set_defaults(func=run)
