@@ -25,11 +25,14 @@ Datasets hold numbers only. :func:`from_minari` reads them back through ``minari
 rebuilds the padded ``[E, T]`` TorchRL episodes of an
 :class:`~cil_torchrl.pipeline.ExpertDataset` — bit-exact on every node, action and reward.
 TorchRL's ``MinariExperienceReplay(dataset_id, batch_size, load_from_local_minari=True)`` reads
-the same files (``observation`` / ``info`` sub-TensorDicts, ``("next", ...)`` for the step after).
+the same files into its layout (``observation`` / ``info`` sub-TensorDicts, ``("next", ...)`` for
+the step after) — but torchrl 0.14.1 hands back a contentless memory map (every value 0, for any
+Minari dataset; ``docs/interop.md`` §3), so read the values with :func:`from_minari`.
 
 Minari's HDF5 storage needs ``h5py`` (``pip install "minari[hdf5]"``). No gymnasium ``env_spec``
-is stored (Minari warns about a missing one otherwise): the env's name and settings are in the
-dataset's metadata, and ``gymnasium.make("cil_torchrl/<Name>-v0", ...)`` rebuilds it.
+is stored (Minari would warn about it otherwise): the ExpertDataset's metadata travels instead
+(``cil-torchrl collect`` records the env and its settings there), and
+``gymnasium.make("cil_torchrl/<Name>-v0", **settings)`` rebuilds the env.
 """
 from __future__ import annotations
 

@@ -1,6 +1,7 @@
 """The gymnasium view: registration, gymnasium's checker, and observations equal to the TorchRL view."""
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 import warnings
@@ -38,7 +39,7 @@ def test_import_registers_without_torch(tmp_path):
         "assert 'torch' not in sys.modules, 'import cil_torchrl pulled in torch'\n"
         "assert 'cil_torchrl/Highway-v0' in gymnasium.registry\n"
     )
-    subprocess.run([sys.executable, "-c", code], check=True, cwd=tmp_path, env={**__import__("os").environ})
+    subprocess.run([sys.executable, "-c", code], check=True, cwd=tmp_path, env=dict(os.environ))
 
 
 def _check(env) -> list[str]:
