@@ -17,7 +17,7 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
-__all__ = ["RESULTS", "REPO", "make_parser", "setup", "headline", "write_json", "write_run_record", "prune_outputs", "timed"]
+__all__ = ["RESULTS", "REPO", "make_parser", "setup", "headline", "write_json", "write_run_record", "prune_outputs", "timed", "run_fresh"]
 
 REPO = Path(__file__).resolve().parent.parent
 RESULTS = REPO / "benchmarks" / "results"
@@ -111,3 +111,18 @@ def timed(fn: Callable[[], Any]) -> tuple[Any, float]:
     start = time.perf_counter()
     value = fn()
     return value, time.perf_counter() - start
+
+
+def run_fresh(config: Any) -> tuple[dict[str, Any], float]:
+    """``(results, seconds)`` of :func:`~cil_torchrl.pipeline.run_experiment` from scratch.
+
+    A script regenerates (and times) its folder: a run a previous invocation left there is
+    cleared first, so neither its results nor its cached seeds are reused.
+    """
+    from cil_torchrl.pipeline import run_experiment
+    from cil_torchrl.pipeline.experiment import run_folder
+
+    folder = run_folder(config)
+    if folder.path.is_dir() and folder.is_run_folder():
+        folder.clear()
+    return timed(lambda: run_experiment(config))

@@ -14,7 +14,16 @@ Usage::
 """
 from __future__ import annotations
 
-from _common import headline, make_parser, prune_outputs, setup, timed, write_json, write_run_record
+from _common import (
+    headline,
+    make_parser,
+    prune_outputs,
+    run_fresh,
+    setup,
+    timed,
+    write_json,
+    write_run_record,
+)
 
 SCALES = {
     "default": {"horizon": 100, "episodes": 200, "eval_episodes": 200, "seeds": (0, 1, 2), "epochs": 30, "num_envs": 200},
@@ -46,7 +55,7 @@ def main() -> None:
                         help="history window of both views (default: the exact full history)")
     args = parser.parse_args()
     setup(args.threads)
-    from cil_torchrl.pipeline import ExperimentConfig, run_experiment
+    from cil_torchrl.pipeline import ExperimentConfig
 
     settings = {**SCALES[args.scale], "backend": args.backend, "brake_light": "exogenous", "window": args.window}
     config = ExperimentConfig(
@@ -55,7 +64,7 @@ def main() -> None:
         num_envs=settings["num_envs"], backend=args.backend, env_kwargs={"brake_light": "exogenous"}, window=args.window,
         logger="none", out=args.out, progress=args.progress,
     )
-    results, seconds = timed(lambda: run_experiment(config))
+    results, seconds = run_fresh(config)
     prune_outputs(args.out)
     physical = physical_brake_light_identification(settings["horizon"])
     write_json(args.out / "brake_light_physical.json", physical)

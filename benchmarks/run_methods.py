@@ -14,7 +14,7 @@ Usage::
 """
 from __future__ import annotations
 
-from _common import headline, make_parser, prune_outputs, setup, timed, write_run_record
+from _common import headline, make_parser, prune_outputs, run_fresh, setup, write_run_record
 
 METHODS = ("causal-bc", "naive-bc", "causal-gail", "gail", "ppo-reward")
 SCALES = {
@@ -42,7 +42,7 @@ def main() -> None:
     if unknown:
         parser.error(f"unknown envs {unknown}")
     setup(args.threads)
-    from cil_torchrl.pipeline import ExperimentConfig, run_experiment
+    from cil_torchrl.pipeline import ExperimentConfig
 
     total = 0.0
     for env in names:
@@ -55,7 +55,7 @@ def main() -> None:
             env_kwargs={"brake_light": "exogenous"} if env == "highway" else {},
             baseline_options={"frames": scale["frames"]}, logger="none", out=out, progress=args.progress,
         )
-        results, seconds = timed(lambda: run_experiment(config))
+        results, seconds = run_fresh(config)
         prune_outputs(out)
         summary = headline(results, ("expert", "causal", "naive", *METHODS[2:]))
         write_run_record(out, args.scale, seconds, {**scale, "methods": list(METHODS)}, {"headline": summary})

@@ -13,7 +13,7 @@ Usage::
 """
 from __future__ import annotations
 
-from _common import headline, make_parser, prune_outputs, setup, timed, write_run_record
+from _common import headline, make_parser, prune_outputs, run_fresh, setup, write_run_record
 
 SCALES = {
     "default": {"horizon": 200, "episodes": 40, "eval_episodes": 40, "seeds": (0, 1, 2), "epochs": 30, "num_envs": 40},
@@ -38,7 +38,7 @@ def main() -> None:
     if unknown:
         parser.error(f"unknown settings {unknown}; choose from {list(SETTINGS)}")
     setup(args.threads)
-    from cil_torchrl.pipeline import ExperimentConfig, run_experiment
+    from cil_torchrl.pipeline import ExperimentConfig
 
     scale = SCALES[args.scale]
     summaries, total = {}, 0.0
@@ -50,7 +50,7 @@ def main() -> None:
             seeds=scale["seeds"], epochs=scale["epochs"], num_envs=scale["num_envs"], window=window,
             env_kwargs=env_kwargs, logger="none", out=out, progress=args.progress,
         )
-        results, seconds = timed(lambda: run_experiment(config))
+        results, seconds = run_fresh(config)
         prune_outputs(out)
         summaries[name] = headline(results)
         write_run_record(out, args.scale, seconds, {**scale, "env_kwargs": env_kwargs, "window": window},

@@ -12,7 +12,7 @@ Usage::
 """
 from __future__ import annotations
 
-from _common import headline, make_parser, prune_outputs, setup, timed, write_run_record
+from _common import headline, make_parser, prune_outputs, run_fresh, setup, write_run_record
 
 SCALES = {
     "default": {"episodes": 128, "eval_episodes": 1000, "seeds": tuple(range(10)), "num_envs": 500},
@@ -25,7 +25,7 @@ def main() -> None:
     parser.add_argument("--backend", choices=("torch", "highway-env"), default="torch", help="traffic backend")
     args = parser.parse_args()
     setup(args.threads)
-    from cil_torchrl.pipeline import ExperimentConfig, run_experiment
+    from cil_torchrl.pipeline import ExperimentConfig
 
     scale = {**SCALES[args.scale], "backend": args.backend}
     config = ExperimentConfig(
@@ -33,7 +33,7 @@ def main() -> None:
         seeds=scale["seeds"], num_envs=scale["num_envs"], backend=args.backend,
         methods=("causal-gan", "naive-gan"), logger="none", out=args.out, progress=args.progress,
     )
-    results, seconds = timed(lambda: run_experiment(config))
+    results, seconds = run_fresh(config)
     prune_outputs(args.out)
     summary = headline(results)
     write_run_record(args.out, args.scale, seconds, scale, {"headline": summary})

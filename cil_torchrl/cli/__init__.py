@@ -37,6 +37,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (ValueError, FileNotFoundError) as err:
         print(f"cil-torchrl {args.command}: error: {err}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        # one line, not a traceback; 130 = 128 + SIGINT, the shell's code for Ctrl-C
+        hint = getattr(args, "interrupted", None)
+        print(f"cil-torchrl {args.command}: interrupted" + (f"; {hint}" if hint else ""), file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

@@ -16,7 +16,10 @@ examples:
   cil-torchrl experiment mnist --mnist-root tests/data/mnist
 
 Outputs under --out: results.json, summary.md, PNG plots, logs/ (wandb offline run:
-`wandb sync <out>/logs/wandb/offline-run-*` uploads it later).
+`wandb sync <out>/logs/wandb/offline-run-*` uploads it later), cache/ (expert data and finished
+seeds). results.json is written last and only by a complete run. The same command again is a
+no-op once complete, and resumes (skipping finished seeds) after an interruption; other
+settings into a used --out are refused unless --force.
 """
 
 
@@ -45,6 +48,7 @@ def run(args: argparse.Namespace) -> int:
     import torch
 
     from cil_torchrl.pipeline import ExperimentConfig, print_report, run_experiment
+    from cil_torchrl.pipeline.experiment import run_folder
 
     if args.threads < 1:
         raise ValueError(f"--threads must be >= 1, got {args.threads}")
@@ -91,7 +95,13 @@ def run(args: argparse.Namespace) -> int:
         baseline_options={"frames": args.frames} if args.frames else {},
         progress=not args.no_progress,
     )
-    results = run_experiment(config)
+    folder = run_folder(config)
+    state = folder.state()
+    if state == "complete":
+        print(f"{args.out} already holds this run, complete (config hash {folder.hash}): nothing to do")
+    elif state == "resume":
+        print(f"{args.out} holds an unfinished run of this configuration (config hash {folder.hash}): resuming")
+    results = run_experiment(config, force=args.force)
     print_report(results, args.out)
     return 0
 
@@ -145,10 +155,12 @@ def add_parser(subparsers) -> None:
     parser.add_argument("--logger", choices=("wandb", "csv", "tensorboard", "none"), default="wandb",
                         help="dashboard backend (default: wandb, offline)")
     parser.add_argument("--out", default="outputs/experiment", help="output folder (default: outputs/experiment)")
+    parser.add_argument("--force", action="store_true",
+                        help="clear an --out that holds a run of other settings and start over")
     parser.add_argument("--save-data", action="store_true", help="also save the expert datasets under OUT/data")
     parser.add_argument("--mnist-root", default=None, help="folder of the MNIST IDX files (mnist only)")
     parser.add_argument("--threads", type=int, default=1,
                         help="torch threads (default: 1 — fastest for these small networks on few cores, "
                         "and runs repeat bit for bit)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
-    parser.set_defaults(func=run)
+    parser.set_defaults(func=run, interrupted="no results.json was written; the same command resumes the run")

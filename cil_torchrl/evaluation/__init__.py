@@ -13,7 +13,7 @@ entries or dicts, so the pipeline composes it after its interventional rollouts.
 """
 from __future__ import annotations
 
-from cil_torchrl.evaluation.logging import LOGGER_KINDS, Dashboard, make_logger
+from cil_torchrl.evaluation.logging import LOGGER_KINDS, Dashboard, evaluation_scalars, make_logger
 from cil_torchrl.evaluation.metrics import (
     MeanCI,
     action_histogram,
@@ -77,6 +77,7 @@ __all__ = [
     # logging
     "LOGGER_KINDS",
     "make_logger",
+    "evaluation_scalars",
     "Dashboard",
     # report
     "REQUIRED_METHODS",

@@ -36,7 +36,7 @@ from torchrl.record.loggers import CSVLogger, Logger, TensorboardLogger, WandbLo
 
 from cil_torchrl.evaluation.report import method_names, to_jsonable
 
-__all__ = ["LOGGER_KINDS", "LoggerKind", "make_logger", "Dashboard"]
+__all__ = ["LOGGER_KINDS", "LoggerKind", "make_logger", "evaluation_scalars", "Dashboard"]
 
 LoggerKind = Literal["wandb", "csv", "tensorboard", "none"]
 LOGGER_KINDS: tuple[str, ...] = ("wandb", "csv", "tensorboard", "none")
@@ -134,6 +134,47 @@ def make_logger(
     if safe_config:
         logger.log_hparams(_flatten(safe_config))
     return logger
+
+
+def _interval_scalars(prefix: str, entry: Mapping[str, Any], centre: str) -> dict[str, float]:
+    out = {f"{prefix}/{centre}": entry[centre]}
+    lo, hi = entry.get("ci95", (None, None))
+    if lo is not None and hi is not None:
+        out.update({f"{prefix}/ci95_lo": lo, f"{prefix}/ci95_hi": hi})
+    return {key: float(value) for key, value in out.items() if value is not None}
+
+
+def evaluation_scalars(results: Mapping[str, Any]) -> dict[str, float]:
+    """The evaluation numbers of ``results`` as flat scalars for a dashboard.
+
+    ``<method>/mean_return`` and ``<method>/ci95_lo|hi`` per method, ``gap/mean`` and
+    ``gap/ci95_lo|hi`` (causal - naive, paired over seeds), and ``certificate/<name>/mean`` /
+    ``ci95_lo|hi`` for each ``{mean, ci95}`` entry of a bias certificate. Intervals that cannot
+    be estimated (``null``) are left out.
+
+    Examples:
+        >>> evaluation_scalars({"expert": {"mean_return": 2.0, "ci95": [None, None]},
+        ...                     "causal": {"mean_return": 1.5, "ci95": [1.0, 2.0]},
+        ...                     "gap": {"mean": 0.5, "ci95": [0.1, 0.9]},
+        ...                     "certificate": {"oracle_gap": {"mean": 0.6, "ci95": [0.5, 0.7]}}})
+        ... # doctest: +NORMALIZE_WHITESPACE
+        {'expert/mean_return': 2.0, 'causal/mean_return': 1.5, 'causal/ci95_lo': 1.0,
+         'causal/ci95_hi': 2.0, 'gap/mean': 0.5, 'gap/ci95_lo': 0.1, 'gap/ci95_hi': 0.9,
+         'certificate/oracle_gap/mean': 0.6, 'certificate/oracle_gap/ci95_lo': 0.5,
+         'certificate/oracle_gap/ci95_hi': 0.7}
+    """
+    safe = to_jsonable(results)
+    scalars: dict[str, float] = {}
+    for method in method_names(safe):
+        scalars.update(_interval_scalars(method, safe[method], "mean_return"))
+    if isinstance(safe.get("gap"), Mapping):
+        scalars.update(_interval_scalars("gap", safe["gap"], "mean"))
+    certificate = safe.get("certificate")
+    if isinstance(certificate, Mapping):
+        for name, entry in certificate.items():
+            if isinstance(entry, Mapping) and "mean" in entry:
+                scalars.update(_interval_scalars(f"certificate/{name}", entry, "mean"))
+    return scalars
 
 
 def _check_name(name: str) -> str:
@@ -279,7 +320,9 @@ class Dashboard:
         """Logs the methods of ``results`` (see :mod:`.report`) as a comparison table.
 
         One row per method: ``method, mean_return, ci95_lo, ci95_hi, n_seeds, n_episodes, l1,
-        tv``. On wandb the means also go to the run summary (``<method>/mean_return``).
+        tv``. The numbers also go out as scalars (:func:`evaluation_scalars`: each method's mean
+        and interval, the paired gap, the certificate): the run summary on wandb, scalars at
+        step 0 on TensorBoard and CSV, so runs of a grid can be compared on the dashboard.
         """
         safe = to_jsonable(results)
         rows = []
@@ -293,9 +336,14 @@ class Dashboard:
                 **{key: entry.get(key) for key in ("n_seeds", "n_episodes", "l1", "tv")},
             })
         path = self.log_table(name, rows)
+        if not self._active():
+            return path
+        scalars = evaluation_scalars(safe)
         if self.kind == "wandb":
-            means = {f"{row['method']}/mean_return": row["mean_return"] for row in rows}
-            self.logger.experiment.summary.update(means)
+            # summary values: one per run, what the runs table (and a sweep's group) compares
+            self.logger.experiment.summary.update(scalars)
+        else:
+            self.logger.log_metrics(scalars, step=0)
         return path
 
     def log_histogram(
@@ -354,8 +402,12 @@ class Dashboard:
         shutil.copyfile(image, path)
         return path
 
-    def finish(self) -> None:
+    def finish(self, exit_code: int = 0) -> None:
         """Closes the run (wandb ``finish``, TensorBoard ``close``, CSV files flushed); idempotent.
+
+        Args:
+            exit_code: how the run ended: ``0`` finished; anything else marks a wandb run as failed
+                (e.g. ``130`` for an interrupt), so an unfinished run never looks complete.
 
         On wandb, when no other run is active in the process, wandb's background service is also
         stopped (``wandb.teardown()``): the service writes the ``.wandb`` file asynchronously, and
@@ -370,7 +422,7 @@ class Dashboard:
         if self.kind == "wandb":
             import wandb
 
-            self.logger.experiment.finish()
+            self.logger.experiment.finish(exit_code=exit_code)
             if wandb.run is None:
                 # wandb-core closes the run file asynchronously after finish() returns; stopping
                 # its service (no other run is active) makes the run complete on disk now.

@@ -31,7 +31,7 @@ import dataclasses
 import json
 import math
 import os
-import tempfile
+import secrets
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -241,15 +241,17 @@ def write_results(out_dir: str | os.PathLike, results: Mapping[str, Any]) -> Pat
     out_dir.mkdir(parents=True, exist_ok=True)
     path = out_dir / RESULTS_FILENAME
     text = json.dumps(safe, indent=2, allow_nan=False) + "\n"
-    fd, tmp = tempfile.mkstemp(dir=out_dir, prefix=".results-", suffix=".json.tmp")
+    # a unique name opened with plain open("x"): the file gets the usual 0o666 & ~umask, like
+    # the rest of the run's files (tempfile.mkstemp would make it 0600)
+    tmp = out_dir / f".results-{os.getpid()}-{secrets.token_hex(4)}.json.tmp"
     try:
-        with os.fdopen(fd, "w", encoding="utf-8") as handle:
+        with tmp.open("x", encoding="utf-8") as handle:
             handle.write(text)
             handle.flush()
             os.fsync(handle.fileno())
         os.replace(tmp, path)
     except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+        tmp.unlink(missing_ok=True)
         raise
     return path
 

@@ -14,6 +14,12 @@ The paper's protocol (§3, §5) with its evaluation flaws fixed:
    action variation across ``W = 0 / 1``;
 5. **report**: ``results.json`` (returns with 95 % intervals over training seeds), plots,
    ``summary.md`` and a dashboard (wandb offline by default).
+
+The output folder is a :class:`~cil_torchrl.pipeline.runs.RunFolder`: outputs are renamed into
+place with ``results.json`` last (the marker of a complete run, holding the config hash); the
+same configuration into a complete folder is a no-op, another one is refused unless
+``force=True``; expert data and each finished training seed are cached
+(:class:`~cil_torchrl.pipeline.runs.RunCache`), so an interrupted run resumes where it stopped.
 """
 from __future__ import annotations
 
@@ -44,6 +50,7 @@ from cil_torchrl.evaluation import (
     continuous_action_variation,
     format_table,
     l1_distance,
+    load_results,
     paired_gap,
     plot_action_variation,
     plot_causal_diagram,
@@ -52,17 +59,18 @@ from cil_torchrl.evaluation import (
     plot_learning_curves,
     plot_returns,
     total_variation,
-    write_results,
     write_summary,
 )
 from cil_torchrl.identify import find_pi_backdoor, find_sequential_pi_backdoor
 from cil_torchrl.pipeline.collect import MASK_KEY, collect_episodes, episode_returns
 from cil_torchrl.pipeline.dataset import ExpertDataset
 from cil_torchrl.pipeline.methods import TrainContext, get_method
+from cil_torchrl.pipeline.runs import RunCache, RunFolder, config_hash, temporary_sibling
 from cil_torchrl.policies import IMITATORS, sequence_env_transforms
 from cil_torchrl.transforms import AdjustmentSetTransform, StepSlotTransform, learner_episodes, learner_steps
 
-__all__ = ["ExperimentConfig", "run_experiment", "identify_env", "print_report", "EVAL_SEED_OFFSET", "INTERACTION_SEED_OFFSET"]
+__all__ = ["ExperimentConfig", "run_experiment", "identify_env", "print_report", "EVAL_SEED_OFFSET", "INTERACTION_SEED_OFFSET",
+           "UNHASHED_SETTINGS", "run_folder"]
 
 #: evaluation env seeds are ``EVAL_SEED_OFFSET + training seed``: disjoint from training data.
 EVAL_SEED_OFFSET = 1_000_003
@@ -72,6 +80,15 @@ INTERACTION_SEED_OFFSET = 2_000_003
 
 #: bins of the continuous-action histogram (racetrack steering in [-1, 1])
 _CONTINUOUS_BINS = 20
+
+#: settings that change no output: left out of the run's config hash
+UNHASHED_SETTINGS = ("out", "progress")
+#: ... and those that change no training seed's numbers either (the per-seed cache key)
+_NOT_PER_SEED = (*UNHASHED_SETTINGS, "logger", "save_data", "seeds")
+#: ... nor the expert's episodes (the expert-data cache key; everything else counts, so a new
+#: setting can only cause a cache miss, never a wrong hit)
+_NOT_EXPERT_DATA = (*_NOT_PER_SEED, "methods", "eval_episodes", "epochs", "batch_size", "lr", "hidden", "shared",
+                    "patience", "window", "baseline_options", "imitator")
 
 
 @dataclasses.dataclass
@@ -183,6 +200,11 @@ class ExperimentConfig:
         return json.loads(json.dumps(out, default=list))
 
 
+def run_folder(config: ExperimentConfig) -> RunFolder:
+    """The :class:`~cil_torchrl.pipeline.runs.RunFolder` of ``config.out`` for this configuration."""
+    return RunFolder(config.out, config.to_dict(), exclude=UNHASHED_SETTINGS)
+
+
 def identify_env(env) -> Any:
     """The π-backdoor result for ``env``'s diagram (single-step or sequential criterion)."""
     diagram = env.causal_diagram()
@@ -215,15 +237,15 @@ def _action_pairs(policy, data: TensorDictBase) -> torch.Tensor:
     return torch.stack([expert, actions])
 
 
+@dataclasses.dataclass
 class _SeedRun:
-    """Everything one training seed produces, for aggregation across seeds."""
+    """Everything one training seed produces, for aggregation across seeds (and the cache)."""
 
-    def __init__(self) -> None:
-        self.returns: dict[str, torch.Tensor] = {}
-        self.actions: dict[str, tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]] = {}
-        self.confusion: dict[str, torch.Tensor] = {}
-        self.history: dict[str, dict[str, list[float]]] = {}
-        self.budget: dict[str, dict[str, Any]] = {}
+    returns: dict[str, torch.Tensor] = dataclasses.field(default_factory=dict)
+    actions: dict[str, tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]] = dataclasses.field(default_factory=dict)
+    confusion: dict[str, torch.Tensor] = dataclasses.field(default_factory=dict)
+    history: dict[str, dict[str, list[float]]] = dataclasses.field(default_factory=dict)
+    budget: dict[str, dict[str, Any]] = dataclasses.field(default_factory=dict)
 
 
 def _rollout_record(episodes: TensorDictBase, split: str | None):
@@ -232,20 +254,42 @@ def _rollout_record(episodes: TensorDictBase, split: str | None):
     return episode_returns(episodes), (episodes.get("action"), mask, w)
 
 
-def _run_seed(config: ExperimentConfig, seed: int, make_env: Callable[..., Any], views, dash: Dashboard) -> _SeedRun:
+def _expert_episodes(config: ExperimentConfig, make_env: Callable[..., Any], env_seed: int, n: int, cache: RunCache,
+                     label: str) -> TensorDictBase:
+    """``n`` expert episodes on ``env_seed``, from the cache when this data was collected before."""
+    key = config_hash({**config.to_dict(), "episodes": n, "env_seed": env_seed}, exclude=_NOT_EXPERT_DATA)
+
+    def collect() -> TensorDictBase:
+        env = make_env(env_seed)
+        try:
+            return collect_episodes(env, env.expert_policy(), n, progress=config.progress and label)
+        finally:
+            env.close()
+
+    return cache.expert_data(key, collect, {"env": config.env, "env_seed": env_seed})
+
+
+def _save_dataset(dataset: ExpertDataset, path: Path) -> None:
+    """``--save-data``: the dataset folder, renamed into place whole (kept when already there)."""
+    if path.is_dir():
+        return  # written by an earlier, interrupted attempt at this same configuration
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = temporary_sibling(path)
+    dataset.save(tmp)
+    tmp.rename(path)
+
+
+def _run_seed(config: ExperimentConfig, seed: int, make_env: Callable[..., Any], views, cache: RunCache, env) -> _SeedRun:
+    """One training seed, start to finish (``env``: any instance of the env, for its sizes)."""
     run = _SeedRun()
     progress = config.progress
-    env = make_env(seed)
     split = _split_variable(env)
-    episodes = collect_episodes(env, env.expert_policy(), config.episodes, progress=progress and f"seed {seed}: expert data")
-    env.close()
+    episodes = _expert_episodes(config, make_env, seed, config.episodes, cache, f"seed {seed}: expert data")
     dataset = ExpertDataset(episodes, {"env": config.env, "seed": seed, "horizon": env.horizon})
     if config.save_data:
-        dataset.save(Path(config.out) / "data" / f"seed{seed}")
+        _save_dataset(dataset, Path(config.out) / "data" / f"seed{seed}")
     eval_seed = EVAL_SEED_OFFSET + seed
-    env = make_env(eval_seed)
-    expert_eval = collect_episodes(env, env.expert_policy(), config.eval_episodes, progress=progress and f"seed {seed}: expert eval")
-    env.close()
+    expert_eval = _expert_episodes(config, make_env, eval_seed, config.eval_episodes, cache, f"seed {seed}: expert eval")
     run.returns["expert"], run.actions["expert"] = _rollout_record(expert_eval, split)
     settings = {
         "epochs": config.epochs, "batch_size": config.batch_size, "lr": config.lr, "hidden": tuple(config.hidden),
@@ -272,8 +316,6 @@ def _run_seed(config: ExperimentConfig, seed: int, make_env: Callable[..., Any],
             context = TrainContext(view, env.action, env.horizon, partial(make_view_env, INTERACTION_SEED_OFFSET + seed))
             trained = method.train(context, steps, settings, seed)
         run.history[name], run.budget[name] = trained.history, trained.budget
-        for epoch in range(len(next(iter(trained.history.values()), []))):
-            dash.log_scalars({f"seed{seed}/{name}/{k}": v[epoch] for k, v in trained.history.items()}, step=epoch)
         eval_env = make_view_env(eval_seed)
         if config.imitator != "mlp":  # episode starts and the recurrent state, carried step to step
             eval_env.append_transform(sequence_env_transforms(trained.policy))
@@ -285,6 +327,13 @@ def _run_seed(config: ExperimentConfig, seed: int, make_env: Callable[..., Any],
         run.returns[name], run.actions[name] = _rollout_record(rollouts, split)
         run.confusion[name] = _action_pairs(trained.policy, eval_steps[method.view])
     return run
+
+
+def _log_history(dash: Dashboard, seed: int, run: _SeedRun) -> None:
+    """Each method's training curves of one seed, as dashboard scalars per epoch."""
+    for name, history in run.history.items():
+        for epoch in range(len(next(iter(history.values()), []))):
+            dash.log_scalars({f"seed{seed}/{name}/{k}": v[epoch] for k, v in history.items()}, step=epoch)
 
 
 def _histogram(action_var, actions: torch.Tensor, mask: torch.Tensor) -> list[float]:
@@ -378,16 +427,37 @@ def _plots(out: Path, env, results: Mapping[str, Any], runs: list[_SeedRun], dia
     return plots
 
 
-def run_experiment(config: ExperimentConfig, make_env: Callable[[int], Any] | None = None) -> dict[str, Any]:
+def run_experiment(
+    config: ExperimentConfig,
+    make_env: Callable[[int], Any] | None = None,
+    *,
+    force: bool = False,
+    cache_dir: str | Path | None = None,
+    group: str | None = None,
+) -> dict[str, Any]:
     """Runs the whole protocol for ``config``; writes the outputs under ``config.out``.
+
+    A folder already holding this configuration's complete run is left as it is (its results
+    are returned); an unfinished one is resumed, skipping the cached training seeds; a folder
+    holding another configuration is refused unless ``force``. An interrupted run leaves no
+    ``results.json`` and marks its wandb run failed (exit code 130).
 
     Args:
         config: the settings.
         make_env: ``seed -> ConfoundedEnv`` with ``batch_size=[config.num_envs]``, for an env
             outside the registry (default: ``config.env`` built with ``config.env_arguments()``).
+            The caches assume it is a function of ``config`` (same config, same envs).
+        force: clear ``config.out`` first when it holds a run of another configuration.
+        cache_dir: where expert data and per-seed results are cached (default ``out/cache``; a
+            sweep shares one between its cells).
+        group: the wandb group of the run (a sweep's id), so the dashboard shows the grid.
 
     Returns:
-        The results dictionary also written to ``out/results.json``.
+        The results dictionary also written to ``out/results.json`` (with its ``config_hash``).
+
+    Raises:
+        RunConflictError: ``config.out`` holds another configuration's run (and not ``force``),
+            or files no run wrote.
 
     Examples:
         >>> import tempfile
@@ -399,7 +469,10 @@ def run_experiment(config: ExperimentConfig, make_env: Callable[[int], Any] | No
     """
     start = time.perf_counter()
     out = Path(config.out)
-    out.mkdir(parents=True, exist_ok=True)
+    folder = run_folder(config)
+    if folder.open(force) == "complete":
+        return load_results(folder.results_path)
+    cache = RunCache(out / "cache" if cache_dir is None else cache_dir)
     if make_env is None:
         env_kwargs = config.env_arguments()
         cls = getattr(envs, envs.ENVIRONMENTS[config.env])
@@ -420,21 +493,32 @@ def run_experiment(config: ExperimentConfig, make_env: Callable[[int], Any] | No
         views = {name: StepSlotTransform.from_view(view) for name, view in views.items()}
     diagram = probe.causal_diagram()
     probe.close()
-    dash = Dashboard.create(config.logger, f"{config.env}-s{config.strength:g}", out / "logs", config=config.to_dict())
+    wandb_options = {"group": group} if group is not None and config.logger == "wandb" else {}
+    dash = Dashboard.create(config.logger, f"{config.env}-s{config.strength:g}", out / "logs",
+                            config={**config.to_dict(), "config_hash": folder.hash}, **wandb_options)
+    exit_code = 1  # anything but a clean finish marks the dashboard's run failed
     try:
-        runs = [
-            _run_seed(config, seed, make_env, views, dash)
-            for seed in tqdm(config.seeds, desc="training seeds", disable=not config.progress)
-        ]
+        runs = []
+        for seed in tqdm(config.seeds, desc="training seeds", disable=not config.progress):
+            key = config_hash({**config.to_dict(), "seed": seed}, exclude=_NOT_PER_SEED)
+            run = _SeedRun(**cache.seed_result(key, lambda seed=seed: vars(_run_seed(config, seed, make_env, views, cache, probe))))
+            _log_history(dash, seed, run)
+            runs.append(run)
         results = _aggregate(config, probe, runs, z_sets, time.perf_counter() - start)
-        plots = _plots(out, probe, results, runs, diagram, config.methods)
-        write_results(out, results)
-        write_summary(out, results, {caption: path for caption, path in plots.items()})
-        dash.log_results(results)
-        for caption, path in plots.items():
-            dash.log_image(Path(path).stem, path)
+        results["config_hash"] = folder.hash
+        with folder.staging() as stage:
+            plots = _plots(stage, probe, results, runs, diagram, config.methods)
+            write_summary(stage, results, plots)
+            dash.log_results(results)
+            for path in plots.values():
+                dash.log_image(Path(path).stem, path)
+            folder.commit(stage, results)  # results.json last: the run is complete
+        exit_code = 0
+    except KeyboardInterrupt:
+        exit_code = 130
+        raise
     finally:
-        dash.finish()
+        dash.finish(exit_code)
     return results
 
 

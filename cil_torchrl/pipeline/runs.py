@@ -1,0 +1,330 @@
+"""Run folders that are atomic, resumable and never overwritten silently.
+
+A *run folder* is the ``--out`` of one experiment. Its life:
+
+1. :meth:`RunFolder.open` claims the folder for a configuration (identified by
+   :func:`config_hash`): an absent or empty folder is claimed, a folder already holding the same
+   configuration is resumed (or found complete), a folder holding anything else is refused unless
+   ``force=True``, which clears it first. Only folders that a run wrote (they carry the claim
+   file :data:`CLAIM_FILENAME` or a ``results.json``) are ever cleared: ``force`` never deletes an
+   unrelated folder.
+2. The outputs are written into a staging folder inside it (:meth:`RunFolder.staging`) and
+   :meth:`RunFolder.commit` renames them into place, ``results.json`` last: ``results.json`` is
+   the marker of a complete run, so a run killed at any point leaves either no ``results.json``
+   or a complete folder. Files get the ordinary ``0o666 & ~umask`` mode (``0644`` under the
+   usual umask), like every other file the run writes.
+3. Work that outlives an interruption goes to a :class:`RunCache` (by default ``OUT/cache``):
+   expert datasets and each training seed's results, keyed by the hash of exactly the settings
+   that determine them, so a resumed run (or another cell of a sweep sharing the cache) skips
+   what is already done.
+
+Every write is *temporary file, then* :func:`os.replace` (or a folder rename), so concurrent
+writers of one cache entry (two sweep cells) both end with one complete entry.
+"""
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import os
+import secrets
+import shutil
+import tempfile
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from pathlib import Path
+from typing import Any, Literal
+
+import torch
+from tensordict import TensorDictBase
+
+from cil_torchrl.evaluation.report import RESULTS_FILENAME, load_results, to_jsonable, write_results
+from cil_torchrl.pipeline.dataset import ExpertDataset
+
+__all__ = [
+    "CLAIM_FILENAME",
+    "RunState",
+    "RunConflictError",
+    "config_hash",
+    "temporary_sibling",
+    "atomic_write_text",
+    "RunFolder",
+    "RunCache",
+]
+
+#: the file that claims a folder for one configuration (written when a run starts)
+CLAIM_FILENAME = ".cil-run.json"
+_STAGING_PREFIX = ".staging-"
+_HASH_CHARS = 16
+
+RunState = Literal["new", "resume", "complete"]
+
+
+class RunConflictError(ValueError):
+    """The output folder holds something other than this configuration's run."""
+
+
+def config_hash(config: Mapping[str, Any], exclude: Sequence[str] = ()) -> str:
+    """A short SHA-256 of ``config``'s canonical JSON, without the keys in ``exclude``.
+
+    Key order, tuples vs lists and sets are normalised (:func:`~cil_torchrl.evaluation.to_jsonable`),
+    so equal settings always hash alike.
+
+    Examples:
+        >>> config_hash({"lr": 0.001, "seeds": (0, 1)}) == config_hash({"seeds": [0, 1], "lr": 1e-3})
+        True
+        >>> config_hash({"lr": 0.001, "out": "a"}, exclude=["out"]) == config_hash({"lr": 0.001})
+        True
+        >>> len(config_hash({}))
+        16
+    """
+    kept = {key: value for key, value in config.items() if key not in set(exclude)}
+    text = json.dumps(to_jsonable(kept, "config"), sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()[:_HASH_CHARS]
+
+
+def temporary_sibling(path: str | os.PathLike) -> Path:
+    """A fresh hidden name next to ``path`` for a file or folder to be renamed onto it.
+
+    Created with plain :func:`open` (``"x"`` mode) or :func:`os.mkdir`, it gets the ordinary
+    ``0o666`` / ``0o777`` minus umask, unlike :func:`tempfile.mkstemp`'s ``0600``.
+    """
+    path = Path(path)
+    return path.parent / f".{path.name}.{os.getpid()}-{secrets.token_hex(4)}.tmp"
+
+
+def _fsync_dir(path: Path) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
+    """Writes ``text`` to ``path`` through a temporary file renamed into place.
+
+    Examples:
+        >>> import tempfile, pathlib
+        >>> path = atomic_write_text(pathlib.Path(tempfile.mkdtemp()) / "a.txt", "hello")
+        >>> path.read_text()
+        'hello'
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = temporary_sibling(path)
+    try:
+        with tmp.open("x", encoding="utf-8") as handle:
+            handle.write(text)
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    return path
+
+
+class RunFolder:
+    """The ``--out`` folder of one run of one configuration.
+
+    Args:
+        path: the folder (created by :meth:`open` if absent).
+        config: the run's JSON-able settings, stored in the claim file and hashed.
+        exclude: keys of ``config`` that change no output (e.g. ``"out"``, ``"progress"``); they
+            are stored but not hashed.
+
+    Examples:
+        >>> import tempfile, pathlib
+        >>> out = pathlib.Path(tempfile.mkdtemp()) / "run"
+        >>> run = RunFolder(out, {"lr": 0.001})
+        >>> run.open()
+        'new'
+        >>> with run.staging() as stage:
+        ...     _ = (stage / "summary.md").write_text("# done")
+        ...     path = run.commit(stage, {"env": "toy", "horizon": 1, "episodes": 1, "seeds": [0], "z_sets": {},
+        ...                        "expert": {"mean_return": 1.0, "ci95": [None, None]},
+        ...                        "causal": {"mean_return": 1.0, "ci95": [None, None]},
+        ...                        "naive": {"mean_return": 0.5, "ci95": [None, None]}})
+        >>> sorted(p.name for p in out.iterdir())
+        ['.cil-run.json', 'results.json', 'summary.md']
+        >>> RunFolder(out, {"lr": 0.001}).open()
+        'complete'
+        >>> RunFolder(out, {"lr": 0.01}).open()
+        Traceback (most recent call last):
+        ...
+        cil_torchrl.pipeline.runs.RunConflictError: ... pass --force to clear it and start over
+    """
+
+    def __init__(self, path: str | os.PathLike, config: Mapping[str, Any], exclude: Sequence[str] = ()) -> None:
+        self.path = Path(path)
+        self.config = to_jsonable(dict(config), "config")
+        self.hash = config_hash(self.config, exclude)
+
+    @property
+    def results_path(self) -> Path:
+        """``OUT/results.json``, present only when the run is complete."""
+        return self.path / RESULTS_FILENAME
+
+    def _claimed_hash(self) -> str | None:
+        """The hash the folder is claimed for (claim file, else a finished results.json), if any."""
+        claim = self.path / CLAIM_FILENAME
+        for source in (claim, self.results_path):
+            if source.is_file():
+                try:
+                    return json.loads(source.read_text(encoding="utf-8")).get("config_hash")
+                except (json.JSONDecodeError, UnicodeDecodeError, AttributeError):
+                    return None
+        return None
+
+    def is_run_folder(self) -> bool:
+        """Whether a run wrote this folder (it holds a claim file or a results.json)."""
+        return (self.path / CLAIM_FILENAME).is_file() or self.results_path.is_file()
+
+    def state(self) -> RunState | None:
+        """``"new"`` (absent or empty), ``"resume"`` (this config, unfinished), ``"complete"``
+        (this config, finished) or ``None`` (anything else: another config, or not a run)."""
+        if not self.path.exists() or (self.path.is_dir() and not any(self.path.iterdir())):
+            return "new"
+        if not self.path.is_dir() or self._claimed_hash() != self.hash:
+            return None
+        if self.results_path.is_file():
+            try:
+                if load_results(self.results_path).get("config_hash") == self.hash:
+                    return "complete"
+            except ValueError:
+                pass  # a corrupt results.json is no marker: the run is redone
+        return "resume"
+
+    def open(self, force: bool = False) -> RunState:
+        """Claims the folder for this configuration.
+
+        Args:
+            force: clear a run folder of another configuration and start over.
+
+        Returns:
+            ``"new"``, ``"resume"`` or ``"complete"`` (nothing to do).
+
+        Raises:
+            RunConflictError: the folder holds another configuration's run (without ``force``),
+                or files no run wrote (always: ``force`` never deletes an unrelated folder).
+        """
+        state = self.state()
+        if state is None:
+            if not self.path.is_dir():
+                raise RunConflictError(f"--out {self.path} exists and is not a folder")
+            if not self.is_run_folder():
+                raise RunConflictError(
+                    f"--out {self.path} is not empty and holds no cil-torchrl run; choose a new or empty folder "
+                    "(--force clears only folders a run wrote)"
+                )
+            if not force:
+                old = self._claimed_hash() or "unknown"
+                raise RunConflictError(
+                    f"--out {self.path} holds a run of another configuration (config hash {old}, this one is "
+                    f"{self.hash}); pass --force to clear it and start over"
+                )
+            self.clear()
+            state = "new"
+        if state != "complete":
+            self.path.mkdir(parents=True, exist_ok=True)
+            atomic_write_text(self.path / CLAIM_FILENAME,
+                              json.dumps({"config_hash": self.hash, "config": self.config}, indent=2) + "\n")
+        return state
+
+    def clear(self) -> None:
+        """Deletes everything in the folder (refused for a folder no run wrote)."""
+        if not self.is_run_folder():
+            raise RunConflictError(f"refusing to clear {self.path}: no cil-torchrl run wrote it")
+        # the completion marker goes first, so a clear cut short never leaves a stale "complete" run
+        self.results_path.unlink(missing_ok=True)
+        for entry in sorted(self.path.iterdir(), key=lambda p: p.name == CLAIM_FILENAME):
+            if entry.is_dir() and not entry.is_symlink():
+                shutil.rmtree(entry)
+            else:
+                entry.unlink()
+
+    @contextlib.contextmanager
+    def staging(self) -> Iterator[Path]:
+        """A fresh staging folder inside the run folder, removed on exit (committed or not)."""
+        stage = Path(tempfile.mkdtemp(dir=self.path, prefix=_STAGING_PREFIX))
+        try:
+            yield stage
+        finally:
+            shutil.rmtree(stage, ignore_errors=True)
+
+    def commit(self, stage: Path, results: Mapping[str, Any]) -> Path:
+        """Moves the staged files into place, then writes ``results.json`` (with the config hash).
+
+        Returns:
+            The path of ``results.json``.
+        """
+        for file in sorted(p for p in stage.rglob("*") if p.is_file()):
+            target = self.path / file.relative_to(stage)
+            target.parent.mkdir(parents=True, exist_ok=True)
+            os.replace(file, target)
+        _fsync_dir(self.path)
+        path = write_results(self.path, {**results, "config_hash": self.hash})
+        _fsync_dir(self.path)
+        return path
+
+
+class RunCache:
+    """Expert datasets and per-seed results that survive an interrupted run.
+
+    Entries are keyed by :func:`config_hash` of the settings that determine them; they are
+    written atomically, so a half-written entry is never read.
+
+    Args:
+        root: the cache folder (created on first write).
+
+    Examples:
+        >>> import tempfile, torch
+        >>> cache = RunCache(tempfile.mkdtemp())
+        >>> calls = []
+        >>> def compute():
+        ...     calls.append(1)
+        ...     return {"returns": torch.arange(3.0)}
+        >>> first = cache.seed_result("abc", compute)
+        >>> again = cache.seed_result("abc", compute)
+        >>> len(calls), torch.equal(first["returns"], again["returns"])
+        (1, True)
+    """
+
+    def __init__(self, root: str | os.PathLike) -> None:
+        self.root = Path(root)
+
+    def seed_result(self, key: str, compute: Callable[[], Mapping[str, Any]]) -> dict[str, Any]:
+        """The cached result ``key`` (tensors, lists, numbers, strings), else ``compute()``, stored."""
+        path = self.root / "seeds" / f"{key}.pt"
+        if path.is_file():
+            return torch.load(path, weights_only=True)
+        value = dict(compute())
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = temporary_sibling(path)
+        try:
+            torch.save(value, tmp)
+            os.replace(tmp, path)
+        except BaseException:
+            tmp.unlink(missing_ok=True)
+            raise
+        return value
+
+    def expert_data(self, key: str, collect: Callable[[], TensorDictBase], metadata: Mapping[str, Any]) -> TensorDictBase:
+        """The cached expert episodes ``key`` (verified on load), else ``collect()``, stored."""
+        path = self.root / "expert" / key
+        if path.is_dir():
+            return ExpertDataset.load(path).episodes
+        episodes = collect()
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = temporary_sibling(path)
+        tmp.mkdir()
+        try:
+            ExpertDataset(episodes, metadata).save(tmp)
+            try:
+                tmp.rename(path)
+            except OSError:
+                if not path.is_dir():  # another writer got there first otherwise: keep theirs
+                    raise
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
+        return episodes

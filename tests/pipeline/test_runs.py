@@ -1,0 +1,225 @@
+"""Safe runs: atomic outputs, refusal and --force, resume from cached seeds, interrupts."""
+from __future__ import annotations
+
+import json
+import os
+import stat
+
+import pytest
+
+from cil_torchrl.cli import main
+from cil_torchrl.pipeline import ExperimentConfig, run_experiment
+from cil_torchrl.pipeline import experiment as experiment_module
+from cil_torchrl.pipeline import runs as runs_module
+from cil_torchrl.pipeline.runs import CLAIM_FILENAME, RunCache, RunConflictError, RunFolder, config_hash
+from tests.evaluation.test_logging import _read_wandb_records
+from tests.pipeline._toy_env import ColliderToyEnv
+
+RESULTS = {"env": "toy", "horizon": 1, "episodes": 1, "seeds": [0], "z_sets": {},
+           **{m: {"mean_return": 1.0, "ci95": [None, None]} for m in ("expert", "causal", "naive")}}
+
+
+def _config(out, **overrides) -> ExperimentConfig:
+    settings = {"env": "toy-collider", "horizon": 3, "episodes": 32, "eval_episodes": 32, "seeds": (0, 1), "num_envs": 32,
+                "epochs": 3, "logger": "none", "out": out, "progress": False, **overrides}
+    return ExperimentConfig(**settings)
+
+
+def _make_env(seed):
+    return ColliderToyEnv(horizon=3, batch_size=[32], seed=seed)
+
+
+@pytest.fixture
+def seed_calls(monkeypatch):
+    """The training seeds actually computed (not read from the cache), in order."""
+    calls = []
+    real = experiment_module._run_seed
+
+    def counting(config, seed, *args):
+        calls.append(seed)
+        return real(config, seed, *args)
+
+    monkeypatch.setattr(experiment_module, "_run_seed", counting)
+    return calls
+
+
+# ---------------------------------------------------------------------------- the run folder
+def test_config_hash_ignores_order_and_excluded_keys():
+    assert config_hash({"a": 1, "b": [1, 2]}) == config_hash({"b": (1, 2), "a": 1})
+    assert config_hash({"a": 1}) != config_hash({"a": 2})
+    assert config_hash({"a": 1, "out": "x"}, exclude=["out"]) == config_hash({"a": 1, "out": "y"}, exclude=["out"])
+
+
+def test_folder_states_refusal_and_force(tmp_path):
+    out = tmp_path / "run"
+    run = RunFolder(out, {"lr": 1})
+    assert run.state() == "new" and run.open() == "new"
+    assert RunFolder(out, {"lr": 1}).open() == "resume"  # claimed, not finished
+    with run.staging() as stage:
+        (stage / "causal_diagram.png").write_bytes(b"png")
+        run.commit(stage, RESULTS)
+    assert json.loads((out / "results.json").read_text())["config_hash"] == run.hash
+    assert not [p for p in out.iterdir() if p.name.startswith(".staging")]
+    assert RunFolder(out, {"lr": 1}).open() == "complete"
+    other = RunFolder(out, {"lr": 2})
+    with pytest.raises(RunConflictError, match=f"config hash {run.hash}.*--force"):
+        other.open()
+    assert (out / "results.json").exists()  # refused: nothing touched
+    assert other.open(force=True) == "new"
+    assert sorted(p.name for p in out.iterdir()) == [CLAIM_FILENAME]  # the stale plot is gone
+    assert json.loads((out / CLAIM_FILENAME).read_text())["config_hash"] == other.hash
+
+
+def test_force_never_clears_a_folder_no_run_wrote(tmp_path):
+    (tmp_path / "notes.txt").write_text("mine")
+    for force in (False, True):
+        with pytest.raises(RunConflictError, match="holds no cil-torchrl run"):
+            RunFolder(tmp_path, {"lr": 1}).open(force=force)
+    assert (tmp_path / "notes.txt").read_text() == "mine"
+
+
+def test_results_file_has_the_ordinary_mode(tmp_path):
+    old = os.umask(0o022)
+    try:
+        run = RunFolder(tmp_path / "run", {"lr": 1})
+        run.open()
+        with run.staging() as stage:
+            (stage / "summary.md").write_text("# s")
+            path = run.commit(stage, RESULTS)
+    finally:
+        os.umask(old)
+    modes = {p.name: stat.S_IMODE(p.stat().st_mode) for p in path.parent.iterdir()}
+    assert modes == {"results.json": 0o644, "summary.md": 0o644, CLAIM_FILENAME: 0o644}
+
+
+def test_cache_entries_are_written_whole(tmp_path, monkeypatch):
+    cache = RunCache(tmp_path)
+
+    def failing_save(value, path):
+        path.write_bytes(b"half")  # a write cut short ...
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(runs_module.torch, "save", failing_save)
+    with pytest.raises(KeyboardInterrupt):
+        cache.seed_result("k", lambda: {"x": 1})
+    assert list((tmp_path / "seeds").iterdir()) == []  # ... leaves no entry, not even a temporary file
+
+
+# ---------------------------------------------------------------------------- experiments
+def test_same_config_again_is_a_noop(tmp_path, seed_calls):
+    first = run_experiment(_config(tmp_path / "run"), make_env=_make_env)
+    assert seed_calls == [0, 1]
+    stamp = (tmp_path / "run" / "results.json").stat().st_mtime_ns
+    again = run_experiment(_config(tmp_path / "run"), make_env=_make_env)
+    assert seed_calls == [0, 1] and again == json.loads(json.dumps(first))
+    assert (tmp_path / "run" / "results.json").stat().st_mtime_ns == stamp
+    with pytest.raises(RunConflictError, match="another configuration"):
+        run_experiment(_config(tmp_path / "run", epochs=4), make_env=_make_env)
+    redone = run_experiment(_config(tmp_path / "run", epochs=4), make_env=_make_env, force=True)
+    assert redone["config"]["epochs"] == 4 and redone["config_hash"] != first["config_hash"]
+
+
+def test_kill_between_files_leaves_no_results_and_resume_skips_finished_seeds(tmp_path, monkeypatch, seed_calls):
+    out = tmp_path / "run"
+    real_replace = os.replace
+    moved = []
+
+    def replace_then_die(src, dst):
+        if str(dst).startswith(str(out)) and str(src).startswith(str(out / ".staging")):
+            if moved:
+                raise KeyboardInterrupt  # killed after the first output file was moved into place
+            moved.append(dst)
+        return real_replace(src, dst)
+
+    monkeypatch.setattr(runs_module.os, "replace", replace_then_die)
+    with pytest.raises(KeyboardInterrupt):
+        run_experiment(_config(out), make_env=_make_env)
+    monkeypatch.setattr(runs_module.os, "replace", real_replace)
+    assert moved and not (out / "results.json").exists()
+    assert seed_calls == [0, 1]
+    resumed = run_experiment(_config(out), make_env=_make_env)
+    assert seed_calls == [0, 1]  # both seeds came from the cache
+    fresh = run_experiment(_config(tmp_path / "fresh"), make_env=_make_env)
+    for key in ("expert", "causal", "naive", "gap"):
+        assert resumed[key]["per_seed"] == fresh[key]["per_seed"]
+
+
+def test_interrupted_seed_resumes_from_the_cached_ones(tmp_path, seed_calls):
+    out = tmp_path / "run"
+    eval_seed_1 = experiment_module.EVAL_SEED_OFFSET + 1
+
+    def interrupted_env(seed):
+        if seed == eval_seed_1:
+            raise KeyboardInterrupt  # Ctrl-C while seed 1 evaluates
+        return _make_env(seed)
+
+    with pytest.raises(KeyboardInterrupt):
+        run_experiment(_config(out), make_env=interrupted_env)
+    assert seed_calls == [0, 1] and not (out / "results.json").exists()
+    resumed = run_experiment(_config(out), make_env=_make_env)
+    assert seed_calls == [0, 1, 1]  # seed 0 was not recomputed
+    fresh = run_experiment(_config(tmp_path / "fresh"), make_env=_make_env)
+    assert resumed["causal"]["per_seed"] == fresh["causal"]["per_seed"]
+    assert resumed["gap"] == fresh["gap"]
+
+
+def test_interrupt_marks_the_wandb_run_failed(tmp_path, monkeypatch):
+    monkeypatch.delenv("WANDB_MODE", raising=False)
+    out = tmp_path / "run"
+
+    def interrupted_env(seed):
+        if seed == experiment_module.EVAL_SEED_OFFSET:
+            raise KeyboardInterrupt
+        return _make_env(seed)
+
+    with pytest.raises(KeyboardInterrupt):
+        run_experiment(_config(out, logger="wandb", seeds=(0,)), make_env=interrupted_env)
+    assert not (out / "results.json").exists()
+    (run_file,) = (out / "logs").rglob("*.wandb")
+    exits = [r.exit.exit_code for r in _read_wandb_records(run_file) if r.WhichOneof("record_type") == "exit"]
+    assert exits == [130]
+
+
+def test_finished_wandb_run_holds_the_evaluation_scalars(tmp_path, monkeypatch):
+    monkeypatch.delenv("WANDB_MODE", raising=False)
+    out = tmp_path / "run"
+    results = run_experiment(_config(out, logger="wandb", seeds=(0, 1)), make_env=_make_env, group="sweep-x")
+    (run_file,) = (out / "logs").rglob("*.wandb")
+    records = _read_wandb_records(run_file)
+    summary = {}
+    for record in records:
+        if record.WhichOneof("record_type") == "summary":
+            summary.update({i.key: json.loads(i.value_json) for i in record.summary.update if i.key})
+    assert summary["causal/mean_return"] == pytest.approx(results["causal"]["mean_return"])
+    assert summary["gap/mean"] == pytest.approx(results["gap"]["mean"])
+    assert summary["gap/ci95_lo"] == pytest.approx(results["gap"]["ci95"][0])
+    groups = {r.run.run_group for r in records if r.WhichOneof("record_type") == "run"}
+    assert groups == {"sweep-x"}
+    assert [r.exit.exit_code for r in records if r.WhichOneof("record_type") == "exit"] == [0]
+
+
+# ---------------------------------------------------------------------------- command line
+def test_cli_interrupt_is_one_line_and_exit_130(tmp_path, monkeypatch, capsys):
+    def interrupted(config, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(experiment_module, "run_experiment", interrupted)
+    monkeypatch.setattr("cil_torchrl.pipeline.run_experiment", interrupted)
+    code = main(["experiment", "highway", "--horizon", "2", "--logger", "none", "--out", str(tmp_path / "r"),
+                 "--no-progress"])
+    err = capsys.readouterr().err
+    assert code == 130
+    assert err.count("\n") == 1 and "interrupted" in err and "resumes" in err
+
+
+def test_cli_rerun_says_nothing_to_do_and_refuses_other_settings(tmp_path, capsys):
+    argv = ["experiment", "highway", "--horizon", "3", "--episodes", "8", "--eval-episodes", "8", "--seeds", "2",
+            "--num-envs", "8", "--epochs", "1", "--logger", "none", "--out", str(tmp_path / "r"), "--no-progress"]
+    assert main(argv) == 0
+    capsys.readouterr()
+    assert main(argv) == 0
+    assert "nothing to do" in capsys.readouterr().out
+    assert main([*argv, "--epochs", "2"]) == 2
+    assert "--force" in capsys.readouterr().err
+    assert main([*argv, "--epochs", "2", "--force"]) == 0
+    assert json.loads((tmp_path / "r" / "results.json").read_text())["config"]["epochs"] == 2
