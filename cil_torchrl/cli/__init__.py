@@ -10,7 +10,7 @@ __all__ = ["main", "build_parser"]
 
 #: subcommand modules under ``cil_torchrl.cli``; each defines ``add_parser(subparsers)``
 #: which registers its parser with ``set_defaults(func=...)``.
-_COMMANDS = ("identify", "envs", "experiment", "collect", "bench")
+_COMMANDS = ("identify", "envs", "experiment", "sweep", "collect", "bench")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -34,7 +34,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except (ValueError, FileNotFoundError) as err:
+    except (ValueError, FileNotFoundError, ImportError) as err:
         print(f"cil-torchrl {args.command}: error: {err}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

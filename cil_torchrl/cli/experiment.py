@@ -3,8 +3,9 @@ from __future__ import annotations
 
 import argparse
 import os
+from typing import Any
 
-__all__ = ["add_parser", "run", "parse_seeds"]
+__all__ = ["add_parser", "run", "parse_seeds", "add_cell_options", "cell_settings"]
 
 _EPILOG = """\
 examples:
@@ -44,6 +45,30 @@ def _int_list(text: str) -> tuple[int, ...]:
         raise argparse.ArgumentTypeError(f"expected comma-separated integers, got {text!r}") from None
 
 
+def cell_settings(args: argparse.Namespace) -> dict[str, Any]:
+    """:class:`~cil_torchrl.pipeline.ExperimentConfig` settings of the :func:`add_cell_options` in ``args``.
+
+    Options missing from ``args`` (``defaults=False`` and not given) are left out, so the
+    config's own defaults (or a sweep file's values) apply; ``"brake_light"`` is an env
+    argument, for the caller to place in ``env_kwargs``.
+    """
+    given = vars(args)
+    renamed = {"no_progress": "progress", "frames": "baseline_options"}
+    settings = {}
+    for name in _CELL_OPTIONS:
+        if name not in given:
+            continue
+        value = given[name]
+        if name == "methods":
+            value = value.split(",") if value else None
+        elif name == "no_progress":
+            value = not value
+        elif name == "frames":
+            value = {"frames": value} if value else {}
+        settings[renamed.get(name, name)] = value
+    return settings
+
+
 def run(args: argparse.Namespace) -> int:
     import torch
 
@@ -66,35 +91,14 @@ def run(args: argparse.Namespace) -> int:
         )
         print_report(results, args.out)
         return 0
+    settings = cell_settings(args)
     env_kwargs = {}
     if args.fog is not None:
         env_kwargs["fog"] = args.fog
+    brake_light = settings.pop("brake_light")
     if args.env in ("highway", "highway-mdp"):
-        env_kwargs["brake_light"] = args.brake_light
-    config = ExperimentConfig(
-        env=args.env,
-        horizon=args.horizon,
-        episodes=args.episodes,
-        eval_episodes=args.eval_episodes,
-        seeds=args.seeds,
-        strength=args.strength,
-        backend=args.backend,
-        methods=args.methods.split(",") if args.methods else None,
-        num_envs=args.num_envs,
-        epochs=args.epochs,
-        batch_size=args.batch_size,
-        lr=args.lr,
-        hidden=args.hidden,
-        imitator=args.imitator,
-        sequence_batch_size=args.sequence_batch_size,
-        window=args.window,
-        logger=args.logger,
-        out=args.out,
-        save_data=args.save_data,
-        env_kwargs=env_kwargs,
-        baseline_options={"frames": args.frames} if args.frames else {},
-        progress=not args.no_progress,
-    )
+        env_kwargs["brake_light"] = brake_light
+    config = ExperimentConfig(env=args.env, strength=args.strength, out=args.out, env_kwargs=env_kwargs, **settings)
     folder = run_folder(config)
     state = folder.state()
     if state == "complete":
@@ -106,10 +110,70 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def add_parser(subparsers) -> None:
-    from cil_torchrl.envs import ENVIRONMENTS
+def add_cell_options(parser: argparse.ArgumentParser, *, defaults: bool = True) -> None:
+    """The options of one experiment besides ENV, ``--strength``, ``--fog`` and ``--out``.
+
+    ``cil-torchrl sweep`` takes them too, for every cell of its grid; there (``defaults=False``)
+    an option not given is absent from the parsed namespace, so a grid file's value can apply.
+    """
+
     from cil_torchrl.pipeline.experiment import ExperimentConfig
     from cil_torchrl.policies import IMITATORS
+
+    def default(value: Any) -> Any:
+        return value if defaults else argparse.SUPPRESS
+
+    parser.add_argument("--horizon", type=int, default=default(None), help="decisions per episode (default: the env's, 100 for highway)")
+    parser.add_argument("--episodes", type=int, default=default(200), help="expert episodes per training seed (default: 200)")
+    parser.add_argument("--eval-episodes", type=int, default=default(200), help="evaluation episodes per method and seed (default: 200)")
+    parser.add_argument("--seeds", type=parse_seeds, default=default((0, 1, 2)), help="training seeds: a count or a comma list (default: 3)")
+    parser.add_argument("--backend", choices=("torch", "highway-env"), default=default("torch"),
+                        help="traffic simulator of the highway envs (default: torch, vectorised)")
+    parser.add_argument(
+        "--brake-light", choices=("exogenous", "physical"), default=default("exogenous"),
+        help="highway brake light: 'exogenous' (default; the paper's SCM, where the π-backdoor sets exist) or "
+        "'physical' (real braking of the front car; its honest diagram is not π-backdoor imitable, see "
+        "docs/environments.md)",
+    )
+    parser.add_argument("--methods", default=default(None),
+                        help="comma list of causal-bc, naive-bc, causal-gan, naive-gan, causal-gail, gail, ppo-reward "
+                        "(default: causal-bc,naive-bc; the GANs for single-step-highway)")
+    parser.add_argument("--frames", type=int, default=default(None),
+                        help="env frames for the on-policy baselines gail, causal-gail, ppo-reward (default: 20000)")
+    parser.add_argument("--num-envs", type=int, default=default(64), help="envs stepped side by side (default: 64)")
+    parser.add_argument("--epochs", type=int, default=default(100), help="max BC epochs, early stopping on validation (default: 100)")
+    parser.add_argument("--batch-size", type=int, default=default(256), help="BC minibatch size (default: 256)")
+    parser.add_argument("--lr", type=float, default=default(1e-3), help="learning rate (default: 1e-3)")
+    parser.add_argument("--hidden", type=_int_list, default=default((128, 128)), help="hidden widths, e.g. 128,128")
+    parser.add_argument("--window", type=int, default=default(None), help="fixed history window (approximation; default: exact history)")
+    parser.add_argument(
+        "--imitator", choices=IMITATORS, default=default(ExperimentConfig.imitator),
+        help=f"network of the BC methods: 'mlp' over the whole Z_t, or a sequence imitator ('gru', 'lstm') reading "
+        f"each step's own slots once, for exact histories of any length (default: {ExperimentConfig.imitator})",
+    )
+    parser.add_argument("--sequence-batch-size", type=int, default=default(ExperimentConfig.sequence_batch_size),
+                        help=f"episodes per minibatch of a sequence imitator (default: {ExperimentConfig.sequence_batch_size})")
+    parser.add_argument("--logger", choices=("wandb", "csv", "tensorboard", "none"), default=default("wandb"),
+                        help="dashboard backend (default: wandb, offline)")
+    parser.add_argument("--force", action="store_true",
+                        help="clear an --out that holds a run of other settings and start over")
+    parser.add_argument("--save-data", action="store_true", default=default(False), help="also save the expert datasets under OUT/data")
+    parser.add_argument("--threads", type=int, default=1,
+                        help="torch threads (default: 1 — fastest for these small networks on few cores, "
+                        "and runs repeat bit for bit)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bars")
+
+
+#: the destinations of :func:`add_cell_options` that configure the experiment itself
+_CELL_OPTIONS = ("horizon", "episodes", "eval_episodes", "seeds", "backend", "brake_light", "methods", "frames", "num_envs",
+                 "epochs", "batch_size", "lr", "hidden", "window", "imitator", "sequence_batch_size", "logger", "save_data",
+                 "no_progress")
+#: how fog is drawn (highway, racetrack)
+FOG_MODES = ("per_step", "episode", "markov")
+
+
+def add_parser(subparsers) -> None:
+    from cil_torchrl.envs import ENVIRONMENTS
 
     parser = subparsers.add_parser(
         "experiment",
@@ -120,47 +184,9 @@ def add_parser(subparsers) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("env", choices=sorted(ENVIRONMENTS), metavar="ENV", help=f"one of: {', '.join(ENVIRONMENTS)}")
-    parser.add_argument("--horizon", type=int, default=None, help="decisions per episode (default: the env's, 100 for highway)")
-    parser.add_argument("--episodes", type=int, default=200, help="expert episodes per training seed (default: 200)")
-    parser.add_argument("--eval-episodes", type=int, default=200, help="evaluation episodes per method and seed (default: 200)")
-    parser.add_argument("--seeds", type=parse_seeds, default=(0, 1, 2), help="training seeds: a count or a comma list (default: 3)")
     parser.add_argument("--strength", type=float, default=1.0, help="confounding_strength in [0, 1] (default: 1)")
-    parser.add_argument("--backend", choices=("torch", "highway-env"), default="torch",
-                        help="traffic simulator of the highway envs (default: torch, vectorised)")
-    parser.add_argument("--fog", choices=("per_step", "episode", "markov"), default=None, help="how fog is drawn (highway, racetrack)")
-    parser.add_argument(
-        "--brake-light", choices=("exogenous", "physical"), default="exogenous",
-        help="highway brake light: 'exogenous' (default; the paper's SCM, where the π-backdoor sets exist) or "
-        "'physical' (real braking of the front car; its honest diagram is not π-backdoor imitable, see "
-        "docs/environments.md)",
-    )
-    parser.add_argument("--methods", default=None,
-                        help="comma list of causal-bc, naive-bc, causal-gan, naive-gan, causal-gail, gail, ppo-reward "
-                        "(default: causal-bc,naive-bc; the GANs for single-step-highway)")
-    parser.add_argument("--frames", type=int, default=None,
-                        help="env frames for the on-policy baselines gail, causal-gail, ppo-reward (default: 20000)")
-    parser.add_argument("--num-envs", type=int, default=64, help="envs stepped side by side (default: 64)")
-    parser.add_argument("--epochs", type=int, default=100, help="max BC epochs, early stopping on validation (default: 100)")
-    parser.add_argument("--batch-size", type=int, default=256, help="BC minibatch size (default: 256)")
-    parser.add_argument("--lr", type=float, default=1e-3, help="learning rate (default: 1e-3)")
-    parser.add_argument("--hidden", type=_int_list, default=(128, 128), help="hidden widths, e.g. 128,128")
-    parser.add_argument("--window", type=int, default=None, help="fixed history window (approximation; default: exact history)")
-    parser.add_argument(
-        "--imitator", choices=IMITATORS, default=ExperimentConfig.imitator,
-        help=f"network of the BC methods: 'mlp' over the whole Z_t, or a sequence imitator ('gru', 'lstm') reading "
-        f"each step's own slots once, for exact histories of any length (default: {ExperimentConfig.imitator})",
-    )
-    parser.add_argument("--sequence-batch-size", type=int, default=ExperimentConfig.sequence_batch_size,
-                        help=f"episodes per minibatch of a sequence imitator (default: {ExperimentConfig.sequence_batch_size})")
-    parser.add_argument("--logger", choices=("wandb", "csv", "tensorboard", "none"), default="wandb",
-                        help="dashboard backend (default: wandb, offline)")
+    parser.add_argument("--fog", choices=FOG_MODES, default=None, help="how fog is drawn (highway, racetrack)")
     parser.add_argument("--out", default="outputs/experiment", help="output folder (default: outputs/experiment)")
-    parser.add_argument("--force", action="store_true",
-                        help="clear an --out that holds a run of other settings and start over")
-    parser.add_argument("--save-data", action="store_true", help="also save the expert datasets under OUT/data")
     parser.add_argument("--mnist-root", default=None, help="folder of the MNIST IDX files (mnist only)")
-    parser.add_argument("--threads", type=int, default=1,
-                        help="torch threads (default: 1 — fastest for these small networks on few cores, "
-                        "and runs repeat bit for bit)")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bars")
+    add_cell_options(parser)
     parser.set_defaults(func=run, interrupted="no results.json was written; the same command resumes the run")

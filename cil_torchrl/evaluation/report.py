@@ -46,6 +46,8 @@ __all__ = [
     "to_jsonable",
     "validate_results",
     "method_names",
+    "temporary_sibling",
+    "atomic_write_text",
     "write_results",
     "load_results",
     "format_table",
@@ -219,6 +221,49 @@ def validate_results(results: Mapping[str, Any]) -> None:
 
 
 # ---------------------------------------------------------------------------- files
+def temporary_sibling(path: str | os.PathLike) -> Path:
+    """A fresh hidden name next to ``path`` for a file or folder to be renamed onto it.
+
+    Created with plain :func:`open` (``"x"`` mode) or :func:`os.mkdir`, it gets the ordinary
+    ``0o666`` / ``0o777`` minus umask, unlike :func:`tempfile.mkstemp`'s ``0600``.
+    """
+    path = Path(path)
+    return path.parent / f".{path.name}.{os.getpid()}-{secrets.token_hex(4)}.tmp"
+
+
+def _fsync_dir(path: Path) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
+    """Writes ``text`` to ``path`` through a temporary file renamed into place (never half a file).
+
+    Examples:
+        >>> import tempfile, pathlib
+        >>> path = atomic_write_text(pathlib.Path(tempfile.mkdtemp()) / "a.txt", "hello")
+        >>> path.read_text()
+        'hello'
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = temporary_sibling(path)
+    try:
+        with tmp.open("x", encoding="utf-8") as handle:
+            handle.write(text)
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    _fsync_dir(path.parent)  # the rename itself survives a crash (and every rename before it)
+    return path
+
+
 def write_results(out_dir: str | os.PathLike, results: Mapping[str, Any]) -> Path:
     """Validates ``results`` and writes ``out_dir/results.json`` atomically.
 
@@ -241,19 +286,7 @@ def write_results(out_dir: str | os.PathLike, results: Mapping[str, Any]) -> Pat
     out_dir.mkdir(parents=True, exist_ok=True)
     path = out_dir / RESULTS_FILENAME
     text = json.dumps(safe, indent=2, allow_nan=False) + "\n"
-    # a unique name opened with plain open("x"): the file gets the usual 0o666 & ~umask, like
-    # the rest of the run's files (tempfile.mkstemp would make it 0600)
-    tmp = out_dir / f".results-{os.getpid()}-{secrets.token_hex(4)}.json.tmp"
-    try:
-        with tmp.open("x", encoding="utf-8") as handle:
-            handle.write(text)
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    return path
+    return atomic_write_text(path, text)
 
 
 def load_results(path: str | os.PathLike) -> dict[str, Any]:

@@ -27,7 +27,6 @@ import contextlib
 import hashlib
 import json
 import os
-import secrets
 import shutil
 import tempfile
 from collections.abc import Callable, Iterator, Mapping, Sequence
@@ -37,7 +36,14 @@ from typing import Any, Literal
 import torch
 from tensordict import TensorDictBase
 
-from cil_torchrl.evaluation.report import RESULTS_FILENAME, load_results, to_jsonable, write_results
+from cil_torchrl.evaluation.report import (
+    RESULTS_FILENAME,
+    atomic_write_text,
+    load_results,
+    temporary_sibling,
+    to_jsonable,
+    write_results,
+)
 from cil_torchrl.pipeline.dataset import ExpertDataset
 
 __all__ = [
@@ -45,8 +51,6 @@ __all__ = [
     "RunState",
     "RunConflictError",
     "config_hash",
-    "temporary_sibling",
-    "atomic_write_text",
     "RunFolder",
     "RunCache",
 ]
@@ -80,48 +84,6 @@ def config_hash(config: Mapping[str, Any], exclude: Sequence[str] = ()) -> str:
     kept = {key: value for key, value in config.items() if key not in set(exclude)}
     text = json.dumps(to_jsonable(kept, "config"), sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(text.encode()).hexdigest()[:_HASH_CHARS]
-
-
-def temporary_sibling(path: str | os.PathLike) -> Path:
-    """A fresh hidden name next to ``path`` for a file or folder to be renamed onto it.
-
-    Created with plain :func:`open` (``"x"`` mode) or :func:`os.mkdir`, it gets the ordinary
-    ``0o666`` / ``0o777`` minus umask, unlike :func:`tempfile.mkstemp`'s ``0600``.
-    """
-    path = Path(path)
-    return path.parent / f".{path.name}.{os.getpid()}-{secrets.token_hex(4)}.tmp"
-
-
-def _fsync_dir(path: Path) -> None:
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
-def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
-    """Writes ``text`` to ``path`` through a temporary file renamed into place.
-
-    Examples:
-        >>> import tempfile, pathlib
-        >>> path = atomic_write_text(pathlib.Path(tempfile.mkdtemp()) / "a.txt", "hello")
-        >>> path.read_text()
-        'hello'
-    """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = temporary_sibling(path)
-    try:
-        with tmp.open("x", encoding="utf-8") as handle:
-            handle.write(text)
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    return path
 
 
 class RunFolder:
@@ -262,10 +224,8 @@ class RunFolder:
             target = self.path / file.relative_to(stage)
             target.parent.mkdir(parents=True, exist_ok=True)
             os.replace(file, target)
-        _fsync_dir(self.path)
-        path = write_results(self.path, {**results, "config_hash": self.hash})
-        _fsync_dir(self.path)
-        return path
+        # written last (and synced with the folder): the marker of a complete run
+        return write_results(self.path, {**results, "config_hash": self.hash})
 
 
 class RunCache:

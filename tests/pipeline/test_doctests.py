@@ -6,7 +6,7 @@ import importlib
 
 import pytest
 
-MODULES = ["runs"]
+MODULES = ["runs", "sweep"]
 
 
 @pytest.mark.parametrize("name", MODULES)
