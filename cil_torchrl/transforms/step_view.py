@@ -221,26 +221,30 @@ def _step_membership(layout: SlotLayout, lags: Sequence[int]) -> torch.Tensor:
             later ``Z`` without being in ``Z`` at its entry step).
     """
     H = layout.horizon
+    member = layout.member[:H]  # [H, slots]
+    counts = torch.tensor([b.positions.numel() for b in layout.blocks], dtype=torch.int64)
+    block_of = torch.repeat_interleave(torch.arange(len(layout.blocks)), counts)  # [slots]
+    time = torch.cat([b.positions for b in layout.blocks]) if layout.blocks else torch.zeros(0, dtype=torch.int64)
+    entry = time + torch.tensor(list(lags), dtype=torch.int64)[block_of]  # [slots]
+    slots = torch.arange(time.numel())
+    read = (entry < H) & member[entry.clamp(max=H - 1), slots]
+    expected = read & (torch.arange(H)[:, None] >= entry[None, :])
+    wrong = (member != expected).nonzero()
+    if wrong.numel():
+        t, k = (int(v) for v in wrong[0])
+        block = layout.blocks[int(block_of[k])]
+        node, action = f"{block.variable.name}{int(time[k])}", f"{layout.action_name}{t}"
+        first = f"{layout.action_name}{int(entry[k])}"
+        if member[t, k]:
+            why = f"{node} is in the Z set of {action} but not in that of {first}"
+        else:
+            why = f"{node} is in the Z set of {first} but not in that of {action}"
+        raise ValueError(
+            "a sequence imitator reads each node once, at its own step, and remembers it, so its "
+            f"Z sets must only grow; {why} (use the full-history sets, or the MLP imitator)"
+        )
     out = torch.zeros(H + 1, len(layout.blocks), dtype=torch.bool)
-    for j, (block, lag) in enumerate(zip(layout.blocks, lags)):
-        for k, time in enumerate(block.positions.tolist()):
-            member = layout.member[:H, block.first_slot + k]
-            entry = time + lag
-            read = entry < H and bool(member[entry])
-            node = f"{block.variable.name}{time}"
-            for t in range(H):
-                if bool(member[t]) != (read and t >= entry):
-                    action = f"{layout.action_name}{t}"
-                    if member[t]:
-                        why = f"{node} is in the Z set of {action} but not in that of {layout.action_name}{entry}"
-                    else:
-                        why = f"{node} is in the Z set of {layout.action_name}{entry} but not in that of {action}"
-                    raise ValueError(
-                        "a sequence imitator reads each node once, at its own step, and remembers it, so its "
-                        f"Z sets must only grow; {why} (use the full-history sets, or the MLP imitator)"
-                    )
-            if read:
-                out[entry, j] = True
+    out[entry[read], block_of[read]] = True
     return out
 
 
