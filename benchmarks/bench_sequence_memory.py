@@ -15,7 +15,7 @@ set is reset (``/proc/self/clear_refs``, Linux) and the peak of *view + one epoc
 above the resident set at that moment is read from ``VmHWM``: the extra memory offline fitting
 needs, the raw episodes (identical for both) excluded. Writes
 ``benchmarks/results/sequence_memory.json`` and prints a table. Run:
-``python benchmarks/bench_sequence_memory.py [--steps 20000] [--horizons 25,50,100,200,400]``.
+``python benchmarks/bench_sequence_memory.py [--steps 10000] [--horizons 25,50,100,200]``.
 """
 from __future__ import annotations
 
@@ -92,8 +92,8 @@ def measure(imitator: str, horizon: int, steps: int) -> dict:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--steps", type=int, default=20_000, help="expert steps at every horizon")
-    parser.add_argument("--horizons", default="25,50,100,200,400", help="comma list of horizons")
+    parser.add_argument("--steps", type=int, default=10_000, help="expert steps at every horizon")
+    parser.add_argument("--horizons", default="25,50,100,200", help="comma list of horizons")
     parser.add_argument("--one", nargs=2, metavar=("IMITATOR", "T"), help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.one:
