@@ -175,3 +175,16 @@ def test_import_refuses_foreign_and_non_numeric_data(tmp_path):
     assert not marker.exists()
     ok = ExpertDataset.from_minari(write("other/ok-v0", np.ones(2, dtype=np.int64)))
     assert ok.episodes["next", "latent", "U"].tolist() == [[1]]
+
+
+def test_round_trip_image_nodes(mnist_root):
+    """MNIST's image node W (float32 [1, 28, 28]) is stored raw (no JPEG) and comes back bit-exact."""
+    from cil_torchrl.envs import MNISTDigitsEnv
+
+    env = MNISTDigitsEnv(mnist_root, batch_size=(6,), seed=2)
+    data = ExpertDataset(collect_episodes(env, env.expert_policy(), 6, progress=False))
+    exported = data.to_minari("cil_torchrl/mnist-expert-v0", env=env)
+    assert exported.observation_space["observed"]["W"].shape == (1, 28, 28)
+    back = ExpertDataset.from_minari("cil_torchrl/mnist-expert-v0")
+    _assert_same_steps(data.episodes, back.episodes)
+    assert back.episodes["next", "observed", "W"].abs().sum() > 0  # real images, not zeros
