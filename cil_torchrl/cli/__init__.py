@@ -34,7 +34,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except (ValueError, FileNotFoundError, ImportError) as err:
+    except (ValueError, OSError, ImportError) as err:  # bad input, an unusable path, a missing extra: a message
         print(f"cil-torchrl {args.command}: error: {err}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

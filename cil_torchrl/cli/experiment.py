@@ -3,9 +3,10 @@ from __future__ import annotations
 
 import argparse
 import os
+from pathlib import Path
 from typing import Any
 
-__all__ = ["add_parser", "run", "parse_seeds", "add_cell_options", "cell_settings"]
+__all__ = ["add_parser", "run", "parse_seeds", "check_out", "add_cell_options", "cell_settings"]
 
 _EPILOG = """\
 examples:
@@ -25,17 +26,46 @@ settings into a used --out are refused unless --force.
 
 
 def parse_seeds(text: str) -> tuple[int, ...]:
-    """``"3"`` -> ``(0, 1, 2)``; ``"4,7"`` -> ``(4, 7)``."""
+    """``"3"`` -> ``(0, 1, 2)``; ``"4,7"`` -> ``(4, 7)``; ``"0,"`` -> ``(0,)``.
+
+    Examples:
+        >>> parse_seeds("3"), parse_seeds("4,7"), parse_seeds("0,")
+        ((0, 1, 2), (4, 7), (0,))
+    """
     try:
         if "," in text:
             seeds = tuple(int(s) for s in text.split(",") if s.strip())
         else:
-            seeds = tuple(range(int(text)))
+            count = int(text)
+            if count < 1:
+                raise argparse.ArgumentTypeError(
+                    f"--seeds {text}: a single number is a count of seeds (3 means 0,1,2) and must be >= 1; "
+                    "for seed 0 alone write --seeds 0,"
+                )
+            seeds = tuple(range(count))
     except ValueError:
         raise argparse.ArgumentTypeError(f"--seeds takes a count (3) or a comma list (0,4,7), got {text!r}") from None
-    if not seeds or any(s < 0 for s in seeds):
-        raise argparse.ArgumentTypeError(f"--seeds needs at least one non-negative seed, got {text!r}")
+    if not seeds:
+        raise argparse.ArgumentTypeError(f"--seeds needs at least one seed, got {text!r}")
+    if any(s < 0 for s in seeds):
+        raise argparse.ArgumentTypeError(f"--seeds: seeds must be non-negative, got {text!r}")
     return seeds
+
+
+def check_out(out: str | os.PathLike) -> Path:
+    """``--out`` as a path that is, or can become, a folder (nothing is created).
+
+    Raises:
+        ValueError: ``out`` or one of its parents exists and is not a folder.
+    """
+    path = Path(out)
+    for candidate in (path, *path.parents):
+        if candidate.exists():
+            if not candidate.is_dir():
+                what = "is" if candidate == path else f"lies under {candidate}, which is"
+                raise ValueError(f"--out {out} {what} a file, not a folder; choose another --out")
+            break
+    return path
 
 
 def _int_list(text: str) -> tuple[int, ...]:
@@ -77,6 +107,7 @@ def run(args: argparse.Namespace) -> int:
 
     if args.threads < 1:
         raise ValueError(f"--threads must be >= 1, got {args.threads}")
+    check_out(args.out)
     torch.set_num_threads(args.threads)
 
     if args.env == "mnist":

@@ -470,9 +470,8 @@ def run_experiment(
     start = time.perf_counter()
     out = Path(config.out)
     folder = run_folder(config)
-    if folder.open(force) == "complete":
+    if folder.state() == "complete":  # nothing to do
         return load_results(folder.results_path)
-    cache = RunCache(out / "cache" if cache_dir is None else cache_dir)
     if make_env is None:
         env_kwargs = config.env_arguments()
         cls = getattr(envs, envs.ENVIRONMENTS[config.env])
@@ -493,6 +492,9 @@ def run_experiment(
         views = {name: StepSlotTransform.from_view(view) for name, view in views.items()}
     diagram = probe.causal_diagram()
     probe.close()
+    # the folder is claimed only once the settings have proved valid: a bad setting leaves no --out behind
+    folder.open(force)
+    cache = RunCache(out / "cache" if cache_dir is None else cache_dir)
     wandb_options = {"group": group} if group is not None and config.logger == "wandb" else {}
     dash = Dashboard.create(config.logger, f"{config.env}-s{config.strength:g}", out / "logs",
                             config={**config.to_dict(), "config_hash": folder.hash}, **wandb_options)

@@ -118,3 +118,61 @@ def test_version(capsys):
         main(["--version"])
     assert exit_info.value.code == 0
     assert capsys.readouterr().out.strip() == f"cil-torchrl {__version__}"
+
+
+@pytest.mark.parametrize("where", ["file", "under-file"])
+def test_out_pointing_at_a_file_is_a_clear_error(tmp_path, capsys, where):
+    target = tmp_path / "results.txt"
+    target.write_text("not a folder")
+    out = target if where == "file" else target / "run"
+    code = main(["experiment", "highway", "--horizon", "3", "--out", str(out), "--logger", "none", "--no-progress"])
+    assert code == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and f"--out {out}" in err and "is a file, not a folder" in err
+    assert target.read_text() == "not a folder"
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["experiment", "highway", "--horizon", "3", "--strength", "2"],  # rejected by the env
+        ["experiment", "highway", "--horizon", "3", "--brake-light", "physical"],  # not imitable
+        ["experiment", "highway", "--episodes", "0"],  # rejected by the config
+    ],
+)
+def test_invalid_arguments_leave_no_out_folder(tmp_path, capsys, argv):
+    out = tmp_path / "run"
+    assert main([*argv, "--out", str(out), "--logger", "none", "--no-progress"]) == 2
+    assert "error:" in capsys.readouterr().err
+    assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ("0", "a single number is a count of seeds"),
+        ("-2", "a single number is a count of seeds"),
+        ("-1,3", "seeds must be non-negative"),
+        (",", "at least one seed"),
+    ],
+)
+def test_seeds_messages_say_what_is_wrong(text, message, capsys):
+    with pytest.raises(SystemExit):
+        main(["experiment", "highway", f"--seeds={text}"])
+    err = capsys.readouterr().err
+    assert message in err and "non-negative seed, got '0'" not in err
+
+
+def test_seed_zero_alone_and_counts_parse():
+    parser = build_parser()
+    assert parser.parse_args(["experiment", "highway", "--seeds", "0,"]).seeds == (0,)
+    assert parser.parse_args(["experiment", "highway", "--seeds", "2"]).seeds == (0, 1)
+
+
+def test_python_dash_m_runs_the_cli():
+    import subprocess
+    import sys
+
+    done = subprocess.run([sys.executable, "-m", "cil_torchrl.cli", "--version"], capture_output=True, text=True,
+                          check=False)
+    assert done.returncode == 0 and done.stdout.startswith("cil-torchrl ")
