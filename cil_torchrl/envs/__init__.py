@@ -7,12 +7,13 @@ from __future__ import annotations
 
 import importlib
 
-from cil_torchrl.envs.common import ConfoundedEnv, Variable
+from cil_torchrl.envs.common import ConfoundedEnv, Variable, check_device
 from cil_torchrl.envs.expert import ExpertPolicy, SwitchPolicy
 
 __all__ = [
     "ConfoundedEnv",
     "Variable",
+    "check_device",
     "ExpertPolicy",
     "SwitchPolicy",
     "MNISTDigitsEnv",
@@ -46,6 +47,11 @@ def __getattr__(name: str):
     if name in _LAZY:
         return getattr(importlib.import_module(_LAZY[name]), name)
     raise AttributeError(f"module 'cil_torchrl.envs' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    # the lazy classes are listed too, for dir() and tab completion
+    return sorted({*globals(), *__all__})
 
 
 def make_env(name: str, **kwargs) -> ConfoundedEnv:

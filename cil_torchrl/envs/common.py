@@ -37,7 +37,35 @@ from torchrl.envs import EnvBase
 if TYPE_CHECKING:  # identify never imports torch, envs may import identify
     from cil_torchrl.identify import CausalDiagram
 
-__all__ = ["Variable", "ConfoundedEnv"]
+__all__ = ["Variable", "ConfoundedEnv", "check_device"]
+
+
+def check_device(device: torch.device | str | None) -> torch.device | None:
+    """``device`` as a ``torch.device``, refusing an accelerator this machine does not have.
+
+    Raises:
+        ValueError: ``"cuda"`` (or ``"cuda:k"``) without CUDA, a CUDA index past the devices
+            present, or ``"mps"`` without MPS; torch's own error would be a bare AssertionError.
+
+    Examples:
+        >>> check_device("cpu")
+        device(type='cpu')
+    """
+    if device is None:
+        return None
+    device = torch.device(device)
+    if device.type == "cuda":
+        if not torch.cuda.is_available():
+            built = torch.version.cuda
+            why = f"torch {torch.__version__} is built with CUDA {built}, but no CUDA device is usable" if built else (
+                f"torch {torch.__version__} is built without CUDA"
+            )
+            raise ValueError(f"device={str(device)!r} requested, but CUDA is not available here ({why}); use device='cpu'")
+        if device.index is not None and device.index >= torch.cuda.device_count():
+            raise ValueError(f"device={str(device)!r}: this machine has {torch.cuda.device_count()} CUDA device(s)")
+    elif device.type == "mps" and not torch.backends.mps.is_available():
+        raise ValueError(f"device={str(device)!r} requested, but MPS is not available here; use device='cpu'")
+    return device
 
 
 @dataclasses.dataclass(frozen=True)
@@ -104,6 +132,14 @@ class ConfoundedEnv(EnvBase):
 
     The SCM random stream is :attr:`generator`; subclasses must draw every SCM sample from it
     (``torch.rand(..., generator=self.generator)``) and nothing else may draw from it.
+
+    Episodes are truncated at the horizon; stepping an env whose episode reached it, without
+    resetting it, raises ``RuntimeError`` (``step_count`` would leave its spec ``[0, horizon]``).
+    ``rollout``, ``step_and_maybe_reset`` and TorchRL collectors reset finished envs themselves.
+
+    Raises:
+        ValueError: a bad horizon, batch size or strength, or a device this machine lacks
+            (see :func:`check_device`).
     """
 
     variables: tuple[Variable, ...] = ()
@@ -127,7 +163,7 @@ class ConfoundedEnv(EnvBase):
         batch_size = torch.Size(batch_size)
         if len(batch_size) > 1:
             raise ValueError(f"batch_size must be () or (N,), got {tuple(batch_size)}")
-        super().__init__(device=device, batch_size=batch_size)
+        super().__init__(device=check_device(device), batch_size=batch_size)
         self.horizon = horizon
         self.confounding_strength = strength
         self.generator = torch.Generator(device=self.device)
@@ -285,6 +321,14 @@ class ConfoundedEnv(EnvBase):
         return action.to(torch.float32)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        over = self._step_count >= self.horizon
+        if over.any():
+            envs = over.reshape(-1).nonzero().reshape(-1).tolist()
+            raise RuntimeError(
+                f"{type(self).__name__}: stepping past the horizon ({self.horizon} steps) without a reset "
+                f"(envs {envs[:8]}{' ...' if len(envs) > 8 else ''} are truncated); reset them first — env.reset(), "
+                "env.step_and_maybe_reset(td), env.rollout(...) or a TorchRL collector do it for you"
+            )
         action = self._validate_action(tensordict.get("action"))
         values, reward, terminated = self._scm_step(action)
         self._step_count += 1

@@ -101,6 +101,7 @@ def _train_bc(context: TrainContext, steps, settings, seed) -> TrainedPolicy:
         context.horizon,
         shared=settings.get("shared", True),
         hidden=hidden,
+        allow_empty_view=True,  # the views come from a verified imitable result: empty sets are valid ones
     )
     fit = fit_bc(
         actor,

@@ -66,6 +66,7 @@ def make_bc_actor(
     distribution: Distribution | None = None,
     deterministic: bool = False,
     in_keys: Sequence[NestedKey] = DEFAULT_IN_KEYS,
+    allow_empty_view: bool = False,
 ) -> ProbabilisticActor:
     """A BC imitator for ``action`` reading ``(observation, observation_mask, step_count)``.
 
@@ -81,12 +82,18 @@ def make_bc_actor(
             ``"tanh_normal"`` (continuous with bounds; squashed into them, exact likelihood).
         deterministic: take the mode instead of sampling when no exploration context is set.
         in_keys: the three keys read, in the order (observation, mask, step count).
+        allow_empty_view: accept ``observation_size=0``, an imitator of ``P(x_t)`` per step
+            that reads no input. Only right when the empty conditioning sets are themselves
+            valid (an imitable result whose every ``Z`` set is empty).
 
     Returns:
         A ``ProbabilisticActor`` writing ``"action"`` (and ``"logits"`` or ``"loc"``/``"scale"``).
 
     Raises:
-        ValueError: unsupported action shape or distribution, or bad sizes.
+        ValueError: unsupported action shape or distribution, or bad sizes; in particular
+            ``observation_size=0`` without ``allow_empty_view`` (an empty view: the actor would
+            ignore every input, as after building a view from the empty ``z_sets`` of a
+            non-imitable result).
 
     Examples:
         >>> import torch
@@ -98,6 +105,17 @@ def make_bc_actor(
         >>> actor(td)["action"].shape
         torch.Size([5])
     """
+    if isinstance(observation_size, bool) or not isinstance(observation_size, int) or observation_size < 0:
+        raise ValueError(f"observation_size must be a non-negative integer, got {observation_size!r}")
+    if observation_size == 0 and not allow_empty_view:
+        raise ValueError(
+            "observation_size=0: the view has no features, so the imitator would ignore every input. This is what "
+            "AdjustmentSetTransform.from_env builds from the empty z_sets of a non-imitable ImitationResult (e.g. "
+            "the default HighwayEnv, brake_light='physical', where an open backdoor path through the brake light "
+            "remains): check result.imitable and result.reason, and use brake_light='exogenous' or the surrogate "
+            "route (cil_torchrl.identify.find_imitation_surrogate) instead. If the empty sets are valid (an imitable "
+            "result whose every Z set is empty), pass allow_empty_view=True"
+        )
     in_keys = list(in_keys)
     if len(in_keys) != 3:
         raise ValueError(f"in_keys must name (observation, mask, step count), got {in_keys}")

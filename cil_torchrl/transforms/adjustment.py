@@ -111,6 +111,11 @@ class AdjustmentSetTransform(Transform):
     def from_env(cls, env, z_sets: Any, window: int | None = None, **kwargs) -> AdjustmentSetTransform:
         """The transform for ``env`` (a ``ConfoundedEnv``, possibly transformed) and ``z_sets``.
 
+        Raises:
+            ValueError: a non-imitable ``ImitationResult``, ``z_sets`` naming no action (the
+                empty ``z_sets`` of a non-imitable result) or a view without features; the
+                message names the open path and the alternatives.
+
         Examples:
             >>> from cil_torchrl.envs import HighwayEnv
             >>> env = HighwayEnv(horizon=3, backend="torch", seed=0)
@@ -118,11 +123,18 @@ class AdjustmentSetTransform(Transform):
             >>> t.horizon
             3
         """
+        if getattr(z_sets, "imitable", True) is False:
+            raise ValueError(_empty_view_error(env, "the identification result is not imitable", z_sets.reason))
         z_sets = normalise_z_sets(z_sets)
         actions = env.action_nodes()
         unknown = sorted(set(z_sets) - set(actions))
         if unknown:
             raise ValueError(f"z_sets names {unknown}, which are not action nodes of the env {actions}")
+        if not any(z_sets.values()):  # e.g. the empty z_sets of a non-imitable result
+            what = "z_sets names no action node" if not z_sets else "every conditioning set is empty"
+            error = _empty_view_error(env, f"{what}, so the view would have no features")
+            if error is not None:
+                raise ValueError(error)
         z_sets = {a: z_sets.get(a, frozenset()) for a in actions}
         variables = (*env.variables, env.action)
         return cls(z_sets, env.causal_diagram(), variables, env.horizon, window, **kwargs)
@@ -287,6 +299,11 @@ class AdjustmentSetTransform(Transform):
             raise RuntimeError("AdjustmentSetTransform: the env must be reset before it is stepped")
         batch = next_tensordict.batch_size
         step = next_tensordict.get("step_count").reshape(-1)
+        if (step > self.horizon).any():
+            raise ValueError(
+                f"this view was built for horizon {self.horizon}, but the env reached step {int(step.max())}; "
+                "build the view from this env (AdjustmentSetTransform.from_env(env, ...))"
+            )
         every = torch.ones_like(step, dtype=torch.bool)
         for i, block in enumerate(self.layout.blocks):
             if block.key == "action":
@@ -305,6 +322,13 @@ class AdjustmentSetTransform(Transform):
         return tensordict
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
+        if "step_count" in observation_spec.keys():  # the env's horizon is the bound of its step counter
+            high = getattr(getattr(observation_spec["step_count"], "space", None), "high", None)
+            if high is not None and high.numel() and int(high.max()) != self.horizon:
+                raise ValueError(
+                    f"this view was built for horizon {self.horizon}, but the env runs {int(high.max())} steps "
+                    "per episode; build the view from this env (AdjustmentSetTransform.from_env(env, ...))"
+                )
         shape = (*observation_spec.shape, self.observation_size)
         device = observation_spec.device
         observation_spec[self.out_keys[0]] = Unbounded(shape=shape, dtype=torch.float32, device=device)
@@ -314,6 +338,36 @@ class AdjustmentSetTransform(Transform):
         if self.exclude_latent and "latent" in observation_spec.keys():
             del observation_spec["latent"]
         return observation_spec
+
+
+def _empty_view_error(env, what: str, reason: str | None = None) -> str | None:
+    """Why empty conditioning sets are wrong for ``env`` (the open path, the alternatives).
+
+    ``reason`` is a non-imitable result's; without it the env's diagram is identified here, and
+    ``None`` is returned when its own π-backdoor sets are all empty too (an empty view is valid).
+    """
+    if reason is None:
+        from cil_torchrl.identify import find_pi_backdoor, find_sequential_pi_backdoor
+
+        diagram, actions = env.causal_diagram(), env.action_nodes()
+        if env.is_single_step:
+            result = find_pi_backdoor(diagram, actions[0], env.outcome_node())
+        else:
+            result = find_sequential_pi_backdoor(diagram, actions, env.outcome_node())
+        if result.imitable:
+            if not any(result.z_sets.get(a) for a in actions):
+                return None
+            return f"{what}, but the env is π-backdoor imitable with non-empty sets: pass ImitationResult.z_sets"
+        reason = result.reason
+    options = []
+    if getattr(env, "brake_light", None) == "physical":
+        options.append(f"{type(env.base_env if hasattr(env, 'base_env') else env).__name__}(brake_light=\"exogenous\") "
+                       "(the paper's SCM, where the π-backdoor sets exist)")
+    options.append("the surrogate route (cil_torchrl.identify.find_imitation_surrogate; see the MNIST experiment)")
+    return (
+        f"{what}. Identification says: {reason}. No π-backdoor imitator exists for this diagram; "
+        f"instead use {' or '.join(options)}"
+    )
 
 
 def _masked_cat(parts: list[torch.Tensor], mask: torch.Tensor) -> torch.Tensor:

@@ -84,7 +84,7 @@ class TestSequential:
         data = steps(3000)
         data = data.set("observation", data["observation"][:, :0]).set("observation_mask", data["observation_mask"][:, :0])
         torch.manual_seed(0)
-        actor = make_bc_actor(0, X3, horizon=1, hidden=(8,))
+        actor = make_bc_actor(0, X3, horizon=1, hidden=(8,), allow_empty_view=True)
         fit_bc(actor, data, epochs=20, lr=1e-2, progress=False)
         marginal = torch.bincount(data["action"], minlength=3).float() / 3000
         empty = TensorDict({"observation": torch.zeros(1, 0), "observation_mask": torch.zeros(1, 0, dtype=torch.bool),
