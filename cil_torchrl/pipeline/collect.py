@@ -5,19 +5,25 @@ collected the same way: a :class:`torchrl.collectors.Collector` over a batched e
 each iteration, so each batch holds exactly one fresh episode per env. Steps after an episode
 ends (a crash) belong to the next, unfinished episode and are masked out rather than kept, so
 long episodes are never under-represented the way "first ``k`` finished trajectories" would.
+
+:func:`collect_shards` spreads a collection over worker processes (a
+:class:`torchrl.collectors.MultiSyncCollector`, one env per seed) for slow simulators, with the
+same episodes as one process collecting the seeds one after another.
 """
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Sequence
+from functools import partial
 
 import torch
 from tensordict import TensorDict, TensorDictBase
-from torchrl.collectors import Collector
+from torchrl.collectors import Collector, MultiSyncCollector
 from torchrl.envs import EnvBase
 from torchrl.envs.utils import ExplorationType
 from tqdm.auto import tqdm
 
-__all__ = ["collect_episodes", "episode_mask", "episode_returns"]
+__all__ = ["collect_episodes", "collect_shards", "episode_mask", "episode_returns"]
 
 MASK_KEY = ("collector", "mask")
 
@@ -95,3 +101,113 @@ def episode_returns(episodes: TensorDictBase) -> torch.Tensor:
     """``[E]`` sum of rewards over each episode's own steps."""
     reward = episodes.get(("next", "reward"))[..., 0]
     return (reward * episodes.get(MASK_KEY)).sum(-1)
+
+
+def collect_shards(
+    make_env: Callable[[int], EnvBase],
+    seeds: Sequence[int],
+    policy,
+    episodes_per_shard: int,
+    *,
+    workers: int = 1,
+    exploration_type: ExplorationType = ExplorationType.RANDOM,
+) -> TensorDict:
+    """Episodes from one env per seed (a *shard*), optionally collected by parallel workers.
+
+    Shard ``k`` is ``collect_episodes(make_env(seeds[k]), policy, episodes_per_shard)``; the
+    result is the shards concatenated in seed order, ``[len(seeds) * episodes_per_shard, T]``.
+    With ``workers > 1`` the shards are stepped in ``workers`` processes at once by a
+    :class:`torchrl.collectors.MultiSyncCollector` (one shard's env per worker), and the
+    episodes are the same bit for bit: each env draws only from its own generator, seeded by
+    its shard's seed. That holds for policies that draw no random numbers of their own (the
+    expert); a sampling imitator would draw from each worker's torch generator instead.
+
+    This is what makes slow simulators (the highway-env backend steps its vehicles in Python)
+    scale with cores: the work per shard is fixed by the seeds, the parallelism is free.
+
+    Args:
+        make_env: ``seed -> batched env``; with ``workers > 1`` it is sent to worker processes
+            (spawned), so it must pickle: a :func:`functools.partial` of an importable class.
+        seeds: one env seed per shard (distinct).
+        policy: a TensorDict policy writing ``"action"`` (pickled to the workers).
+        episodes_per_shard: episodes of each shard.
+        workers: processes stepping shards side by side (1: this process, one shard after another).
+        exploration_type: how probabilistic policies act.
+
+    Returns:
+        A TensorDict ``[len(seeds) * episodes_per_shard, T]`` as :func:`collect_episodes` returns,
+        with ``("collector", "traj_ids")`` renumbered from 0 in order (the same whoever collected).
+
+    Examples:
+        >>> from functools import partial
+        >>> from cil_torchrl.envs import HighwayEnv
+        >>> make_env = partial(HighwayEnv, horizon=3, batch_size=[4], backend="torch")
+        >>> policy = make_env(seed=0).expert_policy()
+        >>> episodes = collect_shards(lambda s: make_env(seed=s), [0, 1], policy, 4)
+        >>> episodes.batch_size
+        torch.Size([8, 3])
+    """
+    seeds = list(seeds)
+    if not seeds or len(set(seeds)) != len(seeds):
+        raise ValueError(f"seeds must be distinct env seeds, one per shard, got {seeds!r}")
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
+    if workers == 1:
+        shards = []
+        for seed in seeds:
+            env = make_env(seed)
+            try:
+                shards.append(collect_episodes(env, policy, episodes_per_shard, exploration_type=exploration_type,
+                                               progress=False))
+            finally:
+                env.close()
+    else:
+        shards = []
+        for start in range(0, len(seeds), workers):
+            group = seeds[start:start + workers]
+            shards += _collect_in_workers(make_env, group, policy, episodes_per_shard, exploration_type)
+    return _renumber_trajectories(shards)
+
+
+def _renumber_trajectories(shards: list[TensorDict]) -> TensorDict:
+    """The shards concatenated, ``("collector", "traj_ids")`` renumbered ``0, 1, ...`` in order.
+
+    A collector numbers trajectories by its own bookkeeping (a multi-process one offsets each
+    worker's); renumbering makes the ids a function of the episodes alone.
+    """
+    offset, out = 0, []
+    for shard in shards:
+        _, ids = torch.unique(shard.get(("collector", "traj_ids")), return_inverse=True)
+        shard.set(("collector", "traj_ids"), ids + offset)
+        offset += int(ids.max()) + 1
+        out.append(shard)
+    return torch.cat(out, 0)
+
+
+def _collect_in_workers(make_env, seeds, policy, n, exploration_type) -> list[TensorDict]:
+    """One MultiSyncCollector over ``len(seeds)`` workers; each worker's episodes, in seed order."""
+    probe = make_env(seeds[0])
+    n_envs, horizon = probe.batch_size[0], getattr(probe, "base_env", probe).horizon
+    probe.close()
+    rounds = math.ceil(n / n_envs)
+    frames = n_envs * horizon
+    collector = MultiSyncCollector(
+        [partial(make_env, seed) for seed in seeds],
+        policy,
+        frames_per_batch=[frames] * len(seeds),
+        total_frames=rounds * frames * len(seeds),
+        reset_at_each_iter=True,
+        exploration_type=exploration_type,
+        cat_results="stack",
+        auto_register_policy_transforms=False,
+    )
+    per_worker = [[] for _ in seeds]
+    try:
+        for batch in collector:  # [workers, N, T]
+            for w in range(len(seeds)):
+                episodes = batch[w].clone()
+                episodes.set(MASK_KEY, episode_mask(episodes))
+                per_worker[w].append(episodes)
+    finally:
+        collector.shutdown()
+    return [torch.cat(chunks, 0)[:n] for chunks in per_worker]
