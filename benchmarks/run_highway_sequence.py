@@ -163,7 +163,9 @@ def main() -> None:
     for name in ("gru", "mlp"):
         print(f"{name} / expert {summary[name]['fraction_of_expert']['mean_return']:.3f} "
               f"95% CI {summary[name]['fraction_of_expert']['ci95']}")
-    print(f"gru - mlp {summary['gap_gru_minus_mlp']['mean']:.1f} 95% CI {summary['gap_gru_minus_mlp']['ci95']}")
+    if summary["gap_gru_minus_mlp"] is not None:
+        gap = summary["gap_gru_minus_mlp"]
+        print(f"gru - mlp {gap['mean']:.1f} 95% CI {gap['ci95']}")
     print(f"wall time {seconds:.0f} s")
 
 
