@@ -61,6 +61,8 @@ def headline(results: Mapping[str, Any], keys: tuple[str, ...] = ("expert", "cau
                 out[key]["l1"] = stats["l1"]
     if "gap" in results:
         out["gap"] = {"mean": results["gap"]["mean"], "ci95": results["gap"]["ci95"], "per_seed": results["gap"]["per_seed"]}
+    if "certificate" in results:
+        out["certificate"] = {k: v for k, v in results["certificate"].items() if isinstance(v, Mapping)}
     return out
 
 

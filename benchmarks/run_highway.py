@@ -1,6 +1,7 @@
 """Paper §5.1, Fig. 8-10: expert vs causal vs naive behavioural cloning on sequential highway.
 
-The paper's SCM (exogenous brake light), horizon 100, π-backdoor sets from the unrolled diagram,
+The biting preset (``--preset confounded``, default) or the paper's SCM (``--preset paper``, with its
+exogenous brake light), horizon 100, π-backdoor sets from the unrolled diagram, the bias certificate,
 per-step sampling imitators, interventional evaluation on held-out env seeds, 95 % intervals over
 training seeds; confusion matrices on held-out expert trajectories (Fig. 9) and the action
 variation across ``W = 0 / 1`` (Fig. 10). Also records the identification verdict for the
@@ -11,6 +12,7 @@ Usage::
     python benchmarks/run_highway.py                 # default scale (~8 min on 2 CPU cores)
     python benchmarks/run_highway.py --scale full    # the paper's: 1000 expert / 1000 eval episodes
     python benchmarks/run_highway.py --window 2 --out benchmarks/results/highway_window2   # 2-step views
+    python benchmarks/run_highway.py --preset paper --out benchmarks/results/highway_paper
 """
 from __future__ import annotations
 
@@ -26,8 +28,8 @@ from _common import (
 )
 
 SCALES = {
-    "default": {"horizon": 100, "episodes": 200, "eval_episodes": 200, "seeds": (0, 1, 2), "epochs": 30, "num_envs": 200},
-    "full": {"horizon": 100, "episodes": 1000, "eval_episodes": 1000, "seeds": (0, 1, 2), "epochs": 100, "num_envs": 500},
+    "default": {"horizon": 100, "episodes": 200, "eval_episodes": 200, "seeds": (0, 1, 2, 3, 4), "epochs": 30, "num_envs": 200},
+    "full": {"horizon": 100, "episodes": 1000, "eval_episodes": 1000, "seeds": (0, 1, 2, 3, 4), "epochs": 100, "num_envs": 500},
 }
 
 
@@ -53,15 +55,18 @@ def main() -> None:
     parser.add_argument("--backend", choices=("torch", "highway-env"), default="torch", help="traffic backend")
     parser.add_argument("--window", type=int, default=None,
                         help="history window of both views (default: the exact full history)")
+    parser.add_argument("--preset", choices=("confounded", "paper"), default="confounded", help="highway preset")
     args = parser.parse_args()
     setup(args.threads)
     from cil_torchrl.pipeline import ExperimentConfig
 
-    settings = {**SCALES[args.scale], "backend": args.backend, "brake_light": "exogenous", "window": args.window}
+    settings = {**SCALES[args.scale], "backend": args.backend, "brake_light": "exogenous", "window": args.window,
+                "preset": args.preset}
     config = ExperimentConfig(
         env="highway", horizon=settings["horizon"], episodes=settings["episodes"],
         eval_episodes=settings["eval_episodes"], seeds=settings["seeds"], epochs=settings["epochs"],
         num_envs=settings["num_envs"], backend=args.backend, env_kwargs={"brake_light": "exogenous"}, window=args.window,
+        preset=args.preset,
         logger="none", out=args.out, progress=args.progress,
     )
     results, seconds = run_fresh(config)
@@ -70,8 +75,9 @@ def main() -> None:
     write_json(args.out / "brake_light_physical.json", physical)
     summary = headline(results)
     write_run_record(args.out, args.scale, seconds, settings, {"headline": summary})
-    for key, stats in summary.items():
-        print(f"{key:7s} {stats['mean']:9.1f}  95% CI {stats['ci95']}")
+    rows = {k: v for k, v in summary.items() if k != "certificate"} | summary.get("certificate", {})
+    for key, stats in rows.items():
+        print(f"{key:13s} {stats['mean']:9.1f}  95% CI {stats['ci95']}")
     print(f"physical brake light imitable: {physical['imitable']} ({physical['first_reason']})")
     print(f"wall time {seconds:.0f} s")
 

@@ -19,15 +19,15 @@ from _common import headline, make_parser, prune_outputs, run_fresh, setup, writ
 METHODS = ("causal-bc", "naive-bc", "causal-gail", "gail", "ppo-reward")
 SCALES = {
     "default": {
-        "highway": {"horizon": 20, "episodes": 200, "eval_episodes": 100, "seeds": (0, 1, 2), "epochs": 30,
+        "highway": {"horizon": 20, "episodes": 200, "eval_episodes": 100, "seeds": (0, 1, 2, 3, 4), "epochs": 30,
                     "num_envs": 100, "frames": 10_000, "window": 2},
-        "racetrack": {"horizon": 50, "episodes": 80, "eval_episodes": 40, "seeds": (0, 1, 2), "epochs": 60,
+        "racetrack": {"horizon": 50, "episodes": 80, "eval_episodes": 40, "seeds": (0, 1, 2, 3, 4), "epochs": 60,
                       "num_envs": 40, "frames": 4_000, "window": 1},
     },
     "full": {
-        "highway": {"horizon": 100, "episodes": 1000, "eval_episodes": 1000, "seeds": (0, 1, 2), "epochs": 100,
+        "highway": {"horizon": 100, "episodes": 1000, "eval_episodes": 1000, "seeds": (0, 1, 2, 3, 4), "epochs": 100,
                     "num_envs": 500, "frames": 200_000, "window": 2},
-        "racetrack": {"horizon": 200, "episodes": 500, "eval_episodes": 500, "seeds": (0, 1, 2), "epochs": 100,
+        "racetrack": {"horizon": 200, "episodes": 500, "eval_episodes": 500, "seeds": (0, 1, 2, 3, 4), "epochs": 100,
                       "num_envs": 100, "frames": 100_000, "window": 1},
     },
 }

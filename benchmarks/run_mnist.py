@@ -17,7 +17,7 @@ from pathlib import Path
 from _common import REPO, headline, make_parser, prune_outputs, setup, timed, write_run_record
 
 SCALES = {
-    "default": {"episodes": 5000, "eval_episodes": 5000, "seeds": (0, 1, 2)},
+    "default": {"episodes": 5000, "eval_episodes": 5000, "seeds": (0, 1, 2, 3, 4)},
     "full": {"episodes": 20000, "eval_episodes": 20000, "seeds": (0, 1, 2, 3, 4)},
 }
 

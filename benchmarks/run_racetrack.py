@@ -16,8 +16,8 @@ from __future__ import annotations
 from _common import headline, make_parser, prune_outputs, run_fresh, setup, write_run_record
 
 SCALES = {
-    "default": {"horizon": 200, "episodes": 40, "eval_episodes": 40, "seeds": (0, 1, 2), "epochs": 30, "num_envs": 40},
-    "full": {"horizon": 200, "episodes": 500, "eval_episodes": 500, "seeds": (0, 1, 2), "epochs": 100, "num_envs": 100},
+    "default": {"horizon": 200, "episodes": 40, "eval_episodes": 40, "seeds": (0, 1, 2, 3, 4), "epochs": 30, "num_envs": 40},
+    "full": {"horizon": 200, "episodes": 500, "eval_episodes": 500, "seeds": (0, 1, 2, 3, 4), "epochs": 100, "num_envs": 100},
 }
 
 #: setting name -> (env constructor arguments, history window). The expert steers from the current

@@ -1,4 +1,4 @@
-"""``cil-torchrl envs``: list the confounded environments and their SCM variables."""
+"""``cil-torchrl envs``: list the confounded environments, their SCM variables and presets."""
 from __future__ import annotations
 
 import argparse
@@ -8,7 +8,8 @@ __all__ = ["add_parser", "run", "describe_environments"]
 
 
 def describe_environments() -> list[dict]:
-    """One record per environment: name, class, observed and latent variables, action."""
+    """One record per environment: name, class, observed and latent variables, action, presets
+    (name -> arguments), the experiment's default preset and the certificate's cue (or None)."""
     import cil_torchrl.envs as envs
 
     rows = []
@@ -24,6 +25,9 @@ def describe_environments() -> list[dict]:
                 "latent": list(cls.latent_variables()),
                 "action": {"name": cls.action.name, "kind": cls.action.kind, "n": cls.action.n,
                            "low": cls.action.low, "high": cls.action.high},
+                "presets": {name: dict(args) for name, args in cls.presets.items()},
+                "experiment_preset": cls.experiment_preset,
+                "cue": cls.cue,
             }
         )
     return rows
@@ -41,6 +45,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"{'':<20}   observed: {', '.join(row['observed'])}")
         print(f"{'':<20}   latent:   {', '.join(row['latent'])}")
         print(f"{'':<20}   action:   {action['name']} ({action['kind']}, {kind})")
+        presets = ", ".join(f"{p} (experiment default)" if p == row["experiment_preset"] else p for p in row["presets"])
+        print(f"{'':<20}   presets:  {presets}")
     return 0
 
 
@@ -48,7 +54,8 @@ def add_parser(subparsers) -> None:
     parser = subparsers.add_parser(
         "envs",
         help="list the confounded environments",
-        description="List the confounded environments with their observed and latent SCM variables.",
+        description="List the confounded environments with their observed and latent SCM variables and presets "
+        "(--json: each preset's arguments).",
     )
     parser.add_argument("--json", action="store_true", help="print machine-readable JSON")
     parser.set_defaults(func=run)

@@ -6,23 +6,37 @@ import os
 from pathlib import Path
 from typing import Any
 
-__all__ = ["add_parser", "run", "parse_seeds", "check_out", "add_cell_options", "cell_settings"]
+__all__ = ["add_parser", "add_env_arguments", "run", "parse_seeds", "check_out", "add_cell_options", "cell_settings"]
 
 _EPILOG = """\
 examples:
-  cil-torchrl experiment highway --horizon 20 --episodes 200 --seeds 3
+  cil-torchrl experiment highway --horizon 20 --episodes 200 --seeds 5
+  cil-torchrl experiment highway --preset paper --brake-light exogenous --horizon 20
   cil-torchrl experiment highway --fog markov --strength 0.5 --logger csv --out outputs/markov
   cil-torchrl experiment single-step-highway --episodes 128 --seeds 10
   cil-torchrl experiment racetrack --horizon 50 --methods causal-bc,naive-bc
   cil-torchrl experiment highway --imitator gru --episodes 1000 --seeds 5
   cil-torchrl experiment mnist --mnist-root tests/data/mnist
 
-Outputs under --out: results.json, summary.md, PNG plots, logs/ (wandb offline run:
-`wandb sync <out>/logs/wandb/offline-run-*` uploads it later), cache/ (expert data and finished
-seeds). results.json is written last and only by a complete run. The same command again is a
-no-op once complete, and resumes (skipping finished seeds) after an interruption; other
+The default preset is the env's biting one ("confounded" for the highway envs: naive imitation
+provably costs return there); --preset paper is the reference parameterisation (its physical
+brake light is not π-backdoor imitable: add --brake-light exogenous, the reference's effective one).
+
+Outputs under --out: results.json (with the bias certificate), summary.md, PNG plots, logs/ (wandb
+offline run: `wandb sync <out>/logs/wandb/offline-run-*` uploads it later), cache/ (expert data and
+finished seeds). results.json is written last and only by a complete run. The same command again is
+a no-op once complete, and resumes (skipping finished seeds) after an interruption; other
 settings into a used --out are refused unless --force.
 """
+
+
+#: how fog is drawn (highway, racetrack)
+FOG_MODES = ("per_step", "episode", "markov")
+_BRAKE_LIGHT_HELP = (
+    "highway brake light (default: the preset's, 'exogenous' in 'confounded', 'physical' in 'paper'): 'exogenous' is "
+    "the reference's effective one, where the π-backdoor sets exist; 'physical' follows the front car's real braking "
+    "and its honest diagram is not π-backdoor imitable (docs/environments.md)"
+)
 
 
 def parse_seeds(text: str) -> tuple[int, ...]:
@@ -116,8 +130,11 @@ def run(args: argparse.Namespace) -> int:
         root = args.mnist_root or os.environ.get("CIL_MNIST_ROOT")
         if root is None:
             raise ValueError("the mnist experiment needs --mnist-root (or $CIL_MNIST_ROOT) pointing at the MNIST IDX files")
+        if args.preset not in (None, "paper"):
+            raise ValueError(f"unknown preset {args.preset!r} for MNISTDigitsEnv; choose one of ['paper']")
+        seeds = {} if args.seeds is None else {"seeds": args.seeds}
         results = run_mnist_experiment(
-            root, episodes=args.episodes, eval_episodes=args.eval_episodes, seeds=args.seeds,
+            root, episodes=args.episodes, eval_episodes=args.eval_episodes, **seeds,
             strength=args.strength, out=args.out, progress=not args.no_progress,
         )
         print_report(results, args.out)
@@ -126,10 +143,15 @@ def run(args: argparse.Namespace) -> int:
     env_kwargs = {}
     if args.fog is not None:
         env_kwargs["fog"] = args.fog
-    brake_light = settings.pop("brake_light")
-    if args.env in ("highway", "highway-mdp"):
+    brake_light = settings.pop("brake_light", None)
+    if brake_light is not None:
+        if args.env not in ("highway", "highway-mdp"):
+            raise ValueError(f"--brake-light applies to highway and highway-mdp, not {args.env}")
         env_kwargs["brake_light"] = brake_light
-    config = ExperimentConfig(env=args.env, strength=args.strength, out=args.out, env_kwargs=env_kwargs, **settings)
+    if settings.get("seeds") is None:
+        settings.pop("seeds", None)  # ExperimentConfig's default (5 seeds)
+    config = ExperimentConfig(env=args.env, strength=args.strength, preset=args.preset, out=args.out,
+                              env_kwargs=env_kwargs, certificate=not args.no_certificate, **settings)
     folder = run_folder(config)
     state = folder.state()
     if state == "complete":
@@ -157,14 +179,12 @@ def add_cell_options(parser: argparse.ArgumentParser, *, defaults: bool = True) 
     parser.add_argument("--horizon", type=int, default=default(None), help="decisions per episode (default: the env's, 100 for highway)")
     parser.add_argument("--episodes", type=int, default=default(200), help="expert episodes per training seed (default: 200)")
     parser.add_argument("--eval-episodes", type=int, default=default(200), help="evaluation episodes per method and seed (default: 200)")
-    parser.add_argument("--seeds", type=parse_seeds, default=default((0, 1, 2)), help="training seeds: a count or a comma list (default: 3)")
+    parser.add_argument("--seeds", type=parse_seeds, default=default(None),
+                        help="training seeds: a count or a comma list (default: ExperimentConfig's, 5 seeds)")
     parser.add_argument("--backend", choices=("torch", "highway-env"), default=default("torch"),
                         help="traffic simulator of the highway envs (default: torch, vectorised)")
     parser.add_argument(
-        "--brake-light", choices=("exogenous", "physical"), default=default("exogenous"),
-        help="highway brake light: 'exogenous' (default; the paper's SCM, where the π-backdoor sets exist) or "
-        "'physical' (real braking of the front car; its honest diagram is not π-backdoor imitable, see "
-        "docs/environments.md)",
+        "--brake-light", choices=("exogenous", "physical"), default=default(None), help=_BRAKE_LIGHT_HELP,
     )
     parser.add_argument("--methods", default=default(None),
                         help="comma list of causal-bc, naive-bc, causal-gan, naive-gan, causal-gail, gail, ppo-reward "
@@ -199,8 +219,6 @@ def add_cell_options(parser: argparse.ArgumentParser, *, defaults: bool = True) 
 _CELL_OPTIONS = ("horizon", "episodes", "eval_episodes", "seeds", "backend", "brake_light", "methods", "frames", "num_envs",
                  "epochs", "batch_size", "lr", "hidden", "window", "imitator", "sequence_batch_size", "logger", "save_data",
                  "no_progress")
-#: how fog is drawn (highway, racetrack)
-FOG_MODES = ("per_step", "episode", "markov")
 
 
 def add_parser(subparsers) -> None:
@@ -215,9 +233,26 @@ def add_parser(subparsers) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("env", choices=sorted(ENVIRONMENTS), metavar="ENV", help=f"one of: {', '.join(ENVIRONMENTS)}")
-    parser.add_argument("--strength", type=float, default=1.0, help="confounding_strength in [0, 1] (default: 1)")
-    parser.add_argument("--fog", choices=FOG_MODES, default=None, help="how fog is drawn (highway, racetrack)")
+    add_env_arguments(parser, simulator=False)
     parser.add_argument("--out", default="outputs/experiment", help="output folder (default: outputs/experiment)")
     parser.add_argument("--mnist-root", default=None, help="folder of the MNIST IDX files (mnist only)")
     add_cell_options(parser)
+    parser.add_argument("--no-certificate", action="store_true", help="skip the bias certificate")
     parser.set_defaults(func=run, interrupted="no results.json was written; the same command resumes the run")
+
+
+def add_env_arguments(parser: argparse.ArgumentParser, *, simulator: bool = True) -> None:
+    """The env options of one cell: ``--preset``, ``--strength``, ``--fog`` (``experiment`` and
+    ``certify``), and with ``simulator`` ``--backend`` and ``--brake-light`` (``certify``; the
+    experiment takes those from :func:`add_cell_options`)."""
+    parser.add_argument("--preset", default=None,
+                        help="the env's preset (default: its biting one, 'confounded' for the highway envs; "
+                        "'paper' is the reference; `cil-torchrl envs` lists them)")
+    parser.add_argument("--strength", type=float, default=1.0,
+                        help="confounding_strength in [0, 1]: 0 makes W independent of the confounder (default: 1)")
+    parser.add_argument("--fog", choices=FOG_MODES, default=None,
+                        help="how fog is drawn (highway, racetrack; default: the preset's)")
+    if simulator:
+        parser.add_argument("--backend", choices=("torch", "highway-env"), default="torch",
+                            help="traffic simulator of the highway envs (default: torch, vectorised)")
+        parser.add_argument("--brake-light", choices=("exogenous", "physical"), default=None, help=_BRAKE_LIGHT_HELP)

@@ -22,6 +22,9 @@ __all__ = [
     "BRAKING_THRESHOLD",
     "FOG_MODES",
     "BRAKE_LIGHT_MODES",
+    "BRAKE_RESPONSES",
+    "FOG_FASTER_REWARDS",
+    "RECKLESS_PENALTY",
     "LANE_LEFT",
     "IDLE",
     "LANE_RIGHT",
@@ -41,6 +44,7 @@ __all__ = [
     "lanes_open",
     "warning_table",
     "warning_light",
+    "fog_evidence",
     "expert_action",
     "step_reward",
 ]
@@ -55,6 +59,12 @@ MERGE_REAR_GAP = 5.0
 BRAKING_THRESHOLD = -1.0
 FOG_MODES = ("per_step", "episode", "markov")
 BRAKE_LIGHT_MODES = ("physical", "exogenous")
+#: when the expert obeys the brake light: only while tailgating (reference) or in every state
+BRAKE_RESPONSES = ("tailgating", "always")
+#: the reward of FASTER in fog: half the speed (reference) or the reckless-driving penalty
+FOG_FASTER_REWARDS = ("half_speed", "reckless")
+#: the reward of a reckless FASTER (tailgating; in the "reckless" regime, any FASTER in fog)
+RECKLESS_PENALTY = {"clear": -10.0, "fog": -20.0}
 LANE_LEFT, IDLE, LANE_RIGHT, FASTER, SLOWER = range(5)
 
 
@@ -234,6 +244,16 @@ def warning_light(brake: torch.Tensor, fog: torch.Tensor, table: torch.Tensor, g
     return bernoulli(p, brake.shape, generator)
 
 
+def fog_evidence(
+    *, prev_action: torch.Tensor, prev_lane: torch.Tensor, has_prev: torch.Tensor, lane: torch.Tensor, lanes: int
+) -> torch.Tensor:
+    """The expert's fog detector: after the first step, the lane expected from ``L_{t-1}`` and
+    ``X_{t-1}`` (clamped to the road) differs from the reading ``L_t``."""
+    shift = (prev_action == LANE_RIGHT).long() - (prev_action == LANE_LEFT).long()
+    expected = (prev_lane + shift).clamp(0, lanes - 1)
+    return has_prev & (expected != lane)
+
+
 def expert_action(
     *,
     prev_action: torch.Tensor,
@@ -245,22 +265,22 @@ def expert_action(
     left_open: torch.Tensor,
     right_open: torch.Tensor,
     lanes: int,
+    brake_response: str = "tailgating",
 ) -> torch.Tensor:
     """The expert's rule (reference §2.3, bugs fixed); it never reads the warning light.
 
-    1. Fog detector: after the first step, the lane expected from ``L_{t-1}`` and ``X_{t-1}``
-       (clamped to the road) differs from ``L_t`` → drive carefully.
-    2. Brake light on while tailgating → SLOWER.
+    1. Fog detector (:func:`fog_evidence`) → drive carefully.
+    2. Brake light on → SLOWER: only while tailgating (``brake_response="tailgating"``, the
+       reference) or in every state (``"always"``: the expert slows for brake lights ahead).
     3. Tailgating → LANE_LEFT if the left lane is open, else LANE_RIGHT if the right one is, unless
        driving carefully; otherwise SLOWER.
     4. Otherwise FASTER, or IDLE when driving carefully.
     """
-    shift = (prev_action == LANE_RIGHT).long() - (prev_action == LANE_LEFT).long()
-    expected = (prev_lane + shift).clamp(0, lanes - 1)
-    careful = has_prev & (expected != lane)
+    careful = fog_evidence(prev_action=prev_action, prev_lane=prev_lane, has_prev=has_prev, lane=lane, lanes=lanes)
     free = torch.where(careful, IDLE, FASTER)
     dodge = torch.where(~careful & left_open, LANE_LEFT, torch.where(~careful & right_open, LANE_RIGHT, SLOWER))
-    action = torch.where(tailgate, torch.where(brake, SLOWER, dodge), free)
+    obey = brake & tailgate if check_choice("brake_response", brake_response, BRAKE_RESPONSES) == "tailgating" else brake
+    action = torch.where(obey, SLOWER, torch.where(tailgate, dodge, free))
     return action.long()
 
 
@@ -271,15 +291,21 @@ def step_reward(
     right_open: torch.Tensor,
     fog: torch.Tensor,
     speed_after: torch.Tensor,
+    fog_faster: str = "half_speed",
 ) -> torch.Tensor:
     """The reference's per-step reward of decision ``t``, with the ego's speed after it.
 
     -10 for a lane change towards a lane read as closed; else -10 (-20 in fog) for FASTER while
-    tailgating; else half the speed for FASTER in fog; else the speed.
+    tailgating; else, for FASTER in fog, half the speed (``fog_faster="half_speed"``, the
+    reference) or the fog's reckless-driving penalty -20 (``"reckless"``: speeding up in fog is
+    as reckless as speeding into the car ahead); else the speed.
     """
+    check_choice("fog_faster", fog_faster, FOG_FASTER_REWARDS)
     bad_merge = ((action == LANE_LEFT) & ~left_open) | ((action == LANE_RIGHT) & ~right_open)
-    reckless = tailgate & (action == FASTER)
+    faster = action == FASTER
     speed = speed_after.to(torch.float32)
-    reward = torch.where(fog & (action == FASTER), 0.5 * speed, speed)
-    reward = torch.where(reckless, torch.where(fog, -20.0, -10.0), reward)
+    fog_faster_reward = 0.5 * speed if fog_faster == "half_speed" else torch.full_like(speed, RECKLESS_PENALTY["fog"])
+    reward = torch.where(fog & faster, fog_faster_reward, speed)
+    reckless = torch.where(fog, RECKLESS_PENALTY["fog"], RECKLESS_PENALTY["clear"])
+    reward = torch.where(tailgate & faster, reckless, reward)
     return torch.where(bad_merge, torch.full_like(reward, -10.0), reward)

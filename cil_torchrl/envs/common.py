@@ -21,13 +21,37 @@ mechanisms in :meth:`ConfoundedEnv._scm_reset` and :meth:`ConfoundedEnv._scm_ste
 returning the new node values; the base class builds the specs, validates actions, counts
 steps, truncates at the horizon, and owns the random stream (one :class:`torch.Generator`
 per env, so seeding is exact and rendering can never consume it).
+
+**Presets.** :attr:`ConfoundedEnv.presets` maps a preset name to constructor arguments;
+``preset="paper"`` is the reference parameterisation, and an env may add a regime where the
+naive imitator's use of the confounded signal costs return (``"confounded"`` for the highway
+envs, the default of ``cil-torchrl experiment``: :attr:`ConfoundedEnv.experiment_preset`).
+Arguments given explicitly override the preset's (:meth:`ConfoundedEnv.preset_arguments`).
+
+**Certificate hooks** (:mod:`cil_torchrl.evaluation.certificate`). An env whose expert acts by a
+deterministic rule of its observed inputs and one hidden discrete *cue* ``H`` (the brake light)
+names the cue in :attr:`ConfoundedEnv.cue` and implements two methods that read its *current*
+step (the TensorDict it last returned, plus any history it keeps internally):
+
+* :meth:`ConfoundedEnv.cue_cells` — integer cells of the causal view (``Z_t``), the naive view
+  (``Z_t, W_t``) and the behaviour (``Z_t, W_t, U_t``): the certificate estimates
+  ``P(H | cell)`` by counting in an expert collection, so a cell must be (or coarsen with a
+  documented approximation) the information each policy conditions the cue on;
+* :meth:`ConfoundedEnv.expert_action_given_cue` — the expert's action at this step for every
+  value of the cue (``[*batch, n_cue, *action_shape]``).
+
+From these the oracle (perfectly fitted) imitators resample the cue from ``P(H | Z_t)`` or
+``P(H | Z_t, W_t)`` and apply the expert's rule, and the first-order bias is the importance-weighted
+average ``(P(h | Z, W) - P(h | Z)) / P(h | Z, W, U) * return-to-go`` over expert steps. The
+defaults raise :class:`NotImplementedError`.
 """
 from __future__ import annotations
 
 import abc
 import dataclasses
 from collections.abc import Mapping, Sequence
-from typing import TYPE_CHECKING, Literal
+from types import MappingProxyType
+from typing import TYPE_CHECKING, Any, ClassVar, Literal
 
 import torch
 from tensordict import TensorDict, TensorDictBase
@@ -37,7 +61,11 @@ from torchrl.envs import EnvBase
 if TYPE_CHECKING:  # identify never imports torch, envs may import identify
     from cil_torchrl.identify import CausalDiagram
 
-__all__ = ["Variable", "ConfoundedEnv", "check_device"]
+__all__ = ["Variable", "ConfoundedEnv", "CUE_VIEWS", "check_device"]
+
+#: the cells :meth:`ConfoundedEnv.cue_cells` returns: causal ``Z_t``, naive ``(Z_t, W_t)``,
+#: behaviour ``(Z_t, W_t, U_t)`` (what the expert's cue is drawn given)
+CUE_VIEWS = ("causal", "naive", "behaviour")
 
 
 def check_device(device: torch.device | str | None) -> torch.device | None:
@@ -120,15 +148,20 @@ class ConfoundedEnv(EnvBase):
 
     Subclasses set the class attributes :attr:`variables` (per-step SCM variables other than
     the action) and :attr:`action` (the action variable, named ``"X"``), and implement
-    :meth:`_scm_reset`, :meth:`_scm_step`, :meth:`causal_diagram`.
+    :meth:`_scm_reset`, :meth:`_scm_step`, :meth:`causal_diagram`; they may add
+    :attr:`presets` and the certificate hooks (:attr:`cue`, :meth:`cue_cells`,
+    :meth:`expert_action_given_cue`), see the module docstring.
 
     Args:
         horizon: number of decisions per episode (``1`` for single-step envs).
         batch_size: ``()`` or ``(N,)`` independent environments.
         seed: seed of the env's random stream (``None``: drawn from torch's global RNG).
         device: where tensors live.
-        confounding_strength: in ``[0, 1]``; 0 removes the confounding bias, 1 is the
-            strongest (each env documents how it maps the knob to its probabilities).
+        confounding_strength: in ``[0, 1]``; 0 makes the observed signal ``W`` independent of
+            the confounder (no confounding bias), 1 is the preset's full strength (each env
+            documents how it maps the knob to its probabilities).
+        preset: the name of the preset the subclass resolved its arguments from (a key of
+            :attr:`presets`), recorded as :attr:`preset`.
 
     The SCM random stream is :attr:`generator`; subclasses must draw every SCM sample from it
     (``torch.rand(..., generator=self.generator)``) and nothing else may draw from it.
@@ -145,6 +178,12 @@ class ConfoundedEnv(EnvBase):
     variables: tuple[Variable, ...] = ()
     action: Variable
     outcome: str = "Y"
+    #: preset name -> constructor arguments; ``"paper"`` is the reference parameterisation
+    presets: ClassVar[Mapping[str, Mapping[str, Any]]] = MappingProxyType({"paper": MappingProxyType({})})
+    #: the preset ``cil-torchrl experiment`` and ``ExperimentConfig`` use unless told otherwise
+    experiment_preset: ClassVar[str] = "paper"
+    #: the hidden discrete cue the expert reads (a latent variable); ``None``: no certificate
+    cue: ClassVar[str | None] = None
 
     def __init__(
         self,
@@ -154,10 +193,15 @@ class ConfoundedEnv(EnvBase):
         seed: int | None = None,
         device: torch.device | str | None = "cpu",
         confounding_strength: float = 1.0,
+        preset: str = "paper",
     ) -> None:
         if isinstance(horizon, bool) or not isinstance(horizon, int) or horizon < 1:
             raise ValueError(f"horizon must be an integer >= 1, got {horizon!r}")
-        strength = float(confounding_strength)
+        self.check_preset(preset)
+        try:
+            strength = float(confounding_strength)
+        except (TypeError, ValueError):
+            raise ValueError(f"confounding_strength must be a number in [0, 1], got {confounding_strength!r}") from None
         if not 0.0 <= strength <= 1.0:  # also rejects NaN
             raise ValueError(f"confounding_strength must lie in [0, 1], got {confounding_strength!r}")
         batch_size = torch.Size(batch_size)
@@ -166,12 +210,71 @@ class ConfoundedEnv(EnvBase):
         super().__init__(device=check_device(device), batch_size=batch_size)
         self.horizon = horizon
         self.confounding_strength = strength
+        self.preset = preset
         self.generator = torch.Generator(device=self.device)
         self._make_specs()
         self._step_count = torch.zeros((*self.batch_size, 1), dtype=torch.int64, device=self.device)
         if seed is None:
             seed = int(torch.randint(0, 2**62, (), dtype=torch.int64).item())
         self.set_seed(seed)
+
+    # ------------------------------------------------------------------ presets
+    @classmethod
+    def check_preset(cls, preset: str) -> str:
+        """``preset`` if it names one of :attr:`presets`; ValueError naming the choices otherwise."""
+        if not isinstance(preset, str) or preset not in cls.presets:
+            raise ValueError(f"unknown preset {preset!r} for {cls.__name__}; choose one of {list(cls.presets)}")
+        return preset
+
+    @classmethod
+    def preset_arguments(cls, preset: str, **given: Any) -> dict[str, Any]:
+        """The constructor arguments of ``preset`` with every argument given as non-``None`` on top.
+
+        Examples:
+            >>> from cil_torchrl.envs import HighwayEnv
+            >>> HighwayEnv.preset_arguments("paper", u_prob=0.5)["u_prob"]
+            0.5
+            >>> HighwayEnv.preset_arguments("paper")["u_prob"]
+            0.2
+            >>> HighwayEnv.preset_arguments("sunny")
+            Traceback (most recent call last):
+            ...
+            ValueError: unknown preset 'sunny' for HighwayEnv; choose one of ['paper', 'confounded']
+        """
+        values = dict(cls.presets[cls.check_preset(preset)])
+        values.update({name: value for name, value in given.items() if value is not None})
+        return values
+
+    # ------------------------------------------------------------------ certificate hooks
+    def cue_cells(self, tensordict: TensorDictBase) -> dict[str, torch.Tensor]:
+        """The cells of the current step for :data:`CUE_VIEWS` (certificate hook).
+
+        Args:
+            tensordict: the TensorDict the env returned for the current step (root level).
+
+        Returns:
+            ``{"causal": c, "naive": n, "behaviour": b}``, each an int64 tensor of shape
+            ``batch_size`` with values ``>= 0``: ``P(cue | causal cell)`` stands for
+            ``P(cue | Z_t)``, ``P(cue | naive cell)`` for ``P(cue | Z_t, W_t)`` and
+            ``P(cue | behaviour cell)`` for ``P(cue | Z_t, W_t, U_t)``; the certificate estimates
+            the three by counting in an expert collection.
+        """
+        raise NotImplementedError(
+            f"{type(self).__name__} does not implement the certificate hooks (cue, cue_cells, "
+            "expert_action_given_cue); see cil_torchrl.envs.common"
+        )
+
+    def expert_action_given_cue(self, tensordict: TensorDictBase) -> torch.Tensor:
+        """The expert's action at the current step for every value of :attr:`cue` (certificate hook).
+
+        Returns:
+            ``[*batch_size, n_cue, *action_shape]``; entry ``[..., h, ...]`` is what the expert
+            would do now if the cue were ``h`` (everything else as it is).
+        """
+        raise NotImplementedError(
+            f"{type(self).__name__} does not implement the certificate hooks (cue, cue_cells, "
+            "expert_action_given_cue); see cil_torchrl.envs.common"
+        )
 
     # ------------------------------------------------------------------ metadata
     @classmethod

@@ -14,10 +14,20 @@ Per step ``t`` (the physical traffic state ``S_t`` is the backend's state, laten
 * ``S_{t+1}`` = highway-env dynamics of ``S_t`` under ``X_t``;
 * reward ``r_t`` from ``X_t, D_t, A_t, B_t, U_t`` and the ego's speed in ``S_{t+1}``; the outcome
   ``Y_T = Σ_t r_t`` (a crash ends the episode).
+
+Presets (:attr:`HighwayEnv.presets`): ``"paper"`` is the reference parameterisation (the env's
+default); ``"confounded"`` (the default of ``cil-torchrl experiment``) keeps every edge of Fig. 4
+and changes three mechanisms so that the naive imitator's use of ``W`` costs return: the expert
+slows for a brake light in every state (not only while tailgating) and the brake light is a coin
+flip (``I_t ~ Bern(1/2)``, exogenous), fog blinds the dashboard warning (it relays the brake light
+with the reference's 0.9 / 0.1 in clear weather and fires with 0.1 whatever ``I`` in fog), and
+speeding up in fog earns the fog's reckless-driving penalty (-20) instead of half the speed.
+``docs/environments.md`` derives what each does to the naive imitator.
 """
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from types import MappingProxyType
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -29,9 +39,25 @@ from cil_torchrl.envs.common import ConfoundedEnv, Variable
 from cil_torchrl.envs.rendering import draw_traffic_overlays
 
 if TYPE_CHECKING:
+    from tensordict import TensorDictBase
+
     from cil_torchrl.identify import CausalDiagram, StepTemplate
 
-__all__ = ["HighwayEnv", "highway_variables"]
+__all__ = ["HighwayEnv", "highway_variables", "HIGHWAY_PRESETS"]
+
+#: preset name -> SCM arguments of :class:`HighwayEnv` (and :class:`~cil_torchrl.envs.HighwayMDPEnv`)
+HIGHWAY_PRESETS = MappingProxyType({
+    "paper": MappingProxyType({
+        "u_prob": 0.2, "l_dist": (0.2, 0.6, 0.2), "i_prob": 0.9, "w_probs": (0.9, 0.6, 0.4, 0.1),
+        "fog": "per_step", "fog_persistence": 0.9, "brake_light": "physical",
+        "brake_response": "tailgating", "fog_faster": "half_speed",
+    }),
+    "confounded": MappingProxyType({
+        "u_prob": 0.2, "l_dist": (0.2, 0.6, 0.2), "i_prob": 0.5, "w_probs": (0.1, 0.9, 0.1, 0.1),
+        "fog": "per_step", "fog_persistence": 0.9, "brake_light": "exogenous",
+        "brake_response": "always", "fog_faster": "reckless",
+    }),
+})  # fmt: skip
 
 _ACTION = Variable("X", "discrete", observed=True, n=5, description="meta-action: LANE_LEFT, IDLE, LANE_RIGHT, FASTER, SLOWER")
 
@@ -65,16 +91,21 @@ class HighwayEnv(ConfoundedEnv):
         traffic_config: a :class:`TrafficConfig`, a dict of its fields, or ``None`` (highway-v0).
         confounding_strength: ``s`` in [0, 1]: ``P(W | I, U) = (1-s) w̄(I) + s w(I, U)`` with
             ``w̄(I)`` the fog-averaged table, so at 0 the warning light carries no information
-            about the fog (and the diagram drops ``U → W``); at 1 it is the reference's table.
+            about the fog (and the diagram drops ``U → W``); at 1 it is the preset's table.
+        preset: ``"paper"`` (default: the reference) or ``"confounded"`` (see the module
+            docstring); every argument below defaults to the preset's value.
         u_prob: ``P(U_t = 1)``.
         l_dist: lane-reading offset ``(-1, 0, +1)`` probabilities in fog.
-        i_prob: brake-light accuracy.
-        w_probs: reference ``P(W=1)`` for ``(I,U) = (1,1), (1,0), (0,1), (0,0)``.
+        i_prob: brake-light accuracy (exogenous: ``P(I_t = 1) = 1 - i_prob``).
+        w_probs: ``P(W=1)`` for ``(I,U) = (1,1), (1,0), (0,1), (0,0)``.
         fog: ``"per_step"`` (reference), ``"episode"`` or ``"markov"``.
         fog_persistence: Markov fog: probability that ``U_t = U_{t-1}`` (else redrawn).
         brake_light: ``"physical"`` (``I`` follows the front car's real braking) or
             ``"exogenous"`` (``I`` independent noise, the reference's effective behaviour: see
             ``docs/environments.md`` for why only this variant is π-backdoor imitable).
+        brake_response: the expert obeys the brake light ``"tailgating"`` (reference) or
+            ``"always"``.
+        fog_faster: reward of FASTER in fog: ``"half_speed"`` (reference) or ``"reckless"`` (-20).
 
     Examples:
         >>> env = HighwayEnv(horizon=3, batch_size=[2], backend="torch", seed=0)
@@ -87,6 +118,9 @@ class HighwayEnv(ConfoundedEnv):
 
     variables = highway_variables(4)
     action = _ACTION
+    presets = HIGHWAY_PRESETS
+    experiment_preset = "confounded"
+    cue = "I"
 
     def __init__(
         self,
@@ -98,26 +132,37 @@ class HighwayEnv(ConfoundedEnv):
         backend: str | TrafficBackend = "highway-env",
         traffic_config: TrafficConfig | Mapping | None = None,
         confounding_strength: float = 1.0,
-        u_prob: float = 0.2,
-        l_dist: Sequence[float] = (0.2, 0.6, 0.2),
-        i_prob: float = 0.9,
-        w_probs: Sequence[float] = (0.9, 0.6, 0.4, 0.1),
-        fog: str = "per_step",
-        fog_persistence: float = 0.9,
-        brake_light: str = "physical",
+        preset: str = "paper",
+        u_prob: float | None = None,
+        l_dist: Sequence[float] | None = None,
+        i_prob: float | None = None,
+        w_probs: Sequence[float] | None = None,
+        fog: str | None = None,
+        fog_persistence: float | None = None,
+        brake_light: str | None = None,
+        brake_response: str | None = None,
+        fog_faster: str | None = None,
     ) -> None:
+        p = self.preset_arguments(
+            preset, u_prob=u_prob, l_dist=l_dist, i_prob=i_prob, w_probs=w_probs, fog=fog,
+            fog_persistence=fog_persistence, brake_light=brake_light, brake_response=brake_response,
+            fog_faster=fog_faster,
+        )  # fmt: skip
         given = backend.config if isinstance(backend, TrafficBackend) and traffic_config is None else traffic_config
         self.traffic_config = scm.resolve_traffic_config(given)
-        self.u_prob = scm.check_probability("u_prob", u_prob)
-        self.l_dist = scm.check_distribution("l_dist", l_dist, 3, normalised=True)
-        self.i_prob = scm.check_probability("i_prob", i_prob)
-        self.w_probs = scm.check_distribution("w_probs", w_probs, 4, normalised=False)
-        self.fog = scm.check_choice("fog mode", fog, scm.FOG_MODES)
-        self.fog_persistence = scm.check_probability("fog_persistence", fog_persistence)
-        self.brake_light = scm.check_choice("brake_light", brake_light, scm.BRAKE_LIGHT_MODES)
+        self.u_prob = scm.check_probability("u_prob", p["u_prob"])
+        self.l_dist = scm.check_distribution("l_dist", p["l_dist"], 3, normalised=True)
+        self.i_prob = scm.check_probability("i_prob", p["i_prob"])
+        self.w_probs = scm.check_distribution("w_probs", p["w_probs"], 4, normalised=False)
+        self.fog = scm.check_choice("fog mode", p["fog"], scm.FOG_MODES)
+        self.fog_persistence = scm.check_probability("fog_persistence", p["fog_persistence"])
+        self.brake_light = scm.check_choice("brake_light", p["brake_light"], scm.BRAKE_LIGHT_MODES)
+        self.brake_response = scm.check_choice("brake_response", p["brake_response"], scm.BRAKE_RESPONSES)
+        self.fog_faster = scm.check_choice("fog_faster", p["fog_faster"], scm.FOG_FASTER_REWARDS)
         self.variables = highway_variables(self.traffic_config.lanes_count)
         super().__init__(
-            horizon=horizon, batch_size=batch_size, seed=seed, device=device, confounding_strength=confounding_strength
+            horizon=horizon, batch_size=batch_size, seed=seed, device=device, confounding_strength=confounding_strength,
+            preset=preset,
         )
         n = max(self.batch_size.numel(), 1)
         self.backend = scm.build_backend(backend, n, traffic_config, self.device, horizon)
@@ -154,18 +199,20 @@ class HighwayEnv(ConfoundedEnv):
             "speed": state["ego_speed"].to(torch.float32),
         }
 
-    def _expert(self) -> torch.Tensor:
+    def _expert(self, brake: torch.Tensor | None = None) -> torch.Tensor:
+        """The expert's action now, with the brake light ``brake`` (default: the real ``I_t``)."""
         n = self._nodes
         return scm.expert_action(
             prev_action=self._prev_action,
             prev_lane=self._prev_lane,
             has_prev=self._has_prev,
             lane=n["L"],
-            brake=n["I"].bool(),
+            brake=n["I"].bool() if brake is None else brake,
             tailgate=n["D"].bool(),
             left_open=n["A"].bool(),
             right_open=n["B"].bool(),
             lanes=self.traffic_config.lanes_count,
+            brake_response=self.brake_response,
         )
 
     def _publish(self) -> dict[str, torch.Tensor]:
@@ -187,12 +234,47 @@ class HighwayEnv(ConfoundedEnv):
         self.backend.step(action)
         state = self.backend.state()
         n = self._nodes
-        reward = scm.step_reward(action, n["D"].bool(), n["A"].bool(), n["B"].bool(), n["U"].bool(), state["ego_speed"])
+        reward = scm.step_reward(
+            action, n["D"].bool(), n["A"].bool(), n["B"].bool(), n["U"].bool(), state["ego_speed"], self.fog_faster
+        )
         self._prev_action, self._prev_lane = action.clone(), n["L"].clone()
         self._has_prev = torch.ones_like(self._has_prev)
         self._nodes = self._sample_nodes(state, self._fog.step())
         self._nodes["expert_action"] = self._expert()
         return self._publish(), reward.reshape(self.batch_size), state["crashed"].reshape(self.batch_size)
+
+    # ------------------------------------------------------------------ certificate hooks
+    def cue_cells(self, tensordict: TensorDictBase | None = None) -> dict[str, torch.Tensor]:
+        """Cells of the brake light's conditionals at the current step (certificate hook).
+
+        With the exogenous brake light ``I_t`` is independent of everything before ``W_t``, so
+        ``P(I_t | Z_t) = P(I_t)`` (causal: one cell) and ``P(I_t | Z_t, W_t, U_t) = P(I_t | W_t,
+        U_t)`` (behaviour: ``(W_t, U_t)``) exactly. The naive ``P(I_t | Z_t, W_t)`` depends on
+        ``Z_t`` through what it says about the fog; its cell is ``(W_t, F_t)`` with ``F_t`` the
+        expert's fog detector (the lane reading disagrees with the last lane and action) — an
+        approximation: the rest of the window (past warnings, in episode or Markov fog) is not
+        used. Reads the env's current step; ``tensordict`` is not needed.
+
+        Raises:
+            ValueError: with the physical brake light (``I`` then depends on the traffic, the
+                cells above are wrong, and the env is not π-backdoor imitable anyway).
+        """
+        if self.brake_light != "exogenous":
+            raise ValueError("the certificate needs brake_light='exogenous' (the physical brake light is not imitable)")
+        n = self._nodes
+        evidence = scm.fog_evidence(
+            prev_action=self._prev_action, prev_lane=self._prev_lane, has_prev=self._has_prev, lane=n["L"],
+            lanes=self.traffic_config.lanes_count,
+        )  # fmt: skip
+        cells = {"causal": torch.zeros_like(n["W"]), "naive": 2 * n["W"] + evidence.long(), "behaviour": 2 * n["W"] + n["U"]}
+        return {k: v.reshape(self.batch_size) for k, v in cells.items()}
+
+    def expert_action_given_cue(self, tensordict: TensorDictBase | None = None) -> torch.Tensor:
+        """``[*batch_size, 2]``: the expert's action now with the brake light off and on."""
+        n = self._nodes["I"]
+        off, on = torch.zeros_like(n, dtype=torch.bool), torch.ones_like(n, dtype=torch.bool)
+        actions = torch.stack([self._expert(off), self._expert(on)], -1)
+        return actions.reshape(*self.batch_size, 2)
 
     # ------------------------------------------------------------------ causal diagram
     def step_template(self) -> StepTemplate:

@@ -84,6 +84,7 @@ class MNISTDigitsEnv(ConfoundedEnv):
             and ``p = P(X=1)`` its marginal, so ``P(X=1)`` stays ``0.82`` while the ``U``–``X``
             dependence fades: ``s = 0`` makes ``X`` independent of ``U`` (no confounding bias;
             the diagram keeps ``U -> X`` as a structural, then inactive, edge).
+        preset: ``"paper"``, the reference parameterisation (its only preset so far).
         u_prob: ``P(U=1)``.
         expert_accuracy: ``P(X=U)`` under ``confounding_strength=1``.
         digit_accuracy: ``P(D=X)``.
@@ -119,6 +120,7 @@ class MNISTDigitsEnv(ConfoundedEnv):
         seed: int | None = None,
         split: str = "t10k",
         confounding_strength: float = 1.0,
+        preset: str = "paper",
         u_prob: float = 0.9,
         expert_accuracy: float = 0.9,
         digit_accuracy: float = 0.9,
@@ -144,6 +146,7 @@ class MNISTDigitsEnv(ConfoundedEnv):
             seed=seed,
             device=device,
             confounding_strength=confounding_strength,
+            preset=preset,
         )
         images, labels, table = _digit_images(str(self.root), self.split)
         self._images = images.to(self.device)

@@ -128,6 +128,7 @@ class RacetrackEnv(ConfoundedEnv):
         confounding_strength: in ``[0, 1]``; the warning light's table becomes
             ``s * w_probs + (1 - s) * P(W=1)``, so ``P(W=1)`` is unchanged while ``W``'s
             dependence on ``D`` and ``U`` (the collider path) fades; at 0, ``W`` is pure noise.
+        preset: ``"paper"``, the reference parameterisation (its only preset so far).
         d_prob: ``P(D=1)``, drunk driver.
         u_prob: ``P(U_t=1)``, fog (the stationary probability in every fog mode).
         w_probs: ``P(W_t=1)`` for ``(D, U) = (1, 1), (1, 0), (0, 1), (0, 0)``.
@@ -170,6 +171,7 @@ class RacetrackEnv(ConfoundedEnv):
         batch_size: Sequence[int] | torch.Size = (),
         seed: int | None = None,
         confounding_strength: float = 1.0,
+        preset: str = "paper",
         d_prob: float = 0.5,
         u_prob: float = 0.2,
         w_probs: Sequence[float] = (0.5, 0.4, 0.3, 0.2),
@@ -201,6 +203,7 @@ class RacetrackEnv(ConfoundedEnv):
             seed=seed,
             device=device,
             confounding_strength=confounding_strength,
+            preset=preset,
         )
         import highway_env.envs  # imports pygame: only once an env is built
 

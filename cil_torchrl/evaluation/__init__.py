@@ -9,10 +9,21 @@ entries or dicts, so the pipeline composes it after its interventional rollouts.
 * :mod:`~cil_torchrl.evaluation.logging` — TorchRL loggers (wandb offline by default, CSV,
   TensorBoard) and a :class:`Dashboard` for tables, histograms, images and config;
 * :mod:`~cil_torchrl.evaluation.report` — ``results.json`` (validated), ``summary.md`` and a
-  terminal table.
+  terminal table;
+* :mod:`~cil_torchrl.evaluation.certificate` — the bias certificate: oracle (perfectly fitted)
+  imitators and the first-order causal − naive gap, computed inside an env before any training.
 """
 from __future__ import annotations
 
+from cil_torchrl.evaluation.certificate import (
+    Certificate,
+    CueTables,
+    Estimate,
+    OracleImitator,
+    certify,
+    estimate_cue_tables,
+    first_order_gap,
+)
 from cil_torchrl.evaluation.logging import LOGGER_KINDS, Dashboard, evaluation_scalars, make_logger
 from cil_torchrl.evaluation.metrics import (
     MeanCI,
@@ -40,6 +51,7 @@ from cil_torchrl.evaluation.plots import (
     plot_strength_sweep,
 )
 from cil_torchrl.evaluation.report import (
+    CERTIFICATE_ESTIMATES,
     REQUIRED_METHODS,
     format_table,
     load_results,
@@ -81,6 +93,7 @@ __all__ = [
     "Dashboard",
     # report
     "REQUIRED_METHODS",
+    "CERTIFICATE_ESTIMATES",
     "to_jsonable",
     "validate_results",
     "method_names",
@@ -88,4 +101,12 @@ __all__ = [
     "load_results",
     "format_table",
     "write_summary",
+    # certificate
+    "Estimate",
+    "Certificate",
+    "CueTables",
+    "OracleImitator",
+    "estimate_cue_tables",
+    "first_order_gap",
+    "certify",
 ]

@@ -11,6 +11,8 @@ The results of one experiment are a plain dict:
         "causal": {"mean_return": 969.6, "ci95": [...], "tv": 0.10, ...},
         "naive":  {"mean_return": 777.6, "ci95": [...], "tv": 0.13, ...},
         "gap": {"mean": 192.0, "ci95": [...]},      # optional: causal - naive (paired_gap)
+        "certificate": {"first_order": {"mean": ..., "ci95": [...]}, "oracle_causal": {...},
+                        "oracle_naive": {...}, "oracle_gap": {...}, ...},  # optional (certify)
         ...                                         # extra methods / keys are allowed
     }
 
@@ -41,6 +43,7 @@ import torch
 
 __all__ = [
     "REQUIRED_METHODS",
+    "CERTIFICATE_ESTIMATES",
     "RESULTS_FILENAME",
     "SUMMARY_FILENAME",
     "to_jsonable",
@@ -56,6 +59,8 @@ __all__ = [
 
 #: the methods every experiment reports, in display order
 REQUIRED_METHODS = ("expert", "causal", "naive")
+#: the estimates a ``results["certificate"]`` holds (each ``{"mean", "ci95"}``)
+CERTIFICATE_ESTIMATES = ("first_order", "oracle_causal", "oracle_naive", "oracle_gap")
 RESULTS_FILENAME = "results.json"
 SUMMARY_FILENAME = "summary.md"
 
@@ -218,6 +223,14 @@ def validate_results(results: Mapping[str, Any]) -> None:
         if not isinstance(results["gap"], Mapping):
             raise ValueError("results['gap'] must be a mapping with 'mean' and 'ci95'")
         _check_interval("results['gap']", results["gap"], "mean")
+    if "certificate" in results:
+        certificate = results["certificate"]
+        if not isinstance(certificate, Mapping):
+            raise ValueError("results['certificate'] must be a mapping of estimates")
+        for key in CERTIFICATE_ESTIMATES:
+            if not isinstance(certificate.get(key), Mapping):
+                raise ValueError(f"results['certificate'] is missing the estimate {key!r}")
+            _check_interval(f"results['certificate'][{key!r}]", certificate[key], "mean")
 
 
 # ---------------------------------------------------------------------------- files
@@ -356,7 +369,26 @@ def _gap_line(results: Mapping[str, Any]) -> str | None:
     gap = results.get("gap")
     if gap is None:
         return None
-    return f"causal - naive (paired over seeds): {_fmt(gap['mean'])} {_fmt_ci(gap['ci95'])}"
+    seeds = len(results.get("seeds", ())) or "?"
+    verdict = ""
+    lo, hi = gap["ci95"]
+    if lo is not None and hi is not None:
+        verdict = " (significant: the interval excludes 0)" if lo > 0 or hi < 0 else " (not significant: the interval contains 0)"
+    return f"causal - naive (paired over {seeds} seeds): {_fmt(gap['mean'])} {_fmt_ci(gap['ci95'])}{verdict}"
+
+
+def _certificate_lines(results: Mapping[str, Any]) -> list[str]:
+    """The certificate's estimates, one line each (empty without a certificate)."""
+    certificate = results.get("certificate")
+    if not certificate:
+        return []
+    labels = {
+        "oracle_causal": "oracle causal imitator",
+        "oracle_naive": "oracle naive imitator",
+        "oracle_gap": "oracle gap (causal - naive, paired over episodes)",
+        "first_order": "first-order gap (causal - naive, importance-weighted)",
+    }
+    return [f"{label}: {_fmt(certificate[k]['mean'])} {_fmt_ci(certificate[k]['ci95'])}" for k, label in labels.items()]
 
 
 def format_table(results: Mapping[str, Any]) -> str:
@@ -375,7 +407,10 @@ def format_table(results: Mapping[str, Any]) -> str:
     widths = [max(len(row[i]) for row in rows) for i in range(len(rows[0]))]
     lines = ["  ".join(cell.ljust(w) for cell, w in zip(row, widths)).rstrip() for row in rows]
     gap = _gap_line(safe)
-    return "\n".join(lines + ([gap] if gap else []))
+    certificate = _certificate_lines(safe)
+    if certificate:
+        certificate = ["bias certificate (no training):", *(f"  {line}" for line in certificate)]
+    return "\n".join(lines + ([gap] if gap else []) + certificate)
 
 
 def write_summary(
@@ -406,6 +441,8 @@ def write_summary(
         f"- expert episodes per seed: {safe['episodes']}",
         *([f"- evaluation episodes per method and seed: {safe['eval_episodes']}"] if "eval_episodes" in safe else []),
         f"- training seeds: {', '.join(map(str, safe['seeds']))}",
+        *([f"- preset: {safe['preset']}"] if safe.get("preset") else []),
+        *([f"- confounding strength: {_fmt(safe['confounding_strength'])}"] if "confounding_strength" in safe else []),
         "",
         "## Returns",
         "",
@@ -416,6 +453,16 @@ def write_summary(
     gap = _gap_line(safe)
     if gap:
         lines += ["", gap]
+    certificate = _certificate_lines(safe)
+    if certificate:
+        cert = safe["certificate"]
+        lines += [
+            "", "## Bias certificate (before training)", "",
+            f"Perfectly fitted imitators inside the env (hidden cue `{cert.get('cue', '?')}` resampled from its "
+            f"conditional), {cert.get('eval_episodes', '?')} held-out episodes each; first-order estimate from "
+            f"{cert.get('episodes', '?')} expert episodes with latents. 95 % intervals over episodes.", "",
+            *(f"- {line}" for line in certificate),
+        ]
     lines += ["", "## Adjustment sets (Z)", ""]
     if safe["z_sets"]:
         lines += [f"- `{action}`: {{{', '.join(z)}}}" for action, z in safe["z_sets"].items()]

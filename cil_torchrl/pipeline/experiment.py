@@ -13,7 +13,9 @@ The paper's protocol (§3, §5) with its evaluation flaws fixed:
    seeds; confusion matrices of imitator vs expert actions on held-out expert trajectories;
    action variation across ``W = 0 / 1``;
 5. **report**: ``results.json`` (returns with 95 % intervals over training seeds), plots,
-   ``summary.md`` and a dashboard (wandb offline by default).
+   ``summary.md`` and a dashboard (wandb offline by default), with the env's bias certificate
+   (:func:`~cil_torchrl.evaluation.certify`: oracle imitators and the first-order gap, no
+   training) next to the trained imitators.
 
 The output folder is a :class:`~cil_torchrl.pipeline.runs.RunFolder`: outputs are renamed into
 place with ``results.json`` last (the marker of a complete run, holding the config hash); the
@@ -46,6 +48,7 @@ from cil_torchrl.evaluation import (
     action_variation,
     aggregate_returns,
     binned_histogram,
+    certify,
     confusion_matrix,
     continuous_action_variation,
     format_table,
@@ -69,14 +72,21 @@ from cil_torchrl.pipeline.runs import RunCache, RunFolder, config_hash, temporar
 from cil_torchrl.policies import IMITATORS, sequence_env_transforms
 from cil_torchrl.transforms import AdjustmentSetTransform, StepSlotTransform, learner_episodes, learner_steps
 
-__all__ = ["ExperimentConfig", "run_experiment", "identify_env", "print_report", "EVAL_SEED_OFFSET", "INTERACTION_SEED_OFFSET",
-           "UNHASHED_SETTINGS", "run_folder"]
+__all__ = [
+    "ExperimentConfig", "run_experiment", "identify_env", "print_report", "EVAL_SEED_OFFSET", "INTERACTION_SEED_OFFSET",
+    "UNHASHED_SETTINGS", "run_folder", "CERTIFICATE_SEED_OFFSET", "DEFAULT_SEEDS",
+]
 
 #: evaluation env seeds are ``EVAL_SEED_OFFSET + training seed``: disjoint from training data.
 EVAL_SEED_OFFSET = 1_000_003
 #: on-policy methods (GAIL, PPO) interact with envs seeded ``INTERACTION_SEED_OFFSET + seed``,
 #: disjoint from both the expert data and the evaluation seeds.
 INTERACTION_SEED_OFFSET = 2_000_003
+#: the certificate's two expert collections use env seeds ``CERTIFICATE_SEED_OFFSET + seed`` and
+#: ``... + 1`` (first training seed); its oracle rollouts run on that seed's evaluation envs.
+CERTIFICATE_SEED_OFFSET = 3_000_003
+#: training seeds of an experiment unless told otherwise (every claim rests on >= 5)
+DEFAULT_SEEDS = (0, 1, 2, 3, 4)
 
 #: bins of the continuous-action histogram (racetrack steering in [-1, 1])
 _CONTINUOUS_BINS = 20
@@ -100,8 +110,10 @@ class ExperimentConfig:
         horizon: decisions per episode (``None``: the env's default).
         episodes: expert episodes per training seed.
         eval_episodes: evaluation episodes per method and training seed.
-        seeds: training seeds (CIs are over these).
+        seeds: training seeds (CIs are over these; default: 5).
         strength: ``confounding_strength`` of the env.
+        preset: the env's preset (``None``: its ``experiment_preset``, ``"confounded"`` for the
+            highway envs, where naive imitation provably costs return); resolved on creation.
         backend: traffic backend of the highway envs (``"torch"`` or ``"highway-env"``).
         methods: method names (``None``: causal-bc and naive-bc; the GANs for single-step highway).
         num_envs: environments stepped side by side when collecting and evaluating.
@@ -119,6 +131,7 @@ class ExperimentConfig:
         env_kwargs: extra env constructor arguments (e.g. ``{"fog": "markov"}``).
         baseline_options: budget options of the TorchRL baselines (``{"frames": 20000}``; see
             :class:`~cil_torchrl.baselines.GAILConfig`, :class:`~cil_torchrl.baselines.PPOConfig`).
+        certificate: also compute the env's bias certificate (envs with the certificate hooks).
         progress: progress bars.
     """
 
@@ -126,8 +139,9 @@ class ExperimentConfig:
     horizon: int | None = None
     episodes: int = 200
     eval_episodes: int = 200
-    seeds: Sequence[int] = (0, 1, 2)
+    seeds: Sequence[int] = DEFAULT_SEEDS
     strength: float = 1.0
+    preset: str | None = None
     backend: str = "torch"
     methods: Sequence[str] | None = None
     num_envs: int = 64
@@ -145,6 +159,7 @@ class ExperimentConfig:
     save_data: bool = False
     env_kwargs: Mapping[str, Any] = dataclasses.field(default_factory=dict)
     baseline_options: Mapping[str, Any] = dataclasses.field(default_factory=dict)
+    certificate: bool = True
     progress: bool = True
 
     def __post_init__(self) -> None:
@@ -176,6 +191,9 @@ class ExperimentConfig:
             others = [name for name in self.methods if self.imitator not in get_method(name).imitators]
             if others:
                 raise ValueError(f"imitator={self.imitator!r} applies to the BC methods only, not to {others}")
+        if self.env in envs.ENVIRONMENTS:
+            cls = getattr(envs, envs.ENVIRONMENTS[self.env])
+            self.preset = cls.check_preset(cls.experiment_preset if self.preset is None else self.preset)
 
     def env_arguments(self) -> dict[str, Any]:
         """Constructor arguments of the registered env (those its class accepts)."""
@@ -183,7 +201,7 @@ class ExperimentConfig:
             raise ValueError(f"unknown environment {self.env!r}; choose one of {', '.join(envs.ENVIRONMENTS)}")
         cls = getattr(envs, envs.ENVIRONMENTS[self.env])
         accepted = inspect.signature(cls.__init__).parameters
-        kwargs: dict[str, Any] = {"confounding_strength": self.strength, **self.env_kwargs}
+        kwargs: dict[str, Any] = {"confounding_strength": self.strength, "preset": self.preset, **self.env_kwargs}
         if self.horizon is not None:
             kwargs["horizon"] = self.horizon
         if "backend" in accepted:
@@ -365,6 +383,7 @@ def _aggregate(config: ExperimentConfig, env, runs: list[_SeedRun], z_sets, elap
         "seeds": list(config.seeds),
         "eval_seeds": [EVAL_SEED_OFFSET + s for s in config.seeds],
         "confounding_strength": config.strength,
+        "preset": config.preset,
         "z_sets": {a: sorted(z) for a, z in z_sets.items()},
         "config": config.to_dict(),
         "wall_time_s": elapsed,
@@ -496,7 +515,8 @@ def run_experiment(
     folder.open(force)
     cache = RunCache(out / "cache" if cache_dir is None else cache_dir)
     wandb_options = {"group": group} if group is not None and config.logger == "wandb" else {}
-    dash = Dashboard.create(config.logger, f"{config.env}-s{config.strength:g}", out / "logs",
+    name = f"{config.env}-{config.preset}-s{config.strength:g}" if config.preset else f"{config.env}-s{config.strength:g}"
+    dash = Dashboard.create(config.logger, name, out / "logs",
                             config={**config.to_dict(), "config_hash": folder.hash}, **wandb_options)
     exit_code = 1  # anything but a clean finish marks the dashboard's run failed
     try:
@@ -507,6 +527,17 @@ def run_experiment(
             _log_history(dash, seed, run)
             runs.append(run)
         results = _aggregate(config, probe, runs, z_sets, time.perf_counter() - start)
+        if config.certificate and probe.cue is not None:
+            seed = config.seeds[0]
+            results["certificate"] = certify(
+                make_env, episodes=config.episodes, eval_episodes=config.eval_episodes,
+                data_seed=CERTIFICATE_SEED_OFFSET + seed, eval_seed=EVAL_SEED_OFFSET + seed, progress=config.progress,
+            ).to_dict()
+            results["wall_time_s"] = time.perf_counter() - start
+            dash.log_table("certificate", [
+                {"estimate": key, "mean": v["mean"], "ci95_lo": v["ci95"][0], "ci95_hi": v["ci95"][1]}
+                for key, v in results["certificate"].items() if isinstance(v, Mapping)
+            ])
         results["config_hash"] = folder.hash
         with folder.staging() as stage:
             plots = _plots(stage, probe, results, runs, diagram, config.methods)

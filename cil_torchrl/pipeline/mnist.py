@@ -177,7 +177,7 @@ def run_mnist_experiment(
     *,
     episodes: int = 5000,
     eval_episodes: int = 5000,
-    seeds: Sequence[int] = (0, 1, 2),
+    seeds: Sequence[int] = (0, 1, 2, 3, 4),
     strength: float = 1.0,
     out: str | Path = "outputs/mnist",
     split: str = "t10k",

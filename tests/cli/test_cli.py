@@ -46,8 +46,62 @@ def test_experiment_highway_end_to_end(tmp_path, capsys):
     assert results["env"] == "highway" and results["horizon"] == 3 and results["seeds"] == [0, 1]
     # the causal sets never contain the warning light W; the naive view is every observed node
     assert not any(node.startswith("W") for z in results["z_sets"].values() for node in z)
+    # the default preset is the biting one, with its exogenous brake light; no env argument forced
+    assert results["preset"] == results["config"]["preset"] == "confounded"
+    assert results["config"]["env_kwargs"] == {}
+    assert set(results["certificate"]) >= {"first_order", "oracle_causal", "oracle_naive", "oracle_gap"}
+    summary = (out / "summary.md").read_text()
+    assert "preset: confounded" in summary and "Bias certificate" in summary
+    assert (out / "returns.png").exists()
+
+
+def test_experiment_paper_preset_round_trips(tmp_path):
+    out = tmp_path / "paper"
+    code = main([
+        "experiment", "highway", "--preset", "paper", "--brake-light", "exogenous", "--horizon", "2",
+        "--episodes", "8", "--eval-episodes", "8", "--seeds", "1", "--num-envs", "8", "--epochs", "1",
+        "--logger", "none", "--out", str(out), "--no-progress", "--no-certificate",
+    ])
+    assert code == 0
+    results = json.loads((out / "results.json").read_text())
+    assert results["preset"] == results["config"]["preset"] == "paper" and "certificate" not in results
     assert results["config"]["env_kwargs"] == {"brake_light": "exogenous"}
-    assert (out / "summary.md").exists() and (out / "returns.png").exists()
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["experiment", "highway", "--preset", "sunny", "--no-progress"], "unknown preset 'sunny' for HighwayEnv; choose one of ['paper', 'confounded']"),
+        (["certify", "highway", "--preset", "sunny"], "choose one of ['paper', 'confounded']"),
+        (["certify", "highway", "--strength", "1.5", "--horizon", "2"], "confounding_strength must lie in [0, 1], got 1.5"),
+        (["experiment", "racetrack", "--brake-light", "physical", "--no-progress"], "--brake-light applies to highway"),
+    ],
+)
+def test_bad_presets_and_strengths_are_clear_errors(argv, message, tmp_path, capsys):
+    assert main([*argv, *(["--out", str(tmp_path)] if argv[0] == "experiment" else [])]) == 2
+    assert message in capsys.readouterr().err
+
+
+def test_envs_lists_presets(capsys):
+    assert main(["envs"]) == 0
+    assert "presets:  paper, confounded (experiment default)" in capsys.readouterr().out
+    assert main(["envs", "--json"]) == 0
+    rows = {row["name"]: row for row in json.loads(capsys.readouterr().out)}
+    assert rows["highway"]["presets"]["confounded"]["brake_response"] == "always"
+    assert rows["highway"]["experiment_preset"] == "confounded" and rows["highway"]["cue"] == "I"
+    assert all(row["experiment_preset"] in row["presets"] and "paper" in row["presets"] for row in rows.values())
+
+
+def test_certify_writes_the_certificate(tmp_path, capsys):
+    code = main(["certify", "highway", "--horizon", "3", "--episodes", "16", "--eval-episodes", "16",
+                 "--num-envs", "16", "--no-progress", "--out", str(tmp_path)])
+    assert code == 0
+    assert "oracle_gap" in capsys.readouterr().out
+    record = json.loads((tmp_path / "certificate.json").read_text())
+    assert record["preset"] == "confounded" and record["env_arguments"]["preset"] == "confounded"
+    for key in ("first_order", "oracle_causal", "oracle_naive", "oracle_gap"):
+        lo, hi = record["certificate"][key]["ci95"]
+        assert lo <= record["certificate"][key]["mean"] <= hi
 
 
 def test_experiment_mnist_needs_data(monkeypatch, capsys):

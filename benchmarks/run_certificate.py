@@ -1,0 +1,69 @@
+"""The bias certificate (no training) of the highway envs: oracle imitators and the first-order gap.
+
+For each setting, ``cil_torchrl.evaluation.certify``: the cue's conditionals counted in one expert
+collection, the first-order (importance-weighted) causal - naive gap from a second one, and the
+oracle causal and naive imitators rolled out on held-out seeds (the experiment's evaluation seeds
+of training seed 0). Intervals are over episodes.
+
+Usage::
+
+    python benchmarks/run_certificate.py                      # H=100, both presets, and the s sweep at H=20
+    python benchmarks/run_certificate.py --episodes 1000 --out benchmarks/results/certificate
+"""
+from __future__ import annotations
+
+from _common import make_parser, setup, timed, write_json, write_run_record
+
+STRENGTHS = (0.0, 0.25, 0.5, 0.75, 1.0)
+
+
+def settings(episodes: int) -> list[dict]:
+    """(env, preset, strength, fog, horizon) cells: the presets side by side, then the s sweeps."""
+    rows = [{"env": env, "preset": preset, "strength": 1.0, "fog": "per_step", "horizon": 100}
+            for env in ("highway", "highway-mdp") for preset in ("confounded", "paper")]
+    rows += [{"env": "single-step-highway", "preset": preset, "strength": 1.0, "horizon": None}
+             for preset in ("confounded", "paper")]
+    rows += [{"env": "highway", "preset": "confounded", "strength": s, "fog": fog, "horizon": 20}
+             for fog in ("per_step", "episode", "markov") for s in STRENGTHS]
+    rows += [{"env": "single-step-highway", "preset": "confounded", "strength": s, "horizon": None} for s in STRENGTHS]
+    return [{**row, "episodes": episodes} for row in rows]
+
+
+def main() -> None:
+    parser = make_parser(__doc__.splitlines()[0], "certificate")
+    parser.add_argument("--episodes", type=int, default=1000, help="episodes per collection and per rollout")
+    parser.add_argument("--only", default=None, help="comma list of envs to run (default: all)")
+    args = parser.parse_args()
+    setup(args.threads)
+    import cil_torchrl.envs as envs
+    from cil_torchrl.evaluation import certify
+    from cil_torchrl.pipeline.experiment import CERTIFICATE_SEED_OFFSET, EVAL_SEED_OFFSET, ExperimentConfig
+
+    rows, total = [], 0.0
+    for cell in settings(args.episodes):
+        if args.only and cell["env"] not in args.only.split(","):
+            continue
+        env_kwargs = {"fog": cell["fog"]} if "fog" in cell else {}
+        config = ExperimentConfig(env=cell["env"], horizon=cell["horizon"], strength=cell["strength"], preset=cell["preset"],
+                                  env_kwargs={**env_kwargs, **({"brake_light": "exogenous"} if "fog" in cell else {})})
+        kwargs, cls = config.env_arguments(), getattr(envs, envs.ENVIRONMENTS[cell["env"]])
+
+        def make_env(seed: int, kwargs=kwargs, cls=cls):
+            return cls(batch_size=[250], seed=seed, **kwargs)
+
+        cert, seconds = timed(lambda make_env=make_env: certify(
+            make_env, episodes=args.episodes, eval_episodes=args.episodes,
+            data_seed=CERTIFICATE_SEED_OFFSET, eval_seed=EVAL_SEED_OFFSET, progress=args.progress))
+        total += seconds
+        rows.append({**cell, "wall_time_s": seconds, **cert.to_dict()})
+        gap, first = cert.oracle_gap, cert.first_order
+        print(f"{cell['env']:20s} {cell['preset']:10s} s={cell['strength']:.2f} {cell.get('fog', '-'):8s} "
+              f"H={cell['horizon']}: expert {cert.expert['mean']:.3f} causal {cert.oracle_causal['mean']:.3f} "
+              f"naive {cert.oracle_naive['mean']:.3f} gap {gap['mean']:.3f} {gap['ci95']} "
+              f"first order {first['mean']:.3f} {first['ci95']} ({seconds:.0f} s)", flush=True)
+        write_json(args.out / "certificate.json", {"rows": rows})
+    write_run_record(args.out, "default", total, {"episodes": args.episodes, "only": args.only})
+
+
+if __name__ == "__main__":
+    main()
