@@ -7,7 +7,7 @@ of training seed 0). Intervals are over episodes.
 
 Usage::
 
-    python benchmarks/run_certificate.py                      # H=100, both presets, and the s sweep at H=20
+    python benchmarks/run_certificate.py                      # H=100, both presets, and the s sweeps at H=20
     python benchmarks/run_certificate.py --episodes 1000 --out benchmarks/results/certificate
 """
 from __future__ import annotations
@@ -17,14 +17,16 @@ from _common import make_parser, setup, timed, write_json, write_run_record
 STRENGTHS = (0.0, 0.25, 0.5, 0.75, 1.0)
 
 
-def settings(episodes: int) -> list[dict]:
+def settings(episodes: int, fogs: tuple[str, ...]) -> list[dict]:
     """(env, preset, strength, fog, horizon) cells: the presets side by side, then the s sweeps."""
-    rows = [{"env": env, "preset": preset, "strength": 1.0, "fog": "per_step", "horizon": 100}
-            for env in ("highway", "highway-mdp") for preset in ("confounded", "paper")]
+    # MDP highway runs the same mechanisms with the same seeds as sequential highway (only its
+    # diagram differs), so its certificate is the sequential one's and is not recomputed
+    rows = [{"env": "highway", "preset": preset, "strength": 1.0, "fog": "per_step", "horizon": 100}
+            for preset in ("confounded", "paper")]
     rows += [{"env": "single-step-highway", "preset": preset, "strength": 1.0, "horizon": None}
              for preset in ("confounded", "paper")]
     rows += [{"env": "highway", "preset": "confounded", "strength": s, "fog": fog, "horizon": 20}
-             for fog in ("per_step", "episode", "markov") for s in STRENGTHS]
+             for fog in fogs for s in STRENGTHS]
     rows += [{"env": "single-step-highway", "preset": "confounded", "strength": s, "horizon": None} for s in STRENGTHS]
     return [{**row, "episodes": episodes} for row in rows]
 
@@ -33,6 +35,8 @@ def main() -> None:
     parser = make_parser(__doc__.splitlines()[0], "certificate")
     parser.add_argument("--episodes", type=int, default=1000, help="episodes per collection and per rollout")
     parser.add_argument("--only", default=None, help="comma list of envs to run (default: all)")
+    parser.add_argument("--fog", action="append", choices=("per_step", "episode", "markov"), default=None,
+                        help="fog modes of the strength sweep (default: all three)")
     args = parser.parse_args()
     setup(args.threads)
     import cil_torchrl.envs as envs
@@ -40,7 +44,7 @@ def main() -> None:
     from cil_torchrl.pipeline.experiment import CERTIFICATE_SEED_OFFSET, EVAL_SEED_OFFSET, ExperimentConfig
 
     rows, total = [], 0.0
-    for cell in settings(args.episodes):
+    for cell in settings(args.episodes, tuple(args.fog or ("per_step", "episode", "markov"))):
         if args.only and cell["env"] not in args.only.split(","):
             continue
         env_kwargs = {"fog": cell["fog"]} if "fog" in cell else {}
@@ -49,7 +53,7 @@ def main() -> None:
         kwargs, cls = config.env_arguments(), getattr(envs, envs.ENVIRONMENTS[cell["env"]])
 
         def make_env(seed: int, kwargs=kwargs, cls=cls):
-            return cls(batch_size=[250], seed=seed, **kwargs)
+            return cls(batch_size=[500], seed=seed, **kwargs)
 
         cert, seconds = timed(lambda make_env=make_env: certify(
             make_env, episodes=args.episodes, eval_episodes=args.episodes,

@@ -202,6 +202,21 @@ class TestLoadErrors:
             load_results(tmp_path / "nope.json")
 
 
+class TestCertificate:
+    def test_rendered_and_validated(self, results, tmp_path):
+        estimate = {"mean": 5.0, "ci95": [1.0, 9.0]}
+        cert = {k: dict(estimate) for k in ("first_order", "oracle_causal", "oracle_naive", "oracle_gap")}
+        with_cert = {**results, "certificate": {**cert, "cue": "I", "episodes": 4, "eval_episodes": 4}}
+        assert "oracle gap (causal - naive, paired over episodes): 5 [1, 9]" in format_table(with_cert)
+        text = write_summary(tmp_path, with_cert).read_text()
+        assert "## Bias certificate (before training)" in text and "cue `I`" in text
+        broken = {**with_cert, "certificate": {**cert, "oracle_gap": {"mean": 20.0, "ci95": [1.0, 9.0]}}}
+        with pytest.raises(ValueError, match=r"results\['certificate'\]\['oracle_gap'\]"):
+            validate_results(to_jsonable(broken))
+        with pytest.raises(ValueError, match="missing the estimate 'first_order'"):
+            validate_results(to_jsonable({**results, "certificate": {k: v for k, v in cert.items() if k != "first_order"}}))
+
+
 class TestRendering:
     def test_format_table(self, results):
         table = format_table(results)
@@ -212,7 +227,8 @@ class TestRendering:
         assert causal.split()[-4:-2] == ["3", "6"]  # seeds, episodes
         gan = next(line for line in lines if line.startswith("gan"))
         assert "800" in gan and gan.split()[2] == "n/a"  # no interval
-        assert lines[-1].startswith("causal - naive (paired over seeds): 192 [")  # diffs 195, 186, 195
+        assert lines[-1].startswith("causal - naive (paired over 3 seeds): 192 [")  # diffs 195, 186, 195
+        assert lines[-1].endswith("(significant: the interval excludes 0)")
         column = lines[0].index("mean return")  # columns are aligned
         assert all(line[column - 2 : column] == "  " and line[column] != " " for line in lines[1:5])
 
@@ -233,7 +249,7 @@ class TestRendering:
         assert "- `X1`: {D0, D1, X0}" in text
         assert "![Returns](plots/returns.png)" in text  # relative inside the folder
         assert f"![Elsewhere]({outside.as_posix()})" in text
-        assert "causal - naive (paired over seeds)" in text
+        assert "causal - naive (paired over 3 seeds)" in text
 
     def test_summary_from_plot_list_and_invalid_results(self, tmp_path, results):
         path = write_summary(tmp_path, results, [tmp_path / "confusion.png"])
