@@ -28,12 +28,14 @@ def settings(episodes: int, fogs: tuple[str, ...]) -> list[dict]:
     rows += [{"env": "highway", "preset": "confounded", "strength": s, "fog": fog, "horizon": 20}
              for fog in fogs for s in STRENGTHS]
     rows += [{"env": "single-step-highway", "preset": "confounded", "strength": s, "horizon": None} for s in STRENGTHS]
-    return [{**row, "episodes": episodes} for row in rows]
+    # single-step episodes are one decision: 8x as many cost less than one sequential cell
+    return [{**row, "episodes": episodes * (8 if row["env"] == "single-step-highway" else 1)} for row in rows]
 
 
 def main() -> None:
     parser = make_parser(__doc__.splitlines()[0], "certificate")
-    parser.add_argument("--episodes", type=int, default=1000, help="episodes per collection and per rollout")
+    parser.add_argument("--episodes", type=int, default=1000,
+                        help="episodes per collection and per rollout (8x for single-step highway)")
     parser.add_argument("--only", default=None, help="comma list of envs to run (default: all)")
     parser.add_argument("--fog", action="append", choices=("per_step", "episode", "markov"), default=None,
                         help="fog modes of the strength sweep (default: all three)")
@@ -55,8 +57,8 @@ def main() -> None:
         def make_env(seed: int, kwargs=kwargs, cls=cls):
             return cls(batch_size=[500], seed=seed, **kwargs)
 
-        cert, seconds = timed(lambda make_env=make_env: certify(
-            make_env, episodes=args.episodes, eval_episodes=args.episodes,
+        cert, seconds = timed(lambda make_env=make_env, n=cell["episodes"]: certify(
+            make_env, episodes=n, eval_episodes=n,
             data_seed=CERTIFICATE_SEED_OFFSET, eval_seed=EVAL_SEED_OFFSET, progress=args.progress))
         total += seconds
         rows.append({**cell, "wall_time_s": seconds, **cert.to_dict()})

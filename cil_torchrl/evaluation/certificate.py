@@ -264,23 +264,21 @@ def certify(
         episode_returns,
     )
 
-    def expert_data(seed: int) -> TensorDictBase:
+    def expert_data(seed: int) -> tuple[TensorDictBase, str, int]:
         env = make_env(seed)
         try:
             if env.cue is None:
                 raise NotImplementedError(f"{type(env).__name__} declares no cue; it has no certificate hooks")
-            return collect_episodes(env, _RecordingExpert(env), episodes, progress=progress and "certificate: expert data")
+            data = collect_episodes(env, _RecordingExpert(env), episodes, progress=progress and "certificate: expert data")
+            return data, env.cue, env.variable(env.cue).n
         finally:
             env.close()
 
-    probe = make_env(data_seed)
-    cue_name, n_cue = probe.cue, probe.variable(probe.cue).n if probe.cue is not None else None
-    probe.close()
-    fit = expert_data(data_seed)
+    fit, cue_name, n_cue = expert_data(data_seed)
     mask = fit.get(MASK_KEY)
     tables = estimate_cue_tables(fit.get(_CUE_KEY)[mask], {v: fit.get((_CELL_KEY, v))[mask] for v in CUE_VIEWS}, n_cue)
 
-    first_order = first_order_gap(expert_data(data_seed + 1), tables)
+    first_order = first_order_gap(expert_data(data_seed + 1)[0], tables)
 
     def rollout(view: str) -> torch.Tensor:
         env = make_env(eval_seed)
