@@ -21,6 +21,8 @@ __all__ = [
     "HighwayEnv",
     "HighwayMDPEnv",
     "RacetrackEnv",
+    "LunarLanderEnv",
+    "LunarLanderContinuousEnv",
     "ENVIRONMENTS",
     "make_env",
 ]
@@ -31,6 +33,8 @@ _LAZY = {
     "HighwayEnv": "cil_torchrl.envs.highway",
     "HighwayMDPEnv": "cil_torchrl.envs.highway_mdp",
     "RacetrackEnv": "cil_torchrl.envs.racetrack",
+    "LunarLanderEnv": "cil_torchrl.envs.lunar_lander",
+    "LunarLanderContinuousEnv": "cil_torchrl.envs.lunar_lander",
 }
 
 #: command-line name -> environment class name
@@ -40,6 +44,8 @@ ENVIRONMENTS = {
     "highway": "HighwayEnv",
     "highway-mdp": "HighwayMDPEnv",
     "racetrack": "RacetrackEnv",
+    "lunar-lander": "LunarLanderEnv",
+    "lunar-lander-continuous": "LunarLanderContinuousEnv",
 }
 
 

@@ -206,6 +206,8 @@ class ExperimentConfig:
             kwargs["horizon"] = self.horizon
         if "backend" in accepted:
             kwargs.setdefault("backend", self.backend)
+        if "fog" in kwargs and "fog" not in accepted and "gust" in accepted:  # the landers' confounder: a gust
+            kwargs["gust"] = kwargs.pop("fog")
         unknown = sorted(set(kwargs) - set(accepted))
         if unknown:
             raise ValueError(f"{cls.__name__} does not take {unknown}")

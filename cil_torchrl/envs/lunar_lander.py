@@ -1,0 +1,416 @@
+"""Lunar lander in gusts: gymnasium's ``LunarLander-v3`` (Box2D) as a confounded SCM.
+
+A tower radios *hold* calls the expert pilot hears and the drone watching the landing does not;
+a dashboard comm light flashes with incoming calls, but a gust's static lights it too. The gust
+is gymnasium's own wind and turbulence, switched on for the steps it blows, and main-engine
+thrust in a gust is expensive. Per step ``t``:
+
+=========  ================================================================  ==========
+node       mechanism                                                         seen by
+=========  ================================================================  ==========
+``U_t``    gust, ``Bern(u_prob)`` per step / once per episode / Markov        latent
+``O_t``    gymnasium's 8-d observation of the lander state ``S_t``            observed
+``R_t``    the tower's hold call, ``Bern(call_prob)`` i.i.d.                  latent
+``W_t``    comm light, ``Bern(P(W=1 | R_t, U_t))``                           observed
+``X_t``    engine command (expert: :func:`heuristic_action` of ``O_t``, or
+           :func:`hold_action` when ``R_t = 1``)                              observed
+``S_t+1``  Box2D: ``S_t`` under ``X_t``, gymnasium's wind and turbulence at
+           ``wind_power U_t``, ``turbulence_power U_t``                       latent
+``r_t``    gymnasium's reward minus ``gust_cost · m_power(X_t) · U_t``         latent
+=========  ================================================================  ==========
+
+The outcome ``Y_T = Σ_t r_t``; a crash, leaving the screen or coming to rest ends the episode
+(gymnasium's ``terminated``), the horizon truncates it.
+
+Why it bites (``docs/environments.md`` has the derivation): the causal imitator acts on
+``P(hold | O_t) = call_prob`` and reproduces the expert; the naive one reads the comm light, which
+in a gust is lit whatever the tower said, so it holds — fires the main engine — more often in
+gusts, exactly where thrust costs ``gust_cost`` per unit of power.
+
+Why the expert ignores the gust: an expert that reacted to ``U_t`` (a windsock the drone cannot
+see) would open ``X_t <- U_t -> S_{t+1} -> Y``, which no set of observed nodes blocks; the hidden
+cue the expert obeys is the call, which reaches ``Y`` only through ``X_t``.
+"""
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
+
+import numpy as np
+import torch
+
+from cil_torchrl.envs import _highway_scm as scm
+from cil_torchrl.envs.common import ConfoundedEnv, Variable
+
+if TYPE_CHECKING:
+    from cil_torchrl.identify import CausalDiagram, StepTemplate
+
+__all__ = [
+    "GUST_MODES",
+    "LEFT_ENGINE",
+    "MAIN_ENGINE",
+    "NOOP",
+    "RIGHT_ENGINE",
+    "LunarLanderContinuousEnv",
+    "LunarLanderEnv",
+    "heuristic_action",
+    "hold_action",
+    "main_engine_power",
+    "require_box2d",
+]
+
+#: how the gust ``U`` evolves (the fog modes of the highway envs)
+GUST_MODES = scm.FOG_MODES
+#: gymnasium's discrete actions
+NOOP, LEFT_ENGINE, MAIN_ENGINE, RIGHT_ENGINE = range(4)
+#: gymnasium's observation bounds (all within this range), used for the spec and the encoding
+OBS_BOUND = 10.0
+#: an overlay marker's side (pixels) and colours
+MARK = 14
+CALL_COLOUR = (255, 100, 0)
+LIGHT_COLOUR = (255, 200, 0)
+GUST_COLOUR = (120, 200, 255)
+
+_OBSERVATION = Variable(
+    "O", "continuous", observed=True, shape=(8,), low=-OBS_BOUND, high=OBS_BOUND,
+    description="gymnasium observation: x, y, vx, vy, angle, angular velocity, leg contacts",
+)  # fmt: skip
+_VARIABLES = (
+    _OBSERVATION,
+    Variable("W", "discrete", observed=True, n=2, description="comm light (lit by calls; a gust's static lights it)"),
+    Variable("R", "discrete", observed=False, n=2, description="tower's hold call (expert only)"),
+    Variable("U", "discrete", observed=False, n=2, description="gust: gymnasium's wind and turbulence on"),
+)
+
+
+def require_box2d():
+    """gymnasium's lunar-lander module; ImportError naming the ``box2d`` extra without Box2D."""
+    try:
+        from gymnasium.envs.box2d import lunar_lander
+    except ImportError as err:
+        raise ImportError(
+            "the lunar-lander environments need Box2D: pip install 'cil-torchrl[box2d]' "
+            f"(import failed: {err})"
+        ) from err
+    except Exception as err:  # gymnasium raises DependencyNotInstalled (not an ImportError)
+        if type(err).__name__ != "DependencyNotInstalled":
+            raise
+        raise ImportError(f"the lunar-lander environments need Box2D: pip install 'cil-torchrl[box2d]' ({err})") from err
+    return lunar_lander
+
+
+def _heuristic_todo(obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """gymnasium ``heuristic``'s ``(angle_todo, hover_todo)`` for a batch ``[..., 8]``."""
+    x, y, vx, vy, angle, spin, leg0, leg1 = np.moveaxis(obs, -1, 0)
+    angle_targ = np.clip(0.5 * x + vx, -0.4, 0.4)
+    hover_targ = 0.55 * np.abs(x)
+    contact = (leg0 != 0) | (leg1 != 0)
+    angle_todo = np.where(contact, 0.0, (angle_targ - angle) * 0.5 - spin)
+    hover_todo = np.where(contact, -0.5 * vy, (hover_targ - y) * 0.5 - 0.5 * vy)
+    return angle_todo, hover_todo
+
+
+def heuristic_action(obs: np.ndarray, continuous: bool) -> np.ndarray:
+    """gymnasium's heuristic lander (``gymnasium.envs.box2d.lunar_lander.heuristic``), batched.
+
+    Numpy, like the simulator it drives (on a handful of envs numpy is several times cheaper
+    than torch's per-op overhead).
+
+    Args:
+        obs: observations ``[..., 8]``.
+        continuous: the continuous action (``[..., 2]``: main, lateral) or the discrete one.
+
+    Returns:
+        ``[...]`` int64 actions in ``0..3``, or ``[..., 2]`` float32 in ``[-1, 1]``.
+
+    Examples:
+        >>> import numpy as np
+        >>> obs = np.array([[0.0, 1.4, 0.0, -0.5, 0.0, 0.0, 0.0, 0.0]])
+        >>> heuristic_action(obs, continuous=False), heuristic_action(obs, continuous=True)
+        (array([0]), array([[-1., -0.]], dtype=float32))
+    """
+    angle_todo, hover_todo = _heuristic_todo(np.asarray(obs, np.float64))
+    if continuous:
+        return np.clip(np.stack([hover_todo * 20 - 1, -angle_todo * 20], -1), -1.0, 1.0).astype(np.float32)
+    action = np.where(angle_todo > 0.05, LEFT_ENGINE, NOOP)
+    action = np.where(angle_todo < -0.05, RIGHT_ENGINE, action)
+    main = (hover_todo > np.abs(angle_todo)) & (hover_todo > 0.05)
+    return np.where(main, MAIN_ENGINE, action).astype(np.int64)
+
+
+def hold_action(obs: np.ndarray, base: np.ndarray, continuous: bool) -> np.ndarray:
+    """The expert's answer to a hold call: full main engine while airborne and descending
+    (arrest the descent), else ``base`` (the heuristic's action); the lateral command is kept.
+
+    Examples:
+        >>> import numpy as np
+        >>> obs = np.array([[0.0, 1.0, 0.0, -0.5, 0.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, -0.1, 0.0, 0.0, 1.0, 1.0]])
+        >>> hold_action(obs, np.array([0, 0]), continuous=False)
+        array([2, 0])
+    """
+    arrest = (obs[..., 6] == 0) & (obs[..., 7] == 0) & (obs[..., 3] < 0)
+    if continuous:
+        return np.stack([np.where(arrest, 1.0, base[..., 0]), base[..., 1]], -1).astype(np.float32)
+    return np.where(arrest, MAIN_ENGINE, base).astype(np.int64)
+
+
+def main_engine_power(action: torch.Tensor, continuous: bool) -> torch.Tensor:
+    """gymnasium's ``m_power`` of an action: 1 for the discrete main engine; for a continuous
+    main command ``m > 0`` it is ``(clip(m, 0, 1) + 1) / 2`` (0.5..1), else 0.
+
+    Examples:
+        >>> import torch
+        >>> main_engine_power(torch.tensor([[0.5, 0.0], [-0.2, 1.0]]), continuous=True)
+        tensor([0.7500, 0.0000])
+    """
+    if continuous:
+        main = action[..., 0]
+        return torch.where(main > 0, (main.clamp(0.0, 1.0) + 1.0) * 0.5, torch.zeros_like(main))
+    return (action == MAIN_ENGINE).to(torch.float32)
+
+
+class LunarLanderEnv(ConfoundedEnv):
+    """gymnasium's lunar lander with gusts, a hidden hold call and a comm light (discrete engines).
+
+    Args:
+        horizon: decisions per episode (gymnasium's ``TimeLimit`` is 1000; the heuristic lands in
+            about 250).
+        batch_size: ``()`` or ``(N,)``; one gymnasium simulator per entry.
+        seed: seed of the SCM stream; each reset draws the simulators' seeds from it.
+        device: where tensors live.
+        confounding_strength: ``s`` in [0, 1]: ``P(W | R, U) = (1-s) w̄(R) + s w(R, U)`` with
+            ``w̄(R)`` the gust-averaged table: at 0 the light carries no information about the
+            gust (the diagram drops ``U → W``), at 1 it is ``w_probs``.
+        u_prob: ``P(U_t = 1)`` (the stationary probability in every gust mode).
+        call_prob: ``P(R_t = 1)``, a hold call.
+        w_probs: ``P(W=1)`` for ``(R, U) = (1, 1), (1, 0), (0, 1), (0, 0)``.
+        gust: ``"per_step"``, ``"episode"`` or ``"markov"``.
+        gust_persistence: Markov gust: probability that ``U_t = U_{t-1}`` (else redrawn).
+        wind_power: gymnasium's ``wind_power`` while a gust blows (0 in calm air).
+        turbulence_power: gymnasium's ``turbulence_power`` while a gust blows.
+        gust_cost: reward lost per unit of main-engine power fired in a gust.
+
+    Examples:
+        >>> env = LunarLanderEnv(horizon=5, batch_size=[2], seed=0)
+        >>> td = env.rollout(5, env.expert_policy())
+        >>> td["observed", "O"].shape, td["action"].shape, td["next", "reward"].shape
+        (torch.Size([2, 5, 8]), torch.Size([2, 5]), torch.Size([2, 5, 1]))
+        >>> sorted(td["observed"].keys()), sorted(td["latent"].keys())
+        (['O', 'W'], ['R', 'U'])
+    """
+
+    continuous = False
+    variables = _VARIABLES
+    action = Variable("X", "discrete", observed=True, n=4, description="engine: NOOP, LEFT, MAIN, RIGHT")
+    #: names of the actions, for plots
+    action_names = ("noop", "left", "main", "right")
+
+    def __init__(
+        self,
+        *,
+        horizon: int = 400,
+        batch_size: Sequence[int] | torch.Size = (),
+        seed: int | None = None,
+        device: torch.device | str | None = "cpu",
+        confounding_strength: float = 1.0,
+        u_prob: float = 0.3,
+        call_prob: float = 0.35,
+        w_probs: Sequence[float] = (0.95, 0.95, 0.95, 0.05),
+        gust: str = "per_step",
+        gust_persistence: float = 0.9,
+        wind_power: float = 10.0,
+        turbulence_power: float = 1.0,
+        gust_cost: float = 3.0,
+    ) -> None:
+        lunar_lander = require_box2d()
+        self.u_prob = scm.check_probability("u_prob", u_prob)
+        self.call_prob = scm.check_probability("call_prob", call_prob)
+        self.w_probs = scm.check_distribution("w_probs", w_probs, 4, normalised=False)
+        self.gust = scm.check_choice("gust mode", gust, GUST_MODES)
+        self.gust_persistence = scm.check_probability("gust_persistence", gust_persistence)
+        for name, value, high in (("wind_power", wind_power, 20.0), ("turbulence_power", turbulence_power, 2.0)):
+            if not 0.0 <= float(value) <= high:  # gymnasium's recommended ranges; also rejects NaN
+                raise ValueError(f"{name} must lie in [0, {high:g}], got {value!r}")
+        if not float(gust_cost) >= 0.0:
+            raise ValueError(f"gust_cost must be >= 0, got {gust_cost!r}")
+        self.wind_power, self.turbulence_power = float(wind_power), float(turbulence_power)
+        self.gust_cost = float(gust_cost)
+        super().__init__(
+            horizon=horizon, batch_size=batch_size, seed=seed, device=device, confounding_strength=confounding_strength
+        )
+        n = max(self.batch_size.numel(), 1)
+        self._sims = [
+            lunar_lander.LunarLander(continuous=self.continuous, enable_wind=True, wind_power=0.0, turbulence_power=0.0)
+            for _ in range(n)
+        ]  # fmt: skip
+        # ``warning_table`` indexes [cue, confounder]: here [R, U]
+        self._light = scm.warning_table(self.w_probs, self.u_prob, self.confounding_strength).to(self.device)
+        self._gust = scm.FogProcess(self.gust, self.u_prob, self.gust_persistence, n, self.generator)
+        zeros = torch.zeros(n, dtype=torch.int64, device=self.device)
+        self._nodes = {"O": torch.zeros(n, 8, device=self.device), "W": zeros, "R": zeros.clone(), "U": zeros.clone()}
+        self._nodes["expert_action"] = self._expert()
+        self._finished = torch.zeros(n, dtype=torch.bool, device=self.device)
+
+    # ------------------------------------------------------------------ SCM
+    def _expert(self) -> torch.Tensor:
+        obs = self._nodes["O"].cpu().numpy()
+        base = heuristic_action(obs, self.continuous)
+        call = self._nodes["R"].cpu().numpy().astype(bool)
+        held = np.where(call[:, None] if self.continuous else call, hold_action(obs, base, self.continuous), base)
+        return torch.as_tensor(held, device=self.device)
+
+    def _draw_cues(self, gust: torch.Tensor) -> None:
+        """The call ``R_t``, the comm light ``W_t`` and the expert's ``X_t`` of the current step."""
+        n = self._nodes
+        n["U"] = gust.long()
+        n["R"] = scm.bernoulli(self.call_prob, gust.shape, self.generator).long()
+        n["W"] = scm.warning_light(n["R"].bool(), gust, self._light, self.generator).long()
+        n["expert_action"] = self._expert()
+
+    def _publish(self) -> dict[str, torch.Tensor]:
+        bs = self.batch_size
+        return {k: v.reshape(torch.Size([*bs, *v.shape[1:]])).clone() for k, v in self._nodes.items()}
+
+    def _scm_reset(self, mask: torch.Tensor) -> dict[str, torch.Tensor]:
+        mask = mask.reshape(-1)
+        seeds = torch.randint(0, 2**31 - 1, mask.shape, generator=self.generator, device=self.device)
+        rows = torch.nonzero(mask).reshape(-1).tolist()
+        if rows:
+            obs = [self._sims[i].reset(seed=int(seeds[i]))[0] for i in rows]
+            self._nodes["O"][rows] = torch.as_tensor(np.stack(obs), dtype=torch.float32, device=self.device)
+        self._finished = self._finished & ~mask
+        previous = {k: v.clone() for k, v in self._nodes.items() if k != "O"}
+        self._draw_cues(self._gust.reset(mask))
+        for k, old in previous.items():
+            keep = mask.reshape(-1, *([1] * (old.ndim - 1)))
+            self._nodes[k] = torch.where(keep, self._nodes[k], old)
+        return self._publish()
+
+    def _scm_step(self, action: torch.Tensor) -> tuple[dict[str, torch.Tensor], torch.Tensor, torch.Tensor]:
+        if self._finished.any():
+            raise RuntimeError(
+                f"{type(self).__name__}: envs {torch.nonzero(self._finished).reshape(-1).tolist()} ended; reset them "
+                "(a '_reset' mask) before stepping again"
+            )
+        action = action.reshape(len(self._sims), *self.action.shape)
+        gust = self._nodes["U"].bool()
+        commands, blowing = action.cpu().numpy(), gust.tolist()
+        obs, reward = np.empty((len(self._sims), 8), np.float32), np.empty(len(self._sims), np.float64)
+        terminated = np.empty(len(self._sims), bool)
+        for i, sim in enumerate(self._sims):
+            sim.wind_power = self.wind_power if blowing[i] else 0.0
+            sim.turbulence_power = self.turbulence_power if blowing[i] else 0.0
+            command = commands[i] if self.continuous else int(commands[i])
+            obs[i], reward[i], terminated[i], _, _ = sim.step(command)
+        penalty = self.gust_cost * main_engine_power(action, self.continuous) * gust
+        reward = torch.as_tensor(reward, dtype=torch.float32, device=self.device) - penalty
+        terminated = torch.as_tensor(terminated, device=self.device)
+        self._finished = terminated.clone()
+        self._nodes["O"] = torch.as_tensor(obs, device=self.device)
+        self._draw_cues(self._gust.step())
+        return self._publish(), reward.reshape(self.batch_size), terminated.reshape(self.batch_size)
+
+    # ------------------------------------------------------------------ causal diagram
+    def step_template(self) -> StepTemplate:
+        """The per-step structure of the implemented mechanisms (see the module docstring).
+
+        ``S`` (latent) is the Box2D state (terrain, legs, wind phase included); ``O`` is what the
+        imitator sees of it. The gust ``U`` is a latent chain in the ``"markov"`` and
+        ``"episode"`` modes (an episode's gust is a chain of copies, which d-separates alike) and
+        acts on the next state: ``U_t → S_{t+1}``; it costs the main engine (``U_t → Y``) and,
+        when ``confounding_strength > 0``, lights the comm light (``U_t → W_t``).
+        """
+        from cil_torchrl.identify import StepTemplate
+
+        edges = [
+            ("S", "O", 0), ("O", "X", 0), ("R", "X", 0), ("R", "W", 0),
+            ("S", "S", 1), ("X", "S", 1), ("U", "S", 1),
+        ]  # fmt: skip
+        if self.confounding_strength > 0:
+            edges.append(("U", "W", 0))
+        if self.gust != "per_step":
+            edges.append(("U", "U", 1))
+        return StepTemplate(
+            variables=["U", "S", "O", "R", "W", "X"],
+            edges=edges,
+            latent=["U", "S", "R"],
+            outcome=self.outcome,
+            outcome_parents=["S", "X", "U"],
+        )
+
+    def causal_diagram(self, horizon: int | None = None) -> CausalDiagram:
+        """The time-unrolled diagram of :meth:`step_template` over ``horizon`` steps.
+
+        Examples:
+            >>> env = LunarLanderEnv(horizon=2, seed=0)
+            >>> from cil_torchrl.identify import find_sequential_pi_backdoor
+            >>> result = find_sequential_pi_backdoor(env.causal_diagram(), env.action_nodes(), env.outcome_node())
+            >>> result.imitable, any(v.startswith("W") for z in result.z_sets.values() for v in z)
+            (True, False)
+        """
+        from cil_torchrl.identify import unroll
+
+        return unroll(self.step_template(), self._check_horizon(horizon))
+
+    # ------------------------------------------------------------------ rendering
+    def render(self, index: int = 0, view: str = "truth") -> np.ndarray:
+        """An ``rgb_array`` frame (``uint8``, ``400 x 600 x 3``) of simulator ``index``.
+
+        Marks in the top-left corner: the comm light ``W`` (yellow, every view), the tower's call
+        ``R`` (orange; ``"truth"`` and ``"expert"`` views) and, in the ``"truth"`` view, the gust
+        ``U`` (a blue windsock streaming in the wind's direction). Rendering reads the state only:
+        neither the SCM stream nor the simulators' random streams are touched. The simulators run
+        without gymnasium's render mode, so the engines' flame particles (decoration only) are
+        not drawn.
+        """
+        from cil_torchrl.envs import rendering
+
+        if view not in rendering.VIEWS:
+            raise ValueError(f"unknown view {view!r}; choose one of {list(rendering.VIEWS)}")
+        n = len(self._sims)
+        if isinstance(index, bool) or not isinstance(index, int) or not 0 <= index < n:
+            raise ValueError(f"index must be an integer in [0, {n}), got {index!r}")
+        sim = self._sims[index]
+        sim.render_mode = "rgb_array"  # only while drawing: with a render mode gymnasium adds flame particles
+        try:
+            frame = sim.render().copy()
+        finally:
+            sim.render_mode = None
+        nodes = {k: int(self._nodes[k][index]) for k in ("W", "R", "U")}
+        row = 2.5 * MARK
+        if nodes["W"]:
+            rendering.fill_rect(frame, (1.5 * MARK, row), (MARK, MARK), LIGHT_COLOUR)
+        if nodes["R"] and view != "imitator":
+            rendering.fill_rect(frame, (3.0 * MARK, row), (MARK, MARK), CALL_COLOUR)
+        if nodes["U"] and view == "truth":
+            rendering.fill_rect(frame, (6.0 * MARK, row), (3 * MARK, MARK // 2), GUST_COLOUR)
+        text = f"t={int(self._step_count.reshape(-1)[index])} W={nodes['W']}"
+        if view != "imitator":
+            text += f" R={nodes['R']}"
+        if view == "truth":
+            text += f" U={nodes['U']}"
+        return rendering.caption(frame, text)
+
+    def close(self, *, raise_if_closed: bool = True) -> None:
+        for sim in self._sims:
+            sim.close()
+        super().close(raise_if_closed=raise_if_closed)
+
+
+class LunarLanderContinuousEnv(LunarLanderEnv):
+    """gymnasium's lunar lander with gusts, a hidden hold call and a comm light (continuous engines).
+
+    Takes the arguments of :class:`LunarLanderEnv`; the action is gymnasium's continuous
+    ``(main, lateral)`` in ``[-1, 1]²`` and a hold call sets the main command to 1.
+
+    Examples:
+        >>> env = LunarLanderContinuousEnv(horizon=3, batch_size=[2], seed=0)
+        >>> td = env.rollout(3, env.expert_policy())
+        >>> td["action"].shape, bool((td["action"].abs() <= 1).all())
+        (torch.Size([2, 3, 2]), True)
+    """
+
+    continuous = True
+    action = Variable("X", "continuous", observed=True, shape=(2,), low=-1.0, high=1.0,
+                      description="engines: main and lateral command")  # fmt: skip
+    action_names = None
