@@ -23,6 +23,7 @@ __all__ = [
     "RacetrackEnv",
     "LunarLanderEnv",
     "LunarLanderContinuousEnv",
+    "CopycatHighwayEnv",
     "ENVIRONMENTS",
     "make_env",
 ]
@@ -35,6 +36,7 @@ _LAZY = {
     "RacetrackEnv": "cil_torchrl.envs.racetrack",
     "LunarLanderEnv": "cil_torchrl.envs.lunar_lander",
     "LunarLanderContinuousEnv": "cil_torchrl.envs.lunar_lander",
+    "CopycatHighwayEnv": "cil_torchrl.envs.copycat",
 }
 
 #: command-line name -> environment class name
@@ -46,6 +48,7 @@ ENVIRONMENTS = {
     "racetrack": "RacetrackEnv",
     "lunar-lander": "LunarLanderEnv",
     "lunar-lander-continuous": "LunarLanderContinuousEnv",
+    "copycat": "CopycatHighwayEnv",
 }
 
 
