@@ -102,7 +102,7 @@ def test_identification_admits_the_abs_light_only_with_the_past_actions():
     assert result.imitable
     z = {a: sorted(v) for a, v in result.z_sets.items()}
     assert all(f"X{s}" in z[f"X{t}"] for t in range(4) for s in range(t))  # the past actions are needed
-    assert not any(g.variable_of(v) == "K" for v in sum(z.values(), []))
+    assert not any(g.variable_of(v) == "K" for zs in z.values() for v in zs)
     with_k = {a: [*v, *(f"K{t}" for t in range(int(a[1:]) + 1))] for a, v in z.items()}
     assert check_sequential_pi_backdoor(g, actions, y, with_k)  # the criterion admits K ...
     current = {f"X{t}": [f"{v}{t}" for v in "DABLK"] for t in range(4)}  # ... not a window without X_{t-1}
