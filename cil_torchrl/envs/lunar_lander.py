@@ -43,6 +43,8 @@ from cil_torchrl.envs import _highway_scm as scm
 from cil_torchrl.envs.common import ConfoundedEnv, Variable
 
 if TYPE_CHECKING:
+    from tensordict import TensorDictBase
+
     from cil_torchrl.identify import CausalDiagram, StepTemplate
 
 __all__ = [
@@ -252,12 +254,16 @@ class LunarLanderEnv(ConfoundedEnv):
         self._finished = torch.zeros(n, dtype=torch.bool, device=self.device)
 
     # ------------------------------------------------------------------ SCM
-    def _expert(self) -> torch.Tensor:
+    def _expert_given_call(self) -> tuple[np.ndarray, np.ndarray]:
+        """The expert's action now without and with a hold call (flat batch)."""
         obs = self._nodes["O"].cpu().numpy()
         base = heuristic_action(obs, self.continuous)
+        return base, hold_action(obs, base, self.continuous)
+
+    def _expert(self) -> torch.Tensor:
+        base, held = self._expert_given_call()
         call = self._nodes["R"].cpu().numpy().astype(bool)
-        held = np.where(call[:, None] if self.continuous else call, hold_action(obs, base, self.continuous), base)
-        return torch.as_tensor(held, device=self.device)
+        return torch.as_tensor(np.where(call[:, None] if self.continuous else call, held, base), device=self.device)
 
     def _draw_cues(self, gust: torch.Tensor) -> None:
         """The call ``R_t``, the comm light ``W_t`` and the expert's ``X_t`` of the current step."""
@@ -309,6 +315,29 @@ class LunarLanderEnv(ConfoundedEnv):
         self._nodes["O"] = torch.as_tensor(obs, device=self.device)
         self._draw_cues(self._gust.step())
         return self._publish(), reward.reshape(self.batch_size), terminated.reshape(self.batch_size)
+
+    # ------------------------------------------------------------------ certificate hooks
+    #: the hidden cue the expert obeys (:mod:`cil_torchrl.evaluation.certificate`)
+    cue = "R"
+
+    def cue_cells(self, tensordict: TensorDictBase | None = None) -> dict[str, torch.Tensor]:
+        """Cells of the hold call's conditionals at the current step (certificate hook).
+
+        The call ``R_t`` is drawn independently of everything before it, so ``P(R_t | O_t) =
+        call_prob`` (causal: one cell) and ``P(R_t | O_t, W_t, U_t) = P(R_t | W_t, U_t)``
+        (behaviour: ``(W_t, U_t)``) exactly. The naive ``P(R_t | O_t, W_t)`` is ``P(R_t | W_t)``
+        exactly with per-step gusts (``U_t`` is then independent of ``O_t``); with episode or
+        Markov gusts the lander's drift in ``O_t`` carries some information about ``U_t`` that
+        the cell ``W_t`` ignores — an approximation. Reads the env's current step.
+        """
+        n = self._nodes
+        cells = {"causal": torch.zeros_like(n["W"]), "naive": n["W"].clone(), "behaviour": 2 * n["W"] + n["U"]}
+        return {k: v.reshape(self.batch_size) for k, v in cells.items()}
+
+    def expert_action_given_cue(self, tensordict: TensorDictBase | None = None) -> torch.Tensor:
+        """``[*batch_size, 2, *action_shape]``: the expert's action now without and with a call."""
+        actions = torch.as_tensor(np.stack(self._expert_given_call(), 1), device=self.device)
+        return actions.reshape(*self.batch_size, 2, *self.action.shape)
 
     # ------------------------------------------------------------------ causal diagram
     def step_template(self) -> StepTemplate:

@@ -348,3 +348,21 @@ def test_serial_parallel_env_and_collector():
 def test_doctests():
     result = doctest.testmod(module, optionflags=doctest.ELLIPSIS)
     assert result.failed == 0 and result.attempted >= 5
+
+
+@pytest.mark.parametrize("cls", CLASSES)
+def test_certificate_hooks(cls):
+    env = cls(horizon=40, batch_size=[8], seed=10)
+    td = env.reset()
+    for _ in range(40):
+        given = env.expert_action_given_cue(td)
+        assert given.shape == (8, 2, *env.action.shape)
+        call = td["latent", "R"].bool().reshape(8, *([1] * len(env.action.shape)))
+        assert torch.equal(torch.where(call, given[:, 1], given[:, 0]), td["expert_action"])
+        cells = env.cue_cells(td)
+        assert (cells["causal"] == 0).all() and torch.equal(cells["naive"], td["observed", "W"])
+        assert torch.equal(cells["behaviour"], 2 * td["observed", "W"] + td["latent", "U"])
+        td = env.step(env.expert_policy()(td))
+        if td["next", "done"].any():
+            break
+        td = td["next"]
