@@ -14,6 +14,7 @@ the expert in the same run, and report ``ratio`` = torch frames/s over highway-e
     python benchmarks/bench_envs.py --highway --vehicles 50 --frames 30
     python benchmarks/bench_envs.py --torch --threads 1 2
     python benchmarks/bench_envs.py --racetrack --mnist tests/data/mnist
+    python benchmarks/bench_envs.py --lander --repeats 3
 """
 from __future__ import annotations
 
@@ -32,7 +33,7 @@ os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 RESULTS = Path(__file__).resolve().parent / "results" / "envs.json"
 
 __all__ = ["measure_fps", "expert_fps", "best_of_rounds", "record_rows", "highway_rows", "torch_rows",
-           "racetrack_rows", "mnist_rows", "RESULTS"]
+           "racetrack_rows", "lander_rows", "mnist_rows", "RESULTS"]
 
 
 def measure_fps(run: Callable[[], int]) -> float:
@@ -104,9 +105,10 @@ def _raw_highway_run(config, frames: int, resets_per_frame: bool) -> Callable[[]
     return run
 
 
-def _time_inside_simulator(env, run: Callable[[], int]) -> tuple[float, float]:
-    """``(total, inside)``: wall time of ``run`` and the part spent inside highway-env's own
-    ``reset`` / ``step`` (timed by wrapping them), so the overhead is measured within one run."""
+def _time_inside_simulator(sims, run: Callable[[], int]) -> tuple[float, float]:
+    """``(total, inside)``: wall time of ``run`` and the part spent inside the simulators' own
+    ``reset`` / ``step`` (``sims``: highway-env or gymnasium envs, timed by wrapping those
+    methods), so the overhead is measured within one run."""
     inside = [0.0]
 
     def timed(fn):
@@ -119,12 +121,12 @@ def _time_inside_simulator(env, run: Callable[[], int]) -> tuple[float, float]:
 
         return wrapper
 
-    for sim in env.backend.simulations:
+    for sim in sims:
         sim.step, sim.reset = timed(sim.step), timed(sim.reset)
     start = time.perf_counter()
     run()
     total = time.perf_counter() - start
-    for sim in env.backend.simulations:
+    for sim in sims:
         del sim.step, sim.reset
     return total, inside[0]
 
@@ -158,7 +160,7 @@ def highway_rows(vehicles: int, frames: int, repeats: int) -> list[dict]:
     rows = [{"name": raw_seq, "frames_per_s": best[raw_seq]}, {"name": raw_single, "frames_per_s": best[raw_single]}]
     for name, (env, baseline) in envs.items():
         fps = best[name]
-        total, inside = _time_inside_simulator(env, runs[name])
+        total, inside = _time_inside_simulator(env.backend.simulations, runs[name])
         rows.append(
             {
                 "name": name,
@@ -245,6 +247,53 @@ def racetrack_rows(frames: int, repeats: int) -> list[dict]:
     return rows
 
 
+def _raw_lander_run(n: int, continuous: bool, frames: int) -> Callable[[], int]:
+    """``n`` raw gymnasium ``LunarLander-v3`` simulators stepped in turn by gymnasium's own
+    heuristic (the expert's rule without the hold call), each reset when its episode ends."""
+    from gymnasium.envs.box2d.lunar_lander import LunarLander, heuristic
+
+    sims = [LunarLander(continuous=continuous, enable_wind=True, wind_power=0.0, turbulence_power=0.0) for _ in range(n)]
+    obs = [sim.reset(seed=i)[0] for i, sim in enumerate(sims)]
+    seed = [n]
+
+    def run() -> int:
+        for _ in range(max(frames // n, 1)):
+            for i, sim in enumerate(sims):
+                obs[i], _, terminated, _, _ = sim.step(heuristic(sim, obs[i]))
+                if terminated:
+                    seed[0] += 1
+                    obs[i], _ = sim.reset(seed=seed[0])
+        return max(frames // n, 1) * n
+
+    return run
+
+
+def lander_rows(n: int, frames: int, repeats: int) -> list[dict]:
+    """The lunar landers (``N = n`` simulators) next to ``n`` raw gymnasium landers, same run.
+
+    ``overhead`` compares frames/s with the raw loop (interleaved rounds, best of each);
+    ``overhead_in_run`` is the time outside gymnasium's ``reset`` / ``step`` over the time inside
+    them, within the env's own rollout (insensitive to the load of a shared machine)."""
+    from cil_torchrl.envs import LunarLanderContinuousEnv, LunarLanderEnv
+
+    envs, runs = {}, {}
+    for cls in (LunarLanderEnv, LunarLanderContinuousEnv):
+        raw = f"LunarLander-v3 raw step + heuristic N={n}{' continuous' if cls.continuous else ''}"
+        env = cls(horizon=1000, batch_size=[n], seed=0)
+        envs[f"{cls.__name__} N={n}"] = (env, raw)
+        runs[raw] = _raw_lander_run(n, cls.continuous, frames)
+        runs[f"{cls.__name__} N={n}"] = _expert_run(env, frames)
+    best = best_of_rounds(runs, repeats)
+    rows = []
+    for name, (env, raw) in envs.items():
+        total, inside = _time_inside_simulator(env.simulators, runs[name])
+        rows.append({"name": raw, "frames_per_s": best[raw]})
+        rows.append({"name": name, "frames_per_s": best[name], "baseline": raw, "overhead": best[raw] / best[name] - 1.0,
+                     "overhead_in_run": total / inside - 1.0})  # fmt: skip
+        env.close()
+    return rows
+
+
 def mnist_rows(root: str, episodes: int, repeats: int) -> list[dict]:
     """MNISTDigitsEnv: expert episodes per second in one batch (one step each)."""
     from cil_torchrl.envs import MNISTDigitsEnv
@@ -261,6 +310,8 @@ def main() -> None:
     parser.add_argument("--sizes", type=int, nargs="+", default=[1, 64, 1024, 4096], help="batch sizes of --torch")
     parser.add_argument("--threads", type=int, nargs="+", default=[1], help="torch thread counts of --torch")
     parser.add_argument("--racetrack", action="store_true", help="benchmark the racetrack env (highway-env)")
+    parser.add_argument("--lander", action="store_true", help="benchmark the lunar landers (N=--lander-n, Box2D)")
+    parser.add_argument("--lander-n", type=int, default=8)
     parser.add_argument("--mnist", default=None, metavar="ROOT", help="benchmark MNIST digits with the IDX files in ROOT")
     parser.add_argument("--vehicles", type=int, default=50)
     parser.add_argument("--frames", type=int, default=30)
@@ -273,10 +324,12 @@ def main() -> None:
         rows += torch_rows(args.vehicles, args.sizes, args.threads, args.frames, args.repeats)
     if args.racetrack:
         rows += racetrack_rows(max(args.frames, 200), args.repeats)
+    if args.lander:
+        rows += lander_rows(args.lander_n, max(args.frames, 2000), args.repeats)
     if args.mnist:
         rows += mnist_rows(args.mnist, 20_000, args.repeats)
     if not rows:
-        parser.error("choose at least one group of rows (--highway, --torch, --racetrack, --mnist ROOT)")
+        parser.error("choose at least one group of rows (--highway, --torch, --racetrack, --lander, --mnist ROOT)")
     record_rows(rows)
     for r in rows:
         extra = f"  overhead {100 * r['overhead']:+.1f}% vs {r['baseline']}" if "overhead" in r else ""

@@ -253,6 +253,11 @@ class LunarLanderEnv(ConfoundedEnv):
         self._nodes["expert_action"] = self._expert()
         self._finished = torch.zeros(n, dtype=torch.bool, device=self.device)
 
+    @property
+    def simulators(self) -> tuple:
+        """The gymnasium ``LunarLander`` simulators, one per batch entry (read them, don't step them)."""
+        return tuple(self._sims)
+
     # ------------------------------------------------------------------ SCM
     def _expert_given_call(self) -> tuple[np.ndarray, np.ndarray]:
         """The expert's action now without and with a hold call (flat batch)."""
