@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import doctest
+import json
 import subprocess
 import sys
 
@@ -190,3 +191,14 @@ def test_parallel_env_and_collector():
 def test_doctests():
     result = doctest.testmod(module)
     assert result.failed == 0 and result.attempted >= 4
+
+
+def test_experiment_command_runs(tmp_path):
+    from cil_torchrl.cli import main
+
+    out = tmp_path / "run"
+    code = main(["experiment", "copycat", "--horizon", "4", "--episodes", "8", "--eval-episodes", "8", "--seeds", "2",
+                 "--num-envs", "4", "--epochs", "2", "--logger", "none", "--out", str(out), "--no-progress"])  # fmt: skip
+    assert code == 0
+    results = json.loads((out / "results.json").read_text())
+    assert not any(v.startswith("K") for z in results["z_sets"].values() for v in z)

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import doctest
+import json
 import subprocess
 import sys
 
@@ -366,3 +367,16 @@ def test_certificate_hooks(cls):
         if td["next", "done"].any():
             break
         td = td["next"]
+
+
+def test_experiment_command_runs(tmp_path, capsys):
+    from cil_torchrl.cli import main
+
+    out = tmp_path / "run"
+    code = main(["experiment", "lunar-lander", "--horizon", "6", "--episodes", "8", "--eval-episodes", "8", "--seeds", "2",
+                 "--num-envs", "4", "--epochs", "2", "--window", "1", "--fog", "markov", "--logger", "none",
+                 "--out", str(out), "--no-progress"])  # fmt: skip
+    assert code == 0
+    results = json.loads((out / "results.json").read_text())
+    assert results["z_sets"]["X3"] == ["O0", "O1", "O2", "O3", "X0", "X1", "X2"]
+    assert results["config"]["env_kwargs"] == {"gust": "markov"} and len(results["causal"]["per_seed"]) == 2
