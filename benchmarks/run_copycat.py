@@ -28,7 +28,7 @@ import torch
 from torchrl.envs import TransformedEnv
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from _common import RESULTS, make_parser, setup
+from _common import make_parser, setup
 from cil_torchrl.envs import CopycatHighwayEnv
 from cil_torchrl.envs.copycat import agreement, lock_in_rate
 from cil_torchrl.evaluation import mean_ci95, paired_gap
