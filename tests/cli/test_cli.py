@@ -27,7 +27,9 @@ def test_experiment_help_shows_examples(capsys):
 def test_envs_lists_observed_and_latent_variables(capsys):
     assert main(["envs", "--json"]) == 0
     rows = {row["name"]: row for row in json.loads(capsys.readouterr().out)}
-    assert set(rows) == {"mnist", "single-step-highway", "highway", "highway-mdp", "racetrack"}
+    assert set(rows) == {"mnist", "single-step-highway", "highway", "highway-mdp", "racetrack", "lunar-lander",
+                         "lunar-lander-continuous", "copycat"}
+    assert rows["lunar-lander"]["observed"] == ["O", "W", "X"] and "K" in rows["copycat"]["observed"]
     assert "W" in rows["highway"]["observed"] and "I" in rows["highway"]["latent"]
     assert rows["racetrack"]["action"]["kind"] == "continuous"
     assert "D" in rows["racetrack"]["latent"] and "U" in rows["mnist"]["latent"]
