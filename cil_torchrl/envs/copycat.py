@@ -24,6 +24,7 @@ drops ``X_{t-1}``, regularisation) can brake because it braked — copycat lock-
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from types import MappingProxyType
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -37,8 +38,12 @@ from cil_torchrl.envs.rendering import caption, draw_traffic_overlays, fill_rect
 if TYPE_CHECKING:
     from cil_torchrl.identify import CausalDiagram, StepTemplate
 
-__all__ = ["ABS_COLOUR", "CopycatHighwayEnv", "agreement", "copycat_variables", "lock_in_rate"]
+__all__ = ["ABS_COLOUR", "COPYCAT_PRESETS", "CopycatHighwayEnv", "agreement", "copycat_variables", "lock_in_rate"]
 
+#: preset name -> SCM arguments (one regime so far: the default)
+COPYCAT_PRESETS = MappingProxyType({
+    "copycat": MappingProxyType({"brake_prob": 0.5, "brake_persistence": 0.8, "k_on": 0.95, "k_off": 0.05}),
+})  # fmt: skip
 #: the ABS light's colour (drawn behind the ego)
 ABS_COLOUR = (255, 0, 255)
 
@@ -119,6 +124,7 @@ class CopycatHighwayEnv(ConfoundedEnv):
         confounding_strength: ``s`` in [0, 1], the copycat strength: the ABS light after a SLOWER
             is ``Bern(s k_on + (1 - s) k_off)``; at 0 it is noise (the diagram drops
             ``X_{t-1} → K_t``), at 1 it is ``Bern(k_on)``.
+        preset: ``"copycat"`` (:data:`COPYCAT_PRESETS`); the arguments below default to its values.
         brake_prob: stationary ``P(I_t = 1)``.
         brake_persistence: ``P(I_t = I_{t-1})`` by persistence (else redrawn).
         k_on: ``P(K_t = 1)`` after a SLOWER (at full strength).
@@ -131,6 +137,8 @@ class CopycatHighwayEnv(ConfoundedEnv):
         (['A', 'B', 'D', 'K', 'L'], torch.Size([2, 4]))
     """
 
+    presets = COPYCAT_PRESETS
+    experiment_preset = "copycat"
     variables = copycat_variables(4)
     action = Variable("X", "discrete", observed=True, n=5, description="meta-action: LANE_LEFT, IDLE, LANE_RIGHT, FASTER, SLOWER")
     action_names = ("left", "idle", "right", "faster", "slower")
@@ -145,20 +153,23 @@ class CopycatHighwayEnv(ConfoundedEnv):
         backend: str | TrafficBackend = "torch",
         traffic_config: TrafficConfig | Mapping | None = None,
         confounding_strength: float = 1.0,
-        brake_prob: float = 0.5,
-        brake_persistence: float = 0.8,
-        k_on: float = 0.95,
-        k_off: float = 0.05,
+        preset: str = "copycat",
+        brake_prob: float | None = None,
+        brake_persistence: float | None = None,
+        k_on: float | None = None,
+        k_off: float | None = None,
     ) -> None:
         given = backend.config if isinstance(backend, TrafficBackend) and traffic_config is None else traffic_config
         self.traffic_config = scm.resolve_traffic_config(given)
-        self.brake_prob = scm.check_probability("brake_prob", brake_prob)
-        self.brake_persistence = scm.check_probability("brake_persistence", brake_persistence)
-        self.k_on = scm.check_probability("k_on", k_on)
-        self.k_off = scm.check_probability("k_off", k_off)
+        p = self.preset_arguments(preset, brake_prob=brake_prob, brake_persistence=brake_persistence, k_on=k_on, k_off=k_off)
+        self.brake_prob = scm.check_probability("brake_prob", p["brake_prob"])
+        self.brake_persistence = scm.check_probability("brake_persistence", p["brake_persistence"])
+        self.k_on = scm.check_probability("k_on", p["k_on"])
+        self.k_off = scm.check_probability("k_off", p["k_off"])
         self.variables = copycat_variables(self.traffic_config.lanes_count)
         super().__init__(
-            horizon=horizon, batch_size=batch_size, seed=seed, device=device, confounding_strength=confounding_strength
+            horizon=horizon, batch_size=batch_size, seed=seed, device=device, confounding_strength=confounding_strength,
+            preset=preset,
         )
         n = max(self.batch_size.numel(), 1)
         self.backend = scm.build_backend(backend, n, traffic_config, self.device, horizon)

@@ -34,6 +34,7 @@ cue the expert obeys is the call, which reaches ``Y`` only through ``X_t``.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from types import MappingProxyType
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -49,6 +50,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "GUST_MODES",
+    "LANDER_PRESETS",
     "LEFT_ENGINE",
     "MAIN_ENGINE",
     "NOOP",
@@ -72,6 +74,20 @@ MARK = 14
 CALL_COLOUR = (255, 100, 0)
 LIGHT_COLOUR = (255, 200, 0)
 GUST_COLOUR = (120, 200, 255)
+
+#: preset name -> SCM arguments: ``"confounded"`` (the default: the regime where the naive
+#: imitator's use of the comm light costs return), ``"gymnasium"`` (the underlying task: no gusts,
+#: no calls, no gust cost — the expert is gymnasium's heuristic on plain ``LunarLander-v3``)
+LANDER_PRESETS = MappingProxyType({
+    "confounded": MappingProxyType({
+        "u_prob": 0.3, "call_prob": 0.35, "w_probs": (0.95, 0.95, 0.95, 0.05), "gust": "per_step",
+        "gust_persistence": 0.9, "wind_power": 10.0, "turbulence_power": 1.0, "gust_cost": 3.0,
+    }),
+    "gymnasium": MappingProxyType({
+        "u_prob": 0.0, "call_prob": 0.0, "w_probs": (0.95, 0.95, 0.95, 0.05), "gust": "per_step",
+        "gust_persistence": 0.9, "wind_power": 10.0, "turbulence_power": 1.0, "gust_cost": 0.0,
+    }),
+})  # fmt: skip
 
 _OBSERVATION = Variable(
     "O", "continuous", observed=True, shape=(8,), low=-OBS_BOUND, high=OBS_BOUND,
@@ -202,6 +218,8 @@ class LunarLanderEnv(ConfoundedEnv):
     """
 
     continuous = False
+    presets = LANDER_PRESETS
+    experiment_preset = "confounded"
     variables = _VARIABLES
     action = Variable("X", "discrete", observed=True, n=4, description="engine: NOOP, LEFT, MAIN, RIGHT")
     #: names of the actions, for plots
@@ -215,30 +233,36 @@ class LunarLanderEnv(ConfoundedEnv):
         seed: int | None = None,
         device: torch.device | str | None = "cpu",
         confounding_strength: float = 1.0,
-        u_prob: float = 0.3,
-        call_prob: float = 0.35,
-        w_probs: Sequence[float] = (0.95, 0.95, 0.95, 0.05),
-        gust: str = "per_step",
-        gust_persistence: float = 0.9,
-        wind_power: float = 10.0,
-        turbulence_power: float = 1.0,
-        gust_cost: float = 3.0,
+        preset: str = "confounded",
+        u_prob: float | None = None,
+        call_prob: float | None = None,
+        w_probs: Sequence[float] | None = None,
+        gust: str | None = None,
+        gust_persistence: float | None = None,
+        wind_power: float | None = None,
+        turbulence_power: float | None = None,
+        gust_cost: float | None = None,
     ) -> None:
         lunar_lander = require_box2d()
-        self.u_prob = scm.check_probability("u_prob", u_prob)
-        self.call_prob = scm.check_probability("call_prob", call_prob)
-        self.w_probs = scm.check_distribution("w_probs", w_probs, 4, normalised=False)
-        self.gust = scm.check_choice("gust mode", gust, GUST_MODES)
-        self.gust_persistence = scm.check_probability("gust_persistence", gust_persistence)
-        for name, value, high in (("wind_power", wind_power, 20.0), ("turbulence_power", turbulence_power, 2.0)):
-            if not 0.0 <= float(value) <= high:  # gymnasium's recommended ranges; also rejects NaN
-                raise ValueError(f"{name} must lie in [0, {high:g}], got {value!r}")
-        if not float(gust_cost) >= 0.0:
-            raise ValueError(f"gust_cost must be >= 0, got {gust_cost!r}")
-        self.wind_power, self.turbulence_power = float(wind_power), float(turbulence_power)
-        self.gust_cost = float(gust_cost)
+        p = self.preset_arguments(
+            preset, u_prob=u_prob, call_prob=call_prob, w_probs=w_probs, gust=gust, gust_persistence=gust_persistence,
+            wind_power=wind_power, turbulence_power=turbulence_power, gust_cost=gust_cost,
+        )  # fmt: skip
+        self.u_prob = scm.check_probability("u_prob", p["u_prob"])
+        self.call_prob = scm.check_probability("call_prob", p["call_prob"])
+        self.w_probs = scm.check_distribution("w_probs", p["w_probs"], 4, normalised=False)
+        self.gust = scm.check_choice("gust mode", p["gust"], GUST_MODES)
+        self.gust_persistence = scm.check_probability("gust_persistence", p["gust_persistence"])
+        for name, high in (("wind_power", 20.0), ("turbulence_power", 2.0)):
+            if not 0.0 <= float(p[name]) <= high:  # gymnasium's recommended ranges; also rejects NaN
+                raise ValueError(f"{name} must lie in [0, {high:g}], got {p[name]!r}")
+        if not float(p["gust_cost"]) >= 0.0:
+            raise ValueError(f"gust_cost must be >= 0, got {p['gust_cost']!r}")
+        self.wind_power, self.turbulence_power = float(p["wind_power"]), float(p["turbulence_power"])
+        self.gust_cost = float(p["gust_cost"])
         super().__init__(
-            horizon=horizon, batch_size=batch_size, seed=seed, device=device, confounding_strength=confounding_strength
+            horizon=horizon, batch_size=batch_size, seed=seed, device=device, confounding_strength=confounding_strength,
+            preset=preset,
         )
         n = max(self.batch_size.numel(), 1)
         self._sims = [

@@ -380,3 +380,30 @@ def test_experiment_command_runs(tmp_path, capsys):
     results = json.loads((out / "results.json").read_text())
     assert results["z_sets"]["X3"] == ["O0", "O1", "O2", "O3", "X0", "X1", "X2"]
     assert results["config"]["env_kwargs"] == {"gust": "markov"} and len(results["causal"]["per_seed"]) == 2
+
+
+def test_presets():
+    assert LunarLanderEnv.experiment_preset == "confounded" and set(LunarLanderEnv.presets) == {"confounded", "gymnasium"}
+    assert LunarLanderEnv(horizon=2, seed=0).preset == "confounded"
+    env = LunarLanderEnv(horizon=2, seed=0, preset="gymnasium", gust_cost=1.0)
+    assert (env.u_prob, env.call_prob, env.gust_cost) == (0.0, 0.0, 1.0)
+    with pytest.raises(ValueError, match="unknown preset 'paper'"):
+        LunarLanderEnv(horizon=2, seed=0, preset="paper")
+
+
+def test_gymnasium_preset_is_the_plain_task_under_the_heuristic():
+    env = LunarLanderEnv(horizon=120, batch_size=[2], seed=12, preset="gymnasium")
+    td = env.rollout(120, env.expert_policy(), break_when_any_done=False)
+    assert not td["latent", "U"].any() and not td["latent", "R"].any()
+    seeds = torch.randint(0, 2**31 - 1, (2,), generator=torch.Generator().manual_seed(12))
+    mask = first_episode(td)
+    for i in range(2):
+        # the env's simulators always have enable_wind (power 0 in calm air): the same task as
+        # gymnasium's default, whose reset only skips drawing the wind phase
+        sim = gym_lander.LunarLander(enable_wind=True, wind_power=0.0, turbulence_power=0.0)
+        obs, _ = sim.reset(seed=int(seeds[i]))
+        total = 0.0
+        for _ in range(int(mask[i].sum())):
+            obs, reward, terminated, _, _ = sim.step(gym_lander.heuristic(sim, obs))
+            total += reward
+        assert total == pytest.approx(float((td["next", "reward"][i, :, 0] * mask[i]).sum()), abs=1e-3)
