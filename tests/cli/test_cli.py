@@ -91,7 +91,10 @@ def test_envs_lists_presets(capsys):
     rows = {row["name"]: row for row in json.loads(capsys.readouterr().out)}
     assert rows["highway"]["presets"]["confounded"]["brake_response"] == "always"
     assert rows["highway"]["experiment_preset"] == "confounded" and rows["highway"]["cue"] == "I"
-    assert all(row["experiment_preset"] in row["presets"] and "paper" in row["presets"] for row in rows.values())
+    assert all(row["experiment_preset"] in row["presets"] for row in rows.values())
+    paper_envs = {"mnist", "single-step-highway", "highway", "highway-mdp", "racetrack"}  # the new envs have no paper
+    assert all("paper" in rows[name]["presets"] for name in paper_envs)
+    assert set(rows["lunar-lander"]["presets"]) == {"confounded", "gymnasium"} and rows["lunar-lander"]["cue"] == "R"
 
 
 def test_certify_writes_the_certificate(tmp_path, capsys):
