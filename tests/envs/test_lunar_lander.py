@@ -379,7 +379,11 @@ def test_experiment_command_runs(tmp_path, capsys):
     assert code == 0
     results = json.loads((out / "results.json").read_text())
     assert results["z_sets"]["X3"] == ["O0", "O1", "O2", "O3", "X0", "X1", "X2"]
-    assert results["config"]["env_kwargs"] == {"gust": "markov"} and len(results["causal"]["per_seed"]) == 2
+    assert results["config"]["env_kwargs"] == {"fog": "markov"} and len(results["causal"]["per_seed"]) == 2
+    from cil_torchrl.pipeline import ExperimentConfig
+
+    arguments = ExperimentConfig(env="lunar-lander", env_kwargs={"fog": "markov"}).env_arguments()
+    assert arguments["gust"] == "markov" and "fog" not in arguments  # --fog draws the landers' gust
 
 
 def test_presets():
