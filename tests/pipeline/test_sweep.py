@@ -90,7 +90,8 @@ def test_sweep_on_a_local_cluster_resumes_and_reports_failures(tmp_path, ray_clu
     assert on_disk["cells"][1]["results"]["gap"] == done["results"]["gap"]
     summary = (out / "summary.md").read_text()
     assert "racetrack-h3-s0.5 | done" in summary and "failed: ValueError" in summary
-    assert (out / "gap_vs_strength_racetrack_H3.png").stat().st_size > 5_000
+    plots = list(out.glob("gap_vs_strength_racetrack_*H3.png"))  # the key names the cell's preset (paper)
+    assert len(plots) == 1 and plots[0].stat().st_size > 5_000
     stamp = results_file.stat().st_mtime_ns
     again = run_sweep(grid, out, progress=False)
     assert [cell["status"] for cell in again["cells"]] == ["failed", "skipped"]
