@@ -1,4 +1,4 @@
-"""The racetrack environment: continuous steering with a drunk driver and a red-herring warning.
+"""The racetrack environment: continuous steering, an impaired driver and a red-herring warning.
 
 highway-env's ``racetrack-v0`` (no other vehicles, ego at a constant 10 m/s, 5 decisions/s) as a
 time-unrolled SCM, one simulator per batch entry (paper §4.3, Fig. 6–7). Per episode and step:
@@ -6,23 +6,38 @@ time-unrolled SCM, one simulator per batch entry (paper §4.3, Fig. 6–7). Per 
 =========  ==============================================================  ==========
 node       mechanism                                                       seen by
 =========  ==============================================================  ==========
-``D``      driver impaired, ``Bern(d_prob)``, drawn once per episode        latent
+``D``      driver impaired, ``Bern(d_prob)``: once per episode (a drunk     latent
+           driver, ``impairment="episode"``) or per step (a tired driver's
+           momentary lapse, ``impairment="per_step"``)
 ``U_t``    fog, ``Bern(u_prob)`` per step / once per episode / Markov       latent
 ``W_t``    dashboard warning, ``Bern(w_probs[D, U_t])``                     observed
 ``P_t``    the ego's pose (x, y, heading): the simulator state              latent
 ``C_t``    signed lane-centring score ``±1 / (1 + 4 lat²)`` (sign of lat)   observed
-``H_t``    heading error ``ego.heading - lane.heading``, wrapped to ±π      observed
+``H_t``    heading error ``ego.heading - lane.heading_at(lon)``, wrapped    observed
 ``X_t``    steering in ``[-1, 1]`` (expert or imitator)                     observed
 ``Y``      cumulative reward ``Σ_t Y_t`` (terminal outcome)                 latent
 =========  ==============================================================  ==========
 
 Expert (reads ``D``, never ``W``): ``-H_t`` when ``|C_t| >= 0.9``, else
-``-(1 - |C_t|) sign(C_t)``; a drunk driver adds ``N(0, 0.1²)`` noise; the result is clipped to
-``±1.0`` (sober) or ``±0.6`` (drunk).
+``-(1 - |C_t|) sign(C_t)``; an impaired driver adds ``N(0, drunk_noise²)`` noise; the result is
+clipped to ``±1.0`` (sober) or ``±impaired_clip`` (impaired).
 
 Reward of step ``t`` (the latent ``Y_t``, reported as ``"reward"``):
-``centre(U_t) |C_t| - steer(U_t) |X_t| - heading(U_t) |H_t|`` with weights ``(1.0, 0.2, 0.05)``
-in clear weather and ``(0.5, 0.1, 0.1)`` in fog.
+``centre(U_t) |C_t| - steer(U_t) |X_t| - heading(U_t) |H_t| - slide(U_t) X_t²``.
+
+Presets (:attr:`RacetrackEnv.presets`; explicit arguments override them):
+
+* ``"paper"`` — the reference parameterisation (the env's default): a drunk driver
+  (``impairment="episode"``, ``d_prob=0.5``, noise 0.1, clip 0.6), ``w_probs=(0.5, 0.4, 0.3,
+  0.2)``, weights ``(1.0, 0.2, 0.05, 0)`` in clear weather and ``(0.5, 0.1, 0.1, 0)`` in fog;
+* ``"confounded"`` — the default of ``cil-torchrl experiment``: a tired driver whose attention
+  lapses at random steps (``impairment="per_step"``, ``d_prob=0.5``: a lapse adds
+  ``N(0, 0.3²)`` to the steering, no reduced clip); the dashboard's amber assist lamp lights on
+  a lapse (the attention monitor) and whenever fog blinds the lane-keeping camera ("assist
+  unavailable"), ``w_probs=(1, 1, 1, 0)``; fog leaves the dry-weather weights alone but the
+  damp track makes lateral load costly, ``slide = 10`` in fog (``0`` in clear weather). A naive
+  imitator reads the lit lamp as "a lapse is likely" — and the lamp is lit in every foggy step,
+  so it lapses most where lapses cost most. ``docs/environments.md`` derives the bias.
 
 Deviations from CausalGym's ``RaceSCM`` (reference §4 item 11), each deliberate:
 
@@ -40,16 +55,21 @@ Deviations from CausalGym's ``RaceSCM`` (reference §4 item 11), each deliberate
 
 Causal diagram (:meth:`RacetrackEnv.causal_diagram`): ``D -> X_t``, ``D -> W_t``,
 ``U_t -> W_t``, ``U_t -> Y``, ``P_t -> C_t``, ``P_t -> H_t``, ``C_t -> X_t``, ``H_t -> X_t``,
-``C_t, H_t, X_t -> Y``, ``P_t -> P_{t+1}``, ``X_t -> P_{t+1}``. The pose is latent because
-``(C_t, H_t)`` does not determine where on the track the car is; projecting it out gives the
-paper's ``X_t -> C_{t+1}``, ``X_t -> H_{t+1}`` and bidirected edges among the ``C``\\ s and
-``H``\\ s. ``W_t`` is a collider on ``D -> W_t <- U_t -> Y``: the sequential π-backdoor sets
-are the ``C`` and ``H`` histories with the past actions, never ``W``.
+``C_t, H_t, X_t -> Y``, ``P_t -> P_{t+1}``, ``X_t -> P_{t+1}`` (``D`` one node ``D0``, or one
+per step ``D_t``; ``D -> W`` and ``U -> W`` only where the warning table at the current strength
+depends on them). The pose is latent because ``(C_t, H_t)`` does not determine where on the
+track the car is; projecting it out gives the paper's ``X_t -> C_{t+1}``, ``X_t -> H_{t+1}`` and
+bidirected edges among the ``C``\\ s and ``H``\\ s. ``W_t`` is a collider on
+``D -> W_t <- U_t -> Y``, so no π-backdoor set contains ``W``. With one drunk driver for the
+episode the sets are the whole ``C``, ``H`` and past-action histories (``D`` reaches every
+action, so each past action must be in ``Z_t``, and each opens a collider its ``C`` and ``H``
+must close); with per-step lapses the current step ``{C_t, H_t}`` is a valid set.
 """
 from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
+from types import MappingProxyType
 from typing import TYPE_CHECKING, Literal
 
 import numpy as np
@@ -58,20 +78,38 @@ import torch
 from cil_torchrl.envs.common import ConfoundedEnv, Variable
 
 if TYPE_CHECKING:  # envs import identify lazily, when a diagram is asked for
+    from tensordict import TensorDictBase
+
     from cil_torchrl.identify import CausalDiagram
 
-__all__ = ["RacetrackEnv", "FOG_MODES", "expert_steering"]
+__all__ = ["FOG_MODES", "IMPAIRMENT_MODES", "RACETRACK_PRESETS", "RacetrackEnv", "expert_steering"]
 
 #: how the fog ``U`` evolves: i.i.d. per step, once per episode, or a Markov chain
 FOG_MODES = ("per_step", "episode", "markov")
+#: how the driver's impairment ``D`` is drawn: once per episode (drunk) or per step (lapses)
+IMPAIRMENT_MODES = ("episode", "per_step")
 
 #: expert constants (CausalGym ``RaceSCM``)
 CENTRING_THRESHOLD = 0.9
 DRUNK_NOISE_STD = 0.1
 SOBER_CLIP, DRUNK_CLIP = 1.0, 0.6
 
-#: reward weights ``(centre, steering, heading)`` in clear weather and in fog
-REWARD_WEIGHTS = {"clear": (1.0, 0.2, 0.05), "fog": (0.5, 0.1, 0.1)}
+#: reward weights ``(centre, steering, heading, slide)`` of the reference, clear weather and fog
+REWARD_WEIGHTS = MappingProxyType({"clear": (1.0, 0.2, 0.05, 0.0), "fog": (0.5, 0.1, 0.1, 0.0)})
+
+#: preset name -> SCM arguments of :class:`RacetrackEnv` (the module docstring tells their story)
+RACETRACK_PRESETS = MappingProxyType({
+    "paper": MappingProxyType({
+        "impairment": "episode", "d_prob": 0.5, "u_prob": 0.2, "w_probs": (0.5, 0.4, 0.3, 0.2),
+        "fog": "per_step", "fog_persistence": 0.9, "drunk_noise": DRUNK_NOISE_STD,
+        "impaired_clip": DRUNK_CLIP, "reward_weights": REWARD_WEIGHTS,
+    }),
+    "confounded": MappingProxyType({
+        "impairment": "per_step", "d_prob": 0.5, "u_prob": 0.2, "w_probs": (1.0, 1.0, 1.0, 0.0),
+        "fog": "per_step", "fog_persistence": 0.9, "drunk_noise": 0.3, "impaired_clip": SOBER_CLIP,
+        "reward_weights": MappingProxyType({"clear": (1.0, 0.2, 0.05, 0.0), "fog": (1.0, 0.2, 0.05, 10.0)}),
+    }),
+})  # fmt: skip
 
 #: the warning light: orange (paper Fig. 7), a square of this side (m) at the ego's nose
 WARNING_COLOUR = (255, 100, 0)
@@ -91,18 +129,20 @@ def expert_steering(
     drunk: torch.Tensor,
     noise: torch.Tensor,
     noise_std: float = DRUNK_NOISE_STD,
+    impaired_clip: float = DRUNK_CLIP,
 ) -> torch.Tensor:
-    """The expert's steering given the centring score, heading error and drunkenness.
+    """The expert's steering given the centring score, heading error and impairment.
 
     Args:
         c: lane-centring score ``C_t`` (any shape).
         h: heading error ``H_t`` (same shape).
         drunk: ``D`` as a bool or 0/1 tensor (same shape).
         noise: standard-normal draws (same shape), used only where ``drunk``.
-        noise_std: scale of a drunk driver's steering noise.
+        noise_std: scale of an impaired driver's steering noise.
+        impaired_clip: an impaired driver's steering bound (a sober one's is ``1.0``).
 
     Returns:
-        Steering in ``[-1, 1]`` (``[-0.6, 0.6]`` when drunk), same shape.
+        Steering in ``[-1, 1]`` (``[-impaired_clip, impaired_clip]`` when impaired), same shape.
 
     Examples:
         >>> import torch
@@ -114,8 +154,24 @@ def expert_steering(
     centred = c.abs() >= CENTRING_THRESHOLD
     steer = torch.where(centred, -h, -(1.0 - c.abs()) * torch.sign(c))
     steer = steer + torch.where(drunk, noise_std * noise, torch.zeros_like(noise))
-    clip = torch.where(drunk, DRUNK_CLIP, SOBER_CLIP).to(steer.dtype)
+    clip = torch.where(drunk, impaired_clip, SOBER_CLIP).to(steer.dtype)
     return torch.clamp(steer, -clip, clip)
+
+
+def _check_weights(reward_weights: Mapping[str, Sequence[float]]) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """``(clear, fog)`` 4-tuples of finite weights from a ``{"clear": ..., "fog": ...}`` mapping."""
+    if not isinstance(reward_weights, Mapping) or set(reward_weights) != {"clear", "fog"}:
+        raise ValueError(f"reward_weights must map 'clear' and 'fog' to 4 weights, got {reward_weights!r}")
+    out = []
+    for weather in ("clear", "fog"):
+        weights = tuple(float(w) for w in reward_weights[weather])
+        if len(weights) != 4 or not all(math.isfinite(w) for w in weights):
+            raise ValueError(
+                f"reward_weights[{weather!r}] must be 4 finite weights (centre, steering, heading, slide), "
+                f"got {reward_weights[weather]!r}"
+            )
+        out.append(weights)
+    return out[0], out[1]
 
 
 class RacetrackEnv(ConfoundedEnv):
@@ -127,15 +183,21 @@ class RacetrackEnv(ConfoundedEnv):
         seed: seed of the SCM stream; each reset draws an int seed per simulator from it.
         confounding_strength: in ``[0, 1]``; the warning light's table becomes
             ``s * w_probs + (1 - s) * P(W=1)``, so ``P(W=1)`` is unchanged while ``W``'s
-            dependence on ``D`` and ``U`` (the collider path) fades; at 0, ``W`` is pure noise.
-        preset: ``"paper"``, the reference parameterisation (its only preset so far).
-        d_prob: ``P(D=1)``, drunk driver.
+            dependence on ``D`` and ``U`` (the collider path) fades; at 0, ``W`` is pure noise
+            and the diagram drops ``D -> W`` and ``U -> W``.
+        preset: ``"paper"`` (default: the reference) or ``"confounded"`` (see the module
+            docstring); every argument below defaults to the preset's value.
+        impairment: ``"episode"`` (one draw of ``D`` per episode: a drunk driver) or
+            ``"per_step"`` (a fresh draw each step: momentary lapses).
+        d_prob: ``P(D=1)``: a drunk driver, or a lapse at a given step.
         u_prob: ``P(U_t=1)``, fog (the stationary probability in every fog mode).
         w_probs: ``P(W_t=1)`` for ``(D, U) = (1, 1), (1, 0), (0, 1), (0, 0)``.
         fog: ``"per_step"`` (i.i.d., the reference), ``"episode"`` (one draw per episode) or
             ``"markov"`` (kept with probability ``fog_persistence``, else redrawn).
         fog_persistence: the Markov chain's probability of keeping the previous fog state.
-        drunk_noise: standard deviation of a drunk driver's steering noise.
+        drunk_noise: standard deviation of an impaired driver's steering noise.
+        impaired_clip: an impaired driver's steering bound, in ``(0, 1]``.
+        reward_weights: ``{"clear": w, "fog": w}``, each ``(centre, steering, heading, slide)``.
         sim_config: extra highway-env config (copied; ``other_vehicles``, ``duration`` and
             ``observation`` are always overridden).
         device: where tensors live.
@@ -149,10 +211,14 @@ class RacetrackEnv(ConfoundedEnv):
         (torch.Size([2, 3, 1]), torch.Size([2, 3]))
         >>> bool((td["action"].abs() <= 1).all())
         True
+        >>> RacetrackEnv(horizon=3, seed=0, preset="confounded").warning_probabilities()
+        tensor([[0., 1.],
+                [1., 1.]])
     """
 
     variables = (
-        Variable("D", "discrete", observed=False, n=2, description="driver impaired (per episode)"),
+        Variable("D", "discrete", observed=False, n=2,
+                 description="driver impaired (drunk for the episode, or a lapse at this step)"),
         Variable("U", "discrete", observed=False, n=2, description="fog"),
         Variable("W", "discrete", observed=True, n=2, description="dashboard warning light"),
         Variable("P", "continuous", observed=False, shape=(3,), description="pose (x, y, heading)"),
@@ -163,6 +229,9 @@ class RacetrackEnv(ConfoundedEnv):
     )
     action = Variable("X", "continuous", observed=True, shape=(1,), low=-1.0, high=1.0,
                       description="steering")
+    presets = RACETRACK_PRESETS
+    experiment_preset = "confounded"
+    cue = "D"
 
     def __init__(
         self,
@@ -172,30 +241,46 @@ class RacetrackEnv(ConfoundedEnv):
         seed: int | None = None,
         confounding_strength: float = 1.0,
         preset: str = "paper",
-        d_prob: float = 0.5,
-        u_prob: float = 0.2,
-        w_probs: Sequence[float] = (0.5, 0.4, 0.3, 0.2),
-        fog: Literal["per_step", "episode", "markov"] = "per_step",
-        fog_persistence: float = 0.9,
-        drunk_noise: float = DRUNK_NOISE_STD,
+        impairment: Literal["episode", "per_step"] | None = None,
+        d_prob: float | None = None,
+        u_prob: float | None = None,
+        w_probs: Sequence[float] | None = None,
+        fog: Literal["per_step", "episode", "markov"] | None = None,
+        fog_persistence: float | None = None,
+        drunk_noise: float | None = None,
+        impaired_clip: float | None = None,
+        reward_weights: Mapping[str, Sequence[float]] | None = None,
         sim_config: Mapping | None = None,
         device: torch.device | str | None = "cpu",
     ) -> None:
-        w_probs = tuple(float(p) for p in w_probs)
+        p = self.preset_arguments(
+            preset, impairment=impairment, d_prob=d_prob, u_prob=u_prob, w_probs=w_probs, fog=fog,
+            fog_persistence=fog_persistence, drunk_noise=drunk_noise, impaired_clip=impaired_clip,
+            reward_weights=reward_weights,
+        )  # fmt: skip
+        w_probs = tuple(float(q) for q in p["w_probs"])
         if len(w_probs) != 4:
             raise ValueError(f"w_probs must hold 4 probabilities ((D,U) = 11, 10, 01, 00), got {w_probs}")
-        probabilities = [("d_prob", d_prob), ("u_prob", u_prob), ("fog_persistence", fog_persistence)]
-        probabilities += [(f"w_probs[{i}]", p) for i, p in enumerate(w_probs)]
+        probabilities = [("d_prob", p["d_prob"]), ("u_prob", p["u_prob"]), ("fog_persistence", p["fog_persistence"])]
+        probabilities += [(f"w_probs[{i}]", q) for i, q in enumerate(w_probs)]
         for name, value in probabilities:
             if not 0.0 <= float(value) <= 1.0:  # also rejects NaN
                 raise ValueError(f"{name} must be a probability in [0, 1], got {value!r}")
-        if fog not in FOG_MODES:
-            raise ValueError(f"fog must be one of {FOG_MODES}, got {fog!r}")
-        if not float(drunk_noise) >= 0.0:
-            raise ValueError(f"drunk_noise must be >= 0, got {drunk_noise!r}")
-        self.d_prob, self.u_prob = float(d_prob), float(u_prob)
-        self.w_probs, self.fog = w_probs, fog
-        self.fog_persistence, self.drunk_noise = float(fog_persistence), float(drunk_noise)
+        if p["fog"] not in FOG_MODES:
+            raise ValueError(f"fog must be one of {FOG_MODES}, got {p['fog']!r}")
+        if p["impairment"] not in IMPAIRMENT_MODES:
+            raise ValueError(f"impairment must be one of {IMPAIRMENT_MODES}, got {p['impairment']!r}")
+        if not float(p["drunk_noise"]) >= 0.0:
+            raise ValueError(f"drunk_noise must be >= 0, got {p['drunk_noise']!r}")
+        if not 0.0 < float(p["impaired_clip"]) <= 1.0:
+            raise ValueError(f"impaired_clip must lie in (0, 1], got {p['impaired_clip']!r}")
+        self.impairment = p["impairment"]
+        self.d_prob, self.u_prob = float(p["d_prob"]), float(p["u_prob"])
+        self.w_probs, self.fog = w_probs, p["fog"]
+        self.fog_persistence, self.drunk_noise = float(p["fog_persistence"]), float(p["drunk_noise"])
+        self.impaired_clip = float(p["impaired_clip"])
+        clear, fog_weights = _check_weights(p["reward_weights"])
+        self.reward_weights = MappingProxyType({"clear": clear, "fog": fog_weights})
         self.sim_config = {**dict(sim_config or {}), **SIM_CONFIG}
         super().__init__(
             horizon=horizon,
@@ -213,10 +298,13 @@ class RacetrackEnv(ConfoundedEnv):
             for _ in range(n)
         ]
         self._w_table = self.warning_probabilities().to(self.device)
+        self._weights = torch.tensor([clear, fog_weights], device=self.device)
         ints, floats = torch.zeros(n, dtype=torch.int64), torch.zeros(n)
         self._state = {k: ints.clone().to(self.device) for k in ("D", "U", "W")}
-        self._state.update({k: floats.clone().to(self.device) for k in ("C", "H", "expert")})
+        self._state.update({k: floats.clone().to(self.device) for k in ("C", "H", "expert", "noise")})
         self._state["P"] = torch.zeros(n, 3, device=self.device)
+        # whether the episode's first action left the sober rule (what a history reveals of D)
+        self._state["revealed"] = ints.clone().to(self.device)
 
     # ------------------------------------------------------------------ knobs
     def warning_probabilities(self) -> torch.Tensor:
@@ -232,10 +320,17 @@ class RacetrackEnv(ConfoundedEnv):
 
     # ------------------------------------------------------------------ diagram
     def causal_diagram(self, horizon: int | None = None) -> CausalDiagram:
-        """The unrolled diagram of the implemented mechanisms (see the module docstring)."""
+        """The unrolled diagram of the implemented mechanisms (see the module docstring).
+
+        ``D -> W`` (``U -> W``) is an edge exactly when the warning table in use depends on
+        ``D`` (on ``U``); at ``confounding_strength=0`` it depends on neither.
+        """
         from cil_torchrl.identify import Confounder, StepTemplate, unroll
 
         horizon = self._check_horizon(horizon)
+        table = self.warning_probabilities()
+        on_d = bool((table[0] != table[1]).any())
+        on_u = bool((table[:, 0] != table[:, 1]).any())
         template = StepTemplate(
             variables=["P", "C", "H", "W", "X"],
             edges=[
@@ -245,14 +340,69 @@ class RacetrackEnv(ConfoundedEnv):
             ],
             latent=["P"],
             confounders=[
-                Confounder("D", ("X", "W"), "episode"),
-                Confounder("U", ("W", "Y"), self.fog),
+                Confounder("D", ("X", "W") if on_d else ("X",), self.impairment),
+                Confounder("U", ("W", "Y") if on_u else ("Y",), self.fog),
             ],
             outcome="Y",
             outcome_parents=["C", "H", "X"],
             outcome_mode="terminal",
-        )
+        )  # fmt: skip
         return unroll(template, horizon)
+
+    # ------------------------------------------------------------------ certificate hooks
+    def cue_cells(self, tensordict: TensorDictBase | None = None) -> dict[str, torch.Tensor]:
+        """Cells of the current step for the certificate: what each view knows about ``D``.
+
+        Per-step lapses: ``D_t`` is independent of the pose and of everything before step ``t``,
+        so ``P(D_t | Z_t) = P(D_t)`` for any causal view (one cell), ``P(D_t | Z_t, W_t) =
+        P(D_t | W_t)`` (cell ``W_t``) and the behaviour cell is ``(W_t, U_t)``. A drunk driver
+        for the episode: at ``t = 0`` nothing is known beyond ``W_0`` (naive) and ``(W_0, U_0)``
+        (behaviour); from ``t = 1`` on the history reveals ``D`` exactly (a sober driver's
+        first action is the sober rule, a drunk one's is not), so every view's cell is the
+        revealed value. The env tracks what its own episode's history reveals, so the cells
+        stay right when an imitator, not the expert, acted. ``tensordict`` is not read: the
+        cells come from the env's state of the current step.
+
+        Examples:
+            >>> env = RacetrackEnv(horizon=2, batch_size=(3,), seed=0, preset="confounded")
+            >>> td = env.reset()
+            >>> cells = env.cue_cells(td)
+            >>> bool((cells["naive"] == td["observed", "W"]).all()), cells["causal"].tolist()
+            (True, [0, 0, 0])
+        """
+        st, shape = self._state, self.batch_size
+        w, u = st["W"], st["U"]
+        if self.impairment == "per_step":
+            cells = {"causal": torch.zeros_like(w), "naive": w, "behaviour": 2 * w + u}
+        else:
+            later = self._step_count.reshape(-1) > 0
+            revealed = st["revealed"]
+            cells = {
+                "causal": torch.where(later, 1 + revealed, 0),
+                "naive": torch.where(later, 2 + revealed, w),
+                "behaviour": torch.where(later, 4 + revealed, 2 * w + u),
+            }
+        return {view: cell.reshape(shape).clone() for view, cell in cells.items()}
+
+    def expert_action_given_cue(self, tensordict: TensorDictBase | None = None) -> torch.Tensor:
+        """``[*batch, 2, 1]``: the expert's steering now if sober (``D = 0``) and if impaired.
+
+        Both use the current ``C_t``, ``H_t`` and this step's noise draw (the expert's own,
+        independent of every other node), so entry ``[..., D, :]`` is the expert's action.
+
+        Examples:
+            >>> env = RacetrackEnv(horizon=2, batch_size=(3,), seed=0, preset="confounded")
+            >>> td = env.reset()
+            >>> both = env.expert_action_given_cue(td)
+            >>> both.shape, bool((both.gather(1, td["latent", "D"].view(3, 1, 1)).squeeze(1) == td["expert_action"]).all())
+            (torch.Size([3, 2, 1]), True)
+        """
+        st = self._state
+        actions = [
+            expert_steering(st["C"], st["H"], torch.full_like(st["D"], d), st["noise"], self.drunk_noise, self.impaired_clip)
+            for d in (0, 1)
+        ]
+        return torch.stack(actions, -1).reshape(*self.batch_size, 2, 1)
 
     # ------------------------------------------------------------------ SCM
     def _rand(self, *shape: int) -> torch.Tensor:
@@ -260,7 +410,7 @@ class RacetrackEnv(ConfoundedEnv):
         return torch.rand(n, *shape, generator=self.generator, device=self.device)
 
     def _draw_observation(self, new_episode: torch.Tensor) -> None:
-        """Draws the fog, the warning light and the expert's decision of the current step."""
+        """Draws the fog, the lapse (per-step impairment), the warning light and the expert's decision."""
         st = self._state
         fresh_fog = (self._rand() < self.u_prob).long()
         if self.fog == "per_step":
@@ -271,9 +421,11 @@ class RacetrackEnv(ConfoundedEnv):
             keep = (self._rand() < self.fog_persistence) & ~new_episode
             fog = torch.where(keep, st["U"], fresh_fog)
         st["U"] = fog
+        if self.impairment == "per_step":
+            st["D"] = (self._rand() < self.d_prob).long()
         st["W"] = (self._rand() < self._w_table[st["D"], fog]).long()
-        noise = torch.randn(fog.shape, generator=self.generator, device=self.device)
-        st["expert"] = expert_steering(st["C"], st["H"], st["D"], noise, self.drunk_noise)
+        st["noise"] = torch.randn(fog.shape, generator=self.generator, device=self.device)
+        st["expert"] = expert_steering(st["C"], st["H"], st["D"], st["noise"], self.drunk_noise, self.impaired_clip)
 
     def _read_poses(self, rows: Sequence[int]) -> None:
         """Reads ``P``, ``C`` and ``H`` of the listed simulators."""
@@ -311,17 +463,20 @@ class RacetrackEnv(ConfoundedEnv):
     def _scm_reset(self, mask: torch.Tensor) -> dict[str, torch.Tensor]:
         mask = mask.reshape(-1)
         seeds = torch.randint(2**31 - 1, mask.shape, generator=self.generator, device=self.device)
-        drunk = (self._rand() < self.d_prob).long()
         st = self._state
-        st["D"] = torch.where(mask, drunk, st["D"])
+        if self.impairment == "episode":
+            drunk = (self._rand() < self.d_prob).long()
+            st["D"] = torch.where(mask, drunk, st["D"])
         rows = torch.nonzero(mask).squeeze(1).tolist()
         for i in rows:
             self._sims[i].reset(seed=int(seeds[i]))
         self._read_poses(rows)
-        previous = {k: st[k].clone() for k in ("U", "W", "expert")}
+        redrawn = ("U", "W", "noise", "expert") + (("D",) if self.impairment == "per_step" else ())
+        previous = {k: st[k].clone() for k in redrawn}
         self._draw_observation(new_episode=mask)
         for k, old in previous.items():
             st[k] = torch.where(mask, st[k], old)
+        st["revealed"] = torch.where(mask, 0, st["revealed"])
         return self._values()
 
     def _scm_step(
@@ -329,9 +484,11 @@ class RacetrackEnv(ConfoundedEnv):
     ) -> tuple[dict[str, torch.Tensor], torch.Tensor, torch.Tensor]:
         st = self._state
         steer = action.reshape(-1)
-        table = torch.tensor([REWARD_WEIGHTS["clear"], REWARD_WEIGHTS["fog"]], device=self.device)
-        centre, steering, heading = table[st["U"]].unbind(-1)
-        reward = centre * st["C"].abs() - steering * steer.abs() - heading * st["H"].abs()
+        centre, steering, heading, slide = self._weights[st["U"]].unbind(-1)
+        reward = centre * st["C"].abs() - steering * steer.abs() - heading * st["H"].abs() - slide * steer.square()
+        first = self._step_count.reshape(-1) == 0
+        sober = expert_steering(st["C"], st["H"], torch.zeros_like(st["D"]), st["noise"])
+        st["revealed"] = torch.where(first, (steer != sober).long(), st["revealed"])
         terminated = torch.zeros(steer.numel(), dtype=torch.bool, device=self.device)
         steer_np = steer.detach().cpu().numpy().astype(np.float32)
         for i, sim in enumerate(self._sims):

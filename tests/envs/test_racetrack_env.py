@@ -289,3 +289,212 @@ def test_causal_diagram_matches_mechanisms_and_identifies(fog):
     # the naive sets (every observed node so far) add the warning lights and fail
     naive = {k: v | {f"W{s}" for s in range(int(k[1:]) + 1)} for k, v in history.items()}
     assert not check_sequential_pi_backdoor(g, actions, "Y3", naive)
+
+
+# ---------------------------------------------------------------------------- presets
+def test_presets_and_overrides():
+    from cil_torchrl.envs.racetrack import RACETRACK_PRESETS
+
+    assert set(RacetrackEnv.presets) == {"paper", "confounded"} and RacetrackEnv.presets is RACETRACK_PRESETS
+    assert RacetrackEnv.experiment_preset == "confounded" and RacetrackEnv.cue == "D"
+    paper = RacetrackEnv(horizon=2, seed=0)  # the env's default is the reference's parameterisation
+    assert paper.preset == "paper" and paper.impairment == "episode"
+    assert (paper.d_prob, paper.u_prob, paper.w_probs, paper.fog) == (0.5, 0.2, (0.5, 0.4, 0.3, 0.2), "per_step")
+    assert (paper.drunk_noise, paper.impaired_clip) == (0.1, 0.6)
+    assert dict(paper.reward_weights) == {"clear": (1.0, 0.2, 0.05, 0.0), "fog": (0.5, 0.1, 0.1, 0.0)}
+    bite = RacetrackEnv(horizon=2, seed=0, preset="confounded", u_prob=0.4)  # explicit arguments win
+    assert bite.impairment == "per_step" and bite.u_prob == 0.4 and bite.w_probs == (1.0, 1.0, 1.0, 0.0)
+    assert (bite.drunk_noise, bite.impaired_clip) == (0.3, 1.0) and bite.reward_weights["fog"][3] == 10.0
+
+
+def test_paper_preset_is_the_old_parameterisation_bit_for_bit():
+    """The values of a seeded rollout, pinned from main before presets existed."""
+    env = RacetrackEnv(horizon=4, batch_size=(2,), seed=5, preset="paper")
+    td = env.rollout(4, env.expert_policy())
+    explicit = RacetrackEnv(horizon=4, batch_size=(2,), seed=5, d_prob=0.5, u_prob=0.2, w_probs=(0.5, 0.4, 0.3, 0.2),
+                            fog="per_step", drunk_noise=0.1, impairment="episode", impaired_clip=0.6,
+                            reward_weights={"clear": (1.0, 0.2, 0.05, 0.0), "fog": (0.5, 0.1, 0.1, 0.0)})
+    assert (explicit.rollout(4, explicit.expert_policy()) == td).all()
+    fog = td["latent", "U"]
+    weights = torch.tensor([REWARD_WEIGHTS["clear"], REWARD_WEIGHTS["fog"]])[fog]
+    x = td["action"].squeeze(-1)
+    expected = weights[..., 0] * td["observed", "C"].abs() - weights[..., 1] * x.abs() - weights[..., 2] * td["observed", "H"].abs()
+    assert torch.equal(td["next", "reward"].squeeze(-1), expected)  # no slide term, same float ops
+
+
+def test_confounded_mechanisms():
+    env = RacetrackEnv(horizon=100, batch_size=(4,), seed=3, preset="confounded")
+    td = env.rollout(100, env.expert_policy())
+    d, u, w = td["latent", "D"], td["latent", "U"], td["observed", "W"]
+    assert abs(float(d.float().mean()) - 0.5) < 0.06 and abs(float(u.float().mean()) - 0.2) < 0.05
+    assert 0.3 < float((d[:, 1:] != d[:, :-1]).float().mean()) < 0.7  # a fresh lapse draw every step
+    assert torch.equal(w, torch.maximum(d, u))  # the lamp: lit on a lapse or in fog, never otherwise
+    x = td["action"].squeeze(-1)
+    sober = expert_steering(td["observed", "C"], td["observed", "H"], torch.zeros_like(d), torch.zeros_like(x))
+    assert torch.equal(x[d == 0], sober[d == 0])
+    lapse = (x - sober)[(d == 1) & (x.abs() < 1 - 1e-6)]
+    assert 0.25 < float(lapse.std()) < 0.35 and abs(float(lapse.mean())) < 0.05
+    assert float(x.abs().max()) > 0.6  # no reduced clip for a lapse
+    weights = torch.tensor([env.reward_weights["clear"], env.reward_weights["fog"]])[u]
+    expected = (weights[..., 0] * td["observed", "C"].abs() - weights[..., 1] * x.abs()
+                - weights[..., 2] * td["observed", "H"].abs() - weights[..., 3] * x.square())
+    assert torch.allclose(td["next", "reward"].squeeze(-1), expected)
+    assert not bool(td["next", "terminated"].any())  # the lapses do not take the expert off the road
+
+
+def test_confounded_strength_mapping():
+    """s blends the lamp towards its marginal P(W=1) = 1 - (1 - d)(1 - u) = 0.6; at 0 W is noise."""
+    for s in (0.0, 0.5, 1.0):
+        env = RacetrackEnv(horizon=2, seed=0, preset="confounded", confounding_strength=s)
+        table = torch.tensor([[0.0, 1.0], [1.0, 1.0]])
+        assert torch.allclose(env.warning_probabilities(), s * table + (1 - s) * 0.6)
+
+
+def naive_lapse_in_fog(env) -> float:
+    """Exact P(the naive oracle lapses | fog) = Σ_w P(w | fog) P(D=1 | w), from the env's table.
+
+    Per-step lapses: ``D_t`` and ``U_t`` are independent, so ``P(D=1 | W=w)`` is Bayes' rule on
+    the ``[d, u]`` table ``T`` with ``P(W=1 | D=1) = (1 - u) T[1, 0] + u T[1, 1]``.
+    """
+    t, p, u = env.warning_probabilities().double(), env.d_prob, env.u_prob
+    lit_if_lapse = (1 - u) * t[1, 0] + u * t[1, 1]
+    lit = p * lit_if_lapse + (1 - p) * ((1 - u) * t[0, 0] + u * t[0, 1])
+    lapse_given = {1: p * lit_if_lapse / lit, 0: p * (1 - lit_if_lapse) / (1 - lit)}
+    lit_in_fog = p * t[1, 1] + (1 - p) * t[0, 1]
+    return float(lit_in_fog * lapse_given[1] + (1 - lit_in_fog) * lapse_given[0])
+
+
+def test_naive_skew_towards_fog_is_zero_at_s0_and_grows_with_s():
+    """confounding.md §1 condition 2: the naive oracle lapses more in fog, by p (1 - m) s² / m."""
+    p, m = 0.5, 0.6
+    skews = []
+    for s in (0.0, 0.25, 0.5, 0.75, 1.0):
+        env = RacetrackEnv(horizon=2, seed=0, preset="confounded", confounding_strength=s)
+        skews.append(naive_lapse_in_fog(env) - p)
+        assert skews[-1] == pytest.approx(p * (1 - m) * s**2 / m, abs=1e-6)
+    assert skews[0] == pytest.approx(0.0, abs=1e-9) and all(a < b for a, b in zip(skews, skews[1:]))
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"preset": "sunny"}, "unknown preset 'sunny'"),
+        ({"preset": "confounded", "confounding_strength": -0.1}, "confounding_strength"),
+        ({"impairment": "weekly"}, "impairment must be one of"),
+        ({"impaired_clip": 0.0}, "impaired_clip"),
+        ({"reward_weights": {"clear": (1, 0, 0, 0)}}, "reward_weights must map"),
+        ({"reward_weights": {"clear": (1, 0, 0), "fog": (1, 0, 0, 0)}}, r"reward_weights\['clear'\]"),
+    ],
+)
+def test_bad_preset_arguments(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        RacetrackEnv(**{"seed": 0, **kwargs})
+
+
+# ---------------------------------------------------------------------------- identification per preset
+def windows(horizon: int, k: int, extra: str = "") -> dict[str, set[str]]:
+    """``k``-step windows of ``C, H`` (and ``extra`` variables) with the past actions inside them."""
+    return {
+        f"X{t}": {f"{v}{s}" for s in range(max(0, t - k + 1), t + 1) for v in "CH" + extra}
+        | {f"X{s}" for s in range(max(0, t - k + 1), t)}
+        for t in range(horizon)
+    }
+
+
+@pytest.mark.parametrize("fog", ["per_step", "episode", "markov"])
+def test_paper_preset_windows_are_not_valid_sets(fog):
+    """Issue 12: the drunk driver reaches every action, so windows of 1, 2, 3 steps all fail."""
+    from cil_torchrl.identify import check_sequential_pi_backdoor, find_sequential_pi_backdoor, shrink_z_sets
+
+    env = RacetrackEnv(horizon=6, seed=0, fog=fog)
+    g, actions, y = env.causal_diagram(), env.action_nodes(), env.outcome_node()
+    for k in (1, 2, 3):
+        assert not check_sequential_pi_backdoor(g, actions, y, windows(6, k))
+    result = find_sequential_pi_backdoor(g, actions, y)
+    assert shrink_z_sets(g, actions, y, result.z_sets) == {a: frozenset(z) for a, z in windows(6, 6).items()}
+
+
+@pytest.mark.parametrize("fog", ["per_step", "episode", "markov"])
+def test_confounded_preset_diagram_and_current_step_sets(fog):
+    from cil_torchrl.identify import check_sequential_pi_backdoor, find_sequential_pi_backdoor, shrink_z_sets
+
+    env = RacetrackEnv(horizon=4, seed=0, preset="confounded", fog=fog)
+    g, actions, y = env.causal_diagram(), env.action_nodes(), env.outcome_node()
+    fog_node = (lambda t: "U0") if fog == "episode" else (lambda t: f"U{t}")
+    for t in range(4):
+        assert g.parents(f"X{t}") == {f"D{t}", f"C{t}", f"H{t}"}  # a fresh lapse node per step
+        assert g.parents(f"W{t}") == {f"D{t}", fog_node(t)} and g.children(f"W{t}") == frozenset()
+        assert g.children(f"D{t}") == {f"X{t}", f"W{t}"}
+    assert "D0" in g.latent and "D3" in g.latent
+    result = find_sequential_pi_backdoor(g, actions, y)
+    assert result.imitable and not any(n.startswith("W") for z in result.z_sets.values() for n in z)
+    current = windows(4, 1)
+    assert check_sequential_pi_backdoor(g, actions, y, current)
+    assert shrink_z_sets(g, actions, y, result.z_sets) == {a: frozenset(z) for a, z in current.items()}
+    assert not check_sequential_pi_backdoor(g, actions, y, windows(4, 1, extra="W"))  # the naive view
+    assert not check_sequential_pi_backdoor(g, actions, y, {a: set() for a in actions})
+
+
+@pytest.mark.parametrize("preset", ["paper", "confounded"])
+def test_strength_zero_drops_the_warning_edges(preset):
+    from cil_torchrl.identify import check_sequential_pi_backdoor
+
+    env = RacetrackEnv(horizon=3, seed=0, preset=preset, confounding_strength=0.0)
+    g = env.causal_diagram()
+    assert all(g.parents(f"W{t}") == frozenset() for t in range(3))
+    if preset == "confounded":  # W is then noise: the naive current-step view is valid as well
+        assert check_sequential_pi_backdoor(g, env.action_nodes(), env.outcome_node(), windows(3, 1, extra="W"))
+
+
+# ---------------------------------------------------------------------------- certificate hooks
+@pytest.mark.parametrize("preset", ["paper", "confounded"])
+def test_expert_action_given_the_true_cue_is_the_expert(preset):
+    env = RacetrackEnv(horizon=30, batch_size=(4,), seed=2, preset=preset)
+
+    def true_cue(td):
+        both = env.expert_action_given_cue(td)
+        assert both.shape == (4, 2, 1) and torch.equal(both[:, 0], expert_steering(
+            td["observed", "C"], td["observed", "H"], torch.zeros(4), torch.zeros(4)).unsqueeze(-1))
+        td["action"] = both.gather(1, td["latent", "D"].view(4, 1, 1)).squeeze(1)
+        return td
+
+    td = env.rollout(30, true_cue)
+    assert torch.equal(td["action"], td["expert_action"])
+    reference = RacetrackEnv(horizon=30, batch_size=(4,), seed=2, preset=preset)
+    assert torch.equal(reference.rollout(30, reference.expert_policy())["next", "reward"], td["next", "reward"])
+
+
+def test_cue_cells_per_step_lapses():
+    env = RacetrackEnv(horizon=40, batch_size=(8,), seed=4, preset="confounded")
+    cells = []
+
+    def record(td):
+        cells.append(env.cue_cells(td))
+        td["action"] = td["expert_action"].clone()
+        return td
+
+    td = env.rollout(40, record)
+    cells = {k: torch.stack([c[k] for c in cells], 1) for k in cells[0]}
+    w, u, d = td["observed", "W"], td["latent", "U"], td["latent", "D"]
+    assert bool((cells["causal"] == 0).all()) and torch.equal(cells["naive"], w)
+    assert torch.equal(cells["behaviour"], 2 * w + u)
+    assert bool((d[w == 0] == 0).all())  # the lamp off: certainly no lapse (at full strength)
+
+
+def test_cue_cells_drunk_driver_reveal_the_episode_cue():
+    env = RacetrackEnv(horizon=6, batch_size=(16,), seed=6)
+    cells = []
+
+    def record(td):
+        cells.append(env.cue_cells(td))
+        td["action"] = td["expert_action"].clone()
+        return td
+
+    td = env.rollout(6, record)
+    cells = {k: torch.stack([c[k] for c in cells], 1) for k in cells[0]}
+    d, w, u = td["latent", "D"], td["observed", "W"], td["latent", "U"]
+    assert bool((cells["causal"][:, 0] == 0).all()) and torch.equal(cells["causal"][:, 1:], 1 + d[:, 1:])
+    assert torch.equal(cells["naive"][:, 0], w[:, 0]) and torch.equal(cells["naive"][:, 1:], 2 + d[:, 1:])
+    assert torch.equal(cells["behaviour"][:, 0], 2 * w[:, 0] + u[:, 0])
+    assert torch.equal(cells["behaviour"][:, 1:], 4 + d[:, 1:])
+    assert 0 < int(d[:, 0].sum()) < 16
