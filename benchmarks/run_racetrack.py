@@ -1,32 +1,64 @@
 """Paper §5.2, Fig. 11: expert vs causal vs naive behavioural cloning on racetrack (continuous steering).
 
-Two settings, both with current-step views (``window=1``): the reference's defaults, where causal
-and naive imitation are not expected to differ (docs/environments.md explains why), and the
-documented knob setting where they should: ``u_prob=0.5``, ``w_probs=(0.95, 0.05, 0.05, 0.05)``,
-``drunk_noise=0.3``. Racetrack runs on highway-env only (one simulator per
-batch entry).
+Two presets, each with π-backdoor views that ``check_sequential_pi_backdoor`` accepts (the script
+verifies the sets each learner actually receives and records the verdict in ``views.json``):
+
+* ``confounded`` — per-step lapses of a tired driver, an assist lamp lit on a lapse or in fog, a
+  slide penalty in fog (``docs/environments.md``); the current step ``{C_t, H_t}`` is a valid
+  (and the minimal) set, so both learners see one step: causal ``{C_t, H_t}``, naive
+  ``{C_t, H_t, W_t}``;
+* ``paper`` — the reference's drunk driver; the only valid sets are the whole ``C``, ``H`` and
+  past-action histories, so both learners see the exact full history (naive: plus every ``W``).
+
+The racetrack results before the presets used the current step in the paper's SCM, which is not
+a valid set: those "causal" imitators were not π-backdoor imitators.
 
 Usage::
 
-    python benchmarks/run_racetrack.py                 # default scale (~8 min on 2 CPU cores)
-    python benchmarks/run_racetrack.py --scale full    # the reference's 500 episodes, horizon 200
+    python benchmarks/run_racetrack.py                       # both presets, default scale
+    python benchmarks/run_racetrack.py --settings confounded # one preset
 """
 from __future__ import annotations
 
-from _common import headline, make_parser, prune_outputs, run_fresh, setup, write_run_record
+from _common import headline, make_parser, prune_outputs, run_fresh, setup, write_json, write_run_record
 
 SCALES = {
-    "default": {"horizon": 200, "episodes": 40, "eval_episodes": 40, "seeds": (0, 1, 2, 3, 4), "epochs": 30, "num_envs": 40},
-    "full": {"horizon": 200, "episodes": 500, "eval_episodes": 500, "seeds": (0, 1, 2, 3, 4), "epochs": 100, "num_envs": 100},
+    "default": {"horizon": 200, "episodes": 30, "eval_episodes": 30, "seeds": (0, 1, 2, 3, 4), "epochs": 200, "num_envs": 30},
+    "full": {"horizon": 200, "episodes": 500, "eval_episodes": 500, "seeds": (0, 1, 2, 3, 4), "epochs": 200, "num_envs": 100},
 }
 
-#: setting name -> (env constructor arguments, history window). The expert steers from the current
-#: C_t and H_t only, so a one-step window keeps what it reads; with the exact 200-step history,
-#: 40 episodes were far too few and both imitators left the road at once (returns 10 vs 132).
+#: setting name -> (env constructor arguments, history window of both views; None = exact history)
 SETTINGS = {
-    "defaults": ({}, 1),
-    "knob": ({"u_prob": 0.5, "w_probs": (0.95, 0.05, 0.05, 0.05), "drunk_noise": 0.3}, 1),
+    "confounded": ({"preset": "confounded"}, 1),
+    "paper": ({"preset": "paper"}, None),
 }
+
+
+def view_validity(env_kwargs: dict, window: int | None, horizon: int) -> dict:
+    """Whether the sets each learner receives (the identified sets, cut to ``window``) are valid."""
+    from cil_torchrl.envs import RacetrackEnv
+    from cil_torchrl.identify import check_sequential_pi_backdoor
+    from cil_torchrl.pipeline.experiment import identify_env
+    from cil_torchrl.transforms import AdjustmentSetTransform
+
+    env = RacetrackEnv(horizon=horizon, seed=0, **env_kwargs)
+    result = identify_env(env)
+    views = {
+        "causal": AdjustmentSetTransform.from_env(env, result.z_sets, window=window),
+        "naive": AdjustmentSetTransform.naive(env, window=window),
+    }
+    diagram, actions, outcome = env.causal_diagram(), env.action_nodes(), env.outcome_node()
+    out = {}
+    for name, view in views.items():
+        received = {a: z - view.dropped.get(a, frozenset()) for a, z in view.z_sets.items()}
+        out[name] = {
+            "valid": check_sequential_pi_backdoor(diagram, actions, outcome, received),
+            "window": window,
+            "set_size_last_action": len(received[actions[-1]]),
+            "last_action_set": sorted(received[actions[-1]]),
+        }
+    env.close()
+    return out
 
 
 def main() -> None:
@@ -41,10 +73,13 @@ def main() -> None:
     from cil_torchrl.pipeline import ExperimentConfig
 
     scale = SCALES[args.scale]
-    summaries, total = {}, 0.0
+    total = 0.0
     for name in names:
         env_kwargs, window = SETTINGS[name]
         out = args.out / name
+        validity = view_validity(env_kwargs, window, scale["horizon"])
+        if not validity["causal"]["valid"]:
+            raise SystemExit(f"{name}: the causal view is not a valid π-backdoor set; refusing to run")
         config = ExperimentConfig(
             env="racetrack", horizon=scale["horizon"], episodes=scale["episodes"], eval_episodes=scale["eval_episodes"],
             seeds=scale["seeds"], epochs=scale["epochs"], num_envs=scale["num_envs"], window=window,
@@ -52,13 +87,14 @@ def main() -> None:
         )
         results, seconds = run_fresh(config)
         prune_outputs(out)
-        summaries[name] = headline(results)
+        write_json(out / "views.json", validity)
+        summary = headline(results)
         write_run_record(out, args.scale, seconds, {**scale, "env_kwargs": env_kwargs, "window": window},
-                         {"headline": summaries[name]})
+                         {"headline": summary, "views": validity})
         total += seconds
-        for key, stats in summaries[name].items():
-            print(f"{name:8s} {key:7s} {stats['mean']:8.2f}  95% CI {stats['ci95']}")
-        print(f"{name}: {seconds:.0f} s")
+        for key, stats in summary.items():
+            print(f"{name:10s} {key:7s} {stats['mean']:8.2f}  95% CI {stats['ci95']}")
+        print(f"{name}: views valid {({k: v['valid'] for k, v in validity.items()})}, {seconds:.0f} s")
     print(f"wall time {total:.0f} s")
 
 
