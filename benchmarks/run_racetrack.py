@@ -8,7 +8,8 @@ verifies the sets each learner actually receives and records the verdict in ``vi
   (and the minimal) set, so both learners see one step: causal ``{C_t, H_t}``, naive
   ``{C_t, H_t, W_t}``;
 * ``paper`` — the reference's drunk driver; the only valid sets are the whole ``C``, ``H`` and
-  past-action histories, so both learners see the exact full history (naive: plus every ``W``).
+  past-action histories, so both learners see the exact full history (naive: plus every ``W``),
+  through a GRU sequence imitator.
 
 The racetrack results before the presets used the current step in the paper's SCM, which is not
 a valid set: those "causal" imitators were not π-backdoor imitators.
@@ -17,6 +18,7 @@ Usage::
 
     python benchmarks/run_racetrack.py                       # both presets, default scale
     python benchmarks/run_racetrack.py --settings confounded # one preset
+    python benchmarks/run_racetrack.py --settings paper --episodes 20
 """
 from __future__ import annotations
 
@@ -27,10 +29,12 @@ SCALES = {
     "full": {"horizon": 200, "episodes": 500, "eval_episodes": 500, "seeds": (0, 1, 2, 3, 4), "epochs": 200, "num_envs": 100},
 }
 
-#: setting name -> (env constructor arguments, history window of both views; None = exact history)
+#: setting name -> (env constructor arguments, history window of both views (None: the exact
+#: history), BC network): the full histories of the paper preset go to a GRU, which reads each step
+#: once (an MLP over 600 masked history slots did not learn from these few episodes)
 SETTINGS = {
-    "confounded": ({"preset": "confounded"}, 1),
-    "paper": ({"preset": "paper"}, None),
+    "confounded": ({"preset": "confounded"}, 1, "mlp"),
+    "paper": ({"preset": "paper"}, None, "gru"),
 }
 
 
@@ -64,6 +68,8 @@ def view_validity(env_kwargs: dict, window: int | None, horizon: int) -> dict:
 def main() -> None:
     parser = make_parser(__doc__.splitlines()[0], "racetrack")
     parser.add_argument("--settings", default=",".join(SETTINGS), help=f"comma list of {', '.join(SETTINGS)}")
+    parser.add_argument("--episodes", type=int, default=None,
+                        help="expert and evaluation episodes per seed (default: the scale's)")
     args = parser.parse_args()
     names = [s for s in args.settings.split(",") if s]
     unknown = sorted(set(names) - set(SETTINGS))
@@ -72,24 +78,28 @@ def main() -> None:
     setup(args.threads)
     from cil_torchrl.pipeline import ExperimentConfig
 
-    scale = SCALES[args.scale]
+    scale = dict(SCALES[args.scale])
+    if args.episodes is not None:
+        if args.episodes < 1:
+            parser.error(f"--episodes must be >= 1, got {args.episodes}")
+        scale.update(episodes=args.episodes, eval_episodes=args.episodes, num_envs=args.episodes)
     total = 0.0
     for name in names:
-        env_kwargs, window = SETTINGS[name]
+        env_kwargs, window, imitator = SETTINGS[name]
         out = args.out / name
         validity = view_validity(env_kwargs, window, scale["horizon"])
         if not validity["causal"]["valid"]:
             raise SystemExit(f"{name}: the causal view is not a valid π-backdoor set; refusing to run")
         config = ExperimentConfig(
             env="racetrack", horizon=scale["horizon"], episodes=scale["episodes"], eval_episodes=scale["eval_episodes"],
-            seeds=scale["seeds"], epochs=scale["epochs"], num_envs=scale["num_envs"], window=window,
+            seeds=scale["seeds"], epochs=scale["epochs"], num_envs=scale["num_envs"], window=window, imitator=imitator,
             env_kwargs=env_kwargs, logger="none", out=out, progress=args.progress,
         )
         results, seconds = run_fresh(config)
         prune_outputs(out)
         write_json(out / "views.json", validity)
         summary = headline(results)
-        write_run_record(out, args.scale, seconds, {**scale, "env_kwargs": env_kwargs, "window": window},
+        write_run_record(out, args.scale, seconds, {**scale, "env_kwargs": env_kwargs, "window": window, "imitator": imitator},
                          {"headline": summary, "views": validity})
         total += seconds
         for key, stats in summary.items():

@@ -23,7 +23,7 @@ from typing import Any
 from _common import RESULTS, write_json
 
 #: experiment folder -> run.json paths below it (one per setting)
-EXPERIMENTS = ("highway", "racetrack/defaults", "racetrack/knob", "single_step", "mnist", "strength_sweep",
+EXPERIMENTS = ("highway", "racetrack/confounded", "racetrack/paper", "single_step", "mnist", "strength_sweep",
                "methods/highway", "methods/racetrack")
 
 
