@@ -102,12 +102,12 @@ RACETRACK_PRESETS = MappingProxyType({
     "paper": MappingProxyType({
         "impairment": "episode", "d_prob": 0.5, "u_prob": 0.2, "w_probs": (0.5, 0.4, 0.3, 0.2),
         "fog": "per_step", "fog_persistence": 0.9, "drunk_noise": DRUNK_NOISE_STD,
-        "impaired_clip": DRUNK_CLIP, "reward_weights": REWARD_WEIGHTS,
+        "impaired_clip": DRUNK_CLIP, "reward_weights": dict(REWARD_WEIGHTS),
     }),
     "confounded": MappingProxyType({
         "impairment": "per_step", "d_prob": 0.5, "u_prob": 0.2, "w_probs": (1.0, 1.0, 1.0, 0.0),
         "fog": "per_step", "fog_persistence": 0.9, "drunk_noise": 0.3, "impaired_clip": SOBER_CLIP,
-        "reward_weights": MappingProxyType({"clear": (1.0, 0.2, 0.05, 0.0), "fog": (1.0, 0.2, 0.05, 10.0)}),
+        "reward_weights": {"clear": (1.0, 0.2, 0.05, 0.0), "fog": (1.0, 0.2, 0.05, 10.0)},
     }),
 })  # fmt: skip
 
