@@ -8,7 +8,7 @@ from typing import Any
 
 from cil_torchrl.identify.diagram import CausalDiagram
 
-__all__ = ["ImitationResult", "PrefixZSets"]
+__all__ = ["ImitationResult", "PrefixZSets", "SetCheck"]
 
 
 class PrefixZSets(Mapping[str, frozenset[str]]):
@@ -47,6 +47,15 @@ class PrefixZSets(Mapping[str, frozenset[str]]):
 
     def __len__(self) -> int:
         return len(self._cuts)
+
+    @property
+    def base(self) -> tuple[str, ...]:
+        """The ordered node list ``B`` every set is a prefix of."""
+        return self._base
+
+    def cut(self, action: str) -> int:
+        """How many leading nodes of :attr:`base` the set of ``action`` holds."""
+        return self._cuts[action]
 
     def ordered(self, action: str) -> tuple[str, ...]:
         """The set of ``action`` as a tuple in the diagram's order (no set built)."""
@@ -159,3 +168,44 @@ class ImitationResult:
             "markov_boundary": ordered(self.markov_boundary),
             "boundary_actions": ordered(self.boundary_actions),
         }
+
+
+@dataclass(frozen=True)
+class SetCheck:
+    """Def. 2.3 (sequential π-backdoor) verdict on given conditioning sets, action by action.
+
+    Action ``X_i``'s condition depends only on its own set and the later ones (``G'_i`` re-wires
+    the later actions to their sets), so each action has its own verdict; the sets are valid iff
+    every action's holds. For one action this is the π-backdoor criterion (or the action is not
+    an ancestor of the outcome).
+
+    Attributes:
+        holds: action -> whether its condition holds (in the diagram's order).
+        first_failure: the earliest action whose condition fails (``None`` if valid).
+        reason: why it fails: the open path, or the inadmissible node (empty if valid).
+
+    Examples:
+        >>> from cil_torchrl.identify import CausalDiagram, check_z_sets
+        >>> g = CausalDiagram([("Z", "X"), ("X", "Y"), ("Z", "Y")], latent=["Y"])
+        >>> check_z_sets(g, "X", "Y", {"X": []}).reason
+        'X: X <- Z -> Y is open given {} (outgoing edges of X cut)'
+    """
+
+    holds: Mapping[str, bool]
+    first_failure: str | None
+    reason: str
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "holds", MappingProxyType(dict(self.holds)))
+
+    @property
+    def valid(self) -> bool:
+        """Whether every action's condition holds."""
+        return self.first_failure is None
+
+    def __bool__(self) -> bool:
+        return self.valid
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready: ``valid``, ``first_failure``, ``reason`` and the per-action ``holds``."""
+        return {"valid": self.valid, "first_failure": self.first_failure, "reason": self.reason, "holds": dict(self.holds)}

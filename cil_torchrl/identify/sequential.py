@@ -24,18 +24,28 @@ ordered list, kept as such (:class:`PrefixZSets`), so memory stays linear in the
 """
 from __future__ import annotations
 
-from bisect import bisect_left, bisect_right
-from collections.abc import Iterable, Mapping
+from bisect import bisect_left, bisect_right, insort
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 
-from cil_torchrl.identify._dag import Dag, ancestors_mask, bayes_ball, districts, format_trail, project, trail_to
+from cil_torchrl.identify._dag import (
+    Dag,
+    ancestors_mask,
+    bayes_ball,
+    districts,
+    format_trail,
+    minimal_separator,
+    project,
+    trail_to,
+)
 from cil_torchrl.identify._inputs import resolve_problem
 from cil_torchrl.identify.diagram import CausalDiagram, as_node_set
-from cil_torchrl.identify.result import ImitationResult, PrefixZSets
+from cil_torchrl.identify.result import ImitationResult, PrefixZSets, SetCheck
 
 __all__ = [
     "find_sequential_pi_backdoor",
     "check_sequential_pi_backdoor",
+    "check_z_sets",
     "shrink_z_sets",
     "temporal_order",
     "ancestral_graph",
@@ -268,6 +278,8 @@ class _ExplicitZ:
     def replace(self, r: int, new: set[int]) -> None:
         for v in self.sets[r] - new:
             self.inverse[v].remove(r)
+        for v in new - self.sets[r]:
+            insort(self.inverse.setdefault(v, []), r)
         self.sets[r] = new
         self.sorted[r] = tuple(sorted(new))
 
@@ -317,11 +329,8 @@ class _Checker:
             for v in dag.parents[a]:
                 self.last_action_kid[v] = r
 
-    def holds(self, i: int, cond, z) -> bool:
-        """Def. 2.3 for action ``i`` given ``Z_i = cond`` and the later sets in ``z``.
-
-        ``(X_i ⊥ Y | Z_i)`` in ``G'_i`` with ``X_i``'s out-edges cut, or ``X_i ∉ An(Y)`` in ``G'_i``.
-        """
+    def _adjacency(self, i: int, z):
+        """``(parents, children of G'_i, children with X_i's out-edges cut)`` as callables."""
         dag, rank, last_kid = self.dag, self.rank, self.last_action_kid
         x = self.actions[i]
 
@@ -339,18 +348,65 @@ class _Checker:
         def children(v: int):
             return () if v == x else children_full(v)
 
+        return parents, children_full, children
+
+    def holds(self, i: int, cond, z) -> bool:
+        """Def. 2.3 for action ``i`` given ``Z_i = cond`` and the later sets in ``z``.
+
+        ``(X_i ⊥ Y | Z_i)`` in ``G'_i`` with ``X_i``'s out-edges cut, or ``X_i ∉ An(Y)`` in ``G'_i``.
+        """
+        return self._open_path(i, cond, z) is None
+
+    def _open_path(self, i: int, cond, z) -> tuple[list[int], object] | None:
+        """``None`` if Def. 2.3 holds for action ``i``; else an open path (ids) and the children it used."""
+        x = self.actions[i]
+        parents, children_full, children = self._adjacency(i, z)
         targets = self.targets
-        if bayes_ball([x], cond, parents, children, targets)[0] is None:
-            return True
+        hit, pred = bayes_ball([x], cond, parents, children, targets)
+        if hit is None:
+            return None
         stack, seen = [x], {x}
         while stack:
             for c in children_full(stack.pop()):
                 if c in targets:
-                    return False
+                    return trail_to(pred, hit), children_full
                 if c not in seen:
                     seen.add(c)
                     stack.append(c)
-        return True
+        return None
+
+    def minimal_separator(self, i: int, cond: Sequence[int], z) -> set[int]:
+        """An inclusion-minimal subset of a separating ``cond`` (van der Zander & Liśkiewicz 2020).
+
+        Runs on ``G'_i`` with ``X_i``'s outgoing edges cut: ``cond ∩ An(X_i ∪ Y)`` still
+        separates (the separator lemma), and two moral-graph closures prune it. ``O(|V| + |E|)``,
+        independent of ``|cond|``.
+        """
+        x = self.actions[i]
+        parents, _, children = self._adjacency(i, z)
+
+        def parents_cut(v: int):
+            ps = parents(v)
+            return tuple(p for p in ps if p != x) if x in ps else ps
+
+        seeds = [x, *self.targets]
+        ancestral = ancestors_mask(self.dag, seeds, parents_cut)
+        z0 = [v for v in cond if ancestral[v]]
+        return set(minimal_separator(parents_cut, children, [x], sorted(self.targets), z0, ancestral))
+
+    def explain(self, i: int, cond, z) -> str:
+        """Why Def. 2.3 fails for action ``i`` (an open back-door path); empty if it holds."""
+        found = self._open_path(i, cond, z)
+        if found is None:
+            return ""
+        path, children = found
+        names = self.dag.names
+        given = "{" + ", ".join(names[v] for v in sorted(cond)) + "}"
+        later = " and the later actions fed their own sets" if i + 1 < len(self.actions) else ""
+        return (
+            f"{names[self.actions[i]]}: {format_trail(self.dag, path, children)} is open given {given} "
+            f"(outgoing edges of {names[self.actions[i]]} cut{later})"
+        )
 
     def first_failure(self, z) -> int | None:
         """Rank of the first action whose test fails, or ``None``."""
@@ -360,8 +416,14 @@ class _Checker:
         return None
 
 
-def _explicit_sets(diagram: CausalDiagram, act: list[int], z_sets: Mapping[str, Iterable[str]]) -> list[set[int]] | None:
-    """Validated ``z_sets`` as id sets per action; ``None`` if some set is not admissible."""
+def _admissible_sets(
+    diagram: CausalDiagram, act: list[int], z_sets: Mapping[str, Iterable[str]]
+) -> tuple[list[set[int]], dict[int, str]]:
+    """``z_sets`` as id sets per action, inadmissible nodes removed, and why (per action rank).
+
+    Raises:
+        ValueError: not a mapping, keys that are not exactly the actions, unknown nodes.
+    """
     if not isinstance(z_sets, Mapping):
         raise ValueError(f"z_sets must map each action to a collection of nodes, got {type(z_sets).__name__}")
     names = diagram.nodes
@@ -370,13 +432,64 @@ def _explicit_sets(diagram: CausalDiagram, act: list[int], z_sets: Mapping[str, 
     extra = sorted(set(z_sets) - wanted)
     if missing or extra:
         raise ValueError(f"z_sets must have exactly one entry per action; missing {missing}, not actions {extra}")
-    out = []
-    for a in act:
+    out, bad = [], {}
+    for r, a in enumerate(act):
         ids = set(diagram.ids(z_sets[names[a]], f"z_sets[{names[a]!r}]"))
-        if any(v >= a or names[v] in diagram.latent for v in ids):
-            return None
+        latent = sorted(v for v in ids if names[v] in diagram.latent)
+        late = sorted(v for v in ids if v >= a and names[v] not in diagram.latent)
+        if latent or late:
+            why = [f"the latent node {names[v]}" for v in latent] + [f"{names[v]}, which is not before it" for v in late]
+            bad[r] = f"{names[a]}: its set contains " + ", ".join(why)
+            ids -= {*latent, *late}
         out.append(ids)
-    return out
+    return out, bad
+
+
+def _explicit_sets(diagram: CausalDiagram, act: list[int], z_sets: Mapping[str, Iterable[str]]) -> list[set[int]] | None:
+    """Validated ``z_sets`` as id sets per action; ``None`` if some set is not admissible."""
+    sets, bad = _admissible_sets(diagram, act, z_sets)
+    return None if bad else sets
+
+
+def check_z_sets(
+    diagram: CausalDiagram,
+    actions: str | Iterable[str],
+    outcome: str | Iterable[str],
+    z_sets: Mapping[str, Iterable[str]],
+) -> SetCheck:
+    """Def. 2.3 action by action, naming the first failing action and an open back-door path.
+
+    The verdict is that of :func:`check_sequential_pi_backdoor` (for one action, the π-backdoor
+    criterion); additionally each action gets its own verdict (its condition depends on its own
+    set and the later ones) and the first failure is explained. A set holding a latent node, or
+    a node not before its action, fails that action (its other nodes still feed the tests of the
+    earlier actions). One Bayes-ball per action.
+
+    Raises:
+        ValueError: unknown nodes, or keys that are not exactly the actions.
+
+    Examples:
+        >>> from cil_torchrl.identify import CausalDiagram
+        >>> g = CausalDiagram([("X1", "W"), ("W", "X2"), ("X2", "Y"), ("Z", "Y")], bidirected=[("Z", "X1")],
+        ...                   latent=["Y"], order=["X1", "Z", "W", "X2", "Y"])
+        >>> c = check_z_sets(g, ["X1", "X2"], "Y", {"X1": [], "X2": []})
+        >>> c.valid, dict(c.holds)
+        (False, {'X1': True, 'X2': False})
+        >>> c.reason
+        'X2: X2 <- W <- X1 <-> Z -> Y is open given {} (outgoing edges of X2 cut)'
+        >>> check_z_sets(g, ["X1", "X2"], "Y", {"X1": [], "X2": ["Z"]}).valid
+        True
+    """
+    act, ys = resolve_problem(diagram, actions, outcome)
+    sets, bad = _admissible_sets(diagram, act, z_sets)
+    checker = _Checker(diagram._dag, act, set(ys))
+    z = _ExplicitZ(act, sets)
+    names = diagram.nodes
+    holds = {names[a]: r not in bad and checker.holds(r, sets[r], z) for r, a in enumerate(act)}
+    first = next((r for r, a in enumerate(act) if not holds[names[a]]), None)
+    if first is None:
+        return SetCheck(holds, None, "")
+    return SetCheck(holds, names[act[first]], bad.get(first) or checker.explain(first, sets[first], z))
 
 
 def check_sequential_pi_backdoor(
@@ -417,35 +530,100 @@ def shrink_z_sets(
     outcome: str | Iterable[str],
     z_sets: Mapping[str, Iterable[str]],
 ) -> dict[str, frozenset[str]]:
-    """SHRINK: drops covariates while Def. 2.3 holds; the result is coordinate-wise minimal.
+    """SHRINK: drops covariates while Def. 2.3 holds, until none can be dropped.
 
     Removing inputs of ``X_j`` only removes edges of ``G'_i`` for ``i < j``, which keeps every
-    separation, so each action's test depends on its own set and the later ones: one pass from
-    the last action to the first, dropping the earliest covariates first, suffices. Costs one
-    Def. 2.3 test per covariate.
+    separation, so each action's test depends on its own set and the later ones: the sets are
+    shrunk from the last action to the first. Within one set the latest covariates are kept
+    preferentially: the search first looks for a valid suffix (the latest 1, 2, 4, ...
+    covariates), then drops covariates of that suffix in halving blocks, earliest first, and
+    re-tries single covariates until none can go. A set of ``n`` covariates of which ``k``
+    stay costs ``O(k log n)`` tests (each a Bayes-ball, local when the set blocks nearby), and
+    sets given as a :class:`PrefixZSets` are never materialised. The result is *minimal*:
+    dropping any one covariate from any set breaks Def. 2.3 (minimal sets are not unique, and
+    this is not a minimum-cardinality search).
 
     Raises:
-        ValueError: the given sets do not satisfy Def. 2.3, or malformed input.
+        ValueError: the given sets do not satisfy Def. 2.3 (naming the first failing action and
+            an open path), or malformed input.
+
+    Examples:
+        >>> from cil_torchrl.identify import CausalDiagram
+        >>> g = CausalDiagram([("Z", "X"), ("X", "Y"), ("Z", "Y"), ("V", "Z")], latent=["Y"])
+        >>> shrink_z_sets(g, ["X"], "Y", {"X": ["V", "Z"]})
+        {'X': frozenset({'Z'})}
     """
     act, ys = resolve_problem(diagram, actions, outcome)
-    sets = _explicit_sets(diagram, act, z_sets)
-    if sets is None or _Checker(diagram._dag, act, set(ys)).first_failure(_ExplicitZ(act, sets)) is not None:
-        raise ValueError("z_sets do not satisfy the sequential pi-backdoor criterion; nothing to shrink")
-    return _shrink(diagram, act, set(ys), sets)
+    checker = _Checker(diagram._dag, act, set(ys))
+    if isinstance(z_sets, PrefixZSets):
+        names = diagram.nodes
+        wanted = [names[a] for a in act]
+        if sorted(z_sets) != sorted(wanted):
+            raise ValueError(f"z_sets must have exactly one entry per action {wanted}, got {sorted(z_sets)}")
+        base = sorted(diagram.ids(z_sets.base, "z_sets"))  # ids in the diagram's order
+        cuts = [z_sets.cut(n) for n in wanted]
+        reach = [bisect_left(base, a) for a in act]
+        if any(c > r for c, r in zip(cuts, reach)) or any(names[v] in diagram.latent for v in base):
+            raise ValueError("z_sets do not satisfy the sequential pi-backdoor criterion: a set holds latent or late nodes")
+        prefix = _PrefixZ(act, base, cuts, reach)
+        failure = checker.first_failure(prefix)
+        if failure is not None:
+            why = checker.explain(failure, set(base[: cuts[failure]]), prefix)
+            raise ValueError(f"z_sets do not satisfy the sequential pi-backdoor criterion; nothing to shrink: {why}")
+        ordered = [base[: c] for c in cuts]
+    else:
+        check = check_z_sets(diagram, actions, outcome, z_sets)
+        if not check.valid:
+            raise ValueError(f"z_sets do not satisfy the sequential pi-backdoor criterion; nothing to shrink: {check.reason}")
+        ordered = [sorted(s) for s in _explicit_sets(diagram, act, z_sets)]
+    return _shrink(diagram, act, checker, ordered)
 
 
-def _shrink(diagram: CausalDiagram, act: list[int], targets: set[int], sets: list[set[int]]) -> dict[str, frozenset[str]]:
-    z = _ExplicitZ(act, [set(s) for s in sets])
-    checker = _Checker(diagram._dag, act, targets)
+def _shrink(diagram: CausalDiagram, act: list[int], checker: _Checker, ordered: list[Sequence[int]]) -> dict[str, frozenset[str]]:
+    """Minimal sets from valid ones (``ordered[r]``: the set of action ``r`` in the diagram's order)."""
+    z = _ExplicitZ(act, [set() for _ in act])  # only the later sets matter for an action's test
     for i in range(len(act) - 1, -1, -1):
-        current = set(z.sets[i])
-        for v in sorted(current):
-            trial = current - {v}
-            if checker.holds(i, trial, z):
-                current = trial
+
+        def holds(trial: set[int], i: int = i) -> bool:
+            return checker.holds(i, trial, z)
+
+        full = ordered[i]
+        if holds(set()):
+            z.replace(i, set())
+            continue
+        k = 1
+        while k < len(full) and not holds(set(full[-k:])):  # the latest covariates first
+            k *= 2
+        start = full[-k:] if k < len(full) else full
+        if len(start) > _LARGE_SET:  # many covariates may stay: prune them all at once (inclusion-minimal)
+            z.replace(i, checker.minimal_separator(i, start, z))
+            continue
+        current = _drop_blocks(holds, set(start), list(start))
+        changed = True
+        while changed:  # a covariate kept early may become droppable once others are gone
+            changed = False
+            for v in sorted(current):
+                trial = current - {v}
+                if holds(trial):
+                    current, changed = trial, True
         z.replace(i, current)
     names = diagram.nodes
     return {names[a]: frozenset(names[v] for v in z.sets[r]) for r, a in enumerate(act)}
+
+
+#: above this size a valid set is pruned by the linear-time minimal separator, not test by test
+_LARGE_SET = 32
+
+
+def _drop_blocks(holds, current: set[int], block: list[int]) -> set[int]:
+    """Drops ``block`` from ``current`` if the rest still holds, else its halves (earlier first)."""
+    trial = current.difference(block)
+    if holds(trial):
+        return trial
+    if len(block) == 1:
+        return current
+    mid = len(block) // 2
+    return _drop_blocks(holds, _drop_blocks(holds, current, block[:mid]), block[mid:])
 
 
 # ============================================================================ public pieces
@@ -723,7 +901,7 @@ def find_sequential_pi_backdoor(
             f"internal error: the constructed set for {g_names[act[failure]]} fails Def. 2.3; please report this diagram"
         )
     if shrink:
-        z = _shrink(diagram, act, set(p.g_outcomes), [set(g_base[: cuts[r]]) for r in range(len(act))])
+        z = _shrink(diagram, act, _Checker(p.g, act, set(p.g_outcomes)), [g_base[: cuts[r]] for r in range(len(act))])
     n_trivial = len(p.non_ancestors)
     return ImitationResult(
         imitable=True,
