@@ -196,7 +196,14 @@ def add_cell_options(parser: argparse.ArgumentParser, *, defaults: bool = True) 
     parser.add_argument("--batch-size", type=int, default=default(256), help="BC minibatch size (default: 256)")
     parser.add_argument("--lr", type=float, default=default(1e-3), help="learning rate (default: 1e-3)")
     parser.add_argument("--hidden", type=_int_list, default=default((128, 128)), help="hidden widths, e.g. 128,128")
-    parser.add_argument("--window", type=int, default=default(None), help="fixed history window (approximation; default: exact history)")
+    parser.add_argument("--view", choices=("minimal", "identified"), default=default("minimal"),
+                        help="the causal learner's sets: minimal valid ones (default) or the identification result's own")
+    parser.add_argument("--window", type=int, default=default(None),
+                        help="keep only the last K steps of each set (refused unless still a valid π-backdoor; default: "
+                        "exact, over the shortest window holding the minimal sets); the naive learner gets the same")
+    parser.add_argument("--allow-invalid-view", action="store_true", default=default(False),
+                        help="train the causal learner even on sets that are not a valid π-backdoor; every output then "
+                        "labels it 'not a π-backdoor imitator'")
     parser.add_argument(
         "--imitator", choices=IMITATORS, default=default(ExperimentConfig.imitator),
         help=f"network of the BC methods: 'mlp' over the whole Z_t, or a sequence imitator ('gru', 'lstm') reading "
@@ -217,7 +224,7 @@ def add_cell_options(parser: argparse.ArgumentParser, *, defaults: bool = True) 
 
 #: the destinations of :func:`add_cell_options` that configure the experiment itself
 _CELL_OPTIONS = ("horizon", "episodes", "eval_episodes", "seeds", "backend", "brake_light", "methods", "frames", "num_envs",
-                 "epochs", "batch_size", "lr", "hidden", "window", "imitator", "sequence_batch_size", "logger", "save_data",
+                 "epochs", "batch_size", "lr", "hidden", "view", "window", "allow_invalid_view", "imitator", "sequence_batch_size", "logger", "save_data",
                  "no_progress")
 
 

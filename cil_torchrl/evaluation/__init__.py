@@ -52,8 +52,11 @@ from cil_torchrl.evaluation.plots import (
 )
 from cil_torchrl.evaluation.report import (
     CERTIFICATE_ESTIMATES,
+    NOT_PI_BACKDOOR,
+    PI_BACKDOOR,
     REQUIRED_METHODS,
     format_table,
+    labelled,
     load_results,
     method_names,
     to_jsonable,
@@ -94,6 +97,9 @@ __all__ = [
     # report
     "REQUIRED_METHODS",
     "CERTIFICATE_ESTIMATES",
+    "PI_BACKDOOR",
+    "NOT_PI_BACKDOOR",
+    "labelled",
     "to_jsonable",
     "validate_results",
     "method_names",

@@ -34,7 +34,7 @@ import torch
 from tensordict import TensorDictBase
 from torchrl.record.loggers import CSVLogger, Logger, TensorboardLogger, WandbLogger
 
-from cil_torchrl.evaluation.report import method_names, to_jsonable
+from cil_torchrl.evaluation.report import labelled, method_names, to_jsonable
 
 __all__ = ["LOGGER_KINDS", "LoggerKind", "make_logger", "evaluation_scalars", "Dashboard"]
 
@@ -174,6 +174,9 @@ def evaluation_scalars(results: Mapping[str, Any]) -> dict[str, float]:
         for name, entry in certificate.items():
             if isinstance(entry, Mapping) and "mean" in entry:
                 scalars.update(_interval_scalars(f"certificate/{name}", entry, "mean"))
+    view = safe.get("view")
+    if isinstance(view, Mapping) and isinstance(view.get("valid"), bool):  # the causal view is a π-backdoor set
+        scalars["view/valid"] = float(view["valid"])
     return scalars
 
 
@@ -322,20 +325,29 @@ class Dashboard:
         One row per method: ``method, mean_return, ci95_lo, ci95_hi, n_seeds, n_episodes, l1,
         tv``. The numbers also go out as scalars (:func:`evaluation_scalars`: each method's mean
         and interval, the paired gap, the certificate): the run summary on wandb, scalars at
-        step 0 on TensorBoard and CSV, so runs of a grid can be compared on the dashboard.
+        step 0 on TensorBoard and CSV, so runs of a grid can be compared on the dashboard. A learner whose view is not a valid
+        π-backdoor is labelled so in ``method``; with a ``"view"`` entry (the causal view's
+        verdicts) a second table ``view`` lists per action its set, size and validity, and the
+        scalar ``view/valid`` is 1 or 0.
         """
         safe = to_jsonable(results)
         rows = []
         for method in method_names(safe):
             entry = safe[method]
             rows.append({
-                "method": method,
+                "method": labelled(method, entry),
                 "mean_return": entry["mean_return"],
                 "ci95_lo": entry["ci95"][0],
                 "ci95_hi": entry["ci95"][1],
                 **{key: entry.get(key) for key in ("n_seeds", "n_episodes", "l1", "tv")},
             })
         path = self.log_table(name, rows)
+        view = safe.get("view")
+        if isinstance(view, Mapping) and isinstance(view.get("actions"), Mapping):  # the causal view's verdicts
+            self.log_table("view", [
+                {"action": action, "size": check["size"], "valid": check["valid"], "z": " ".join(safe["z_sets"].get(action, []))}
+                for action, check in view["actions"].items()
+            ])
         if not self._active():
             return path
         scalars = evaluation_scalars(safe)

@@ -44,6 +44,9 @@ import torch
 __all__ = [
     "REQUIRED_METHODS",
     "CERTIFICATE_ESTIMATES",
+    "PI_BACKDOOR",
+    "NOT_PI_BACKDOOR",
+    "labelled",
     "RESULTS_FILENAME",
     "SUMMARY_FILENAME",
     "to_jsonable",
@@ -61,6 +64,9 @@ __all__ = [
 REQUIRED_METHODS = ("expert", "causal", "naive")
 #: the estimates a ``results["certificate"]`` holds (each ``{"mean", "ci95"}``)
 CERTIFICATE_ESTIMATES = ("first_order", "oracle_causal", "oracle_naive", "oracle_gap")
+#: labels of a causal-view learner whose received sets are (not) a valid π-backdoor
+PI_BACKDOOR = "π-backdoor imitator"
+NOT_PI_BACKDOOR = "not a π-backdoor imitator"
 RESULTS_FILENAME = "results.json"
 SUMMARY_FILENAME = "summary.md"
 
@@ -348,13 +354,23 @@ def _fmt_ci(ci: Sequence[Any]) -> str:
     return f"[{_fmt(ci[0])}, {_fmt(ci[1])}]"
 
 
+def labelled(method: str, entry: Mapping[str, Any]) -> str:
+    """The method's display name: labelled when its learner is not a π-backdoor imitator.
+
+    Examples:
+        >>> labelled("causal", {"label": NOT_PI_BACKDOOR}), labelled("causal", {"label": PI_BACKDOOR})
+        ('causal (not a π-backdoor imitator)', 'causal')
+    """
+    return f"{method} ({NOT_PI_BACKDOOR})" if entry.get("label") == NOT_PI_BACKDOOR else method
+
+
 def _rows(results: Mapping[str, Any]) -> list[list[str]]:
     header = ["method", "mean return", "95% CI", "seeds", "episodes", "L1", "TV"]
     rows = [header]
     for method in method_names(results):
         entry = results[method]
         rows.append([
-            method,
+            labelled(method, entry),
             _fmt(entry["mean_return"]),
             _fmt_ci(entry["ci95"]),
             _fmt(entry.get("n_seeds")),
@@ -413,6 +429,35 @@ def format_table(results: Mapping[str, Any]) -> str:
     return "\n".join(lines + ([gap] if gap else []) + certificate)
 
 
+def _view_lines(results: Mapping[str, Any]) -> list[str]:
+    """The summary's sets section: the causal view's verdict, then each received set."""
+    view = results.get("view")
+    checks = view.get("actions", {}) if isinstance(view, Mapping) else {}
+    lines = []
+    if isinstance(view, Mapping):
+        window = view.get("window")
+        memory = "the full history" if window is None else f"a window of {window} step(s)"
+        lines += ["## Causal view", "", f"- sets: {view.get('kind')}, over {memory} (the naive learner: the same)"]
+        if view.get("valid"):
+            lines.append("- verdict: a valid (sequential) π-backdoor — the causal learner is a π-backdoor imitator")
+        else:
+            lines.append(f"- verdict: **not** a valid π-backdoor — the causal learner is {NOT_PI_BACKDOOR}: "
+                         f"{view.get('reason')}")
+        identified = results.get("identified_z_sets")
+        if isinstance(identified, Mapping) and identified:
+            sizes = [len(z) for z in identified.values()]
+            lines.append(f"- identified sets (`identified_z_sets` in results.json): {min(sizes)}–{max(sizes)} nodes")
+        lines.append("")
+    lines += ["## Adjustment sets (Z) the causal learner receives", ""]
+    if not results["z_sets"]:
+        return lines + ["- none"]
+    for action, z in results["z_sets"].items():
+        check = checks.get(action)
+        tag = "" if check is None else f" ({check['size']}, {'valid' if check['valid'] else 'NOT valid'})"
+        lines.append(f"- `{action}`{tag}: {{{', '.join(z)}}}")
+    return lines
+
+
 def write_summary(
     out_dir: str | os.PathLike,
     results: Mapping[str, Any],
@@ -463,11 +508,7 @@ def write_summary(
             f"{cert.get('episodes', '?')} expert episodes with latents. 95 % intervals over episodes.", "",
             *(f"- {line}" for line in certificate),
         ]
-    lines += ["", "## Adjustment sets (Z)", ""]
-    if safe["z_sets"]:
-        lines += [f"- `{action}`: {{{', '.join(z)}}}" for action, z in safe["z_sets"].items()]
-    else:
-        lines.append("- none")
+    lines += ["", *_view_lines(safe)]
     named = plots.items() if isinstance(plots, Mapping) else ((Path(p).stem, p) for p in plots)
     plot_lines = []
     for caption, plot in named:

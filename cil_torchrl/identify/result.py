@@ -196,7 +196,7 @@ class SetCheck:
     reason: str
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "holds", MappingProxyType(dict(self.holds)))
+        object.__setattr__(self, "holds", dict(self.holds))  # a private copy (a plain dict pickles)
 
     @property
     def valid(self) -> bool:

@@ -10,7 +10,16 @@ It composes the library's layers and owns no math of its own:
 """
 from cil_torchrl.pipeline.collect import collect_episodes, episode_mask, episode_returns
 from cil_torchrl.pipeline.dataset import DatasetError, ExpertDataset
-from cil_torchrl.pipeline.experiment import EVAL_SEED_OFFSET, ExperimentConfig, identify_env, print_report, run_experiment
+from cil_torchrl.pipeline.experiment import (
+    EVAL_SEED_OFFSET,
+    VIEW_KINDS,
+    ExperimentConfig,
+    build_views,
+    identify_env,
+    print_report,
+    run_experiment,
+    view_record,
+)
 from cil_torchrl.pipeline.methods import METHODS, Method, TrainContext, TrainedPolicy, get_method
 from cil_torchrl.transforms import learner_steps  # re-exported: the pipeline's way from episodes to fit data
 
@@ -23,6 +32,9 @@ __all__ = [
     "EVAL_SEED_OFFSET",
     "ExperimentConfig",
     "identify_env",
+    "build_views",
+    "view_record",
+    "VIEW_KINDS",
     "print_report",
     "run_experiment",
     "METHODS",

@@ -6,7 +6,10 @@ The paper's protocol (§3, §5) with its evaluation flaws fixed:
    multi-step envs, single-step criterion otherwise);
 2. **collect** expert episodes with a TorchRL collector (observational data, seed ``s``);
 3. **train** every method on the same expert buffer, each in its own view of the data
-   (:class:`~cil_torchrl.transforms.AdjustmentSetTransform`: π-backdoor sets or all observed);
+   (:class:`~cil_torchrl.transforms.AdjustmentSetTransform`, :func:`build_views`): the
+   causal view gets minimal valid π-backdoor sets, verified against the env's diagram (an
+   invalid view is refused unless explicitly allowed, and then labelled "not a π-backdoor
+   imitator"); the naive view gets every observed node over the same history length;
 4. **evaluate** by interventional rollouts (the imitator acts) on **held-out** env seeds
    (``EVAL_SEED_OFFSET + s``, never used for training data, nor for the on-policy methods'
    own interaction, which uses ``INTERACTION_SEED_OFFSET + s``), next to the expert on the same
@@ -43,6 +46,8 @@ from tqdm.auto import tqdm
 
 import cil_torchrl.envs as envs
 from cil_torchrl.evaluation import (
+    NOT_PI_BACKDOOR,
+    PI_BACKDOOR,
     Dashboard,
     action_histogram,
     action_variation,
@@ -54,6 +59,7 @@ from cil_torchrl.evaluation import (
     format_table,
     l1_distance,
     load_results,
+    labelled,
     paired_gap,
     plot_action_variation,
     plot_causal_diagram,
@@ -73,8 +79,19 @@ from cil_torchrl.policies import IMITATORS, sequence_env_transforms
 from cil_torchrl.transforms import AdjustmentSetTransform, StepSlotTransform, learner_episodes, learner_steps
 
 __all__ = [
-    "ExperimentConfig", "run_experiment", "identify_env", "print_report", "EVAL_SEED_OFFSET", "INTERACTION_SEED_OFFSET",
-    "UNHASHED_SETTINGS", "run_folder", "CERTIFICATE_SEED_OFFSET", "DEFAULT_SEEDS",
+    "ExperimentConfig",
+    "run_experiment",
+    "identify_env",
+    "build_views",
+    "view_record",
+    "print_report",
+    "EVAL_SEED_OFFSET",
+    "INTERACTION_SEED_OFFSET",
+    "VIEW_KINDS",
+    "UNHASHED_SETTINGS",
+    "run_folder",
+    "CERTIFICATE_SEED_OFFSET",
+    "DEFAULT_SEEDS",
 ]
 
 #: evaluation env seeds are ``EVAL_SEED_OFFSET + training seed``: disjoint from training data.
@@ -88,6 +105,8 @@ CERTIFICATE_SEED_OFFSET = 3_000_003
 #: training seeds of an experiment unless told otherwise (every claim rests on >= 5)
 DEFAULT_SEEDS = (0, 1, 2, 3, 4)
 
+#: the causal learner's sets: minimal valid ones (default) or the identification result's own
+VIEW_KINDS = ("minimal", "identified")
 #: bins of the continuous-action histogram (racetrack steering in [-1, 1])
 _CONTINUOUS_BINS = 20
 
@@ -124,7 +143,14 @@ class ExperimentConfig:
             for exact histories that grow with the horizon; its recurrent width is
             ``hidden[0]``, its head's ``hidden[1:]``.
         sequence_batch_size: episodes per minibatch of a sequence imitator.
-        window: ``None`` for exact history, or a fixed window length (an approximation).
+        view: the causal learner's sets: ``"minimal"`` (the identified sets reduced to minimal
+            valid ones, the default) or ``"identified"`` (the identification result's own sets).
+        window: ``None``: exact, i.e. the shortest window holding every set for ``"minimal"``
+            (nothing dropped) and the full history for ``"identified"``; an int ``k``: only the
+            last ``k`` steps of each set (refused unless still valid, see ``allow_invalid_view``).
+            The naive learner always gets the same history length (:func:`build_views`).
+        allow_invalid_view: train the causal learner even on sets that are not a valid
+            π-backdoor; every output then labels it "not a π-backdoor imitator".
         logger: ``"wandb"`` (offline), ``"csv"``, ``"tensorboard"`` or ``"none"``.
         out: output folder.
         save_data: also save each seed's expert dataset under ``out/data``.
@@ -153,7 +179,9 @@ class ExperimentConfig:
     patience: int = 10
     imitator: str = "mlp"
     sequence_batch_size: int = 16
+    view: str = "minimal"
     window: int | None = None
+    allow_invalid_view: bool = False
     logger: str = "wandb"
     out: str | Path = "outputs/experiment"
     save_data: bool = False
@@ -181,6 +209,8 @@ class ExperimentConfig:
         views = {get_method(name).view for name in self.methods}
         if views != {"causal", "naive"}:
             raise ValueError(f"methods must include at least one causal and one naive method, got {list(self.methods)}")
+        if self.view not in VIEW_KINDS:
+            raise ValueError(f"view must be one of {VIEW_KINDS}, got {self.view!r}")
         if self.env == "mnist":
             raise ValueError("the MNIST experiment has no π-backdoor set; run it with run_mnist_experiment")
         if self.imitator not in IMITATORS:
@@ -232,6 +262,70 @@ def identify_env(env) -> Any:
     if env.is_single_step:
         return find_pi_backdoor(diagram, actions[0], env.outcome_node())
     return find_sequential_pi_backdoor(diagram, actions, env.outcome_node())
+
+
+def build_views(
+    env, result, *, view: str = "minimal", window: int | None = None, allow_invalid: bool = False,
+    sequence: bool = False,
+) -> dict[str, AdjustmentSetTransform]:
+    """The causal and the naive learner's views of ``env``, the causal one verified.
+
+    * causal: ``view="minimal"`` reduces the identified sets to minimal valid ones
+      (:func:`~cil_torchrl.identify.shrink_z_sets`) laid out over the shortest window that holds
+      them (``window=None``; nothing is dropped); ``"identified"`` keeps the result's own sets
+      (full history when ``window=None``). An int ``window`` keeps only the last ``k`` steps.
+      ``sequence=True`` (for sequence imitators, which read each step's own slots) lays the
+      same sets out at absolute times instead of by lag (exact layout, no window).
+      The sets the learner receives are checked with Def. 2.3 and refused when invalid unless
+      ``allow_invalid`` (:meth:`AdjustmentSetTransform.from_env`).
+    * naive: every observed node before each action over the *same history length* as the
+      causal view: the causal covariates plus everything the causal learner is denied (``W``
+      and any other observed node), so the comparison isolates the confounded inputs.
+
+    Raises:
+        ValueError: an unknown ``view``, or an invalid causal view without ``allow_invalid``.
+
+    Examples:
+        >>> from cil_torchrl.envs import HighwayEnv
+        >>> env = HighwayEnv(horizon=4, backend="torch", seed=0, brake_light="exogenous")
+        >>> views = build_views(env, identify_env(env))
+        >>> views["causal"].window, views["naive"].window, views["causal"].is_pi_backdoor
+        (2, 2, True)
+        >>> sorted(views["naive"].received_z_sets["X3"] - views["causal"].received_z_sets["X3"])
+        ['A2', 'B2', 'D2', 'W2', 'W3']
+    """
+    if view not in VIEW_KINDS:
+        raise ValueError(f"view must be one of {VIEW_KINDS}, got {view!r}")
+    minimal = view == "minimal"
+    if sequence and window is not None:
+        raise ValueError("a sequence imitator remembers the history itself; it takes no window")
+    fit = window is None and minimal and not sequence
+    causal = AdjustmentSetTransform.from_env(env, result, "fit" if fit else window, minimal=minimal, allow_invalid=allow_invalid)
+    return {"causal": causal, "naive": AdjustmentSetTransform.naive(env, like=causal)}
+
+
+def view_record(view: AdjustmentSetTransform, result, kind: str, diagram) -> dict[str, Any]:
+    """The ``results.json`` entries of a causal view: what the learner receives, and its verdict.
+
+    ``z_sets`` (the received sets), ``identified_z_sets`` (the identification result's own) and
+    ``view``: kind, window, ``valid``, the learner's label, the first failure with its open path,
+    and per action the set size and whether its Def. 2.3 condition holds.
+    """
+    check = view.validity
+    received = view.received_z_sets
+    return {
+        "z_sets": {a: sorted(z, key=diagram.index) for a, z in received.items()},
+        "identified_z_sets": {a: sorted(result.z_sets.get(a, ()), key=diagram.index) for a in received},
+        "view": {
+            "kind": kind,
+            "window": view.window,
+            "valid": check.valid,
+            "label": PI_BACKDOOR if check.valid else NOT_PI_BACKDOOR,
+            "first_failure": check.first_failure,
+            "reason": check.reason,
+            "actions": {a: {"size": len(z), "valid": check.holds[a]} for a, z in received.items()},
+        },
+    }
 
 
 def _split_variable(env) -> str | None:
@@ -374,7 +468,7 @@ def _result_keys(methods: Sequence[str]) -> dict[str, str]:
     return keys
 
 
-def _aggregate(config: ExperimentConfig, env, runs: list[_SeedRun], z_sets, elapsed: float) -> dict[str, Any]:
+def _aggregate(config: ExperimentConfig, env, runs: list[_SeedRun], record: Mapping[str, Any], elapsed: float) -> dict[str, Any]:
     action_var = env.action
     keys = _result_keys(config.methods)
     results: dict[str, Any] = {
@@ -386,7 +480,7 @@ def _aggregate(config: ExperimentConfig, env, runs: list[_SeedRun], z_sets, elap
         "eval_seeds": [EVAL_SEED_OFFSET + s for s in config.seeds],
         "confounding_strength": config.strength,
         "preset": config.preset,
-        "z_sets": {a: sorted(z) for a, z in z_sets.items()},
+        **record,
         "config": config.to_dict(),
         "wall_time_s": elapsed,
     }
@@ -401,6 +495,8 @@ def _aggregate(config: ExperimentConfig, env, runs: list[_SeedRun], z_sets, elap
         hist = _histogram(action_var, pooled[name][0], pooled[name][1])
         stats["action_histogram"] = hist
         if name != "expert":
+            if get_method(name).view == "causal":
+                stats["label"] = record["view"]["label"]
             stats.update(
                 method=name,
                 view=get_method(name).view,
@@ -428,18 +524,20 @@ def _plots(out: Path, env, results: Mapping[str, Any], runs: list[_SeedRun], dia
     keys = _result_keys(methods)
     names = list(keys.values())
     imitators = names[1:]
-    plots = {"Expected return (95% CI over training seeds)": plot_returns({n: results[n] for n in names}, out / "returns.png")}
+    shown = {n: labelled(n, results[n]) for n in names}  # an invalid causal view is labelled in every plot
+    plots = {"Expected return (95% CI over training seeds)": plot_returns({shown[n]: results[n] for n in names},
+                                                                        out / "returns.png")}
     action_names = getattr(env, "action_names", None)
     if env.action.kind == "discrete":
         plots["Confusion on held-out expert trajectories"] = plot_confusion_matrices(
-            {n: results[n]["confusion"] for n in imitators}, out / "confusion.png", action_names=action_names)
-        plots["Action histograms"] = plot_histograms({n: results[n]["action_histogram"] for n in names}, out / "actions.png",
+            {shown[n]: results[n]["confusion"] for n in imitators}, out / "confusion.png", action_names=action_names)
+        plots["Action histograms"] = plot_histograms({shown[n]: results[n]["action_histogram"] for n in names}, out / "actions.png",
                                                      bin_labels=action_names, xlabel="action",
                                                      title="Action distribution: expert vs imitators")
     if "w_variation" in results["expert"] and env.action.kind == "discrete":
         plots["Action variation across W"] = plot_action_variation(
-            {n: results[n]["w_variation"] for n in names}, out / "w_variation.png", action_names=action_names)
-    curves = {keys[n]: {k: v for k, v in runs[0].history[n].items() if k in ("train", "val")} for n in methods}
+            {shown[n]: results[n]["w_variation"] for n in names}, out / "w_variation.png", action_names=action_names)
+    curves = {shown[keys[n]]: {k: v for k, v in runs[0].history[n].items() if k in ("train", "val")} for n in methods}
     curves = {n: c for n, c in curves.items() if c}
     if curves:
         plots["Learning curves (first seed)"] = plot_learning_curves(curves, out / "learning_curves.png")
@@ -483,10 +581,11 @@ def run_experiment(
     Examples:
         >>> import tempfile
         >>> config = ExperimentConfig(env="highway", horizon=3, episodes=16, eval_episodes=16, seeds=(0,),
-        ...                           num_envs=16, epochs=2, logger="none", out=tempfile.mkdtemp(), progress=False)
+        ...                           num_envs=16, epochs=2, logger="none", out=tempfile.mkdtemp(), progress=False,
+        ...                           env_kwargs={"brake_light": "exogenous"})
         >>> results = run_experiment(config)
-        >>> sorted(results["z_sets"])
-        ['X0', 'X1', 'X2']
+        >>> results["z_sets"]["X2"], results["view"]["valid"], results["causal"]["label"]
+        (['L1', 'X1', 'D2', 'L2', 'A2', 'B2'], True, 'π-backdoor imitator')
     """
     start = time.perf_counter()
     out = Path(config.out)
@@ -504,14 +603,12 @@ def run_experiment(
     result = identify_env(probe)
     if not result.imitable:
         raise ValueError(f"{config.env} is not imitable by the π-backdoor criterion: {result.reason}")
-    z_sets = {a: frozenset(result.z_sets.get(a, ())) for a in probe.action_nodes()}
-    views = {
-        "causal": AdjustmentSetTransform.from_env(probe, z_sets, window=config.window),
-        "naive": AdjustmentSetTransform.naive(probe, window=config.window),
-    }
+    views = build_views(probe, result, view=config.view, window=config.window, allow_invalid=config.allow_invalid_view,
+                        sequence=config.imitator != "mlp")
+    diagram = probe.causal_diagram()
+    record = view_record(views["causal"], result, config.view, diagram)
     if config.imitator != "mlp":  # the same sets, each node read once at its own step
         views = {name: StepSlotTransform.from_view(view) for name, view in views.items()}
-    diagram = probe.causal_diagram()
     probe.close()
     # the folder is claimed only once the settings have proved valid: a bad setting leaves no --out behind
     folder.open(force)
@@ -528,18 +625,19 @@ def run_experiment(
             run = _SeedRun(**cache.seed_result(key, lambda seed=seed: vars(_run_seed(config, seed, make_env, views, cache, probe))))
             _log_history(dash, seed, run)
             runs.append(run)
-        results = _aggregate(config, probe, runs, z_sets, time.perf_counter() - start)
-        if config.certificate and probe.cue is not None:
-            seed = config.seeds[0]
-            results["certificate"] = certify(
-                make_env, episodes=config.episodes, eval_episodes=config.eval_episodes,
-                data_seed=CERTIFICATE_SEED_OFFSET + seed, eval_seed=EVAL_SEED_OFFSET + seed, progress=config.progress,
-            ).to_dict()
-            results["wall_time_s"] = time.perf_counter() - start
-            dash.log_table("certificate", [
-                {"estimate": key, "mean": v["mean"], "ci95_lo": v["ci95"][0], "ci95_hi": v["ci95"][1]}
-                for key, v in results["certificate"].items() if isinstance(v, Mapping)
-            ])
+    "ExperimentConfig",
+    "run_experiment",
+    "identify_env",
+    "build_views",
+    "view_record",
+    "print_report",
+    "EVAL_SEED_OFFSET",
+    "INTERACTION_SEED_OFFSET",
+    "VIEW_KINDS",
+    "UNHASHED_SETTINGS",
+    "run_folder",
+    "CERTIFICATE_SEED_OFFSET",
+    "DEFAULT_SEEDS",
         results["config_hash"] = folder.hash
         with folder.staging() as stage:
             plots = _plots(stage, probe, results, runs, diagram, config.methods)

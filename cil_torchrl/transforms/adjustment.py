@@ -29,7 +29,7 @@ from torchrl.envs.transforms.utils import _get_reset
 from cil_torchrl.envs.common import Variable
 from cil_torchrl.transforms._layout import Slot, SlotLayout, encode, normalise_z_sets, resolve_nodes
 
-__all__ = ["AdjustmentSetTransform", "learner_steps"]
+__all__ = ["AdjustmentSetTransform", "learner_steps", "history_length"]
 
 
 class AdjustmentSetTransform(Transform):
@@ -102,31 +102,75 @@ class AdjustmentSetTransform(Transform):
         self.register_buffer("_feature_slot", layout.feature_slot, persistent=False)
         for i, block in enumerate(layout.blocks):
             self.register_buffer(f"_positions{i}", block.positions, persistent=False)
+        #: the Def. 2.3 verdict on :attr:`received_z_sets` (an ``identify.SetCheck``), set by
+        #: :meth:`from_env`; ``None`` for views built otherwise (e.g. the naive one)
+        self.validity = None
         # per block: [B, rows, width] slot values of the running episodes (TransformedEnv only)
         self._history: list[torch.Tensor] | None = None
         self._n_envs = 0
 
     # ------------------------------------------------------------------ constructors
     @classmethod
-    def from_env(cls, env, z_sets: Any, window: int | None = None, **kwargs) -> AdjustmentSetTransform:
-        """The transform for ``env`` (a ``ConfoundedEnv``, possibly transformed) and ``z_sets``.
+    def from_env(
+        cls,
+        env,
+        z_sets: Any,
+        window: int | str | None = None,
+        *,
+        minimal: bool = False,
+        allow_invalid: bool = False,
+        **kwargs,
+    ) -> AdjustmentSetTransform:
+        """The causal learner's view of ``env`` (a ``ConfoundedEnv``, possibly transformed).
+
+        The sets the learner actually receives (``z_sets``, reduced if ``minimal``, minus what a
+        window drops) are verified against the env's own diagram with
+        :func:`~cil_torchrl.identify.check_z_sets` (the sequential π-backdoor, K21 Def. 2.3; for
+        a single-step env the π-backdoor criterion); the verdict is :attr:`validity`.
+
+        Args:
+            env: the confounded env.
+            z_sets: action node -> its conditioning set, or an ``ImitationResult``.
+            window: ``None`` (exact history, slots at absolute times), an int ``k`` (the last
+                ``k`` steps, slots by lag; older conditioning nodes are dropped), or ``"fit"``:
+                the shortest window holding every set, so nothing is dropped (exact, laid out by
+                lag: the compact layout of short minimal sets).
+            minimal: first reduce the sets to minimal valid ones
+                (:func:`~cil_torchrl.identify.shrink_z_sets`: dropping any covariate breaks
+                validity); the sets must be valid.
+            allow_invalid: build the view even when the received sets are not a valid
+                π-backdoor (the learner is then *not a π-backdoor imitator*, see
+                :attr:`is_pi_backdoor`); otherwise such a view is refused.
+            **kwargs: ``out_key``, ``mask_key``, ``exclude_latent``.
 
         Raises:
-            ValueError: a non-imitable ``ImitationResult``, ``z_sets`` naming no action (the
-                empty ``z_sets`` of a non-imitable result) or a view without features; the
-                message names the open path and the alternatives.
+            ValueError: the received sets are not valid (naming the first failing action and an
+                open back-door path) and ``allow_invalid`` is False; ``minimal`` with invalid
+                sets; malformed sets; a non-imitable ``ImitationResult``, ``z_sets`` naming no
+                action or a view without features (the message names the open path and the
+                alternatives).
 
         Examples:
             >>> from cil_torchrl.envs import HighwayEnv
-            >>> env = HighwayEnv(horizon=3, backend="torch", seed=0)
-            >>> t = AdjustmentSetTransform.naive(env)
-            >>> t.horizon
-            3
+            >>> from cil_torchrl.identify import find_sequential_pi_backdoor
+            >>> env = HighwayEnv(horizon=3, backend="torch", seed=0, brake_light="exogenous")
+            >>> result = find_sequential_pi_backdoor(env.causal_diagram(), env.action_nodes(), env.outcome_node())
+            >>> view = AdjustmentSetTransform.from_env(env, result, "fit", minimal=True)
+            >>> view.window, sorted(view.received_z_sets["X2"]), view.is_pi_backdoor
+            (2, ['A2', 'B2', 'D2', 'L1', 'L2', 'X1'], True)
+            >>> AdjustmentSetTransform.from_env(env, result, 1, minimal=True)
+            Traceback (most recent call last):
+            ...
+            ValueError: the view is not a valid π-backdoor set: X1: ...
         """
+        from cil_torchrl.identify import check_z_sets, shrink_z_sets  # noqa: PLC0415
+
         if getattr(z_sets, "imitable", True) is False:
             raise ValueError(_empty_view_error(env, "the identification result is not imitable", z_sets.reason))
+        diagram = env.causal_diagram()
+        actions, outcome = env.action_nodes(), env.outcome_node()
+        source = z_sets
         z_sets = normalise_z_sets(z_sets)
-        actions = env.action_nodes()
         unknown = sorted(set(z_sets) - set(actions))
         if unknown:
             raise ValueError(f"z_sets names {unknown}, which are not action nodes of the env {actions}")
@@ -136,17 +180,54 @@ class AdjustmentSetTransform(Transform):
             if error is not None:
                 raise ValueError(error)
         z_sets = {a: z_sets.get(a, frozenset()) for a in actions}
+        if minimal:
+            raw = getattr(source, "z_sets", None)  # a result's PrefixZSets shrink without materialising
+            full = raw if raw is not None and set(raw) == set(actions) else z_sets
+            z_sets = shrink_z_sets(diagram, actions, outcome, full)
+        if window == "fit":
+            window = history_length(diagram, z_sets)
+        elif isinstance(window, str):
+            raise ValueError(f"window must be None, an int >= 1 or 'fit', got {window!r}")
         variables = (*env.variables, env.action)
-        return cls(z_sets, env.causal_diagram(), variables, env.horizon, window, **kwargs)
+        view = cls(z_sets, diagram, variables, env.horizon, window, **kwargs)
+        view.validity = check_z_sets(diagram, actions, outcome, view.received_z_sets)
+        if not view.validity.valid and not allow_invalid:
+            raise ValueError(
+                f"the view is not a valid π-backdoor set: {view.validity.reason}. A learner on it is not a "
+                "π-backdoor imitator; pass allow_invalid=True (command line: --allow-invalid-view) to train on it "
+                "anyway, labelled as such"
+            )
+        return view
 
     @classmethod
-    def naive(cls, env, window: int | None = None, **kwargs) -> AdjustmentSetTransform:
+    def naive(
+        cls, env, window: int | None = None, *, like: AdjustmentSetTransform | None = None, **kwargs
+    ) -> AdjustmentSetTransform:
         """The naive learner's transform: ``Z_t`` = every observed node before ``X_t``.
 
         That is every observed variable of steps ``<= t`` and every past action (the "all
         observed" baseline of the paper). In a single-step env the observed nodes are those
         that are not descendants of the action.
+
+        The *fair* naive view of a causal view ``like`` uses the same history length
+        (``window = like.window``), so it sees the causal learner's covariates plus every
+        observed node the causal one is denied (``W`` and the rest) over the same steps: the
+        comparison then isolates the confounded inputs, not a longer or shorter memory.
+
+        Raises:
+            ValueError: both ``window`` and ``like`` given.
+
+        Examples:
+            >>> from cil_torchrl.envs import HighwayEnv
+            >>> env = HighwayEnv(horizon=3, backend="torch", seed=0)
+            >>> t = AdjustmentSetTransform.naive(env)
+            >>> t.horizon
+            3
         """
+        if like is not None:
+            if window is not None:
+                raise ValueError("give either window or like (the causal view whose history length to use), not both")
+            window = like.window
         diagram = env.causal_diagram()
         variables = (*env.variables, env.action)
         index, latent, descendants = resolve_nodes(diagram, variables)
@@ -163,7 +244,13 @@ class AdjustmentSetTransform(Transform):
                 and node not in after
                 and (s < t or (s == t and var != env.action.name))
             }
-        return cls(z_sets, diagram, variables, env.horizon, window, **kwargs)
+        view = cls(z_sets, diagram, variables, env.horizon, window, **kwargs)
+        if like is not None:
+            missing = {a: z - view.received_z_sets.get(a, frozenset()) for a, z in like.received_z_sets.items()}
+            missing = {a: z for a, z in missing.items() if z}
+            if missing:  # cannot happen for a causal view of the same env (its sets are observed and before)
+                raise ValueError(f"the naive view would miss covariates of the causal one: {missing}")
+        return view
 
     # ------------------------------------------------------------------ introspection
     @property
@@ -190,6 +277,18 @@ class AdjustmentSetTransform(Transform):
     def z_sets(self) -> dict[str, frozenset[str]]:
         """The validated conditioning sets, action node -> nodes."""
         return dict(self.layout.z_sets)
+
+    @property
+    def received_z_sets(self) -> dict[str, frozenset[str]]:
+        """Action node -> the nodes the learner actually receives (:attr:`z_sets` minus :attr:`dropped`)."""
+        dropped = self.layout.dropped
+        return {a: z - dropped.get(a, frozenset()) for a, z in self.layout.z_sets.items()}
+
+    @property
+    def is_pi_backdoor(self) -> bool | None:
+        """Whether the received sets are a valid π-backdoor (``None``: not verified, i.e. not
+        built by :meth:`from_env`)."""
+        return None if self.validity is None else self.validity.valid
 
     @property
     def dropped(self) -> dict[str, frozenset[str]]:
@@ -375,6 +474,26 @@ def _masked_cat(parts: list[torch.Tensor], mask: torch.Tensor) -> torch.Tensor:
     if not parts:
         return torch.zeros(mask.shape, dtype=torch.float32, device=mask.device)
     return torch.cat(parts, -1) * mask
+
+
+def history_length(diagram, z_sets: Any) -> int:
+    """The shortest window holding every set: ``max_t (t - earliest time in Z_t) + 1`` (at least 1).
+
+    A view with this window drops nothing, so it is exact; it lays the sets out by lag.
+
+    Examples:
+        >>> from cil_torchrl.identify import StepTemplate, unroll
+        >>> g = unroll(StepTemplate(["S", "X"], [("S", "X", 0), ("X", "S", 1)], outcome_parents=["X"]), 3)
+        >>> history_length(g, {"X0": {"S0"}, "X1": {"S1", "X0"}, "X2": {"S2", "S0"}})
+        3
+    """
+    longest = 1
+    for action, nodes in normalise_z_sets(z_sets).items():
+        t = diagram.time_of(action) or 0
+        times = [diagram.time_of(n) or 0 for n in nodes]
+        if times:
+            longest = max(longest, t - min(times) + 1)
+    return longest
 
 
 def learner_steps(view: AdjustmentSetTransform, episodes: TensorDictBase, *, chunk: int = 256) -> TensorDictBase:

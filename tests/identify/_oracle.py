@@ -67,23 +67,34 @@ def latent_root_dag(g: CausalDiagram, *, cut_in=(), cut_out=(), extra=()) -> nx.
     return d
 
 
-def nx_check_sequential(g: CausalDiagram, actions: Sequence[str], outcome, z_sets: Mapping[str, set]) -> bool:
-    """K21 Def. 2.3 by the book: one networkx graph copy and one d-separation test per action."""
+def nx_sequential_holds(g: CausalDiagram, actions: Sequence[str], outcome, z_sets: Mapping[str, set]) -> dict[str, bool]:
+    """K21 Def. 2.3 by the book, per action: one networkx graph copy and one d-separation test each.
+
+    Action ``X_i`` holds iff its set is admissible (observed, before ``X_i``) and, in ``G'_i``,
+    ``X_i`` is not an ancestor of the outcome or ``Z_i`` separates them with ``X_i``'s out-edges cut.
+    """
     ys = {outcome} if isinstance(outcome, str) else set(outcome)
     actions = sorted(actions, key=g.index)
+    out = {}
     for i, x in enumerate(actions):
         z = set(z_sets[x])
         if any(g.index(v) >= g.index(x) or v in g.latent for v in z):
-            return False
+            out[x] = False
+            continue
         later = actions[i + 1:]
         extra = [(v, a) for a in later for v in z_sets[a]]
         gi = latent_root_dag(g, cut_in=later, extra=extra)
         if not any(nx.has_path(gi, x, y) for y in ys):
+            out[x] = True
             continue
         gi_cut = latent_root_dag(g, cut_in=later, cut_out=[x], extra=extra)
-        if not nx.is_d_separator(gi_cut, {x}, ys, z):
-            return False
-    return True
+        out[x] = nx.is_d_separator(gi_cut, {x}, ys, z)
+    return out
+
+
+def nx_check_sequential(g: CausalDiagram, actions: Sequence[str], outcome, z_sets: Mapping[str, set]) -> bool:
+    """K21 Def. 2.3 by the book: every action of :func:`nx_sequential_holds` holds."""
+    return all(nx_sequential_holds(g, actions, outcome, z_sets).values())
 
 
 def admissible(g: CausalDiagram, action: str, outcome=()) -> list[str]:

@@ -49,7 +49,8 @@ class MockConfoundedEnv(ConfoundedEnv):
         time = {node: t for node, (_, t) in index.items()} | {f"Y{horizon}": horizon}
         variables = {node: var for node, (var, _) in index.items()} | {f"Y{horizon}": "Y"}
         latent = [f"U{t}" for t in range(horizon)] + [f"Y{horizon}"]
-        return CausalDiagram(directed, latent=latent, time=time, variables=variables)
+        order = [f"{v}{t}" for t in range(horizon) for v in ("U", "Z", "W", "X")] + [f"Y{horizon}"]  # reveal order
+        return CausalDiagram(directed, latent=latent, time=time, variables=variables, order=order)
 
     def _draw(self, mask: torch.Tensor, prev_x: torch.Tensor) -> dict[str, torch.Tensor]:
         g, shape = self.generator, self.batch_size

@@ -283,7 +283,8 @@ class TestBadInput:
 class TestFromEnv:
     def test_from_env_matches_the_node_index(self, episodes):
         env = MockConfoundedEnv(horizon=T, seed=0)
-        t = AdjustmentSetTransform.from_env(env, causal_z_sets(T))
+        t = AdjustmentSetTransform.from_env(env, causal_z_sets(T), allow_invalid=True)
+        assert t.is_pi_backdoor is False  # Z is only a proxy of the confounder U
         torch.testing.assert_close(t(episodes.clone())["observation"], make(causal_z_sets(T))(episodes.clone())["observation"])
 
     def test_naive_is_all_observed_before_each_action(self):
