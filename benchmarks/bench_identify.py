@@ -1,15 +1,19 @@
-"""Speed of the identification algorithms (``cil_torchrl.identify``), with in-run baselines.
+"""Speed of the identification algorithms (``cil_torchrl.identify``) on the envs' own diagrams.
 
-* Sequential π-backdoor on the unrolled sequential-highway diagram (reference-environments.md
-  §2.3) for T = 10, 100, 1000, 3000, and on the racetrack diagram (§2.5) for T = 200; the growth
-  exponent is the least-squares slope of log(time) against log(T) over T >= 100. Baseline, same
-  run: the textbook Def. 2.3 check of the same sets with networkx (one graph copy and one
-  ``is_d_separator`` per action, as in pi-backdoor.md §4), for the horizons where it finishes.
+* Sequential π-backdoor (``find_sequential_pi_backdoor``) on
+  ``HighwayEnv(brake_light="exogenous").causal_diagram()`` (9 nodes per step: the latent traffic
+  state ``S_t``, the brake light ``I_t`` and the fog ``U_t`` explicit) for T = 10 ... 10,000, and on
+  ``RacetrackEnv().causal_diagram()`` (an episode-long drunk driver) for T = 50 ... 400; the
+  growth exponent is the least-squares slope of log(time) against log(T) over T >= 100.
+* ``shrink_z_sets`` (minimal valid sets, what the experiment pipeline hands the causal learner)
+  on the same diagrams, T <= 1000 (highway) and <= 400 (racetrack).
+* Baseline, same run: the textbook Def. 2.3 check of the same sets with networkx (one graph copy
+  and one ``is_d_separator`` per action, pi-backdoor.md §4), where it finishes (T <= 100).
 * Single-step π-backdoor with 10-40 candidate inputs: the polynomial search against the
   exhaustive subset search on the same diagrams (minimum valid set of size 4).
 
 Writes ``benchmarks/results/identify.json`` and prints a table. Run:
-``python benchmarks/bench_identify.py [--quick]``.
+``python benchmarks/bench_identify.py [--quick]`` (``--quick``: T <= 1000, racetrack <= 200).
 """
 from __future__ import annotations
 
@@ -24,35 +28,19 @@ from pathlib import Path
 
 import networkx as nx
 
-from cil_torchrl.identify import (
-    CausalDiagram,
-    Confounder,
-    StepTemplate,
-    find_pi_backdoor,
-    find_sequential_pi_backdoor,
-    unroll,
-)
+from cil_torchrl.envs import HighwayEnv, RacetrackEnv
+from cil_torchrl.identify import CausalDiagram, find_pi_backdoor, find_sequential_pi_backdoor, shrink_z_sets
 
 RESULTS = Path(__file__).resolve().parent / "results" / "identify.json"
 
-HIGHWAY = StepTemplate(
-    variables=["D", "L", "I", "A", "B", "W", "X"],
-    edges=[("D", "X", 0), ("I", "X", 0), ("L", "X", 0), ("L", "A", 0), ("L", "B", 0), ("A", "X", 0), ("B", "X", 0),
-           ("I", "W", 0), ("D", "D", 1), ("X", "D", 1), ("L", "L", 1), ("X", "L", 1), ("X", "X", 1), ("L", "X", 1)],
-    latent=["I"],
-    confounders=[Confounder("U", ("W", "L", "Y"), "per_step")],  # fog: W_t <-> Y, L_t <-> Y, L_t <-> W_t
-    outcome="Y",
-    outcome_parents=["D", "X", "A", "B"],
-)
-RACETRACK = StepTemplate(
-    variables=["C", "H", "W", "X"],
-    edges=[("C", "X", 0), ("H", "X", 0), ("X", "C", 1), ("H", "H", 1), ("X", "H", 1)],
-    confounders=[Confounder("D", ("X", "W"), "episode"), Confounder("U", ("W", "Y"), "per_step")],
-    outcome="Y",
-    outcome_parents=["C", "H", "X"],
-)
-#: targets of the brief, on the 2-core development machine
-TARGETS_S = {100: 0.050, 1000: 1.0}
+#: the envs' own diagrams, by horizon
+DIAGRAMS = {
+    "highway": lambda horizon: HighwayEnv(horizon=horizon, backend="torch", seed=0, brake_light="exogenous"),
+    "racetrack": lambda horizon: RacetrackEnv(horizon=horizon, seed=0),
+}
+#: targets of issue 12 on the 2-core development machine (seconds)
+TARGETS_S = {("highway", "solve", 1000): 0.1, ("highway", "solve", 10000): 1.0,
+             ("highway", "shrink", 1000): 1.0, ("racetrack", "shrink", 200): 1.0}
 
 
 def timed(fn, repeats: int) -> tuple[float, object]:
@@ -93,10 +81,10 @@ def growth_exponent(points: list[tuple[int, float]]) -> float:
     return sum((x - mx) * (y - my) for x, y in zip(xs, ys)) / sum((x - mx) ** 2 for x in xs)
 
 
-def bench_sequential(name: str, template: StepTemplate, horizon: int, repeats: int, baseline: bool) -> dict:
-    t_build, g = timed(lambda: unroll(template, horizon), 1)
-    actions = [f"X{t}" for t in range(horizon)]
-    outcome = f"Y{horizon}"
+def bench_sequential(name: str, horizon: int, repeats: int, *, shrink: bool, baseline: bool) -> dict:
+    env = DIAGRAMS[name](horizon)
+    t_build, g = timed(env.causal_diagram, 1)
+    actions, outcome = env.action_nodes(), env.outcome_node()
     t_solve, r = timed(lambda: find_sequential_pi_backdoor(g, actions, outcome), repeats)
     assert r.imitable, r.reason
     row = {
@@ -104,13 +92,15 @@ def bench_sequential(name: str, template: StepTemplate, horizon: int, repeats: i
         "horizon": horizon,
         "nodes": len(g),
         "directed_edges": len(g.directed),
-        "unroll_s": t_build,
+        "diagram_s": t_build,
         "solve_s": t_solve,
         "total_z_set_size": sum(len(r.z_sets.ordered(a)) for a in actions),
         "repeats": repeats,
     }
-    if horizon <= 1000:  # explicit sets take Θ(T²) memory (gigabytes at T = 3000)
-        row["materialise_z_sets_s"] = timed(lambda: [r.z_sets[a] for a in actions], 1)[0]
+    if shrink:
+        t_shrink, z = timed(lambda: shrink_z_sets(g, actions, outcome, r.z_sets), 1)
+        row["shrink_s"] = t_shrink
+        row["minimal_z_set_size"] = sum(len(s) for s in z.values())
     if baseline:
         t_nx, ok = timed(lambda: networkx_check(g, actions, outcome, r.z_sets), 1)
         assert ok
@@ -138,38 +128,47 @@ def bench_single(k: int, repeats: int) -> dict:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="skip T = 3000 and the largest single-step case")
+    parser.add_argument("--quick", action="store_true", help="highway T <= 1000, racetrack T <= 200, fewer single-step cases")
     args = parser.parse_args()
-    horizons = [10, 100, 1000] + ([] if args.quick else [3000])
-    repeats = {10: 20, 100: 10, 1000: 3, 3000: 2}
-    sequential = [bench_sequential("highway", HIGHWAY, t, repeats[t], baseline=t <= 100) for t in horizons]
-    sequential.append(bench_sequential("racetrack", RACETRACK, 200, 3, baseline=True))
-    exponent = growth_exponent([(r["horizon"], r["solve_s"]) for r in sequential if r["diagram"] == "highway"
-                                and r["horizon"] >= 100])
+    plan = [("highway", t) for t in ([10, 100, 300, 1000] + ([] if args.quick else [3000, 10000]))]
+    plan += [("racetrack", t) for t in ([50, 100, 200] + ([] if args.quick else [400]))]
+    repeats = {10: 10, 50: 5, 100: 5, 200: 3, 300: 3, 400: 2, 1000: 3, 3000: 2, 10000: 1}
+    sequential = [
+        bench_sequential(name, t, repeats[t], shrink=t <= 1000 and not (name == "racetrack" and t > 400),
+                         baseline=t <= 100)
+        for name, t in plan
+    ]
+    growth = {}
+    for name in DIAGRAMS:
+        for key in ("solve_s", "shrink_s"):
+            points = [(r["horizon"], r[key]) for r in sequential if r["diagram"] == name and r["horizon"] >= 100 and key in r]
+            if len(points) >= 2:
+                growth[f"{name} {key[:-2]}"] = growth_exponent(points)
     single = [bench_single(k, 5) for k in ([10, 20, 30] + ([] if args.quick else [40]))]
-    targets = {
-        f"highway T={t} solve < {s * 1000:.0f} ms": next(r["solve_s"] for r in sequential if r["horizon"] == t) < s
-        for t, s in TARGETS_S.items()
-    }
-    targets["growth <= ~quadratic"] = exponent <= 2.2
+    targets = {}
+    for (name, what, t), limit in TARGETS_S.items():
+        row = next((r for r in sequential if r["diagram"] == name and r["horizon"] == t and f"{what}_s" in r), None)
+        if row is not None:
+            targets[f"{name} T={t} {what} < {limit:g} s"] = row[f"{what}_s"] < limit
     doc = {
         "machine": {"python": platform.python_version(), "processor": platform.processor() or platform.machine(),
                     "networkx": nx.__version__},
         "sequential": sequential,
-        "highway_growth_exponent": exponent,
+        "growth_exponents": growth,
         "single_step": single,
         "targets_met": targets,
     }
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
     RESULTS.write_text(json.dumps(doc, indent=2) + "\n")
 
-    print(f"{'diagram':10s} {'T':>5s} {'nodes':>6s} {'unroll':>9s} {'solve':>9s} {'Z sets':>9s} {'nx check':>10s}")
+    print(f"{'diagram':10s} {'T':>6s} {'nodes':>7s} {'diagram':>9s} {'solve':>9s} {'shrink':>9s} {'nx check':>10s}")
     for r in sequential:
         nx_s = f"{r['networkx_def23_check_s'] * 1e3:8.1f}ms" if "networkx_def23_check_s" in r else f"{'-':>10s}"
-        sets = f"{r['materialise_z_sets_s'] * 1e3:7.1f}ms" if "materialise_z_sets_s" in r else f"{'-':>9s}"
-        print(f"{r['diagram']:10s} {r['horizon']:5d} {r['nodes']:6d} {r['unroll_s'] * 1e3:7.1f}ms "
-              f"{r['solve_s'] * 1e3:7.1f}ms {sets} {nx_s}")
-    print(f"highway growth exponent (T >= 100): {exponent:.2f}")
+        shrunk = f"{r['shrink_s'] * 1e3:7.1f}ms" if "shrink_s" in r else f"{'-':>9s}"
+        print(f"{r['diagram']:10s} {r['horizon']:6d} {r['nodes']:7d} {r['diagram_s'] * 1e3:7.1f}ms "
+              f"{r['solve_s'] * 1e3:7.1f}ms {shrunk} {nx_s}")
+    for name, value in growth.items():
+        print(f"growth exponent, {name} (T >= 100): {value:.2f}")
     print(f"{'candidates':>10s} {'poly':>9s} {'exhaustive':>11s} {'ratio':>8s}")
     for r in single:
         print(f"{r['candidates']:10d} {r['poly_s'] * 1e3:7.2f}ms {r['exhaustive_s'] * 1e3:9.1f}ms "

@@ -6,8 +6,9 @@ with ``X_i``'s outgoing edges cut, or ``X_i ∉ An(Y)`` in ``G'_i`` (``G'_i``: e
 later action replaced by ``Z_j -> X_j``). The search (pi-backdoor.md §5.2):
 
 0. actions that are not ancestors of ``Y`` get ``Z_i = ∅`` (any policy);
-1. ``H``: latent projection of ``G[An(Y)]`` onto ``(O ∩ An(Y)) ∪ {Y}``; a set of outcome nodes
-   is first joined into one latent sink (imitating their joint distribution);
+1. ``H``: latent projection of ``G[An(Y)]`` onto ``(O ∩ An(Y)) ∪ {Y}`` (read through the
+   latents, never built); a set of outcome nodes is first joined into one latent sink (imitating
+   their joint distribution);
 2. ``O^X`` by FINDOX with the clarified test HVC* (cut the tested action's own out-edges,
    condition on the earlier parents of the c-component, cut the later actions already in
    ``O^X``); stop when a pass adds no key;
@@ -16,11 +17,14 @@ later action replaced by ``Z_j -> X_j``). The search (pi-backdoor.md §5.2):
    the out-edges of ``X' = O^X ∩ X`` cut (Lemma 3.1) and ``X^B`` the boundary actions;
 5. the sets are re-checked against Def. 2.3 (a cheap safety net); 6. optional SHRINK.
 
-Cost on ``H`` with ``n`` nodes and ``m`` edges: projection linear for bounded latent reaches;
-each HVC* first answers from the uncut c-component in amortised ``O(1)`` (no node of it after
-``X_i`` is outside ``O^X``) and otherwise runs one Bayes-ball on the c-factor, ``O(n + m)``;
-FINDOX makes at most ``n + 1`` passes (in practice 2-3). The sets ``Z_i`` are prefixes of one
-ordered list, kept as such (:class:`PrefixZSets`), so memory stays linear in the horizon.
+Cost: ``H`` is never built (a latent state chain gives it quadratically many edges); every
+query goes through the explicit latents of ``G[An(Y)]`` (:class:`_Problem`), so with ``N``
+nodes and edges there: c-components ``O(N)``; a FINDOX pass ``O(N)`` (effective children
+aggregated per latent node); each HVC* first answers from the uncut c-component in amortised
+``O(1)`` (no node of it after ``X_i`` is outside ``O^X``) and otherwise runs one Bayes-ball on
+the c-factor, ``O(N)``; FINDOX makes at most ``n + 1`` passes (in practice 2-3); the
+construction ``O(N)``. The sets ``Z_i`` are prefixes of one ordered list, kept as such
+(:class:`PrefixZSets`), so memory stays linear in the horizon.
 """
 from __future__ import annotations
 
@@ -32,7 +36,6 @@ from cil_torchrl.identify._dag import (
     Dag,
     ancestors_mask,
     bayes_ball,
-    districts,
     format_trail,
     minimal_separator,
     project,
@@ -79,24 +82,101 @@ class _Projection:
         self.target = self.new_id[target]
 
 
-class _Problem(_Projection):
-    """A sequential problem on ``H``: the actions that are ancestors of the outcome, as ``H`` ids."""
+class _Problem:
+    """A sequential problem on ``G[An(Y)]`` with its explicit latents, read as its projection ``H``.
+
+    ``H`` (the latent projection onto ``(O ∩ An(Y)) ∪ {Y}``) is never built: it can have
+    quadratically many edges (a latent state chain ``S_t -> S_{t+1}`` makes every action an
+    effective parent of every later sensor), while every query the search makes is answered
+    through the latents in linear time: effective children and parents (``ch⁺``, ``pa⁺``) by
+    walks through latent nodes (aggregated per latent node when a whole pass needs them),
+    c-components as the components of the latent nodes joined to their children (two kept
+    nodes share a latent ancestor through latents iff they are so joined), and each HVC* test
+    on the c-factor with its latent intermediates (d-separation is preserved by projection).
+    Ids are the diagram's own (several outcome nodes are first joined in one latent sink, the
+    target); "before" is "smaller id".
+    """
 
     def __init__(self, diagram: CausalDiagram, actions: str | Iterable[str], outcome: str | Iterable[str]) -> None:
         act, ys = resolve_problem(diagram, actions, outcome)
-        super().__init__(diagram, ys)
         self.diagram = diagram
         self.g = diagram._dag
         self.g_actions = act
         self.g_outcomes = ys
         self.outcome_names = tuple(self.g.names[y] for y in ys)
-        self.non_ancestors = [a for a in act if not self.region[a]]
-        self.h_of = {a: self.new_id[a] for a in act if self.region[a]}
-        self.actions = sorted(self.h_of.values())
-        self.is_action = bytearray(self.h.n_nodes)
+        if len(ys) == 1:
+            graph, target = self.g, ys[0]
+        else:
+            graph, target = self.g.with_sink(ys, "(" + ",".join(self.g.names[y] for y in ys) + ")")
+        self.h, self.target = graph, target
+        self.region = region = ancestors_mask(graph, [target])
+        n = graph.n_nodes
+        #: kept: the nodes of H (observed ancestors of the target, and the target)
+        self.kept = kept = bytearray(graph.size)
+        for v in range(n):
+            if region[v] and (not graph.latent[v] or v == target):
+                kept[v] = 1
+        self.keep = [v for v in range(n) if kept[v]]
+        #: hidden: latent nodes of the region, confounder roots included
+        self.hidden = [v for v in range(graph.size) if region[v] and not kept[v]]
+        self.children = [tuple(c for c in graph.children[v] if region[c]) if region[v] else () for v in range(graph.size)]
+        self.non_ancestors = [a for a in act if not region[a]]
+        self.actions = [a for a in act if region[a]]
+        self.is_action = bytearray(graph.size)
         for a in self.actions:
             self.is_action[a] = 1
-        self.comp = districts(self.h)
+        self.comp = self._districts()
+
+    def _districts(self) -> list[int]:
+        """c-component id per kept node (``-1`` elsewhere): latent nodes joined to their children."""
+        h, kept, region = self.h, self.kept, self.region
+        parent = list(range(h.size))
+
+        def find(a: int) -> int:
+            while parent[a] != a:
+                parent[a] = parent[parent[a]]
+                a = parent[a]
+            return a
+
+        for v in self.hidden:
+            rv = find(v)
+            for c in self.children[v]:
+                rc = find(c)
+                if rc != rv:
+                    if rc < rv:
+                        rv, rc = rc, rv
+                    parent[rc] = rv
+        return [find(v) if kept[v] else -1 for v in range(h.size)]
+
+    def effective_children_all(self, starts: Iterable[int]) -> set[int]:
+        """Kept nodes reached from ``starts`` (their children) through latent nodes only."""
+        kept, children = self.kept, self.children
+        found, seen = set(), set()
+        stack = [c for s in starts for c in children[s]]
+        while stack:
+            v = stack.pop()
+            if kept[v]:
+                found.add(v)
+            elif v not in seen:
+                seen.add(v)
+                stack.extend(children[v])
+        return found
+
+    def effective_parents_all(self, starts: Iterable[int]) -> set[int]:
+        """Kept nodes with a directed path into ``starts`` whose internal nodes are latent."""
+        kept, region, parents = self.kept, self.region, self.h.parents
+        found, seen = set(), set()
+        stack = [q for s in starts for q in parents[s]]
+        while stack:
+            v = stack.pop()
+            if not region[v]:
+                continue
+            if kept[v]:
+                found.add(v)
+            elif v not in seen:
+                seen.add(v)
+                stack.extend(parents[v])
+        return found
 
     def name(self, v: int) -> str:
         return self.h.names[v]
@@ -108,8 +188,8 @@ class _Problem(_Projection):
         return "{" + ", ".join(self.h.names[i] for i in sorted(ids)) + "}"
 
     def ids(self, nodes: Iterable[str], what: str) -> list[int]:
-        """``H`` ids of nodes named by the caller; they must be observed ancestors of the outcome."""
-        pos = {self.h.names[i]: i for i in range(self.h.n_nodes) if i != self.target}
+        """Ids of nodes named by the caller; they must be observed ancestors of the outcome."""
+        pos = {self.h.names[i]: i for i in self.keep if i != self.target}
         names = as_node_set(nodes, what)
         bad = [n for n in names if n not in pos]
         if bad:
@@ -127,21 +207,49 @@ class _FindOX:
         self.last_failure: dict[int, int] = {}
         # per c-component of H: its members not yet in O^X, ascending (popped from the end)
         self.pending: dict[int, list[int]] = {}
-        for v in range(p.h.n_nodes):
+        for v in p.keep:
             self.pending.setdefault(p.comp[v], []).append(v)
 
     def run(self) -> dict[int, int]:
+        """Passes in reverse order until no key is added; ``ch⁺`` is aggregated per latent node.
+
+        A latent node comes after its parents, so when a pass reaches it every kept node it
+        leads to (through latents) has been visited: its aggregate (whether it leads to a kept
+        node, whether all of those are in ``O^X``, their earliest absorbing action) is then what
+        each kept parent would read from its effective children.
+        """
         p, ox = self.p, self.ox
-        ch = p.h.children
+        kept, children, is_action = p.kept, p.children, p.is_action
+        order = sorted([*p.keep, *(v for v in p.hidden if v < p.h.n_nodes)], reverse=True)
+        none = p.h.size  # larger than every action id
         while True:
             added = False
-            for v in range(p.h.n_nodes - 1, -1, -1):
+            agg: dict[int, tuple[bool, bool, int]] = {}  # latent node -> (leads to kept, all in O^X, min action)
+            for v in order:
+                has, every, low = False, True, none
+                for c in children[v]:
+                    if kept[c]:
+                        has = True
+                        x = ox.get(c)
+                        if x is None:
+                            every = False
+                        elif x < low:
+                            low = x
+                    else:
+                        c_has, c_every, c_low = agg[c]
+                        if c_has:
+                            has = True
+                            every = every and c_every
+                            if c_low < low:
+                                low = c_low
+                if not kept[v]:
+                    agg[v] = (has, every, low)
+                    continue
                 if v == p.target:
                     continue
-                kids = ch[v]
-                if kids and all(k in ox for k in kids):
-                    xi = min(ox[k] for k in kids)
-                elif p.is_action[v]:
+                if has and every:
+                    xi = low
+                elif is_action[v]:
                     xi = v
                 else:
                     continue
@@ -176,44 +284,61 @@ class _FindOX:
         return not self._late_pending(v, xi) or self.c_factor_test(v, xi)[0]
 
     def c_factor_test(self, v: int, xi: int) -> tuple[bool, str]:
-        """The full HVC* test; returns ``(passed, witness)`` with an open path when it fails."""
+        """The full HVC* test; returns ``(passed, witness)`` with an open path when it fails.
+
+        The c-component ``C`` of ``v`` (with the edges into the later actions of ``O^X`` cut)
+        is found through the latent nodes joined to their children; the c-factor keeps those
+        latent intermediates, ``C``, and the kept parents of both (``pa(C)``, without incoming
+        edges); its projection is the c-factor of ``H``, so the separation is the same.
+        """
         p, ox = self.p, self.ox
-        h = p.h
-        n = h.n_nodes
+        h, kept, children_of = p.h, p.kept, p.children
+        parents_of = h.parents
         is_action = p.is_action
 
         def cut(u: int) -> bool:  # (c): later actions already in O^X lose their incoming edges
             return u > xi and is_action[u] and u in ox
 
         comp = [v]
-        in_c = {v}
-        seen_roots = set()
-        for u in comp:
-            for r in h.parents[u]:
-                if r >= n and r not in seen_roots:
-                    seen_roots.add(r)
-                    for m in h.children[r]:
-                        if m not in in_c and not cut(m):
-                            in_c.add(m)
-                            comp.append(m)
+        in_g = {v}  # C and its latent intermediates
+        stack = [v]
+        while stack:
+            u = stack.pop()
+            if kept[u]:
+                ups = [q for q in parents_of[u] if not kept[q]]
+                downs = []
+            else:
+                ups = [q for q in parents_of[u] if not kept[q]]
+                downs = children_of[u]
+            for q in ups:
+                if q not in in_g:
+                    in_g.add(q)
+                    stack.append(q)
+            for c in downs:
+                if c not in in_g and not (kept[c] and cut(c)):
+                    in_g.add(c)
+                    stack.append(c)
+                    if kept[c]:
+                        comp.append(c)
         rest = [u for u in comp if u not in ox and u != v]
         late = {u for u in rest if u > xi}
         if not late:
             return True, ""
-        outer = {q for u in comp for q in h.parents[u] if q < n and q not in in_c}
+        in_c = set(comp)
+        outer = {q for u in in_g for q in parents_of[u] if kept[q] and q not in in_c}
         cond = {u for u in rest if u < xi} | {q for q in outer if q < xi and q not in ox}
         own = v == xi  # (a): the tested action's own outgoing edges are causal, not back-door
 
         def parents(u: int) -> tuple[int, ...]:
-            if u not in in_c:
+            if u not in in_g:
                 return ()
-            ps = h.parents[u]
+            ps = parents_of[u]
             return tuple(q for q in ps if q != v) if own and v in ps else ps
 
         def children(u: int) -> list[int]:
             if own and u == v:
                 return []
-            return [c for c in h.children[u] if c in in_c]
+            return [c for c in children_of[u] if c in in_g]
 
         hit, pred = bayes_ball([v], cond, parents, children, late)
         if hit is None:
@@ -225,27 +350,33 @@ class _FindOX:
 # ============================================================================ construction (K21 §3)
 @dataclass(frozen=True)
 class _Construction:
-    base: list[int]  # (MB ∪ X^B) ∩ O, ascending H ids
+    base: list[int]  # (MB ∪ X^B) ∩ O, ascending ids
     markov_boundary: list[int]
     boundary_actions: list[int]
 
 
 def _construct(p: _Problem, ox: Mapping[int, int]) -> _Construction:
-    """Markov boundary (Lemma 3.1, in ``H`` with the out-edges of ``X'`` cut) and ``X^B`` (Def. 3.1)."""
-    h = p.h
-    n = h.n_nodes
+    """Markov boundary (Lemma 3.1, in ``H`` with the out-edges of ``X'`` cut) and ``X^B`` (Def. 3.1).
+
+    Linear: ``ch⁺`` of the keys and ``pa⁺`` of the members by one shared walk each through the
+    latents; "every effective child is a key" per latent node by one pass in reverse order.
+    """
     keys = set(ox)
     acts = {a for a in keys if p.is_action[a]}
-    touched = set(keys)
-    for k in keys - acts:
-        touched.update(h.children[k])
+    touched = keys | p.effective_children_all(keys - acts)
     comps = {p.comp[v] for v in touched}
-    members = [v for v in range(n) if p.comp[v] in comps]
-    mb = set(members)
-    for c in members:
-        mb.update(q for q in h.parents[c] if q < n and q not in acts)
+    members = [v for v in p.keep if p.comp[v] in comps]
+    mb = set(members) | {q for q in p.effective_parents_all(members) if q not in acts}
     mb -= keys
-    xb = [a for a in sorted(acts) if any(c not in keys for c in h.children[a])]
+    kept, children = p.kept, p.children
+    all_keys: dict[int, bool] = {}  # latent node -> every kept node it leads to is a key
+    for v in sorted((v for v in p.hidden if v < p.h.n_nodes), reverse=True):
+        all_keys[v] = all(c in keys if kept[c] else all_keys[c] for c in children[v])
+
+    def leaves_keys(a: int) -> bool:
+        return any((c not in keys) if kept[c] else not all_keys.get(c, True) for c in children[a])
+
+    xb = [a for a in sorted(acts) if leaves_keys(a)]
     base = sorted((mb | set(xb)) - {p.target})
     return _Construction(base, sorted(mb - {p.target}), xb)
 
@@ -820,9 +951,9 @@ def construct_z_sets(
 
 def _prefix_sets(p: _Problem, c: _Construction) -> PrefixZSets:
     """The construction's sets by name: prefixes of ``base`` (empty for non-ancestor actions)."""
-    g_names, h_names = p.g.names, p.h.names
-    cuts = {g_names[a]: bisect_left(c.base, p.h_of[a]) if a in p.h_of else 0 for a in p.g_actions}
-    return PrefixZSets([h_names[b] for b in c.base], cuts)
+    names, region = p.g.names, p.region
+    cuts = {names[a]: bisect_left(c.base, a) if region[a] else 0 for a in p.g_actions}
+    return PrefixZSets([names[b] for b in c.base], cuts)
 
 
 # ============================================================================ the search
@@ -892,9 +1023,9 @@ def find_sequential_pi_backdoor(
     c = _construct(p, ox)
     z = _prefix_sets(p, c)
     act = p.g_actions
-    g_base = [p.keep[b] for b in c.base]
+    g_base = c.base
     reach = [bisect_left(g_base, a) for a in act]
-    cuts = [reach[r] if a in p.h_of else 0 for r, a in enumerate(act)]
+    cuts = [reach[r] if p.region[a] else 0 for r, a in enumerate(act)]
     failure = _Checker(p.g, act, set(p.g_outcomes)).first_failure(_PrefixZ(act, g_base, cuts, reach))
     if failure is not None:
         raise RuntimeError(

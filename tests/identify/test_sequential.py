@@ -242,7 +242,7 @@ def test_explicit_latent_confounders_are_projected():
     """B1: a latent node L -> X2, L -> Y confounds X2 and Y; it must not be ignored."""
     g = CausalDiagram([("Z", "X1"), ("X1", "X2"), ("X2", "Y"), ("L", "X2"), ("L", "Y")], latent=["L", "Y"])
     r = find_sequential_pi_backdoor(g, ["X1", "X2"], "Y")
-    assert not r and r.failed_actions == ("X2",) and "X2 <-> Y" in r.reason
+    assert not r and r.failed_actions == ("X2",) and "X2 <- L -> Y is open" in r.reason  # the path through L
     assert not all_sequential_solutions(g, ["X1", "X2"], "Y")
     # the same confounder through a latent chain and a bidirected edge to a latent node
     h = CausalDiagram([("Z", "X1"), ("X1", "X2"), ("X2", "Y"), ("M", "L"), ("L", "X2")], bidirected=[("M", "Y")],
@@ -347,3 +347,19 @@ def test_examples_json_are_documented():
         r = find_sequential_pi_backdoor(p.diagram, p.actions, p.outcome)
         assert r.verify()
     assert json.loads(load_example("mnist").diagram.to_json())["bidirected"] == [["X", "S"]]
+
+
+def test_latent_state_chains_do_not_blow_up():
+    """A latent Markov state (S_t -> S_{t+1}, X_t -> S_{t+1}) makes H quadratic; the search reads
+    it through the latents, so the effective edges (X_0 -> every later D_t) are never built, and
+    the answer is that of the projected diagram."""
+    template = StepTemplate(["S", "D", "X"], [("S", "D", 0), ("D", "X", 0), ("S", "S", 1), ("X", "S", 1)],
+                            latent=["S"], outcome_parents=["S", "X"])
+    g = unroll(template, 40)
+    actions = [f"X{t}" for t in range(40)]
+    r = find_sequential_pi_backdoor(g, actions, "Y40")
+    projected = ancestral_graph(g, "Y40")
+    assert ("X0", "D39") in projected.directed  # the quadratic edge set of H
+    p = find_sequential_pi_backdoor(projected, actions, "Y40")
+    assert r.imitable and p.imitable and dict(r.z_sets) == dict(p.z_sets) and dict(r.ox) == dict(p.ox)
+    assert nx_check_sequential(g, actions, "Y40", r.z_sets)
