@@ -30,7 +30,7 @@ class TestNotImitable:
             with pytest.raises(ValueError) as info:
                 AdjustmentSetTransform.from_env(env, z_sets)
             message = str(info.value)
-            assert "X0 <-> D1 is open" in message  # the open path
+            assert "X0 <- I0 <- S0 -> " in message and "is open" in message  # the open path (through the latent brake light and traffic state)
             assert 'brake_light="exogenous"' in message and "find_imitation_surrogate" in message
 
     def test_empty_sets_for_an_imitable_env_point_at_the_result(self):
