@@ -625,19 +625,18 @@ def run_experiment(
             run = _SeedRun(**cache.seed_result(key, lambda seed=seed: vars(_run_seed(config, seed, make_env, views, cache, probe))))
             _log_history(dash, seed, run)
             runs.append(run)
-    "ExperimentConfig",
-    "run_experiment",
-    "identify_env",
-    "build_views",
-    "view_record",
-    "print_report",
-    "EVAL_SEED_OFFSET",
-    "INTERACTION_SEED_OFFSET",
-    "VIEW_KINDS",
-    "UNHASHED_SETTINGS",
-    "run_folder",
-    "CERTIFICATE_SEED_OFFSET",
-    "DEFAULT_SEEDS",
+        results = _aggregate(config, probe, runs, record, time.perf_counter() - start)
+        if config.certificate and probe.cue is not None:
+            seed = config.seeds[0]
+            results["certificate"] = certify(
+                make_env, episodes=config.episodes, eval_episodes=config.eval_episodes,
+                data_seed=CERTIFICATE_SEED_OFFSET + seed, eval_seed=EVAL_SEED_OFFSET + seed, progress=config.progress,
+            ).to_dict()
+            results["wall_time_s"] = time.perf_counter() - start
+            dash.log_table("certificate", [
+                {"estimate": key, "mean": v["mean"], "ci95_lo": v["ci95"][0], "ci95_hi": v["ci95"][1]}
+                for key, v in results["certificate"].items() if isinstance(v, Mapping)
+            ])
         results["config_hash"] = folder.hash
         with folder.staging() as stage:
             plots = _plots(stage, probe, results, runs, diagram, config.methods)

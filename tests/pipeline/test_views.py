@@ -38,8 +38,9 @@ def test_every_default_view_is_valid(name):
     for a in actions:
         assert received[a] <= naive.received_z_sets[a]
         assert all(g.variable_of(n) in observed and n not in g.latent for n in naive.received_z_sets[a])
-    w_nodes = [n for n in naive.received_z_sets[actions[-1]] if g.variable_of(n) == "W"]
-    assert w_nodes and not any(g.variable_of(n) == "W" for z in received.values() for n in z)
+    if any(v.name == "W" for v in env.variables):  # the warning light: naive sees it, causal never does
+        assert any(g.variable_of(n) == "W" for n in naive.received_z_sets[actions[-1]])
+        assert not any(g.variable_of(n) == "W" for z in received.values() for n in z)
 
 
 def test_identified_view_is_the_full_history():
