@@ -73,13 +73,20 @@ class CueTables:
         return torch.where(inside.unsqueeze(-1), probs, self.marginal.expand_as(probs))
 
 
-def estimate_cue_tables(cue: torch.Tensor, cells: Mapping[str, torch.Tensor], n_cue: int) -> CueTables:
+def estimate_cue_tables(
+    cue: torch.Tensor, cells: Mapping[str, torch.Tensor], n_cue: int, *, prior: float = 0.0
+) -> CueTables:
     """Cell frequencies of the cue: ``P(cue = h | cell)`` for every view of ``cells``.
 
     Args:
         cue: int64 cue values of the expert's steps (any shape, flattened).
         cells: view name -> int64 cells of the same steps.
         n_cue: the cue's number of values.
+        prior: pseudo-count spread over the cue values as the cue's marginal, added to every
+            cell: ``(count + prior * marginal) / (total + prior)``. With ``prior > 0`` no cue value
+            of positive marginal gets probability 0 in a cell, which keeps importance weights
+            finite when the tables come from another collection than the steps they weigh; the
+            bias it adds shrinks as ``prior / total``. ``0`` gives the raw frequencies.
 
     Examples:
         >>> t = estimate_cue_tables(torch.tensor([0, 1, 1, 1]), {"causal": torch.tensor([0, 0, 1, 1])}, 2)
@@ -97,7 +104,8 @@ def estimate_cue_tables(cue: torch.Tensor, cells: Mapping[str, torch.Tensor], n_
             raise ValueError(f"cells[{view!r}] must be non-negative and match the cue's {cue.numel()} steps")
         counts = torch.bincount(cell * n_cue + cue, minlength=(int(cell.max()) + 1) * n_cue).double().reshape(-1, n_cue)
         totals = counts.sum(-1, keepdim=True)
-        tables[view] = torch.where(totals > 0, counts / totals.clamp(min=1), marginal)
+        smoothed = (counts + prior * marginal) / (totals + prior).clamp(min=1e-300)
+        tables[view] = torch.where(totals > 0, smoothed, marginal)
     return CueTables(tables, marginal)
 
 
@@ -276,9 +284,12 @@ def certify(
 
     fit, cue_name, n_cue = expert_data(data_seed)
     mask = fit.get(MASK_KEY)
-    tables = estimate_cue_tables(fit.get(_CUE_KEY)[mask], {v: fit.get((_CELL_KEY, v))[mask] for v in CUE_VIEWS}, n_cue)
-
-    first_order = first_order_gap(expert_data(data_seed + 1)[0], tables)
+    cue, cells = fit.get(_CUE_KEY)[mask], {v: fit.get((_CELL_KEY, v))[mask] for v in CUE_VIEWS}
+    tables = estimate_cue_tables(cue, cells, n_cue)
+    # the second collection's steps are weighed by the first's tables: one pseudo-observation per
+    # cell keeps a cue value unseen in a cell of the first collection from dividing by zero
+    smoothed = estimate_cue_tables(cue, cells, n_cue, prior=1.0)
+    first_order = first_order_gap(expert_data(data_seed + 1)[0], smoothed)
 
     def rollout(view: str) -> torch.Tensor:
         env = make_env(eval_seed)

@@ -27,6 +27,17 @@ def test_cue_tables_count_and_fall_back_to_the_marginal():
         estimate_cue_tables(cue, {"naive": -cue}, 2)
 
 
+def test_cue_tables_prior_keeps_every_cue_possible():
+    # cell 0 only ever saw cue 1: raw frequencies give cue 0 probability 0 there, so a step of
+    # another collection with cue 0 in cell 0 would divide by zero in the first-order weight
+    cue = torch.tensor([1, 1, 0, 0])
+    cells = {"behaviour": torch.tensor([0, 0, 1, 1])}
+    assert estimate_cue_tables(cue, cells, 2).tables["behaviour"][0].tolist() == [0.0, 1.0]
+    smoothed = estimate_cue_tables(cue, cells, 2, prior=1.0).tables["behaviour"]
+    # (count + marginal) / (total + 1) with marginal (0.5, 0.5)
+    assert smoothed.tolist() == [[0.5 / 3, 2.5 / 3], [2.5 / 3, 0.5 / 3]]
+
+
 def test_first_order_gap_by_hand():
     # two episodes of two steps; the cue changes the action only at step 0 of episode 0
     tables = CueTables(
