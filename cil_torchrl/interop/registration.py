@@ -19,6 +19,9 @@ GYM_IDS: dict[str, str] = {
     "cil_torchrl/Highway-v0": "highway",
     "cil_torchrl/HighwayMDP-v0": "highway-mdp",
     "cil_torchrl/Racetrack-v0": "racetrack",
+    "cil_torchrl/LunarLander-v0": "lunar-lander",
+    "cil_torchrl/LunarLanderContinuous-v0": "lunar-lander-continuous",
+    "cil_torchrl/CopycatHighway-v0": "copycat",
 }
 
 _ENTRY_POINT = "cil_torchrl.interop.gym:ConfoundedGymEnv"

@@ -9,6 +9,9 @@ FAST_KWARGS = {
     "cil_torchrl/Highway-v0": {"horizon": 3, "backend": "torch", "brake_light": "exogenous"},
     "cil_torchrl/HighwayMDP-v0": {"horizon": 3, "backend": "torch", "brake_light": "exogenous"},
     "cil_torchrl/Racetrack-v0": {"horizon": 3},
+    "cil_torchrl/LunarLander-v0": {"horizon": 4},
+    "cil_torchrl/LunarLanderContinuous-v0": {"horizon": 4},
+    "cil_torchrl/CopycatHighway-v0": {"horizon": 3},
 }
 
 
