@@ -378,7 +378,10 @@ def test_experiment_command_runs(tmp_path, capsys):
                  "--out", str(out), "--no-progress"])  # fmt: skip
     assert code == 0
     results = json.loads((out / "results.json").read_text())
-    assert results["z_sets"]["X3"] == ["O0", "O1", "O2", "O3", "X0", "X1", "X2"]
+    # the learner receives the minimal valid set (the current observation); the identification
+    # result's own set is the whole history
+    assert results["z_sets"]["X3"] == ["O3"]
+    assert sorted(results["identified_z_sets"]["X3"]) == ["O0", "O1", "O2", "O3", "X0", "X1", "X2"]
     assert results["config"]["env_kwargs"] == {"fog": "markov"} and len(results["causal"]["per_seed"]) == 2
     from cil_torchrl.pipeline import ExperimentConfig
 
