@@ -103,17 +103,20 @@ def _train_bc(context: TrainContext, steps, settings, seed) -> TrainedPolicy:
         hidden=hidden,
         allow_empty_view=True,  # the views come from a verified imitable result: empty sets are valid ones
     )
-    fit = fit_bc(
-        actor,
-        steps,
-        epochs=settings.get("epochs", 100),
-        batch_size=settings.get("batch_size", 256),
-        lr=settings.get("lr", 1e-3),
-        patience=settings.get("patience", 10),
-        seed=seed,
-        progress=settings.get("progress", True),
-    )
+    fit = fit_bc(actor, steps, seed=seed, **_fit_options(settings, "batch_size", 256))
     return TrainedPolicy(actor, fit.history, {"epochs": fit.epochs, "best_epoch": fit.best_epoch, "imitator": "mlp"})
+
+
+def _fit_options(settings, batch_key: str, batch_default: int) -> dict:
+    """The optimisation settings both BC trainers read, with the fitting functions' defaults;
+    ``batch_key`` names the minibatch size (steps for the MLP, episodes for a sequence model)."""
+    return {
+        "epochs": settings.get("epochs", 100),
+        "batch_size": settings.get(batch_key, batch_default),
+        "lr": settings.get("lr", 1e-3),
+        "patience": settings.get("patience", 10),
+        "progress": settings.get("progress", True),
+    }
 
 
 def _train_sequence_bc(context: TrainContext, episodes, settings, seed, cell: str, hidden) -> TrainedPolicy:
@@ -122,16 +125,7 @@ def _train_sequence_bc(context: TrainContext, episodes, settings, seed, cell: st
         context.view.observation_size, context.action, context.horizon, cell=cell, recurrent_size=hidden[0],
         hidden=hidden[1:],
     )
-    fit = fit_sequence_bc(
-        actor,
-        episodes,
-        epochs=settings.get("epochs", 100),
-        batch_size=settings.get("sequence_batch_size", 16),
-        lr=settings.get("lr", 1e-3),
-        patience=settings.get("patience", 10),
-        seed=seed,
-        progress=settings.get("progress", True),
-    )
+    fit = fit_sequence_bc(actor, episodes, seed=seed, **_fit_options(settings, "sequence_batch_size", 16))
     return TrainedPolicy(actor, fit.history, {"epochs": fit.epochs, "best_epoch": fit.best_epoch, "imitator": cell})
 
 
