@@ -5,6 +5,7 @@ Every script runs one of the paper's experiments through :func:`cil_torchrl.pipe
 cores; ``full``: the paper's scale), writes its outputs under ``benchmarks/results/<experiment>/``
 and records the exact command line and wall time next to them (``run.json``).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -17,7 +18,18 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
-__all__ = ["RESULTS", "REPO", "make_parser", "setup", "headline", "write_json", "write_run_record", "prune_outputs", "timed", "run_fresh"]
+__all__ = [
+    "RESULTS",
+    "REPO",
+    "make_parser",
+    "setup",
+    "headline",
+    "write_json",
+    "write_run_record",
+    "prune_outputs",
+    "timed",
+    "run_fresh",
+]
 
 REPO = Path(__file__).resolve().parent.parent
 RESULTS = REPO / "benchmarks" / "results"
@@ -28,12 +40,22 @@ _KEPT_SUFFIXES = (".json", ".md", ".png")
 
 def make_parser(description: str, experiment: str) -> argparse.ArgumentParser:
     """The options every script shares: ``--scale``, ``--out``, ``--threads``, ``--progress``."""
-    parser = argparse.ArgumentParser(description=description, formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    parser.add_argument("--scale", choices=("default", "full"), default="default",
-                        help="'default' fits in ~10 min on 2 CPU cores; 'full' is the paper's scale")
+    parser = argparse.ArgumentParser(
+        description=description, formatter_class=argparse.ArgumentDefaultsHelpFormatter
+    )
+    parser.add_argument(
+        "--scale",
+        choices=("default", "full"),
+        default="default",
+        help="'default' fits in ~10 min on 2 CPU cores; 'full' is the paper's scale",
+    )
     parser.add_argument("--out", type=Path, default=RESULTS / experiment, help="output folder")
-    parser.add_argument("--threads", type=int, default=1,
-                        help="torch threads (1 measured fastest on the shared 2-core machine)")
+    parser.add_argument(
+        "--threads",
+        type=int,
+        default=1,
+        help="torch threads (1 measured fastest on the shared 2-core machine)",
+    )
     parser.add_argument("--progress", action="store_true", help="progress bars")
     return parser
 
@@ -50,19 +72,31 @@ def setup(threads: int) -> None:
     torch.set_num_threads(threads)
 
 
-def headline(results: Mapping[str, Any], keys: tuple[str, ...] = ("expert", "causal", "naive")) -> dict[str, Any]:
+def headline(
+    results: Mapping[str, Any], keys: tuple[str, ...] = ("expert", "causal", "naive")
+) -> dict[str, Any]:
     """Mean return and 95 % interval of each method of a results dict, plus the paired gap."""
     out: dict[str, Any] = {}
     for key in keys:
         if key in results:
             stats = results[key]
-            out[key] = {"mean": stats["mean_return"], "ci95": stats["ci95"], "per_seed": stats.get("per_seed")}
+            out[key] = {
+                "mean": stats["mean_return"],
+                "ci95": stats["ci95"],
+                "per_seed": stats.get("per_seed"),
+            }
             if "l1" in stats:
                 out[key]["l1"] = stats["l1"]
     if "gap" in results:
-        out["gap"] = {"mean": results["gap"]["mean"], "ci95": results["gap"]["ci95"], "per_seed": results["gap"]["per_seed"]}
+        out["gap"] = {
+            "mean": results["gap"]["mean"],
+            "ci95": results["gap"]["ci95"],
+            "per_seed": results["gap"]["per_seed"],
+        }
     if "certificate" in results:
-        out["certificate"] = {k: v for k, v in results["certificate"].items() if isinstance(v, Mapping)}
+        out["certificate"] = {
+            k: v for k, v in results["certificate"].items() if isinstance(v, Mapping)
+        }
     return out
 
 
@@ -83,7 +117,13 @@ def _finite(data: Any) -> Any:
     return data
 
 
-def write_run_record(out: Path, scale: str, wall_time_s: float, settings: Mapping[str, Any], extra: Mapping[str, Any] | None = None) -> Path:
+def write_run_record(
+    out: Path,
+    scale: str,
+    wall_time_s: float,
+    settings: Mapping[str, Any],
+    extra: Mapping[str, Any] | None = None,
+) -> Path:
     """``out/run.json``: the command that produced the folder, its scale, settings and wall time."""
     command = "python " + " ".join([os.path.relpath(sys.argv[0], REPO), *sys.argv[1:]])
     import torch

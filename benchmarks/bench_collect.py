@@ -17,6 +17,7 @@ Usage::
     python benchmarks/bench_collect.py                      # 2 shards x 32 episodes, H=20, 3 rounds
     python benchmarks/bench_collect.py --episodes 64 --rounds 5
 """
+
 from __future__ import annotations
 
 import argparse
@@ -30,13 +31,18 @@ from _common import RESULTS, setup, write_json, write_run_record
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0],
-                                     formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__.splitlines()[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter
+    )
     parser.add_argument("--horizon", type=int, default=20, help="decisions per episode")
-    parser.add_argument("--num-envs", type=int, default=8, help="simulations per shard's batched env")
+    parser.add_argument(
+        "--num-envs", type=int, default=8, help="simulations per shard's batched env"
+    )
     parser.add_argument("--episodes", type=int, default=32, help="episodes per shard")
     parser.add_argument("--rounds", type=int, default=3, help="interleaved rounds")
-    parser.add_argument("--out", type=Path, default=RESULTS / "collect_workers", help="output folder")
+    parser.add_argument(
+        "--out", type=Path, default=RESULTS / "collect_workers", help="output folder"
+    )
     args = parser.parse_args()
     setup(1)
     import torch
@@ -57,30 +63,51 @@ def main() -> None:
             times[name].append(time.perf_counter() - start)
         same = (outputs["1 process"] == outputs["2 workers"]).all()
         identical.append(bool(same))
-        print(f"round {r}: 1 process {times['1 process'][-1]:.1f} s, 2 workers {times['2 workers'][-1]:.1f} s, "
-              f"speed-up {times['1 process'][-1] / times['2 workers'][-1]:.2f}x, identical {bool(same)}")
+        print(
+            f"round {r}: 1 process {times['1 process'][-1]:.1f} s, 2 workers {times['2 workers'][-1]:.1f} s, "
+            f"speed-up {times['1 process'][-1] / times['2 workers'][-1]:.2f}x, identical {bool(same)}"
+        )
     speedups = [a / b for a, b in zip(times["1 process"], times["2 workers"])]
     steps = len(seeds) * args.episodes * args.horizon
     summary = {
-        "settings": {"backend": "highway-env", "horizon": args.horizon, "num_envs": args.num_envs,
-                     "episodes_per_shard": args.episodes, "shards": len(seeds), "rounds": args.rounds},
+        "settings": {
+            "backend": "highway-env",
+            "horizon": args.horizon,
+            "num_envs": args.num_envs,
+            "episodes_per_shard": args.episodes,
+            "shards": len(seeds),
+            "rounds": args.rounds,
+        },
         "seconds": times,
         "speedup_per_round": speedups,
-        "speedup_of_medians": statistics.median(times["1 process"]) / statistics.median(times["2 workers"]),
+        "speedup_of_medians": statistics.median(times["1 process"])
+        / statistics.median(times["2 workers"]),
         "speedup_of_best": min(times["1 process"]) / min(times["2 workers"]),
         "env_steps_per_round": steps,
         "bit_identical_every_round": all(identical),
-        "machine": {"cpus": os.cpu_count(), "load_average_at_end": os.getloadavg(), "torch_threads": torch.get_num_threads()},
+        "machine": {
+            "cpus": os.cpu_count(),
+            "load_average_at_end": os.getloadavg(),
+            "torch_threads": torch.get_num_threads(),
+        },
     }
     write_json(args.out / "collect_workers.json", summary)
     write_run_record(args.out, "default", sum(map(sum, times.values())), summary["settings"])
-    print(f"speed-up: median {summary['speedup_of_medians']:.2f}x, best {summary['speedup_of_best']:.2f}x "
-          f"(rounds: {', '.join(f'{s:.2f}' for s in speedups)}); bit-identical: {all(identical)}")
+    print(
+        f"speed-up: median {summary['speedup_of_medians']:.2f}x, best {summary['speedup_of_best']:.2f}x "
+        f"(rounds: {', '.join(f'{s:.2f}' for s in speedups)}); bit-identical: {all(identical)}"
+    )
 
 
 def _make_env(cls, horizon: int, num_envs: int, seed: int):
     """A module-level factory, so worker processes can unpickle it."""
-    return cls(horizon=horizon, batch_size=[num_envs], seed=seed, backend="highway-env", brake_light="exogenous")
+    return cls(
+        horizon=horizon,
+        batch_size=[num_envs],
+        seed=seed,
+        backend="highway-env",
+        brake_light="exogenous",
+    )
 
 
 if __name__ == "__main__":

@@ -16,6 +16,7 @@ the expert in the same run, and report ``ratio`` = torch frames/s over highway-e
     python benchmarks/bench_envs.py --racetrack --mnist tests/data/mnist
     python benchmarks/bench_envs.py --lander --repeats 3
 """
+
 from __future__ import annotations
 
 import argparse
@@ -32,8 +33,18 @@ os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 
 RESULTS = Path(__file__).resolve().parent / "results" / "envs.json"
 
-__all__ = ["measure_fps", "expert_fps", "best_of_rounds", "record_rows", "highway_rows", "torch_rows",
-           "racetrack_rows", "lander_rows", "mnist_rows", "RESULTS"]
+__all__ = [
+    "measure_fps",
+    "expert_fps",
+    "best_of_rounds",
+    "record_rows",
+    "highway_rows",
+    "torch_rows",
+    "racetrack_rows",
+    "lander_rows",
+    "mnist_rows",
+    "RESULTS",
+]
 
 
 def measure_fps(run: Callable[[], int]) -> float:
@@ -75,7 +86,11 @@ def record_rows(rows: list[dict], path: Path = RESULTS) -> dict:
     data = json.loads(path.read_text()) if path.exists() else {"rows": []}
     names = {r["name"] for r in rows}
     data["rows"] = [r for r in data["rows"] if r["name"] not in names] + rows
-    data["machine"] = {"platform": platform.platform(), "cpus": os.cpu_count(), "torch_threads": torch.get_num_threads()}
+    data["machine"] = {
+        "platform": platform.platform(),
+        "cpus": os.cpu_count(),
+        "torch_threads": torch.get_num_threads(),
+    }
     path.write_text(json.dumps(data, indent=2) + "\n")
     return data
 
@@ -150,14 +165,29 @@ def highway_rows(vehicles: int, frames: int, repeats: int) -> list[dict]:
     tag = f"vehicles={vehicles}"
     raw_seq, raw_single = f"highway-v0 raw step ({tag})", f"highway-v0 raw reset+step ({tag})"
     envs = {
-        f"HighwayEnv highway-env N=1 ({tag})": (HighwayEnv(horizon=100, traffic_config=config, seed=0), raw_seq),
-        f"HighwayMDPEnv highway-env N=1 ({tag})": (HighwayMDPEnv(horizon=100, traffic_config=config, seed=0), raw_seq),
-        f"SingleStepHighwayEnv highway-env N=1 ({tag})": (SingleStepHighwayEnv(traffic_config=config, seed=0), raw_single),
+        f"HighwayEnv highway-env N=1 ({tag})": (
+            HighwayEnv(horizon=100, traffic_config=config, seed=0),
+            raw_seq,
+        ),
+        f"HighwayMDPEnv highway-env N=1 ({tag})": (
+            HighwayMDPEnv(horizon=100, traffic_config=config, seed=0),
+            raw_seq,
+        ),
+        f"SingleStepHighwayEnv highway-env N=1 ({tag})": (
+            SingleStepHighwayEnv(traffic_config=config, seed=0),
+            raw_single,
+        ),
     }
-    runs = {raw_seq: _raw_highway_run(config, frames, False), raw_single: _raw_highway_run(config, frames, True)}
+    runs = {
+        raw_seq: _raw_highway_run(config, frames, False),
+        raw_single: _raw_highway_run(config, frames, True),
+    }
     runs.update({name: _expert_run(env, frames) for name, (env, _) in envs.items()})
     best = best_of_rounds(runs, repeats)
-    rows = [{"name": raw_seq, "frames_per_s": best[raw_seq]}, {"name": raw_single, "frames_per_s": best[raw_single]}]
+    rows = [
+        {"name": raw_seq, "frames_per_s": best[raw_seq]},
+        {"name": raw_single, "frames_per_s": best[raw_single]},
+    ]
     for name, (env, baseline) in envs.items():
         fps = best[name]
         total, inside = _time_inside_simulator(env.backend.simulations, runs[name])
@@ -174,7 +204,9 @@ def highway_rows(vehicles: int, frames: int, repeats: int) -> list[dict]:
     return rows
 
 
-def torch_rows(vehicles: int, sizes: list[int], threads: list[int], frames: int, repeats: int) -> list[dict]:
+def torch_rows(
+    vehicles: int, sizes: list[int], threads: list[int], frames: int, repeats: int
+) -> list[dict]:
     """``HighwayEnv`` on the torch backend (each ``N`` in ``sizes``, each torch thread count in
     ``threads``) next to ``HighwayEnv`` on the highway-env backend, expert rollouts, interleaved
     round by round (best round kept, as in :func:`highway_rows`).
@@ -190,19 +222,31 @@ def torch_rows(vehicles: int, sizes: list[int], threads: list[int], frames: int,
     envs = {baseline: (HighwayEnv(horizon=100, traffic_config=config, seed=0), 1)}
     for n in sizes:
         for t in threads:
-            env = HighwayEnv(horizon=100, batch_size=[n], traffic_config=config, backend="torch", seed=0)
+            env = HighwayEnv(
+                horizon=100, batch_size=[n], traffic_config=config, backend="torch", seed=0
+            )
             envs[f"HighwayEnv torch N={n} threads={t} ({tag})"] = (env, t)
     runs = {}
     for name, (env, t) in envs.items():
         torch.set_num_threads(t)
         n = env.batch_size.numel()
-        runs[name] = _with_threads(t, _expert_run(env, frames if name == baseline else n * max(3, min(40, 8192 // n))))
+        runs[name] = _with_threads(
+            t, _expert_run(env, frames if name == baseline else n * max(3, min(40, 8192 // n)))
+        )
     best = best_of_rounds(runs, repeats)
     rows = [{"name": baseline, "frames_per_s": best[baseline]}]
     for name, (env, t) in envs.items():
         if name != baseline:
-            rows.append({"name": name, "frames_per_s": best[name], "baseline": baseline,
-                         "baseline_frames_per_s": best[baseline], "torch_threads": t, "ratio": best[name] / best[baseline]})
+            rows.append(
+                {
+                    "name": name,
+                    "frames_per_s": best[name],
+                    "baseline": baseline,
+                    "baseline_frames_per_s": best[baseline],
+                    "torch_threads": t,
+                    "ratio": best[name] / best[baseline],
+                }
+            )
         env.close()
     return rows
 
@@ -237,12 +281,21 @@ def racetrack_rows(frames: int, repeats: int) -> list[dict]:
     raw = "racetrack-v0 raw step"
     runs = {raw: _raw_racetrack_run(probe.sim_config, frames)}
     probe.close()
-    envs = {f"RacetrackEnv N={n}": RacetrackEnv(horizon=100, batch_size=[n], seed=0) for n in (1, 8)}
+    envs = {
+        f"RacetrackEnv N={n}": RacetrackEnv(horizon=100, batch_size=[n], seed=0) for n in (1, 8)
+    }
     runs.update({name: _expert_run(env, frames) for name, env in envs.items()})
     best = best_of_rounds(runs, repeats)
     rows = [{"name": raw, "frames_per_s": best[raw]}]
     for name, env in envs.items():
-        rows.append({"name": name, "frames_per_s": best[name], "baseline": raw, "overhead": best[raw] / best[name] - 1.0})
+        rows.append(
+            {
+                "name": name,
+                "frames_per_s": best[name],
+                "baseline": raw,
+                "overhead": best[raw] / best[name] - 1.0,
+            }
+        )
         env.close()
     return rows
 
@@ -252,7 +305,10 @@ def _raw_lander_run(n: int, continuous: bool, frames: int) -> Callable[[], int]:
     heuristic (the expert's rule without the hold call), each reset when its episode ends."""
     from gymnasium.envs.box2d.lunar_lander import LunarLander, heuristic
 
-    sims = [LunarLander(continuous=continuous, enable_wind=True, wind_power=0.0, turbulence_power=0.0) for _ in range(n)]
+    sims = [
+        LunarLander(continuous=continuous, enable_wind=True, wind_power=0.0, turbulence_power=0.0)
+        for _ in range(n)
+    ]
     obs = [sim.reset(seed=i)[0] for i, sim in enumerate(sims)]
     seed = [n]
 
@@ -299,20 +355,40 @@ def mnist_rows(root: str, episodes: int, repeats: int) -> list[dict]:
     from cil_torchrl.envs import MNISTDigitsEnv
 
     env = MNISTDigitsEnv(root, batch_size=[episodes], seed=0)
-    return [{"name": f"MNISTDigitsEnv N={episodes}", "frames_per_s": expert_fps(env, episodes, repeats)}]
+    return [
+        {"name": f"MNISTDigitsEnv N={episodes}", "frames_per_s": expert_fps(env, episodes, repeats)}
+    ]
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--highway", action="store_true", help="benchmark the highway envs (highway-env backend)")
-    parser.add_argument("--torch", action="store_true",
-                        help="HighwayEnv on the torch backend at --sizes next to the highway-env backend")
-    parser.add_argument("--sizes", type=int, nargs="+", default=[1, 64, 1024, 4096], help="batch sizes of --torch")
-    parser.add_argument("--threads", type=int, nargs="+", default=[1], help="torch thread counts of --torch")
-    parser.add_argument("--racetrack", action="store_true", help="benchmark the racetrack env (highway-env)")
-    parser.add_argument("--lander", action="store_true", help="benchmark the lunar landers (N=--lander-n, Box2D)")
+    parser.add_argument(
+        "--highway", action="store_true", help="benchmark the highway envs (highway-env backend)"
+    )
+    parser.add_argument(
+        "--torch",
+        action="store_true",
+        help="HighwayEnv on the torch backend at --sizes next to the highway-env backend",
+    )
+    parser.add_argument(
+        "--sizes", type=int, nargs="+", default=[1, 64, 1024, 4096], help="batch sizes of --torch"
+    )
+    parser.add_argument(
+        "--threads", type=int, nargs="+", default=[1], help="torch thread counts of --torch"
+    )
+    parser.add_argument(
+        "--racetrack", action="store_true", help="benchmark the racetrack env (highway-env)"
+    )
+    parser.add_argument(
+        "--lander", action="store_true", help="benchmark the lunar landers (N=--lander-n, Box2D)"
+    )
     parser.add_argument("--lander-n", type=int, default=8)
-    parser.add_argument("--mnist", default=None, metavar="ROOT", help="benchmark MNIST digits with the IDX files in ROOT")
+    parser.add_argument(
+        "--mnist",
+        default=None,
+        metavar="ROOT",
+        help="benchmark MNIST digits with the IDX files in ROOT",
+    )
     parser.add_argument("--vehicles", type=int, default=50)
     parser.add_argument("--frames", type=int, default=30)
     parser.add_argument("--repeats", type=int, default=2)
@@ -329,10 +405,14 @@ def main() -> None:
     if args.mnist:
         rows += mnist_rows(args.mnist, 20_000, args.repeats)
     if not rows:
-        parser.error("choose at least one group of rows (--highway, --torch, --racetrack, --lander, --mnist ROOT)")
+        parser.error(
+            "choose at least one group of rows (--highway, --torch, --racetrack, --lander, --mnist ROOT)"
+        )
     record_rows(rows)
     for r in rows:
-        extra = f"  overhead {100 * r['overhead']:+.1f}% vs {r['baseline']}" if "overhead" in r else ""
+        extra = (
+            f"  overhead {100 * r['overhead']:+.1f}% vs {r['baseline']}" if "overhead" in r else ""
+        )
         if "ratio" in r:
             extra = f"  {r['ratio']:8.1f}x {r['baseline']}"
         if "overhead_in_run" in r:

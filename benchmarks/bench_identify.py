@@ -15,6 +15,7 @@
 Writes ``benchmarks/results/identify.json`` and prints a table. Run:
 ``python benchmarks/bench_identify.py [--quick]`` (``--quick``: T <= 1000, racetrack <= 200).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -29,18 +30,29 @@ from pathlib import Path
 import networkx as nx
 
 from cil_torchrl.envs import HighwayEnv, RacetrackEnv
-from cil_torchrl.identify import CausalDiagram, find_pi_backdoor, find_sequential_pi_backdoor, shrink_z_sets
+from cil_torchrl.identify import (
+    CausalDiagram,
+    find_pi_backdoor,
+    find_sequential_pi_backdoor,
+    shrink_z_sets,
+)
 
 RESULTS = Path(__file__).resolve().parent / "results" / "identify.json"
 
 #: the envs' own diagrams, by horizon
 DIAGRAMS = {
-    "highway": lambda horizon: HighwayEnv(horizon=horizon, backend="torch", seed=0, brake_light="exogenous"),
+    "highway": lambda horizon: HighwayEnv(
+        horizon=horizon, backend="torch", seed=0, brake_light="exogenous"
+    ),
     "racetrack": lambda horizon: RacetrackEnv(horizon=horizon, seed=0),
 }
 #: targets of issue 12 on the 2-core development machine (seconds)
-TARGETS_S = {("highway", "solve", 1000): 0.1, ("highway", "solve", 10000): 1.0,
-             ("highway", "shrink", 1000): 1.0, ("racetrack", "shrink", 200): 1.0}
+TARGETS_S = {
+    ("highway", "solve", 1000): 0.1,
+    ("highway", "solve", 10000): 1.0,
+    ("highway", "shrink", 1000): 1.0,
+    ("racetrack", "shrink", 200): 1.0,
+}
 
 
 def timed(fn, repeats: int) -> tuple[float, object]:
@@ -63,7 +75,7 @@ def networkx_check(g: CausalDiagram, actions: list[str], outcome: str, z_sets) -
         base.add_edges_from([(("U", k), a), (("U", k), b)])
     for i, x in enumerate(actions):
         gi = base.copy()
-        for a in actions[i + 1:]:
+        for a in actions[i + 1 :]:
             gi.remove_edges_from(list(gi.in_edges(a)))
             gi.add_edges_from((v, a) for v in z_sets[a])
         if not nx.has_path(gi, x, outcome):
@@ -81,7 +93,9 @@ def growth_exponent(points: list[tuple[int, float]]) -> float:
     return sum((x - mx) * (y - my) for x, y in zip(xs, ys)) / sum((x - mx) ** 2 for x in xs)
 
 
-def bench_sequential(name: str, horizon: int, repeats: int, *, shrink: bool, baseline: bool) -> dict:
+def bench_sequential(
+    name: str, horizon: int, repeats: int, *, shrink: bool, baseline: bool
+) -> dict:
     env = DIAGRAMS[name](horizon)
     t_build, g = timed(env.causal_diagram, 1)
     actions, outcome = env.action_nodes(), env.outcome_node()
@@ -123,36 +137,64 @@ def bench_single(k: int, repeats: int) -> dict:
     t_poly, poly = timed(lambda: find_pi_backdoor(g, "X", "Y"), repeats)
     t_exh, exh = timed(lambda: find_pi_backdoor(g, "X", "Y", method="exhaustive"), 1)
     assert poly.z_sets["X"] == exh.z_sets["X"] == {"C0", "C1", "C2", "C3"}
-    return {"candidates": k, "poly_s": t_poly, "exhaustive_s": t_exh, "exhaustive_over_poly": t_exh / t_poly}
+    return {
+        "candidates": k,
+        "poly_s": t_poly,
+        "exhaustive_s": t_exh,
+        "exhaustive_over_poly": t_exh / t_poly,
+    }
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="highway T <= 1000, racetrack T <= 200, fewer single-step cases")
+    parser.add_argument(
+        "--quick",
+        action="store_true",
+        help="highway T <= 1000, racetrack T <= 200, fewer single-step cases",
+    )
     args = parser.parse_args()
     plan = [("highway", t) for t in ([10, 100, 300, 1000] + ([] if args.quick else [3000, 10000]))]
     plan += [("racetrack", t) for t in ([50, 100, 200] + ([] if args.quick else [400]))]
     repeats = {10: 10, 50: 5, 100: 5, 200: 3, 300: 3, 400: 2, 1000: 3, 3000: 2, 10000: 1}
     sequential = [
-        bench_sequential(name, t, repeats[t], shrink=t <= 1000 and not (name == "racetrack" and t > 400),
-                         baseline=t <= 100)
+        bench_sequential(
+            name,
+            t,
+            repeats[t],
+            shrink=t <= 1000 and not (name == "racetrack" and t > 400),
+            baseline=t <= 100,
+        )
         for name, t in plan
     ]
     growth = {}
     for name in DIAGRAMS:
         for key in ("solve_s", "shrink_s"):
-            points = [(r["horizon"], r[key]) for r in sequential if r["diagram"] == name and r["horizon"] >= 100 and key in r]
+            points = [
+                (r["horizon"], r[key])
+                for r in sequential
+                if r["diagram"] == name and r["horizon"] >= 100 and key in r
+            ]
             if len(points) >= 2:
                 growth[f"{name} {key[:-2]}"] = growth_exponent(points)
     single = [bench_single(k, 5) for k in ([10, 20, 30] + ([] if args.quick else [40]))]
     targets = {}
     for (name, what, t), limit in TARGETS_S.items():
-        row = next((r for r in sequential if r["diagram"] == name and r["horizon"] == t and f"{what}_s" in r), None)
+        row = next(
+            (
+                r
+                for r in sequential
+                if r["diagram"] == name and r["horizon"] == t and f"{what}_s" in r
+            ),
+            None,
+        )
         if row is not None:
             targets[f"{name} T={t} {what} < {limit:g} s"] = row[f"{what}_s"] < limit
     doc = {
-        "machine": {"python": platform.python_version(), "processor": platform.processor() or platform.machine(),
-                    "networkx": nx.__version__},
+        "machine": {
+            "python": platform.python_version(),
+            "processor": platform.processor() or platform.machine(),
+            "networkx": nx.__version__,
+        },
         "sequential": sequential,
         "growth_exponents": growth,
         "single_step": single,
@@ -161,18 +203,28 @@ def main() -> None:
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
     RESULTS.write_text(json.dumps(doc, indent=2) + "\n")
 
-    print(f"{'diagram':10s} {'T':>6s} {'nodes':>7s} {'diagram':>9s} {'solve':>9s} {'shrink':>9s} {'nx check':>10s}")
+    print(
+        f"{'diagram':10s} {'T':>6s} {'nodes':>7s} {'diagram':>9s} {'solve':>9s} {'shrink':>9s} {'nx check':>10s}"
+    )
     for r in sequential:
-        nx_s = f"{r['networkx_def23_check_s'] * 1e3:8.1f}ms" if "networkx_def23_check_s" in r else f"{'-':>10s}"
+        nx_s = (
+            f"{r['networkx_def23_check_s'] * 1e3:8.1f}ms"
+            if "networkx_def23_check_s" in r
+            else f"{'-':>10s}"
+        )
         shrunk = f"{r['shrink_s'] * 1e3:7.1f}ms" if "shrink_s" in r else f"{'-':>9s}"
-        print(f"{r['diagram']:10s} {r['horizon']:6d} {r['nodes']:7d} {r['diagram_s'] * 1e3:7.1f}ms "
-              f"{r['solve_s'] * 1e3:7.1f}ms {shrunk} {nx_s}")
+        print(
+            f"{r['diagram']:10s} {r['horizon']:6d} {r['nodes']:7d} {r['diagram_s'] * 1e3:7.1f}ms "
+            f"{r['solve_s'] * 1e3:7.1f}ms {shrunk} {nx_s}"
+        )
     for name, value in growth.items():
         print(f"growth exponent, {name} (T >= 100): {value:.2f}")
     print(f"{'candidates':>10s} {'poly':>9s} {'exhaustive':>11s} {'ratio':>8s}")
     for r in single:
-        print(f"{r['candidates']:10d} {r['poly_s'] * 1e3:7.2f}ms {r['exhaustive_s'] * 1e3:9.1f}ms "
-              f"{r['exhaustive_over_poly']:7.0f}x")
+        print(
+            f"{r['candidates']:10d} {r['poly_s'] * 1e3:7.2f}ms {r['exhaustive_s'] * 1e3:9.1f}ms "
+            f"{r['exhaustive_over_poly']:7.0f}x"
+        )
     for name, ok in targets.items():
         print(f"{'PASS' if ok else 'FAIL'}  {name}")
     print(f"wrote {RESULTS}")

@@ -17,6 +17,7 @@ needs, the raw episodes (identical for both) excluded. Writes
 ``benchmarks/results/sequence_memory.json`` and prints a table. Run:
 ``python benchmarks/bench_sequence_memory.py [--steps 10000] [--horizons 25,50,100,200]``.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -65,7 +66,9 @@ def measure(imitator: str, horizon: int, steps: int) -> dict:
             value = torch.rand(n, horizon, *var.shape) * (var.high - var.low) + var.low
         else:
             value = torch.randn(n, horizon, *var.shape)
-        data["action" if var is env.action else ("observed" if var.observed else "latent", var.name)] = value
+        data[
+            "action" if var is env.action else ("observed" if var.observed else "latent", var.name)
+        ] = value
     data["step_count"] = torch.arange(horizon).expand(n, horizon).unsqueeze(-1).clone()
     data[("collector", "mask")] = torch.ones(n, horizon, dtype=torch.bool)
     episodes = TensorDict(data, [n, horizon])
@@ -83,11 +86,24 @@ def measure(imitator: str, horizon: int, steps: int) -> dict:
         inputs = learner_episodes(step_view, episodes)
         size = step_view.observation_size
         actor = make_sequence_actor(size, env.action, horizon, recurrent_size=128, hidden=(128,))
-        fit_sequence_bc(actor, inputs, epochs=1, batch_size=max(1, STEPS_PER_BATCH // horizon), val_fraction=0.0,
-                        progress=False)
+        fit_sequence_bc(
+            actor,
+            inputs,
+            epochs=1,
+            batch_size=max(1, STEPS_PER_BATCH // horizon),
+            val_fraction=0.0,
+            progress=False,
+        )
     peak = _status_kb("VmHWM")
-    return {"imitator": imitator, "horizon": horizon, "steps": n * horizon, "episodes": n, "features": size,
-            "raw_episodes_mb": raw_mb, "extra_peak_mb": (peak - before) / 1024}
+    return {
+        "imitator": imitator,
+        "horizon": horizon,
+        "steps": n * horizon,
+        "episodes": n,
+        "features": size,
+        "raw_episodes_mb": raw_mb,
+        "extra_peak_mb": (peak - before) / 1024,
+    }
 
 
 def main() -> None:
@@ -102,27 +118,50 @@ def main() -> None:
     rows = []
     for horizon in (int(h) for h in args.horizons.split(",")):
         for imitator in ("mlp", "gru"):
-            cmd = [sys.executable, __file__, "--steps", str(args.steps), "--one", imitator, str(horizon)]
+            cmd = [
+                sys.executable,
+                __file__,
+                "--steps",
+                str(args.steps),
+                "--one",
+                imitator,
+                str(horizon),
+            ]
             out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
             rows.append(json.loads(out.strip().splitlines()[-1]))
             r = rows[-1]
-            print(f"T={horizon:4d} {imitator:4s} F={r['features']:6d} extra peak {r['extra_peak_mb']:8.1f} MB", flush=True)
+            print(
+                f"T={horizon:4d} {imitator:4s} F={r['features']:6d} extra peak {r['extra_peak_mb']:8.1f} MB",
+                flush=True,
+            )
     by = {(r["imitator"], r["horizon"]): r for r in rows}
     horizons = sorted({r["horizon"] for r in rows})
     for h in horizons:
-        by[("gru", h)]["ratio_to_mlp"] = by[("gru", h)]["extra_peak_mb"] / by[("mlp", h)]["extra_peak_mb"]
-    growth = {im: by[(im, horizons[-1])]["extra_peak_mb"] / by[(im, horizons[0])]["extra_peak_mb"] for im in ("mlp", "gru")}
-    record = {"command": "python " + " ".join(["benchmarks/bench_sequence_memory.py", *sys.argv[1:]]),
-              "steps": args.steps, "rows": rows,
-              f"growth_T{horizons[0]}_to_T{horizons[-1]}": growth}
+        by[("gru", h)]["ratio_to_mlp"] = (
+            by[("gru", h)]["extra_peak_mb"] / by[("mlp", h)]["extra_peak_mb"]
+        )
+    growth = {
+        im: by[(im, horizons[-1])]["extra_peak_mb"] / by[(im, horizons[0])]["extra_peak_mb"]
+        for im in ("mlp", "gru")
+    }
+    record = {
+        "command": "python " + " ".join(["benchmarks/bench_sequence_memory.py", *sys.argv[1:]]),
+        "steps": args.steps,
+        "rows": rows,
+        f"growth_T{horizons[0]}_to_T{horizons[-1]}": growth,
+    }
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
     RESULTS.write_text(json.dumps(record, indent=2) + "\n")
     print(f"\n{'T':>5} {'MLP F':>7} {'MLP MB':>9} {'GRU F':>6} {'GRU MB':>8} {'GRU/MLP':>8}")
     for h in horizons:
         m, g = by[("mlp", h)], by[("gru", h)]
-        print(f"{h:5d} {m['features']:7d} {m['extra_peak_mb']:9.1f} {g['features']:6d} {g['extra_peak_mb']:8.1f} "
-              f"{g['ratio_to_mlp']:8.3f}")
-    print(f"growth from T={horizons[0]} to T={horizons[-1]}: MLP x{growth['mlp']:.1f}, GRU x{growth['gru']:.2f}")
+        print(
+            f"{h:5d} {m['features']:7d} {m['extra_peak_mb']:9.1f} {g['features']:6d} {g['extra_peak_mb']:8.1f} "
+            f"{g['ratio_to_mlp']:8.3f}"
+        )
+    print(
+        f"growth from T={horizons[0]} to T={horizons[-1]}: MLP x{growth['mlp']:.1f}, GRU x{growth['gru']:.2f}"
+    )
     print(f"written {RESULTS}")
 
 

@@ -14,6 +14,7 @@ Usage::
 
     python benchmarks/bench_torch_backend.py [--sizes 1 64 1024 4096] [--threads 1 2]
 """
+
 from __future__ import annotations
 
 import argparse
@@ -68,7 +69,9 @@ def torch_steps_per_s(n: int, steps: int, repeats: int) -> float:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", type=int, nargs="+", default=[1, 64, 1024, 4096])
-    parser.add_argument("--threads", type=int, nargs="+", default=[1, 2], help="torch intra-op thread counts")
+    parser.add_argument(
+        "--threads", type=int, nargs="+", default=[1, 2], help="torch intra-op thread counts"
+    )
     parser.add_argument("--highway-steps", type=int, default=30)
     parser.add_argument("--repeats", type=int, default=3)
     args = parser.parse_args()
@@ -81,8 +84,17 @@ def main() -> None:
         torch.set_num_threads(threads)
         for n in args.sizes:
             rate = torch_steps_per_s(n, max(2, min(20, 4096 // n)), args.repeats)
-            rows.append({"N": n, "torch_threads": threads, "steps_per_s": rate, "ratio_vs_highway_env": rate / baseline})
-            print(f"torch N={n:5d} threads={threads}: {rate:10.1f} env-steps/s  ({rate / baseline:8.1f}x highway-env)")
+            rows.append(
+                {
+                    "N": n,
+                    "torch_threads": threads,
+                    "steps_per_s": rate,
+                    "ratio_vs_highway_env": rate / baseline,
+                }
+            )
+            print(
+                f"torch N={n:5d} threads={threads}: {rate:10.1f} env-steps/s  ({rate / baseline:8.1f}x highway-env)"
+            )
     result = {
         "highway_env_steps_per_s": baseline,
         "torch": rows,

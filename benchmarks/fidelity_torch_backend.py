@@ -14,6 +14,7 @@ Usage::
 
     python benchmarks/fidelity_torch_backend.py [--horizon 20] [--episodes-highway 80] [--episodes-torch 2000]
 """
+
 from __future__ import annotations
 
 import argparse
@@ -74,25 +75,58 @@ def compare(h: dict[str, np.ndarray], t: dict[str, np.ndarray], lanes: int) -> l
     for name in ("D", "A", "B", "W", "speed", "crashed", "length", "return"):
         a, b = h[name].astype(float), t[name].astype(float)
         per_step = name in ("D", "A", "B", "W", "speed")
-        se = math.sqrt(mean_variance(a, h["episode"] if per_step else None)
-                       + mean_variance(b, t["episode"] if per_step else None))
-        rows.append({"statistic": f"mean {name}", "highway_env": a.mean(), "torch": b.mean(),
-                     "difference": b.mean() - a.mean(), "tolerance": 3 * se,
-                     "agrees": bool(abs(b.mean() - a.mean()) <= 3 * se), "n_highway_env": len(a), "n_torch": len(b)})
+        se = math.sqrt(
+            mean_variance(a, h["episode"] if per_step else None)
+            + mean_variance(b, t["episode"] if per_step else None)
+        )
+        rows.append(
+            {
+                "statistic": f"mean {name}",
+                "highway_env": a.mean(),
+                "torch": b.mean(),
+                "difference": b.mean() - a.mean(),
+                "tolerance": 3 * se,
+                "agrees": bool(abs(b.mean() - a.mean()) <= 3 * se),
+                "n_highway_env": len(a),
+                "n_torch": len(b),
+            }
+        )
     for name in ("speed", "length", "return"):
         # speeds follow the same controller transients on both backends (atoms at 29.1456, ...)
         # that float32 and float64 round differently: compare them on a 0.01 m/s grid.
-        a, b = (np.round(h[name], 2), np.round(t[name], 2)) if name == "speed" else (h[name], t[name])
+        a, b = (
+            (np.round(h[name], 2), np.round(t[name], 2)) if name == "speed" else (h[name], t[name])
+        )
         crit = 1.628 * math.sqrt((len(a) + len(b)) / (len(a) * len(b)))
         d = ks_statistic(a, b)
-        rows.append({"statistic": f"KS {name}", "highway_env": None, "torch": None, "difference": d,
-                     "tolerance": crit, "agrees": bool(d <= crit), "n_highway_env": len(a), "n_torch": len(b)})
+        rows.append(
+            {
+                "statistic": f"KS {name}",
+                "highway_env": None,
+                "torch": None,
+                "difference": d,
+                "tolerance": crit,
+                "agrees": bool(d <= crit),
+                "n_highway_env": len(a),
+                "n_torch": len(b),
+            }
+        )
     pa = np.bincount(h["lane"], minlength=lanes) / len(h["lane"])
     pb = np.bincount(t["lane"], minlength=lanes) / len(t["lane"])
     tv = 0.5 * float(np.abs(pa - pb).sum())
     tol = 3 * math.sqrt(lanes / len(h["lane"]))
-    rows.append({"statistic": "TV true lane", "highway_env": pa.tolist(), "torch": pb.tolist(), "difference": tv,
-                 "tolerance": tol, "agrees": bool(tv <= tol), "n_highway_env": len(h["lane"]), "n_torch": len(t["lane"])})
+    rows.append(
+        {
+            "statistic": "TV true lane",
+            "highway_env": pa.tolist(),
+            "torch": pb.tolist(),
+            "difference": tv,
+            "tolerance": tol,
+            "agrees": bool(tv <= tol),
+            "n_highway_env": len(h["lane"]),
+            "n_torch": len(t["lane"]),
+        }
+    )
     return rows
 
 
@@ -106,7 +140,11 @@ def plot(h: dict[str, np.ndarray], t: dict[str, np.ndarray], path: Path) -> None
     fig, axes = plt.subplots(2, 4, figsize=(16, 7))
     for ax, name in zip(axes.flat, names):
         a, b = h[name].astype(float), t[name].astype(float)
-        bins = np.arange(-0.5, max(a.max(), b.max()) + 1.5) if name in ("D", "A", "B", "W", "lane", "length") else 30
+        bins = (
+            np.arange(-0.5, max(a.max(), b.max()) + 1.5)
+            if name in ("D", "A", "B", "W", "lane", "length")
+            else 30
+        )
         ax.hist(a, bins=bins, density=True, alpha=0.5, label="highway-env")
         ax.hist(b, bins=bins, density=True, alpha=0.5, label="torch")
         ax.set_title(name)
@@ -135,15 +173,26 @@ def main() -> None:
     t_t = time.perf_counter() - start
     rows = compare(h, t, lanes=4)
     for r in rows:
-        print(f"{r['statistic']:14s} highway-env {r['highway_env']!s:>28.28s} torch {r['torch']!s:>28.28s} "
-              f"diff {r['difference']:+.4f} tol {r['tolerance']:.4f} {'ok' if r['agrees'] else 'DIFFERS'}")
+        print(
+            f"{r['statistic']:14s} highway-env {r['highway_env']!s:>28.28s} torch {r['torch']!s:>28.28s} "
+            f"diff {r['difference']:+.4f} tol {r['tolerance']:.4f} {'ok' if r['agrees'] else 'DIFFERS'}"
+        )
     RESULTS.mkdir(parents=True, exist_ok=True)
-    result = {"horizon": args.horizon, "episodes_highway_env": args.episodes_highway,
-              "episodes_torch": args.episodes_torch, "seconds_highway_env": t_h, "seconds_torch": t_t,
-              "comparisons": rows}
-    (RESULTS / "fidelity_torch_backend.json").write_text(json.dumps(result, indent=2, default=float) + "\n")
+    result = {
+        "horizon": args.horizon,
+        "episodes_highway_env": args.episodes_highway,
+        "episodes_torch": args.episodes_torch,
+        "seconds_highway_env": t_h,
+        "seconds_torch": t_t,
+        "comparisons": rows,
+    }
+    (RESULTS / "fidelity_torch_backend.json").write_text(
+        json.dumps(result, indent=2, default=float) + "\n"
+    )
     plot(h, t, RESULTS / "fidelity_torch_backend.png")
-    print(f"highway-env {t_h:.0f} s, torch {t_t:.1f} s; wrote {RESULTS / 'fidelity_torch_backend.json'}")
+    print(
+        f"highway-env {t_h:.0f} s, torch {t_t:.1f} s; wrote {RESULTS / 'fidelity_torch_backend.json'}"
+    )
 
 
 if __name__ == "__main__":

@@ -18,6 +18,7 @@ env publishes the expert's action everywhere). Gaps are paired over seeds with t
     python benchmarks/run_copycat.py                   # 5 seeds, H = 40, 200 / 200 episodes
     python benchmarks/run_copycat.py --seeds 10 --episodes 400
 """
+
 from __future__ import annotations
 
 import json
@@ -25,10 +26,10 @@ import time
 from pathlib import Path
 
 import torch
+from _common import make_parser, setup
 from torchrl.envs import TransformedEnv
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from _common import make_parser, setup
 from cil_torchrl.envs import CopycatHighwayEnv
 from cil_torchrl.envs.copycat import agreement, lock_in_rate
 from cil_torchrl.evaluation import mean_ci95, paired_gap
@@ -65,7 +66,9 @@ def run_seed(seed: int, args, settings) -> dict[str, dict[str, float]]:
     env = make(seed)
     views = make_views(env)
     data = collect_episodes(env, env.expert_policy(), args.episodes, progress=False)
-    held_out = collect_episodes(make(EVAL_SEED_OFFSET + seed), env.expert_policy(), args.eval_episodes, progress=False)
+    held_out = collect_episodes(
+        make(EVAL_SEED_OFFSET + seed), env.expert_policy(), args.eval_episodes, progress=False
+    )
     mask = held_out.get(MASK_KEY)
     out = {"expert": {"return": episode_returns(held_out).mean().item(),
                       "lock_in": lock_in_rate(held_out.get("action"), mask, args.run)["rate"]}}  # fmt: skip
@@ -73,12 +76,18 @@ def run_seed(seed: int, args, settings) -> dict[str, dict[str, float]]:
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(seed)
             context = TrainContext(view, env.action, args.horizon, lambda: None)
-            trained = get_method("causal-bc").train(context, learner_steps(view, data), settings, seed)
+            trained = get_method("causal-bc").train(
+                context, learner_steps(view, data), settings, seed
+            )
         policy = trained.policy
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(EVAL_SEED_OFFSET + seed)
             steps = learner_steps(view, held_out)
-            on_expert = agreement(sampled_actions(policy, steps), steps.get("action"), torch.ones_like(steps.get("action"), dtype=torch.bool))
+            on_expert = agreement(
+                sampled_actions(policy, steps),
+                steps.get("action"),
+                torch.ones_like(steps.get("action"), dtype=torch.bool),
+            )
             rollouts = collect_episodes(TransformedEnv(make(EVAL_SEED_OFFSET + seed), view.clone()), policy,
                                         args.eval_episodes, progress=False)  # fmt: skip
         m = rollouts.get(MASK_KEY)
@@ -132,9 +141,21 @@ def main() -> None:
     (out / "results.json").write_text(json.dumps(result, indent=2, default=float) + "\n")
     for name in ("expert", *VIEWS):
         row = result["summary"][name]
-        print(name.ljust(7), "  ".join(f"{k} {v['mean']:.3f} [{v['ci95'][0]:.3f}, {v['ci95'][1]:.3f}]" for k, v in row.items()))
+        print(
+            name.ljust(7),
+            "  ".join(
+                f"{k} {v['mean']:.3f} [{v['ci95'][0]:.3f}, {v['ci95'][1]:.3f}]"
+                for k, v in row.items()
+            ),
+        )
     for pair, metrics in result["summary"]["gaps"].items():
-        print(pair.ljust(12), "  ".join(f"{k} {v['mean']:+.3f} [{v['ci95'][0]:+.3f}, {v['ci95'][1]:+.3f}]" for k, v in metrics.items()))
+        print(
+            pair.ljust(12),
+            "  ".join(
+                f"{k} {v['mean']:+.3f} [{v['ci95'][0]:+.3f}, {v['ci95'][1]:+.3f}]"
+                for k, v in metrics.items()
+            ),
+        )
     print(f"results: {out / 'results.json'} ({result['wall_time_s']:.0f} s)")
 
 

@@ -14,6 +14,7 @@ Usage::
     python benchmarks/run_highway.py --window 2 --out benchmarks/results/highway_window2   # 2-step views
     python benchmarks/run_highway.py --preset paper --out benchmarks/results/highway_paper
 """
+
 from __future__ import annotations
 
 from _common import (
@@ -28,8 +29,22 @@ from _common import (
 )
 
 SCALES = {
-    "default": {"horizon": 100, "episodes": 200, "eval_episodes": 200, "seeds": (0, 1, 2, 3, 4), "epochs": 30, "num_envs": 200},
-    "full": {"horizon": 100, "episodes": 1000, "eval_episodes": 1000, "seeds": (0, 1, 2, 3, 4), "epochs": 100, "num_envs": 500},
+    "default": {
+        "horizon": 100,
+        "episodes": 200,
+        "eval_episodes": 200,
+        "seeds": (0, 1, 2, 3, 4),
+        "epochs": 30,
+        "num_envs": 200,
+    },
+    "full": {
+        "horizon": 100,
+        "episodes": 1000,
+        "eval_episodes": 1000,
+        "seeds": (0, 1, 2, 3, 4),
+        "epochs": 100,
+        "num_envs": 500,
+    },
 }
 
 
@@ -38,12 +53,16 @@ def physical_brake_light_identification(horizon: int) -> dict:
     from cil_torchrl.envs import HighwayEnv
     from cil_torchrl.pipeline.experiment import identify_env
 
-    env = HighwayEnv(horizon=horizon, batch_size=[1], backend="torch", seed=0, brake_light="physical")
+    env = HighwayEnv(
+        horizon=horizon, batch_size=[1], backend="torch", seed=0, brake_light="physical"
+    )
     result, seconds = timed(lambda: identify_env(env))
     env.close()
     clauses = result.reason.split("; ")
     return {
-        "brake_light": "physical", "horizon": horizon, "imitable": result.imitable,
+        "brake_light": "physical",
+        "horizon": horizon,
+        "imitable": result.imitable,
         "failed_actions": sum("cannot enter" in c for c in clauses),
         "first_reason": clauses[0].split(" in the c-factor")[0],
         "identify_time_s": seconds,
@@ -52,22 +71,44 @@ def physical_brake_light_identification(horizon: int) -> dict:
 
 def main() -> None:
     parser = make_parser(__doc__.splitlines()[0], "highway")
-    parser.add_argument("--backend", choices=("torch", "highway-env"), default="torch", help="traffic backend")
-    parser.add_argument("--window", type=int, default=None,
-                        help="history window of both views (default: the exact full history)")
-    parser.add_argument("--preset", choices=("confounded", "paper"), default="confounded", help="highway preset")
+    parser.add_argument(
+        "--backend", choices=("torch", "highway-env"), default="torch", help="traffic backend"
+    )
+    parser.add_argument(
+        "--window",
+        type=int,
+        default=None,
+        help="history window of both views (default: the exact full history)",
+    )
+    parser.add_argument(
+        "--preset", choices=("confounded", "paper"), default="confounded", help="highway preset"
+    )
     args = parser.parse_args()
     setup(args.threads)
     from cil_torchrl.pipeline import ExperimentConfig
 
-    settings = {**SCALES[args.scale], "backend": args.backend, "brake_light": "exogenous", "window": args.window,
-                "preset": args.preset}
+    settings = {
+        **SCALES[args.scale],
+        "backend": args.backend,
+        "brake_light": "exogenous",
+        "window": args.window,
+        "preset": args.preset,
+    }
     config = ExperimentConfig(
-        env="highway", horizon=settings["horizon"], episodes=settings["episodes"],
-        eval_episodes=settings["eval_episodes"], seeds=settings["seeds"], epochs=settings["epochs"],
-        num_envs=settings["num_envs"], backend=args.backend, env_kwargs={"brake_light": "exogenous"}, window=args.window,
+        env="highway",
+        horizon=settings["horizon"],
+        episodes=settings["episodes"],
+        eval_episodes=settings["eval_episodes"],
+        seeds=settings["seeds"],
+        epochs=settings["epochs"],
+        num_envs=settings["num_envs"],
+        backend=args.backend,
+        env_kwargs={"brake_light": "exogenous"},
+        window=args.window,
         preset=args.preset,
-        logger="none", out=args.out, progress=args.progress,
+        logger="none",
+        out=args.out,
+        progress=args.progress,
     )
     results, seconds = run_fresh(config)
     prune_outputs(args.out)

@@ -25,6 +25,7 @@ Usage::
     python benchmarks/run_highway_sequence.py --scale full     # the paper's 1000 / 1000 episodes
     python benchmarks/run_highway_sequence.py --episodes 300 --eval-episodes 200 --seeds 5   # an explicit scale
 """
+
 from __future__ import annotations
 
 import time
@@ -57,35 +58,70 @@ def run_seed(seed: int, settings: dict, views: dict, progress: bool) -> dict:
 
     def make_env(env_seed: int, n: int | None = None):
         n = n or min(settings["num_envs"], settings["eval_episodes"])
-        return HighwayEnv(horizon=HORIZON, batch_size=[n], seed=env_seed, backend="torch", brake_light="exogenous")
+        return HighwayEnv(
+            horizon=HORIZON, batch_size=[n], seed=env_seed, backend="torch", brake_light="exogenous"
+        )
 
     env = make_env(seed, min(settings["num_envs"], settings["episodes"]))
     action = env.action
-    expert_data = collect_episodes(env, env.expert_policy(), settings["episodes"], progress=progress)
+    expert_data = collect_episodes(
+        env, env.expert_policy(), settings["episodes"], progress=progress
+    )
     eval_seed = EVAL_SEED_OFFSET + seed
     env = make_env(eval_seed)
-    out = {"expert": episode_returns(collect_episodes(env, env.expert_policy(), settings["eval_episodes"],
-                                                      progress=progress)).mean().item()}
+    out = {
+        "expert": episode_returns(
+            collect_episodes(env, env.expert_policy(), settings["eval_episodes"], progress=progress)
+        )
+        .mean()
+        .item()
+    }
     fits = {}
     for name, view in views.items():
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(seed)
             if name == "gru":
-                actor = make_sequence_actor(view.observation_size, action, HORIZON, cell="gru", recurrent_size=64,
-                                            hidden=(64,))
-                fit = fit_sequence_bc(actor, learner_episodes(view, expert_data), epochs=settings["epochs"],
-                                      batch_size=16, seed=seed, progress=progress)
-                eval_env = TransformedEnv(make_env(eval_seed), Compose(view.clone(), sequence_env_transforms(actor)))
+                actor = make_sequence_actor(
+                    view.observation_size,
+                    action,
+                    HORIZON,
+                    cell="gru",
+                    recurrent_size=64,
+                    hidden=(64,),
+                )
+                fit = fit_sequence_bc(
+                    actor,
+                    learner_episodes(view, expert_data),
+                    epochs=settings["epochs"],
+                    batch_size=16,
+                    seed=seed,
+                    progress=progress,
+                )
+                eval_env = TransformedEnv(
+                    make_env(eval_seed), Compose(view.clone(), sequence_env_transforms(actor))
+                )
             else:
                 actor = make_bc_actor(view.observation_size, action, HORIZON, hidden=(128, 128))
-                fit = fit_bc(actor, learner_steps(view, expert_data), epochs=settings["epochs"], batch_size=256,
-                             seed=seed, progress=progress)
+                fit = fit_bc(
+                    actor,
+                    learner_steps(view, expert_data),
+                    epochs=settings["epochs"],
+                    batch_size=256,
+                    seed=seed,
+                    progress=progress,
+                )
                 eval_env = TransformedEnv(make_env(eval_seed), view.clone())
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(eval_seed)
-            rollouts = collect_episodes(eval_env, actor, settings["eval_episodes"], progress=progress)
+            rollouts = collect_episodes(
+                eval_env, actor, settings["eval_episodes"], progress=progress
+            )
         out[name] = episode_returns(rollouts).mean().item()
-        fits[name] = {"epochs": fit.epochs, "best_epoch": fit.best_epoch, "best_val_nll": fit.best_val}
+        fits[name] = {
+            "epochs": fit.epochs,
+            "best_epoch": fit.best_epoch,
+            "best_val_nll": fit.best_val,
+        }
     out["fits"] = fits
     return out
 
@@ -98,14 +134,24 @@ def summarise(runs: list[dict], full_sets, minimal, valid: bool, views) -> dict:
     keep = ("mean_return", "ci95", "per_seed")
     summary: dict = {"n_seeds": len(runs)}
     for name, values in per_seed.items():
-        summary[name] = {k: v for k, v in aggregate_returns([[x] for x in values]).items() if k in keep}
+        summary[name] = {
+            k: v for k, v in aggregate_returns([[x] for x in values]).items() if k in keep
+        }
     for name in ("gru", "mlp"):
         ratio = [r[name] / r["expert"] for r in runs]
-        summary[name]["fraction_of_expert"] = {k: v for k, v in aggregate_returns([[x] for x in ratio]).items() if k in keep}
-    summary["gap_gru_minus_mlp"] = paired_gap(per_seed["gru"], per_seed["mlp"]) if len(runs) > 1 else None
+        summary[name]["fraction_of_expert"] = {
+            k: v for k, v in aggregate_returns([[x] for x in ratio]).items() if k in keep
+        }
+    summary["gap_gru_minus_mlp"] = (
+        paired_gap(per_seed["gru"], per_seed["mlp"]) if len(runs) > 1 else None
+    )
     summary["sets"] = {
-        "full_history_size": {a: len(z) for a, z in sorted(full_sets.items(), key=lambda kv: int(kv[0][1:]))},
-        "minimal": {a: sorted(z) for a, z in sorted(minimal.items(), key=lambda kv: int(kv[0][1:]))},
+        "full_history_size": {
+            a: len(z) for a, z in sorted(full_sets.items(), key=lambda kv: int(kv[0][1:]))
+        },
+        "minimal": {
+            a: sorted(z) for a, z in sorted(minimal.items(), key=lambda kv: int(kv[0][1:]))
+        },
         "minimal_valid": valid,
         "gru_step_features": views["gru"].observation_size,
         "mlp_features": views["mlp"].observation_size,
@@ -116,11 +162,19 @@ def summarise(runs: list[dict], full_sets, minimal, valid: bool, views) -> dict:
 
 def main() -> None:
     parser = make_parser(__doc__.splitlines()[0], "highway_sequence")
-    parser.add_argument("--episodes", type=int, default=None, help="expert episodes per seed (overrides --scale)")
-    parser.add_argument("--eval-episodes", type=int, default=None, help="evaluation episodes (overrides --scale)")
-    parser.add_argument("--seeds", type=int, default=None, help="number of training seeds (overrides --scale)")
+    parser.add_argument(
+        "--episodes", type=int, default=None, help="expert episodes per seed (overrides --scale)"
+    )
+    parser.add_argument(
+        "--eval-episodes", type=int, default=None, help="evaluation episodes (overrides --scale)"
+    )
+    parser.add_argument(
+        "--seeds", type=int, default=None, help="number of training seeds (overrides --scale)"
+    )
     parser.add_argument("--epochs", type=int, default=None, help="max epochs (overrides --scale)")
-    parser.add_argument("--num-envs", type=int, default=None, help="envs stepped side by side (overrides --scale)")
+    parser.add_argument(
+        "--num-envs", type=int, default=None, help="envs stepped side by side (overrides --scale)"
+    )
     args = parser.parse_args()
     setup(args.threads)
     from cil_torchrl.envs import HighwayEnv
@@ -135,7 +189,9 @@ def main() -> None:
             settings[key] = getattr(args, key)
     scale = args.scale if all(getattr(args, k) is None for k in overrides) else "custom"
 
-    probe = HighwayEnv(horizon=HORIZON, batch_size=[1], seed=0, backend="torch", brake_light="exogenous")
+    probe = HighwayEnv(
+        horizon=HORIZON, batch_size=[1], seed=0, backend="torch", brake_light="exogenous"
+    )
     diagram, actions, outcome = probe.causal_diagram(), probe.action_nodes(), probe.outcome_node()
     full = identify_env(probe)
     minimal = shrink_z_sets(diagram, actions, outcome, full.z_sets)
@@ -147,22 +203,38 @@ def main() -> None:
         "mlp": AdjustmentSetTransform.from_env(probe, minimal, window=2),
     }
     if views["mlp"].dropped:
-        raise RuntimeError(f"the 2-step window drops nodes of the minimal sets: {views['mlp'].dropped}")
+        raise RuntimeError(
+            f"the 2-step window drops nodes of the minimal sets: {views['mlp'].dropped}"
+        )
     runs = []
     start = time.perf_counter()
     for seed in range(settings["seeds"]):
         runs.append(run_seed(seed, settings, views, args.progress))
-        print(f"seed {seed}: " + ", ".join(f"{k} {v:.1f}" for k, v in runs[-1].items() if k != "fits"), flush=True)
+        print(
+            f"seed {seed}: "
+            + ", ".join(f"{k} {v:.1f}" for k, v in runs[-1].items() if k != "fits"),
+            flush=True,
+        )
         summary = summarise(runs, full.z_sets, minimal, valid, views)
         seconds = time.perf_counter() - start
         write_json(args.out / "results.json", summary)
-        write_run_record(args.out, scale, seconds, settings,
-                         {"n_seeds_done": len(runs), "headline": {k: summary[k] for k in ("expert", "gru", "mlp")}})
+        write_run_record(
+            args.out,
+            scale,
+            seconds,
+            settings,
+            {
+                "n_seeds_done": len(runs),
+                "headline": {k: summary[k] for k in ("expert", "gru", "mlp")},
+            },
+        )
     for name in ("expert", "gru", "mlp"):
         print(f"{name:6s} {summary[name]['mean_return']:8.1f}  95% CI {summary[name]['ci95']}")
     for name in ("gru", "mlp"):
-        print(f"{name} / expert {summary[name]['fraction_of_expert']['mean_return']:.3f} "
-              f"95% CI {summary[name]['fraction_of_expert']['ci95']}")
+        print(
+            f"{name} / expert {summary[name]['fraction_of_expert']['mean_return']:.3f} "
+            f"95% CI {summary[name]['fraction_of_expert']['ci95']}"
+        )
     if summary["gap_gru_minus_mlp"] is not None:
         gap = summary["gap_gru_minus_mlp"]
         print(f"gru - mlp {gap['mean']:.1f} 95% CI {gap['ci95']}")

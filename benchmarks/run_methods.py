@@ -12,6 +12,7 @@ Usage::
     python benchmarks/run_methods.py                 # default scale (~10 min on 2 CPU cores)
     python benchmarks/run_methods.py --scale full
 """
+
 from __future__ import annotations
 
 from _common import headline, make_parser, prune_outputs, run_fresh, setup, write_run_record
@@ -19,23 +20,57 @@ from _common import headline, make_parser, prune_outputs, run_fresh, setup, writ
 METHODS = ("causal-bc", "naive-bc", "causal-gail", "gail", "ppo-reward")
 SCALES = {
     "default": {
-        "highway": {"horizon": 20, "episodes": 200, "eval_episodes": 100, "seeds": (0, 1, 2, 3, 4), "epochs": 30,
-                    "num_envs": 100, "frames": 10_000, "window": 2},
-        "racetrack": {"horizon": 50, "episodes": 80, "eval_episodes": 40, "seeds": (0, 1, 2, 3, 4), "epochs": 60,
-                      "num_envs": 40, "frames": 4_000, "window": 1},
+        "highway": {
+            "horizon": 20,
+            "episodes": 200,
+            "eval_episodes": 100,
+            "seeds": (0, 1, 2, 3, 4),
+            "epochs": 30,
+            "num_envs": 100,
+            "frames": 10_000,
+            "window": 2,
+        },
+        "racetrack": {
+            "horizon": 50,
+            "episodes": 80,
+            "eval_episodes": 40,
+            "seeds": (0, 1, 2, 3, 4),
+            "epochs": 60,
+            "num_envs": 40,
+            "frames": 4_000,
+            "window": 1,
+        },
     },
     "full": {
-        "highway": {"horizon": 100, "episodes": 1000, "eval_episodes": 1000, "seeds": (0, 1, 2, 3, 4), "epochs": 100,
-                    "num_envs": 500, "frames": 200_000, "window": 2},
-        "racetrack": {"horizon": 200, "episodes": 500, "eval_episodes": 500, "seeds": (0, 1, 2, 3, 4), "epochs": 100,
-                      "num_envs": 100, "frames": 100_000, "window": 1},
+        "highway": {
+            "horizon": 100,
+            "episodes": 1000,
+            "eval_episodes": 1000,
+            "seeds": (0, 1, 2, 3, 4),
+            "epochs": 100,
+            "num_envs": 500,
+            "frames": 200_000,
+            "window": 2,
+        },
+        "racetrack": {
+            "horizon": 200,
+            "episodes": 500,
+            "eval_episodes": 500,
+            "seeds": (0, 1, 2, 3, 4),
+            "epochs": 100,
+            "num_envs": 100,
+            "frames": 100_000,
+            "window": 1,
+        },
     },
 }
 
 
 def main() -> None:
     parser = make_parser(__doc__.splitlines()[0], "methods")
-    parser.add_argument("--envs", default="highway,racetrack", help="comma list of highway, racetrack")
+    parser.add_argument(
+        "--envs", default="highway,racetrack", help="comma list of highway, racetrack"
+    )
     args = parser.parse_args()
     names = [e for e in args.envs.split(",") if e]
     unknown = sorted(set(names) - {"highway", "racetrack"})
@@ -49,16 +84,27 @@ def main() -> None:
         scale = SCALES[args.scale][env]
         out = args.out / env
         config = ExperimentConfig(
-            env=env, horizon=scale["horizon"], episodes=scale["episodes"], eval_episodes=scale["eval_episodes"],
-            seeds=scale["seeds"], epochs=scale["epochs"], num_envs=scale["num_envs"], methods=METHODS,
+            env=env,
+            horizon=scale["horizon"],
+            episodes=scale["episodes"],
+            eval_episodes=scale["eval_episodes"],
+            seeds=scale["seeds"],
+            epochs=scale["epochs"],
+            num_envs=scale["num_envs"],
+            methods=METHODS,
             window=scale["window"],
             env_kwargs={"brake_light": "exogenous"} if env == "highway" else {},
-            baseline_options={"frames": scale["frames"]}, logger="none", out=out, progress=args.progress,
+            baseline_options={"frames": scale["frames"]},
+            logger="none",
+            out=out,
+            progress=args.progress,
         )
         results, seconds = run_fresh(config)
         prune_outputs(out)
         summary = headline(results, ("expert", "causal", "naive", *METHODS[2:]))
-        write_run_record(out, args.scale, seconds, {**scale, "methods": list(METHODS)}, {"headline": summary})
+        write_run_record(
+            out, args.scale, seconds, {**scale, "methods": list(METHODS)}, {"headline": summary}
+        )
         total += seconds
         for key, stats in summary.items():
             print(f"{env:9s} {key:11s} {stats['mean']:9.2f}  95% CI {stats['ci95']}")

@@ -10,6 +10,7 @@ Usage::
     python benchmarks/run_mnist.py --mnist-root tests/data/mnist
     python benchmarks/run_mnist.py --scale full
 """
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -24,20 +25,32 @@ SCALES = {
 
 def main() -> None:
     parser = make_parser(__doc__.splitlines()[0], "mnist")
-    parser.add_argument("--mnist-root", type=Path, default=REPO / "tests" / "data" / "mnist",
-                        help="folder of the MNIST IDX files")
+    parser.add_argument(
+        "--mnist-root",
+        type=Path,
+        default=REPO / "tests" / "data" / "mnist",
+        help="folder of the MNIST IDX files",
+    )
     args = parser.parse_args()
     setup(args.threads)
     from cil_torchrl.pipeline.mnist import run_mnist_experiment
 
     scale = SCALES[args.scale]
-    results, seconds = timed(lambda: run_mnist_experiment(
-        args.mnist_root, episodes=scale["episodes"], eval_episodes=scale["eval_episodes"], seeds=scale["seeds"],
-        out=args.out, progress=args.progress,
-    ))
+    results, seconds = timed(
+        lambda: run_mnist_experiment(
+            args.mnist_root,
+            episodes=scale["episodes"],
+            eval_episodes=scale["eval_episodes"],
+            seeds=scale["seeds"],
+            out=args.out,
+            progress=args.progress,
+        )
+    )
     prune_outputs(args.out)
     summary = headline(results)
-    write_run_record(args.out, args.scale, seconds, scale, {"headline": summary, "exact": results.get("exact")})
+    write_run_record(
+        args.out, args.scale, seconds, scale, {"headline": summary, "exact": results.get("exact")}
+    )
     for key, stats in summary.items():
         print(f"{key:7s} {stats['mean']:.4f}  95% CI {stats['ci95']}")
     print(f"exact: {results.get('exact')}")

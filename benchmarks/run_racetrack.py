@@ -20,13 +20,36 @@ Usage::
     python benchmarks/run_racetrack.py --settings confounded # one preset
     python benchmarks/run_racetrack.py --settings paper --episodes 20
 """
+
 from __future__ import annotations
 
-from _common import headline, make_parser, prune_outputs, run_fresh, setup, write_json, write_run_record
+from _common import (
+    headline,
+    make_parser,
+    prune_outputs,
+    run_fresh,
+    setup,
+    write_json,
+    write_run_record,
+)
 
 SCALES = {
-    "default": {"horizon": 200, "episodes": 30, "eval_episodes": 30, "seeds": (0, 1, 2, 3, 4), "epochs": 200, "num_envs": 30},
-    "full": {"horizon": 200, "episodes": 500, "eval_episodes": 500, "seeds": (0, 1, 2, 3, 4), "epochs": 200, "num_envs": 100},
+    "default": {
+        "horizon": 200,
+        "episodes": 30,
+        "eval_episodes": 30,
+        "seeds": (0, 1, 2, 3, 4),
+        "epochs": 200,
+        "num_envs": 30,
+    },
+    "full": {
+        "horizon": 200,
+        "episodes": 500,
+        "eval_episodes": 500,
+        "seeds": (0, 1, 2, 3, 4),
+        "epochs": 200,
+        "num_envs": 100,
+    },
 }
 
 #: setting name -> (env constructor arguments, history window of both views (None: the exact
@@ -67,9 +90,15 @@ def view_validity(env_kwargs: dict, window: int | None, horizon: int) -> dict:
 
 def main() -> None:
     parser = make_parser(__doc__.splitlines()[0], "racetrack")
-    parser.add_argument("--settings", default=",".join(SETTINGS), help=f"comma list of {', '.join(SETTINGS)}")
-    parser.add_argument("--episodes", type=int, default=None,
-                        help="expert and evaluation episodes per seed (default: the scale's)")
+    parser.add_argument(
+        "--settings", default=",".join(SETTINGS), help=f"comma list of {', '.join(SETTINGS)}"
+    )
+    parser.add_argument(
+        "--episodes",
+        type=int,
+        default=None,
+        help="expert and evaluation episodes per seed (default: the scale's)",
+    )
     args = parser.parse_args()
     names = [s for s in args.settings.split(",") if s]
     unknown = sorted(set(names) - set(SETTINGS))
@@ -89,22 +118,41 @@ def main() -> None:
         out = args.out / name
         validity = view_validity(env_kwargs, window, scale["horizon"])
         if not validity["causal"]["valid"]:
-            raise SystemExit(f"{name}: the causal view is not a valid π-backdoor set; refusing to run")
+            raise SystemExit(
+                f"{name}: the causal view is not a valid π-backdoor set; refusing to run"
+            )
         config = ExperimentConfig(
-            env="racetrack", horizon=scale["horizon"], episodes=scale["episodes"], eval_episodes=scale["eval_episodes"],
-            seeds=scale["seeds"], epochs=scale["epochs"], num_envs=scale["num_envs"], window=window, imitator=imitator,
-            env_kwargs=env_kwargs, logger="none", out=out, progress=args.progress,
+            env="racetrack",
+            horizon=scale["horizon"],
+            episodes=scale["episodes"],
+            eval_episodes=scale["eval_episodes"],
+            seeds=scale["seeds"],
+            epochs=scale["epochs"],
+            num_envs=scale["num_envs"],
+            window=window,
+            imitator=imitator,
+            env_kwargs=env_kwargs,
+            logger="none",
+            out=out,
+            progress=args.progress,
         )
         results, seconds = run_fresh(config)
         prune_outputs(out)
         write_json(out / "views.json", validity)
         summary = headline(results)
-        write_run_record(out, args.scale, seconds, {**scale, "env_kwargs": env_kwargs, "window": window, "imitator": imitator},
-                         {"headline": summary, "views": validity})
+        write_run_record(
+            out,
+            args.scale,
+            seconds,
+            {**scale, "env_kwargs": env_kwargs, "window": window, "imitator": imitator},
+            {"headline": summary, "views": validity},
+        )
         total += seconds
         for key, stats in summary.items():
             print(f"{name:10s} {key:7s} {stats['mean']:8.2f}  95% CI {stats['ci95']}")
-        print(f"{name}: views valid {({k: v['valid'] for k, v in validity.items()})}, {seconds:.0f} s")
+        print(
+            f"{name}: views valid { ({k: v['valid'] for k, v in validity.items()}) }, {seconds:.0f} s"
+        )
     print(f"wall time {total:.0f} s")
 
 

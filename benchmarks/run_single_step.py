@@ -10,6 +10,7 @@ Usage::
     python benchmarks/run_single_step.py                 # default scale (~3 min on 2 CPU cores)
     python benchmarks/run_single_step.py --scale full    # 5000 evaluation episodes per seed
 """
+
 from __future__ import annotations
 
 from _common import headline, make_parser, prune_outputs, run_fresh, setup, write_run_record
@@ -22,16 +23,25 @@ SCALES = {
 
 def main() -> None:
     parser = make_parser(__doc__.splitlines()[0], "single_step")
-    parser.add_argument("--backend", choices=("torch", "highway-env"), default="torch", help="traffic backend")
+    parser.add_argument(
+        "--backend", choices=("torch", "highway-env"), default="torch", help="traffic backend"
+    )
     args = parser.parse_args()
     setup(args.threads)
     from cil_torchrl.pipeline import ExperimentConfig
 
     scale = {**SCALES[args.scale], "backend": args.backend}
     config = ExperimentConfig(
-        env="single-step-highway", episodes=scale["episodes"], eval_episodes=scale["eval_episodes"],
-        seeds=scale["seeds"], num_envs=scale["num_envs"], backend=args.backend,
-        methods=("causal-gan", "naive-gan"), logger="none", out=args.out, progress=args.progress,
+        env="single-step-highway",
+        episodes=scale["episodes"],
+        eval_episodes=scale["eval_episodes"],
+        seeds=scale["seeds"],
+        num_envs=scale["num_envs"],
+        backend=args.backend,
+        methods=("causal-gan", "naive-gan"),
+        logger="none",
+        out=args.out,
+        progress=args.progress,
     )
     results, seconds = run_fresh(config)
     prune_outputs(args.out)

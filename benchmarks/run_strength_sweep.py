@@ -15,6 +15,7 @@ Usage::
     python benchmarks/run_strength_sweep.py --scale full    # horizon 100, 1000 episodes
     python benchmarks/run_strength_sweep.py --fog per_step  # one fog mode
 """
+
 from __future__ import annotations
 
 import tempfile
@@ -25,17 +26,35 @@ from _common import headline, make_parser, setup, timed, write_json, write_run_r
 STRENGTHS = (0.0, 0.25, 0.5, 0.75, 1.0)
 FOG_MODES = ("per_step", "episode", "markov")
 SCALES = {
-    "default": {"horizon": 20, "episodes": 300, "eval_episodes": 300, "seeds": (0, 1, 2, 3, 4), "epochs": 30, "num_envs": 300,
-                "window": 2},
-    "full": {"horizon": 100, "episodes": 1000, "eval_episodes": 1000, "seeds": (0, 1, 2, 3, 4), "epochs": 100, "num_envs": 500,
-             "window": 2},
+    "default": {
+        "horizon": 20,
+        "episodes": 300,
+        "eval_episodes": 300,
+        "seeds": (0, 1, 2, 3, 4),
+        "epochs": 30,
+        "num_envs": 300,
+        "window": 2,
+    },
+    "full": {
+        "horizon": 100,
+        "episodes": 1000,
+        "eval_episodes": 1000,
+        "seeds": (0, 1, 2, 3, 4),
+        "epochs": 100,
+        "num_envs": 500,
+        "window": 2,
+    },
 }
 
 
 def main() -> None:
     parser = make_parser(__doc__.splitlines()[0], "strength_sweep")
-    parser.add_argument("--fog", choices=FOG_MODES, action="append", default=None, help="fog mode(s) (default: all)")
-    parser.add_argument("--preset", choices=("confounded", "paper"), default="confounded", help="highway preset")
+    parser.add_argument(
+        "--fog", choices=FOG_MODES, action="append", default=None, help="fog mode(s) (default: all)"
+    )
+    parser.add_argument(
+        "--preset", choices=("confounded", "paper"), default="confounded", help="highway preset"
+    )
     args = parser.parse_args()
     fog_modes = tuple(args.fog or FOG_MODES)
     setup(args.threads)
@@ -49,10 +68,19 @@ def main() -> None:
         for strength in STRENGTHS:
             with tempfile.TemporaryDirectory() as tmp:
                 config = ExperimentConfig(
-                    env="highway", horizon=scale["horizon"], episodes=scale["episodes"],
-                    eval_episodes=scale["eval_episodes"], seeds=scale["seeds"], epochs=scale["epochs"],
-                    num_envs=scale["num_envs"], strength=strength, window=scale["window"], preset=args.preset,
-                    env_kwargs={"brake_light": "exogenous", "fog": fog}, logger="none", out=Path(tmp),
+                    env="highway",
+                    horizon=scale["horizon"],
+                    episodes=scale["episodes"],
+                    eval_episodes=scale["eval_episodes"],
+                    seeds=scale["seeds"],
+                    epochs=scale["epochs"],
+                    num_envs=scale["num_envs"],
+                    strength=strength,
+                    window=scale["window"],
+                    preset=args.preset,
+                    env_kwargs={"brake_light": "exogenous", "fog": fog},
+                    logger="none",
+                    out=Path(tmp),
                     progress=args.progress,
                 )
                 results, seconds = timed(lambda: run_experiment(config))
@@ -60,18 +88,29 @@ def main() -> None:
             runs[fog].append({"strength": strength, "wall_time_s": seconds, **headline(results)})
             row = runs[fog][-1]
             cert = row["certificate"]
-            print(f"{fog:8s} s={strength:.2f} gap {row['gap']['mean']:8.2f} {row['gap']['ci95']}  oracle "
-                  f"{cert['oracle_gap']['mean']:8.2f} {cert['oracle_gap']['ci95']}  first order "
-                  f"{cert['first_order']['mean']:8.2f} {cert['first_order']['ci95']}  ({seconds:.0f} s)")
-    settings = {**scale, "preset": args.preset, "strengths": list(STRENGTHS), "fog_modes": list(fog_modes)}
+            print(
+                f"{fog:8s} s={strength:.2f} gap {row['gap']['mean']:8.2f} {row['gap']['ci95']}  oracle "
+                f"{cert['oracle_gap']['mean']:8.2f} {cert['oracle_gap']['ci95']}  first order "
+                f"{cert['first_order']['mean']:8.2f} {cert['first_order']['ci95']}  ({seconds:.0f} s)"
+            )
+    settings = {
+        **scale,
+        "preset": args.preset,
+        "strengths": list(STRENGTHS),
+        "fog_modes": list(fog_modes),
+    }
     write_json(args.out / "sweep.json", {**settings, "runs": runs})
     series = {}
     for fog in fog_modes:
         series[f"{fog}: trained"] = [r["gap"] for r in runs[fog]]
         series[f"{fog}: oracle"] = [r["certificate"]["oracle_gap"] for r in runs[fog]]
         series[f"{fog}: first order"] = [r["certificate"]["first_order"] for r in runs[fog]]
-    plot_strength_sweep(STRENGTHS, series, args.out / "strength_sweep.png",
-                        title=f"Sequential highway ({args.preset}): causal - naive gap")
+    plot_strength_sweep(
+        STRENGTHS,
+        series,
+        args.out / "strength_sweep.png",
+        title=f"Sequential highway ({args.preset}): causal - naive gap",
+    )
     write_run_record(args.out, args.scale, total, settings)
     print(f"wall time {total:.0f} s")
 

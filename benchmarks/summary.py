@@ -14,6 +14,7 @@ Usage::
 
     python benchmarks/summary.py
 """
+
 from __future__ import annotations
 
 import json
@@ -23,8 +24,16 @@ from typing import Any
 from _common import RESULTS, write_json
 
 #: experiment folder -> run.json paths below it (one per setting)
-EXPERIMENTS = ("highway", "racetrack/confounded", "racetrack/paper", "single_step", "mnist", "strength_sweep",
-               "methods/highway", "methods/racetrack")
+EXPERIMENTS = (
+    "highway",
+    "racetrack/confounded",
+    "racetrack/paper",
+    "single_step",
+    "mnist",
+    "strength_sweep",
+    "methods/highway",
+    "methods/racetrack",
+)
 
 
 def _load(path: Path) -> Any:
@@ -36,8 +45,13 @@ def identification_rows(data: Any) -> list[dict[str, Any]]:
     if not data:
         return []
     return [
-        {"diagram": r["diagram"], "horizon": r["horizon"], "nodes": r["nodes"],
-         "identify_s": r["unroll_s"] + r["solve_s"], "networkx_check_over_solve": r.get("networkx_check_over_solve")}
+        {
+            "diagram": r["diagram"],
+            "horizon": r["horizon"],
+            "nodes": r["nodes"],
+            "identify_s": r["unroll_s"] + r["solve_s"],
+            "networkx_check_over_solve": r.get("networkx_check_over_solve"),
+        }
         for r in data.get("sequential", [])
     ]
 
@@ -46,14 +60,33 @@ def throughput_rows(torch_backend: Any, envs: Any) -> list[dict[str, Any]]:
     """Frames (decisions) per second per backend, with the baseline each was measured against."""
     rows = []
     if torch_backend:
-        rows.append({"name": "highway-env highway-v0, 1 simulation", "frames_per_s": torch_backend["highway_env_steps_per_s"],
-                     "source": "bench_torch_backend.json"})
-        rows += [{"name": f"TorchTrafficBackend N={r['N']} threads={r['torch_threads']}", "frames_per_s": r["steps_per_s"],
-                  "ratio_vs_baseline": r["ratio_vs_highway_env"], "source": "bench_torch_backend.json"}
-                 for r in torch_backend["torch"]]
+        rows.append(
+            {
+                "name": "highway-env highway-v0, 1 simulation",
+                "frames_per_s": torch_backend["highway_env_steps_per_s"],
+                "source": "bench_torch_backend.json",
+            }
+        )
+        rows += [
+            {
+                "name": f"TorchTrafficBackend N={r['N']} threads={r['torch_threads']}",
+                "frames_per_s": r["steps_per_s"],
+                "ratio_vs_baseline": r["ratio_vs_highway_env"],
+                "source": "bench_torch_backend.json",
+            }
+            for r in torch_backend["torch"]
+        ]
     if envs:
-        rows += [{"name": r["name"], "frames_per_s": r["frames_per_s"], "ratio_vs_baseline": r.get("ratio"),
-                  "overhead_in_run": r.get("overhead_in_run"), "source": "envs.json"} for r in envs["rows"]]
+        rows += [
+            {
+                "name": r["name"],
+                "frames_per_s": r["frames_per_s"],
+                "ratio_vs_baseline": r.get("ratio"),
+                "overhead_in_run": r.get("overhead_in_run"),
+                "source": "envs.json",
+            }
+            for r in envs["rows"]
+        ]
     return rows
 
 
@@ -65,8 +98,15 @@ def experiment_rows() -> tuple[list[dict[str, Any]], list[str]]:
         if record is None:
             missing.append(f"{name}/run.json")
             continue
-        rows.append({"experiment": name, "command": record["command"], "scale": record["scale"],
-                     "wall_time_s": record["wall_time_s"], "headline": record.get("headline")})
+        rows.append(
+            {
+                "experiment": name,
+                "command": record["command"],
+                "scale": record["scale"],
+                "wall_time_s": record["wall_time_s"],
+                "headline": record.get("headline"),
+            }
+        )
     return rows, missing
 
 
@@ -77,11 +117,20 @@ def _fmt(value: float | None, digits: int = 1) -> str:
 def to_markdown(summary: dict[str, Any]) -> str:
     """The summary as Markdown tables."""
     lines = ["| diagram | horizon | nodes | identify (s) |", "|---|---|---|---|"]
-    lines += [f"| {r['diagram']} | {r['horizon']} | {r['nodes']} | {r['identify_s']:.4f} |" for r in summary["identification"]]
+    lines += [
+        f"| {r['diagram']} | {r['horizon']} | {r['nodes']} | {r['identify_s']:.4f} |"
+        for r in summary["identification"]
+    ]
     lines += ["", "| env / backend | frames/s | ratio vs baseline |", "|---|---|---|"]
-    lines += [f"| {r['name']} | {_fmt(r['frames_per_s'])} | {_fmt(r.get('ratio_vs_baseline'))} |" for r in summary["throughput"]]
+    lines += [
+        f"| {r['name']} | {_fmt(r['frames_per_s'])} | {_fmt(r.get('ratio_vs_baseline'))} |"
+        for r in summary["throughput"]
+    ]
     lines += ["", "| experiment | scale | wall time (s) | command |", "|---|---|---|---|"]
-    lines += [f"| {r['experiment']} | {r['scale']} | {r['wall_time_s']:.0f} | `{r['command']}` |" for r in summary["experiments"]]
+    lines += [
+        f"| {r['experiment']} | {r['scale']} | {r['wall_time_s']:.0f} | `{r['command']}` |"
+        for r in summary["experiments"]
+    ]
     if summary["missing"]:
         lines += ["", "missing: " + ", ".join(summary["missing"])]
     return "\n".join(lines)
@@ -92,8 +141,15 @@ def main() -> None:
     torch_backend = _load(RESULTS / "bench_torch_backend.json")
     envs = _load(RESULTS / "envs.json")
     experiments, missing = experiment_rows()
-    missing += [name for name, data in (("identify.json", identify), ("bench_torch_backend.json", torch_backend),
-                                        ("envs.json", envs)) if data is None]
+    missing += [
+        name
+        for name, data in (
+            ("identify.json", identify),
+            ("bench_torch_backend.json", torch_backend),
+            ("envs.json", envs),
+        )
+        if data is None
+    ]
     summary = {
         "identification": identification_rows(identify),
         "throughput": throughput_rows(torch_backend, envs),

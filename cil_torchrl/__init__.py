@@ -11,6 +11,7 @@ Layers, in the one direction data flows:
 
 Importing the package registers the gymnasium ids ``cil_torchrl/<Name>-v0`` (cheaply: no torch).
 """
+
 from cil_torchrl.interop.registration import register_gym_envs as _register_gym_envs
 
 __version__ = "0.1.0"

@@ -1,4 +1,5 @@
 """Shared fixtures and environment settings for the test suite."""
+
 from __future__ import annotations
 
 import os

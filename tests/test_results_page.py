@@ -1,4 +1,5 @@
 """docs/results.md cites only files that exist: every results file parses, every image is a PNG."""
+
 from __future__ import annotations
 
 import json
@@ -32,8 +33,12 @@ def test_page_exists_and_cites_results_and_images():
 def _params() -> list:
     if not PAGE.exists():
         return []
-    return [pytest.param(is_image, path, id=str(path.relative_to(REPO)) if REPO in path.parents else str(path))
-            for is_image, path in _local_links()]
+    return [
+        pytest.param(
+            is_image, path, id=str(path.relative_to(REPO)) if REPO in path.parents else str(path)
+        )
+        for is_image, path in _local_links()
+    ]
 
 
 @pytest.mark.parametrize("is_image,path", _params())

@@ -6,6 +6,7 @@ All of them train in a learner's view (a ``TransformedEnv`` holding an
 with :class:`~torchrl.objectives.value.GAE`, and :class:`~torchrl.objectives.GAILLoss` for the
 discriminator. :data:`BASELINE_METHODS` is the registry the experiment runner uses.
 """
+
 from cil_torchrl.baselines.common import (
     MASK_KEY,
     OBSERVATION_KEY,

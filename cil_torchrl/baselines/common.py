@@ -6,6 +6,7 @@ Every baseline sees the environment through a learner's view: a ``TransformedEnv
 ``[..., F]``, True exactly on the slots of ``Z_t``). Policies and critics read those two keys and
 ``"step_count"``; nothing else of the env (latents, the latent reward) reaches a network.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -81,9 +82,13 @@ class LearnerView:
             (True, 4)
         """
         if not isinstance(env, EnvBase):
-            raise ValueError(f"expected a TorchRL env (a TransformedEnv with the learner's view), got {type(env).__name__}")
+            raise ValueError(
+                f"expected a TorchRL env (a TransformedEnv with the learner's view), got {type(env).__name__}"
+            )
         if len(env.batch_size) != 1:
-            raise ValueError(f"the baselines need a batched env (batch_size=[N]), got batch_size={tuple(env.batch_size)}")
+            raise ValueError(
+                f"the baselines need a batched env (batch_size=[N]), got batch_size={tuple(env.batch_size)}"
+            )
         spec = env.observation_spec
         missing = [k for k in (OBSERVATION_KEY, MASK_KEY, STEP_KEY) if k not in spec.keys()]
         if missing:
@@ -93,7 +98,9 @@ class LearnerView:
             )
         features = spec[OBSERVATION_KEY].shape[-1]
         if spec[MASK_KEY].shape[-1] != features:
-            raise ValueError(f"'observation_mask' has width {spec[MASK_KEY].shape[-1]}, 'observation' has {features}")
+            raise ValueError(
+                f"'observation_mask' has width {spec[MASK_KEY].shape[-1]}, 'observation' has {features}"
+            )
         base = getattr(env, "base_env", env)
         horizon = getattr(base, "horizon", None)
         if not isinstance(horizon, int) or horizon < 1:
@@ -101,12 +108,23 @@ class LearnerView:
         action_spec = env.action_spec
         if isinstance(action_spec, Categorical):
             if action_spec.shape != env.batch_size:
-                raise ValueError(f"discrete actions must be scalars per env, got action spec shape {tuple(action_spec.shape)}")
+                raise ValueError(
+                    f"discrete actions must be scalars per env, got action spec shape {tuple(action_spec.shape)}"
+                )
             return cls(features, horizon, True, num_actions=int(action_spec.space.n))
         if not isinstance(action_spec, Bounded) or not action_spec.dtype.is_floating_point:
-            raise ValueError(f"continuous actions need a bounded float action spec, got {type(action_spec).__name__}")
+            raise ValueError(
+                f"continuous actions need a bounded float action spec, got {type(action_spec).__name__}"
+            )
         low, high = action_spec.space.low[0], action_spec.space.high[0]
-        return cls(features, horizon, False, action_low=low.clone(), action_high=high.clone(), action_dim=low.shape[-1])
+        return cls(
+            features,
+            horizon,
+            False,
+            action_low=low.clone(),
+            action_high=high.clone(),
+            action_dim=low.shape[-1],
+        )
 
 
 def _policy_input(view: LearnerView) -> TensorDictModule:
@@ -114,9 +132,13 @@ def _policy_input(view: LearnerView) -> TensorDictModule:
     horizon = float(view.horizon)
 
     def encode(observation: torch.Tensor, mask: torch.Tensor, step: torch.Tensor) -> torch.Tensor:
-        return torch.cat([observation, mask.to(observation.dtype), step.to(observation.dtype) / horizon], -1)
+        return torch.cat(
+            [observation, mask.to(observation.dtype), step.to(observation.dtype) / horizon], -1
+        )
 
-    return TensorDictModule(encode, in_keys=[OBSERVATION_KEY, MASK_KEY, STEP_KEY], out_keys=[POLICY_INPUT_KEY])
+    return TensorDictModule(
+        encode, in_keys=[OBSERVATION_KEY, MASK_KEY, STEP_KEY], out_keys=[POLICY_INPUT_KEY]
+    )
 
 
 def make_actor(env: EnvBase, *, hidden: int = 64, depth: int = 2) -> ProbabilisticActor:
@@ -147,7 +169,9 @@ def make_actor(env: EnvBase, *, hidden: int = 64, depth: int = 2) -> Probabilist
     view = LearnerView.of(env)
     in_features = 2 * view.features + 1
     if view.discrete:
-        net = MLP(in_features=in_features, out_features=view.num_actions, depth=depth, num_cells=hidden)
+        net = MLP(
+            in_features=in_features, out_features=view.num_actions, depth=depth, num_cells=hidden
+        )
         head = TensorDictModule(net, in_keys=[POLICY_INPUT_KEY], out_keys=["logits"])
         return ProbabilisticActor(
             TensorDictSequential(_policy_input(view), head),
@@ -159,7 +183,9 @@ def make_actor(env: EnvBase, *, hidden: int = 64, depth: int = 2) -> Probabilist
             default_interaction_type=InteractionType.RANDOM,
         )
     net = nn.Sequential(
-        MLP(in_features=in_features, out_features=2 * view.action_dim, depth=depth, num_cells=hidden),
+        MLP(
+            in_features=in_features, out_features=2 * view.action_dim, depth=depth, num_cells=hidden
+        ),
         NormalParamExtractor(),
     )
     head = TensorDictModule(net, in_keys=[POLICY_INPUT_KEY], out_keys=["loc", "scale"])
@@ -227,7 +253,9 @@ def validate_expert_steps(steps: TensorDictBase, view: LearnerView) -> None:
     if not isinstance(steps, TensorDictBase):
         raise ValueError(f"expert_steps must be a TensorDict, got {type(steps).__name__}")
     if steps.batch_dims != 1:
-        raise ValueError(f"expert_steps must be flat ([N] steps), got batch_size={tuple(steps.batch_size)}")
+        raise ValueError(
+            f"expert_steps must be flat ([N] steps), got batch_size={tuple(steps.batch_size)}"
+        )
     if steps.batch_size[0] == 0:  # TensorDict.numel() is 1 for an empty batch
         raise ValueError("expert_steps is empty")
     missing = [k for k in (OBSERVATION_KEY, MASK_KEY, STEP_KEY, "action") if k not in steps.keys()]
@@ -235,26 +263,42 @@ def validate_expert_steps(steps: TensorDictBase, view: LearnerView) -> None:
         raise ValueError(f"expert_steps lacks {missing}")
     obs, mask = steps.get(OBSERVATION_KEY), steps.get(MASK_KEY)
     if obs.shape[-1] != view.features or obs.ndim != 2:
-        raise ValueError(f"expert 'observation' must be [N, {view.features}] (the env's view), got {tuple(obs.shape)}")
+        raise ValueError(
+            f"expert 'observation' must be [N, {view.features}] (the env's view), got {tuple(obs.shape)}"
+        )
     if mask.shape != obs.shape or mask.dtype != torch.bool:
-        raise ValueError(f"expert 'observation_mask' must be bool {tuple(obs.shape)}, got {mask.dtype} {tuple(mask.shape)}")
+        raise ValueError(
+            f"expert 'observation_mask' must be bool {tuple(obs.shape)}, got {mask.dtype} {tuple(mask.shape)}"
+        )
     if not torch.isfinite(obs).all():
         raise ValueError("expert 'observation' contains NaN or inf")
     if (obs[~mask] != 0).any():
-        raise ValueError("expert 'observation' is non-zero outside 'observation_mask' (not an adjustment-set view)")
+        raise ValueError(
+            "expert 'observation' is non-zero outside 'observation_mask' (not an adjustment-set view)"
+        )
     action = steps.get("action")
     if view.discrete:
-        if action.shape != steps.batch_size or action.is_floating_point() or action.dtype == torch.bool:
-            raise ValueError(f"expert discrete actions must be int64 [N], got {action.dtype} {tuple(action.shape)}")
+        if (
+            action.shape != steps.batch_size
+            or action.is_floating_point()
+            or action.dtype == torch.bool
+        ):
+            raise ValueError(
+                f"expert discrete actions must be int64 [N], got {action.dtype} {tuple(action.shape)}"
+            )
         if ((action < 0) | (action >= view.num_actions)).any():
             raise ValueError(f"expert actions must lie in 0..{view.num_actions - 1}")
     else:
         if action.shape != (*steps.batch_size, view.action_dim) or not action.is_floating_point():
-            raise ValueError(f"expert continuous actions must be float [N, {view.action_dim}], got {action.dtype} {tuple(action.shape)}")
+            raise ValueError(
+                f"expert continuous actions must be float [N, {view.action_dim}], got {action.dtype} {tuple(action.shape)}"
+            )
         if not torch.isfinite(action).all():
             raise ValueError("expert actions contain NaN or inf")
         if ((action < view.action_low) | (action > view.action_high)).any():
-            raise ValueError(f"expert actions must lie in the action spec's bounds [{view.action_low}, {view.action_high}]")
+            raise ValueError(
+                f"expert actions must lie in the action spec's bounds [{view.action_low}, {view.action_high}]"
+            )
 
 
 def expert_steps_from_episodes(episodes: TensorDictBase, transform=None) -> TensorDict:
@@ -287,7 +331,9 @@ def expert_steps_from_episodes(episodes: TensorDictBase, transform=None) -> Tens
         return learner_steps(transform, episodes)
     if ("collector", "mask") not in episodes.keys(include_nested=True):
         raise ValueError("episodes lack ('collector', 'mask'); collect them with collect_episodes")
-    missing = [k for k in (OBSERVATION_KEY, MASK_KEY, STEP_KEY, "action") if k not in episodes.keys()]
+    missing = [
+        k for k in (OBSERVATION_KEY, MASK_KEY, STEP_KEY, "action") if k not in episodes.keys()
+    ]
     if missing:
         raise ValueError(f"episodes lack {missing}; pass the learner's transform")
     valid = episodes.get(("collector", "mask"))
@@ -316,5 +362,7 @@ def completed_episode_returns(
     base = torch.where(before >= 0, total.gather(-1, before.clamp_min(0)), torch.zeros_like(total))
     returns = (total - base)[done]
     end = last_done[:, -1]
-    new_carry = total[:, -1] - torch.where(end >= 0, total.gather(-1, end.clamp_min(0)[:, None])[:, 0], torch.zeros_like(carry))
+    new_carry = total[:, -1] - torch.where(
+        end >= 0, total.gather(-1, end.clamp_min(0)[:, None])[:, 0], torch.zeros_like(carry)
+    )
     return returns, new_carry

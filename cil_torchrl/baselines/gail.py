@@ -22,6 +22,7 @@ that makes it fit: it folds the mask into the observation (``observation ⊕ mas
 the action (one-hot for discrete actions, scaled to ``[-1, 1]`` for continuous ones), and the
 loss is pointed at those keys with ``set_keys``.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -131,7 +132,10 @@ class DiscriminatorInput(TensorDictModuleBase):
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         obs = tensordict.get(OBSERVATION_KEY)
-        tensordict.set(DISCRIMINATOR_OBSERVATION_KEY, torch.cat([obs, tensordict.get(MASK_KEY).to(obs.dtype)], -1))
+        tensordict.set(
+            DISCRIMINATOR_OBSERVATION_KEY,
+            torch.cat([obs, tensordict.get(MASK_KEY).to(obs.dtype)], -1),
+        )
         action = tensordict.get("action")
         if self.view.discrete:
             encoded = nn.functional.one_hot(action, self.view.num_actions).to(obs.dtype)
@@ -159,11 +163,20 @@ class Discriminator(nn.Module):
         (torch.Size([5, 1]), True)
     """
 
-    def __init__(self, observation_features: int, action_features: int, *, hidden: int = 64, depth: int = 2) -> None:
+    def __init__(
+        self, observation_features: int, action_features: int, *, hidden: int = 64, depth: int = 2
+    ) -> None:
         super().__init__()
-        self.net = MLP(in_features=observation_features + action_features, out_features=1, depth=depth, num_cells=hidden)
+        self.net = MLP(
+            in_features=observation_features + action_features,
+            out_features=1,
+            depth=depth,
+            num_cells=hidden,
+        )
 
-    def forward(self, observation: torch.Tensor, action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def forward(
+        self, observation: torch.Tensor, action: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
         logit = self.net(torch.cat([observation, action], -1))
         return logit.sigmoid(), logit
 
@@ -235,7 +248,11 @@ class _GAILReward:
     """The reward hook of :func:`run_ppo`: discriminator steps, then ``r = softplus(logit)``."""
 
     def __init__(
-        self, encoder: DiscriminatorInput, discriminator: TensorDictModule, expert: TensorDictBase, config: GAILConfig
+        self,
+        encoder: DiscriminatorInput,
+        discriminator: TensorDictModule,
+        expert: TensorDictBase,
+        config: GAILConfig,
     ) -> None:
         self.encoder = encoder
         self.discriminator = discriminator
@@ -268,7 +285,9 @@ class _GAILReward:
             losses.append(loss.detach())
         with torch.no_grad():
             scored = self.discriminator(policy.select(*self.discriminator.in_keys))
-            d_expert = self.discriminator(ex.select(*self.discriminator.in_keys)).get(DISCRIMINATOR_PROB_KEY)
+            d_expert = self.discriminator(ex.select(*self.discriminator.in_keys)).get(
+                DISCRIMINATOR_PROB_KEY
+            )
         reward = nn.functional.softplus(scored.get(DISCRIMINATOR_LOGIT_KEY))  # = -log(1 - D)
         batch.set(("next", "reward"), reward.reshape(*batch.shape, 1))
         return {
@@ -345,6 +364,15 @@ def train_gail(
         if discriminator is None:
             discriminator = make_discriminator(env, hidden=settings.hidden)
         reward = _GAILReward(encoder, discriminator, expert, settings)
-        history = run_ppo(env, actor, critic, settings, reward_hook=reward, progress=name if progress is True else progress)
+        history = run_ppo(
+            env,
+            actor,
+            critic,
+            settings,
+            reward_hook=reward,
+            progress=name if progress is True else progress,
+        )
     budget = dataclasses.asdict(settings) | {"expert_steps": expert_steps.shape[0]}
-    return BaselineResult(name, actor, history, budget, {"critic": critic, "discriminator": discriminator})
+    return BaselineResult(
+        name, actor, history, budget, {"critic": critic, "discriminator": discriminator}
+    )

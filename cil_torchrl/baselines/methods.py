@@ -12,6 +12,7 @@ name               view     what it is
 ``"ppo-reward"``   naive    PPO on the env's latent reward, with the imitator's inputs
 =================  =======  ==============================================================
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -53,7 +54,9 @@ class BaselineMethod:
     train: Callable[..., BaselineResult]
     description: str
 
-    def transform(self, env: EnvBase, z_sets: Any = None, window: int | None = None) -> AdjustmentSetTransform:
+    def transform(
+        self, env: EnvBase, z_sets: Any = None, window: int | None = None
+    ) -> AdjustmentSetTransform:
         """The method's learner's view of ``env`` (a ``ConfoundedEnv``).
 
         Args:
@@ -72,7 +75,12 @@ class BaselineMethod:
         return AdjustmentSetTransform.from_env(env, z_sets, window=window)
 
     def fit(
-        self, env: EnvBase, expert_steps: TensorDictBase | None = None, *, progress: bool | str = True, **config
+        self,
+        env: EnvBase,
+        expert_steps: TensorDictBase | None = None,
+        *,
+        progress: bool | str = True,
+        **config,
     ) -> BaselineResult:
         """Trains the method in ``env`` (already in its view) with the given budget options.
 
@@ -84,7 +92,9 @@ class BaselineMethod:
                 raise ValueError(f"{self.name!r} imitates: pass expert_steps")
             return self.train(env, expert_steps, name=self.name, progress=progress, **config)
         if expert_steps is not None:
-            raise ValueError(f"{self.name!r} learns from the env's reward and takes no expert_steps")
+            raise ValueError(
+                f"{self.name!r} learns from the env's reward and takes no expert_steps"
+            )
         return self.train(env, progress=progress, **config)
 
 
@@ -92,8 +102,16 @@ class BaselineMethod:
 BASELINE_METHODS: dict[str, BaselineMethod] = {
     method.name: method
     for method in (
-        BaselineMethod("causal-gail", "causal", True, train_gail, "GAIL on the π-backdoor view (Z_t only)"),
+        BaselineMethod(
+            "causal-gail", "causal", True, train_gail, "GAIL on the π-backdoor view (Z_t only)"
+        ),
         BaselineMethod("gail", "naive", True, train_gail, "GAIL on every observed node"),
-        BaselineMethod("ppo-reward", "naive", False, train_ppo_reward, "PPO on the latent reward, imitator's inputs"),
+        BaselineMethod(
+            "ppo-reward",
+            "naive",
+            False,
+            train_ppo_reward,
+            "PPO on the latent reward, imitator's inputs",
+        ),
     )
 }

@@ -14,6 +14,7 @@ never bootstraps past the last step. A batch that stops mid-episode still bootst
 :func:`train_ppo_reward` trains on the env's own (latent) reward while seeing only the
 learner's view: the reference of what reward-based RL reaches with the imitator's inputs.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -29,7 +30,13 @@ from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 from tqdm.auto import tqdm
 
-from cil_torchrl.baselines.common import BaselineResult, LearnerView, completed_episode_returns, make_actor, make_critic
+from cil_torchrl.baselines.common import (
+    BaselineResult,
+    LearnerView,
+    completed_episode_returns,
+    make_actor,
+    make_critic,
+)
 
 __all__ = ["PPOConfig", "run_ppo", "train_ppo_reward"]
 
@@ -81,7 +88,9 @@ class PPOConfig:
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
         if self.frames < self.frames_per_batch:
-            raise ValueError(f"frames ({self.frames}) must be >= frames_per_batch ({self.frames_per_batch})")
+            raise ValueError(
+                f"frames ({self.frames}) must be >= frames_per_batch ({self.frames_per_batch})"
+            )
         if isinstance(self.seed, bool) or not isinstance(self.seed, int):
             raise ValueError(f"seed must be an integer, got {self.seed!r}")
         checks = {
@@ -168,15 +177,21 @@ def run_ppo(
     history, frames = [], 0
     label = progress if isinstance(progress, str) else "ppo"
     try:
-        with tqdm(total=config.iterations, desc=label, unit="it", disable=not progress, leave=False) as bar:
+        with tqdm(
+            total=config.iterations, desc=label, unit="it", disable=not progress, leave=False
+        ) as bar:
             for batch in collector:
                 frames += batch.numel()
                 env_reward = batch.get(("next", "reward"))[..., 0]
-                returns, carry = completed_episode_returns(env_reward, batch.get(("next", "done"))[..., 0], carry)
+                returns, carry = completed_episode_returns(
+                    env_reward, batch.get(("next", "done"))[..., 0], carry
+                )
                 record = {
                     "frames": torch.tensor(frames),
                     "env_reward": env_reward.mean(),
-                    "episode_return": returns.mean() if returns.numel() else torch.tensor(float("nan")),
+                    "episode_return": returns.mean()
+                    if returns.numel()
+                    else torch.tensor(float("nan")),
                     "episodes": torch.tensor(returns.numel()),
                 }
                 if reward_hook is not None:
@@ -185,7 +200,9 @@ def run_ppo(
                 with torch.no_grad():
                     gae(batch)
                 record.update(_update(loss_module, optimizer, batch.reshape(-1), config, order))
-                history.append(TensorDict({k: torch.as_tensor(v).detach().float() for k, v in record.items()}))
+                history.append(
+                    TensorDict({k: torch.as_tensor(v).detach().float() for k, v in record.items()})
+                )
                 collector.update_policy_weights_()
                 bar.update()
     finally:
@@ -193,11 +210,22 @@ def run_ppo(
     return torch.stack(history)
 
 
-_PPO_STATS = ("loss_objective", "loss_critic", "loss_entropy", "entropy", "kl_approx", "clip_fraction")
+_PPO_STATS = (
+    "loss_objective",
+    "loss_critic",
+    "loss_entropy",
+    "entropy",
+    "kl_approx",
+    "clip_fraction",
+)
 
 
 def _update(
-    loss_module: ClipPPOLoss, optimizer: torch.optim.Optimizer, flat: TensorDictBase, config: PPOConfig, order: torch.Generator
+    loss_module: ClipPPOLoss,
+    optimizer: torch.optim.Optimizer,
+    flat: TensorDictBase,
+    config: PPOConfig,
+    order: torch.Generator,
 ) -> dict[str, torch.Tensor]:
     """``ppo_epochs`` passes of shuffled minibatch steps; returns the mean of each statistic."""
     sums = dict.fromkeys(_PPO_STATS, 0.0)
@@ -253,6 +281,9 @@ def train_ppo_reward(env: EnvBase, *, progress: bool | str = True, **config) -> 
         torch.manual_seed(settings.seed)
         actor = make_actor(env, hidden=settings.hidden)
         critic = make_critic(env, hidden=settings.hidden)
-        history = run_ppo(env, actor, critic, settings, progress="ppo-reward" if progress is True else progress)
-    return BaselineResult("ppo-reward", actor, history, dataclasses.asdict(settings), {"critic": critic})
-
+        history = run_ppo(
+            env, actor, critic, settings, progress="ppo-reward" if progress is True else progress
+        )
+    return BaselineResult(
+        "ppo-reward", actor, history, dataclasses.asdict(settings), {"critic": critic}
+    )

@@ -1,4 +1,5 @@
 """The ``cil-torchrl`` command line: one module per subcommand, each with ``add_parser``."""
+
 from __future__ import annotations
 
 import argparse
@@ -34,13 +35,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except (ValueError, OSError, ImportError) as err:  # bad input, an unusable path, a missing extra: a message
+    except (
+        ValueError,
+        OSError,
+        ImportError,
+    ) as err:  # bad input, an unusable path, a missing extra: a message
         print(f"cil-torchrl {args.command}: error: {err}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         # one line, not a traceback; 130 = 128 + SIGINT, the shell's code for Ctrl-C
         hint = getattr(args, "interrupted", None)
-        print(f"cil-torchrl {args.command}: interrupted" + (f"; {hint}" if hint else ""), file=sys.stderr)
+        print(
+            f"cil-torchrl {args.command}: interrupted" + (f"; {hint}" if hint else ""),
+            file=sys.stderr,
+        )
         return 130
 
 

@@ -4,6 +4,7 @@ The benchmarks live in ``benchmarks/`` of a source checkout (they write
 ``benchmarks/results/``); this subcommand finds them from the current folder upwards and
 runs ``benchmarks/bench_<NAME>.py`` (or ``run_<NAME>.py``) with the remaining arguments.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -30,7 +31,7 @@ def _scripts(folder: Path) -> dict[str, Path]:
     scripts = {}
     for prefix in ("run_", "bench_"):
         for path in sorted(folder.glob(f"{prefix}*.py")):
-            scripts[path.stem[len(prefix):]] = path
+            scripts[path.stem[len(prefix) :]] = path
     return scripts
 
 
@@ -61,6 +62,8 @@ def add_parser(subparsers) -> None:
         description="Run benchmarks/bench_NAME.py or benchmarks/run_NAME.py of the source checkout "
         "(`cil-torchrl bench list` shows them); arguments after NAME go to the script (`-- --help` for its options).",
     )
-    parser.add_argument("name", nargs="?", default=None, metavar="NAME", help="benchmark name, or 'list'")
+    parser.add_argument(
+        "name", nargs="?", default=None, metavar="NAME", help="benchmark name, or 'list'"
+    )
     parser.add_argument("args", nargs=argparse.REMAINDER, help="arguments for the script")
     parser.set_defaults(func=run)

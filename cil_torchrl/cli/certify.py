@@ -1,4 +1,5 @@
 """``cil-torchrl certify ENV``: the bias certificate of an env setting, before any training."""
+
 from __future__ import annotations
 
 import argparse
@@ -35,26 +36,45 @@ def run(args: argparse.Namespace) -> int:
     if args.brake_light is not None:
         env_kwargs["brake_light"] = args.brake_light
     # the experiment's settings resolution (preset default, accepted arguments) without training
-    config = ExperimentConfig(env=args.env, horizon=args.horizon, strength=args.strength, preset=args.preset,
-                              backend=args.backend, env_kwargs=env_kwargs)
+    config = ExperimentConfig(
+        env=args.env,
+        horizon=args.horizon,
+        strength=args.strength,
+        preset=args.preset,
+        backend=args.backend,
+        env_kwargs=env_kwargs,
+    )
     kwargs = config.env_arguments()
     cls = getattr(envs, envs.ENVIRONMENTS[args.env])
 
     def make_env(seed: int):
         return cls(batch_size=[args.num_envs], seed=seed, **kwargs)
 
-    certificate = certify(make_env, episodes=args.episodes, eval_episodes=args.eval_episodes,
-                          data_seed=CERTIFICATE_SEED_OFFSET + args.seed, eval_seed=EVAL_SEED_OFFSET + args.seed,
-                          progress=not args.no_progress)
-    record = {"env": args.env, "preset": config.preset, "confounding_strength": args.strength,
-              "env_arguments": kwargs, "seed": args.seed, "certificate": certificate.to_dict()}
+    certificate = certify(
+        make_env,
+        episodes=args.episodes,
+        eval_episodes=args.eval_episodes,
+        data_seed=CERTIFICATE_SEED_OFFSET + args.seed,
+        eval_seed=EVAL_SEED_OFFSET + args.seed,
+        progress=not args.no_progress,
+    )
+    record = {
+        "env": args.env,
+        "preset": config.preset,
+        "confounding_strength": args.strength,
+        "env_arguments": kwargs,
+        "seed": args.seed,
+        "certificate": certificate.to_dict(),
+    }
     for key in ("expert", "oracle_causal", "oracle_naive", "oracle_gap", "first_order"):
         est = record["certificate"][key]
         print(f"{key:<14} {est['mean']:10.2f}  [{est['ci95'][0]:.2f}, {est['ci95'][1]:.2f}]")
     if args.out is not None:
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
-        (out / "certificate.json").write_text(json.dumps(to_jsonable(record), indent=2) + "\n", encoding="utf-8")
+        (out / "certificate.json").write_text(
+            json.dumps(to_jsonable(record), indent=2) + "\n", encoding="utf-8"
+        )
         print(f"\ncertificate: {out / 'certificate.json'}")
     return 0
 
@@ -71,12 +91,33 @@ def add_parser(subparsers) -> None:
         epilog=_EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    parser.add_argument("env", choices=sorted(ENVIRONMENTS), metavar="ENV", help=f"one of: {', '.join(ENVIRONMENTS)}")
-    parser.add_argument("--horizon", type=int, default=None, help="decisions per episode (default: the env's)")
-    parser.add_argument("--episodes", type=int, default=1000, help="expert episodes per collection (default: 1000)")
-    parser.add_argument("--eval-episodes", type=int, default=1000, help="episodes per oracle rollout (default: 1000)")
-    parser.add_argument("--seed", type=int, default=0, help="seed (the experiment's first training seed; default: 0)")
-    parser.add_argument("--num-envs", type=int, default=64, help="envs stepped side by side (default: 64)")
+    parser.add_argument(
+        "env",
+        choices=sorted(ENVIRONMENTS),
+        metavar="ENV",
+        help=f"one of: {', '.join(ENVIRONMENTS)}",
+    )
+    parser.add_argument(
+        "--horizon", type=int, default=None, help="decisions per episode (default: the env's)"
+    )
+    parser.add_argument(
+        "--episodes", type=int, default=1000, help="expert episodes per collection (default: 1000)"
+    )
+    parser.add_argument(
+        "--eval-episodes",
+        type=int,
+        default=1000,
+        help="episodes per oracle rollout (default: 1000)",
+    )
+    parser.add_argument(
+        "--seed",
+        type=int,
+        default=0,
+        help="seed (the experiment's first training seed; default: 0)",
+    )
+    parser.add_argument(
+        "--num-envs", type=int, default=64, help="envs stepped side by side (default: 64)"
+    )
     add_env_arguments(parser)
     parser.add_argument("--out", default=None, help="also write OUT/certificate.json")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")

@@ -1,4 +1,5 @@
 """``cil-torchrl collect``: expert episodes of one env, saved as an ExpertDataset and/or to Minari."""
+
 from __future__ import annotations
 
 import argparse
@@ -50,7 +51,9 @@ def _check_destinations(args: argparse.Namespace) -> None:
         import minari
 
         if args.minari_id in minari.list_local_datasets():
-            raise ValueError(f"Minari dataset {args.minari_id} already exists under MINARI_DATASETS_PATH")
+            raise ValueError(
+                f"Minari dataset {args.minari_id} already exists under MINARI_DATASETS_PATH"
+            )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -62,17 +65,30 @@ def run(args: argparse.Namespace) -> int:
     from cil_torchrl.pipeline import ExpertDataset, collect_episodes
 
     kwargs = env_arguments(args)
-    env = make_env(args.env, batch_size=[min(args.num_envs, args.episodes)], seed=args.seed, **kwargs)
+    env = make_env(
+        args.env, batch_size=[min(args.num_envs, args.episodes)], seed=args.seed, **kwargs
+    )
     try:
-        episodes = collect_episodes(env, env.expert_policy(), args.episodes, progress=not args.no_progress)
-        metadata = {"env": args.env, "seed": args.seed, "num_envs": env.batch_size[0], "horizon": env.horizon,
-                    "env_kwargs": {k: v for k, v in kwargs.items() if k != "root"}}
+        episodes = collect_episodes(
+            env, env.expert_policy(), args.episodes, progress=not args.no_progress
+        )
+        metadata = {
+            "env": args.env,
+            "seed": args.seed,
+            "num_envs": env.batch_size[0],
+            "horizon": env.horizon,
+            "env_kwargs": {k: v for k, v in kwargs.items() if k != "root"},
+        }
         data = ExpertDataset(episodes, metadata)
         if args.out is not None:
-            print(f"saved {data.num_episodes} episodes ({data.num_steps} steps) to {data.save(args.out)}")
+            print(
+                f"saved {data.num_episodes} episodes ({data.num_steps} steps) to {data.save(args.out)}"
+            )
         if args.minari_id is not None:
             exported = data.to_minari(args.minari_id, env=env, view=args.view, author=args.author)
-            print(f"wrote Minari dataset {args.minari_id}: {exported.total_episodes} episodes, {exported.total_steps} steps")
+            print(
+                f"wrote Minari dataset {args.minari_id}: {exported.total_episodes} episodes, {exported.total_steps} steps"
+            )
     finally:
         env.close()
     return 0
@@ -88,22 +104,59 @@ def add_parser(subparsers) -> None:
         "folder (--out) and/or a Minari dataset under $MINARI_DATASETS_PATH (--minari-id): observed nodes "
         "as observations, latents under infos['latent'], optionally a learner view's features (--view).",
     )
-    parser.add_argument("env", choices=sorted(ENVIRONMENTS), metavar="ENV", help=f"one of: {', '.join(ENVIRONMENTS)}")
-    parser.add_argument("--episodes", type=int, default=200, help="episodes to collect (default: 200)")
-    parser.add_argument("--horizon", type=int, default=None, help="decisions per episode (default: the env's)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the env's SCM stream (default: 0)")
-    parser.add_argument("--strength", type=float, default=1.0, help="confounding_strength in [0, 1] (default: 1)")
-    parser.add_argument("--backend", choices=("torch", "highway-env"), default="torch",
-                        help="traffic simulator of the highway envs (default: torch)")
-    parser.add_argument("--brake-light", choices=("exogenous", "physical"), default="exogenous",
-                        help="highway brake light (default: exogenous, where the π-backdoor sets exist)")
-    parser.add_argument("--fog", choices=("per_step", "episode", "markov"), default=None, help="how fog is drawn")
-    parser.add_argument("--num-envs", type=int, default=64, help="envs stepped side by side (default: 64)")
-    parser.add_argument("--out", default=None, help="write an ExpertDataset folder here (new or empty)")
-    parser.add_argument("--minari-id", default=None, help="write a Minari dataset with this id, e.g. cil_torchrl/highway-expert-v0")
-    parser.add_argument("--view", choices=("causal", "naive"), default=None,
-                        help="also store this learner view's features as observations['view'] (Minari only)")
+    parser.add_argument(
+        "env",
+        choices=sorted(ENVIRONMENTS),
+        metavar="ENV",
+        help=f"one of: {', '.join(ENVIRONMENTS)}",
+    )
+    parser.add_argument(
+        "--episodes", type=int, default=200, help="episodes to collect (default: 200)"
+    )
+    parser.add_argument(
+        "--horizon", type=int, default=None, help="decisions per episode (default: the env's)"
+    )
+    parser.add_argument(
+        "--seed", type=int, default=0, help="seed of the env's SCM stream (default: 0)"
+    )
+    parser.add_argument(
+        "--strength", type=float, default=1.0, help="confounding_strength in [0, 1] (default: 1)"
+    )
+    parser.add_argument(
+        "--backend",
+        choices=("torch", "highway-env"),
+        default="torch",
+        help="traffic simulator of the highway envs (default: torch)",
+    )
+    parser.add_argument(
+        "--brake-light",
+        choices=("exogenous", "physical"),
+        default="exogenous",
+        help="highway brake light (default: exogenous, where the π-backdoor sets exist)",
+    )
+    parser.add_argument(
+        "--fog", choices=("per_step", "episode", "markov"), default=None, help="how fog is drawn"
+    )
+    parser.add_argument(
+        "--num-envs", type=int, default=64, help="envs stepped side by side (default: 64)"
+    )
+    parser.add_argument(
+        "--out", default=None, help="write an ExpertDataset folder here (new or empty)"
+    )
+    parser.add_argument(
+        "--minari-id",
+        default=None,
+        help="write a Minari dataset with this id, e.g. cil_torchrl/highway-expert-v0",
+    )
+    parser.add_argument(
+        "--view",
+        choices=("causal", "naive"),
+        default=None,
+        help="also store this learner view's features as observations['view'] (Minari only)",
+    )
     parser.add_argument("--author", default=None, help="Minari author field")
-    parser.add_argument("--mnist-root", default=None, help="folder of the MNIST IDX files (mnist only)")
+    parser.add_argument(
+        "--mnist-root", default=None, help="folder of the MNIST IDX files (mnist only)"
+    )
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
     parser.set_defaults(func=run)

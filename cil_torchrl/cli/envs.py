@@ -1,4 +1,5 @@
 """``cil-torchrl envs``: list the confounded environments, their SCM variables and presets."""
+
 from __future__ import annotations
 
 import argparse
@@ -23,8 +24,13 @@ def describe_environments() -> list[dict]:
                 "summary": doc[0] if doc else "",
                 "observed": list(cls.observed_variables()),
                 "latent": list(cls.latent_variables()),
-                "action": {"name": cls.action.name, "kind": cls.action.kind, "n": cls.action.n,
-                           "low": cls.action.low, "high": cls.action.high},
+                "action": {
+                    "name": cls.action.name,
+                    "kind": cls.action.kind,
+                    "n": cls.action.n,
+                    "low": cls.action.low,
+                    "high": cls.action.high,
+                },
                 "presets": {name: dict(args) for name, args in cls.presets.items()},
                 "experiment_preset": cls.experiment_preset,
                 "cue": cls.cue,
@@ -40,12 +46,19 @@ def run(args: argparse.Namespace) -> int:
         return 0
     for row in rows:
         action = row["action"]
-        kind = f"{action['n']} choices" if action["kind"] == "discrete" else f"[{action['low']}, {action['high']}]"
+        kind = (
+            f"{action['n']} choices"
+            if action["kind"] == "discrete"
+            else f"[{action['low']}, {action['high']}]"
+        )
         print(f"{row['name']:<20} {row['class']}: {row['summary']}")
         print(f"{'':<20}   observed: {', '.join(row['observed'])}")
         print(f"{'':<20}   latent:   {', '.join(row['latent'])}")
         print(f"{'':<20}   action:   {action['name']} ({action['kind']}, {kind})")
-        presets = ", ".join(f"{p} (experiment default)" if p == row["experiment_preset"] else p for p in row["presets"])
+        presets = ", ".join(
+            f"{p} (experiment default)" if p == row["experiment_preset"] else p
+            for p in row["presets"]
+        )
         print(f"{'':<20}   presets:  {presets}")
     return 0
 

@@ -1,4 +1,5 @@
 """``cil-torchrl experiment ENV``: identify -> collect -> train -> evaluate -> report."""
+
 from __future__ import annotations
 
 import argparse
@@ -6,7 +7,15 @@ import os
 from pathlib import Path
 from typing import Any
 
-__all__ = ["add_parser", "add_env_arguments", "run", "parse_seeds", "check_out", "add_cell_options", "cell_settings"]
+__all__ = [
+    "add_parser",
+    "add_env_arguments",
+    "run",
+    "parse_seeds",
+    "check_out",
+    "add_cell_options",
+    "cell_settings",
+]
 
 _EPILOG = """\
 examples:
@@ -58,7 +67,9 @@ def parse_seeds(text: str) -> tuple[int, ...]:
                 )
             seeds = tuple(range(count))
     except ValueError:
-        raise argparse.ArgumentTypeError(f"--seeds takes a count (3) or a comma list (0,4,7), got {text!r}") from None
+        raise argparse.ArgumentTypeError(
+            f"--seeds takes a count (3) or a comma list (0,4,7), got {text!r}"
+        ) from None
     if not seeds:
         raise argparse.ArgumentTypeError(f"--seeds needs at least one seed, got {text!r}")
     if any(s < 0 for s in seeds):
@@ -86,7 +97,9 @@ def _int_list(text: str) -> tuple[int, ...]:
     try:
         return tuple(int(v) for v in text.split(","))
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected comma-separated integers, got {text!r}") from None
+        raise argparse.ArgumentTypeError(
+            f"expected comma-separated integers, got {text!r}"
+        ) from None
 
 
 def cell_settings(args: argparse.Namespace) -> dict[str, Any]:
@@ -129,13 +142,22 @@ def run(args: argparse.Namespace) -> int:
 
         root = args.mnist_root or os.environ.get("CIL_MNIST_ROOT")
         if root is None:
-            raise ValueError("the mnist experiment needs --mnist-root (or $CIL_MNIST_ROOT) pointing at the MNIST IDX files")
+            raise ValueError(
+                "the mnist experiment needs --mnist-root (or $CIL_MNIST_ROOT) pointing at the MNIST IDX files"
+            )
         if args.preset not in (None, "paper"):
-            raise ValueError(f"unknown preset {args.preset!r} for MNISTDigitsEnv; choose one of ['paper']")
+            raise ValueError(
+                f"unknown preset {args.preset!r} for MNISTDigitsEnv; choose one of ['paper']"
+            )
         seeds = {} if args.seeds is None else {"seeds": args.seeds}
         results = run_mnist_experiment(
-            root, episodes=args.episodes, eval_episodes=args.eval_episodes, **seeds,
-            strength=args.strength, out=args.out, progress=not args.no_progress,
+            root,
+            episodes=args.episodes,
+            eval_episodes=args.eval_episodes,
+            **seeds,
+            strength=args.strength,
+            out=args.out,
+            progress=not args.no_progress,
         )
         print_report(results, args.out)
         return 0
@@ -150,14 +172,25 @@ def run(args: argparse.Namespace) -> int:
         env_kwargs["brake_light"] = brake_light
     if settings.get("seeds") is None:
         settings.pop("seeds", None)  # ExperimentConfig's default (5 seeds)
-    config = ExperimentConfig(env=args.env, strength=args.strength, preset=args.preset, out=args.out,
-                              env_kwargs=env_kwargs, certificate=not args.no_certificate, **settings)
+    config = ExperimentConfig(
+        env=args.env,
+        strength=args.strength,
+        preset=args.preset,
+        out=args.out,
+        env_kwargs=env_kwargs,
+        certificate=not args.no_certificate,
+        **settings,
+    )
     folder = run_folder(config)
     state = folder.state()
     if state == "complete":
-        print(f"{args.out} already holds this run, complete (config hash {folder.hash}): nothing to do")
+        print(
+            f"{args.out} already holds this run, complete (config hash {folder.hash}): nothing to do"
+        )
     elif state == "resume":
-        print(f"{args.out} holds an unfinished run of this configuration (config hash {folder.hash}): resuming")
+        print(
+            f"{args.out} holds an unfinished run of this configuration (config hash {folder.hash}): resuming"
+        )
     results = run_experiment(config, force=args.force)
     print_report(results, args.out)
     return 0
@@ -176,56 +209,156 @@ def add_cell_options(parser: argparse.ArgumentParser, *, defaults: bool = True) 
     def default(value: Any) -> Any:
         return value if defaults else argparse.SUPPRESS
 
-    parser.add_argument("--horizon", type=int, default=default(None), help="decisions per episode (default: the env's, 100 for highway)")
-    parser.add_argument("--episodes", type=int, default=default(200), help="expert episodes per training seed (default: 200)")
-    parser.add_argument("--eval-episodes", type=int, default=default(200), help="evaluation episodes per method and seed (default: 200)")
-    parser.add_argument("--seeds", type=parse_seeds, default=default(None),
-                        help="training seeds: a count or a comma list (default: ExperimentConfig's, 5 seeds)")
-    parser.add_argument("--backend", choices=("torch", "highway-env"), default=default("torch"),
-                        help="traffic simulator of the highway envs (default: torch, vectorised)")
     parser.add_argument(
-        "--brake-light", choices=("exogenous", "physical"), default=default(None), help=_BRAKE_LIGHT_HELP,
+        "--horizon",
+        type=int,
+        default=default(None),
+        help="decisions per episode (default: the env's, 100 for highway)",
     )
-    parser.add_argument("--methods", default=default(None),
-                        help="comma list of causal-bc, naive-bc, causal-gan, naive-gan, causal-gail, gail, ppo-reward "
-                        "(default: causal-bc,naive-bc; the GANs for single-step-highway)")
-    parser.add_argument("--frames", type=int, default=default(None),
-                        help="env frames for the on-policy baselines gail, causal-gail, ppo-reward (default: 20000)")
-    parser.add_argument("--num-envs", type=int, default=default(64), help="envs stepped side by side (default: 64)")
-    parser.add_argument("--epochs", type=int, default=default(100), help="max BC epochs, early stopping on validation (default: 100)")
-    parser.add_argument("--batch-size", type=int, default=default(256), help="BC minibatch size (default: 256)")
-    parser.add_argument("--lr", type=float, default=default(1e-3), help="learning rate (default: 1e-3)")
-    parser.add_argument("--hidden", type=_int_list, default=default((128, 128)), help="hidden widths, e.g. 128,128")
-    parser.add_argument("--view", choices=("minimal", "identified"), default=default("minimal"),
-                        help="the causal learner's sets: minimal valid ones (default) or the identification result's own")
-    parser.add_argument("--window", type=int, default=default(None),
-                        help="keep only the last K steps of each set (refused unless still a valid π-backdoor; default: "
-                        "exact, over the shortest window holding the minimal sets); the naive learner gets the same")
-    parser.add_argument("--allow-invalid-view", action="store_true", default=default(False),
-                        help="train the causal learner even on sets that are not a valid π-backdoor; every output then "
-                        "labels it 'not a π-backdoor imitator'")
     parser.add_argument(
-        "--imitator", choices=IMITATORS, default=default(ExperimentConfig.imitator),
+        "--episodes",
+        type=int,
+        default=default(200),
+        help="expert episodes per training seed (default: 200)",
+    )
+    parser.add_argument(
+        "--eval-episodes",
+        type=int,
+        default=default(200),
+        help="evaluation episodes per method and seed (default: 200)",
+    )
+    parser.add_argument(
+        "--seeds",
+        type=parse_seeds,
+        default=default(None),
+        help="training seeds: a count or a comma list (default: ExperimentConfig's, 5 seeds)",
+    )
+    parser.add_argument(
+        "--backend",
+        choices=("torch", "highway-env"),
+        default=default("torch"),
+        help="traffic simulator of the highway envs (default: torch, vectorised)",
+    )
+    parser.add_argument(
+        "--brake-light",
+        choices=("exogenous", "physical"),
+        default=default(None),
+        help=_BRAKE_LIGHT_HELP,
+    )
+    parser.add_argument(
+        "--methods",
+        default=default(None),
+        help="comma list of causal-bc, naive-bc, causal-gan, naive-gan, causal-gail, gail, ppo-reward "
+        "(default: causal-bc,naive-bc; the GANs for single-step-highway)",
+    )
+    parser.add_argument(
+        "--frames",
+        type=int,
+        default=default(None),
+        help="env frames for the on-policy baselines gail, causal-gail, ppo-reward (default: 20000)",
+    )
+    parser.add_argument(
+        "--num-envs", type=int, default=default(64), help="envs stepped side by side (default: 64)"
+    )
+    parser.add_argument(
+        "--epochs",
+        type=int,
+        default=default(100),
+        help="max BC epochs, early stopping on validation (default: 100)",
+    )
+    parser.add_argument(
+        "--batch-size", type=int, default=default(256), help="BC minibatch size (default: 256)"
+    )
+    parser.add_argument(
+        "--lr", type=float, default=default(1e-3), help="learning rate (default: 1e-3)"
+    )
+    parser.add_argument(
+        "--hidden", type=_int_list, default=default((128, 128)), help="hidden widths, e.g. 128,128"
+    )
+    parser.add_argument(
+        "--view",
+        choices=("minimal", "identified"),
+        default=default("minimal"),
+        help="the causal learner's sets: minimal valid ones (default) or the identification result's own",
+    )
+    parser.add_argument(
+        "--window",
+        type=int,
+        default=default(None),
+        help="keep only the last K steps of each set (refused unless still a valid π-backdoor; default: "
+        "exact, over the shortest window holding the minimal sets); the naive learner gets the same",
+    )
+    parser.add_argument(
+        "--allow-invalid-view",
+        action="store_true",
+        default=default(False),
+        help="train the causal learner even on sets that are not a valid π-backdoor; every output then "
+        "labels it 'not a π-backdoor imitator'",
+    )
+    parser.add_argument(
+        "--imitator",
+        choices=IMITATORS,
+        default=default(ExperimentConfig.imitator),
         help=f"network of the BC methods: 'mlp' over the whole Z_t, or a sequence imitator ('gru', 'lstm') reading "
         f"each step's own slots once, for exact histories of any length (default: {ExperimentConfig.imitator})",
     )
-    parser.add_argument("--sequence-batch-size", type=int, default=default(ExperimentConfig.sequence_batch_size),
-                        help=f"episodes per minibatch of a sequence imitator (default: {ExperimentConfig.sequence_batch_size})")
-    parser.add_argument("--logger", choices=("wandb", "csv", "tensorboard", "none"), default=default("wandb"),
-                        help="dashboard backend (default: wandb, offline)")
-    parser.add_argument("--force", action="store_true",
-                        help="clear an --out that holds a run of other settings and start over")
-    parser.add_argument("--save-data", action="store_true", default=default(False), help="also save the expert datasets under OUT/data")
-    parser.add_argument("--threads", type=int, default=1,
-                        help="torch threads (default: 1 — fastest for these small networks on few cores, "
-                        "and runs repeat bit for bit)")
+    parser.add_argument(
+        "--sequence-batch-size",
+        type=int,
+        default=default(ExperimentConfig.sequence_batch_size),
+        help=f"episodes per minibatch of a sequence imitator (default: {ExperimentConfig.sequence_batch_size})",
+    )
+    parser.add_argument(
+        "--logger",
+        choices=("wandb", "csv", "tensorboard", "none"),
+        default=default("wandb"),
+        help="dashboard backend (default: wandb, offline)",
+    )
+    parser.add_argument(
+        "--force",
+        action="store_true",
+        help="clear an --out that holds a run of other settings and start over",
+    )
+    parser.add_argument(
+        "--save-data",
+        action="store_true",
+        default=default(False),
+        help="also save the expert datasets under OUT/data",
+    )
+    parser.add_argument(
+        "--threads",
+        type=int,
+        default=1,
+        help="torch threads (default: 1 — fastest for these small networks on few cores, "
+        "and runs repeat bit for bit)",
+    )
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
 
 
 #: the destinations of :func:`add_cell_options` that configure the experiment itself
-_CELL_OPTIONS = ("horizon", "episodes", "eval_episodes", "seeds", "backend", "brake_light", "methods", "frames", "num_envs",
-                 "epochs", "batch_size", "lr", "hidden", "view", "window", "allow_invalid_view", "imitator", "sequence_batch_size", "logger", "save_data",
-                 "no_progress")
+_CELL_OPTIONS = (
+    "horizon",
+    "episodes",
+    "eval_episodes",
+    "seeds",
+    "backend",
+    "brake_light",
+    "methods",
+    "frames",
+    "num_envs",
+    "epochs",
+    "batch_size",
+    "lr",
+    "hidden",
+    "view",
+    "window",
+    "allow_invalid_view",
+    "imitator",
+    "sequence_batch_size",
+    "logger",
+    "save_data",
+    "no_progress",
+)
 
 
 def add_parser(subparsers) -> None:
@@ -239,27 +372,55 @@ def add_parser(subparsers) -> None:
         epilog=_EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    parser.add_argument("env", choices=sorted(ENVIRONMENTS), metavar="ENV", help=f"one of: {', '.join(ENVIRONMENTS)}")
+    parser.add_argument(
+        "env",
+        choices=sorted(ENVIRONMENTS),
+        metavar="ENV",
+        help=f"one of: {', '.join(ENVIRONMENTS)}",
+    )
     add_env_arguments(parser, simulator=False)
-    parser.add_argument("--out", default="outputs/experiment", help="output folder (default: outputs/experiment)")
-    parser.add_argument("--mnist-root", default=None, help="folder of the MNIST IDX files (mnist only)")
+    parser.add_argument(
+        "--out", default="outputs/experiment", help="output folder (default: outputs/experiment)"
+    )
+    parser.add_argument(
+        "--mnist-root", default=None, help="folder of the MNIST IDX files (mnist only)"
+    )
     add_cell_options(parser)
     parser.add_argument("--no-certificate", action="store_true", help="skip the bias certificate")
-    parser.set_defaults(func=run, interrupted="no results.json was written; the same command resumes the run")
+    parser.set_defaults(
+        func=run, interrupted="no results.json was written; the same command resumes the run"
+    )
 
 
 def add_env_arguments(parser: argparse.ArgumentParser, *, simulator: bool = True) -> None:
     """The env options of one cell: ``--preset``, ``--strength``, ``--fog`` (``experiment`` and
     ``certify``), and with ``simulator`` ``--backend`` and ``--brake-light`` (``certify``; the
     experiment takes those from :func:`add_cell_options`)."""
-    parser.add_argument("--preset", default=None,
-                        help="the env's preset (default: its biting one, 'confounded' for the highway envs; "
-                        "'paper' is the reference; `cil-torchrl envs` lists them)")
-    parser.add_argument("--strength", type=float, default=1.0,
-                        help="confounding_strength in [0, 1]: 0 makes W independent of the confounder (default: 1)")
-    parser.add_argument("--fog", choices=FOG_MODES, default=None,
-                        help="how fog is drawn (highway, racetrack; default: the preset's)")
+    parser.add_argument(
+        "--preset",
+        default=None,
+        help="the env's preset (default: its biting one, 'confounded' for the highway envs; "
+        "'paper' is the reference; `cil-torchrl envs` lists them)",
+    )
+    parser.add_argument(
+        "--strength",
+        type=float,
+        default=1.0,
+        help="confounding_strength in [0, 1]: 0 makes W independent of the confounder (default: 1)",
+    )
+    parser.add_argument(
+        "--fog",
+        choices=FOG_MODES,
+        default=None,
+        help="how fog is drawn (highway, racetrack; default: the preset's)",
+    )
     if simulator:
-        parser.add_argument("--backend", choices=("torch", "highway-env"), default="torch",
-                            help="traffic simulator of the highway envs (default: torch, vectorised)")
-        parser.add_argument("--brake-light", choices=("exogenous", "physical"), default=None, help=_BRAKE_LIGHT_HELP)
+        parser.add_argument(
+            "--backend",
+            choices=("torch", "highway-env"),
+            default="torch",
+            help="traffic simulator of the highway envs (default: torch, vectorised)",
+        )
+        parser.add_argument(
+            "--brake-light", choices=("exogenous", "physical"), default=None, help=_BRAKE_LIGHT_HELP
+        )

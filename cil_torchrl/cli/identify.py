@@ -8,6 +8,7 @@ Examples::
     cil-torchrl identify --example highway_sequential
     cil-torchrl identify --graph diagram.json --actions X0,X1 --outcome Y2 --json
 """
+
 from __future__ import annotations
 
 import argparse
@@ -35,16 +36,36 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         "sequential pi-backdoor (Kumor et al. 2021). Exit status 0 imitable, 1 not imitable, 2 bad input.",
     )
     src = p.add_mutually_exclusive_group(required=True)
-    src.add_argument("--graph", metavar="FILE.json", help="a diagram (CausalDiagram.to_json) or problem file")
-    src.add_argument("--example", metavar="NAME", help="a shipped example diagram (see --list-examples)")
-    src.add_argument("--list-examples", action="store_true", help="list the shipped examples and exit")
-    p.add_argument("--actions", metavar="X0,X1", help="comma-separated action nodes (default: the problem file's)")
-    p.add_argument("--outcome", metavar="Y", help="outcome node, or comma-separated nodes (default: the file's)")
+    src.add_argument(
+        "--graph", metavar="FILE.json", help="a diagram (CausalDiagram.to_json) or problem file"
+    )
+    src.add_argument(
+        "--example", metavar="NAME", help="a shipped example diagram (see --list-examples)"
+    )
+    src.add_argument(
+        "--list-examples", action="store_true", help="list the shipped examples and exit"
+    )
     p.add_argument(
-        "--mode", choices=("auto", "single", "sequential"), default="auto",
+        "--actions",
+        metavar="X0,X1",
+        help="comma-separated action nodes (default: the problem file's)",
+    )
+    p.add_argument(
+        "--outcome",
+        metavar="Y",
+        help="outcome node, or comma-separated nodes (default: the file's)",
+    )
+    p.add_argument(
+        "--mode",
+        choices=("auto", "single", "sequential"),
+        default="auto",
         help="auto: single-step for one action, sequential otherwise",
     )
-    p.add_argument("--shrink", action="store_true", help="sequential: shrink the sets to coordinate-wise minimal ones")
+    p.add_argument(
+        "--shrink",
+        action="store_true",
+        help="sequential: shrink the sets to coordinate-wise minimal ones",
+    )
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.set_defaults(func=run)
     return p
@@ -91,7 +112,9 @@ def run(args: argparse.Namespace) -> int:
             }
         print(json.dumps(doc, indent=2))
     else:
-        print(f"diagram: {problem.name} ({len(g)} nodes, {len(g.directed)} directed, {len(g.bidirected)} bidirected edges)")
+        print(
+            f"diagram: {problem.name} ({len(g)} nodes, {len(g.directed)} directed, {len(g.bidirected)} bidirected edges)"
+        )
         print(f"actions: {', '.join(result.actions)}    outcome: {', '.join(result.outcome)}")
         print(f"imitable: {'yes' if result else 'no'} ({result.criterion})")
         for action, z in result.z_sets.items():

@@ -1,4 +1,5 @@
 """``cil-torchrl sweep``: a grid of experiments on Ray, resumable cell by cell."""
+
 from __future__ import annotations
 
 import argparse
@@ -32,7 +33,9 @@ def _comma_list(kind):
         try:
             values = [kind(v.strip()) for v in text.split(",") if v.strip()]
         except ValueError:
-            raise argparse.ArgumentTypeError(f"expected a comma list of {kind.__name__} values, got {text!r}") from None
+            raise argparse.ArgumentTypeError(
+                f"expected a comma list of {kind.__name__} values, got {text!r}"
+            ) from None
         if not values:
             raise argparse.ArgumentTypeError(f"expected at least one value, got {text!r}")
         return values
@@ -47,7 +50,9 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"--threads must be >= 1, got {args.threads}")
     options = cell_settings(args)
     options.pop("progress")  # the cells run without bars; --no-progress hides the sweep's
-    axes = {name: getattr(args, name) for name in _AXIS_TYPES if getattr(args, name, None) is not None}
+    axes = {
+        name: getattr(args, name) for name in _AXIS_TYPES if getattr(args, name, None) is not None
+    }
     if "horizon" in options:  # --horizon: one horizon for every cell
         if "horizons" in axes:
             raise ValueError("give --horizon or --horizons, not both")
@@ -62,14 +67,25 @@ def run(args: argparse.Namespace) -> int:
             raise ValueError("sweep needs --envs (or a --grid file)")
         grid = SweepGrid(**axes, options={"brake_light": "exogenous", **options})
     if args.grid is not None and "brake_light" not in grid.options:
-        grid.options["brake_light"] = "exogenous"  # as `experiment` does: the SCM whose π-backdoor sets exist
-    record = run_sweep(grid, args.out, address=args.address, cpus_per_cell=args.cpus_per_cell,
-                       max_concurrent=args.max_concurrent, threads=args.threads, force=args.force,
-                       progress=not args.no_progress)
+        grid.options["brake_light"] = (
+            "exogenous"  # as `experiment` does: the SCM whose π-backdoor sets exist
+        )
+    record = run_sweep(
+        grid,
+        args.out,
+        address=args.address,
+        cpus_per_cell=args.cpus_per_cell,
+        max_concurrent=args.max_concurrent,
+        threads=args.threads,
+        force=args.force,
+        progress=not args.no_progress,
+    )
     statuses = [cell["status"] for cell in record["cells"]]
     failed = [cell for cell in record["cells"] if cell["status"] == "failed"]
-    print(f"{len(statuses)} cells: {statuses.count('done')} run, {statuses.count('skipped')} already complete, "
-          f"{len(failed)} failed")
+    print(
+        f"{len(statuses)} cells: {statuses.count('done')} run, {statuses.count('skipped')} already complete, "
+        f"{len(failed)} failed"
+    )
     for cell in failed:
         print(f"  failed {cell['name']}: {cell['error']}")
     print(f"sweep: {args.out}/sweep.json\nsummary: {args.out}/summary.md")
@@ -86,18 +102,46 @@ def add_parser(subparsers) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("--grid", default=None, help="a YAML or TOML grid file")
-    parser.add_argument("--envs", type=_comma_list(str), default=None, help="comma list of environments")
-    parser.add_argument("--presets", type=_comma_list(str), default=None, help="comma list of env presets")
-    parser.add_argument("--strengths", type=_comma_list(float), default=None,
-                        help="comma list of confounding strengths (default: 1)")
-    parser.add_argument("--fogs", type=_comma_list(str), default=None,
-                        help=f"comma list of fog modes ({', '.join(FOG_MODES)}; envs without fog get one cell)")
-    parser.add_argument("--horizons", type=_comma_list(int), default=None, help="comma list of horizons")
-    parser.add_argument("--out", default="outputs/sweep", help="the sweep folder (default: outputs/sweep)")
-    parser.add_argument("--address", default=None,
-                        help="an existing Ray cluster: 'auto' or ray://HOST:PORT (default: a local embedded cluster)")
-    parser.add_argument("--cpus-per-cell", type=float, default=1, help="Ray CPUs each cell reserves (default: 1)")
-    parser.add_argument("--max-concurrent", type=int, default=None,
-                        help="at most this many cells at once (default: as many as the cluster's CPUs allow)")
+    parser.add_argument(
+        "--envs", type=_comma_list(str), default=None, help="comma list of environments"
+    )
+    parser.add_argument(
+        "--presets", type=_comma_list(str), default=None, help="comma list of env presets"
+    )
+    parser.add_argument(
+        "--strengths",
+        type=_comma_list(float),
+        default=None,
+        help="comma list of confounding strengths (default: 1)",
+    )
+    parser.add_argument(
+        "--fogs",
+        type=_comma_list(str),
+        default=None,
+        help=f"comma list of fog modes ({', '.join(FOG_MODES)}; envs without fog get one cell)",
+    )
+    parser.add_argument(
+        "--horizons", type=_comma_list(int), default=None, help="comma list of horizons"
+    )
+    parser.add_argument(
+        "--out", default="outputs/sweep", help="the sweep folder (default: outputs/sweep)"
+    )
+    parser.add_argument(
+        "--address",
+        default=None,
+        help="an existing Ray cluster: 'auto' or ray://HOST:PORT (default: a local embedded cluster)",
+    )
+    parser.add_argument(
+        "--cpus-per-cell", type=float, default=1, help="Ray CPUs each cell reserves (default: 1)"
+    )
+    parser.add_argument(
+        "--max-concurrent",
+        type=int,
+        default=None,
+        help="at most this many cells at once (default: as many as the cluster's CPUs allow)",
+    )
     add_cell_options(parser, defaults=False)
-    parser.set_defaults(func=run, interrupted="the running cells were cancelled; the same command completes the missing ones")
+    parser.set_defaults(
+        func=run,
+        interrupted="the running cells were cancelled; the same command completes the missing ones",
+    )

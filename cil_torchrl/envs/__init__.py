@@ -3,6 +3,7 @@
 The environment classes are imported lazily, so ``import cil_torchrl.envs`` does not start
 highway-env (and pygame) until an environment is actually used.
 """
+
 from __future__ import annotations
 
 import importlib

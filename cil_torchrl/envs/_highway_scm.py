@@ -6,6 +6,7 @@ call, so a trajectory depends only on the seed and the actions. The mechanisms f
 highway SCM (``reference-environments.md`` §2.3) with its bugs fixed; ``docs/environments.md``
 lists every deviation.
 """
+
 from __future__ import annotations
 
 import math
@@ -80,7 +81,9 @@ def check_probability(name: str, value: float) -> float:
     return p
 
 
-def check_distribution(name: str, values: Sequence[float], size: int, *, normalised: bool) -> tuple[float, ...]:
+def check_distribution(
+    name: str, values: Sequence[float], size: int, *, normalised: bool
+) -> tuple[float, ...]:
     """``size`` probabilities (summing to one when ``normalised``); ValueError otherwise."""
     try:
         probs = tuple(float(v) for v in values)
@@ -111,20 +114,30 @@ def resolve_traffic_config(traffic_config: TrafficConfig | Mapping | None) -> Tr
             return TrafficConfig(**traffic_config)
         except TypeError as err:
             raise ValueError(f"bad traffic_config {dict(traffic_config)!r}: {err}") from None
-    raise ValueError(f"traffic_config must be a TrafficConfig, a dict or None, got {type(traffic_config).__name__}")
+    raise ValueError(
+        f"traffic_config must be a TrafficConfig, a dict or None, got {type(traffic_config).__name__}"
+    )
 
 
 def build_backend(
-    backend: str | TrafficBackend, batch: int, traffic_config: TrafficConfig | Mapping | None, device, horizon: int
+    backend: str | TrafficBackend,
+    batch: int,
+    traffic_config: TrafficConfig | Mapping | None,
+    device,
+    horizon: int,
 ) -> TrafficBackend:
     """The backend named ``backend`` (or ``backend`` itself, an instance of any
     :class:`TrafficBackend`), checked to hold ``batch`` simulations and to simulate ``horizon``
     decisions faithfully."""
     if isinstance(backend, TrafficBackend):
         if backend.batch_size != batch:
-            raise ValueError(f"the backend holds {backend.batch_size} simulations, the env needs {batch}")
+            raise ValueError(
+                f"the backend holds {backend.batch_size} simulations, the env needs {batch}"
+            )
         if traffic_config is not None and resolve_traffic_config(traffic_config) != backend.config:
-            raise ValueError("traffic_config differs from the given backend's config; pass only one of them")
+            raise ValueError(
+                "traffic_config differs from the given backend's config; pass only one of them"
+            )
     else:
         check_choice("backend", backend, ("highway-env", "torch"))
         backend = make_backend(backend, batch, resolve_traffic_config(traffic_config), device)
@@ -139,7 +152,9 @@ def build_backend(
 
 
 # ---------------------------------------------------------------------- random primitives
-def bernoulli(p: torch.Tensor | float, shape: torch.Size, generator: torch.Generator) -> torch.Tensor:
+def bernoulli(
+    p: torch.Tensor | float, shape: torch.Size, generator: torch.Generator
+) -> torch.Tensor:
     """Bool samples with ``P(True) = p`` (one uniform draw per element)."""
     return torch.rand(shape, generator=generator, device=generator.device) < p
 
@@ -153,7 +168,9 @@ class FogProcess:
     ``Bern(p)`` draw (so ``P(U_t = 1) = p`` at every step). Each call draws two uniforms per env.
     """
 
-    def __init__(self, mode: str, prob: float, persistence: float, batch: int, generator: torch.Generator) -> None:
+    def __init__(
+        self, mode: str, prob: float, persistence: float, batch: int, generator: torch.Generator
+    ) -> None:
         self.mode = check_choice("fog mode", mode, FOG_MODES)
         self.prob = prob
         self.persistence = persistence
@@ -182,7 +199,9 @@ def tailgating(state) -> torch.Tensor:
     return state["front_exists"] & (state["front_gap"] < DANGER_DISTANCE)
 
 
-def perceive_lane(true_lane: torch.Tensor, fog: torch.Tensor, l_dist: Sequence[float], lanes: int, generator) -> torch.Tensor:
+def perceive_lane(
+    true_lane: torch.Tensor, fog: torch.Tensor, l_dist: Sequence[float], lanes: int, generator
+) -> torch.Tensor:
     """The lane reading ``L``: the true lane in clear weather; in fog ``true + {-1, 0, +1}``
     with probabilities ``l_dist``, falling back to the true lane off the road."""
     r = torch.rand(true_lane.shape, generator=generator, device=generator.device)
@@ -212,7 +231,9 @@ def brake_light(state, i_prob: float, mode: str, generator) -> torch.Tensor:
     return state["front_exists"] & (r < p)
 
 
-def lanes_open(state, perceived_lane: torch.Tensor, lanes: int) -> tuple[torch.Tensor, torch.Tensor]:
+def lanes_open(
+    state, perceived_lane: torch.Tensor, lanes: int
+) -> tuple[torch.Tensor, torch.Tensor]:
     """``(A, B)``: whether the lanes left / right of the *perceived* lane have room to merge
     (the vehicle ahead in it at least MERGE_FRONT_GAP away, the one behind MERGE_REAR_GAP)."""
 
@@ -238,14 +259,21 @@ def warning_table(w_probs: Sequence[float], u_prob: float, strength: float) -> t
     return (1.0 - strength) * mean + strength * w
 
 
-def warning_light(brake: torch.Tensor, fog: torch.Tensor, table: torch.Tensor, generator) -> torch.Tensor:
+def warning_light(
+    brake: torch.Tensor, fog: torch.Tensor, table: torch.Tensor, generator
+) -> torch.Tensor:
     """The dashboard warning ``W ~ Bern(table[I, U])`` (one uniform draw per env)."""
     p = table.to(brake.device)[brake.long(), fog.long()]
     return bernoulli(p, brake.shape, generator)
 
 
 def fog_evidence(
-    *, prev_action: torch.Tensor, prev_lane: torch.Tensor, has_prev: torch.Tensor, lane: torch.Tensor, lanes: int
+    *,
+    prev_action: torch.Tensor,
+    prev_lane: torch.Tensor,
+    has_prev: torch.Tensor,
+    lane: torch.Tensor,
+    lanes: int,
 ) -> torch.Tensor:
     """The expert's fog detector: after the first step, the lane expected from ``L_{t-1}`` and
     ``X_{t-1}`` (clamped to the road) differs from the reading ``L_t``."""
@@ -276,10 +304,18 @@ def expert_action(
        driving carefully; otherwise SLOWER.
     4. Otherwise FASTER, or IDLE when driving carefully.
     """
-    careful = fog_evidence(prev_action=prev_action, prev_lane=prev_lane, has_prev=has_prev, lane=lane, lanes=lanes)
+    careful = fog_evidence(
+        prev_action=prev_action, prev_lane=prev_lane, has_prev=has_prev, lane=lane, lanes=lanes
+    )
     free = torch.where(careful, IDLE, FASTER)
-    dodge = torch.where(~careful & left_open, LANE_LEFT, torch.where(~careful & right_open, LANE_RIGHT, SLOWER))
-    obey = brake & tailgate if check_choice("brake_response", brake_response, BRAKE_RESPONSES) == "tailgating" else brake
+    dodge = torch.where(
+        ~careful & left_open, LANE_LEFT, torch.where(~careful & right_open, LANE_RIGHT, SLOWER)
+    )
+    obey = (
+        brake & tailgate
+        if check_choice("brake_response", brake_response, BRAKE_RESPONSES) == "tailgating"
+        else brake
+    )
     action = torch.where(obey, SLOWER, torch.where(tailgate, dodge, free))
     return action.long()
 
@@ -304,7 +340,11 @@ def step_reward(
     bad_merge = ((action == LANE_LEFT) & ~left_open) | ((action == LANE_RIGHT) & ~right_open)
     faster = action == FASTER
     speed = speed_after.to(torch.float32)
-    fog_faster_reward = 0.5 * speed if fog_faster == "half_speed" else torch.full_like(speed, RECKLESS_PENALTY["fog"])
+    fog_faster_reward = (
+        0.5 * speed
+        if fog_faster == "half_speed"
+        else torch.full_like(speed, RECKLESS_PENALTY["fog"])
+    )
     reward = torch.where(fog & faster, fog_faster_reward, speed)
     reckless = torch.where(fog, RECKLESS_PENALTY["fog"], RECKLESS_PENALTY["clear"])
     reward = torch.where(tailgate & faster, reckless, reward)

@@ -45,6 +45,7 @@ From these the oracle (perfectly fitted) imitators resample the cue from ``P(H |
 average ``(P(h | Z, W) - P(h | Z)) / P(h | Z, W, U) * return-to-go`` over expert steps. The
 defaults raise :class:`NotImplementedError`.
 """
+
 from __future__ import annotations
 
 import abc
@@ -85,14 +86,22 @@ def check_device(device: torch.device | str | None) -> torch.device | None:
     if device.type == "cuda":
         if not torch.cuda.is_available():
             built = torch.version.cuda
-            why = f"torch {torch.__version__} is built with CUDA {built}, but no CUDA device is usable" if built else (
-                f"torch {torch.__version__} is built without CUDA"
+            why = (
+                f"torch {torch.__version__} is built with CUDA {built}, but no CUDA device is usable"
+                if built
+                else (f"torch {torch.__version__} is built without CUDA")
             )
-            raise ValueError(f"device={str(device)!r} requested, but CUDA is not available here ({why}); use device='cpu'")
+            raise ValueError(
+                f"device={str(device)!r} requested, but CUDA is not available here ({why}); use device='cpu'"
+            )
         if device.index is not None and device.index >= torch.cuda.device_count():
-            raise ValueError(f"device={str(device)!r}: this machine has {torch.cuda.device_count()} CUDA device(s)")
+            raise ValueError(
+                f"device={str(device)!r}: this machine has {torch.cuda.device_count()} CUDA device(s)"
+            )
     elif device.type == "mps" and not torch.backends.mps.is_available():
-        raise ValueError(f"device={str(device)!r} requested, but MPS is not available here; use device='cpu'")
+        raise ValueError(
+            f"device={str(device)!r} requested, but MPS is not available here; use device='cpu'"
+        )
     return device
 
 
@@ -129,7 +138,9 @@ class Variable:
 
     def __post_init__(self) -> None:
         if self.kind not in ("discrete", "continuous"):
-            raise ValueError(f"Variable {self.name!r}: kind must be 'discrete' or 'continuous', got {self.kind!r}")
+            raise ValueError(
+                f"Variable {self.name!r}: kind must be 'discrete' or 'continuous', got {self.kind!r}"
+            )
         if self.kind == "discrete" and (self.n is None or self.n < 2):
             raise ValueError(f"Variable {self.name!r}: a discrete variable needs n >= 2 categories")
 
@@ -179,7 +190,9 @@ class ConfoundedEnv(EnvBase):
     action: Variable
     outcome: str = "Y"
     #: preset name -> constructor arguments; ``"paper"`` is the reference parameterisation
-    presets: ClassVar[Mapping[str, Mapping[str, Any]]] = MappingProxyType({"paper": MappingProxyType({})})
+    presets: ClassVar[Mapping[str, Mapping[str, Any]]] = MappingProxyType(
+        {"paper": MappingProxyType({})}
+    )
     #: the preset ``cil-torchrl experiment`` and ``ExperimentConfig`` use unless told otherwise
     experiment_preset: ClassVar[str] = "paper"
     #: the hidden discrete cue the expert reads (a latent variable); ``None``: no certificate
@@ -201,9 +214,13 @@ class ConfoundedEnv(EnvBase):
         try:
             strength = float(confounding_strength)
         except (TypeError, ValueError):
-            raise ValueError(f"confounding_strength must be a number in [0, 1], got {confounding_strength!r}") from None
+            raise ValueError(
+                f"confounding_strength must be a number in [0, 1], got {confounding_strength!r}"
+            ) from None
         if not 0.0 <= strength <= 1.0:  # also rejects NaN
-            raise ValueError(f"confounding_strength must lie in [0, 1], got {confounding_strength!r}")
+            raise ValueError(
+                f"confounding_strength must lie in [0, 1], got {confounding_strength!r}"
+            )
         batch_size = torch.Size(batch_size)
         if len(batch_size) > 1:
             raise ValueError(f"batch_size must be () or (N,), got {tuple(batch_size)}")
@@ -223,7 +240,9 @@ class ConfoundedEnv(EnvBase):
     def check_preset(cls, preset: str) -> str:
         """``preset`` if it names one of :attr:`presets`; ValueError naming the choices otherwise."""
         if not isinstance(preset, str) or preset not in cls.presets:
-            raise ValueError(f"unknown preset {preset!r} for {cls.__name__}; choose one of {list(cls.presets)}")
+            raise ValueError(
+                f"unknown preset {preset!r} for {cls.__name__}; choose one of {list(cls.presets)}"
+            )
         return preset
 
     @classmethod
@@ -293,7 +312,9 @@ class ConfoundedEnv(EnvBase):
         for v in (*cls.variables, cls.action):
             if v.name == name:
                 return v
-        raise KeyError(f"{cls.__name__} has no variable {name!r}; it has {[v.name for v in (*cls.variables, cls.action)]}")
+        raise KeyError(
+            f"{cls.__name__} has no variable {name!r}; it has {[v.name for v in (*cls.variables, cls.action)]}"
+        )
 
     @abc.abstractmethod
     def causal_diagram(self, horizon: int | None = None) -> CausalDiagram:
@@ -362,7 +383,9 @@ class ConfoundedEnv(EnvBase):
         """
 
     @abc.abstractmethod
-    def _scm_step(self, action: torch.Tensor) -> tuple[Mapping[str, torch.Tensor], torch.Tensor, torch.Tensor]:
+    def _scm_step(
+        self, action: torch.Tensor
+    ) -> tuple[Mapping[str, torch.Tensor], torch.Tensor, torch.Tensor]:
         """Apply ``action`` (validated) and return ``(values, reward, terminated)``.
 
         ``values`` as in :meth:`_scm_reset`, for the next step; ``reward`` shaped
@@ -378,7 +401,9 @@ class ConfoundedEnv(EnvBase):
     def _pack(self, values: Mapping[str, torch.Tensor]) -> TensorDict:
         missing = {v.name for v in self.variables} - set(values)
         if missing or "expert_action" not in values:
-            raise RuntimeError(f"{type(self).__name__} SCM hook did not return {sorted(missing) or ['expert_action']}")
+            raise RuntimeError(
+                f"{type(self).__name__} SCM hook did not return {sorted(missing) or ['expert_action']}"
+            )
         out = TensorDict(
             {
                 **{("observed", v.name): values[v.name] for v in self.variables if v.observed},
@@ -406,21 +431,31 @@ class ConfoundedEnv(EnvBase):
     def _validate_action(self, action: torch.Tensor) -> torch.Tensor:
         expected = self.action_spec.shape
         if action.shape != expected:
-            raise ValueError(f"{type(self).__name__}: action must have shape {tuple(expected)}, got {tuple(action.shape)}")
+            raise ValueError(
+                f"{type(self).__name__}: action must have shape {tuple(expected)}, got {tuple(action.shape)}"
+            )
         if self.action.kind == "discrete":
             if action.is_floating_point() or action.dtype == torch.bool:
-                raise ValueError(f"{type(self).__name__}: a discrete action must be an integer tensor, got {action.dtype}")
+                raise ValueError(
+                    f"{type(self).__name__}: a discrete action must be an integer tensor, got {action.dtype}"
+                )
             bad = (action < 0) | (action >= self.action.n)
             if bad.any():
-                raise ValueError(f"{type(self).__name__}: actions must lie in 0..{self.action.n - 1}, got {action[bad].tolist()}")
+                raise ValueError(
+                    f"{type(self).__name__}: actions must lie in 0..{self.action.n - 1}, got {action[bad].tolist()}"
+                )
             return action.to(torch.int64)
         if not action.is_floating_point():
-            raise ValueError(f"{type(self).__name__}: a continuous action must be a float tensor, got {action.dtype}")
+            raise ValueError(
+                f"{type(self).__name__}: a continuous action must be a float tensor, got {action.dtype}"
+            )
         if torch.isnan(action).any():
             raise ValueError(f"{type(self).__name__}: action contains NaN")
         low, high = self.action.low, self.action.high
         if low is not None and high is not None and ((action < low) | (action > high)).any():
-            raise ValueError(f"{type(self).__name__}: actions must lie in [{low}, {high}], got {action.flatten().tolist()[:8]}")
+            raise ValueError(
+                f"{type(self).__name__}: actions must lie in [{low}, {high}], got {action.flatten().tolist()[:8]}"
+            )
         return action.to(torch.float32)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:

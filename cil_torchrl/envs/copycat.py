@@ -21,6 +21,7 @@ near-copy of the previous action, so a learner that leans on it (finite data, a 
 drops ``X_{t-1}``, regularisation) can brake because it braked — copycat lock-in (de Haan et al.
 2019). The env provides the measures: :func:`lock_in_rate` and :func:`agreement`.
 """
+
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
@@ -38,7 +39,14 @@ from cil_torchrl.envs.rendering import caption, draw_traffic_overlays, fill_rect
 if TYPE_CHECKING:
     from cil_torchrl.identify import CausalDiagram, StepTemplate
 
-__all__ = ["ABS_COLOUR", "COPYCAT_PRESETS", "CopycatHighwayEnv", "agreement", "copycat_variables", "lock_in_rate"]
+__all__ = [
+    "ABS_COLOUR",
+    "COPYCAT_PRESETS",
+    "CopycatHighwayEnv",
+    "agreement",
+    "copycat_variables",
+    "lock_in_rate",
+]
 
 #: preset name -> SCM arguments (one regime so far: the default)
 COPYCAT_PRESETS = MappingProxyType({
@@ -51,12 +59,22 @@ ABS_COLOUR = (255, 0, 255)
 def copycat_variables(lanes: int) -> tuple[Variable, ...]:
     """The per-step variables of the copycat highway on a road of ``lanes`` lanes."""
     return (
-        Variable("D", "discrete", observed=True, n=2, description="tailgating: front gap below 20 m"),
+        Variable(
+            "D", "discrete", observed=True, n=2, description="tailgating: front gap below 20 m"
+        ),
         Variable("L", "discrete", observed=True, n=lanes, description="lane of the ego"),
         Variable("A", "discrete", observed=True, n=2, description="left lane open"),
         Variable("B", "discrete", observed=True, n=2, description="right lane open"),
-        Variable("K", "discrete", observed=True, n=2, description="ABS light: lit after the ego's SLOWER"),
-        Variable("I", "discrete", observed=False, n=2, description="front car's brake light (persistent, expert only)"),
+        Variable(
+            "K", "discrete", observed=True, n=2, description="ABS light: lit after the ego's SLOWER"
+        ),
+        Variable(
+            "I",
+            "discrete",
+            observed=False,
+            n=2,
+            description="front car's brake light (persistent, expert only)",
+        ),
         Variable("speed", "continuous", observed=False, description="ego speed in m/s (part of S)"),
     )
 
@@ -80,7 +98,9 @@ def lock_in_rate(actions: torch.Tensor, mask: torch.Tensor, run: int = 5) -> dic
         {'rate': 0.5, 'episodes': 2}
     """
     if actions.shape != mask.shape or actions.ndim != 2:
-        raise ValueError(f"actions and mask must both be [E, T], got {tuple(actions.shape)} and {tuple(mask.shape)}")
+        raise ValueError(
+            f"actions and mask must both be [E, T], got {tuple(actions.shape)} and {tuple(mask.shape)}"
+        )
     if isinstance(run, bool) or not isinstance(run, int) or run < 1:
         raise ValueError(f"run must be an integer >= 1, got {run!r}")
     slower = (actions == scm.SLOWER) & mask
@@ -91,7 +111,10 @@ def lock_in_rate(actions: torch.Tensor, mask: torch.Tensor, run: int = 5) -> dic
     window = slower.gather(1, steps.clamp(max=actions.shape[1] - 1)) & inside
     locked = window.all(1) & has
     episodes = int(has.sum())
-    return {"rate": float(locked.sum()) / episodes if episodes else float("nan"), "episodes": episodes}
+    return {
+        "rate": float(locked.sum()) / episodes if episodes else float("nan"),
+        "episodes": episodes,
+    }
 
 
 def agreement(predicted: torch.Tensor, target: torch.Tensor, mask: torch.Tensor) -> float:
@@ -104,7 +127,9 @@ def agreement(predicted: torch.Tensor, target: torch.Tensor, mask: torch.Tensor)
         1.0
     """
     if not (predicted.shape == target.shape == mask.shape):
-        raise ValueError(f"shapes differ: {tuple(predicted.shape)}, {tuple(target.shape)}, {tuple(mask.shape)}")
+        raise ValueError(
+            f"shapes differ: {tuple(predicted.shape)}, {tuple(target.shape)}, {tuple(mask.shape)}"
+        )
     n = int(mask.sum())
     if n == 0:
         raise ValueError("agreement over an empty mask")
@@ -140,7 +165,13 @@ class CopycatHighwayEnv(ConfoundedEnv):
     presets = COPYCAT_PRESETS
     experiment_preset = "copycat"
     variables = copycat_variables(4)
-    action = Variable("X", "discrete", observed=True, n=5, description="meta-action: LANE_LEFT, IDLE, LANE_RIGHT, FASTER, SLOWER")
+    action = Variable(
+        "X",
+        "discrete",
+        observed=True,
+        n=5,
+        description="meta-action: LANE_LEFT, IDLE, LANE_RIGHT, FASTER, SLOWER",
+    )
     action_names = ("left", "idle", "right", "faster", "slower")
 
     def __init__(
@@ -159,16 +190,30 @@ class CopycatHighwayEnv(ConfoundedEnv):
         k_on: float | None = None,
         k_off: float | None = None,
     ) -> None:
-        given = backend.config if isinstance(backend, TrafficBackend) and traffic_config is None else traffic_config
+        given = (
+            backend.config
+            if isinstance(backend, TrafficBackend) and traffic_config is None
+            else traffic_config
+        )
         self.traffic_config = scm.resolve_traffic_config(given)
-        p = self.preset_arguments(preset, brake_prob=brake_prob, brake_persistence=brake_persistence, k_on=k_on, k_off=k_off)
+        p = self.preset_arguments(
+            preset,
+            brake_prob=brake_prob,
+            brake_persistence=brake_persistence,
+            k_on=k_on,
+            k_off=k_off,
+        )
         self.brake_prob = scm.check_probability("brake_prob", p["brake_prob"])
         self.brake_persistence = scm.check_probability("brake_persistence", p["brake_persistence"])
         self.k_on = scm.check_probability("k_on", p["k_on"])
         self.k_off = scm.check_probability("k_off", p["k_off"])
         self.variables = copycat_variables(self.traffic_config.lanes_count)
         super().__init__(
-            horizon=horizon, batch_size=batch_size, seed=seed, device=device, confounding_strength=confounding_strength,
+            horizon=horizon,
+            batch_size=batch_size,
+            seed=seed,
+            device=device,
+            confounding_strength=confounding_strength,
             preset=preset,
         )
         n = max(self.batch_size.numel(), 1)
@@ -176,9 +221,13 @@ class CopycatHighwayEnv(ConfoundedEnv):
         s = self.confounding_strength
         #: ``P(K = 1 | X_{t-1} = SLOWER)``, ``P(K = 1)`` otherwise
         self.abs_probabilities = (s * self.k_on + (1.0 - s) * self.k_off, self.k_off)
-        self._brake = scm.FogProcess("markov", self.brake_prob, self.brake_persistence, n, self.generator)
+        self._brake = scm.FogProcess(
+            "markov", self.brake_prob, self.brake_persistence, n, self.generator
+        )
         zeros = torch.zeros(n, dtype=torch.int64, device=self.device)
-        self._nodes = {v.name: zeros.clone() if v.kind == "discrete" else zeros.float() for v in self.variables}
+        self._nodes = {
+            v.name: zeros.clone() if v.kind == "discrete" else zeros.float() for v in self.variables
+        }
         self._nodes["expert_action"] = zeros.clone()
         self._braked = torch.zeros(n, dtype=torch.bool, device=self.device)
 
@@ -209,7 +258,9 @@ class CopycatHighwayEnv(ConfoundedEnv):
 
     def _scm_reset(self, mask: torch.Tensor) -> dict[str, torch.Tensor]:
         mask = mask.reshape(-1)
-        seeds = torch.randint(0, 2**31 - 1, mask.shape, generator=self.generator, device=self.device)
+        seeds = torch.randint(
+            0, 2**31 - 1, mask.shape, generator=self.generator, device=self.device
+        )
         self.backend.reset(mask, seeds)
         self._braked = self._braked & ~mask
         fresh = self._sample_nodes(self.backend.state(), self._brake.reset(mask))
@@ -217,16 +268,24 @@ class CopycatHighwayEnv(ConfoundedEnv):
             self._nodes[name] = torch.where(mask, value, self._nodes[name])
         return self._publish()
 
-    def _scm_step(self, action: torch.Tensor) -> tuple[dict[str, torch.Tensor], torch.Tensor, torch.Tensor]:
+    def _scm_step(
+        self, action: torch.Tensor
+    ) -> tuple[dict[str, torch.Tensor], torch.Tensor, torch.Tensor]:
         action = action.reshape(-1)
         self.backend.step(action)
         state = self.backend.state()
         n = self._nodes
         no_fog = torch.zeros_like(self._braked)
-        reward = scm.step_reward(action, n["D"].bool(), n["A"].bool(), n["B"].bool(), no_fog, state["ego_speed"])
+        reward = scm.step_reward(
+            action, n["D"].bool(), n["A"].bool(), n["B"].bool(), no_fog, state["ego_speed"]
+        )
         self._braked = action == scm.SLOWER
         self._nodes = self._sample_nodes(state, self._brake.step())
-        return self._publish(), reward.reshape(self.batch_size), state["crashed"].reshape(self.batch_size)
+        return (
+            self._publish(),
+            reward.reshape(self.batch_size),
+            state["crashed"].reshape(self.batch_size),
+        )
 
     # ------------------------------------------------------------------ causal diagram
     def step_template(self) -> StepTemplate:
@@ -286,7 +345,12 @@ class CopycatHighwayEnv(ConfoundedEnv):
         if n["K"]:
             ego, scale = pixels["ego"], pixels_per_metre(pixels, cfg.lane_width)
             size = (0.8 * scale, 1.6 * scale)
-            fill_rect(out, (ego[0] - cfg.vehicle_length * scale / 2 + size[0] / 2, ego[1]), size, ABS_COLOUR)
+            fill_rect(
+                out,
+                (ego[0] - cfg.vehicle_length * scale / 2 + size[0] / 2, ego[1]),
+                size,
+                ABS_COLOUR,
+            )
         return caption(out, text)
 
     def close(self, *, raise_if_closed: bool = True) -> None:

@@ -6,6 +6,7 @@ driver), so each env evaluates its expert inside the SCM and publishes the decis
 collecting with an imitator is an interventional rollout (``do(π)``); :class:`SwitchPolicy`
 hands control from the expert to an imitator at a chosen step (PCH mixing).
 """
+
 from __future__ import annotations
 
 import torch
@@ -65,7 +66,9 @@ class SwitchPolicy(TensorDictModuleBase):
             raise ValueError(f"switch_step must be an integer >= 0, got {switch_step!r}")
         self.imitator = imitator
         self.switch_step = switch_step
-        self.in_keys = sorted({"expert_action", "step_count", *getattr(imitator, "in_keys", [])}, key=str)
+        self.in_keys = sorted(
+            {"expert_action", "step_count", *getattr(imitator, "in_keys", [])}, key=str
+        )
         self.out_keys = ["action"]
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:

@@ -24,6 +24,7 @@ with the reference's 0.9 / 0.1 in clear weather and fires with 0.1 whatever ``I`
 speeding up in fog earns the fog's reckless-driving penalty (-20) instead of half the speed.
 ``docs/environments.md`` derives what each does to the naive imitator.
 """
+
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
@@ -59,21 +60,55 @@ HIGHWAY_PRESETS = MappingProxyType({
     }),
 })  # fmt: skip
 
-_ACTION = Variable("X", "discrete", observed=True, n=5, description="meta-action: LANE_LEFT, IDLE, LANE_RIGHT, FASTER, SLOWER")
+_ACTION = Variable(
+    "X",
+    "discrete",
+    observed=True,
+    n=5,
+    description="meta-action: LANE_LEFT, IDLE, LANE_RIGHT, FASTER, SLOWER",
+)
 
 
 def highway_variables(lanes: int) -> tuple[Variable, ...]:
     """The per-step variables of the sequential highway SCM on a road of ``lanes`` lanes."""
     return (
-        Variable("D", "discrete", observed=True, n=2, description="tailgating: front gap below 20 m"),
-        Variable("L", "discrete", observed=True, n=lanes, description="lane reading (noisy in fog)"),
-        Variable("A", "discrete", observed=True, n=2, description="left lane (of the reading) open"),
-        Variable("B", "discrete", observed=True, n=2, description="right lane (of the reading) open"),
-        Variable("W", "discrete", observed=True, n=2, description="dashboard warning light (red herring)"),
-        Variable("I", "discrete", observed=False, n=2, description="front car's brake light (expert only)"),
+        Variable(
+            "D", "discrete", observed=True, n=2, description="tailgating: front gap below 20 m"
+        ),
+        Variable(
+            "L", "discrete", observed=True, n=lanes, description="lane reading (noisy in fog)"
+        ),
+        Variable(
+            "A", "discrete", observed=True, n=2, description="left lane (of the reading) open"
+        ),
+        Variable(
+            "B", "discrete", observed=True, n=2, description="right lane (of the reading) open"
+        ),
+        Variable(
+            "W", "discrete", observed=True, n=2, description="dashboard warning light (red herring)"
+        ),
+        Variable(
+            "I",
+            "discrete",
+            observed=False,
+            n=2,
+            description="front car's brake light (expert only)",
+        ),
         Variable("U", "discrete", observed=False, n=2, description="fog"),
-        Variable("lane", "discrete", observed=False, n=lanes, description="true lane of the ego (part of S)"),
-        Variable("brake", "discrete", observed=False, n=2, description="front car really braking (part of S)"),
+        Variable(
+            "lane",
+            "discrete",
+            observed=False,
+            n=lanes,
+            description="true lane of the ego (part of S)",
+        ),
+        Variable(
+            "brake",
+            "discrete",
+            observed=False,
+            n=2,
+            description="front car really braking (part of S)",
+        ),
         Variable("speed", "continuous", observed=False, description="ego speed in m/s (part of S)"),
     )
 
@@ -148,7 +183,11 @@ class HighwayEnv(ConfoundedEnv):
             fog_persistence=fog_persistence, brake_light=brake_light, brake_response=brake_response,
             fog_faster=fog_faster,
         )  # fmt: skip
-        given = backend.config if isinstance(backend, TrafficBackend) and traffic_config is None else traffic_config
+        given = (
+            backend.config
+            if isinstance(backend, TrafficBackend) and traffic_config is None
+            else traffic_config
+        )
         self.traffic_config = scm.resolve_traffic_config(given)
         self.u_prob = scm.check_probability("u_prob", p["u_prob"])
         self.l_dist = scm.check_distribution("l_dist", p["l_dist"], 3, normalised=True)
@@ -157,11 +196,17 @@ class HighwayEnv(ConfoundedEnv):
         self.fog = scm.check_choice("fog mode", p["fog"], scm.FOG_MODES)
         self.fog_persistence = scm.check_probability("fog_persistence", p["fog_persistence"])
         self.brake_light = scm.check_choice("brake_light", p["brake_light"], scm.BRAKE_LIGHT_MODES)
-        self.brake_response = scm.check_choice("brake_response", p["brake_response"], scm.BRAKE_RESPONSES)
+        self.brake_response = scm.check_choice(
+            "brake_response", p["brake_response"], scm.BRAKE_RESPONSES
+        )
         self.fog_faster = scm.check_choice("fog_faster", p["fog_faster"], scm.FOG_FASTER_REWARDS)
         self.variables = highway_variables(self.traffic_config.lanes_count)
         super().__init__(
-            horizon=horizon, batch_size=batch_size, seed=seed, device=device, confounding_strength=confounding_strength,
+            horizon=horizon,
+            batch_size=batch_size,
+            seed=seed,
+            device=device,
+            confounding_strength=confounding_strength,
             preset=preset,
         )
         n = max(self.batch_size.numel(), 1)
@@ -220,7 +265,9 @@ class HighwayEnv(ConfoundedEnv):
 
     def _scm_reset(self, mask: torch.Tensor) -> dict[str, torch.Tensor]:
         mask = mask.reshape(-1)
-        seeds = torch.randint(0, 2**31 - 1, mask.shape, generator=self.generator, device=self.device)
+        seeds = torch.randint(
+            0, 2**31 - 1, mask.shape, generator=self.generator, device=self.device
+        )
         self.backend.reset(mask, seeds)
         fresh = self._sample_nodes(self.backend.state(), self._fog.reset(mask))
         for name, value in fresh.items():
@@ -229,19 +276,31 @@ class HighwayEnv(ConfoundedEnv):
         self._nodes["expert_action"] = self._expert()
         return self._publish()
 
-    def _scm_step(self, action: torch.Tensor) -> tuple[dict[str, torch.Tensor], torch.Tensor, torch.Tensor]:
+    def _scm_step(
+        self, action: torch.Tensor
+    ) -> tuple[dict[str, torch.Tensor], torch.Tensor, torch.Tensor]:
         action = action.reshape(-1)
         self.backend.step(action)
         state = self.backend.state()
         n = self._nodes
         reward = scm.step_reward(
-            action, n["D"].bool(), n["A"].bool(), n["B"].bool(), n["U"].bool(), state["ego_speed"], self.fog_faster
+            action,
+            n["D"].bool(),
+            n["A"].bool(),
+            n["B"].bool(),
+            n["U"].bool(),
+            state["ego_speed"],
+            self.fog_faster,
         )
         self._prev_action, self._prev_lane = action.clone(), n["L"].clone()
         self._has_prev = torch.ones_like(self._has_prev)
         self._nodes = self._sample_nodes(state, self._fog.step())
         self._nodes["expert_action"] = self._expert()
-        return self._publish(), reward.reshape(self.batch_size), state["crashed"].reshape(self.batch_size)
+        return (
+            self._publish(),
+            reward.reshape(self.batch_size),
+            state["crashed"].reshape(self.batch_size),
+        )
 
     # ------------------------------------------------------------------ certificate hooks
     def cue_cells(self, tensordict: TensorDictBase | None = None) -> dict[str, torch.Tensor]:
@@ -260,13 +319,19 @@ class HighwayEnv(ConfoundedEnv):
                 cells above are wrong, and the env is not π-backdoor imitable anyway).
         """
         if self.brake_light != "exogenous":
-            raise ValueError("the certificate needs brake_light='exogenous' (the physical brake light is not imitable)")
+            raise ValueError(
+                "the certificate needs brake_light='exogenous' (the physical brake light is not imitable)"
+            )
         n = self._nodes
         evidence = scm.fog_evidence(
             prev_action=self._prev_action, prev_lane=self._prev_lane, has_prev=self._has_prev, lane=n["L"],
             lanes=self.traffic_config.lanes_count,
         )  # fmt: skip
-        cells = {"causal": torch.zeros_like(n["W"]), "naive": 2 * n["W"] + evidence.long(), "behaviour": 2 * n["W"] + n["U"]}
+        cells = {
+            "causal": torch.zeros_like(n["W"]),
+            "naive": 2 * n["W"] + evidence.long(),
+            "behaviour": 2 * n["W"] + n["U"],
+        }
         return {k: v.reshape(self.batch_size) for k, v in cells.items()}
 
     def expert_action_given_cue(self, tensordict: TensorDictBase | None = None) -> torch.Tensor:

@@ -7,6 +7,7 @@ S_t`` and the fog ``U_t`` (``r_t`` reads the ego's speed after the action, which
 state ``S_t`` and ``X_t`` determine), and the imitation outcome is the return node
 ``Y{T} = Σ_t Y_t`` whose parents are the per-step reward nodes.
 """
+
 from __future__ import annotations
 
 from typing import TYPE_CHECKING

@@ -31,6 +31,7 @@ Why the expert ignores the gust: an expert that reacted to ``U_t`` (a windsock t
 see) would open ``X_t <- U_t -> S_{t+1} -> Y``, which no set of observed nodes blocks; the hidden
 cue the expert obeys is the call, which reaches ``Y`` only through ``X_t``.
 """
+
 from __future__ import annotations
 
 from collections.abc import Sequence
@@ -95,9 +96,17 @@ _OBSERVATION = Variable(
 )  # fmt: skip
 _VARIABLES = (
     _OBSERVATION,
-    Variable("W", "discrete", observed=True, n=2, description="comm light (lit by calls; a gust's static lights it)"),
+    Variable(
+        "W",
+        "discrete",
+        observed=True,
+        n=2,
+        description="comm light (lit by calls; a gust's static lights it)",
+    ),
     Variable("R", "discrete", observed=False, n=2, description="tower's hold call (expert only)"),
-    Variable("U", "discrete", observed=False, n=2, description="gust: gymnasium's wind and turbulence on"),
+    Variable(
+        "U", "discrete", observed=False, n=2, description="gust: gymnasium's wind and turbulence on"
+    ),
 )
 
 
@@ -113,7 +122,9 @@ def require_box2d():
     except Exception as err:  # gymnasium raises DependencyNotInstalled (not an ImportError)
         if type(err).__name__ != "DependencyNotInstalled":
             raise
-        raise ImportError(f"the lunar-lander environments need Box2D: pip install 'cil-torchrl[box2d]' ({err})") from err
+        raise ImportError(
+            f"the lunar-lander environments need Box2D: pip install 'cil-torchrl[box2d]' ({err})"
+        ) from err
     return lunar_lander
 
 
@@ -149,7 +160,9 @@ def heuristic_action(obs: np.ndarray, continuous: bool) -> np.ndarray:
     """
     angle_todo, hover_todo = _heuristic_todo(np.asarray(obs, np.float64))
     if continuous:
-        return np.clip(np.stack([hover_todo * 20 - 1, -angle_todo * 20], -1), -1.0, 1.0).astype(np.float32)
+        return np.clip(np.stack([hover_todo * 20 - 1, -angle_todo * 20], -1), -1.0, 1.0).astype(
+            np.float32
+        )
     action = np.where(angle_todo > 0.05, LEFT_ENGINE, NOOP)
     action = np.where(angle_todo < -0.05, RIGHT_ENGINE, action)
     main = (hover_todo > np.abs(angle_todo)) & (hover_todo > 0.05)
@@ -221,7 +234,9 @@ class LunarLanderEnv(ConfoundedEnv):
     presets = LANDER_PRESETS
     experiment_preset = "confounded"
     variables = _VARIABLES
-    action = Variable("X", "discrete", observed=True, n=4, description="engine: NOOP, LEFT, MAIN, RIGHT")
+    action = Variable(
+        "X", "discrete", observed=True, n=4, description="engine: NOOP, LEFT, MAIN, RIGHT"
+    )
     #: names of the actions, for plots
     action_names = ("noop", "left", "main", "right")
 
@@ -254,14 +269,23 @@ class LunarLanderEnv(ConfoundedEnv):
         self.gust = scm.check_choice("gust mode", p["gust"], GUST_MODES)
         self.gust_persistence = scm.check_probability("gust_persistence", p["gust_persistence"])
         for name, high in (("wind_power", 20.0), ("turbulence_power", 2.0)):
-            if not 0.0 <= float(p[name]) <= high:  # gymnasium's recommended ranges; also rejects NaN
+            if (
+                not 0.0 <= float(p[name]) <= high
+            ):  # gymnasium's recommended ranges; also rejects NaN
                 raise ValueError(f"{name} must lie in [0, {high:g}], got {p[name]!r}")
         if not float(p["gust_cost"]) >= 0.0:
             raise ValueError(f"gust_cost must be >= 0, got {p['gust_cost']!r}")
-        self.wind_power, self.turbulence_power = float(p["wind_power"]), float(p["turbulence_power"])
+        self.wind_power, self.turbulence_power = (
+            float(p["wind_power"]),
+            float(p["turbulence_power"]),
+        )
         self.gust_cost = float(p["gust_cost"])
         super().__init__(
-            horizon=horizon, batch_size=batch_size, seed=seed, device=device, confounding_strength=confounding_strength,
+            horizon=horizon,
+            batch_size=batch_size,
+            seed=seed,
+            device=device,
+            confounding_strength=confounding_strength,
             preset=preset,
         )
         n = max(self.batch_size.numel(), 1)
@@ -270,10 +294,19 @@ class LunarLanderEnv(ConfoundedEnv):
             for _ in range(n)
         ]  # fmt: skip
         # ``warning_table`` indexes [cue, confounder]: here [R, U]
-        self._light = scm.warning_table(self.w_probs, self.u_prob, self.confounding_strength).to(self.device)
-        self._gust = scm.FogProcess(self.gust, self.u_prob, self.gust_persistence, n, self.generator)
+        self._light = scm.warning_table(self.w_probs, self.u_prob, self.confounding_strength).to(
+            self.device
+        )
+        self._gust = scm.FogProcess(
+            self.gust, self.u_prob, self.gust_persistence, n, self.generator
+        )
         zeros = torch.zeros(n, dtype=torch.int64, device=self.device)
-        self._nodes = {"O": torch.zeros(n, 8, device=self.device), "W": zeros, "R": zeros.clone(), "U": zeros.clone()}
+        self._nodes = {
+            "O": torch.zeros(n, 8, device=self.device),
+            "W": zeros,
+            "R": zeros.clone(),
+            "U": zeros.clone(),
+        }
         self._nodes["expert_action"] = self._expert()
         self._finished = torch.zeros(n, dtype=torch.bool, device=self.device)
 
@@ -292,7 +325,9 @@ class LunarLanderEnv(ConfoundedEnv):
     def _expert(self) -> torch.Tensor:
         base, held = self._expert_given_call()
         call = self._nodes["R"].cpu().numpy().astype(bool)
-        return torch.as_tensor(np.where(call[:, None] if self.continuous else call, held, base), device=self.device)
+        return torch.as_tensor(
+            np.where(call[:, None] if self.continuous else call, held, base), device=self.device
+        )
 
     def _draw_cues(self, gust: torch.Tensor) -> None:
         """The call ``R_t``, the comm light ``W_t`` and the expert's ``X_t`` of the current step."""
@@ -304,15 +339,21 @@ class LunarLanderEnv(ConfoundedEnv):
 
     def _publish(self) -> dict[str, torch.Tensor]:
         bs = self.batch_size
-        return {k: v.reshape(torch.Size([*bs, *v.shape[1:]])).clone() for k, v in self._nodes.items()}
+        return {
+            k: v.reshape(torch.Size([*bs, *v.shape[1:]])).clone() for k, v in self._nodes.items()
+        }
 
     def _scm_reset(self, mask: torch.Tensor) -> dict[str, torch.Tensor]:
         mask = mask.reshape(-1)
-        seeds = torch.randint(0, 2**31 - 1, mask.shape, generator=self.generator, device=self.device)
+        seeds = torch.randint(
+            0, 2**31 - 1, mask.shape, generator=self.generator, device=self.device
+        )
         rows = torch.nonzero(mask).reshape(-1).tolist()
         if rows:
             obs = [self._sims[i].reset(seed=int(seeds[i]))[0] for i in rows]
-            self._nodes["O"][rows] = torch.as_tensor(np.stack(obs), dtype=torch.float32, device=self.device)
+            self._nodes["O"][rows] = torch.as_tensor(
+                np.stack(obs), dtype=torch.float32, device=self.device
+            )
         self._finished = self._finished & ~mask
         previous = {k: v.clone() for k, v in self._nodes.items() if k != "O"}
         self._draw_cues(self._gust.reset(mask))
@@ -321,7 +362,9 @@ class LunarLanderEnv(ConfoundedEnv):
             self._nodes[k] = torch.where(keep, self._nodes[k], old)
         return self._publish()
 
-    def _scm_step(self, action: torch.Tensor) -> tuple[dict[str, torch.Tensor], torch.Tensor, torch.Tensor]:
+    def _scm_step(
+        self, action: torch.Tensor
+    ) -> tuple[dict[str, torch.Tensor], torch.Tensor, torch.Tensor]:
         if self._finished.any():
             raise RuntimeError(
                 f"{type(self).__name__}: envs {torch.nonzero(self._finished).reshape(-1).tolist()} ended; reset them "
@@ -330,7 +373,10 @@ class LunarLanderEnv(ConfoundedEnv):
         action = action.reshape(len(self._sims), *self.action.shape)
         gust = self._nodes["U"].bool()
         commands, blowing = action.cpu().numpy(), gust.tolist()
-        obs, reward = np.empty((len(self._sims), 8), np.float32), np.empty(len(self._sims), np.float64)
+        obs, reward = (
+            np.empty((len(self._sims), 8), np.float32),
+            np.empty(len(self._sims), np.float64),
+        )
         terminated = np.empty(len(self._sims), bool)
         for i, sim in enumerate(self._sims):
             sim.wind_power = self.wind_power if blowing[i] else 0.0
@@ -360,7 +406,11 @@ class LunarLanderEnv(ConfoundedEnv):
         the cell ``W_t`` ignores — an approximation. Reads the env's current step.
         """
         n = self._nodes
-        cells = {"causal": torch.zeros_like(n["W"]), "naive": n["W"].clone(), "behaviour": 2 * n["W"] + n["U"]}
+        cells = {
+            "causal": torch.zeros_like(n["W"]),
+            "naive": n["W"].clone(),
+            "behaviour": 2 * n["W"] + n["U"],
+        }
         return {k: v.reshape(self.batch_size) for k, v in cells.items()}
 
     def expert_action_given_cue(self, tensordict: TensorDictBase | None = None) -> torch.Tensor:
@@ -429,7 +479,9 @@ class LunarLanderEnv(ConfoundedEnv):
         if isinstance(index, bool) or not isinstance(index, int) or not 0 <= index < n:
             raise ValueError(f"index must be an integer in [0, {n}), got {index!r}")
         sim = self._sims[index]
-        sim.render_mode = "rgb_array"  # only while drawing: with a render mode gymnasium adds flame particles
+        sim.render_mode = (
+            "rgb_array"  # only while drawing: with a render mode gymnasium adds flame particles
+        )
         try:
             frame = sim.render().copy()
         finally:

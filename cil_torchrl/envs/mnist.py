@@ -31,6 +31,7 @@ Exact values under the defaults (``confounding_strength = 1``): ``P(X=1) = 0.82`
 ``P(S=1) = 0.244``, ``E[Y] = 0.756``, ``E[Y | do(X=1)] = 0.756``, ``E[Y | do(X=0)] = 0.244``;
 behavioural cloning of the marginal ``P(X=1) = 0.82`` reaches ``E[Y] = 0.664``.
 """
+
 from __future__ import annotations
 
 import functools
@@ -105,10 +106,21 @@ class MNISTDigitsEnv(ConfoundedEnv):
 
     variables = (
         Variable("U", "discrete", observed=False, n=2, description="confounder of X and S"),
-        Variable("D", "discrete", observed=False, n=2, description="digit shown in W (X -> D -> W)"),
-        Variable("W", "continuous", observed=True, shape=(1, 28, 28), low=0.0, high=1.0,
-                 description="MNIST image of digit D"),
-        Variable("S", "discrete", observed=True, n=2, description="surrogate of the reward, Y = 1 - S"),
+        Variable(
+            "D", "discrete", observed=False, n=2, description="digit shown in W (X -> D -> W)"
+        ),
+        Variable(
+            "W",
+            "continuous",
+            observed=True,
+            shape=(1, 28, 28),
+            low=0.0,
+            high=1.0,
+            description="MNIST image of digit D",
+        ),
+        Variable(
+            "S", "discrete", observed=True, n=2, description="surrogate of the reward, Y = 1 - S"
+        ),
     )
     action = Variable("X", "discrete", observed=True, n=2, description="the expert's label")
 
@@ -195,7 +207,9 @@ class MNISTDigitsEnv(ConfoundedEnv):
         Its latent projection is ``X -> W -> S -> Y``, ``X <-> S`` (paper Fig. 1).
         """
         if horizon not in (None, 1):
-            raise ValueError(f"MNISTDigitsEnv is single-step: horizon must be None or 1, got {horizon!r}")
+            raise ValueError(
+                f"MNISTDigitsEnv is single-step: horizon must be None or 1, got {horizon!r}"
+            )
         from cil_torchrl.identify import CausalDiagram
 
         return CausalDiagram(
@@ -233,10 +247,15 @@ class MNISTDigitsEnv(ConfoundedEnv):
         st["S"] = torch.where(mask, 0, st["S"])
         return self._values()
 
-    def _scm_step(self, action: torch.Tensor) -> tuple[dict[str, torch.Tensor], torch.Tensor, torch.Tensor]:
+    def _scm_step(
+        self, action: torch.Tensor
+    ) -> tuple[dict[str, torch.Tensor], torch.Tensor, torch.Tensor]:
         st = self._state
         d = torch.where(self._bernoulli(self.digit_accuracy), action, 1 - action)
-        k = (torch.rand(self.batch_size, generator=self.generator, device=self.device) * self._counts[d]).long()
+        k = (
+            torch.rand(self.batch_size, generator=self.generator, device=self.device)
+            * self._counts[d]
+        ).long()
         image = self._by_digit[d, torch.minimum(k, self._counts[d] - 1)]
         shown = self._labels[image]  # S reads the digit shown in W (equal to D by construction)
         s = (st["U"] ^ shown) ^ self._bernoulli(self.surrogate_noise).long()

@@ -11,6 +11,7 @@ error, so a truncated download never turns into silently wrong data.
 No network access: the files must already be on disk (the repository's ``tests/data/mnist``
 holds the t10k split).
 """
+
 from __future__ import annotations
 
 import gzip
@@ -127,7 +128,9 @@ def load_mnist(root: str | os.PathLike, split: str = "t10k") -> tuple[torch.Tens
     (n_images, _, _), pixels = _read_idx(image_path, _IMAGE_MAGIC, 3)
     (n_labels,), label_bytes = _read_idx(label_path, _LABEL_MAGIC, 1)
     if n_images != n_labels:
-        raise ValueError(f"{image_path} holds {n_images} images but {label_path} holds {n_labels} labels")
+        raise ValueError(
+            f"{image_path} holds {n_images} images but {label_path} holds {n_labels} labels"
+        )
     images = torch.frombuffer(bytearray(pixels), dtype=torch.uint8).reshape(n_images, _ROWS, _COLS)
     labels = torch.frombuffer(bytearray(label_bytes), dtype=torch.uint8).to(torch.int64)
     if labels.numel() and int(labels.max()) > 9:

@@ -65,6 +65,7 @@ episode the sets are the whole ``C``, ``H`` and past-action histories (``D`` rea
 action, so each past action must be in ``Z_t``, and each opens a collider its ``C`` and ``H``
 must close); with per-step lapses the current step ``{C_t, H_t}`` is a valid set.
 """
+
 from __future__ import annotations
 
 import math
@@ -158,10 +159,14 @@ def expert_steering(
     return torch.clamp(steer, -clip, clip)
 
 
-def _check_weights(reward_weights: Mapping[str, Sequence[float]]) -> tuple[tuple[float, ...], tuple[float, ...]]:
+def _check_weights(
+    reward_weights: Mapping[str, Sequence[float]],
+) -> tuple[tuple[float, ...], tuple[float, ...]]:
     """``(clear, fog)`` 4-tuples of finite weights from a ``{"clear": ..., "fog": ...}`` mapping."""
     if not isinstance(reward_weights, Mapping) or set(reward_weights) != {"clear", "fog"}:
-        raise ValueError(f"reward_weights must map 'clear' and 'fog' to 4 weights, got {reward_weights!r}")
+        raise ValueError(
+            f"reward_weights must map 'clear' and 'fog' to 4 weights, got {reward_weights!r}"
+        )
     out = []
     for weather in ("clear", "fog"):
         weights = tuple(float(w) for w in reward_weights[weather])
@@ -217,18 +222,36 @@ class RacetrackEnv(ConfoundedEnv):
     """
 
     variables = (
-        Variable("D", "discrete", observed=False, n=2,
-                 description="driver impaired (drunk for the episode, or a lapse at this step)"),
+        Variable(
+            "D",
+            "discrete",
+            observed=False,
+            n=2,
+            description="driver impaired (drunk for the episode, or a lapse at this step)",
+        ),
         Variable("U", "discrete", observed=False, n=2, description="fog"),
         Variable("W", "discrete", observed=True, n=2, description="dashboard warning light"),
         Variable("P", "continuous", observed=False, shape=(3,), description="pose (x, y, heading)"),
-        Variable("C", "continuous", observed=True, low=-1.0, high=1.0,
-                 description="signed lane-centring score"),
-        Variable("H", "continuous", observed=True, low=-math.pi, high=math.pi,
-                 description="heading error (rad)"),
+        Variable(
+            "C",
+            "continuous",
+            observed=True,
+            low=-1.0,
+            high=1.0,
+            description="signed lane-centring score",
+        ),
+        Variable(
+            "H",
+            "continuous",
+            observed=True,
+            low=-math.pi,
+            high=math.pi,
+            description="heading error (rad)",
+        ),
     )
-    action = Variable("X", "continuous", observed=True, shape=(1,), low=-1.0, high=1.0,
-                      description="steering")
+    action = Variable(
+        "X", "continuous", observed=True, shape=(1,), low=-1.0, high=1.0, description="steering"
+    )
     presets = RACETRACK_PRESETS
     experiment_preset = "confounded"
     cue = "D"
@@ -260,8 +283,14 @@ class RacetrackEnv(ConfoundedEnv):
         )  # fmt: skip
         w_probs = tuple(float(q) for q in p["w_probs"])
         if len(w_probs) != 4:
-            raise ValueError(f"w_probs must hold 4 probabilities ((D,U) = 11, 10, 01, 00), got {w_probs}")
-        probabilities = [("d_prob", p["d_prob"]), ("u_prob", p["u_prob"]), ("fog_persistence", p["fog_persistence"])]
+            raise ValueError(
+                f"w_probs must hold 4 probabilities ((D,U) = 11, 10, 01, 00), got {w_probs}"
+            )
+        probabilities = [
+            ("d_prob", p["d_prob"]),
+            ("u_prob", p["u_prob"]),
+            ("fog_persistence", p["fog_persistence"]),
+        ]
         probabilities += [(f"w_probs[{i}]", q) for i, q in enumerate(w_probs)]
         for name, value in probabilities:
             if not 0.0 <= float(value) <= 1.0:  # also rejects NaN
@@ -269,7 +298,9 @@ class RacetrackEnv(ConfoundedEnv):
         if p["fog"] not in FOG_MODES:
             raise ValueError(f"fog must be one of {FOG_MODES}, got {p['fog']!r}")
         if p["impairment"] not in IMPAIRMENT_MODES:
-            raise ValueError(f"impairment must be one of {IMPAIRMENT_MODES}, got {p['impairment']!r}")
+            raise ValueError(
+                f"impairment must be one of {IMPAIRMENT_MODES}, got {p['impairment']!r}"
+            )
         if not float(p["drunk_noise"]) >= 0.0:
             raise ValueError(f"drunk_noise must be >= 0, got {p['drunk_noise']!r}")
         if not 0.0 < float(p["impaired_clip"]) <= 1.0:
@@ -277,7 +308,10 @@ class RacetrackEnv(ConfoundedEnv):
         self.impairment = p["impairment"]
         self.d_prob, self.u_prob = float(p["d_prob"]), float(p["u_prob"])
         self.w_probs, self.fog = w_probs, p["fog"]
-        self.fog_persistence, self.drunk_noise = float(p["fog_persistence"]), float(p["drunk_noise"])
+        self.fog_persistence, self.drunk_noise = (
+            float(p["fog_persistence"]),
+            float(p["drunk_noise"]),
+        )
         self.impaired_clip = float(p["impaired_clip"])
         clear, fog_weights = _check_weights(p["reward_weights"])
         self.reward_weights = MappingProxyType({"clear": clear, "fog": fog_weights})
@@ -301,7 +335,9 @@ class RacetrackEnv(ConfoundedEnv):
         self._weights = torch.tensor([clear, fog_weights], device=self.device)
         ints, floats = torch.zeros(n, dtype=torch.int64), torch.zeros(n)
         self._state = {k: ints.clone().to(self.device) for k in ("D", "U", "W")}
-        self._state.update({k: floats.clone().to(self.device) for k in ("C", "H", "expert", "noise")})
+        self._state.update(
+            {k: floats.clone().to(self.device) for k in ("C", "H", "expert", "noise")}
+        )
         self._state["P"] = torch.zeros(n, 3, device=self.device)
         # whether the episode's first action left the sober rule (what a history reveals of D)
         self._state["revealed"] = ints.clone().to(self.device)
@@ -399,7 +435,14 @@ class RacetrackEnv(ConfoundedEnv):
         """
         st = self._state
         actions = [
-            expert_steering(st["C"], st["H"], torch.full_like(st["D"], d), st["noise"], self.drunk_noise, self.impaired_clip)
+            expert_steering(
+                st["C"],
+                st["H"],
+                torch.full_like(st["D"], d),
+                st["noise"],
+                self.drunk_noise,
+                self.impaired_clip,
+            )
             for d in (0, 1)
         ]
         return torch.stack(actions, -1).reshape(*self.batch_size, 2, 1)
@@ -425,7 +468,9 @@ class RacetrackEnv(ConfoundedEnv):
             st["D"] = (self._rand() < self.d_prob).long()
         st["W"] = (self._rand() < self._w_table[st["D"], fog]).long()
         st["noise"] = torch.randn(fog.shape, generator=self.generator, device=self.device)
-        st["expert"] = expert_steering(st["C"], st["H"], st["D"], st["noise"], self.drunk_noise, self.impaired_clip)
+        st["expert"] = expert_steering(
+            st["C"], st["H"], st["D"], st["noise"], self.drunk_noise, self.impaired_clip
+        )
 
     def _read_poses(self, rows: Sequence[int]) -> None:
         """Reads ``P``, ``C`` and ``H`` of the listed simulators."""
@@ -438,12 +483,14 @@ class RacetrackEnv(ConfoundedEnv):
             lon, lat = vehicle.lane.local_coordinates(vehicle.position)
             centring = 1.0 / (1.0 + sim.config["lane_centering_cost"] * lat**2)
             error = vehicle.heading - vehicle.lane.heading_at(lon)
-            values.append((
-                *vehicle.position,
-                vehicle.heading,
-                math.copysign(centring, lat),
-                math.atan2(math.sin(error), math.cos(error)),
-            ))
+            values.append(
+                (
+                    *vehicle.position,
+                    vehicle.heading,
+                    math.copysign(centring, lat),
+                    math.atan2(math.sin(error), math.cos(error)),
+                )
+            )
         values = torch.tensor(values, dtype=torch.float64, device=self.device)
         index = torch.as_tensor(rows, device=self.device)
         st = self._state
@@ -485,7 +532,12 @@ class RacetrackEnv(ConfoundedEnv):
         st = self._state
         steer = action.reshape(-1)
         centre, steering, heading, slide = self._weights[st["U"]].unbind(-1)
-        reward = centre * st["C"].abs() - steering * steer.abs() - heading * st["H"].abs() - slide * steer.square()
+        reward = (
+            centre * st["C"].abs()
+            - steering * steer.abs()
+            - heading * st["H"].abs()
+            - slide * steer.square()
+        )
         first = self._step_count.reshape(-1) == 0
         sober = expert_steering(st["C"], st["H"], torch.zeros_like(st["D"]), st["noise"])
         st["revealed"] = torch.where(first, (steer != sober).long(), st["revealed"])

@@ -5,6 +5,7 @@ numbers: the fog haze is a fixed interference pattern, so rendering can never ch
 trajectory. Pixel positions come from :meth:`TrafficBackend.render` (``"ego"``, ``"front"``,
 ``"lane{k}"``); sizes are derived from the lane spacing so the marks follow the zoom.
 """
+
 from __future__ import annotations
 
 from collections.abc import Mapping
@@ -45,7 +46,13 @@ def fog_haze(frame: np.ndarray, opacity: float = 0.45) -> np.ndarray:
     return out.round().astype(np.uint8)
 
 
-def fill_rect(frame: np.ndarray, centre: tuple[float, float], size: tuple[float, float], colour, alpha: float = 1.0) -> None:
+def fill_rect(
+    frame: np.ndarray,
+    centre: tuple[float, float],
+    size: tuple[float, float],
+    colour,
+    alpha: float = 1.0,
+) -> None:
     """Blends an axis-aligned rectangle (``size`` = width, height in pixels) into ``frame`` in place."""
     h, w = frame.shape[:2]
     x0, x1 = int(round(centre[0] - size[0] / 2)), int(round(centre[0] + size[0] / 2))
@@ -54,7 +61,9 @@ def fill_rect(frame: np.ndarray, centre: tuple[float, float], size: tuple[float,
     if x0 >= x1 or y0 >= y1:
         return
     patch = frame[y0:y1, x0:x1].astype(np.float32)
-    frame[y0:y1, x0:x1] = ((1.0 - alpha) * patch + alpha * np.asarray(colour, np.float32)).round().astype(np.uint8)
+    frame[y0:y1, x0:x1] = (
+        ((1.0 - alpha) * patch + alpha * np.asarray(colour, np.float32)).round().astype(np.uint8)
+    )
 
 
 def caption(frame: np.ndarray, text: str) -> np.ndarray:

@@ -26,6 +26,7 @@ braking", holds its speed in bad weather, where ``Y`` rewards falling back, and,
 also what bad weather shows, brakes more than the expert in clear weather, where ``Y`` rewards
 keeping up (``docs/environments.md``).
 """
+
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
@@ -83,11 +84,29 @@ class SingleStepHighwayEnv(ConfoundedEnv):
     """
 
     variables = (
-        Variable("Z", "continuous", observed=True, low=0.0, high=40.0, description="front-car speed reading (m/s)"),
+        Variable(
+            "Z",
+            "continuous",
+            observed=True,
+            low=0.0,
+            high=40.0,
+            description="front-car speed reading (m/s)",
+        ),
         Variable("W", "discrete", observed=True, n=2, description="left car braking light"),
-        Variable("L", "discrete", observed=False, n=2, description="front car's tail light (really braking)"),
+        Variable(
+            "L",
+            "discrete",
+            observed=False,
+            n=2,
+            description="front car's tail light (really braking)",
+        ),
         Variable("U", "discrete", observed=False, n=2, description="weather"),
-        Variable("speed", "continuous", observed=False, description="ego speed (m/s): 25 before, X' after"),
+        Variable(
+            "speed",
+            "continuous",
+            observed=False,
+            description="ego speed (m/s): 25 before, X' after",
+        ),
     )
     action = Variable("X", "discrete", observed=True, n=3, description="SLOWER, IDLE, FASTER")
     presets = MappingProxyType({
@@ -112,19 +131,33 @@ class SingleStepHighwayEnv(ConfoundedEnv):
         expert_rule: str | None = None,
     ) -> None:
         p = self.preset_arguments(preset, u_prob=u_prob, witness=witness, expert_rule=expert_rule)
-        given = backend.config if isinstance(backend, TrafficBackend) and traffic_config is None else traffic_config
+        given = (
+            backend.config
+            if isinstance(backend, TrafficBackend) and traffic_config is None
+            else traffic_config
+        )
         self.traffic_config = scm.resolve_traffic_config(given)
         self.u_prob = scm.check_probability("u_prob", p["u_prob"])
         self.witness = scm.check_choice("witness", p["witness"], WITNESS_MODES)
         self.expert_rule = scm.check_choice("expert_rule", p["expert_rule"], EXPERT_RULES)
         super().__init__(
-            horizon=1, batch_size=batch_size, seed=seed, device=device, confounding_strength=confounding_strength,
+            horizon=1,
+            batch_size=batch_size,
+            seed=seed,
+            device=device,
+            confounding_strength=confounding_strength,
             preset=preset,
         )
         n = max(self.batch_size.numel(), 1)
         self.backend = scm.build_backend(backend, n, traffic_config, self.device, 1)
         zeros = torch.zeros(n, device=self.device)
-        self._nodes = {"Z": zeros.clone(), "W": zeros.long(), "L": zeros.long(), "U": zeros.long(), "speed": zeros.clone()}
+        self._nodes = {
+            "Z": zeros.clone(),
+            "W": zeros.long(),
+            "L": zeros.long(),
+            "U": zeros.long(),
+            "speed": zeros.clone(),
+        }
         self._nodes["expert_action"] = zeros.long()
 
     @property
@@ -140,8 +173,12 @@ class SingleStepHighwayEnv(ConfoundedEnv):
         seeds = torch.randint(0, 2**31 - 1, mask.shape, generator=g, device=self.device)
         self.backend.reset(mask, seeds)
         state = self.backend.state()
-        visible = state["front_exists"] & (state["front_gap"] + self.traffic_config.vehicle_length <= FRONT_RANGE)
-        z = torch.where(visible, state["front_speed"], torch.full_like(state["front_speed"], FRONT_RANGE))
+        visible = state["front_exists"] & (
+            state["front_gap"] + self.traffic_config.vehicle_length <= FRONT_RANGE
+        )
+        z = torch.where(
+            visible, state["front_speed"], torch.full_like(state["front_speed"], FRONT_RANGE)
+        )
         tail = visible & scm.front_braking(state)
         weather = scm.bernoulli(self.u_prob, mask.shape, g)
         s = self.confounding_strength
@@ -150,7 +187,13 @@ class SingleStepHighwayEnv(ConfoundedEnv):
         witness = scm.bernoulli((1.0 - s) * seen_prob + s * seen.float(), mask.shape, g)
         speed = state["ego_speed"].to(torch.float32)
         expert = self._rule(tail, z, speed)
-        fresh = {"Z": z.float(), "W": (tail & witness).long(), "L": tail.long(), "U": weather.long(), "speed": speed}
+        fresh = {
+            "Z": z.float(),
+            "W": (tail & witness).long(),
+            "L": tail.long(),
+            "U": weather.long(),
+            "speed": speed,
+        }
         fresh["expert_action"] = expert
         for name, value in fresh.items():
             self._nodes[name] = torch.where(mask, value, self._nodes[name])
@@ -182,7 +225,9 @@ class SingleStepHighwayEnv(ConfoundedEnv):
         on = self._rule(torch.ones_like(n["L"], dtype=torch.bool), n["Z"], n["speed"])
         return torch.stack([off, on], -1).reshape(*self.batch_size, 2)
 
-    def _scm_step(self, action: torch.Tensor) -> tuple[dict[str, torch.Tensor], torch.Tensor, torch.Tensor]:
+    def _scm_step(
+        self, action: torch.Tensor
+    ) -> tuple[dict[str, torch.Tensor], torch.Tensor, torch.Tensor]:
         action = action.reshape(-1)
         self.backend.step(_META.to(action.device)[action])
         speed_after = self.backend.state()["ego_speed"].to(torch.float32)
@@ -208,7 +253,16 @@ class SingleStepHighwayEnv(ConfoundedEnv):
         from cil_torchrl.identify import CausalDiagram
 
         self._check_horizon(horizon)
-        directed = [("S", "Z"), ("S", "L"), ("Z", "X"), ("L", "X"), ("L", "W"), ("U", "Y"), ("X", "Y"), ("Z", "Y")]
+        directed = [
+            ("S", "Z"),
+            ("S", "L"),
+            ("Z", "X"),
+            ("L", "X"),
+            ("L", "W"),
+            ("U", "Y"),
+            ("X", "Y"),
+            ("Z", "Y"),
+        ]
         if self.confounding_strength > 0:
             directed.append(("U", "W"))
         return CausalDiagram(directed, latent=("S", "L", "U", "Y"))

@@ -13,6 +13,7 @@ entries or dicts, so the pipeline composes it after its interventional rollouts.
 * :mod:`~cil_torchrl.evaluation.certificate` — the bias certificate: oracle (perfectly fitted)
   imitators and the first-order causal − naive gap, computed inside an env before any training.
 """
+
 from __future__ import annotations
 
 from cil_torchrl.evaluation.certificate import (

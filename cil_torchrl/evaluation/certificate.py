@@ -22,6 +22,7 @@ Every gap is causal − naive, the sign convention of the experiment's ``gap``. 
 ``confounding_strength = 0`` W carries no information about the confounder and both gaps are
 zero in expectation.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -35,7 +36,15 @@ from tensordict.nn import TensorDictModuleBase
 from cil_torchrl.envs.common import CUE_VIEWS, ConfoundedEnv
 from cil_torchrl.evaluation.metrics import mean_ci95
 
-__all__ = ["Certificate", "CueTables", "Estimate", "OracleImitator", "certify", "estimate_cue_tables", "first_order_gap"]
+__all__ = [
+    "Certificate",
+    "CueTables",
+    "Estimate",
+    "OracleImitator",
+    "certify",
+    "estimate_cue_tables",
+    "first_order_gap",
+]
 
 #: where the recording expert writes the cue and its cells in collected TensorDicts
 _CELL_KEY = "cue_cell"
@@ -101,8 +110,14 @@ def estimate_cue_tables(
     for view, cell in cells.items():
         cell = cell.reshape(-1).long()
         if cell.shape != cue.shape or (cell < 0).any():
-            raise ValueError(f"cells[{view!r}] must be non-negative and match the cue's {cue.numel()} steps")
-        counts = torch.bincount(cell * n_cue + cue, minlength=(int(cell.max()) + 1) * n_cue).double().reshape(-1, n_cue)
+            raise ValueError(
+                f"cells[{view!r}] must be non-negative and match the cue's {cue.numel()} steps"
+            )
+        counts = (
+            torch.bincount(cell * n_cue + cue, minlength=(int(cell.max()) + 1) * n_cue)
+            .double()
+            .reshape(-1, n_cue)
+        )
         totals = counts.sum(-1, keepdim=True)
         smoothed = (counts + prior * marginal) / (totals + prior).clamp(min=1e-300)
         tables[view] = torch.where(totals > 0, smoothed, marginal)
@@ -130,12 +145,18 @@ class OracleImitator(TensorDictModuleBase):
     in_keys: list = []
     out_keys = ["action"]
 
-    def __init__(self, env: ConfoundedEnv, view: str, tables: CueTables | None = None, *, seed: int = 0) -> None:
+    def __init__(
+        self, env: ConfoundedEnv, view: str, tables: CueTables | None = None, *, seed: int = 0
+    ) -> None:
         super().__init__()
         if env.cue is None:
-            raise NotImplementedError(f"{type(env).__name__} declares no cue; it has no certificate hooks")
+            raise NotImplementedError(
+                f"{type(env).__name__} declares no cue; it has no certificate hooks"
+            )
         if view not in ("causal", "naive", "expert"):
-            raise ValueError(f"unknown oracle view {view!r}; choose one of ['causal', 'naive', 'expert']")
+            raise ValueError(
+                f"unknown oracle view {view!r}; choose one of ['causal', 'naive', 'expert']"
+            )
         if view != "expert" and tables is None:
             raise ValueError(f"the {view} oracle needs the estimated cue tables")
         self.view, self.tables, self.cue = view, tables, env.cue
@@ -165,7 +186,11 @@ class _RecordingExpert(TensorDictModuleBase):
 
     def __init__(self, env: ConfoundedEnv) -> None:
         super().__init__()
-        self.cue, self.cue_cells, self.actions_given_cue = env.cue, env.cue_cells, env.expert_action_given_cue
+        self.cue, self.cue_cells, self.actions_given_cue = (
+            env.cue,
+            env.cue_cells,
+            env.expert_action_given_cue,
+        )
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         for view, cells in self.cue_cells(tensordict).items():
@@ -227,9 +252,18 @@ def first_order_gap(episodes: TensorDictBase, tables: CueTables) -> torch.Tensor
     mask = episodes.get(MASK_KEY)
     actions = episodes.get(_ACTIONS_KEY)  # [E, T, n_cue, *action_shape]
     cue = episodes.get(_CUE_KEY)
-    taken = actions.gather(2, cue.reshape(*cue.shape, 1, *([1] * (actions.dim() - 3))).expand(*cue.shape, 1, *actions.shape[3:]))
-    same = (actions == taken).reshape(*actions.shape[:3], -1).all(-1)  # [E, T, n_cue]: cues giving the taken action
-    prob = {v: (tables.probabilities(v, episodes.get((_CELL_KEY, v))) * same).sum(-1) for v in CUE_VIEWS}
+    taken = actions.gather(
+        2,
+        cue.reshape(*cue.shape, 1, *([1] * (actions.dim() - 3))).expand(
+            *cue.shape, 1, *actions.shape[3:]
+        ),
+    )
+    same = (
+        (actions == taken).reshape(*actions.shape[:3], -1).all(-1)
+    )  # [E, T, n_cue]: cues giving the taken action
+    prob = {
+        v: (tables.probabilities(v, episodes.get((_CELL_KEY, v))) * same).sum(-1) for v in CUE_VIEWS
+    }
     weight = (prob["causal"] - prob["naive"]) / prob["behaviour"].clamp(min=1e-12)
     return (weight * _returns_to_go(episodes, mask)).sum(-1)
 
@@ -276,8 +310,15 @@ def certify(
         env = make_env(seed)
         try:
             if env.cue is None:
-                raise NotImplementedError(f"{type(env).__name__} declares no cue; it has no certificate hooks")
-            data = collect_episodes(env, _RecordingExpert(env), episodes, progress=progress and "certificate: expert data")
+                raise NotImplementedError(
+                    f"{type(env).__name__} declares no cue; it has no certificate hooks"
+                )
+            data = collect_episodes(
+                env,
+                _RecordingExpert(env),
+                episodes,
+                progress=progress and "certificate: expert data",
+            )
             return data, env.cue, env.variable(env.cue).n
         finally:
             env.close()
@@ -294,8 +335,16 @@ def certify(
     def rollout(view: str) -> torch.Tensor:
         env = make_env(eval_seed)
         try:
-            policy = env.expert_policy() if view == "expert" else OracleImitator(env, view, tables, seed=eval_seed)
-            return episode_returns(collect_episodes(env, policy, eval_episodes, progress=progress and f"certificate: {view}"))
+            policy = (
+                env.expert_policy()
+                if view == "expert"
+                else OracleImitator(env, view, tables, seed=eval_seed)
+            )
+            return episode_returns(
+                collect_episodes(
+                    env, policy, eval_episodes, progress=progress and f"certificate: {view}"
+                )
+            )
         finally:
             env.close()
 

@@ -19,6 +19,7 @@
 of methods (a ``wandb.Table`` on wandb, a CSV file otherwise), histograms, images (the PNGs of
 :mod:`.plots`), the config, and :meth:`Dashboard.finish`.
 """
+
 from __future__ import annotations
 
 import csv
@@ -175,7 +176,9 @@ def evaluation_scalars(results: Mapping[str, Any]) -> dict[str, float]:
             if isinstance(entry, Mapping) and "mean" in entry:
                 scalars.update(_interval_scalars(f"certificate/{name}", entry, "mean"))
     view = safe.get("view")
-    if isinstance(view, Mapping) and isinstance(view.get("valid"), bool):  # the causal view is a π-backdoor set
+    if isinstance(view, Mapping) and isinstance(
+        view.get("valid"), bool
+    ):  # the causal view is a π-backdoor set
         scalars["view/valid"] = float(view["valid"])
     return scalars
 
@@ -334,20 +337,32 @@ class Dashboard:
         rows = []
         for method in method_names(safe):
             entry = safe[method]
-            rows.append({
-                "method": labelled(method, entry),
-                "mean_return": entry["mean_return"],
-                "ci95_lo": entry["ci95"][0],
-                "ci95_hi": entry["ci95"][1],
-                **{key: entry.get(key) for key in ("n_seeds", "n_episodes", "l1", "tv")},
-            })
+            rows.append(
+                {
+                    "method": labelled(method, entry),
+                    "mean_return": entry["mean_return"],
+                    "ci95_lo": entry["ci95"][0],
+                    "ci95_hi": entry["ci95"][1],
+                    **{key: entry.get(key) for key in ("n_seeds", "n_episodes", "l1", "tv")},
+                }
+            )
         path = self.log_table(name, rows)
         view = safe.get("view")
-        if isinstance(view, Mapping) and isinstance(view.get("actions"), Mapping):  # the causal view's verdicts
-            self.log_table("view", [
-                {"action": action, "size": check["size"], "valid": check["valid"], "z": " ".join(safe["z_sets"].get(action, []))}
-                for action, check in view["actions"].items()
-            ])
+        if isinstance(view, Mapping) and isinstance(
+            view.get("actions"), Mapping
+        ):  # the causal view's verdicts
+            self.log_table(
+                "view",
+                [
+                    {
+                        "action": action,
+                        "size": check["size"],
+                        "valid": check["valid"],
+                        "z": " ".join(safe["z_sets"].get(action, [])),
+                    }
+                    for action, check in view["actions"].items()
+                ],
+            )
         if not self._active():
             return path
         scalars = evaluation_scalars(safe)

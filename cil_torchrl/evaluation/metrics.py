@@ -20,6 +20,7 @@ lists and dicts, so a result can go straight into ``results.json`` or a logger.
 Padded episodes are handled by an optional boolean ``mask`` (``True`` on valid steps) wherever
 per-step values are counted.
 """
+
 from __future__ import annotations
 
 import math
@@ -252,8 +253,10 @@ def _per_seed_returns(returns: ArrayLike | Sequence[ArrayLike]) -> list[torch.Te
     """Rows of a ``[seeds, episodes]`` array, or a ragged list of per-seed 1-D arrays."""
     if isinstance(returns, (torch.Tensor, np.ndarray)):
         rows = [returns[i] for i in range(len(returns))] if returns.ndim == 2 else None
-    elif isinstance(returns, Sequence) and len(returns) > 0 and all(
-        isinstance(r, (torch.Tensor, np.ndarray, Sequence)) for r in returns
+    elif (
+        isinstance(returns, Sequence)
+        and len(returns) > 0
+        and all(isinstance(r, (torch.Tensor, np.ndarray, Sequence)) for r in returns)
     ):
         rows = list(returns)
     else:

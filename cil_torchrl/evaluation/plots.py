@@ -17,6 +17,7 @@ Figures are built with :class:`matplotlib.figure.Figure` and rendered by the Agg
 pyplot, no global figure state, no display needed, and the caller's matplotlib backend is left
 alone. Methods keep one colour across all figures (expert grey, causal blue, naive orange).
 """
+
 from __future__ import annotations
 
 import math
@@ -211,8 +212,15 @@ def plot_confusion_matrices(
         image = ax.imshow(array, vmin=0.0, vmax=vmax, cmap="Blues")
         for (i, j), value in np.ndenumerate(array):
             text = "-" if math.isnan(value) else (f"{value:.2f}" if normalized else f"{value:.0f}")
-            ax.text(j, i, text, ha="center", va="center", fontsize=8,
-                    color="white" if not math.isnan(value) and value > 0.6 * vmax else "black")
+            ax.text(
+                j,
+                i,
+                text,
+                ha="center",
+                va="center",
+                fontsize=8,
+                color="white" if not math.isnan(value) and value > 0.6 * vmax else "black",
+            )
         ax.set_xticks(range(n), labels, rotation=45 if max(map(len, labels)) > 3 else 0)
         ax.set_yticks(range(n), labels)
         ax.set_xlabel("imitator action")

@@ -27,6 +27,7 @@ dataclasses; non-finite floats become ``null`` so the file is strict JSON that a
 half-written file behind; :func:`load_results` names the file and position of a truncated or
 corrupt one.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -112,8 +113,7 @@ def to_jsonable(obj: Any, _path: str = "results") -> Any:
                 key = str(int(key))
             if not isinstance(key, str):
                 raise ValueError(
-                    f"{_path} has a key {key!r} of type {type(key).__name__}; "
-                    "keys must be strings"
+                    f"{_path} has a key {key!r} of type {type(key).__name__}; keys must be strings"
                 )
             out[key] = to_jsonable(value, f"{_path}[{key!r}]")
         return out
@@ -163,7 +163,8 @@ def method_names(results: Mapping[str, Any]) -> list[str]:
         ['expert', 'causal', 'naive', 'gan']
     """
     extra = [
-        key for key, value in results.items()
+        key
+        for key, value in results.items()
         if key not in REQUIRED_METHODS and isinstance(value, Mapping) and "mean_return" in value
     ]
     return [m for m in REQUIRED_METHODS if m in results] + extra
@@ -193,7 +194,9 @@ def validate_results(results: Mapping[str, Any]) -> None:
     _check_int(results, "episodes", 1)
     seeds = results["seeds"]
     if (
-        not isinstance(seeds, Sequence) or isinstance(seeds, str) or not seeds
+        not isinstance(seeds, Sequence)
+        or isinstance(seeds, str)
+        or not seeds
         or not all(isinstance(s, int) and not isinstance(s, bool) for s in seeds)
     ):
         raise ValueError(
@@ -204,8 +207,7 @@ def validate_results(results: Mapping[str, Any]) -> None:
     z_sets = results["z_sets"]
     if not isinstance(z_sets, Mapping):
         raise ValueError(
-            "results['z_sets'] must map action nodes to sets of nodes, "
-            f"got {type(z_sets).__name__}"
+            f"results['z_sets'] must map action nodes to sets of nodes, got {type(z_sets).__name__}"
         )
     for action, z in z_sets.items():
         collection = isinstance(z, (Sequence, set, frozenset)) and not isinstance(z, str)
@@ -369,15 +371,17 @@ def _rows(results: Mapping[str, Any]) -> list[list[str]]:
     rows = [header]
     for method in method_names(results):
         entry = results[method]
-        rows.append([
-            labelled(method, entry),
-            _fmt(entry["mean_return"]),
-            _fmt_ci(entry["ci95"]),
-            _fmt(entry.get("n_seeds")),
-            _fmt(entry.get("n_episodes")),
-            _fmt(entry.get("l1")),
-            _fmt(entry.get("tv")),
-        ])
+        rows.append(
+            [
+                labelled(method, entry),
+                _fmt(entry["mean_return"]),
+                _fmt_ci(entry["ci95"]),
+                _fmt(entry.get("n_seeds")),
+                _fmt(entry.get("n_episodes")),
+                _fmt(entry.get("l1")),
+                _fmt(entry.get("tv")),
+            ]
+        )
     return rows
 
 
@@ -389,7 +393,11 @@ def _gap_line(results: Mapping[str, Any]) -> str | None:
     verdict = ""
     lo, hi = gap["ci95"]
     if lo is not None and hi is not None:
-        verdict = " (significant: the interval excludes 0)" if lo > 0 or hi < 0 else " (not significant: the interval contains 0)"
+        verdict = (
+            " (significant: the interval excludes 0)"
+            if lo > 0 or hi < 0
+            else " (not significant: the interval contains 0)"
+        )
     return f"causal - naive (paired over {seeds} seeds): {_fmt(gap['mean'])} {_fmt_ci(gap['ci95'])}{verdict}"
 
 
@@ -404,7 +412,10 @@ def _certificate_lines(results: Mapping[str, Any]) -> list[str]:
         "oracle_gap": "oracle gap (causal - naive, paired over episodes)",
         "first_order": "first-order gap (causal - naive, importance-weighted)",
     }
-    return [f"{label}: {_fmt(certificate[k]['mean'])} {_fmt_ci(certificate[k]['ci95'])}" for k, label in labels.items()]
+    return [
+        f"{label}: {_fmt(certificate[k]['mean'])} {_fmt_ci(certificate[k]['ci95'])}"
+        for k, label in labels.items()
+    ]
 
 
 def format_table(results: Mapping[str, Any]) -> str:
@@ -437,23 +448,37 @@ def _view_lines(results: Mapping[str, Any]) -> list[str]:
     if isinstance(view, Mapping):
         window = view.get("window")
         memory = "the full history" if window is None else f"a window of {window} step(s)"
-        lines += ["## Causal view", "", f"- sets: {view.get('kind')}, over {memory} (the naive learner: the same)"]
+        lines += [
+            "## Causal view",
+            "",
+            f"- sets: {view.get('kind')}, over {memory} (the naive learner: the same)",
+        ]
         if view.get("valid"):
-            lines.append("- verdict: a valid (sequential) π-backdoor — the causal learner is a π-backdoor imitator")
+            lines.append(
+                "- verdict: a valid (sequential) π-backdoor — the causal learner is a π-backdoor imitator"
+            )
         else:
-            lines.append(f"- verdict: **not** a valid π-backdoor — the causal learner is {NOT_PI_BACKDOOR}: "
-                         f"{view.get('reason')}")
+            lines.append(
+                f"- verdict: **not** a valid π-backdoor — the causal learner is {NOT_PI_BACKDOOR}: "
+                f"{view.get('reason')}"
+            )
         identified = results.get("identified_z_sets")
         if isinstance(identified, Mapping) and identified:
             sizes = [len(z) for z in identified.values()]
-            lines.append(f"- identified sets (`identified_z_sets` in results.json): {min(sizes)}–{max(sizes)} nodes")
+            lines.append(
+                f"- identified sets (`identified_z_sets` in results.json): {min(sizes)}–{max(sizes)} nodes"
+            )
         lines.append("")
     lines += ["## Adjustment sets (Z) the causal learner receives", ""]
     if not results["z_sets"]:
         return lines + ["- none"]
     for action, z in results["z_sets"].items():
         check = checks.get(action)
-        tag = "" if check is None else f" ({check['size']}, {'valid' if check['valid'] else 'NOT valid'})"
+        tag = (
+            ""
+            if check is None
+            else f" ({check['size']}, {'valid' if check['valid'] else 'NOT valid'})"
+        )
         lines.append(f"- `{action}`{tag}: {{{', '.join(z)}}}")
     return lines
 
@@ -484,10 +509,18 @@ def write_summary(
         "",
         f"- horizon: {safe['horizon']}",
         f"- expert episodes per seed: {safe['episodes']}",
-        *([f"- evaluation episodes per method and seed: {safe['eval_episodes']}"] if "eval_episodes" in safe else []),
+        *(
+            [f"- evaluation episodes per method and seed: {safe['eval_episodes']}"]
+            if "eval_episodes" in safe
+            else []
+        ),
         f"- training seeds: {', '.join(map(str, safe['seeds']))}",
         *([f"- preset: {safe['preset']}"] if safe.get("preset") else []),
-        *([f"- confounding strength: {_fmt(safe['confounding_strength'])}"] if "confounding_strength" in safe else []),
+        *(
+            [f"- confounding strength: {_fmt(safe['confounding_strength'])}"]
+            if "confounding_strength" in safe
+            else []
+        ),
         "",
         "## Returns",
         "",
@@ -502,10 +535,13 @@ def write_summary(
     if certificate:
         cert = safe["certificate"]
         lines += [
-            "", "## Bias certificate (before training)", "",
+            "",
+            "## Bias certificate (before training)",
+            "",
             f"Perfectly fitted imitators inside the env (hidden cue `{cert.get('cue', '?')}` resampled from its "
             f"conditional), {cert.get('eval_episodes', '?')} held-out episodes each; first-order estimate from "
-            f"{cert.get('episodes', '?')} expert episodes with latents. 95 % intervals over episodes.", "",
+            f"{cert.get('episodes', '?')} expert episodes with latents. 95 % intervals over episodes.",
+            "",
             *(f"- {line}" for line in certificate),
         ]
     lines += ["", *_view_lines(safe)]

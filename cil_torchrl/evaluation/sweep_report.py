@@ -24,6 +24,7 @@ rename), and one plot per environment, preset, fog mode and horizon: the trained
 gap against ``confounding_strength`` with its 95 % interval, and the bias certificate's oracle
 gap where the cells' results carry one (``results["certificate"]["oracle_gap"]``).
 """
+
 from __future__ import annotations
 
 import json
@@ -82,7 +83,9 @@ def sweep_series(record: Mapping[str, Any]) -> dict[tuple[str, ...], dict[str, A
     groups: dict[tuple[str, ...], list[tuple[float, Mapping[str, Any]]]] = {}
     for cell in record["cells"]:
         if cell.get("status") in _FINISHED and "gap" in cell.get("results", {}):
-            groups.setdefault(_series_key(cell["config"]), []).append((cell["config"]["strength"], cell["results"]))
+            groups.setdefault(_series_key(cell["config"]), []).append(
+                (cell["config"]["strength"], cell["results"])
+            )
     series = {}
     for key, points in groups.items():
         points.sort(key=lambda p: p[0])
@@ -104,15 +107,34 @@ def format_sweep_table(record: Mapping[str, Any]) -> str:
         |---|---|---|---|---|---|---|---|
         | highway-s1 | failed: boom | n/a | n/a | n/a | n/a | n/a | n/a |
     """
-    header = ["cell", "status", "expert", "causal", "naive", "causal - naive [95% CI]", "seeds", "oracle gap"]
+    header = [
+        "cell",
+        "status",
+        "expert",
+        "causal",
+        "naive",
+        "causal - naive [95% CI]",
+        "seeds",
+        "oracle gap",
+    ]
     lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
     for cell in record["cells"]:
         results = cell.get("results") or {}
         status = cell["status"] + (f": {cell['error']}" if cell.get("error") else "")
-        means = [_fmt(results[m]["mean_return"]) if m in results else "n/a" for m in ("expert", "causal", "naive")]
+        means = [
+            _fmt(results[m]["mean_return"]) if m in results else "n/a"
+            for m in ("expert", "causal", "naive")
+        ]
         seeds = str(len(results["seeds"])) if "seeds" in results else "n/a"
         oracle = (results.get("certificate") or {}).get("oracle_gap")
-        row = [cell["name"], status.replace("|", "/"), *means, _interval(results.get("gap")), seeds, _interval(oracle)]
+        row = [
+            cell["name"],
+            status.replace("|", "/"),
+            *means,
+            _interval(results.get("gap")),
+            seeds,
+            _interval(oracle),
+        ]
         lines.append("| " + " | ".join(row) + " |")
     return "\n".join(lines)
 
@@ -132,9 +154,17 @@ def write_sweep_outputs(out: str | os.PathLike, record: Mapping[str, Any]) -> di
         lines = {"trained (causal - naive)": series["gap"]}
         if series["oracle_gap"] is not None:
             lines["oracle gap (certificate)"] = series["oracle_gap"]
-        name = "gap_vs_strength_" + "_".join(k.replace(" ", "-").replace("=", "") for k in key) + ".png"
-        tmp = temporary_sibling(out / name).with_suffix(".png")  # matplotlib reads the format from the suffix
-        plot_strength_sweep(series["strengths"], lines, tmp, title=f"causal - naive gap: {', '.join(key)}")
+        name = (
+            "gap_vs_strength_"
+            + "_".join(k.replace(" ", "-").replace("=", "") for k in key)
+            + ".png"
+        )
+        tmp = temporary_sibling(out / name).with_suffix(
+            ".png"
+        )  # matplotlib reads the format from the suffix
+        plot_strength_sweep(
+            series["strengths"], lines, tmp, title=f"causal - naive gap: {', '.join(key)}"
+        )
         os.replace(tmp, out / name)
         written[name] = out / name
         plots.append((", ".join(key), name))
@@ -160,5 +190,7 @@ def write_sweep_outputs(out: str | os.PathLike, record: Mapping[str, Any]) -> di
         for caption, name in plots:
             lines += [f"### {caption}", "", f"![{caption}]({name})", ""]
     written["summary.md"] = atomic_write_text(out / "summary.md", "\n".join(lines).rstrip() + "\n")
-    written[SWEEP_FILENAME] = atomic_write_text(out / SWEEP_FILENAME, json.dumps(safe, indent=2, allow_nan=False) + "\n")
+    written[SWEEP_FILENAME] = atomic_write_text(
+        out / SWEEP_FILENAME, json.dumps(safe, indent=2, allow_nan=False) + "\n"
+    )
     return written

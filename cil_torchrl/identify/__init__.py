@@ -11,6 +11,7 @@ Pure Python: every algorithm runs on the diagram's own integer adjacency lists (
 * :func:`unroll` — time-unrolled diagrams from a per-step template;
 * :func:`load_example` / :func:`list_examples` — the diagrams of the papers' figures.
 """
+
 from cil_torchrl.identify._examples import Problem, list_examples, load_example, load_problem
 from cil_torchrl.identify.diagram import CausalDiagram
 from cil_torchrl.identify.result import ImitationResult, PrefixZSets, SetCheck

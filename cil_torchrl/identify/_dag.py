@@ -12,6 +12,7 @@ Every traversal here is linear in the part of the graph it visits; nothing is re
 graph surgery (cutting edges into / out of a set, re-wiring actions to their policy inputs) is
 expressed through the ``parents`` / ``children`` callables the traversals take.
 """
+
 from __future__ import annotations
 
 from collections import deque
@@ -101,7 +102,9 @@ class Dag:
         parents = list(self.parents) + [()]
         for c in kids:
             parents[c] = parents[c] + (r,)
-        return Dag(self.names + [name], self.n_nodes, parents, list(self.children) + [kids], self.latent)
+        return Dag(
+            self.names + [name], self.n_nodes, parents, list(self.children) + [kids], self.latent
+        )
 
     def with_sink(self, sources: Iterable[int], name: str) -> tuple[Dag, int]:
         """A copy with one extra latent node (id ``n_nodes``) whose parents are ``sources``.
@@ -115,8 +118,12 @@ class Dag:
         def shift(ids: tuple[int, ...]) -> tuple[int, ...]:
             return tuple(i + 1 if i >= n else i for i in ids)
 
-        parents = [shift(p) for p in self.parents[:n]] + [src] + [shift(p) for p in self.parents[n:]]
-        children = [shift(c) for c in self.children[:n]] + [()] + [shift(c) for c in self.children[n:]]
+        parents = (
+            [shift(p) for p in self.parents[:n]] + [src] + [shift(p) for p in self.parents[n:]]
+        )
+        children = (
+            [shift(c) for c in self.children[:n]] + [()] + [shift(c) for c in self.children[n:]]
+        )
         for s in src:
             children[s] = children[s] + (n,)
         names = self.names[:n] + [name] + self.names[n:]
@@ -124,7 +131,12 @@ class Dag:
 
 
 def minimal_separator(
-    parents: Neighbours, children: Neighbours, xs: Sequence[int], ys: Sequence[int], z0: Sequence[int], ancestral: bytearray
+    parents: Neighbours,
+    children: Neighbours,
+    xs: Sequence[int],
+    ys: Sequence[int],
+    z0: Sequence[int],
+    ancestral: bytearray,
 ) -> list[int]:
     """Prunes a separator ``z0 ⊆ An(xs ∪ ys)`` to an inclusion-minimal one (van der Zander &
     Liśkiewicz, UAI 2020): keep the members of ``z0`` the moral-graph closure of ``xs`` reaches,
@@ -162,7 +174,9 @@ def ancestors_mask(dag: Dag, seeds: Iterable[int], parents: Neighbours | None = 
     return _reach_mask(dag.size, seeds, parents or dag.parents.__getitem__)
 
 
-def descendants_mask(dag: Dag, seeds: Iterable[int], children: Neighbours | None = None) -> bytearray:
+def descendants_mask(
+    dag: Dag, seeds: Iterable[int], children: Neighbours | None = None
+) -> bytearray:
     """``mask[v] == 1`` iff ``v`` is a descendant of a seed (seeds included)."""
     return _reach_mask(dag.size, seeds, children or dag.children.__getitem__)
 
@@ -220,9 +234,7 @@ def bayes_ball(
             if up:
                 continue
             nexts_up, nexts_down = parents(v), ()
-        elif up:
-            nexts_up, nexts_down = parents(v), children(v)
-        elif moral:
+        elif up or moral:
             nexts_up, nexts_down = parents(v), children(v)
         else:
             nexts_up, nexts_down = (), children(v)
@@ -260,9 +272,9 @@ def trail_to(pred: dict[int, int], target: int) -> list[int]:
     for v in nodes:
         if v in where:
             cut = where[v]
-            for w in path[cut + 1:]:
+            for w in path[cut + 1 :]:
                 del where[w]
-            del path[cut + 1:]
+            del path[cut + 1 :]
         else:
             where[v] = len(path)
             path.append(v)
@@ -313,7 +325,9 @@ def districts(dag: Dag) -> list[int]:
     return [find(v) for v in range(n)] + [-1] * (dag.size - n)
 
 
-def project(dag: Dag, region: Sequence[int] | bytearray, keep: Sequence[int], root_prefix: str = "U") -> tuple[Dag, list[int]]:
+def project(
+    dag: Dag, region: Sequence[int] | bytearray, keep: Sequence[int], root_prefix: str = "U"
+) -> tuple[Dag, list[int]]:
     """Latent projection of the subgraph induced by ``region`` onto ``keep`` (pi-backdoor.md §1.2).
 
     * ``a -> b`` iff a directed path ``a -> ... -> b`` has all internal nodes outside ``keep``;

@@ -4,6 +4,7 @@ A problem file is ``{"name", "description", "source", "actions", "outcome", "dia
 ``diagram`` in :meth:`CausalDiagram.to_json` format; :func:`load_problem` also reads a bare
 diagram file (then ``actions``/``outcome`` are ``None``).
 """
+
 from __future__ import annotations
 
 import json
@@ -56,7 +57,9 @@ def load_example(name: str) -> Problem:
     """
     path = EXAMPLES_DIR / f"{name}.json"
     if not isinstance(name, str) or "/" in name or not path.is_file():
-        raise ValueError(f"unknown example {name!r}; available: {sorted(p.stem for p in EXAMPLES_DIR.glob('*.json'))}")
+        raise ValueError(
+            f"unknown example {name!r}; available: {sorted(p.stem for p in EXAMPLES_DIR.glob('*.json'))}"
+        )
     return load_problem(path)
 
 
@@ -81,7 +84,9 @@ def load_problem(path: str | Path) -> Problem:
     if unknown:
         raise ValueError(f"{path}: unknown key(s) {unknown}; expected {sorted(_PROBLEM_KEYS)}")
     actions = data.get("actions")
-    if actions is not None and (isinstance(actions, str) or not all(isinstance(a, str) for a in actions)):
+    if actions is not None and (
+        isinstance(actions, str) or not all(isinstance(a, str) for a in actions)
+    ):
         raise ValueError(f"{path}: 'actions' must be a list of node names")
     outcome = data.get("outcome")
     if isinstance(outcome, list) and all(isinstance(o, str) for o in outcome):

@@ -1,4 +1,5 @@
 """Validation of the (actions, outcome) arguments shared by the identification functions."""
+
 from __future__ import annotations
 
 from collections.abc import Iterable
@@ -31,6 +32,7 @@ def resolve_problem(
         raise ValueError(f"actions must be observed nodes; latent: {hidden}")
     both = sorted(set(act) & set(out))
     if both:
-        raise ValueError(f"node(s) {[names[b] for b in both]} cannot be both an action and the outcome")
+        raise ValueError(
+            f"node(s) {[names[b] for b in both]} cannot be both an action and the outcome"
+        )
     return act, out
-

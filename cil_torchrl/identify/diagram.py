@@ -6,6 +6,7 @@ query (ancestors, m-separation, projection) is a linear-time traversal of one pe
 structure. Node names are opaque strings: time steps come from ``time``, never from digits in
 names, and latency comes from ``latent``, never from name prefixes.
 """
+
 from __future__ import annotations
 
 import heapq
@@ -14,7 +15,14 @@ from collections.abc import Iterable, Mapping
 from types import MappingProxyType
 from typing import TYPE_CHECKING, Any
 
-from cil_torchrl.identify._dag import Dag, ancestors_mask, bayes_ball, descendants_mask, districts, project
+from cil_torchrl.identify._dag import (
+    Dag,
+    ancestors_mask,
+    bayes_ball,
+    descendants_mask,
+    districts,
+    project,
+)
 
 if TYPE_CHECKING:
     import networkx as nx
@@ -49,7 +57,9 @@ def _pairs(edges: Any, what: str) -> list[tuple[str, str]]:
             e = tuple(e)
         if len(e) != 2 or type(e[0]) is not str or type(e[1]) is not str or not e[0] or not e[1]:
             if len(e) != 2 or not all(isinstance(n, str) and n for n in e):
-                raise ValueError(f"{what} edge #{k} must be a pair of non-empty node names, got {e!r}")
+                raise ValueError(
+                    f"{what} edge #{k} must be a pair of non-empty node names, got {e!r}"
+                )
             e = (str(e[0]), str(e[1]))
         if e[0] == e[1]:
             raise ValueError(f"{what} edge #{k} is a self-loop on {e[0]!r}")
@@ -94,7 +104,17 @@ class CausalDiagram:
         True
     """
 
-    __slots__ = ("_names", "_index", "_dag", "_latent", "_time", "_variables", "_edges", "_bi", "_hash")
+    __slots__ = (
+        "_names",
+        "_index",
+        "_dag",
+        "_latent",
+        "_time",
+        "_variables",
+        "_edges",
+        "_bi",
+        "_hash",
+    )
 
     def __init__(
         self,
@@ -136,14 +156,20 @@ class CausalDiagram:
         time_map: dict[str, int] | None = None
         if time is not None:
             if not isinstance(time, Mapping):
-                raise ValueError(f"time must map nodes to int time steps, got {type(time).__name__}")
+                raise ValueError(
+                    f"time must map nodes to int time steps, got {type(time).__name__}"
+                )
             check_known(list(time), "time")
             for n, t in time.items():
                 if isinstance(t, bool) or not isinstance(t, int):
-                    raise ValueError(f"time of {n!r} must be an int, got {t!r} ({type(t).__name__})")
+                    raise ValueError(
+                        f"time of {n!r} must be an int, got {t!r} ({type(t).__name__})"
+                    )
             missing = [n for n in nodes if n not in time]
             if missing:
-                raise ValueError(f"time is missing node(s) {sorted(missing)}; give every node a time step")
+                raise ValueError(
+                    f"time is missing node(s) {sorted(missing)}; give every node a time step"
+                )
             time_map = {n: int(time[n]) for n in nodes}
             for a, b in edges:
                 if time_map[a] > time_map[b]:
@@ -154,7 +180,9 @@ class CausalDiagram:
         var_map: dict[str, str] | None = None
         if variables is not None:
             if not isinstance(variables, Mapping):
-                raise ValueError(f"variables must map nodes to variable names, got {type(variables).__name__}")
+                raise ValueError(
+                    f"variables must map nodes to variable names, got {type(variables).__name__}"
+                )
             check_known(list(variables), "variables")
             for n, v in variables.items():
                 if not isinstance(v, str) or not v:
@@ -163,7 +191,9 @@ class CausalDiagram:
 
         if order_list is not None and len(order_list) < len(nodes):
             listed = set(order_list)
-            raise ValueError(f"order is missing node(s) {sorted(n for n in nodes if n not in listed)}")
+            raise ValueError(
+                f"order is missing node(s) {sorted(n for n in nodes if n not in listed)}"
+            )
         names = self._resolve_order(list(nodes), edges, time_map, order_list)
         index = {n: i for i, n in enumerate(names)}
         id_edges = sorted({(index[a], index[b]) for a, b in edges})
@@ -173,7 +203,11 @@ class CausalDiagram:
         self._index = index
         self._latent = latent_set
         self._time = None if time_map is None else MappingProxyType({n: time_map[n] for n in names})
-        self._variables = None if var_map is None else MappingProxyType({n: var_map[n] for n in names if n in var_map})
+        self._variables = (
+            None
+            if var_map is None
+            else MappingProxyType({n: var_map[n] for n in names if n in var_map})
+        )
         self._edges = tuple((names[a], names[b]) for a, b in id_edges)
         self._bi = tuple((names[a], names[b]) for a, b in bi)
         taken = set(names)
@@ -184,12 +218,17 @@ class CausalDiagram:
                 name += "'"
             taken.add(name)
             root_names.append(name)
-        self._dag = Dag.from_edges(names, [n in latent_set for n in names], id_edges, bi, root_names)
+        self._dag = Dag.from_edges(
+            names, [n in latent_set for n in names], id_edges, bi, root_names
+        )
         self._hash = None
 
     @staticmethod
     def _resolve_order(
-        nodes: list[str], edges: list[tuple[str, str]], time: dict[str, int] | None, order: list[str] | None
+        nodes: list[str],
+        edges: list[tuple[str, str]],
+        time: dict[str, int] | None,
+        order: list[str] | None,
     ) -> list[str]:
         """Checks acyclicity and returns the node order (given or default)."""
         if order is not None:
@@ -198,8 +237,12 @@ class CausalDiagram:
                 if pos[a] > pos[b]:
                     cycle = _find_cycle(nodes, edges)
                     if cycle:
-                        raise ValueError(f"the directed edges contain a cycle: {' -> '.join(cycle)}")
-                    raise ValueError(f"order is not topological: it reveals {b} before its parent {a}")
+                        raise ValueError(
+                            f"the directed edges contain a cycle: {' -> '.join(cycle)}"
+                        )
+                    raise ValueError(
+                        f"order is not topological: it reveals {b} before its parent {a}"
+                    )
             if time is not None:
                 for a, b in zip(order, order[1:]):
                     if time[a] > time[b]:
@@ -224,7 +267,9 @@ class CausalDiagram:
                 if indeg[c] == 0:
                     heapq.heappush(heap, (t_of.get(c, 0), c))
         if len(default) < len(nodes):
-            raise ValueError(f"the directed edges contain a cycle: {' -> '.join(_find_cycle(nodes, edges))}")
+            raise ValueError(
+                f"the directed edges contain a cycle: {' -> '.join(_find_cycle(nodes, edges))}"
+            )
         return default
 
     # ------------------------------------------------------------------ basic accessors
@@ -351,9 +396,13 @@ class CausalDiagram:
     def spouses(self, node: str) -> frozenset[str]:
         """Nodes sharing a bidirected edge with ``node``."""
         dag, v = self._dag, self.index(node)
-        return self._names_of(m for r in dag.parents[v] if r >= dag.n_nodes for m in dag.children[r] if m != v)
+        return self._names_of(
+            m for r in dag.parents[v] if r >= dag.n_nodes for m in dag.children[r] if m != v
+        )
 
-    def ancestors(self, nodes: str | Iterable[str], *, include_self: bool = False) -> frozenset[str]:
+    def ancestors(
+        self, nodes: str | Iterable[str], *, include_self: bool = False
+    ) -> frozenset[str]:
         """Nodes with a directed path into ``nodes`` (``include_self``: plus ``nodes``: ``An``)."""
         seeds = self.ids(nodes)
         dag = self._dag
@@ -362,7 +411,9 @@ class CausalDiagram:
         mask = ancestors_mask(dag, start)
         return self._names_of(i for i in range(n) if mask[i])
 
-    def descendants(self, nodes: str | Iterable[str], *, include_self: bool = False) -> frozenset[str]:
+    def descendants(
+        self, nodes: str | Iterable[str], *, include_self: bool = False
+    ) -> frozenset[str]:
         """Nodes with a directed path from ``nodes`` (``include_self``: plus ``nodes``: ``De``)."""
         seeds = self.ids(nodes)
         dag = self._dag
@@ -383,7 +434,12 @@ class CausalDiagram:
         return tuple(self._names_of(g) for g in groups.values())
 
     # ------------------------------------------------------------------ derived diagrams
-    def _derived(self, keep: Iterable[str], directed: Iterable[tuple[str, str]], bidirected: Iterable[tuple[str, str]]) -> CausalDiagram:
+    def _derived(
+        self,
+        keep: Iterable[str],
+        directed: Iterable[tuple[str, str]],
+        bidirected: Iterable[tuple[str, str]],
+    ) -> CausalDiagram:
         keep_set = set(keep)
         names = [n for n in self._names if n in keep_set]
         return CausalDiagram(
@@ -392,7 +448,9 @@ class CausalDiagram:
             latent=[n for n in names if n in self._latent],
             time=None if self._time is None else {n: self._time[n] for n in names},
             order=names,
-            variables=None if self._variables is None else {n: v for n, v in self._variables.items() if n in keep_set},
+            variables=None
+            if self._variables is None
+            else {n: v for n, v in self._variables.items() if n in keep_set},
         )
 
     def latent_projection(self, keep: str | Iterable[str] | None = None) -> CausalDiagram:
@@ -417,7 +475,9 @@ class CausalDiagram:
         ]
         return self._derived([names[i] for i in range(h.n_nodes)], directed, bidirected)
 
-    def mutilate(self, incoming: str | Iterable[str] = (), outgoing: str | Iterable[str] = ()) -> CausalDiagram:
+    def mutilate(
+        self, incoming: str | Iterable[str] = (), outgoing: str | Iterable[str] = ()
+    ) -> CausalDiagram:
         """Cuts the edges into ``incoming`` (bidirected edges at them count as incoming) and out of ``outgoing``."""
         cut_in = set(as_node_set(incoming, "incoming"))
         cut_out = set(as_node_set(outgoing, "outgoing"))
@@ -434,7 +494,9 @@ class CausalDiagram:
         return self._derived(keep, directed, bidirected)
 
     # ------------------------------------------------------------------ separation
-    def m_separated(self, xs: str | Iterable[str], ys: str | Iterable[str], zs: str | Iterable[str] = ()) -> bool:
+    def m_separated(
+        self, xs: str | Iterable[str], ys: str | Iterable[str], zs: str | Iterable[str] = ()
+    ) -> bool:
         """Whether ``zs`` m-separates ``xs`` from ``ys`` (linear-time Bayes-ball on the persistent DAG).
 
         Raises:
@@ -444,7 +506,9 @@ class CausalDiagram:
         sx, sy, sz = set(x), set(y), set(z)
         overlap = (sx & sy) | (sx & sz) | (sy & sz)
         if overlap:
-            raise ValueError(f"xs, ys and zs must be disjoint; shared: {sorted(self._names_of(overlap))}")
+            raise ValueError(
+                f"xs, ys and zs must be disjoint; shared: {sorted(self._names_of(overlap))}"
+            )
         dag = self._dag
         hit, _ = bayes_ball(x, sz, dag.parents.__getitem__, dag.children.__getitem__, sy)
         return hit is None
@@ -481,7 +545,9 @@ class CausalDiagram:
             raise ValueError(f"diagram JSON must be an object, got {type(data).__name__}")
         unknown = sorted(set(data) - set(_JSON_KEYS))
         if unknown:
-            raise ValueError(f"unknown key(s) {unknown} in diagram JSON; expected {list(_JSON_KEYS)}")
+            raise ValueError(
+                f"unknown key(s) {unknown} in diagram JSON; expected {list(_JSON_KEYS)}"
+            )
         if "directed" not in data:
             raise ValueError("diagram JSON needs a 'directed' list")
         return cls(
@@ -505,7 +571,13 @@ class CausalDiagram:
 
         g = nx.DiGraph()
         for n in self._names:
-            g.add_node(n, kind="node", latent=n in self._latent, time=self.time_of(n), variable=self.variable_of(n))
+            g.add_node(
+                n,
+                kind="node",
+                latent=n in self._latent,
+                time=self.time_of(n),
+                variable=self.variable_of(n),
+            )
         g.add_edges_from(self._edges)
         dag = self._dag
         for r in range(dag.n_nodes, dag.size):
@@ -514,7 +586,9 @@ class CausalDiagram:
             g.add_edges_from((root, dag.names[m]) for m in dag.children[r])
         return g
 
-    def draw(self, ax: Axes | None = None, *, pos: Mapping[str, tuple[float, float]] | None = None) -> Axes:
+    def draw(
+        self, ax: Axes | None = None, *, pos: Mapping[str, tuple[float, float]] | None = None
+    ) -> Axes:
         """Draws the diagram with matplotlib (imported lazily) and returns the axes.
 
         Directed edges are solid arrows, bidirected edges dashed curved double arrows, latent
@@ -556,6 +630,6 @@ def _find_cycle(nodes: list[str], edges: list[tuple[str, str]]) -> list[str]:
         seen[v] = len(walk)
         walk.append(v)
         v = parent_of[v]
-    cycle = walk[seen[v]:]
+    cycle = walk[seen[v] :]
     cycle.reverse()
     return cycle + [cycle[0]]

@@ -1,4 +1,5 @@
 """Matplotlib drawing of a :class:`CausalDiagram` (matplotlib is imported only when drawing)."""
+
 from __future__ import annotations
 
 from collections.abc import Mapping
@@ -33,7 +34,10 @@ def default_layout(diagram: CausalDiagram) -> dict[str, tuple[float, float]]:
 
 
 def draw_diagram(
-    diagram: CausalDiagram, ax: Axes | None = None, *, pos: Mapping[str, tuple[float, float]] | None = None
+    diagram: CausalDiagram,
+    ax: Axes | None = None,
+    *,
+    pos: Mapping[str, tuple[float, float]] | None = None,
 ) -> Axes:
     """Draws ``diagram``: solid arrows, dashed curved ``<->`` for bidirected edges, shaded latents.
 
@@ -62,19 +66,43 @@ def draw_diagram(
     for n in diagram.order:
         latent = n in diagram.latent
         ax.add_patch(
-            Circle(layout[n], radius, facecolor="0.82" if latent else "white", edgecolor="black",
-                   linestyle="--" if latent else "-", zorder=2)
+            Circle(
+                layout[n],
+                radius,
+                facecolor="0.82" if latent else "white",
+                edgecolor="black",
+                linestyle="--" if latent else "-",
+                zorder=2,
+            )
         )
         ax.text(*layout[n], n, ha="center", va="center", fontsize=9, zorder=3)
     for a, b in diagram.directed:
         ax.add_patch(
-            FancyArrowPatch(layout[a], layout[b], arrowstyle="-|>", mutation_scale=12, shrinkA=11, shrinkB=11,
-                            color="black", zorder=1)
+            FancyArrowPatch(
+                layout[a],
+                layout[b],
+                arrowstyle="-|>",
+                mutation_scale=12,
+                shrinkA=11,
+                shrinkB=11,
+                color="black",
+                zorder=1,
+            )
         )
     for a, b in diagram.bidirected:
         ax.add_patch(
-            FancyArrowPatch(layout[a], layout[b], arrowstyle="<|-|>", mutation_scale=10, shrinkA=11, shrinkB=11,
-                            connectionstyle="arc3,rad=0.35", linestyle="--", color="tab:red", zorder=1)
+            FancyArrowPatch(
+                layout[a],
+                layout[b],
+                arrowstyle="<|-|>",
+                mutation_scale=10,
+                shrinkA=11,
+                shrinkB=11,
+                connectionstyle="arc3,rad=0.35",
+                linestyle="--",
+                color="tab:red",
+                zorder=1,
+            )
         )
     xs = [p[0] for p in layout.values()]
     ys = [p[1] for p in layout.values()]

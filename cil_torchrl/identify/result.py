@@ -1,4 +1,5 @@
 """The answer of an identification search: verdict, conditioning sets, reason, intermediate sets."""
+
 from __future__ import annotations
 
 from collections.abc import Iterator, Mapping, Sequence
@@ -142,7 +143,9 @@ class ImitationResult:
             return False
         if self.criterion == "pi-backdoor":
             (x,) = self.actions
-            return not g.mutilate(outgoing=[x]).m_separated(x, self.outcome, self.canonical_set or ())
+            return not g.mutilate(outgoing=[x]).m_separated(
+                x, self.outcome, self.canonical_set or ()
+            )
         return True
 
     def to_dict(self) -> dict[str, Any]:
@@ -208,4 +211,9 @@ class SetCheck:
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready: ``valid``, ``first_failure``, ``reason`` and the per-action ``holds``."""
-        return {"valid": self.valid, "first_failure": self.first_failure, "reason": self.reason, "holds": dict(self.holds)}
+        return {
+            "valid": self.valid,
+            "first_failure": self.first_failure,
+            "reason": self.reason,
+            "holds": dict(self.holds),
+        }

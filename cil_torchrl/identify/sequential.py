@@ -26,6 +26,7 @@ the c-factor, ``O(N)``; FINDOX makes at most ``n + 1`` passes (in practice 2-3);
 construction ``O(N)``. The sets ``Z_i`` are prefixes of one ordered list, kept as such
 (:class:`PrefixZSets`), so memory stays linear in the horizon.
 """
+
 from __future__ import annotations
 
 from bisect import bisect_left, bisect_right, insort
@@ -77,7 +78,11 @@ class _Projection:
         else:
             graph, target = dag.with_sink(ys, "(" + ",".join(dag.names[y] for y in ys) + ")")
         self.region = ancestors_mask(graph, [target])
-        self.keep = [v for v in range(graph.n_nodes) if self.region[v] and (not graph.latent[v] or v == target)]
+        self.keep = [
+            v
+            for v in range(graph.n_nodes)
+            if self.region[v] and (not graph.latent[v] or v == target)
+        ]
         self.h, self.new_id = project(graph, self.region, self.keep)
         self.target = self.new_id[target]
 
@@ -97,7 +102,9 @@ class _Problem:
     target); "before" is "smaller id".
     """
 
-    def __init__(self, diagram: CausalDiagram, actions: str | Iterable[str], outcome: str | Iterable[str]) -> None:
+    def __init__(
+        self, diagram: CausalDiagram, actions: str | Iterable[str], outcome: str | Iterable[str]
+    ) -> None:
         act, ys = resolve_problem(diagram, actions, outcome)
         self.diagram = diagram
         self.g = diagram._dag
@@ -119,7 +126,10 @@ class _Problem:
         self.keep = [v for v in range(n) if kept[v]]
         #: hidden: latent nodes of the region, confounder roots included
         self.hidden = [v for v in range(graph.size) if region[v] and not kept[v]]
-        self.children = [tuple(c for c in graph.children[v] if region[c]) if region[v] else () for v in range(graph.size)]
+        self.children = [
+            tuple(c for c in graph.children[v] if region[c]) if region[v] else ()
+            for v in range(graph.size)
+        ]
         self.non_ancestors = [a for a in act if not region[a]]
         self.actions = [a for a in act if region[a]]
         self.is_action = bytearray(graph.size)
@@ -224,7 +234,9 @@ class _FindOX:
         none = p.h.size  # larger than every action id
         while True:
             added = False
-            agg: dict[int, tuple[bool, bool, int]] = {}  # latent node -> (leads to kept, all in O^X, min action)
+            agg: dict[
+                int, tuple[bool, bool, int]
+            ] = {}  # latent node -> (leads to kept, all in O^X, min action)
             for v in order:
                 has, every, low = False, True, none
                 for c in children[v]:
@@ -404,7 +416,7 @@ class _ExplicitZ:
         ranks = self.inverse.get(v)
         if not ranks:
             return []
-        return [self.actions[r] for r in ranks[bisect_right(ranks, i):]]
+        return [self.actions[r] for r in ranks[bisect_right(ranks, i) :]]
 
     def replace(self, r: int, new: set[int]) -> None:
         for v in self.sets[r] - new:
@@ -429,7 +441,9 @@ class _PrefixMember:
 class _PrefixZ:
     """``Z_r = base[:cuts[r]]`` (the construction's sets) without materialising them."""
 
-    def __init__(self, actions: list[int], base: list[int], cuts: list[int], reach: list[int]) -> None:
+    def __init__(
+        self, actions: list[int], base: list[int], cuts: list[int], reach: list[int]
+    ) -> None:
         self.actions, self.base, self.cuts = actions, base, cuts
         self.reach = reach  # non-decreasing: reach[r] = |base ∩ before(X_r)|
         self.where = {v: k for k, v in enumerate(base)}
@@ -523,7 +537,9 @@ class _Checker:
         seeds = [x, *self.targets]
         ancestral = ancestors_mask(self.dag, seeds, parents_cut)
         z0 = [v for v in cond if ancestral[v]]
-        return set(minimal_separator(parents_cut, children, [x], sorted(self.targets), z0, ancestral))
+        return set(
+            minimal_separator(parents_cut, children, [x], sorted(self.targets), z0, ancestral)
+        )
 
     def explain(self, i: int, cond, z) -> str:
         """Why Def. 2.3 fails for action ``i`` (an open back-door path); empty if it holds."""
@@ -556,27 +572,35 @@ def _admissible_sets(
         ValueError: not a mapping, keys that are not exactly the actions, unknown nodes.
     """
     if not isinstance(z_sets, Mapping):
-        raise ValueError(f"z_sets must map each action to a collection of nodes, got {type(z_sets).__name__}")
+        raise ValueError(
+            f"z_sets must map each action to a collection of nodes, got {type(z_sets).__name__}"
+        )
     names = diagram.nodes
     wanted = {names[a] for a in act}
     missing = sorted(wanted - set(z_sets), key=diagram.index)
     extra = sorted(set(z_sets) - wanted)
     if missing or extra:
-        raise ValueError(f"z_sets must have exactly one entry per action; missing {missing}, not actions {extra}")
+        raise ValueError(
+            f"z_sets must have exactly one entry per action; missing {missing}, not actions {extra}"
+        )
     out, bad = [], {}
     for r, a in enumerate(act):
         ids = set(diagram.ids(z_sets[names[a]], f"z_sets[{names[a]!r}]"))
         latent = sorted(v for v in ids if names[v] in diagram.latent)
         late = sorted(v for v in ids if v >= a and names[v] not in diagram.latent)
         if latent or late:
-            why = [f"the latent node {names[v]}" for v in latent] + [f"{names[v]}, which is not before it" for v in late]
+            why = [f"the latent node {names[v]}" for v in latent] + [
+                f"{names[v]}, which is not before it" for v in late
+            ]
             bad[r] = f"{names[a]}: its set contains " + ", ".join(why)
             ids -= {*latent, *late}
         out.append(ids)
     return out, bad
 
 
-def _explicit_sets(diagram: CausalDiagram, act: list[int], z_sets: Mapping[str, Iterable[str]]) -> list[set[int]] | None:
+def _explicit_sets(
+    diagram: CausalDiagram, act: list[int], z_sets: Mapping[str, Iterable[str]]
+) -> list[set[int]] | None:
     """Validated ``z_sets`` as id sets per action; ``None`` if some set is not admissible."""
     sets, bad = _admissible_sets(diagram, act, z_sets)
     return None if bad else sets
@@ -620,7 +644,9 @@ def check_z_sets(
     first = next((r for r, a in enumerate(act) if not holds[names[a]]), None)
     if first is None:
         return SetCheck(holds, None, "")
-    return SetCheck(holds, names[act[first]], bad.get(first) or checker.explain(first, sets[first], z))
+    return SetCheck(
+        holds, names[act[first]], bad.get(first) or checker.explain(first, sets[first], z)
+    )
 
 
 def check_sequential_pi_backdoor(
@@ -690,27 +716,37 @@ def shrink_z_sets(
         names = diagram.nodes
         wanted = [names[a] for a in act]
         if sorted(z_sets) != sorted(wanted):
-            raise ValueError(f"z_sets must have exactly one entry per action {wanted}, got {sorted(z_sets)}")
+            raise ValueError(
+                f"z_sets must have exactly one entry per action {wanted}, got {sorted(z_sets)}"
+            )
         base = sorted(diagram.ids(z_sets.base, "z_sets"))  # ids in the diagram's order
         cuts = [z_sets.cut(n) for n in wanted]
         reach = [bisect_left(base, a) for a in act]
         if any(c > r for c, r in zip(cuts, reach)) or any(names[v] in diagram.latent for v in base):
-            raise ValueError("z_sets do not satisfy the sequential pi-backdoor criterion: a set holds latent or late nodes")
+            raise ValueError(
+                "z_sets do not satisfy the sequential pi-backdoor criterion: a set holds latent or late nodes"
+            )
         prefix = _PrefixZ(act, base, cuts, reach)
         failure = checker.first_failure(prefix)
         if failure is not None:
             why = checker.explain(failure, set(base[: cuts[failure]]), prefix)
-            raise ValueError(f"z_sets do not satisfy the sequential pi-backdoor criterion; nothing to shrink: {why}")
-        ordered = [base[: c] for c in cuts]
+            raise ValueError(
+                f"z_sets do not satisfy the sequential pi-backdoor criterion; nothing to shrink: {why}"
+            )
+        ordered = [base[:c] for c in cuts]
     else:
         check = check_z_sets(diagram, actions, outcome, z_sets)
         if not check.valid:
-            raise ValueError(f"z_sets do not satisfy the sequential pi-backdoor criterion; nothing to shrink: {check.reason}")
+            raise ValueError(
+                f"z_sets do not satisfy the sequential pi-backdoor criterion; nothing to shrink: {check.reason}"
+            )
         ordered = [sorted(s) for s in _explicit_sets(diagram, act, z_sets)]
     return _shrink(diagram, act, checker, ordered)
 
 
-def _shrink(diagram: CausalDiagram, act: list[int], checker: _Checker, ordered: list[Sequence[int]]) -> dict[str, frozenset[str]]:
+def _shrink(
+    diagram: CausalDiagram, act: list[int], checker: _Checker, ordered: list[Sequence[int]]
+) -> dict[str, frozenset[str]]:
     """Minimal sets from valid ones (``ordered[r]``: the set of action ``r`` in the diagram's order)."""
     z = _ExplicitZ(act, [set() for _ in act])  # only the later sets matter for an action's test
     for i in range(len(act) - 1, -1, -1):
@@ -726,7 +762,9 @@ def _shrink(diagram: CausalDiagram, act: list[int], checker: _Checker, ordered: 
         while k < len(full) and not holds(set(full[-k:])):  # the latest covariates first
             k *= 2
         start = full[-k:] if k < len(full) else full
-        if len(start) > _LARGE_SET:  # many covariates may stay: prune them all at once (inclusion-minimal)
+        if (
+            len(start) > _LARGE_SET
+        ):  # many covariates may stay: prune them all at once (inclusion-minimal)
             z.replace(i, checker.minimal_separator(i, start, z))
             continue
         current = _drop_blocks(holds, set(start), list(start))
@@ -798,7 +836,11 @@ def ancestral_graph(diagram: CausalDiagram, outcome: str | Iterable[str]) -> Cau
             time[names[sink]] = max(diagram.time[diagram.nodes[y]] for y in ys)
     variables = None
     if diagram.variables is not None:
-        variables = {n: diagram.variables[n] for i, n in enumerate(names) if i != sink and n in diagram.variables}
+        variables = {
+            n: diagram.variables[n]
+            for i, n in enumerate(names)
+            if i != sink and n in diagram.variables
+        }
     return CausalDiagram(
         [(names[a], names[b]) for a in range(h.n_nodes) for b in h.children[a]],
         bidirected=[
@@ -858,7 +900,9 @@ def _effective(diagram: CausalDiagram, nodes: str | Iterable[str], step) -> froz
     return frozenset(dag.names[v] for v in found)
 
 
-def find_ox(diagram: CausalDiagram, actions: str | Iterable[str], outcome: str | Iterable[str]) -> dict[str, str]:
+def find_ox(
+    diagram: CausalDiagram, actions: str | Iterable[str], outcome: str | Iterable[str]
+) -> dict[str, str]:
     """``O^X`` of FINDOX with HVC* (pi-backdoor.md §5.2): node -> the action it is absorbed into.
 
     Keys come in the diagram's order. Actions that are not ancestors of the outcome are ignored.
@@ -1026,21 +1070,33 @@ def find_sequential_pi_backdoor(
     g_base = c.base
     reach = [bisect_left(g_base, a) for a in act]
     cuts = [reach[r] if p.region[a] else 0 for r, a in enumerate(act)]
-    failure = _Checker(p.g, act, set(p.g_outcomes)).first_failure(_PrefixZ(act, g_base, cuts, reach))
+    failure = _Checker(p.g, act, set(p.g_outcomes)).first_failure(
+        _PrefixZ(act, g_base, cuts, reach)
+    )
     if failure is not None:
         raise RuntimeError(
             f"internal error: the constructed set for {g_names[act[failure]]} fails Def. 2.3; please report this diagram"
         )
     if shrink:
-        z = _shrink(diagram, act, _Checker(p.g, act, set(p.g_outcomes)), [g_base[: cuts[r]] for r in range(len(act))])
+        z = _shrink(
+            diagram,
+            act,
+            _Checker(p.g, act, set(p.g_outcomes)),
+            [g_base[: cuts[r]] for r in range(len(act))],
+        )
     n_trivial = len(p.non_ancestors)
     return ImitationResult(
         imitable=True,
         z_sets=z,
         reason=(
             f"every action is in O^X ({len(ox)} nodes); Z_i = (MB ∪ X^B) ∩ before(X_i) satisfies the sequential "
-            f"pi-backdoor" + (" after SHRINK" if shrink else "")
-            + (f"; {n_trivial} action(s) are not ancestors of the outcome (any policy)" if n_trivial else "")
+            f"pi-backdoor"
+            + (" after SHRINK" if shrink else "")
+            + (
+                f"; {n_trivial} action(s) are not ancestors of the outcome (any policy)"
+                if n_trivial
+                else ""
+            )
         ),
         markov_boundary=p.names(c.markov_boundary),
         boundary_actions=p.names(c.boundary_actions),

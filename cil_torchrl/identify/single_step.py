@@ -13,12 +13,20 @@ Liśkiewicz, UAI 2020). ``O(|V| + |E|)``. The exhaustive mode tries subsets of `
 increasing size (``O(2^|R|)`` tests) and returns a minimum-cardinality set; it exists to
 cross-check.
 """
+
 from __future__ import annotations
 
 from collections.abc import Iterable
 from itertools import combinations
 
-from cil_torchrl.identify._dag import Dag, ancestors_mask, bayes_ball, format_trail, minimal_separator, trail_to
+from cil_torchrl.identify._dag import (
+    Dag,
+    ancestors_mask,
+    bayes_ball,
+    format_trail,
+    minimal_separator,
+    trail_to,
+)
 from cil_torchrl.identify._inputs import resolve_problem
 from cil_torchrl.identify.diagram import CausalDiagram
 from cil_torchrl.identify.result import ImitationResult
@@ -98,7 +106,13 @@ def find_pi_backdoor(
     dag = diagram._dag
     names = dag.names
     outcome_names = tuple(names[y] for y in ys)
-    common = dict(diagram=diagram, actions=(names[x],), outcome=outcome_names, criterion="pi-backdoor", method=method)
+    common = dict(
+        diagram=diagram,
+        actions=(names[x],),
+        outcome=outcome_names,
+        criterion="pi-backdoor",
+        method=method,
+    )
     if not ancestors_mask(dag, ys)[x]:
         return ImitationResult(
             imitable=True,

@@ -12,6 +12,7 @@ Liśkiewicz's separator search in the augmented graph, restricted to observed no
 ``X``), the policy subspace (input-free), and the formula as data: :class:`BackDoorFormula` /
 :class:`FrontDoorFormula` evaluate ``P(s | do(x))`` from a discrete joint distribution.
 """
+
 from __future__ import annotations
 
 import math
@@ -19,7 +20,14 @@ from collections import defaultdict
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 
-from cil_torchrl.identify._dag import ancestors_mask, bayes_ball, descendants_mask, format_trail, minimal_separator, trail_to
+from cil_torchrl.identify._dag import (
+    ancestors_mask,
+    bayes_ball,
+    descendants_mask,
+    format_trail,
+    minimal_separator,
+    trail_to,
+)
 from cil_torchrl.identify._inputs import resolve_problem
 from cil_torchrl.identify.diagram import CausalDiagram
 
@@ -42,7 +50,9 @@ def _checked(joint: Mapping[tuple, float], width: int) -> dict[tuple, float]:
     total = 0.0
     for key, p in joint.items():
         if not isinstance(key, tuple) or len(key) != width:
-            raise ValueError(f"joint keys must be tuples of {width} values (see `variables`), got {key!r}")
+            raise ValueError(
+                f"joint keys must be tuples of {width} values (see `variables`), got {key!r}"
+            )
         if not isinstance(p, (int, float)) or isinstance(p, bool) or not math.isfinite(p) or p < 0:
             raise ValueError(f"joint probabilities must be finite and >= 0, got {p!r} at {key!r}")
         total += p
@@ -106,7 +116,12 @@ class BackDoorFormula:
             row = {}
             for s in ss:
                 row[_unwrap(s)] = sum(
-                    _ratio(p_xzs.get((x, *z, *s), 0.0), p_xz.get((x, *z), 0.0), f"{self.treatment}={x}, {z}") * pz
+                    _ratio(
+                        p_xzs.get((x, *z, *s), 0.0),
+                        p_xz.get((x, *z), 0.0),
+                        f"{self.treatment}={x}, {z}",
+                    )
+                    * pz
                     for z, pz in p_z.items()
                 )
             out[x] = row
@@ -164,7 +179,12 @@ class FrontDoorFormula:
                     if p_m_given_x <= 0.0:
                         continue
                     inner = sum(
-                        _ratio(p_xms.get((x2, *m, *s), 0.0), p_xm.get((x2, *m), 0.0), f"{self.treatment}={x2}, {m}") * px2
+                        _ratio(
+                            p_xms.get((x2, *m, *s), 0.0),
+                            p_xm.get((x2, *m), 0.0),
+                            f"{self.treatment}={x2}, {m}",
+                        )
+                        * px2
                         for (x2,), px2 in p_x.items()
                     )
                     total += p_m_given_x * inner
@@ -174,7 +194,9 @@ class FrontDoorFormula:
 
     def __str__(self) -> str:
         s, x, m = _set(self.outcome), self.treatment, _set(self.mediators)
-        return f"P({s} | do({x})) = sum_{{{m}}} P({m} | {x}) sum_{{{x}'}} P({s} | {m}, {x}') P({x}')"
+        return (
+            f"P({s} | do({x})) = sum_{{{m}}} P({m} | {x}) sum_{{{x}'}} P({s} | {m}, {x}') P({x}')"
+        )
 
 
 @dataclass(frozen=True)
@@ -206,7 +228,9 @@ class SurrogateResult:
         return self.found
 
 
-def find_imitation_surrogate(diagram: CausalDiagram, action: str, outcome: str | Iterable[str]) -> SurrogateResult:
+def find_imitation_surrogate(
+    diagram: CausalDiagram, action: str, outcome: str | Iterable[str]
+) -> SurrogateResult:
     """Finds an imitation surrogate ``S`` and an identification formula for ``P(s | do(x))``.
 
     Args:
@@ -230,24 +254,37 @@ def find_imitation_surrogate(diagram: CausalDiagram, action: str, outcome: str |
     ancestral = ancestors_mask(aug, [xhat, *ys])
     candidates = [v for v in range(dag.n_nodes) if not dag.latent[v] and v != x and v not in y_set]
     z0 = [v for v in candidates if ancestral[v]]
-    hit, pred = bayes_ball([xhat], set(z0), aug.parents.__getitem__, aug.children.__getitem__, y_set)
+    hit, pred = bayes_ball(
+        [xhat], set(z0), aug.parents.__getitem__, aug.children.__getitem__, y_set
+    )
     if hit is not None:
         path = format_trail(aug, trail_to(pred, hit))
         return SurrogateResult(
-            False, frozenset(), frozenset(), None,
+            False,
+            frozenset(),
+            frozenset(),
+            None,
             f"no observed set separates the policy regime from the outcome: {path} stays open",
         )
-    s_ids = minimal_separator(aug.parents.__getitem__, aug.children.__getitem__, [xhat], ys, z0, ancestral)
+    s_ids = minimal_separator(
+        aug.parents.__getitem__, aug.children.__getitem__, [xhat], ys, z0, ancestral
+    )
     surrogate = tuple(names[s] for s in s_ids)
     formula = _back_door(diagram, x, s_ids) or _front_door(diagram, x, s_ids)
     if formula is None:
         return SurrogateResult(
-            False, frozenset(surrogate), frozenset(), None,
+            False,
+            frozenset(surrogate),
+            frozenset(),
+            None,
             f"{{{_set(surrogate)}}} is an i-surrogate, but P({_set(surrogate)} | do({names[x]})) is identified "
             "neither by a back-door nor by the front-door formula",
         )
     return SurrogateResult(
-        True, frozenset(surrogate), frozenset(), formula,
+        True,
+        frozenset(surrogate),
+        frozenset(),
+        formula,
         f"{{{_set(surrogate)}}} is an i-surrogate; {formula}; a policy pi({names[x]}) imitates iff "
         f"sum_x pi(x) P(s | do(x)) = P(s) for every s",
     )
@@ -268,7 +305,11 @@ def _back_door(diagram: CausalDiagram, x: int, s_ids: list[int]) -> BackDoorForm
     below = descendants_mask(dag, [x])
     s_set = set(s_ids)
     ancestral = ancestors_mask(dag, [x, *s_ids], parents)
-    z0 = [v for v in range(dag.n_nodes) if ancestral[v] and not below[v] and not dag.latent[v] and v not in s_set]
+    z0 = [
+        v
+        for v in range(dag.n_nodes)
+        if ancestral[v] and not below[v] and not dag.latent[v] and v not in s_set
+    ]
     if bayes_ball([x], set(z0), parents, children, s_set)[0] is not None:
         return None
     z = minimal_separator(parents, children, [x], s_ids, z0, ancestral)
@@ -288,7 +329,9 @@ def _front_door(diagram: CausalDiagram, x: int, s_ids: list[int]) -> FrontDoorFo
     above = ancestors_mask(dag, s_ids)
     s_set = set(s_ids)
     mediators = [
-        v for v in range(dag.n_nodes) if below[v] and above[v] and v != x and v not in s_set and not dag.latent[v]
+        v
+        for v in range(dag.n_nodes)
+        if below[v] and above[v] and v != x and v not in s_set and not dag.latent[v]
     ]
     if not mediators:
         return None

@@ -6,6 +6,7 @@ the outcome. :func:`unroll` names node ``v`` at step ``t`` ``f"{v}{t}"``; a term
 ``f"{outcome}{horizon}"``. Times and variables are recorded on the diagram, so nothing later has
 to parse names.
 """
+
 from __future__ import annotations
 
 from collections.abc import Sequence
@@ -45,12 +46,16 @@ class Confounder:
         if not isinstance(self.name, str) or not self.name:
             raise ValueError(f"confounder name must be a non-empty str, got {self.name!r}")
         if isinstance(self.children, str):
-            raise ValueError(f"children of confounder {self.name!r} must be a collection of names, not a str")
+            raise ValueError(
+                f"children of confounder {self.name!r} must be a collection of names, not a str"
+            )
         object.__setattr__(self, "children", tuple(self.children))
         if not self.children:
             raise ValueError(f"confounder {self.name!r} needs at least one child")
         if self.mode not in CONFOUNDER_MODES:
-            raise ValueError(f"mode of confounder {self.name!r} must be one of {CONFOUNDER_MODES}, got {self.mode!r}")
+            raise ValueError(
+                f"mode of confounder {self.name!r} must be one of {CONFOUNDER_MODES}, got {self.mode!r}"
+            )
 
 
 @dataclass(frozen=True)
@@ -97,9 +102,13 @@ class StepTemplate:
             raise ValueError(f"variables must be distinct, got {names!r}")
         known = set(names)
         if not isinstance(self.outcome, str) or not self.outcome or self.outcome in known:
-            raise ValueError(f"outcome must be a non-empty name distinct from the variables, got {self.outcome!r}")
+            raise ValueError(
+                f"outcome must be a non-empty name distinct from the variables, got {self.outcome!r}"
+            )
         if self.outcome_mode not in OUTCOME_MODES:
-            raise ValueError(f"outcome_mode must be one of {OUTCOME_MODES}, got {self.outcome_mode!r}")
+            raise ValueError(
+                f"outcome_mode must be one of {OUTCOME_MODES}, got {self.outcome_mode!r}"
+            )
         for e in self.edges:
             if len(e) != 3:
                 raise ValueError(f"edge {e!r} must be (src, dst, lag)")
@@ -167,7 +176,9 @@ def unroll(template: StepTemplate, horizon: int) -> CausalDiagram:
         node = f"{var}{t}"
         if node in time:
             other = variables[node]
-            raise ValueError(f"node name {node!r} is produced by both {other!r} and {var!r}; rename a variable")
+            raise ValueError(
+                f"node name {node!r} is produced by both {other!r} and {var!r}; rename a variable"
+            )
         order.append(node)
         time[node] = t
         variables[node] = var

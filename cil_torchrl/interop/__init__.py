@@ -10,6 +10,7 @@
 
 The classes are imported lazily, so ``import cil_torchrl.interop`` stays cheap.
 """
+
 from __future__ import annotations
 
 import importlib

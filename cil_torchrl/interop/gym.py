@@ -24,6 +24,7 @@ for with ``info_keys``: ``"expert_action"`` (what the expert would do at the ret
 observation) and ``"latent"`` (the latent nodes of the returned step). Every mechanism is the
 TorchRL env's: the gymnasium class only converts between numpy and TensorDicts.
 """
+
 from __future__ import annotations
 
 import inspect
@@ -40,7 +41,14 @@ from torchrl.envs import TransformedEnv
 from cil_torchrl.envs import ConfoundedEnv, Variable, make_env
 from cil_torchrl.transforms import AdjustmentSetTransform
 
-__all__ = ["VIEWS", "ConfoundedGymEnv", "make_view", "variable_space", "view_features", "view_space"]
+__all__ = [
+    "VIEWS",
+    "ConfoundedGymEnv",
+    "make_view",
+    "variable_space",
+    "view_features",
+    "view_space",
+]
 
 #: the views a :class:`ConfoundedGymEnv` can show
 VIEWS = ("causal", "naive", "expert")
@@ -52,7 +60,9 @@ INFO_KEYS = ("expert_action", "latent")
 _RENDER_VIEW = {"causal": "imitator", "naive": "imitator", "expert": "expert"}
 
 
-def make_view(env: ConfoundedEnv, view: str, *, window: int | None = None) -> AdjustmentSetTransform:
+def make_view(
+    env: ConfoundedEnv, view: str, *, window: int | None = None
+) -> AdjustmentSetTransform:
     """The :class:`~cil_torchrl.transforms.AdjustmentSetTransform` of a learner view of ``env``.
 
     Args:
@@ -92,7 +102,9 @@ def make_view(env: ConfoundedEnv, view: str, *, window: int | None = None) -> Ad
     return AdjustmentSetTransform.from_env(env, result.z_sets, window=window)
 
 
-def view_features(view: AdjustmentSetTransform, tensordict: TensorDictBase, *, include_mask: bool = True) -> torch.Tensor:
+def view_features(
+    view: AdjustmentSetTransform, tensordict: TensorDictBase, *, include_mask: bool = True
+) -> torch.Tensor:
     """The learner-view features of a TensorDict the ``view`` has written: ``[..., F]`` or ``[..., 2F]``.
 
     The gymnasium observation of a learner view: ``observation`` followed, when ``include_mask``,
@@ -160,7 +172,9 @@ def view_space(view: AdjustmentSetTransform, *, include_mask: bool = True) -> sp
         low.append(np.zeros(view.observation_size, dtype=np.float32))
         high.append(np.ones(view.observation_size, dtype=np.float32))
     empty = np.zeros(0, dtype=np.float32)
-    return spaces.Box(np.concatenate([empty, *low]), np.concatenate([empty, *high]), dtype=np.float32)
+    return spaces.Box(
+        np.concatenate([empty, *low]), np.concatenate([empty, *high]), dtype=np.float32
+    )
 
 
 class ConfoundedGymEnv(gymnasium.Env):
@@ -213,19 +227,25 @@ class ConfoundedGymEnv(gymnasium.Env):
     ) -> None:
         if isinstance(env, str):
             if "batch_size" in env_kwargs:
-                raise ValueError("a gymnasium env is unbatched; use gymnasium.make_vec for several envs")
+                raise ValueError(
+                    "a gymnasium env is unbatched; use gymnasium.make_vec for several envs"
+                )
             env = make_env(env, **env_kwargs)
         elif env_kwargs:
             raise ValueError(f"env arguments {sorted(env_kwargs)} given with an env instance")
         if not isinstance(env, ConfoundedEnv):
             raise TypeError(f"env must be an env name or a ConfoundedEnv, got {type(env).__name__}")
         if env.batch_size != torch.Size([]):
-            raise ValueError(f"a gymnasium env is unbatched, got batch_size={tuple(env.batch_size)}")
+            raise ValueError(
+                f"a gymnasium env is unbatched, got batch_size={tuple(env.batch_size)}"
+            )
         unknown = sorted(set(info_keys) - set(INFO_KEYS))
         if unknown:
             raise ValueError(f"unknown info_keys {unknown}; choose from {INFO_KEYS}")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
+            raise ValueError(
+                f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}"
+            )
         if isinstance(view, AdjustmentSetTransform):
             self.view_name, transform = "custom", view
         elif view == "expert":
@@ -233,9 +253,13 @@ class ConfoundedGymEnv(gymnasium.Env):
         elif view in VIEWS:
             self.view_name, transform = view, make_view(env, view, window=window)
         else:
-            raise ValueError(f"view must be one of {VIEWS} or an AdjustmentSetTransform, got {view!r}")
+            raise ValueError(
+                f"view must be one of {VIEWS} or an AdjustmentSetTransform, got {view!r}"
+            )
         if transform is not None and transform.horizon != env.horizon:
-            raise ValueError(f"the view is built for horizon {transform.horizon}, the env has horizon {env.horizon}")
+            raise ValueError(
+                f"the view is built for horizon {transform.horizon}, the env has horizon {env.horizon}"
+            )
         self.base_env = env
         self.view = transform
         self.torchrl_env = env if transform is None else TransformedEnv(env, transform)
@@ -257,13 +281,27 @@ class ConfoundedGymEnv(gymnasium.Env):
     def _observation(self, td: TensorDictBase) -> Any:
         if self.view is None:
             return self._expert_observation(td)
-        return view_features(self.view, td, include_mask=self.include_mask).detach().cpu().numpy().copy()
+        return (
+            view_features(self.view, td, include_mask=self.include_mask)
+            .detach()
+            .cpu()
+            .numpy()
+            .copy()
+        )
 
     def _expert_observation(self, td: TensorDictBase) -> dict[str, Any]:
         env = self.base_env
         return {
-            "observed": {v.name: _to_numpy(v, td.get(("observed", v.name))) for v in env.variables if v.observed},
-            "latent": {v.name: _to_numpy(v, td.get(("latent", v.name))) for v in env.variables if not v.observed},
+            "observed": {
+                v.name: _to_numpy(v, td.get(("observed", v.name)))
+                for v in env.variables
+                if v.observed
+            },
+            "latent": {
+                v.name: _to_numpy(v, td.get(("latent", v.name)))
+                for v in env.variables
+                if not v.observed
+            },
             "expert_action": _to_numpy(env.action, td.get("expert_action")),
             "step_count": np.int64(td.get("step_count").item()),
         }
@@ -273,7 +311,11 @@ class ConfoundedGymEnv(gymnasium.Env):
         if "expert_action" in self.info_keys:
             info["expert_action"] = _to_numpy(env.action, td.get("expert_action"))
         if "latent" in self.info_keys:
-            info["latent"] = {v.name: _to_numpy(v, td.get(("latent", v.name))) for v in env.variables if not v.observed}
+            info["latent"] = {
+                v.name: _to_numpy(v, td.get(("latent", v.name)))
+                for v in env.variables
+                if not v.observed
+            }
         return info
 
     def _action(self, action: Any) -> torch.Tensor:
@@ -281,11 +323,15 @@ class ConfoundedGymEnv(gymnasium.Env):
         if var.kind == "discrete":
             value = np.asarray(action)
             if value.shape != () or not np.issubdtype(value.dtype, np.integer):
-                raise ValueError(f"a {var.name} action must be one integer in 0..{var.n - 1}, got {action!r}")
+                raise ValueError(
+                    f"a {var.name} action must be one integer in 0..{var.n - 1}, got {action!r}"
+                )
             return torch.tensor(int(value), dtype=torch.int64, device=self.base_env.device)
         value = np.asarray(action, dtype=np.float32)
         if value.size != int(np.prod(var.shape)):
-            raise ValueError(f"a {var.name} action must have shape {tuple(var.shape)}, got {value.shape}")
+            raise ValueError(
+                f"a {var.name} action must have shape {tuple(var.shape)}, got {value.shape}"
+            )
         return torch.as_tensor(value.reshape(var.shape), device=self.base_env.device)
 
     # ------------------------------------------------------------------ the whole step
@@ -295,8 +341,12 @@ class ConfoundedGymEnv(gymnasium.Env):
         env = self.base_env
         return spaces.Dict(
             {
-                "observed": spaces.Dict({v.name: variable_space(v) for v in env.variables if v.observed}),
-                "latent": spaces.Dict({v.name: variable_space(v) for v in env.variables if not v.observed}),
+                "observed": spaces.Dict(
+                    {v.name: variable_space(v) for v in env.variables if v.observed}
+                ),
+                "latent": spaces.Dict(
+                    {v.name: variable_space(v) for v in env.variables if not v.observed}
+                ),
                 "expert_action": variable_space(env.action),
                 "step_count": spaces.Discrete(env.horizon + 1),
             }
@@ -323,7 +373,9 @@ class ConfoundedGymEnv(gymnasium.Env):
         return _to_numpy(self.base_env.action, self.current.get("expert_action"))
 
     # ------------------------------------------------------------------ gymnasium API
-    def reset(self, *, seed: int | None = None, options: Mapping[str, Any] | None = None) -> tuple[Any, dict]:
+    def reset(
+        self, *, seed: int | None = None, options: Mapping[str, Any] | None = None
+    ) -> tuple[Any, dict]:
         """Starts an episode; ``seed`` re-seeds the env's SCM stream (exactly reproducible)."""
         super().reset(seed=seed)
         if seed is not None:

@@ -34,6 +34,7 @@ is stored (Minari would warn about it otherwise): the ExpertDataset's metadata t
 (``cil-torchrl collect`` records the env and its settings there), and
 ``gymnasium.make("cil_torchrl/<Name>-v0", **settings)`` rebuilds the env.
 """
+
 from __future__ import annotations
 
 import json
@@ -67,7 +68,9 @@ def _import_minari():
     try:
         import minari
     except ImportError as err:  # pragma: no cover - the extra is part of the test install
-        raise ImportError('Minari export needs the minari extra: pip install "cil-torchrl[minari]"') from err
+        raise ImportError(
+            'Minari export needs the minari extra: pip install "cil-torchrl[minari]"'
+        ) from err
     return minari
 
 
@@ -81,7 +84,9 @@ def _leaf_space(value: torch.Tensor, batch_dims: int) -> spaces.Space:
 
 
 # ---------------------------------------------------------------------------- export
-def _view_of_states(view: AdjustmentSetTransform, episodes: TensorDictBase, lengths: torch.Tensor) -> torch.Tensor:
+def _view_of_states(
+    view: AdjustmentSetTransform, episodes: TensorDictBase, lengths: torch.Tensor
+) -> torch.Tensor:
     """``[E, T + 1, 2F]`` view features of every state, the one after the last action included.
 
     The state after the last action takes no decision at the horizon (all-absent features, as
@@ -93,7 +98,9 @@ def _view_of_states(view: AdjustmentSetTransform, episodes: TensorDictBase, leng
     rows = torch.arange(E)
     steps = episodes.select(*view.in_keys, "action", strict=False)
     last = episodes.get("next")[rows, lengths - 1].select(*view.in_keys, strict=False)
-    last.set("action", torch.zeros_like(steps.get("action")[:, 0]))  # X of the last state: never read
+    last.set(
+        "action", torch.zeros_like(steps.get("action")[:, 0])
+    )  # X of the last state: never read
     extended = torch.cat([steps, steps[:, -1:].clone()], 1)
     extended[rows, lengths] = last
     width = min(T + 1, view.horizon)
@@ -102,7 +109,9 @@ def _view_of_states(view: AdjustmentSetTransform, episodes: TensorDictBase, leng
     return features
 
 
-def _env_spaces(env: ConfoundedEnv | None, episodes: TensorDictBase) -> tuple[spaces.Dict, spaces.Space]:
+def _env_spaces(
+    env: ConfoundedEnv | None, episodes: TensorDictBase
+) -> tuple[spaces.Dict, spaces.Space]:
     """The observed nodes' and the action's spaces: exact from ``env``, else unbounded boxes."""
     from cil_torchrl.interop.gym import variable_space
 
@@ -110,7 +119,9 @@ def _env_spaces(env: ConfoundedEnv | None, episodes: TensorDictBase) -> tuple[sp
     if env is None:
         nodes = {k: _leaf_space(observed.get(k), 2) for k in sorted(observed.keys())}
         return spaces.Dict(nodes), _leaf_space(episodes.get("action"), 2)
-    return spaces.Dict({k: variable_space(env.variable(k)) for k in sorted(observed.keys())}), variable_space(env.action)
+    return spaces.Dict(
+        {k: variable_space(env.variable(k)) for k in sorted(observed.keys())}
+    ), variable_space(env.action)
 
 
 def to_minari(
@@ -172,12 +183,16 @@ def to_minari(
 
         view = make_view(env, view)
     if view is not None and view.horizon < int(lengths.max()):
-        raise ValueError(f"the view's horizon {view.horizon} is shorter than the episodes ({int(lengths.max())} steps)")
+        raise ValueError(
+            f"the view's horizon {view.horizon} is shorter than the episodes ({int(lengths.max())} steps)"
+        )
     features = None if view is None else _view_of_states(view, episodes, lengths)
     rows = torch.arange(E)
     nxt = episodes.get("next")
 
-    def states(key) -> torch.Tensor:  # [E, T + 1, ...]: each step's state, then the one after the last
+    def states(
+        key,
+    ) -> torch.Tensor:  # [E, T + 1, ...]: each step's state, then the one after the last
         root, after = episodes.get(key), nxt.get(key)[rows, lengths - 1]
         out = torch.cat([root, root[:, -1:].clone()], 1)
         out[rows, lengths] = after
@@ -220,8 +235,12 @@ def to_minari(
         "latent": sorted(latent),
         "view": view is not None,
     }
-    with warnings.catch_warnings():  # no gymnasium spec is stored on purpose: see the module docstring
-        warnings.filterwarnings("ignore", message=r"(`eval_env` is set to None|env_spec is None)", category=UserWarning)
+    with (
+        warnings.catch_warnings()
+    ):  # no gymnasium spec is stored on purpose: see the module docstring
+        warnings.filterwarnings(
+            "ignore", message=r"(`eval_env` is set to None|env_spec is None)", category=UserWarning
+        )
         out = minari.create_dataset_from_buffers(
             dataset_id,
             buffers,
@@ -231,7 +250,8 @@ def to_minari(
             author=author,
             author_email=author_email,
             code_permalink=code_permalink,
-            description=description or f"cil_torchrl expert episodes: {json.dumps(dataset.metadata)}",
+            description=description
+            or f"cil_torchrl expert episodes: {json.dumps(dataset.metadata)}",
             data_format="hdf5",
             jpeg_encoding=False,
         )
@@ -242,9 +262,13 @@ def to_minari(
 # ---------------------------------------------------------------------------- import
 def _numeric(name: str, value: Any) -> torch.Tensor:
     """``value`` as a tensor, refusing anything but a numeric (or bool) numpy array."""
-    if not isinstance(value, np.ndarray) or not (np.issubdtype(value.dtype, np.number) or value.dtype == np.bool_):
+    if not isinstance(value, np.ndarray) or not (
+        np.issubdtype(value.dtype, np.number) or value.dtype == np.bool_
+    ):
         kind = getattr(value, "dtype", type(value).__name__)
-        raise DatasetError(f"Minari field {name} is not a numeric array ({kind}); expert datasets hold numbers only")
+        raise DatasetError(
+            f"Minari field {name} is not a numeric array ({kind}); expert datasets hold numbers only"
+        )
     return torch.from_numpy(np.ascontiguousarray(value))
 
 
@@ -295,7 +319,9 @@ def from_minari(dataset: Any, *, scratch_dir=None) -> ExpertDataset:
     except json.JSONDecodeError:
         layout = None
     if not isinstance(layout, dict) or layout.get("format") != _FORMAT:
-        raise DatasetError(f"Minari dataset {dataset.spec.dataset_id} was not written by cil_torchrl's to_minari")
+        raise DatasetError(
+            f"Minari dataset {dataset.spec.dataset_id} was not written by cil_torchrl's to_minari"
+        )
     observed_keys, latent_keys = list(layout["observed"]), list(layout["latent"])
     episodes = []
     for episode in dataset.iterate_episodes():
@@ -312,7 +338,9 @@ def from_minari(dataset: Any, *, scratch_dir=None) -> ExpertDataset:
         observed = _nodes(f"{name} observations['observed']", obs.get("observed"), observed_keys)
         latent = _nodes(f"{name} infos['latent']", infos.get("latent"), latent_keys)
         expert_action = _numeric(f"{name} infos['expert_action']", infos.get("expert_action"))
-        step_count = _numeric(f"{name} infos['step_count']", infos.get("step_count")).to(torch.int64)
+        step_count = _numeric(f"{name} infos['step_count']", infos.get("step_count")).to(
+            torch.int64
+        )
         action = _numeric(f"{name} actions", episode.actions)
         n = action.shape[0]
         columns = {
@@ -320,15 +348,27 @@ def from_minari(dataset: Any, *, scratch_dir=None) -> ExpertDataset:
             "terminated": _numeric(f"{name} terminations", episode.terminations).to(torch.bool),
             "truncated": _numeric(f"{name} truncations", episode.truncations).to(torch.bool),
         }
-        for key, value in [*observed.items(), *latent.items(), ("expert_action", expert_action), ("step_count", step_count)]:
+        for key, value in [
+            *observed.items(),
+            *latent.items(),
+            ("expert_action", expert_action),
+            ("step_count", step_count),
+        ]:
             if value.shape[0] != n + 1:
-                raise DatasetError(f"{name}: {key} has {value.shape[0]} states for {n} actions (expected {n + 1})")
+                raise DatasetError(
+                    f"{name}: {key} has {value.shape[0]} states for {n} actions (expected {n + 1})"
+                )
         for key, value in columns.items():
             if value.shape != (n,):
                 raise DatasetError(f"{name}: {key} has shape {tuple(value.shape)}, expected ({n},)")
 
         states = TensorDict(
-            {"observed": observed, "latent": latent, "expert_action": expert_action, "step_count": step_count[:, None]},
+            {
+                "observed": observed,
+                "latent": latent,
+                "expert_action": expert_action,
+                "step_count": step_count[:, None],
+            },
             batch_size=[n + 1],
         )
         false = torch.zeros(n, 1, dtype=torch.bool)

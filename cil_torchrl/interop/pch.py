@@ -18,6 +18,7 @@ regime does not allow). Every mechanism is the TorchRL env's: the expert's decis
 stepping is :class:`~cil_torchrl.interop.gym.ConfoundedGymEnv`'s. Unlike CausalGym, ``info`` never
 carries the latents, and ``ctf_do`` works for every env.
 """
+
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
@@ -71,11 +72,17 @@ class PCH:
         (True, True)
     """
 
-    def __init__(self, env: Any, view: Any = "causal", *, learning_regime: str = "ctf_do", **kwargs: Any) -> None:
+    def __init__(
+        self, env: Any, view: Any = "causal", *, learning_regime: str = "ctf_do", **kwargs: Any
+    ) -> None:
         if learning_regime not in LEARNING_REGIMES:
-            raise ValueError(f"learning_regime must be one of {LEARNING_REGIMES}, got {learning_regime!r}")
+            raise ValueError(
+                f"learning_regime must be one of {LEARNING_REGIMES}, got {learning_regime!r}"
+            )
         self.learning_regime = learning_regime
-        self.env = env if isinstance(env, ConfoundedGymEnv) else ConfoundedGymEnv(env, view, **kwargs)
+        self.env = (
+            env if isinstance(env, ConfoundedGymEnv) else ConfoundedGymEnv(env, view, **kwargs)
+        )
 
     # ------------------------------------------------------------------ CausalGym's attributes
     @property
@@ -93,7 +100,9 @@ class PCH:
         """The env's causal diagram (a property, as in CausalGym)."""
         return self.env.base_env.causal_diagram()
 
-    def reset(self, seed: int | None = None, options: Mapping[str, Any] | None = None) -> tuple[Any, dict]:
+    def reset(
+        self, seed: int | None = None, options: Mapping[str, Any] | None = None
+    ) -> tuple[Any, dict]:
         """Starts an episode; returns ``(obs, info)`` in the learner view."""
         return self.env.reset(seed=seed, options=options)
 
@@ -106,7 +115,9 @@ class PCH:
         self.env.close()
 
     # ------------------------------------------------------------------ the three rungs
-    def see(self, behavioral_policy: Callable[[dict], Any] | None = None, show_reward: bool = False) -> Step:
+    def see(
+        self, behavioral_policy: Callable[[dict], Any] | None = None, show_reward: bool = False
+    ) -> Step:
         """The expert acts (observational data); ``info["natural_action"]`` is what it did.
 
         Args:
@@ -151,7 +162,9 @@ class PCH:
     def _permission_check(self, call: str) -> None:
         if self.learning_regime not in _ALLOWED[call]:
             allowed = sorted(_ALLOWED[call])
-            raise PermissionError(f"{call}() is not allowed in the {self.learning_regime!r} learning regime (allowed in {allowed})")
+            raise PermissionError(
+                f"{call}() is not allowed in the {self.learning_regime!r} learning regime (allowed in {allowed})"
+            )
 
     def _step(self, action: Any, show_reward: bool, extra: dict) -> Step:
         obs, reward, terminated, truncated, info = self.env.step(action)

@@ -6,6 +6,7 @@ view=...)`` (see :class:`~cil_torchrl.interop.gym.ConfoundedGymEnv` for the argu
 entry point's import path is registered; the env module (and torch, torchrl, highway-env) is
 imported by the first ``gymnasium.make``.
 """
+
 from __future__ import annotations
 
 import gymnasium
@@ -51,4 +52,6 @@ def register_gym_envs() -> None:
     """
     for env_id, name in GYM_IDS.items():
         if env_id not in gymnasium.registry:
-            gymnasium.register(env_id, entry_point=_ENTRY_POINT, kwargs={"env": name}, nondeterministic=False)
+            gymnasium.register(
+                env_id, entry_point=_ENTRY_POINT, kwargs={"env": name}, nondeterministic=False
+            )

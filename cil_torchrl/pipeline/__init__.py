@@ -8,6 +8,7 @@ It composes the library's layers and owns no math of its own:
 * :func:`run_experiment` — the paper's protocol on one env, with held-out evaluation seeds;
 * :func:`run_mnist_experiment` — the surrogate route where no π-backdoor set exists.
 """
+
 from cil_torchrl.pipeline.collect import collect_episodes, episode_mask, episode_returns
 from cil_torchrl.pipeline.dataset import DatasetError, ExpertDataset
 from cil_torchrl.pipeline.experiment import (
@@ -21,7 +22,9 @@ from cil_torchrl.pipeline.experiment import (
     view_record,
 )
 from cil_torchrl.pipeline.methods import METHODS, Method, TrainContext, TrainedPolicy, get_method
-from cil_torchrl.transforms import learner_steps  # re-exported: the pipeline's way from episodes to fit data
+from cil_torchrl.transforms import (
+    learner_steps,
+)  # re-exported: the pipeline's way from episodes to fit data
 
 __all__ = [
     "collect_episodes",

@@ -10,6 +10,7 @@ long episodes are never under-represented the way "first ``k`` finished trajecto
 :class:`torchrl.collectors.MultiSyncCollector`, one env per seed) for slow simulators, with the
 same episodes as one process collecting the seeds one after another.
 """
+
 from __future__ import annotations
 
 import math
@@ -69,7 +70,9 @@ def collect_episodes(
     if isinstance(num_episodes, bool) or not isinstance(num_episodes, int) or num_episodes < 1:
         raise ValueError(f"num_episodes must be an integer >= 1, got {num_episodes!r}")
     if len(env.batch_size) != 1:
-        raise ValueError(f"collect_episodes needs a batched env (batch_size=[N]), got batch_size={tuple(env.batch_size)}")
+        raise ValueError(
+            f"collect_episodes needs a batched env (batch_size=[N]), got batch_size={tuple(env.batch_size)}"
+        )
     if horizon is None:
         horizon = getattr(env, "base_env", env).horizon
     n_envs = env.batch_size[0]
@@ -86,7 +89,9 @@ def collect_episodes(
     label = progress if isinstance(progress, str) else "collecting episodes"
     batches = []
     try:
-        with tqdm(total=num_episodes, desc=label, unit="ep", disable=not progress, leave=False) as bar:
+        with tqdm(
+            total=num_episodes, desc=label, unit="ep", disable=not progress, leave=False
+        ) as bar:
             for batch in collector:
                 batch = batch.clone()
                 batch.set(MASK_KEY, episode_mask(batch))
@@ -157,15 +162,24 @@ def collect_shards(
         for seed in seeds:
             env = make_env(seed)
             try:
-                shards.append(collect_episodes(env, policy, episodes_per_shard, exploration_type=exploration_type,
-                                               progress=False))
+                shards.append(
+                    collect_episodes(
+                        env,
+                        policy,
+                        episodes_per_shard,
+                        exploration_type=exploration_type,
+                        progress=False,
+                    )
+                )
             finally:
                 env.close()
     else:
         shards = []
         for start in range(0, len(seeds), workers):
-            group = seeds[start:start + workers]
-            shards += _collect_in_workers(make_env, group, policy, episodes_per_shard, exploration_type)
+            group = seeds[start : start + workers]
+            shards += _collect_in_workers(
+                make_env, group, policy, episodes_per_shard, exploration_type
+            )
     return _renumber_trajectories(shards)
 
 

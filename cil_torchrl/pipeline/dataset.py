@@ -12,6 +12,7 @@ or corrupted file is reported by name instead of silently yielding wrong data. A
 tensors only: :meth:`ExpertDataset.load` refuses pickled fields and checks the folder's layout
 (JSON only) before any tensor is read.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -25,7 +26,12 @@ from typing import Any
 
 import torch
 from tensordict import TensorDict, TensorDictBase
-from torchrl.data import LazyMemmapStorage, LazyTensorStorage, SamplerWithoutReplacement, TensorDictReplayBuffer
+from torchrl.data import (
+    LazyMemmapStorage,
+    LazyTensorStorage,
+    SamplerWithoutReplacement,
+    TensorDictReplayBuffer,
+)
 
 __all__ = ["ExpertDataset", "DatasetError"]
 
@@ -37,8 +43,18 @@ _KEY = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
 _HEX64 = re.compile(r"[0-9a-f]{64}")
 _DTYPES = {
     str(d): d
-    for d in (torch.bool, torch.uint8, torch.int8, torch.int16, torch.int32, torch.int64,
-              torch.float16, torch.bfloat16, torch.float32, torch.float64)
+    for d in (
+        torch.bool,
+        torch.uint8,
+        torch.int8,
+        torch.int16,
+        torch.int32,
+        torch.int64,
+        torch.float16,
+        torch.bfloat16,
+        torch.float32,
+        torch.float64,
+    )
 }
 
 
@@ -84,14 +100,24 @@ class ExpertDataset:
         scratch_dir: str | Path | None = None,
     ) -> None:
         if episodes.batch_dims != 2:
-            raise ValueError(f"episodes must have batch dims [E, T], got {tuple(episodes.batch_size)}")
+            raise ValueError(
+                f"episodes must have batch dims [E, T], got {tuple(episodes.batch_size)}"
+            )
         if ("collector", "mask") not in episodes.keys(True):
-            raise ValueError("episodes lack the ('collector', 'mask') key marking each episode's steps")
+            raise ValueError(
+                "episodes lack the ('collector', 'mask') key marking each episode's steps"
+            )
         self.metadata = dict(metadata or {})
         json.dumps(self.metadata)  # fail early on non-serialisable metadata
         n = episodes.batch_size[0]
-        storage = LazyTensorStorage(n) if scratch_dir is None else LazyMemmapStorage(n, scratch_dir=scratch_dir)
-        self.buffer = TensorDictReplayBuffer(storage=storage, sampler=SamplerWithoutReplacement(), batch_size=n)
+        storage = (
+            LazyTensorStorage(n)
+            if scratch_dir is None
+            else LazyMemmapStorage(n, scratch_dir=scratch_dir)
+        )
+        self.buffer = TensorDictReplayBuffer(
+            storage=storage, sampler=SamplerWithoutReplacement(), batch_size=n
+        )
         self.buffer.extend(episodes)
 
     @property
@@ -117,9 +143,14 @@ class ExpertDataset:
             raise ValueError(f"refusing to overwrite non-empty folder {path}")
         self.episodes.clone().memmap(path / "episodes")
         _check_tensor_layout(path / "episodes", path)  # what load accepts: plain tensors only
-        (path / "metadata.json").write_text(json.dumps({"format": _FORMAT, **self.metadata}, indent=2))
+        (path / "metadata.json").write_text(
+            json.dumps({"format": _FORMAT, **self.metadata}, indent=2)
+        )
         files = sorted(p for p in path.rglob("*") if p.is_file())
-        manifest = {str(p.relative_to(path)): {"bytes": p.stat().st_size, "sha256": _sha256(p)} for p in files}
+        manifest = {
+            str(p.relative_to(path)): {"bytes": p.stat().st_size, "sha256": _sha256(p)}
+            for p in files
+        }
         (path / _MANIFEST).write_text(json.dumps(manifest, indent=2))
         return path
 
@@ -184,15 +215,28 @@ def _read_manifest(path: Path) -> dict[str, dict[str, Any]]:
         )
     for name, entry in manifest.items():
         parts = PurePosixPath(name).parts
-        if not name or name.startswith("/") or "\\" in name or any(p in ("", ".", "..") for p in parts):
-            raise DatasetError(f"{manifest_path} is malformed: {name!r} is not a relative path inside the dataset")
+        if (
+            not name
+            or name.startswith("/")
+            or "\\" in name
+            or any(p in ("", ".", "..") for p in parts)
+        ):
+            raise DatasetError(
+                f"{manifest_path} is malformed: {name!r} is not a relative path inside the dataset"
+            )
         if not isinstance(entry, dict) or set(entry) != {"bytes", "sha256"}:
-            raise DatasetError(f"{manifest_path} is malformed: the entry of {name!r} must be {{bytes, sha256}}, got {entry!r}")
+            raise DatasetError(
+                f"{manifest_path} is malformed: the entry of {name!r} must be {{bytes, sha256}}, got {entry!r}"
+            )
         size, digest = entry["bytes"], entry["sha256"]
         if isinstance(size, bool) or not isinstance(size, int) or size < 0:
-            raise DatasetError(f"{manifest_path} is malformed: 'bytes' of {name!r} must be a non-negative integer")
+            raise DatasetError(
+                f"{manifest_path} is malformed: 'bytes' of {name!r} must be a non-negative integer"
+            )
         if not isinstance(digest, str) or not _HEX64.fullmatch(digest):
-            raise DatasetError(f"{manifest_path} is malformed: 'sha256' of {name!r} must be 64 hex digits")
+            raise DatasetError(
+                f"{manifest_path} is malformed: 'sha256' of {name!r} must be 64 hex digits"
+            )
     return manifest
 
 
@@ -203,7 +247,9 @@ def _check_files(path: Path, manifest: Mapping[str, Mapping[str, Any]]) -> None:
         for name in (*dirs, *files):
             entry = Path(root) / name
             if entry.is_symlink():
-                raise DatasetError(f"dataset entry {entry} is a symbolic link; datasets hold regular files only")
+                raise DatasetError(
+                    f"dataset entry {entry} is a symbolic link; datasets hold regular files only"
+                )
         for name in files:
             entry = Path(root) / name
             if not entry.is_file():
@@ -212,7 +258,9 @@ def _check_files(path: Path, manifest: Mapping[str, Mapping[str, Any]]) -> None:
     present.discard(_MANIFEST)
     missing = sorted(set(manifest) - present)
     if missing:
-        raise DatasetError(f"dataset file {path / missing[0]} is missing ({len(missing)} listed file(s) absent)")
+        raise DatasetError(
+            f"dataset file {path / missing[0]} is missing ({len(missing)} listed file(s) absent)"
+        )
     extra = sorted(present - set(manifest))
     if extra:
         raise DatasetError(f"{path} holds file(s) not in its manifest, refused: {extra[:5]}")
@@ -223,7 +271,9 @@ def _check_files(path: Path, manifest: Mapping[str, Mapping[str, Any]]) -> None:
         file = path / name
         size = file.stat().st_size
         if size != entry["bytes"]:
-            raise DatasetError(f"dataset file {file} is truncated or padded: {size} bytes, expected {entry['bytes']}")
+            raise DatasetError(
+                f"dataset file {file} is truncated or padded: {size} bytes, expected {entry['bytes']}"
+            )
         if _sha256(file) != entry["sha256"]:
             raise DatasetError(f"dataset file {file} is corrupted (SHA-256 mismatch)")
 
@@ -243,7 +293,9 @@ def _check_tensor_layout(folder: Path, root: Path) -> None:
     meta = _read_json(meta_file)
     if not isinstance(meta, dict) or meta.get("_type") != _TENSORDICT_TYPE:
         found = meta.get("_type") if isinstance(meta, dict) else type(meta).__name__
-        raise DatasetError(f"{where}/meta.json must describe a plain TensorDict of tensors, found {found!r}")
+        raise DatasetError(
+            f"{where}/meta.json must describe a plain TensorDict of tensors, found {found!r}"
+        )
     expected = {"meta.json"}
     for key, entry in meta.items():
         if key in ("_type", "device"):
@@ -253,7 +305,9 @@ def _check_tensor_layout(folder: Path, root: Path) -> None:
                 raise DatasetError(f"{where}/meta.json: malformed batch shape {entry!r}")
             continue
         if not _KEY.fullmatch(key) or not isinstance(entry, dict):
-            raise DatasetError(f"{where}/meta.json: unexpected entry {key!r}; a dataset holds tensors only")
+            raise DatasetError(
+                f"{where}/meta.json: unexpected entry {key!r}; a dataset holds tensors only"
+            )
         if entry == {"type": "TensorDict"}:
             expected.add(key)
             if not (folder / key).is_dir():
@@ -276,11 +330,17 @@ def _check_tensor_layout(folder: Path, root: Path) -> None:
             file = folder / f"{key}.memmap"
             nbytes = numel * dtype.itemsize
             if not file.is_file() or file.stat().st_size != nbytes:
-                raise DatasetError(f"{where}/{key}.memmap must hold {nbytes} bytes for shape {entry['shape']}")
+                raise DatasetError(
+                    f"{where}/{key}.memmap must hold {nbytes} bytes for shape {entry['shape']}"
+                )
     extra = sorted(p.name for p in folder.iterdir() if p.name not in expected)
     if extra:
-        raise DatasetError(f"{where} holds entries its meta.json does not describe, refused: {extra[:5]}")
+        raise DatasetError(
+            f"{where} holds entries its meta.json does not describe, refused: {extra[:5]}"
+        )
 
 
 def _is_shape(value: Any) -> bool:
-    return isinstance(value, list) and all(isinstance(d, int) and not isinstance(d, bool) and d >= 0 for d in value)
+    return isinstance(value, list) and all(
+        isinstance(d, int) and not isinstance(d, bool) and d >= 0 for d in value
+    )

@@ -26,6 +26,7 @@ same configuration into a complete folder is a no-op, another one is refused unl
 ``force=True``; expert data and each finished training seed are cached
 (:class:`~cil_torchrl.pipeline.runs.RunCache`), so an interrupted run resumes where it stopped.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -58,8 +59,8 @@ from cil_torchrl.evaluation import (
     continuous_action_variation,
     format_table,
     l1_distance,
-    load_results,
     labelled,
+    load_results,
     paired_gap,
     plot_action_variation,
     plot_causal_diagram,
@@ -76,7 +77,12 @@ from cil_torchrl.pipeline.dataset import ExpertDataset
 from cil_torchrl.pipeline.methods import TrainContext, get_method
 from cil_torchrl.pipeline.runs import RunCache, RunFolder, config_hash, temporary_sibling
 from cil_torchrl.policies import IMITATORS, sequence_env_transforms
-from cil_torchrl.transforms import AdjustmentSetTransform, StepSlotTransform, learner_episodes, learner_steps
+from cil_torchrl.transforms import (
+    AdjustmentSetTransform,
+    StepSlotTransform,
+    learner_episodes,
+    learner_steps,
+)
 
 __all__ = [
     "ExperimentConfig",
@@ -116,8 +122,20 @@ UNHASHED_SETTINGS = ("out", "progress")
 _NOT_PER_SEED = (*UNHASHED_SETTINGS, "logger", "save_data", "seeds")
 #: ... nor the expert's episodes (the expert-data cache key; everything else counts, so a new
 #: setting can only cause a cache miss, never a wrong hit)
-_NOT_EXPERT_DATA = (*_NOT_PER_SEED, "methods", "eval_episodes", "epochs", "batch_size", "lr", "hidden", "shared",
-                    "patience", "window", "baseline_options", "imitator")
+_NOT_EXPERT_DATA = (
+    *_NOT_PER_SEED,
+    "methods",
+    "eval_episodes",
+    "epochs",
+    "batch_size",
+    "lr",
+    "hidden",
+    "shared",
+    "patience",
+    "window",
+    "baseline_options",
+    "imitator",
+)
 
 
 @dataclasses.dataclass
@@ -193,50 +211,88 @@ class ExperimentConfig:
     def __post_init__(self) -> None:
         if not isinstance(self.env, str) or not self.env:
             raise ValueError(f"env must be a non-empty name, got {self.env!r}")
-        for name in ("episodes", "eval_episodes", "num_envs", "epochs", "batch_size", "patience", "sequence_batch_size"):
+        for name in (
+            "episodes",
+            "eval_episodes",
+            "num_envs",
+            "epochs",
+            "batch_size",
+            "patience",
+            "sequence_batch_size",
+        ):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
         seeds = list(self.seeds)
-        if not seeds or len(set(seeds)) != len(seeds) or not all(isinstance(s, int) and s >= 0 for s in seeds):
+        if (
+            not seeds
+            or len(set(seeds)) != len(seeds)
+            or not all(isinstance(s, int) and s >= 0 for s in seeds)
+        ):
             raise ValueError(f"seeds must be distinct non-negative integers, got {self.seeds!r}")
         self.seeds = tuple(seeds)
         if self.methods is None:
-            self.methods = ("causal-gan", "naive-gan") if self.env == "single-step-highway" else ("causal-bc", "naive-bc")
+            self.methods = (
+                ("causal-gan", "naive-gan")
+                if self.env == "single-step-highway"
+                else ("causal-bc", "naive-bc")
+            )
         self.methods = tuple(self.methods)
         for name in self.methods:
             get_method(name)
         views = {get_method(name).view for name in self.methods}
         if views != {"causal", "naive"}:
-            raise ValueError(f"methods must include at least one causal and one naive method, got {list(self.methods)}")
+            raise ValueError(
+                f"methods must include at least one causal and one naive method, got {list(self.methods)}"
+            )
         if self.view not in VIEW_KINDS:
             raise ValueError(f"view must be one of {VIEW_KINDS}, got {self.view!r}")
         if self.env == "mnist":
-            raise ValueError("the MNIST experiment has no π-backdoor set; run it with run_mnist_experiment")
+            raise ValueError(
+                "the MNIST experiment has no π-backdoor set; run it with run_mnist_experiment"
+            )
         if self.imitator not in IMITATORS:
-            raise ValueError(f"unknown imitator {self.imitator!r}; choose one of {', '.join(IMITATORS)}")
+            raise ValueError(
+                f"unknown imitator {self.imitator!r}; choose one of {', '.join(IMITATORS)}"
+            )
         if self.imitator != "mlp":
             if self.window is not None:
-                raise ValueError(f"the {self.imitator} imitator remembers the history itself; it takes no window")
-            others = [name for name in self.methods if self.imitator not in get_method(name).imitators]
+                raise ValueError(
+                    f"the {self.imitator} imitator remembers the history itself; it takes no window"
+                )
+            others = [
+                name for name in self.methods if self.imitator not in get_method(name).imitators
+            ]
             if others:
-                raise ValueError(f"imitator={self.imitator!r} applies to the BC methods only, not to {others}")
+                raise ValueError(
+                    f"imitator={self.imitator!r} applies to the BC methods only, not to {others}"
+                )
         if self.env in envs.ENVIRONMENTS:
             cls = getattr(envs, envs.ENVIRONMENTS[self.env])
-            self.preset = cls.check_preset(cls.experiment_preset if self.preset is None else self.preset)
+            self.preset = cls.check_preset(
+                cls.experiment_preset if self.preset is None else self.preset
+            )
 
     def env_arguments(self) -> dict[str, Any]:
         """Constructor arguments of the registered env (those its class accepts)."""
         if self.env not in envs.ENVIRONMENTS:
-            raise ValueError(f"unknown environment {self.env!r}; choose one of {', '.join(envs.ENVIRONMENTS)}")
+            raise ValueError(
+                f"unknown environment {self.env!r}; choose one of {', '.join(envs.ENVIRONMENTS)}"
+            )
         cls = getattr(envs, envs.ENVIRONMENTS[self.env])
         accepted = inspect.signature(cls.__init__).parameters
-        kwargs: dict[str, Any] = {"confounding_strength": self.strength, "preset": self.preset, **self.env_kwargs}
+        kwargs: dict[str, Any] = {
+            "confounding_strength": self.strength,
+            "preset": self.preset,
+            **self.env_kwargs,
+        }
         if self.horizon is not None:
             kwargs["horizon"] = self.horizon
         if "backend" in accepted:
             kwargs.setdefault("backend", self.backend)
-        if "fog" in kwargs and "fog" not in accepted and "gust" in accepted:  # the landers' confounder: a gust
+        if (
+            "fog" in kwargs and "fog" not in accepted and "gust" in accepted
+        ):  # the landers' confounder: a gust
             kwargs["gust"] = kwargs.pop("fog")
         unknown = sorted(set(kwargs) - set(accepted))
         if unknown:
@@ -265,7 +321,12 @@ def identify_env(env) -> Any:
 
 
 def build_views(
-    env, result, *, view: str = "minimal", window: int | None = None, allow_invalid: bool = False,
+    env,
+    result,
+    *,
+    view: str = "minimal",
+    window: int | None = None,
+    allow_invalid: bool = False,
     sequence: bool = False,
 ) -> dict[str, AdjustmentSetTransform]:
     """The causal and the naive learner's views of ``env``, the causal one verified.
@@ -300,7 +361,9 @@ def build_views(
     if sequence and window is not None:
         raise ValueError("a sequence imitator remembers the history itself; it takes no window")
     fit = window is None and minimal and not sequence
-    causal = AdjustmentSetTransform.from_env(env, result, "fit" if fit else window, minimal=minimal, allow_invalid=allow_invalid)
+    causal = AdjustmentSetTransform.from_env(
+        env, result, "fit" if fit else window, minimal=minimal, allow_invalid=allow_invalid
+    )
     return {"causal": causal, "naive": AdjustmentSetTransform.naive(env, like=causal)}
 
 
@@ -315,7 +378,9 @@ def view_record(view: AdjustmentSetTransform, result, kind: str, diagram) -> dic
     received = view.received_z_sets
     return {
         "z_sets": {a: sorted(z, key=diagram.index) for a, z in received.items()},
-        "identified_z_sets": {a: sorted(result.z_sets.get(a, ()), key=diagram.index) for a in received},
+        "identified_z_sets": {
+            a: sorted(result.z_sets.get(a, ()), key=diagram.index) for a in received
+        },
         "view": {
             "kind": kind,
             "window": view.window,
@@ -342,7 +407,11 @@ def _action_pairs(policy, data: TensorDictBase) -> torch.Tensor:
     ``data`` is flat steps (an MLP view) or whole episodes with their mask (a step view, run
     in recurrent mode).
     """
-    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC), set_recurrent_mode(True):
+    with (
+        torch.no_grad(),
+        set_exploration_type(ExplorationType.DETERMINISTIC),
+        set_recurrent_mode(True),
+    ):
         actions = policy(data.exclude("action").clone()).get("action")
     expert = data.get("action")
     if MASK_KEY in data.keys(True):
@@ -356,7 +425,9 @@ class _SeedRun:
     """Everything one training seed produces, for aggregation across seeds (and the cache)."""
 
     returns: dict[str, torch.Tensor] = dataclasses.field(default_factory=dict)
-    actions: dict[str, tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]] = dataclasses.field(default_factory=dict)
+    actions: dict[str, tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]] = dataclasses.field(
+        default_factory=dict
+    )
     confusion: dict[str, torch.Tensor] = dataclasses.field(default_factory=dict)
     history: dict[str, dict[str, list[float]]] = dataclasses.field(default_factory=dict)
     budget: dict[str, dict[str, Any]] = dataclasses.field(default_factory=dict)
@@ -368,10 +439,18 @@ def _rollout_record(episodes: TensorDictBase, split: str | None):
     return episode_returns(episodes), (episodes.get("action"), mask, w)
 
 
-def _expert_episodes(config: ExperimentConfig, make_env: Callable[..., Any], env_seed: int, n: int, cache: RunCache,
-                     label: str) -> TensorDictBase:
+def _expert_episodes(
+    config: ExperimentConfig,
+    make_env: Callable[..., Any],
+    env_seed: int,
+    n: int,
+    cache: RunCache,
+    label: str,
+) -> TensorDictBase:
     """``n`` expert episodes on ``env_seed``, from the cache when this data was collected before."""
-    key = config_hash({**config.to_dict(), "episodes": n, "env_seed": env_seed}, exclude=_NOT_EXPERT_DATA)
+    key = config_hash(
+        {**config.to_dict(), "episodes": n, "env_seed": env_seed}, exclude=_NOT_EXPERT_DATA
+    )
 
     def collect() -> TensorDictBase:
         env = make_env(env_seed)
@@ -393,21 +472,33 @@ def _save_dataset(dataset: ExpertDataset, path: Path) -> None:
     tmp.rename(path)
 
 
-def _run_seed(config: ExperimentConfig, seed: int, make_env: Callable[..., Any], views, cache: RunCache, env) -> _SeedRun:
+def _run_seed(
+    config: ExperimentConfig, seed: int, make_env: Callable[..., Any], views, cache: RunCache, env
+) -> _SeedRun:
     """One training seed, start to finish (``env``: any instance of the env, for its sizes)."""
     run = _SeedRun()
     progress = config.progress
     split = _split_variable(env)
-    episodes = _expert_episodes(config, make_env, seed, config.episodes, cache, f"seed {seed}: expert data")
+    episodes = _expert_episodes(
+        config, make_env, seed, config.episodes, cache, f"seed {seed}: expert data"
+    )
     dataset = ExpertDataset(episodes, {"env": config.env, "seed": seed, "horizon": env.horizon})
     if config.save_data:
         _save_dataset(dataset, Path(config.out) / "data" / f"seed{seed}")
     eval_seed = EVAL_SEED_OFFSET + seed
-    expert_eval = _expert_episodes(config, make_env, eval_seed, config.eval_episodes, cache, f"seed {seed}: expert eval")
+    expert_eval = _expert_episodes(
+        config, make_env, eval_seed, config.eval_episodes, cache, f"seed {seed}: expert eval"
+    )
     run.returns["expert"], run.actions["expert"] = _rollout_record(expert_eval, split)
     settings = {
-        "epochs": config.epochs, "batch_size": config.batch_size, "lr": config.lr, "hidden": tuple(config.hidden),
-        "shared": config.shared, "patience": config.patience, "progress": progress, "imitator": config.imitator,
+        "epochs": config.epochs,
+        "batch_size": config.batch_size,
+        "lr": config.lr,
+        "hidden": tuple(config.hidden),
+        "shared": config.shared,
+        "patience": config.patience,
+        "progress": progress,
+        "imitator": config.imitator,
         "sequence_batch_size": config.sequence_batch_size,
         "baseline": dict(config.baseline_options),
     }
@@ -427,7 +518,12 @@ def _run_seed(config: ExperimentConfig, seed: int, make_env: Callable[..., Any],
 
         with torch.random.fork_rng(devices=[]):  # network initialisation draws from torch's RNG
             torch.manual_seed(seed)
-            context = TrainContext(view, env.action, env.horizon, partial(make_view_env, INTERACTION_SEED_OFFSET + seed))
+            context = TrainContext(
+                view,
+                env.action,
+                env.horizon,
+                partial(make_view_env, INTERACTION_SEED_OFFSET + seed),
+            )
             trained = method.train(context, steps, settings, seed)
         run.history[name], run.budget[name] = trained.history, trained.budget
         eval_env = make_view_env(eval_seed)
@@ -435,8 +531,12 @@ def _run_seed(config: ExperimentConfig, seed: int, make_env: Callable[..., Any],
             eval_env.append_transform(sequence_env_transforms(trained.policy))
         with torch.random.fork_rng(devices=[]):  # the imitator samples its actions from torch's RNG
             torch.manual_seed(eval_seed)
-            rollouts = collect_episodes(eval_env, trained.policy, config.eval_episodes,
-                                        progress=progress and f"seed {seed}: {name} eval")
+            rollouts = collect_episodes(
+                eval_env,
+                trained.policy,
+                config.eval_episodes,
+                progress=progress and f"seed {seed}: {name} eval",
+            )
         eval_env.close()
         run.returns[name], run.actions[name] = _rollout_record(rollouts, split)
         run.confusion[name] = _action_pairs(trained.policy, eval_steps[method.view])
@@ -447,7 +547,9 @@ def _log_history(dash: Dashboard, seed: int, run: _SeedRun) -> None:
     """Each method's training curves of one seed, as dashboard scalars per epoch."""
     for name, history in run.history.items():
         for epoch in range(len(next(iter(history.values()), []))):
-            dash.log_scalars({f"seed{seed}/{name}/{k}": v[epoch] for k, v in history.items()}, step=epoch)
+            dash.log_scalars(
+                {f"seed{seed}/{name}/{k}": v[epoch] for k, v in history.items()}, step=epoch
+            )
 
 
 def _histogram(action_var, actions: torch.Tensor, mask: torch.Tensor) -> list[float]:
@@ -455,7 +557,9 @@ def _histogram(action_var, actions: torch.Tensor, mask: torch.Tensor) -> list[fl
     if action_var.kind == "discrete":
         return action_histogram(actions, action_var.n, mask=mask)
     scalar = actions.reshape(mask.shape[0], -1)[:, 0]
-    return binned_histogram(scalar, _CONTINUOUS_BINS, (action_var.low, action_var.high), mask=mask)["probs"]
+    return binned_histogram(scalar, _CONTINUOUS_BINS, (action_var.low, action_var.high), mask=mask)[
+        "probs"
+    ]
 
 
 def _result_keys(methods: Sequence[str]) -> dict[str, str]:
@@ -468,7 +572,9 @@ def _result_keys(methods: Sequence[str]) -> dict[str, str]:
     return keys
 
 
-def _aggregate(config: ExperimentConfig, env, runs: list[_SeedRun], record: Mapping[str, Any], elapsed: float) -> dict[str, Any]:
+def _aggregate(
+    config: ExperimentConfig, env, runs: list[_SeedRun], record: Mapping[str, Any], elapsed: float
+) -> dict[str, Any]:
     action_var = env.action
     keys = _result_keys(config.methods)
     results: dict[str, Any] = {
@@ -486,12 +592,16 @@ def _aggregate(config: ExperimentConfig, env, runs: list[_SeedRun], record: Mapp
     }
     pooled = {}
     for name in keys:
-        actions = torch.cat([r.actions[name][0].reshape(-1, *r.actions[name][0].shape[2:]) for r in runs])
+        actions = torch.cat(
+            [r.actions[name][0].reshape(-1, *r.actions[name][0].shape[2:]) for r in runs]
+        )
         mask = torch.cat([r.actions[name][1].reshape(-1) for r in runs])
         pooled[name] = (actions, mask, [r.actions[name][2] for r in runs])
     expert_hist = _histogram(action_var, pooled["expert"][0], pooled["expert"][1])
     for name, key in keys.items():
-        stats = aggregate_returns([r.returns[name] for r in runs], over="episodes" if name == "expert" else "seeds")
+        stats = aggregate_returns(
+            [r.returns[name] for r in runs], over="episodes" if name == "expert" else "seeds"
+        )
         hist = _histogram(action_var, pooled[name][0], pooled[name][1])
         stats["action_histogram"] = hist
         if name != "expert":
@@ -513,34 +623,62 @@ def _aggregate(config: ExperimentConfig, env, runs: list[_SeedRun], record: Mapp
             if action_var.kind == "discrete":
                 stats["w_variation"] = action_variation(actions, w, action_var.n, mask=mask)
             else:
-                stats["w_variation"] = continuous_action_variation(actions.reshape(w.shape[0], -1)[:, 0], w, mask=mask)
+                stats["w_variation"] = continuous_action_variation(
+                    actions.reshape(w.shape[0], -1)[:, 0], w, mask=mask
+                )
         results[key] = stats
-    per_seed = {view: torch.stack([r.returns[name].mean() for r in runs]) for name, view in keys.items() if view in ("causal", "naive")}
+    per_seed = {
+        view: torch.stack([r.returns[name].mean() for r in runs])
+        for name, view in keys.items()
+        if view in ("causal", "naive")
+    }
     results["gap"] = paired_gap(per_seed["causal"], per_seed["naive"])
     return results
 
 
-def _plots(out: Path, env, results: Mapping[str, Any], runs: list[_SeedRun], diagram, methods) -> dict[str, Path]:
+def _plots(
+    out: Path, env, results: Mapping[str, Any], runs: list[_SeedRun], diagram, methods
+) -> dict[str, Path]:
     keys = _result_keys(methods)
     names = list(keys.values())
     imitators = names[1:]
-    shown = {n: labelled(n, results[n]) for n in names}  # an invalid causal view is labelled in every plot
-    plots = {"Expected return (95% CI over training seeds)": plot_returns({shown[n]: results[n] for n in names},
-                                                                        out / "returns.png")}
+    shown = {
+        n: labelled(n, results[n]) for n in names
+    }  # an invalid causal view is labelled in every plot
+    plots = {
+        "Expected return (95% CI over training seeds)": plot_returns(
+            {shown[n]: results[n] for n in names}, out / "returns.png"
+        )
+    }
     action_names = getattr(env, "action_names", None)
     if env.action.kind == "discrete":
         plots["Confusion on held-out expert trajectories"] = plot_confusion_matrices(
-            {shown[n]: results[n]["confusion"] for n in imitators}, out / "confusion.png", action_names=action_names)
-        plots["Action histograms"] = plot_histograms({shown[n]: results[n]["action_histogram"] for n in names}, out / "actions.png",
-                                                     bin_labels=action_names, xlabel="action",
-                                                     title="Action distribution: expert vs imitators")
+            {shown[n]: results[n]["confusion"] for n in imitators},
+            out / "confusion.png",
+            action_names=action_names,
+        )
+        plots["Action histograms"] = plot_histograms(
+            {shown[n]: results[n]["action_histogram"] for n in names},
+            out / "actions.png",
+            bin_labels=action_names,
+            xlabel="action",
+            title="Action distribution: expert vs imitators",
+        )
     if "w_variation" in results["expert"] and env.action.kind == "discrete":
         plots["Action variation across W"] = plot_action_variation(
-            {shown[n]: results[n]["w_variation"] for n in names}, out / "w_variation.png", action_names=action_names)
-    curves = {shown[keys[n]]: {k: v for k, v in runs[0].history[n].items() if k in ("train", "val")} for n in methods}
+            {shown[n]: results[n]["w_variation"] for n in names},
+            out / "w_variation.png",
+            action_names=action_names,
+        )
+    curves = {
+        shown[keys[n]]: {k: v for k, v in runs[0].history[n].items() if k in ("train", "val")}
+        for n in methods
+    }
     curves = {n: c for n, c in curves.items() if c}
     if curves:
-        plots["Learning curves (first seed)"] = plot_learning_curves(curves, out / "learning_curves.png")
+        plots["Learning curves (first seed)"] = plot_learning_curves(
+            curves, out / "learning_curves.png"
+        )
     if env.horizon <= 6 or env.is_single_step:
         plots["Causal diagram"] = plot_causal_diagram(diagram, out / "causal_diagram.png")
     return plots
@@ -602,9 +740,17 @@ def run_experiment(
     probe = make_env(0)
     result = identify_env(probe)
     if not result.imitable:
-        raise ValueError(f"{config.env} is not imitable by the π-backdoor criterion: {result.reason}")
-    views = build_views(probe, result, view=config.view, window=config.window, allow_invalid=config.allow_invalid_view,
-                        sequence=config.imitator != "mlp")
+        raise ValueError(
+            f"{config.env} is not imitable by the π-backdoor criterion: {result.reason}"
+        )
+    views = build_views(
+        probe,
+        result,
+        view=config.view,
+        window=config.window,
+        allow_invalid=config.allow_invalid_view,
+        sequence=config.imitator != "mlp",
+    )
     diagram = probe.causal_diagram()
     record = view_record(views["causal"], result, config.view, diagram)
     if config.imitator != "mlp":  # the same sets, each node read once at its own step
@@ -614,29 +760,56 @@ def run_experiment(
     folder.open(force)
     cache = RunCache(out / "cache" if cache_dir is None else cache_dir)
     wandb_options = {"group": group} if group is not None and config.logger == "wandb" else {}
-    name = f"{config.env}-{config.preset}-s{config.strength:g}" if config.preset else f"{config.env}-s{config.strength:g}"
-    dash = Dashboard.create(config.logger, name, out / "logs",
-                            config={**config.to_dict(), "config_hash": folder.hash}, **wandb_options)
+    name = (
+        f"{config.env}-{config.preset}-s{config.strength:g}"
+        if config.preset
+        else f"{config.env}-s{config.strength:g}"
+    )
+    dash = Dashboard.create(
+        config.logger,
+        name,
+        out / "logs",
+        config={**config.to_dict(), "config_hash": folder.hash},
+        **wandb_options,
+    )
     exit_code = 1  # anything but a clean finish marks the dashboard's run failed
     try:
         runs = []
         for seed in tqdm(config.seeds, desc="training seeds", disable=not config.progress):
             key = config_hash({**config.to_dict(), "seed": seed}, exclude=_NOT_PER_SEED)
-            run = _SeedRun(**cache.seed_result(key, lambda seed=seed: vars(_run_seed(config, seed, make_env, views, cache, probe))))
+            run = _SeedRun(
+                **cache.seed_result(
+                    key,
+                    lambda seed=seed: vars(_run_seed(config, seed, make_env, views, cache, probe)),
+                )
+            )
             _log_history(dash, seed, run)
             runs.append(run)
         results = _aggregate(config, probe, runs, record, time.perf_counter() - start)
         if config.certificate and probe.cue is not None:
             seed = config.seeds[0]
             results["certificate"] = certify(
-                make_env, episodes=config.episodes, eval_episodes=config.eval_episodes,
-                data_seed=CERTIFICATE_SEED_OFFSET + seed, eval_seed=EVAL_SEED_OFFSET + seed, progress=config.progress,
+                make_env,
+                episodes=config.episodes,
+                eval_episodes=config.eval_episodes,
+                data_seed=CERTIFICATE_SEED_OFFSET + seed,
+                eval_seed=EVAL_SEED_OFFSET + seed,
+                progress=config.progress,
             ).to_dict()
             results["wall_time_s"] = time.perf_counter() - start
-            dash.log_table("certificate", [
-                {"estimate": key, "mean": v["mean"], "ci95_lo": v["ci95"][0], "ci95_hi": v["ci95"][1]}
-                for key, v in results["certificate"].items() if isinstance(v, Mapping)
-            ])
+            dash.log_table(
+                "certificate",
+                [
+                    {
+                        "estimate": key,
+                        "mean": v["mean"],
+                        "ci95_lo": v["ci95"][0],
+                        "ci95_hi": v["ci95"][1],
+                    }
+                    for key, v in results["certificate"].items()
+                    if isinstance(v, Mapping)
+                ],
+            )
         results["config_hash"] = folder.hash
         with folder.staging() as stage:
             plots = _plots(stage, probe, results, runs, diagram, config.methods)

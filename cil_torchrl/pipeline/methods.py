@@ -5,6 +5,7 @@ learner sees: ``"causal"`` = the π-backdoor sets, ``"naive"`` = every observed 
 *trainer* that turns the expert's steps in that view into a TensorDict policy. Every method is
 trained on the same expert buffer and evaluated by the same interventional rollouts.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -104,7 +105,9 @@ def _train_bc(context: TrainContext, steps, settings, seed) -> TrainedPolicy:
         allow_empty_view=True,  # the views come from a verified imitable result: empty sets are valid ones
     )
     fit = fit_bc(actor, steps, seed=seed, **_fit_options(settings, "batch_size", 256))
-    return TrainedPolicy(actor, fit.history, {"epochs": fit.epochs, "best_epoch": fit.best_epoch, "imitator": "mlp"})
+    return TrainedPolicy(
+        actor, fit.history, {"epochs": fit.epochs, "best_epoch": fit.best_epoch, "imitator": "mlp"}
+    )
 
 
 def _fit_options(settings, batch_key: str, batch_default: int) -> dict:
@@ -119,14 +122,24 @@ def _fit_options(settings, batch_key: str, batch_default: int) -> dict:
     }
 
 
-def _train_sequence_bc(context: TrainContext, episodes, settings, seed, cell: str, hidden) -> TrainedPolicy:
+def _train_sequence_bc(
+    context: TrainContext, episodes, settings, seed, cell: str, hidden
+) -> TrainedPolicy:
     """The first hidden width is the recurrent state's, the others the head's."""
     actor = make_sequence_actor(
-        context.view.observation_size, context.action, context.horizon, cell=cell, recurrent_size=hidden[0],
+        context.view.observation_size,
+        context.action,
+        context.horizon,
+        cell=cell,
+        recurrent_size=hidden[0],
         hidden=hidden[1:],
     )
-    fit = fit_sequence_bc(actor, episodes, seed=seed, **_fit_options(settings, "sequence_batch_size", 16))
-    return TrainedPolicy(actor, fit.history, {"epochs": fit.epochs, "best_epoch": fit.best_epoch, "imitator": cell})
+    fit = fit_sequence_bc(
+        actor, episodes, seed=seed, **_fit_options(settings, "sequence_batch_size", 16)
+    )
+    return TrainedPolicy(
+        actor, fit.history, {"epochs": fit.epochs, "best_epoch": fit.best_epoch, "imitator": cell}
+    )
 
 
 def _train_gan(context: TrainContext, steps, settings, seed) -> TrainedPolicy:
@@ -151,7 +164,12 @@ def _baseline_trainer(baseline) -> Trainer:
     def train(context: TrainContext, steps, settings, seed) -> TrainedPolicy:
         env = context.make_env()
         options = {"seed": seed, **settings.get("baseline", {})}
-        result = baseline.fit(env, steps if baseline.uses_expert else None, progress=settings.get("progress", True), **options)
+        result = baseline.fit(
+            env,
+            steps if baseline.uses_expert else None,
+            progress=settings.get("progress", True),
+            **options,
+        )
         env.close()
         history = {str(k): v.tolist() for k, v in result.history.items() if v.dim() == 1}
         return TrainedPolicy(result.policy, history, dict(result.budget))
@@ -163,12 +181,28 @@ def _registry() -> dict[str, Method]:
     from cil_torchrl.baselines import BASELINE_METHODS
 
     methods = [
-        Method("causal-bc", "causal", _train_bc, "behavioural cloning of P(x_t | z_t) on the π-backdoor sets",
-               imitators=IMITATORS),
-        Method("naive-bc", "naive", _train_bc, "behavioural cloning on every observed node", imitators=IMITATORS),
-        Method("causal-gan", "causal", _train_gan, "conditional GAN for P(x | z) (paper §3.1)", True),
+        Method(
+            "causal-bc",
+            "causal",
+            _train_bc,
+            "behavioural cloning of P(x_t | z_t) on the π-backdoor sets",
+            imitators=IMITATORS,
+        ),
+        Method(
+            "naive-bc",
+            "naive",
+            _train_bc,
+            "behavioural cloning on every observed node",
+            imitators=IMITATORS,
+        ),
+        Method(
+            "causal-gan", "causal", _train_gan, "conditional GAN for P(x | z) (paper §3.1)", True
+        ),
         Method("naive-gan", "naive", _train_gan, "conditional GAN on every observed node", True),
-        *(Method(b.name, b.view, _baseline_trainer(b), b.description) for b in BASELINE_METHODS.values()),
+        *(
+            Method(b.name, b.view, _baseline_trainer(b), b.description)
+            for b in BASELINE_METHODS.values()
+        ),
     ]
     return {m.name: m for m in methods}
 

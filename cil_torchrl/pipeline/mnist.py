@@ -14,6 +14,7 @@ The imitator sees nothing before acting (``Pa(Π) = ∅``) and ``X <-> S`` is co
 
 Both are evaluated by interventional rollouts and against the exact values implied by the SCM.
 """
+
 from __future__ import annotations
 
 import time
@@ -40,7 +41,13 @@ from cil_torchrl.evaluation import (
 from cil_torchrl.identify import find_imitation_surrogate
 from cil_torchrl.pipeline.experiment import EVAL_SEED_OFFSET
 
-__all__ = ["ConstantPolicy", "fit_digit_classifier", "solve_surrogate_policy", "exact_mnist_values", "run_mnist_experiment"]
+__all__ = [
+    "ConstantPolicy",
+    "fit_digit_classifier",
+    "solve_surrogate_policy",
+    "exact_mnist_values",
+    "run_mnist_experiment",
+]
 
 
 class ConstantPolicy(TensorDictModuleBase):
@@ -70,12 +77,18 @@ class ConstantPolicy(TensorDictModuleBase):
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         n = tensordict.batch_size.numel()
-        action = torch.multinomial(self.probs.expand(max(n, 1), -1), 1, replacement=True, generator=self.generator)
-        tensordict.set("action", action.reshape(tensordict.batch_size).to(tensordict.device or "cpu"))
+        action = torch.multinomial(
+            self.probs.expand(max(n, 1), -1), 1, replacement=True, generator=self.generator
+        )
+        tensordict.set(
+            "action", action.reshape(tensordict.batch_size).to(tensordict.device or "cpu")
+        )
         return tensordict
 
 
-def fit_digit_classifier(root: str | Path, split: str = "t10k", *, epochs: int = 30, seed: int = 0) -> torch.nn.Module:
+def fit_digit_classifier(
+    root: str | Path, split: str = "t10k", *, epochs: int = 30, seed: int = 0
+) -> torch.nn.Module:
     """Logistic regression on MNIST images of 0 and 1 (the mediator's content ``D`` from ``W``).
 
     Returns a module mapping images ``[..., 1, 28, 28]`` in ``[0, 1]`` to ``P(D=1)``.
@@ -93,7 +106,10 @@ def fit_digit_classifier(root: str | Path, split: str = "t10k", *, epochs: int =
 
     def closure():
         opt.zero_grad()
-        loss = torch.nn.functional.binary_cross_entropy_with_logits(model(x)[:, 0], y) + 1e-4 * model.weight.square().sum()
+        loss = (
+            torch.nn.functional.binary_cross_entropy_with_logits(model(x)[:, 0], y)
+            + 1e-4 * model.weight.square().sum()
+        )
         loss.backward()
         return loss
 
@@ -101,7 +117,9 @@ def fit_digit_classifier(root: str | Path, split: str = "t10k", *, epochs: int =
     return torch.nn.Sequential(torch.nn.Flatten(-3), model, torch.nn.Sigmoid())
 
 
-def solve_surrogate_policy(p_s_do_x: torch.Tensor, p_s: torch.Tensor, *, iters: int = 2000) -> tuple[torch.Tensor, float]:
+def solve_surrogate_policy(
+    p_s_do_x: torch.Tensor, p_s: torch.Tensor, *, iters: int = 2000
+) -> tuple[torch.Tensor, float]:
     """``π`` on the simplex minimising ``‖Σ_x π(x) P(s | do(x)) − P(s)‖²``.
 
     Args:
@@ -148,7 +166,9 @@ def exact_mnist_values(env: MNISTDigitsEnv) -> dict[str, Any]:
                 total += p_u * p_d * ((1 - noise) if (u ^ d) else noise)
         return total
 
-    do = torch.tensor([[1 - p_s1_do(0), p_s1_do(0)], [1 - p_s1_do(1), p_s1_do(1)]], dtype=torch.float64)
+    do = torch.tensor(
+        [[1 - p_s1_do(0), p_s1_do(0)], [1 - p_s1_do(1), p_s1_do(1)]], dtype=torch.float64
+    )
     # expert: P(S=1) = Σ_u P(u) Σ_x P(x|u) P(S=1 | u, do(x))
     p_s1 = 0.0
     for u, p_u in ((0, 1 - pu), (1, pu)):
@@ -204,34 +224,70 @@ def run_mnist_experiment(
     runs = {"expert": [], "causal": [], "naive": []}
     estimates = []
     for seed in tqdm(seeds, desc="training seeds", disable=not progress):
-        env = MNISTDigitsEnv(root, batch_size=[episodes], seed=seed, split=split, confounding_strength=strength)
+        env = MNISTDigitsEnv(
+            root, batch_size=[episodes], seed=seed, split=split, confounding_strength=strength
+        )
         data = env.rollout(1, env.expert_policy())
         x = data.get("action").reshape(-1)
         with torch.no_grad():
-            w_hat = (classifier(data.get(("next", "observed", "W")).reshape(-1, 1, 28, 28)) > 0.5).long().reshape(-1)
+            w_hat = (
+                (classifier(data.get(("next", "observed", "W")).reshape(-1, 1, 28, 28)) > 0.5)
+                .long()
+                .reshape(-1)
+            )
         s = data.get(("next", "observed", "S")).reshape(-1)
         joint: dict[tuple, float] = {}
         for key in zip(x.tolist(), w_hat.tolist(), s.tolist()):
             joint[key] = joint.get(key, 0.0) + 1.0 / x.numel()
         p_do = surrogate.formula.evaluate(joint)
-        p_s_do_x = torch.tensor([[p_do[xv].get(sv, 0.0) for sv in (0, 1)] for xv in (0, 1)], dtype=torch.float64)
+        p_s_do_x = torch.tensor(
+            [[p_do[xv].get(sv, 0.0) for sv in (0, 1)] for xv in (0, 1)], dtype=torch.float64
+        )
         p_s = torch.bincount(s, minlength=2).double() / s.numel()
         pi, residual = solve_surrogate_policy(p_s_do_x, p_s)
         pi_bc = torch.bincount(x, minlength=2).double() / x.numel()
-        estimates.append({"seed": seed, "p_s1_do_x": p_s_do_x[:, 1].tolist(), "p_s1": float(p_s[1]),
-                          "pi_x1": float(pi[1]), "residual": residual, "bc_pi_x1": float(pi_bc[1])})
+        estimates.append(
+            {
+                "seed": seed,
+                "p_s1_do_x": p_s_do_x[:, 1].tolist(),
+                "p_s1": float(p_s[1]),
+                "pi_x1": float(pi[1]),
+                "residual": residual,
+                "bc_pi_x1": float(pi_bc[1]),
+            }
+        )
         eval_seed = EVAL_SEED_OFFSET + seed
-        for name, policy in (("expert", None), ("causal", ConstantPolicy(pi.tolist(), seed)), ("naive", ConstantPolicy(pi_bc.tolist(), seed))):
-            env = MNISTDigitsEnv(root, batch_size=[eval_episodes], seed=eval_seed, split=split, confounding_strength=strength)
+        for name, policy in (
+            ("expert", None),
+            ("causal", ConstantPolicy(pi.tolist(), seed)),
+            ("naive", ConstantPolicy(pi_bc.tolist(), seed)),
+        ):
+            env = MNISTDigitsEnv(
+                root,
+                batch_size=[eval_episodes],
+                seed=eval_seed,
+                split=split,
+                confounding_strength=strength,
+            )
             rollout = env.rollout(1, policy or env.expert_policy())
             runs[name].append(rollout.get(("next", "reward")).reshape(-1))
     results: dict[str, Any] = {
-        "env": "mnist", "horizon": 1, "episodes": episodes, "eval_episodes": eval_episodes, "seeds": list(seeds),
-        "eval_seeds": [EVAL_SEED_OFFSET + s for s in seeds], "confounding_strength": strength,
+        "env": "mnist",
+        "horizon": 1,
+        "episodes": episodes,
+        "eval_episodes": eval_episodes,
+        "seeds": list(seeds),
+        "eval_seeds": [EVAL_SEED_OFFSET + s for s in seeds],
+        "confounding_strength": strength,
         "z_sets": {"X": []},
-        "identification": {"pi_backdoor": False, "surrogate": sorted(surrogate.surrogate),
-                           "formula": str(surrogate.formula), "reason": surrogate.reason},
-        "exact": exact, "estimates": estimates,
+        "identification": {
+            "pi_backdoor": False,
+            "surrogate": sorted(surrogate.surrogate),
+            "formula": str(surrogate.formula),
+            "reason": surrogate.reason,
+        },
+        "exact": exact,
+        "estimates": estimates,
     }
     expert_y = torch.cat(runs["expert"]).mean()
     for name in runs:
@@ -247,13 +303,24 @@ def run_mnist_experiment(
             exact_s1 = (1 - fitted) * exact["p_s1_do_x"][0] + fitted * exact["p_s1_do_x"][1]
             stats["exact_l1_y"] = 2 * abs(exact_s1 - exact["p_s1"])
         results[name] = stats
-    results["gap"] = paired_gap(torch.stack([r.mean() for r in runs["causal"]]), torch.stack([r.mean() for r in runs["naive"]]))
+    results["gap"] = paired_gap(
+        torch.stack([r.mean() for r in runs["causal"]]),
+        torch.stack([r.mean() for r in runs["naive"]]),
+    )
     results["wall_time_s"] = time.perf_counter() - start
     plots = {
-        "E[Y] (95% CI over training seeds)": plot_returns({k: results[k] for k in runs}, out / "returns.png",
-                                                           title="MNIST digits: E[Y]", ylabel="E[Y]"),
-        "P(Y)": plot_histograms({k: results[k]["y_histogram"] for k in runs}, out / "outcome.png", bin_labels=["Y=0", "Y=1"],
-                                xlabel="Y"),
+        "E[Y] (95% CI over training seeds)": plot_returns(
+            {k: results[k] for k in runs},
+            out / "returns.png",
+            title="MNIST digits: E[Y]",
+            ylabel="E[Y]",
+        ),
+        "P(Y)": plot_histograms(
+            {k: results[k]["y_histogram"] for k in runs},
+            out / "outcome.png",
+            bin_labels=["Y=0", "Y=1"],
+            xlabel="Y",
+        ),
     }
     write_results(out, results)
     write_summary(out, results, plots)

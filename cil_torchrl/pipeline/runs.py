@@ -21,6 +21,7 @@ A *run folder* is the ``--out`` of one experiment. Its life:
 Every write is *temporary file, then* :func:`os.replace` (or a folder rename), so concurrent
 writers of one cache entry (two sweep cells) both end with one complete entry.
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -117,7 +118,9 @@ class RunFolder:
         cil_torchrl.pipeline.runs.RunConflictError: ... pass --force to clear it and start over
     """
 
-    def __init__(self, path: str | os.PathLike, config: Mapping[str, Any], exclude: Sequence[str] = ()) -> None:
+    def __init__(
+        self, path: str | os.PathLike, config: Mapping[str, Any], exclude: Sequence[str] = ()
+    ) -> None:
         self.path = Path(path)
         self.config = to_jsonable(dict(config), "config")
         self.hash = config_hash(self.config, exclude)
@@ -189,8 +192,10 @@ class RunFolder:
             state = "new"
         if state != "complete":
             self.path.mkdir(parents=True, exist_ok=True)
-            atomic_write_text(self.path / CLAIM_FILENAME,
-                              json.dumps({"config_hash": self.hash, "config": self.config}, indent=2) + "\n")
+            atomic_write_text(
+                self.path / CLAIM_FILENAME,
+                json.dumps({"config_hash": self.hash, "config": self.config}, indent=2) + "\n",
+            )
         return state
 
     def clear(self) -> None:
@@ -269,7 +274,9 @@ class RunCache:
             raise
         return value
 
-    def expert_data(self, key: str, collect: Callable[[], TensorDictBase], metadata: Mapping[str, Any]) -> TensorDictBase:
+    def expert_data(
+        self, key: str, collect: Callable[[], TensorDictBase], metadata: Mapping[str, Any]
+    ) -> TensorDictBase:
         """The cached expert episodes ``key`` (verified on load), else ``collect()``, stored."""
         path = self.root / "expert" / key
         if path.is_dir():

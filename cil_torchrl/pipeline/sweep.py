@@ -17,6 +17,7 @@ marks its wandb run interrupted) and the same command later completes only the m
 The merged outputs (:func:`~cil_torchrl.evaluation.sweep_report.write_sweep_outputs`):
 ``sweep.json``, ``summary.md`` and the gap-vs-strength plots.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -53,7 +54,9 @@ def _env_parameters(env: str) -> frozenset[str]:
     if env not in envs.ENVIRONMENTS:
         raise ValueError(f"unknown environment {env!r}; choose from {', '.join(envs.ENVIRONMENTS)}")
     if env == "mnist":
-        raise ValueError("mnist has no π-backdoor set (it runs the surrogate route); sweep the other environments")
+        raise ValueError(
+            "mnist has no π-backdoor set (it runs the surrogate route); sweep the other environments"
+        )
     cls = getattr(envs, envs.ENVIRONMENTS[env])
     return frozenset(inspect.signature(cls.__init__).parameters)
 
@@ -116,15 +119,21 @@ class SweepGrid:
                 raise ValueError(f"strengths must be numbers, got {s!r}")
         owned = sorted(set(self.options) & _GRID_OWNED)
         if owned:
-            raise ValueError(f"{owned} are set by the grid (use the axes {', '.join(AXES)}), not as cell options")
+            raise ValueError(
+                f"{owned} are set by the grid (use the axes {', '.join(AXES)}), not as cell options"
+            )
         env_args = set().union(*(_env_parameters(env) for env in self.envs))
         unknown = sorted(set(self.options) - _CONFIG_FIELDS - env_args)
         if unknown:
-            raise ValueError(f"unknown sweep options {unknown}: neither experiment settings nor arguments of {list(self.envs)}")
+            raise ValueError(
+                f"unknown sweep options {unknown}: neither experiment settings nor arguments of {list(self.envs)}"
+            )
         self.options = dict(self.options)
 
     @classmethod
-    def from_file(cls, path: str | os.PathLike, overrides: Mapping[str, Any] | None = None) -> SweepGrid:
+    def from_file(
+        cls, path: str | os.PathLike, overrides: Mapping[str, Any] | None = None
+    ) -> SweepGrid:
         """A grid from a YAML (``.yaml`` / ``.yml``) or TOML (``.toml``) file.
 
         The file holds the axes (``envs``, ``presets``, ``strengths``, ``fogs``, ``horizons``;
@@ -156,7 +165,9 @@ class SweepGrid:
         else:
             raise ValueError(f"a sweep file is .yaml, .yml or .toml, got {path.name}")
         if not isinstance(data, Mapping):
-            raise ValueError(f"{path} must hold a mapping of axes and options, got {type(data).__name__}")
+            raise ValueError(
+                f"{path} must hold a mapping of axes and options, got {type(data).__name__}"
+            )
         data = {**data, **dict(overrides or {})}
         if "envs" not in data:
             raise ValueError(f"{path} names no envs")
@@ -165,7 +176,9 @@ class SweepGrid:
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready axes and options."""
-        return to_jsonable({**{name: getattr(self, name) for name in AXES}, "options": self.options}, "grid")
+        return to_jsonable(
+            {**{name: getattr(self, name) for name in AXES}, "options": self.options}, "grid"
+        )
 
     def cells(self, out: str | os.PathLike) -> list[SweepCell]:
         """Every cell of the grid, its folder under ``out/cells``, in axis order."""
@@ -177,13 +190,17 @@ class SweepGrid:
                 for fog in fogs:
                     for horizon in self.horizons:
                         for strength in self.strengths:
-                            cells.append(self._cell(Path(out), env, accepted, preset, fog, horizon, strength))
+                            cells.append(
+                                self._cell(Path(out), env, accepted, preset, fog, horizon, strength)
+                            )
         return cells
 
     def _cell(self, out: Path, env: str, accepted, preset, fog, horizon, strength) -> SweepCell:
         settings = {k: v for k, v in self.options.items() if k in _CONFIG_FIELDS}
         env_kwargs = dict(settings.pop("env_kwargs", {}))
-        env_kwargs.update({k: v for k, v in self.options.items() if k not in _CONFIG_FIELDS and k in accepted})
+        env_kwargs.update(
+            {k: v for k, v in self.options.items() if k not in _CONFIG_FIELDS and k in accepted}
+        )
         parts = [env]
         if preset is not None:
             if "preset" in _CONFIG_FIELDS:
@@ -200,8 +217,15 @@ class SweepGrid:
             parts.append(f"h{horizon}")
         parts.append(f"s{strength:g}")
         name = "-".join(parts)
-        config = ExperimentConfig(env=env, strength=float(strength), horizon=horizon, env_kwargs=env_kwargs,
-                                  out=out / "cells" / name, progress=False, **settings)
+        config = ExperimentConfig(
+            env=env,
+            strength=float(strength),
+            horizon=horizon,
+            env_kwargs=env_kwargs,
+            out=out / "cells" / name,
+            progress=False,
+            **settings,
+        )
         return SweepCell(name, config)
 
 
@@ -209,7 +233,9 @@ def _import_ray():
     try:
         import ray
     except ImportError:
-        raise ImportError(f"cil-torchrl sweep runs on Ray, which is not installed: {RAY_HINT}") from None
+        raise ImportError(
+            f"cil-torchrl sweep runs on Ray, which is not installed: {RAY_HINT}"
+        ) from None
     return ray
 
 
@@ -219,13 +245,17 @@ def _claim(out: Path) -> str:
     if claim.is_file():
         return json.loads(claim.read_text(encoding="utf-8"))["sweep_id"]
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
-        raise RunConflictError(f"--out {out} is not empty and holds no sweep; choose a new or empty folder")
+        raise RunConflictError(
+            f"--out {out} is not empty and holds no sweep; choose a new or empty folder"
+        )
     sweep_id = f"{out.name}-{secrets.token_hex(3)}"
     atomic_write_text(claim, json.dumps({"sweep_id": sweep_id}) + "\n")
     return sweep_id
 
 
-def _run_cell(config: ExperimentConfig, cache_dir: str, group: str | None, force: bool, threads: int) -> dict[str, Any]:
+def _run_cell(
+    config: ExperimentConfig, cache_dir: str, group: str | None, force: bool, threads: int
+) -> dict[str, Any]:
     """The body of one Ray task: the cell's experiment, its results as JSON-ready data."""
     import torch
 
@@ -293,15 +323,24 @@ def run_sweep(
         folder = run_folder(cell.config)
         entry = {"name": cell.name, "config": cell.config.to_dict(), "config_hash": folder.hash}
         if folder.state() == "complete":
-            records[cell.name] = {**entry, "status": "skipped", "results": load_results(folder.results_path)}
+            records[cell.name] = {
+                **entry,
+                "status": "skipped",
+                "results": load_results(folder.results_path),
+            }
         else:
             records[cell.name] = {**entry, "status": "pending"}
             pending.append(cell)
     started_here = not ray.is_initialized()
     if started_here:
         env_vars = {"OMP_NUM_THREADS": str(threads), "RL_WARNINGS": "0", "WANDB_SILENT": "true"}
-        ray.init(address=address, include_dashboard=False, log_to_driver=False,
-                 runtime_env={"env_vars": env_vars}, configure_logging=False)
+        ray.init(
+            address=address,
+            include_dashboard=False,
+            log_to_driver=False,
+            runtime_env={"env_vars": env_vars},
+            configure_logging=False,
+        )
     engine = {
         "name": "ray",
         "ray_version": ray.__version__,
@@ -317,7 +356,13 @@ def run_sweep(
     group = sweep_id if grid.options.get("logger", "wandb") == "wandb" else None
     queue = list(pending)
     running: dict[Any, SweepCell] = {}
-    bar = tqdm(total=len(cells), initial=len(cells) - len(pending), desc="sweep cells", unit="cell", disable=not progress)
+    bar = tqdm(
+        total=len(cells),
+        initial=len(cells) - len(pending),
+        desc="sweep cells",
+        unit="cell",
+        disable=not progress,
+    )
     try:
         while queue or running:
             while queue and len(running) < limit:
@@ -335,15 +380,21 @@ def run_sweep(
             bar.set_postfix(failed=sum(r["status"] == "failed" for r in records.values()))
     except KeyboardInterrupt:
         for ref in running:
-            ray.cancel(ref)  # KeyboardInterrupt inside the task: no results.json, wandb run marked interrupted
+            ray.cancel(
+                ref
+            )  # KeyboardInterrupt inside the task: no results.json, wandb run marked interrupted
         ray.wait(list(running), num_returns=len(running), timeout=60)
         for cell in [*running.values(), *queue]:
             records[cell.name]["status"] = "interrupted"
         raise
     finally:
         bar.close()
-        record = {"sweep_id": sweep_id, "grid": grid.to_dict(), "engine": engine,
-                  "cells": [records[cell.name] for cell in cells]}
+        record = {
+            "sweep_id": sweep_id,
+            "grid": grid.to_dict(),
+            "engine": engine,
+            "cells": [records[cell.name] for cell in cells],
+        }
         write_sweep_outputs(out, record)
         if started_here:
             ray.shutdown()

@@ -7,6 +7,7 @@ each step) or :class:`~cil_torchrl.transforms.StepSlotTransform` (sequence imita
 step's own slots, remembered in a recurrent state), writes ``"action"``, and samples from its
 fitted conditional by default.
 """
+
 from cil_torchrl.policies.bc import DEFAULT_IN_KEYS, GaussianHead, make_bc_actor
 from cil_torchrl.policies.fit import FitResult, fit_bc, fit_gan, fit_sequence_bc
 from cil_torchrl.policies.gan import (
@@ -19,7 +20,12 @@ from cil_torchrl.policies.gan import (
 )
 from cil_torchrl.policies.losses import BehaviourCloningLoss, ConditionalGANLoss
 from cil_torchrl.policies.networks import ImitatorNetwork
-from cil_torchrl.policies.sequence import IMITATORS, SEQUENCE_CELLS, make_sequence_actor, sequence_env_transforms
+from cil_torchrl.policies.sequence import (
+    IMITATORS,
+    SEQUENCE_CELLS,
+    make_sequence_actor,
+    sequence_env_transforms,
+)
 
 __all__ = [
     "DEFAULT_IN_KEYS",

@@ -6,6 +6,7 @@ actor take the mode (argmax for categorical actions, the location for Gaussians)
 exploration context is set; an explicit ``set_exploration_type(...)`` context (collectors set
 one) takes precedence, as everywhere in TorchRL.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -22,7 +23,14 @@ from torchrl.modules import IndependentNormal, ProbabilisticActor, TanhNormal
 from cil_torchrl.envs.common import Variable
 from cil_torchrl.policies.networks import ImitatorNetwork
 
-__all__ = ["make_bc_actor", "GaussianHead", "DEFAULT_IN_KEYS", "ActionHead", "action_head", "probabilistic_actor"]
+__all__ = [
+    "make_bc_actor",
+    "GaussianHead",
+    "DEFAULT_IN_KEYS",
+    "ActionHead",
+    "action_head",
+    "probabilistic_actor",
+]
 
 #: what an imitator reads: the transform's outputs and the env's step counter
 DEFAULT_IN_KEYS: tuple[NestedKey, ...] = ("observation", "observation_mask", "step_count")
@@ -105,8 +113,14 @@ def make_bc_actor(
         >>> actor(td)["action"].shape
         torch.Size([5])
     """
-    if isinstance(observation_size, bool) or not isinstance(observation_size, int) or observation_size < 0:
-        raise ValueError(f"observation_size must be a non-negative integer, got {observation_size!r}")
+    if (
+        isinstance(observation_size, bool)
+        or not isinstance(observation_size, int)
+        or observation_size < 0
+    ):
+        raise ValueError(
+            f"observation_size must be a non-negative integer, got {observation_size!r}"
+        )
     if observation_size == 0 and not allow_empty_view:
         raise ValueError(
             "observation_size=0: the view has no features, so the imitator would ignore every input. This is what "
@@ -120,12 +134,19 @@ def make_bc_actor(
     if len(in_keys) != 3:
         raise ValueError(f"in_keys must name (observation, mask, step count), got {in_keys}")
     head = action_head(action, distribution)
-    net = ImitatorNetwork(observation_size, head.out_features, horizon, shared=shared, hidden=hidden,
-                          time_embedding=time_embedding)
+    net = ImitatorNetwork(
+        observation_size,
+        head.out_features,
+        horizon,
+        shared=shared,
+        hidden=hidden,
+        time_embedding=time_embedding,
+    )
     if head.event_shape is not None:
         net = GaussianHead(net, head.event_shape)
-    return probabilistic_actor(TensorDictModule(net, in_keys=in_keys, out_keys=head.dist_keys), action, head,
-                               deterministic)
+    return probabilistic_actor(
+        TensorDictModule(net, in_keys=in_keys, out_keys=head.dist_keys), action, head, deterministic
+    )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -166,7 +187,9 @@ def action_head(action: Variable, distribution: Distribution | None = None) -> A
         raise ValueError(f"action must be a Variable, got {type(action).__name__}")
     if action.kind == "discrete":
         if distribution not in (None, "categorical"):
-            raise ValueError(f"a discrete action needs distribution='categorical', got {distribution!r}")
+            raise ValueError(
+                f"a discrete action needs distribution='categorical', got {distribution!r}"
+            )
         if action.shape != ():
             raise ValueError(f"discrete actions must be scalars, got shape {action.shape}")
         return ActionHead(action.n, ["logits"], None, torch.distributions.Categorical, {}, False)
@@ -177,16 +200,24 @@ def action_head(action: Variable, distribution: Distribution | None = None) -> A
     width = action.shape[0] if action.shape else 1
     keys, shape = ["loc", "scale"], tuple(action.shape)
     if distribution == "normal":
-        return ActionHead(2 * width, keys, shape, IndependentNormal, {"event_dim": len(shape)}, bounded)
+        return ActionHead(
+            2 * width, keys, shape, IndependentNormal, {"event_dim": len(shape)}, bounded
+        )
     if distribution == "tanh_normal":
         if not bounded:
-            raise ValueError(f"distribution='tanh_normal' needs a bounded action; {action.name!r} has no low/high")
+            raise ValueError(
+                f"distribution='tanh_normal' needs a bounded action; {action.name!r} has no low/high"
+            )
         kwargs = {"low": action.low, "high": action.high, "event_dims": len(shape)}
         return ActionHead(2 * width, keys, shape, TanhNormal, kwargs, False)
-    raise ValueError(f"a continuous action needs distribution 'normal' or 'tanh_normal', got {distribution!r}")
+    raise ValueError(
+        f"a continuous action needs distribution 'normal' or 'tanh_normal', got {distribution!r}"
+    )
 
 
-def probabilistic_actor(module, action: Variable, head: ActionHead, deterministic: bool = False) -> ProbabilisticActor:
+def probabilistic_actor(
+    module, action: Variable, head: ActionHead, deterministic: bool = False
+) -> ProbabilisticActor:
     """Wraps ``module`` (writing ``head.dist_keys``) into a ``ProbabilisticActor`` writing ``"action"``."""
     return ProbabilisticActor(
         module,
@@ -196,5 +227,7 @@ def probabilistic_actor(module, action: Variable, head: ActionHead, deterministi
         safe=head.safe,
         distribution_class=head.dist_class,
         distribution_kwargs=head.dist_kwargs,
-        default_interaction_type=InteractionType.DETERMINISTIC if deterministic else InteractionType.RANDOM,
+        default_interaction_type=InteractionType.DETERMINISTIC
+        if deterministic
+        else InteractionType.RANDOM,
     )

@@ -8,6 +8,7 @@ episode. All hold out ``val_fraction`` of the data, iterate over shuffled miniba
 tensor indexing (no ``DataLoader``), keep the parameters of the best validation epoch, and are
 deterministic given ``seed`` (the global RNG is forked, never mutated).
 """
+
 from __future__ import annotations
 
 import copy
@@ -61,7 +62,12 @@ def _positive_int(name: str, value, allow_none: bool = False) -> None:
 
 
 def _prepare(
-    data: TensorDictBase, keys: Sequence[NestedKey], val_fraction: float, generator: torch.Generator, *, episodes: bool = False
+    data: TensorDictBase,
+    keys: Sequence[NestedKey],
+    val_fraction: float,
+    generator: torch.Generator,
+    *,
+    episodes: bool = False,
 ):
     """Validated ``(train, val)`` splits of the flat steps (or whole episodes) holding ``keys``."""
     unit = "episodes" if episodes else "steps"
@@ -73,12 +79,16 @@ def _prepare(
     if not 0.0 <= val_fraction < 1.0:
         raise ValueError(f"val_fraction must lie in [0, 1), got {val_fraction!r}")
     if episodes and data.batch_dims != 2:
-        raise ValueError(f"expected expert episodes [E, T], got batch size {tuple(data.batch_size)}")
+        raise ValueError(
+            f"expected expert episodes [E, T], got batch size {tuple(data.batch_size)}"
+        )
     data = data.select(*keys) if episodes else data.select(*keys).reshape(-1)
     n = data.batch_size[0]
     n_val = math.ceil(n * val_fraction) if val_fraction > 0 else 0
     if n - n_val < 1:
-        raise ValueError(f"{n} expert {unit} are too few for a validation fraction of {val_fraction}")
+        raise ValueError(
+            f"{n} expert {unit} are too few for a validation fraction of {val_fraction}"
+        )
     order = torch.randperm(n, generator=generator)
     return data[order[n_val:]].contiguous(), data[order[:n_val]].contiguous() if n_val else None
 
@@ -119,7 +129,12 @@ def _train(
             history["val"].append(evaluate(val) if val is not None else history["train"][-1])
         bar.set_postfix(train=f"{history['train'][-1]:.4f}", val=f"{history['val'][-1]:.4f}")
         if history["val"][-1] < best - 1e-6:
-            best, best_epoch, best_state, stale = history["val"][-1], epoch, copy.deepcopy(modules.state_dict()), 0
+            best, best_epoch, best_state, stale = (
+                history["val"][-1],
+                epoch,
+                copy.deepcopy(modules.state_dict()),
+                0,
+            )
         else:
             stale += 1
             if patience is not None and stale >= patience:
@@ -196,8 +211,17 @@ def fit_bc(
             return float(loss_module(split)["loss_bc"])
 
         return _train(
-            actor, step, evaluate, train, val, epochs=epochs, batch_size=batch_size, patience=patience,
-            generator=generator, desc="fit_bc", progress=progress,
+            actor,
+            step,
+            evaluate,
+            train,
+            val,
+            epochs=epochs,
+            batch_size=batch_size,
+            patience=patience,
+            generator=generator,
+            desc="fit_bc",
+            progress=progress,
         )
 
 
@@ -254,7 +278,12 @@ def fit_sequence_bc(
     loss_module = BehaviourCloningLoss(actor, reduction="none")
     loss_module.set_keys(action=action_key)
     # recurrent states start at zero at each episode start: never read from the data
-    states = {k for m in actor.modules() if isinstance(m, (GRUModule, LSTMModule)) for k in m.in_keys[1:-1]}
+    states = {
+        k
+        for m in actor.modules()
+        if isinstance(m, (GRUModule, LSTMModule))
+        for k in m.in_keys[1:-1]
+    }
     keys = sorted({*loss_module.in_keys, "is_init", mask_key} - states, key=str)
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
@@ -279,8 +308,17 @@ def fit_sequence_bc(
             return float(masked_loss(split))
 
         return _train(
-            actor, step, evaluate, train, val, epochs=epochs, batch_size=batch_size, patience=patience,
-            generator=generator, desc="fit_sequence_bc", progress=progress,
+            actor,
+            step,
+            evaluate,
+            train,
+            val,
+            epochs=epochs,
+            batch_size=batch_size,
+            patience=patience,
+            generator=generator,
+            desc="fit_sequence_bc",
+            progress=progress,
         )
 
 
@@ -335,14 +373,20 @@ def fit_gan(
     _positive_int("batch_size", batch_size)
     _positive_int("patience", patience, allow_none=True)
     _positive_int("val_samples", val_samples)
-    loss_module = ConditionalGANLoss(actor, discriminator, tau=tau, straight_through=straight_through)
+    loss_module = ConditionalGANLoss(
+        actor, discriminator, tau=tau, straight_through=straight_through
+    )
     loss_module.set_keys(action=action_key)
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
         generator = torch.Generator().manual_seed(seed)
         train, val = _prepare(data, loss_module.in_keys, val_fraction, generator)
-        opt_g = torch.optim.Adam(loss_module.generator_actor_params.values(True, True), lr=lr, betas=betas)
-        opt_d = torch.optim.Adam(loss_module.discriminator_network_params.values(True, True), lr=lr, betas=betas)
+        opt_g = torch.optim.Adam(
+            loss_module.generator_actor_params.values(True, True), lr=lr, betas=betas
+        )
+        opt_d = torch.optim.Adam(
+            loss_module.discriminator_network_params.values(True, True), lr=lr, betas=betas
+        )
 
         def step(batch: TensorDictBase) -> dict[str, torch.Tensor]:
             losses = loss_module(batch)
@@ -359,6 +403,15 @@ def fit_gan(
             return float(-picked.clamp_min(1e-8).log().mean())
 
         return _train(
-            nn.ModuleList([actor, discriminator]), step, evaluate, train, val, epochs=epochs, batch_size=batch_size,
-            patience=patience, generator=generator, desc="fit_gan", progress=progress,
+            nn.ModuleList([actor, discriminator]),
+            step,
+            evaluate,
+            train,
+            val,
+            epochs=epochs,
+            batch_size=batch_size,
+            patience=patience,
+            generator=generator,
+            desc="fit_gan",
+            progress=progress,
         )

@@ -13,6 +13,7 @@ For a discrete action the same conditional can be fitted directly by cross-entro
 (:func:`~cil_torchrl.policies.make_bc_actor`); the GAN exists to reproduce the paper's
 single-step experiments and for comparison.
 """
+
 from __future__ import annotations
 
 from collections.abc import Sequence
@@ -40,12 +41,19 @@ __all__ = [
 #: what the GAN's networks read (single step: no step counter)
 GAN_IN_KEYS: tuple[NestedKey, ...] = ("observation", "observation_mask")
 
-_DETERMINISTIC = (InteractionType.DETERMINISTIC, InteractionType.MODE, InteractionType.MEAN, InteractionType.MEDIAN)
+_DETERMINISTIC = (
+    InteractionType.DETERMINISTIC,
+    InteractionType.MODE,
+    InteractionType.MEAN,
+    InteractionType.MEDIAN,
+)
 
 
 def _check_discrete(action: Variable) -> None:
     if not isinstance(action, Variable) or action.kind != "discrete" or action.shape != ():
-        raise ValueError(f"the conditional GAN needs a scalar discrete action Variable, got {action!r}")
+        raise ValueError(
+            f"the conditional GAN needs a scalar discrete action Variable, got {action!r}"
+        )
 
 
 class ConditionalGenerator(nn.Module):
@@ -80,10 +88,17 @@ class ConditionalGenerator(nn.Module):
         super().__init__()
         if isinstance(noise_dim, bool) or not isinstance(noise_dim, int) or noise_dim < 1:
             raise ValueError(f"noise_dim must be an integer >= 1, got {noise_dim!r}")
-        self.observation_size, self.noise_dim, self.deterministic = observation_size, noise_dim, deterministic
+        self.observation_size, self.noise_dim, self.deterministic = (
+            observation_size,
+            noise_dim,
+            deterministic,
+        )
         in_features = (2 * observation_size if observation_size else 1) + noise_dim
         self.net = MLP(
-            in_features=in_features, out_features=n_actions, num_cells=[hidden, hidden], activation_class=nn.ReLU
+            in_features=in_features,
+            out_features=n_actions,
+            num_cells=[hidden, hidden],
+            activation_class=nn.ReLU,
         )
 
     def forward(self, observation: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
@@ -118,11 +133,17 @@ class Discriminator(nn.Module):
             activation_kwargs={"negative_slope": 0.2},
         )
 
-    def forward(self, observation: torch.Tensor, mask: torch.Tensor, action_value: torch.Tensor) -> torch.Tensor:
+    def forward(
+        self, observation: torch.Tensor, mask: torch.Tensor, action_value: torch.Tensor
+    ) -> torch.Tensor:
         check_sizes(observation, mask, self.observation_size)
         if action_value.shape != (*observation.shape[:-1], self.n_actions):
-            raise ValueError(f"action vector must have shape [..., {self.n_actions}], got {tuple(action_value.shape)}")
-        return self.net(torch.cat([masked_input(observation, mask), action_value.to(observation.dtype)], -1))
+            raise ValueError(
+                f"action vector must have shape [..., {self.n_actions}], got {tuple(action_value.shape)}"
+            )
+        return self.net(
+            torch.cat([masked_input(observation, mask), action_value.to(observation.dtype)], -1)
+        )
 
 
 def make_gan_actor(
@@ -156,7 +177,9 @@ def make_gan_actor(
         out_keys=["action"],
         spec=action.spec(torch.Size([])),
         distribution_class=torch.distributions.Categorical,
-        default_interaction_type=InteractionType.DETERMINISTIC if deterministic else InteractionType.RANDOM,
+        default_interaction_type=InteractionType.DETERMINISTIC
+        if deterministic
+        else InteractionType.RANDOM,
     )
 
 
@@ -185,7 +208,9 @@ def make_discriminator(
 
 
 @torch.no_grad()
-def gan_action_probs(actor: ProbabilisticActor, tensordict: TensorDictBase, samples: int = 64) -> torch.Tensor:
+def gan_action_probs(
+    actor: ProbabilisticActor, tensordict: TensorDictBase, samples: int = 64
+) -> torch.Tensor:
     """Monte-Carlo estimate ``[..., n]`` of the GAN's conditional ``E_noise[softmax(G(z, noise))]``.
 
     Examples:

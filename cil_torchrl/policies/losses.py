@@ -12,6 +12,7 @@ in one pass; each loss only carries gradients to its own network, so
 ``(loss_generator + loss_discriminator).backward()`` followed by a step of each optimiser is a
 simultaneous GAN update.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -46,7 +47,9 @@ def _check_action(action: torch.Tensor, dist: torch.distributions.Distribution) 
         raise ValueError(f"a continuous actor needs float expert actions, got {action.dtype}")
     expected = dist.batch_shape + dist.event_shape
     if action.shape != expected:
-        raise ValueError(f"expert actions of shape {tuple(action.shape)} do not match the actor's {tuple(expected)}")
+        raise ValueError(
+            f"expert actions of shape {tuple(action.shape)} do not match the actor's {tuple(expected)}"
+        )
 
 
 class BehaviourCloningLoss(LossModule):
@@ -126,9 +129,13 @@ class BehaviourCloningLoss(LossModule):
         if self.loss_function == "nll":
             loss = -dist.log_prob(action)
         elif isinstance(dist, torch.distributions.Categorical):
-            raise ValueError("loss_function='mse' needs a continuous actor; use 'nll' for categorical actions")
+            raise ValueError(
+                "loss_function='mse' needs a continuous actor; use 'nll' for categorical actions"
+            )
         else:
-            prediction = dist.deterministic_sample if hasattr(dist, "deterministic_sample") else dist.mean
+            prediction = (
+                dist.deterministic_sample if hasattr(dist, "deterministic_sample") else dist.mean
+            )
             loss = (prediction - action).pow(2).reshape(*dist.batch_shape, -1).sum(-1)
         return TensorDict({"loss_bc": _reduce(loss, self.reduction)})
 
@@ -235,7 +242,10 @@ class ConditionalGANLoss(LossModule):
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         """Computes ``loss_generator`` and ``loss_discriminator`` on a batch of expert steps."""
         action = tensordict.get(self.tensor_keys.action)
-        with self.generator_actor_params.to_module(self.generator_actor), set_interaction_type(InteractionType.RANDOM):
+        with (
+            self.generator_actor_params.to_module(self.generator_actor),
+            set_interaction_type(InteractionType.RANDOM),
+        ):
             dist = self.generator_actor.get_dist(tensordict.copy())
         _check_action(action, dist)
         n = dist.logits.shape[-1]
@@ -246,7 +256,9 @@ class ConditionalGANLoss(LossModule):
         conditions = self._conditions(tensordict)
         doubled = torch.cat([conditions, conditions], 0)
         both = torch.cat([real, fake.detach()], 0)
-        d_real, d_fake = self._discriminate(doubled, both, self.discriminator_network_params).chunk(2, 0)
+        d_real, d_fake = self._discriminate(doubled, both, self.discriminator_network_params).chunk(
+            2, 0
+        )
         loss_d = 0.5 * (
             F.binary_cross_entropy_with_logits(d_real, torch.ones_like(d_real), reduction="none")
             + F.binary_cross_entropy_with_logits(d_fake, torch.zeros_like(d_fake), reduction="none")

@@ -5,6 +5,7 @@ outside ``Z_t`` (mask 0) from a node whose encoding is zero. Across the steps of
 problem an imitator either shares one network with a learned time embedding, or keeps one head
 per decision ``t`` (the reference's per-step policies, batched into one module).
 """
+
 from __future__ import annotations
 
 from collections.abc import Sequence
@@ -72,16 +73,26 @@ class ImitatorNetwork(nn.Module):
         ):
             if isinstance(value, bool) or not isinstance(value, int) or value < low:
                 raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
-        if not hidden or any(isinstance(h, bool) or not isinstance(h, int) or h < 1 for h in hidden):
-            raise ValueError(f"hidden must be a non-empty sequence of positive widths, got {hidden!r}")
+        if not hidden or any(
+            isinstance(h, bool) or not isinstance(h, int) or h < 1 for h in hidden
+        ):
+            raise ValueError(
+                f"hidden must be a non-empty sequence of positive widths, got {hidden!r}"
+            )
         self.observation_size, self.horizon, self.shared = observation_size, horizon, shared
         in_features = 2 * observation_size if observation_size else 1
-        kwargs = {"out_features": out_features, "num_cells": list(hidden), "activation_class": activation}
+        kwargs = {
+            "out_features": out_features,
+            "num_cells": list(hidden),
+            "activation_class": activation,
+        }
         if shared:
             self.embedding = nn.Embedding(horizon, time_embedding) if time_embedding else None
             self.net = MLP(in_features=in_features + time_embedding, **kwargs)
         else:
-            self.heads = nn.ModuleList(MLP(in_features=in_features, **kwargs) for _ in range(horizon))
+            self.heads = nn.ModuleList(
+                MLP(in_features=in_features, **kwargs) for _ in range(horizon)
+            )
 
     def steps(self, step_count: torch.Tensor, batch_shape: torch.Size) -> torch.Tensor:
         """``step_count`` as a long tensor of ``batch_shape``, checked to lie in the horizon."""
@@ -91,10 +102,14 @@ class ImitatorNetwork(nn.Module):
             )
         step = step_count.reshape(batch_shape).long()
         if ((step < 0) | (step >= self.horizon)).any():
-            raise ValueError(f"step_count must lie in 0..{self.horizon - 1}, got {step.unique().tolist()}")
+            raise ValueError(
+                f"step_count must lie in 0..{self.horizon - 1}, got {step.unique().tolist()}"
+            )
         return step
 
-    def forward(self, observation: torch.Tensor, mask: torch.Tensor, step_count: torch.Tensor) -> torch.Tensor:
+    def forward(
+        self, observation: torch.Tensor, mask: torch.Tensor, step_count: torch.Tensor
+    ) -> torch.Tensor:
         check_sizes(observation, mask, self.observation_size)
         x = masked_input(observation, mask)
         step = self.steps(step_count, observation.shape[:-1])

@@ -20,6 +20,7 @@ TorchRL's conventions carry it through both uses:
   :class:`~torchrl.modules.set_recurrent_mode` (``True``) the RNN runs over the time dim,
   splitting rows at ``is_init``; :func:`~cil_torchrl.policies.fit_sequence_bc` fits that way.
 """
+
 from __future__ import annotations
 
 from collections.abc import Sequence
@@ -43,7 +44,14 @@ from cil_torchrl.policies.bc import (
 )
 from cil_torchrl.policies.networks import check_sizes, masked_input
 
-__all__ = ["IMITATORS", "SEQUENCE_CELLS", "SequenceHead", "StepInput", "make_sequence_actor", "sequence_env_transforms"]
+__all__ = [
+    "IMITATORS",
+    "SEQUENCE_CELLS",
+    "SequenceHead",
+    "StepInput",
+    "make_sequence_actor",
+    "sequence_env_transforms",
+]
 
 #: recurrent cells a sequence imitator can use
 SEQUENCE_CELLS: tuple[str, ...] = ("gru", "lstm")
@@ -97,7 +105,13 @@ class SequenceHead(nn.Module):
     """
 
     def __init__(
-        self, in_features: int, out_features: int, horizon: int, *, hidden: Sequence[int] = (128,), time_embedding: int = 16
+        self,
+        in_features: int,
+        out_features: int,
+        horizon: int,
+        *,
+        hidden: Sequence[int] = (128,),
+        time_embedding: int = 16,
     ) -> None:
         super().__init__()
         for name, value, low in (("horizon", horizon, 1), ("time_embedding", time_embedding, 0)):
@@ -107,7 +121,11 @@ class SequenceHead(nn.Module):
             raise ValueError(f"hidden must be a sequence of positive widths, got {hidden!r}")
         self.horizon = horizon
         self.embedding = nn.Embedding(horizon, time_embedding) if time_embedding else None
-        self.net = MLP(in_features=in_features + time_embedding, out_features=out_features, num_cells=list(hidden))
+        self.net = MLP(
+            in_features=in_features + time_embedding,
+            out_features=out_features,
+            num_cells=list(hidden),
+        )
 
     def forward(self, features: torch.Tensor, step_count: torch.Tensor) -> torch.Tensor:
         if step_count.numel() != features.shape[:-1].numel():
@@ -116,7 +134,9 @@ class SequenceHead(nn.Module):
             )
         step = step_count.reshape(features.shape[:-1]).long()
         if ((step < 0) | (step >= self.horizon)).any():
-            raise ValueError(f"step_count must lie in 0..{self.horizon - 1}, got {step.unique().tolist()}")
+            raise ValueError(
+                f"step_count must lie in 0..{self.horizon - 1}, got {step.unique().tolist()}"
+            )
         if self.embedding is not None:
             features = torch.cat([features, self.embedding(step)], -1)
         return self.net(features)
@@ -174,9 +194,17 @@ def make_sequence_actor(
     """
     if cell not in SEQUENCE_CELLS:
         raise ValueError(f"cell must be one of {SEQUENCE_CELLS}, got {cell!r}")
-    if isinstance(observation_size, bool) or not isinstance(observation_size, int) or observation_size < 0:
+    if (
+        isinstance(observation_size, bool)
+        or not isinstance(observation_size, int)
+        or observation_size < 0
+    ):
         raise ValueError(f"observation_size must be an integer >= 0, got {observation_size!r}")
-    if isinstance(recurrent_size, bool) or not isinstance(recurrent_size, int) or recurrent_size < 1:
+    if (
+        isinstance(recurrent_size, bool)
+        or not isinstance(recurrent_size, int)
+        or recurrent_size < 1
+    ):
         raise ValueError(f"recurrent_size must be an integer >= 1, got {recurrent_size!r}")
     in_keys = list(in_keys)
     if len(in_keys) != 3:
@@ -185,16 +213,21 @@ def make_sequence_actor(
     step_input = StepInput(observation_size)
     if cell == "gru":
         rnn = GRUModule(
-            input_size=step_input.out_features, hidden_size=recurrent_size,
-            in_keys=[_INPUT_KEY, "recurrent_state", "is_init"], out_keys=[_FEATURES_KEY, ("next", "recurrent_state")],
+            input_size=step_input.out_features,
+            hidden_size=recurrent_size,
+            in_keys=[_INPUT_KEY, "recurrent_state", "is_init"],
+            out_keys=[_FEATURES_KEY, ("next", "recurrent_state")],
         )
     else:
         rnn = LSTMModule(
-            input_size=step_input.out_features, hidden_size=recurrent_size,
+            input_size=step_input.out_features,
+            hidden_size=recurrent_size,
             in_keys=[_INPUT_KEY, "recurrent_state_h", "recurrent_state_c", "is_init"],
             out_keys=[_FEATURES_KEY, ("next", "recurrent_state_h"), ("next", "recurrent_state_c")],
         )
-    net: nn.Module = SequenceHead(recurrent_size, head.out_features, horizon, hidden=hidden, time_embedding=time_embedding)
+    net: nn.Module = SequenceHead(
+        recurrent_size, head.out_features, horizon, hidden=hidden, time_embedding=time_embedding
+    )
     if head.event_shape is not None:
         net = GaussianHead(net, head.event_shape)
     module = TensorDictSequential(

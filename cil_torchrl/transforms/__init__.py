@@ -1,4 +1,5 @@
 """Learners' views of confounded envs: TorchRL transforms masking the history to Z sets."""
+
 from cil_torchrl.transforms._layout import Slot
 from cil_torchrl.transforms.adjustment import AdjustmentSetTransform, history_length, learner_steps
 from cil_torchrl.transforms.observed import ObservedTensor

@@ -11,6 +11,7 @@ independent of set iteration order.
 The one table kept is the boolean membership ``member[t, slot]`` (slot in Z_t), of the size of
 the adjustment sets themselves; nothing per-step or per-history is precomputed.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -22,7 +23,15 @@ from tensordict.utils import NestedKey
 
 from cil_torchrl.envs.common import Variable
 
-__all__ = ["NodeIndex", "Slot", "Block", "SlotLayout", "encode", "resolve_nodes", "normalise_z_sets"]
+__all__ = [
+    "NodeIndex",
+    "Slot",
+    "Block",
+    "SlotLayout",
+    "encode",
+    "resolve_nodes",
+    "normalise_z_sets",
+]
 
 #: node -> (variable name, time step), the lookup a diagram provides
 NodeIndex = Mapping[str, tuple[str, int]]
@@ -88,7 +97,9 @@ def encode(var: Variable, value: torch.Tensor, batch_ndim: int) -> torch.Tensor:
     batch = value.shape[:batch_ndim]
     if var.kind == "discrete":
         if value.is_floating_point() or value.dtype == torch.bool:
-            raise ValueError(f"discrete variable {var.name!r} must hold integers, got {value.dtype}")
+            raise ValueError(
+                f"discrete variable {var.name!r} must hold integers, got {value.dtype}"
+            )
         bad = (value < 0) | (value >= var.n)
         if bad.any():
             raise ValueError(
@@ -125,7 +136,9 @@ def resolve_nodes(
         index: dict[str, tuple[str, int]] = {}
         for node, entry in diagram_or_node_index.items():
             if not (isinstance(entry, tuple) and len(entry) == 2 and isinstance(entry[1], int)):
-                raise ValueError(f"node index entry for {node!r} must be (variable, time), got {entry!r}")
+                raise ValueError(
+                    f"node index entry for {node!r} must be (variable, time), got {entry!r}"
+                )
             index[str(node)] = (str(entry[0]), int(entry[1]))
         return index, frozenset(), None
     diagram = diagram_or_node_index
@@ -155,14 +168,20 @@ def normalise_z_sets(z_sets: Any) -> dict[str, frozenset[str]]:
     """
     if hasattr(z_sets, "z_sets") and hasattr(z_sets, "imitable"):
         if not z_sets.imitable:
-            raise ValueError(f"the identification result is not imitable: {getattr(z_sets, 'reason', '')}")
+            raise ValueError(
+                f"the identification result is not imitable: {getattr(z_sets, 'reason', '')}"
+            )
         z_sets = z_sets.z_sets
     if not isinstance(z_sets, Mapping):
-        raise ValueError(f"z_sets must map action nodes to sets of nodes, got {type(z_sets).__name__}")
+        raise ValueError(
+            f"z_sets must map action nodes to sets of nodes, got {type(z_sets).__name__}"
+        )
     out = {}
     for action, nodes in z_sets.items():
         if isinstance(nodes, str) or not isinstance(nodes, Iterable):
-            raise ValueError(f"Z set of {action!r} must be a collection of node names, got {nodes!r}")
+            raise ValueError(
+                f"Z set of {action!r} must be a collection of node names, got {nodes!r}"
+            )
         out[str(action)] = frozenset(str(n) for n in nodes)
     return out
 
@@ -195,28 +214,38 @@ class SlotLayout:
     ) -> None:
         if isinstance(horizon, bool) or not isinstance(horizon, int) or horizon < 1:
             raise ValueError(f"horizon must be an integer >= 1, got {horizon!r}")
-        if window is not None and (isinstance(window, bool) or not isinstance(window, int) or window < 1):
+        if window is not None and (
+            isinstance(window, bool) or not isinstance(window, int) or window < 1
+        ):
             raise ValueError(f"window must be None or an integer >= 1, got {window!r}")
         variables = tuple(variables)
         if not variables or not all(isinstance(v, Variable) for v in variables):
-            raise ValueError("variables must be a non-empty sequence of Variable (the action included)")
+            raise ValueError(
+                "variables must be a non-empty sequence of Variable (the action included)"
+            )
         by_name = {v.name: v for v in variables}
         if len(by_name) != len(variables):
             raise ValueError(f"duplicate variable names in {[v.name for v in variables]}")
         z_sets = normalise_z_sets(z_sets)
         if not z_sets:
-            raise ValueError("z_sets is empty: give the conditioning set of at least one action node")
+            raise ValueError(
+                "z_sets is empty: give the conditioning set of at least one action node"
+            )
         index, latent, descendants = resolve_nodes(diagram_or_node_index, variables)
         self.horizon, self.window, self.variables = horizon, window, variables
 
         def lookup(node: str, role: str) -> tuple[str, int]:
             if node not in index:
-                raise ValueError(f"unknown {role} {node!r}: it is not a node of any variable in {sorted(by_name)}")
+                raise ValueError(
+                    f"unknown {role} {node!r}: it is not a node of any variable in {sorted(by_name)}"
+                )
             return index[node]
 
         action_vars = {lookup(a, "action node")[0] for a in z_sets}
         if len(action_vars) != 1:
-            raise ValueError(f"the action nodes {sorted(z_sets)} belong to several variables {sorted(action_vars)}")
+            raise ValueError(
+                f"the action nodes {sorted(z_sets)} belong to several variables {sorted(action_vars)}"
+            )
         self.action_name = action_vars.pop()
         self.action_variable = by_name[self.action_name]
 
@@ -231,13 +260,17 @@ class SlotLayout:
             entries = set()
             for node in sorted(nodes):
                 var = index[node][0] if node in index else None
-                if node in latent or (var not in (None, self.action_name) and not by_name[var].observed):
+                if node in latent or (
+                    var not in (None, self.action_name) and not by_name[var].observed
+                ):
                     raise ValueError(
                         f"Z set of {action!r} contains the latent node {node!r}; latents are never observed"
                     )
                 var, s = lookup(node, f"conditioning node (Z set of {action!r}):")
                 if node in below or s > t or (var == self.action_name and s >= t):
-                    raise ValueError(f"Z set of {action!r} contains {node!r}, which is not before its action")
+                    raise ValueError(
+                        f"Z set of {action!r} contains {node!r}, which is not before its action"
+                    )
                 entries.add((var, s))
             per_time[t] = frozenset(entries)
         self.z_sets = z_sets
@@ -250,9 +283,14 @@ class SlotLayout:
                 old = frozenset(inverse[e] for e in per_time[t] if t - e[1] >= window)
                 if old:
                     self.dropped[action] = old
-            per_time = {t: frozenset((v, t - s) for v, s in zs if t - s < window) for t, zs in per_time.items()}
+            per_time = {
+                t: frozenset((v, t - s) for v, s in zs if t - s < window)
+                for t, zs in per_time.items()
+            }
 
-        used = sorted(set().union(*per_time.values()), key=lambda e: (list(by_name).index(e[0]), e[1]))
+        used = sorted(
+            set().union(*per_time.values()), key=lambda e: (list(by_name).index(e[0]), e[1])
+        )
         self.slots: tuple[Slot, ...] = tuple(Slot(v, p) for v, p in used)
         slot_id = {(s.variable, s.position): i for i, s in enumerate(self.slots)}
         member = torch.zeros(horizon + 1, len(self.slots), dtype=torch.bool)
@@ -266,12 +304,16 @@ class SlotLayout:
             if not positions:
                 continue
             key = "action" if var.name == self.action_name else ("observed", var.name)
-            block = Block(var, key, torch.tensor(positions, dtype=torch.int64), _width(var), offset, first)
+            block = Block(
+                var, key, torch.tensor(positions, dtype=torch.int64), _width(var), offset, first
+            )
             blocks.append(block)
             offset += block.size
             first += len(positions)
         self.blocks: tuple[Block, ...] = tuple(blocks)
         self.size = offset
-        widths = torch.tensor([b.width for b in blocks for _ in range(b.positions.numel())], dtype=torch.int64)
+        widths = torch.tensor(
+            [b.width for b in blocks for _ in range(b.positions.numel())], dtype=torch.int64
+        )
         #: ``[F]`` long: the slot of each feature
         self.feature_slot = torch.repeat_interleave(torch.arange(len(self.slots)), widths)

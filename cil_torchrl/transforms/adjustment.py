@@ -14,6 +14,7 @@ per-env history buffer of the slot values only) and offline (``forward`` on whol
 learner). Both compute the per-step vector on demand; nothing quadratic in the horizon is
 stored beyond the membership table ``[T + 1, slots]``, which is the size of the sets.
 """
+
 from __future__ import annotations
 
 from collections.abc import Sequence
@@ -166,22 +167,30 @@ class AdjustmentSetTransform(Transform):
         from cil_torchrl.identify import check_z_sets, shrink_z_sets  # noqa: PLC0415
 
         if getattr(z_sets, "imitable", True) is False:
-            raise ValueError(_empty_view_error(env, "the identification result is not imitable", z_sets.reason))
+            raise ValueError(
+                _empty_view_error(env, "the identification result is not imitable", z_sets.reason)
+            )
         diagram = env.causal_diagram()
         actions, outcome = env.action_nodes(), env.outcome_node()
         source = z_sets
         z_sets = normalise_z_sets(z_sets)
         unknown = sorted(set(z_sets) - set(actions))
         if unknown:
-            raise ValueError(f"z_sets names {unknown}, which are not action nodes of the env {actions}")
+            raise ValueError(
+                f"z_sets names {unknown}, which are not action nodes of the env {actions}"
+            )
         if not any(z_sets.values()):  # e.g. the empty z_sets of a non-imitable result
-            what = "z_sets names no action node" if not z_sets else "every conditioning set is empty"
+            what = (
+                "z_sets names no action node" if not z_sets else "every conditioning set is empty"
+            )
             error = _empty_view_error(env, f"{what}, so the view would have no features")
             if error is not None:
                 raise ValueError(error)
         z_sets = {a: z_sets.get(a, frozenset()) for a in actions}
         if minimal:
-            raw = getattr(source, "z_sets", None)  # a result's PrefixZSets shrink without materialising
+            raw = getattr(
+                source, "z_sets", None
+            )  # a result's PrefixZSets shrink without materialising
             full = raw if raw is not None and set(raw) == set(actions) else z_sets
             z_sets = shrink_z_sets(diagram, actions, outcome, full)
         if window == "fit":
@@ -226,7 +235,9 @@ class AdjustmentSetTransform(Transform):
         """
         if like is not None:
             if window is not None:
-                raise ValueError("give either window or like (the causal view whose history length to use), not both")
+                raise ValueError(
+                    "give either window or like (the causal view whose history length to use), not both"
+                )
             window = like.window
         diagram = env.causal_diagram()
         variables = (*env.variables, env.action)
@@ -246,10 +257,17 @@ class AdjustmentSetTransform(Transform):
             }
         view = cls(z_sets, diagram, variables, env.horizon, window, **kwargs)
         if like is not None:
-            missing = {a: z - view.received_z_sets.get(a, frozenset()) for a, z in like.received_z_sets.items()}
+            missing = {
+                a: z - view.received_z_sets.get(a, frozenset())
+                for a, z in like.received_z_sets.items()
+            }
             missing = {a: z for a, z in missing.items() if z}
-            if missing:  # cannot happen for a causal view of the same env (its sets are observed and before)
-                raise ValueError(f"the naive view would miss covariates of the causal one: {missing}")
+            if (
+                missing
+            ):  # cannot happen for a causal view of the same env (its sets are observed and before)
+                raise ValueError(
+                    f"the naive view would miss covariates of the causal one: {missing}"
+                )
         return view
 
     # ------------------------------------------------------------------ introspection
@@ -311,15 +329,22 @@ class AdjustmentSetTransform(Transform):
         allowed (their entries are never read for the real steps before them).
         """
         if tensordict.batch_dims < 1:
-            raise ValueError("forward expects episodes with time as the last batch dim, got an unbatched TensorDict")
+            raise ValueError(
+                "forward expects episodes with time as the last batch dim, got an unbatched TensorDict"
+            )
         T = tensordict.batch_size[-1]
-        if T > self.horizon:
+        if self.horizon < T:
             raise ValueError(
                 f"episodes of {T} steps exceed the horizon {self.horizon}; time must be the last batch dim "
                 "(unsqueeze(-1) single-step data)"
             )
-        if "step_count" in tensordict.keys() and (tensordict.get("step_count")[..., 0, :] != 0).any():
-            raise ValueError("episodes must start at step 0 (step_count of the first step is not 0)")
+        if (
+            "step_count" in tensordict.keys()
+            and (tensordict.get("step_count")[..., 0, :] != 0).any()
+        ):
+            raise ValueError(
+                "episodes must start at step 0 (step_count of the first step is not 0)"
+            )
         steps = torch.arange(T, device=self._member.device)
         nd = tensordict.batch_dims
         parts = []
@@ -328,7 +353,9 @@ class AdjustmentSetTransform(Transform):
             positions = getattr(self, f"_positions{i}")
             if self.window is None:  # the slot's absolute time, the same for every step
                 gathered = values[..., positions.clamp(max=T - 1), :]
-                gathered = gathered.unsqueeze(-3).expand(*values.shape[:-2], T, *gathered.shape[-2:])
+                gathered = gathered.unsqueeze(-3).expand(
+                    *values.shape[:-2], T, *gathered.shape[-2:]
+                )
             else:  # the value `lag` steps back
                 gathered = values[..., (steps[:, None] - positions[None, :]).clamp(min=0), :]
             parts.append(gathered.flatten(-2))
@@ -365,7 +392,9 @@ class AdjustmentSetTransform(Transform):
                 continue
             positions = getattr(self, f"_positions{i}")
             rows = (step[:, None] - positions[None, :]) % history.shape[1]
-            parts.append(history[torch.arange(step.numel(), device=step.device)[:, None], rows].flatten(-2))
+            parts.append(
+                history[torch.arange(step.numel(), device=step.device)[:, None], rows].flatten(-2)
+            )
         mask = self.feature_mask(step)
         return _masked_cat(parts, mask), mask
 
@@ -373,25 +402,32 @@ class AdjustmentSetTransform(Transform):
         step = tensordict.get("step_count").reshape(-1)
         for i, block in enumerate(self.layout.blocks):
             if block.key != "action":
-                value = encode(block.variable, tensordict.get(block.key).reshape(-1, *block.variable.shape), 1)
+                value = encode(
+                    block.variable, tensordict.get(block.key).reshape(-1, *block.variable.shape), 1
+                )
                 self._record(i, value, step, which)
         return step
 
-    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
+    def _reset(
+        self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase
+    ) -> TensorDictBase:
         batch = tensordict_reset.batch_size
         n_envs = batch.numel()
         reset = _get_reset("_reset", tensordict).reshape(-1).expand(n_envs)
         if self._history is None or self._n_envs != n_envs:
             device = tensordict_reset.device or self._member.device
             self._history = [
-                torch.zeros(n_envs, self._rows_of(i), b.width, device=device) for i, b in enumerate(self.layout.blocks)
+                torch.zeros(n_envs, self._rows_of(i), b.width, device=device)
+                for i, b in enumerate(self.layout.blocks)
             ]
             self._n_envs = n_envs
         for history in self._history:
             history[reset] = 0.0
         step = self._record_observed(tensordict_reset, reset)
         observation, mask = self._observe(step)
-        return self._write(tensordict_reset, observation.reshape(*batch, -1), mask.reshape(*batch, -1))
+        return self._write(
+            tensordict_reset, observation.reshape(*batch, -1), mask.reshape(*batch, -1)
+        )
 
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
         if self._history is None:
@@ -410,10 +446,14 @@ class AdjustmentSetTransform(Transform):
                 self._record(i, encode(block.variable, action, 1), step - 1, every)
         self._record_observed(next_tensordict, every)
         observation, mask = self._observe(step)
-        return self._write(next_tensordict, observation.reshape(*batch, -1), mask.reshape(*batch, -1))
+        return self._write(
+            next_tensordict, observation.reshape(*batch, -1), mask.reshape(*batch, -1)
+        )
 
     # ------------------------------------------------------------------ outputs and specs
-    def _write(self, tensordict: TensorDictBase, observation: torch.Tensor, mask: torch.Tensor) -> TensorDictBase:
+    def _write(
+        self, tensordict: TensorDictBase, observation: torch.Tensor, mask: torch.Tensor
+    ) -> TensorDictBase:
         tensordict.set(self.out_keys[0], observation)
         tensordict.set(self.out_keys[1], mask)
         if self.exclude_latent:
@@ -421,7 +461,9 @@ class AdjustmentSetTransform(Transform):
         return tensordict
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
-        if "step_count" in observation_spec.keys():  # the env's horizon is the bound of its step counter
+        if (
+            "step_count" in observation_spec.keys()
+        ):  # the env's horizon is the bound of its step counter
             high = getattr(getattr(observation_spec["step_count"], "space", None), "high", None)
             if high is not None and high.numel() and int(high.max()) != self.horizon:
                 raise ValueError(
@@ -430,7 +472,9 @@ class AdjustmentSetTransform(Transform):
                 )
         shape = (*observation_spec.shape, self.observation_size)
         device = observation_spec.device
-        observation_spec[self.out_keys[0]] = Unbounded(shape=shape, dtype=torch.float32, device=device)
+        observation_spec[self.out_keys[0]] = Unbounded(
+            shape=shape, dtype=torch.float32, device=device
+        )
         observation_spec[self.out_keys[1]] = Binary(
             n=self.observation_size, shape=shape, dtype=torch.bool, device=device
         )
@@ -460,9 +504,13 @@ def _empty_view_error(env, what: str, reason: str | None = None) -> str | None:
         reason = result.reason
     options = []
     if getattr(env, "brake_light", None) == "physical":
-        options.append(f"{type(env.base_env if hasattr(env, 'base_env') else env).__name__}(brake_light=\"exogenous\") "
-                       "(the paper's SCM, where the π-backdoor sets exist)")
-    options.append("the surrogate route (cil_torchrl.identify.find_imitation_surrogate; see the MNIST experiment)")
+        options.append(
+            f'{type(env.base_env if hasattr(env, "base_env") else env).__name__}(brake_light="exogenous") '
+            "(the paper's SCM, where the π-backdoor sets exist)"
+        )
+    options.append(
+        "the surrogate route (cil_torchrl.identify.find_imitation_surrogate; see the MNIST experiment)"
+    )
     return (
         f"{what}. Identification says: {reason}. No π-backdoor imitator exists for this diagram; "
         f"instead use {' or '.join(options)}"
@@ -496,7 +544,9 @@ def history_length(diagram, z_sets: Any) -> int:
     return longest
 
 
-def learner_steps(view: AdjustmentSetTransform, episodes: TensorDictBase, *, chunk: int = 256) -> TensorDictBase:
+def learner_steps(
+    view: AdjustmentSetTransform, episodes: TensorDictBase, *, chunk: int = 256
+) -> TensorDictBase:
     """The real steps ``[N]`` of episodes ``[E, T]`` in a learner's view.
 
     Returns ``"observation"``, ``"observation_mask"``, ``"step_count"`` and ``"action"`` of every

@@ -23,6 +23,7 @@ index, a continuous node unscaled, an image flattened) so ``ObservationNorm`` st
 values; ``encoding="onehot"`` uses the view's encoding (one-hot categories, bounded continuous
 nodes scaled to ``[-1, 1]``), which is already on a common scale and needs no normalisation.
 """
+
 from __future__ import annotations
 
 import math
@@ -82,7 +83,9 @@ class ObservedTensor(Transform):
         if encoding not in ("value", "onehot"):
             raise ValueError(f"encoding must be 'value' or 'onehot', got {encoding!r}")
         if out_root == in_root:
-            raise ValueError(f"out_root must differ from in_root {in_root!r}: the nodes themselves stay unchanged")
+            raise ValueError(
+                f"out_root must differ from in_root {in_root!r}: the nodes themselves stay unchanged"
+            )
         observed = tuple(v for v in variables if v.observed)
         if not observed:
             raise ValueError("ObservedTensor needs at least one observed variable")
@@ -117,7 +120,9 @@ class ObservedTensor(Transform):
         """Offline use (episodes ``[..., T]``, replay-buffer samples): same as inside an env."""
         return self._call(tensordict)
 
-    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
+    def _reset(
+        self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase
+    ) -> TensorDictBase:
         return self._call(tensordict_reset)
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:

@@ -19,6 +19,7 @@ Nothing is stored per env: the transform is stateless online, and offline it map
 ``[..., T]`` to ``[..., T, F_step]`` with ``F_step`` the width of one step's slots (independent
 of ``T``), so memory is linear in the number of steps whatever the horizon.
 """
+
 from __future__ import annotations
 
 from collections.abc import Sequence
@@ -86,7 +87,9 @@ class StepSlotTransform(Transform):
         out_key: NestedKey = "observation",
         mask_key: NestedKey = "observation_mask",
     ) -> None:
-        self._build(SlotLayout(z_sets, diagram_or_node_index, variables, horizon), out_key, mask_key)
+        self._build(
+            SlotLayout(z_sets, diagram_or_node_index, variables, horizon), out_key, mask_key
+        )
 
     def _build(self, layout: SlotLayout, out_key: NestedKey, mask_key: NestedKey) -> None:
         if layout.window is not None:
@@ -151,15 +154,21 @@ class StepSlotTransform(Transform):
         restart their state at every episode start.
         """
         if tensordict.batch_dims < 1:
-            raise ValueError("forward expects episodes with time as the last batch dim, got an unbatched TensorDict")
+            raise ValueError(
+                "forward expects episodes with time as the last batch dim, got an unbatched TensorDict"
+            )
         T = tensordict.batch_size[-1]
-        if T > self.horizon:
-            raise ValueError(f"episodes of {T} steps exceed the horizon {self.horizon}; time must be the last batch dim")
+        if self.horizon < T:
+            raise ValueError(
+                f"episodes of {T} steps exceed the horizon {self.horizon}; time must be the last batch dim"
+            )
         step_count = tensordict.get("step_count", None)
         if step_count is None:
             raise ValueError("episodes lack 'step_count', which places each step in its episode")
         if (step_count[..., 0, :] != 0).any():
-            raise ValueError("episodes must start at step 0 (step_count of the first step is not 0)")
+            raise ValueError(
+                "episodes must start at step 0 (step_count of the first step is not 0)"
+            )
         nd = tensordict.batch_dims
         parts = []
         for var, key in zip(self._variables, self._keys):
@@ -174,7 +183,9 @@ class StepSlotTransform(Transform):
         return tensordict
 
     # ------------------------------------------------------------------ online (stateless)
-    def _current(self, tensordict: TensorDictBase, previous_action: torch.Tensor | None) -> list[torch.Tensor]:
+    def _current(
+        self, tensordict: TensorDictBase, previous_action: torch.Tensor | None
+    ) -> list[torch.Tensor]:
         batch = tensordict.batch_size
         parts = []
         for var, key in zip(self._variables, self._keys):
@@ -182,20 +193,28 @@ class StepSlotTransform(Transform):
                 if previous_action is None:
                     parts.append(torch.zeros(*batch, _width(var), device=tensordict.device))
                 else:
-                    parts.append(encode(var, previous_action.reshape((*batch, *var.shape)), len(batch)))
+                    parts.append(
+                        encode(var, previous_action.reshape((*batch, *var.shape)), len(batch))
+                    )
             else:
                 parts.append(encode(var, tensordict.get(key), len(batch)))
         return parts
 
-    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
+    def _reset(
+        self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase
+    ) -> TensorDictBase:
         step = tensordict_reset.get("step_count").reshape(tensordict_reset.batch_size).long()
         return self._write(tensordict_reset, self._current(tensordict_reset, None), step)
 
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
         step = next_tensordict.get("step_count").reshape(next_tensordict.batch_size).long()
-        return self._write(next_tensordict, self._current(next_tensordict, tensordict.get("action")), step)
+        return self._write(
+            next_tensordict, self._current(next_tensordict, tensordict.get("action")), step
+        )
 
-    def _write(self, tensordict: TensorDictBase, parts: list[torch.Tensor], step: torch.Tensor) -> TensorDictBase:
+    def _write(
+        self, tensordict: TensorDictBase, parts: list[torch.Tensor], step: torch.Tensor
+    ) -> TensorDictBase:
         mask = self.feature_mask(step)
         if parts:
             observation = torch.cat(parts, -1) * mask
@@ -208,8 +227,12 @@ class StepSlotTransform(Transform):
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
         shape = (*observation_spec.shape, self.observation_size)
         device = observation_spec.device
-        observation_spec[self.out_keys[0]] = Unbounded(shape=shape, dtype=torch.float32, device=device)
-        observation_spec[self.out_keys[1]] = Binary(n=self.observation_size, shape=shape, dtype=torch.bool, device=device)
+        observation_spec[self.out_keys[0]] = Unbounded(
+            shape=shape, dtype=torch.float32, device=device
+        )
+        observation_spec[self.out_keys[1]] = Binary(
+            n=self.observation_size, shape=shape, dtype=torch.bool, device=device
+        )
         return observation_spec
 
 
@@ -224,7 +247,11 @@ def _step_membership(layout: SlotLayout, lags: Sequence[int]) -> torch.Tensor:
     member = layout.member[:H]  # [H, slots]
     counts = torch.tensor([b.positions.numel() for b in layout.blocks], dtype=torch.int64)
     block_of = torch.repeat_interleave(torch.arange(len(layout.blocks)), counts)  # [slots]
-    time = torch.cat([b.positions for b in layout.blocks]) if layout.blocks else torch.zeros(0, dtype=torch.int64)
+    time = (
+        torch.cat([b.positions for b in layout.blocks])
+        if layout.blocks
+        else torch.zeros(0, dtype=torch.int64)
+    )
     entry = time + torch.tensor(list(lags), dtype=torch.int64)[block_of]  # [slots]
     slots = torch.arange(time.numel())
     read = (entry < H) & member[entry.clamp(max=H - 1), slots]
@@ -265,4 +292,6 @@ def learner_episodes(view: StepSlotTransform, episodes: TensorDictBase) -> Tenso
         raise ValueError("episodes lack ('collector', 'mask'); collect them with collect_episodes")
     keys = [*view.in_keys, "action", mask_key]
     out = view(episodes.select(*keys, strict=False).clone(False))
-    return out.select(view.out_keys[0], view.out_keys[1], "step_count", INIT_KEY, "action", mask_key)
+    return out.select(
+        view.out_keys[0], view.out_keys[1], "step_count", INIT_KEY, "action", mask_key
+    )

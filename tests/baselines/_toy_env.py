@@ -7,6 +7,7 @@
 ``1 - W`` instead, consuming the same random numbers, so a learner that never reads ``W`` gives
 bit-identical results on both variants. ``reward_scale`` scales the latent reward only.
 """
+
 from __future__ import annotations
 
 import torch
@@ -37,7 +38,13 @@ class ProxyToyEnv(ConfoundedEnv):
         y = f"Y{horizon}"
         directed = []
         for t in range(horizon):
-            directed += [(f"Z{t}", f"X{t}"), (f"U{t}", f"W{t}"), (f"X{t}", y), (f"Z{t}", y), (f"U{t}", y)]
+            directed += [
+                (f"Z{t}", f"X{t}"),
+                (f"U{t}", f"W{t}"),
+                (f"X{t}", y),
+                (f"Z{t}", y),
+                (f"U{t}", y),
+            ]
         index = self.node_index(horizon)
         time = {node: t for node, (_, t) in index.items()} | {y: horizon}
         variables = {node: var for node, (var, _) in index.items()} | {y: "Y"}
@@ -58,7 +65,8 @@ class ProxyToyEnv(ConfoundedEnv):
     def naive_z_sets(horizon: int) -> dict[str, set[str]]:
         """Every observed node before ``X_t``: Z and W up to ``t``, the actions before ``t``."""
         return {
-            f"X{t}": {f"{v}{s}" for s in range(t + 1) for v in ("Z", "W")} | {f"X{s}" for s in range(t)}
+            f"X{t}": {f"{v}{s}" for s in range(t + 1) for v in ("Z", "W")}
+            | {f"X{s}" for s in range(t)}
             for t in range(horizon)
         }
 
@@ -71,7 +79,12 @@ class ProxyToyEnv(ConfoundedEnv):
             w = 1 - w
         new = {"U": u, "Z": z, "W": w, "expert_action": self._expert(z)}
         if self._values:  # episodes outside ``mask`` keep their current values
-            new = {k: torch.where(mask.reshape(*mask.shape, *[1] * (v.ndim - mask.ndim)), v, self._values[k]) for k, v in new.items()}
+            new = {
+                k: torch.where(
+                    mask.reshape(*mask.shape, *[1] * (v.ndim - mask.ndim)), v, self._values[k]
+                )
+                for k, v in new.items()
+            }
         self._values = new
         return dict(new)
 
@@ -86,7 +99,11 @@ class ProxyToyEnv(ConfoundedEnv):
 
     def _scm_step(self, action):
         reward = self.reward_scale * self._reward(action)
-        return self._draw(torch.ones(self.batch_size, dtype=torch.bool)), reward, torch.zeros(self.batch_size, dtype=torch.bool)
+        return (
+            self._draw(torch.ones(self.batch_size, dtype=torch.bool)),
+            reward,
+            torch.zeros(self.batch_size, dtype=torch.bool),
+        )
 
 
 class SteerToyEnv(ProxyToyEnv):
@@ -99,4 +116,3 @@ class SteerToyEnv(ProxyToyEnv):
 
     def _reward(self, action: torch.Tensor) -> torch.Tensor:
         return -(action - self._values["expert_action"]).abs().squeeze(-1)
-

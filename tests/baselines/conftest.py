@@ -1,4 +1,5 @@
 """Fixtures of the baseline tests: the toy envs in their causal and naive views, expert steps."""
+
 from __future__ import annotations
 
 import pytest
@@ -23,7 +24,9 @@ def _one_thread():
     torch.set_num_threads(threads)
 
 
-def make_view(env_cls=ProxyToyEnv, view: str = "causal", seed: int = 0, **env_kwargs) -> TransformedEnv:
+def make_view(
+    env_cls=ProxyToyEnv, view: str = "causal", seed: int = 0, **env_kwargs
+) -> TransformedEnv:
     """The toy env (``[8]`` envs, horizon 4) in the causal (``Z_t = {Z_t}``) or naive view.
 
     Built from the env's node index, so these tests do not depend on the identify package
@@ -32,7 +35,9 @@ def make_view(env_cls=ProxyToyEnv, view: str = "causal", seed: int = 0, **env_kw
     base = env_cls(horizon=HORIZON, batch_size=[N_ENVS], seed=seed, **env_kwargs)
     z_sets = env_cls.causal_z_sets(HORIZON) if view == "causal" else env_cls.naive_z_sets(HORIZON)
     variables = (*env_cls.variables, env_cls.action)
-    return TransformedEnv(base, AdjustmentSetTransform(z_sets, env_cls.node_index(HORIZON), variables, HORIZON))
+    return TransformedEnv(
+        base, AdjustmentSetTransform(z_sets, env_cls.node_index(HORIZON), variables, HORIZON)
+    )
 
 
 def expert_steps(env: TransformedEnv, episodes: int = 64):

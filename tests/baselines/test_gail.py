@@ -1,4 +1,5 @@
 """GAIL's pieces: the discriminator adapter, TorchRL's GAILLoss on it, the reward, the view it sees."""
+
 from __future__ import annotations
 
 import math
@@ -26,13 +27,19 @@ TINY = dict(frames=640, frames_per_batch=320, ppo_epochs=2, minibatch=80, discri
 def test_discriminator_input_one_hot_and_scaled_actions():
     discrete = LearnerView(features=2, horizon=1, discrete=True, num_actions=3)
     td = TensorDict(
-        {"observation": torch.tensor([[0.0, 1.0]]), "observation_mask": torch.tensor([[False, True]]), "action": torch.tensor([1])},
+        {
+            "observation": torch.tensor([[0.0, 1.0]]),
+            "observation_mask": torch.tensor([[False, True]]),
+            "action": torch.tensor([1]),
+        },
         [1],
     )
     out = DiscriminatorInput(discrete)(td)
     assert out[DISCRIMINATOR_OBSERVATION_KEY].tolist() == [[0.0, 1.0, 0.0, 1.0]]
     assert out[DISCRIMINATOR_ACTION_KEY].tolist() == [[0.0, 1.0, 0.0]]
-    continuous = LearnerView(2, 1, False, action_low=torch.tensor([0.0]), action_high=torch.tensor([4.0]), action_dim=1)
+    continuous = LearnerView(
+        2, 1, False, action_low=torch.tensor([0.0]), action_high=torch.tensor([4.0]), action_dim=1
+    )
     td.set("action", torch.tensor([[0.0], [1.0], [4.0]])[:1])
     assert DiscriminatorInput(continuous)(td)[DISCRIMINATOR_ACTION_KEY].tolist() == [[-1.0]]
     td.set("action", torch.tensor([[3.0]]))
@@ -48,7 +55,9 @@ def test_torchrl_gail_loss_trains_the_discriminator(env_cls, grad_penalty):
     env = make_view(env_cls, "causal")
     encoder = DiscriminatorInput(LearnerView.of(env))
     expert = encoder(expert_steps(env, 32).select(*encoder.in_keys))
-    random = encoder(env.rollout(HORIZON, break_when_any_done=False).reshape(-1).select(*encoder.in_keys))
+    random = encoder(
+        env.rollout(HORIZON, break_when_any_done=False).reshape(-1).select(*encoder.in_keys)
+    )
     disc = make_discriminator(env)
     loss_module = make_gail_loss(disc, grad_penalty=grad_penalty)
     optimizer = torch.optim.Adam(loss_module.parameters(), lr=3e-3)
@@ -79,7 +88,12 @@ def test_gail_reward_is_minus_log_one_minus_d_and_replaces_the_env_reward(discre
     view = LearnerView.of(env)
     encoder = DiscriminatorInput(view)
     disc = make_discriminator(env)
-    hook = _GAILReward(encoder, disc, encoder(steps.select(*encoder.in_keys)), GAILConfig(minibatch=16, discriminator_steps=1))
+    hook = _GAILReward(
+        encoder,
+        disc,
+        encoder(steps.select(*encoder.in_keys)),
+        GAILConfig(minibatch=16, discriminator_steps=1),
+    )
     batch = env.rollout(HORIZON, break_when_any_done=False).exclude(("next", "reward"))
     stats = hook(batch)
     with torch.no_grad():
@@ -93,7 +107,9 @@ def _captured_inputs(env, steps, **config):
     torch.manual_seed(0)  # a discriminator passed in is initialised by the caller
     disc = make_discriminator(env)
     seen = []
-    disc.module.register_forward_hook(lambda module, args, out: seen.append(torch.cat([a.detach() for a in args], -1)))
+    disc.module.register_forward_hook(
+        lambda module, args, out: seen.append(torch.cat([a.detach() for a in args], -1))
+    )
     history = train_gail(env, steps, discriminator=disc, progress=False, **config).history
     return torch.cat(seen), history
 

@@ -1,4 +1,5 @@
 """Bad input gets a ValueError naming the problem; episode bookkeeping matches a plain loop."""
+
 from __future__ import annotations
 
 import pytest
@@ -6,7 +7,13 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from cil_torchrl.baselines import BASELINE_METHODS, LearnerView, completed_episode_returns, train_gail, train_ppo_reward
+from cil_torchrl.baselines import (
+    BASELINE_METHODS,
+    LearnerView,
+    completed_episode_returns,
+    train_gail,
+    train_ppo_reward,
+)
 from tests.baselines._toy_env import ProxyToyEnv
 from tests.baselines.conftest import HORIZON, make_view
 
@@ -16,7 +23,9 @@ TINY = dict(frames=64, frames_per_batch=32, minibatch=16)
 def test_envs_without_a_learners_view_are_rejected(discrete_causal):
     _, steps = discrete_causal
     with pytest.raises(ValueError, match="'observation'"):
-        train_ppo_reward(ProxyToyEnv(horizon=HORIZON, batch_size=[4], seed=0), progress=False, **TINY)
+        train_ppo_reward(
+            ProxyToyEnv(horizon=HORIZON, batch_size=[4], seed=0), progress=False, **TINY
+        )
     with pytest.raises(ValueError, match="batched env"):
         LearnerView.of(make_view().base_env.__class__(horizon=HORIZON, seed=0))
     with pytest.raises(ValueError, match="TorchRL env"):
@@ -58,7 +67,10 @@ def _bad(steps, change):
     [
         (lambda s: s.del_("observation_mask"), "lacks"),
         (lambda s: s.set("observation", torch.full_like(s["observation"], float("nan"))), "NaN"),
-        (lambda s: s.set("observation", torch.ones_like(s["observation"])), "outside 'observation_mask'"),
+        (
+            lambda s: s.set("observation", torch.ones_like(s["observation"])),
+            "outside 'observation_mask'",
+        ),
         (lambda s: s.set("action", s["action"] + 3), "0..2"),
         (lambda s: s.set("action", s["action"].float()), "int64"),
     ],
@@ -83,7 +95,9 @@ def test_expert_steps_of_another_view_or_shape_are_rejected(discrete_causal):
 def test_continuous_expert_actions_out_of_bounds_are_rejected(continuous_causal):
     env, steps = continuous_causal
     with pytest.raises(ValueError, match="bounds"):
-        train_gail(env, _bad(steps, lambda s: s.set("action", s["action"] * 3)), progress=False, **TINY)
+        train_gail(
+            env, _bad(steps, lambda s: s.set("action", s["action"] * 3)), progress=False, **TINY
+        )
 
 
 def test_registry_fit_checks_expert_steps(discrete_causal):

@@ -1,4 +1,5 @@
 """End-to-end runs of every registered baseline on the toy envs, and seeded reproducibility."""
+
 from __future__ import annotations
 
 import math
@@ -8,7 +9,13 @@ import torch
 from torchrl.envs import TransformedEnv
 from torchrl.envs.utils import ExplorationType, check_env_specs, set_exploration_type
 
-from cil_torchrl.baselines import BASELINE_METHODS, BaselineResult, make_actor, train_gail, train_ppo_reward
+from cil_torchrl.baselines import (
+    BASELINE_METHODS,
+    BaselineResult,
+    make_actor,
+    train_gail,
+    train_ppo_reward,
+)
 from cil_torchrl.transforms import AdjustmentSetTransform
 from tests.baselines._toy_env import ProxyToyEnv, SteerToyEnv
 from tests.baselines.conftest import HORIZON, N_ENVS, expert_steps, make_view
@@ -25,7 +32,11 @@ def _act(result: BaselineResult, env) -> torch.Tensor:
 
 def test_registry_names_views_and_functions():
     assert list(BASELINE_METHODS) == ["causal-gail", "gail", "ppo-reward"]
-    assert {n: m.view for n, m in BASELINE_METHODS.items()} == {"causal-gail": "causal", "gail": "naive", "ppo-reward": "naive"}
+    assert {n: m.view for n, m in BASELINE_METHODS.items()} == {
+        "causal-gail": "causal",
+        "gail": "naive",
+        "ppo-reward": "naive",
+    }
     assert BASELINE_METHODS["causal-gail"].train is train_gail is BASELINE_METHODS["gail"].train
     assert BASELINE_METHODS["ppo-reward"].train is train_ppo_reward
     base = ProxyToyEnv(horizon=HORIZON, batch_size=[2], seed=0)
@@ -46,7 +57,14 @@ def test_gail_methods_run_end_to_end_and_act(name, env_cls):
     assert result.method == name
     assert result.history.batch_size == torch.Size([2])
     assert result.history["frames"].tolist() == [320.0, 640.0]
-    for key in ("loss_discriminator", "loss_objective", "loss_critic", "entropy", "gail_reward", "episode_return"):
+    for key in (
+        "loss_discriminator",
+        "loss_objective",
+        "loss_critic",
+        "entropy",
+        "gail_reward",
+        "episode_return",
+    ):
         assert torch.isfinite(result.history[key]).all(), key
     assert result.budget["frames"] == 640 and result.budget["discriminator_steps"] == 2
     assert result.budget["expert_steps"] == 16 * HORIZON
@@ -62,7 +80,9 @@ def test_gail_methods_run_end_to_end_and_act(name, env_cls):
 @pytest.mark.parametrize("env_cls", [ProxyToyEnv, SteerToyEnv])
 def test_ppo_reward_runs_end_to_end_and_acts(env_cls):
     env = make_view(env_cls, "naive")
-    result = BASELINE_METHODS["ppo-reward"].fit(env, progress=False, frames=640, frames_per_batch=320, minibatch=80)
+    result = BASELINE_METHODS["ppo-reward"].fit(
+        env, progress=False, frames=640, frames_per_batch=320, minibatch=80
+    )
     assert result.method == "ppo-reward" and set(result.modules) == {"critic"}
     assert result.budget["frames"] == 640 and result.budget["ppo_epochs"] == 4
     assert "loss_discriminator" not in result.history.keys()
@@ -84,7 +104,15 @@ def test_ppo_reward_learns_on_the_toy_env():
 def test_causal_gail_imitates_the_expert_on_the_toy_env(discrete_causal):
     """The expert plays Z and scores 4; GAIL never sees that reward but climbs towards it."""
     env, steps = discrete_causal
-    result = train_gail(env, steps, frames=3200, frames_per_batch=320, minibatch=80, discriminator_steps=40, progress=False)
+    result = train_gail(
+        env,
+        steps,
+        frames=3200,
+        frames_per_batch=320,
+        minibatch=80,
+        discriminator_steps=40,
+        progress=False,
+    )
     returns = result.history["episode_return"]
     assert returns[0] < 2.0
     assert returns[-3:].mean() > 2.8
@@ -97,7 +125,9 @@ def test_same_seed_same_losses_other_seed_other_losses(train, discrete_causal):
     def run(seed):
         if train == "gail":
             return train_gail(env, steps, seed=seed, progress=False, **TINY).history
-        return train_ppo_reward(env, seed=seed, progress=False, frames=640, frames_per_batch=320, minibatch=80).history
+        return train_ppo_reward(
+            env, seed=seed, progress=False, frames=640, frames_per_batch=320, minibatch=80
+        ).history
 
     first, again, other = run(3), run(3), run(4)
     for key in first.keys():
@@ -119,9 +149,19 @@ def test_gail_never_uses_the_env_reward(discrete_causal):
 
 
 def test_ppo_reward_is_driven_by_the_env_reward():
-    plain = train_ppo_reward(make_view(ProxyToyEnv, "naive"), progress=False, frames=640, frames_per_batch=320, minibatch=80)
+    plain = train_ppo_reward(
+        make_view(ProxyToyEnv, "naive"),
+        progress=False,
+        frames=640,
+        frames_per_batch=320,
+        minibatch=80,
+    )
     scaled = train_ppo_reward(
-        make_view(ProxyToyEnv, "naive", reward_scale=-1.0), progress=False, frames=640, frames_per_batch=320, minibatch=80
+        make_view(ProxyToyEnv, "naive", reward_scale=-1.0),
+        progress=False,
+        frames=640,
+        frames_per_batch=320,
+        minibatch=80,
     )
     assert not torch.equal(plain.history["loss_objective"], scaled.history["loss_objective"])
 
@@ -160,7 +200,9 @@ def test_gail_runs_on_an_empty_adjustment_set():
     base = ProxyToyEnv(horizon=HORIZON, batch_size=[N_ENVS], seed=0)
     variables = (*ProxyToyEnv.variables, ProxyToyEnv.action)
     empty = {f"X{t}": set() for t in range(HORIZON)}
-    env = TransformedEnv(base, AdjustmentSetTransform(empty, ProxyToyEnv.node_index(HORIZON), variables, HORIZON))
+    env = TransformedEnv(
+        base, AdjustmentSetTransform(empty, ProxyToyEnv.node_index(HORIZON), variables, HORIZON)
+    )
     result = train_gail(env, expert_steps(env, 8), progress=False, **TINY)
     assert result.history["loss_discriminator"].isfinite().all()
     assert _act(result, env).shape == (N_ENVS, HORIZON)

@@ -1,4 +1,5 @@
 """The ``cil-torchrl`` command line: help, listing, experiments, bad input."""
+
 from __future__ import annotations
 
 import json
@@ -27,9 +28,19 @@ def test_experiment_help_shows_examples(capsys):
 def test_envs_lists_observed_and_latent_variables(capsys):
     assert main(["envs", "--json"]) == 0
     rows = {row["name"]: row for row in json.loads(capsys.readouterr().out)}
-    assert set(rows) == {"mnist", "single-step-highway", "highway", "highway-mdp", "racetrack", "lunar-lander",
-                         "lunar-lander-continuous", "copycat"}
-    assert rows["lunar-lander"]["observed"] == ["O", "W", "X"] and "K" in rows["copycat"]["observed"]
+    assert set(rows) == {
+        "mnist",
+        "single-step-highway",
+        "highway",
+        "highway-mdp",
+        "racetrack",
+        "lunar-lander",
+        "lunar-lander-continuous",
+        "copycat",
+    }
+    assert (
+        rows["lunar-lander"]["observed"] == ["O", "W", "X"] and "K" in rows["copycat"]["observed"]
+    )
     assert "W" in rows["highway"]["observed"] and "I" in rows["highway"]["latent"]
     assert rows["racetrack"]["action"]["kind"] == "continuous"
     assert "D" in rows["racetrack"]["latent"] and "U" in rows["mnist"]["latent"]
@@ -37,10 +48,29 @@ def test_envs_lists_observed_and_latent_variables(capsys):
 
 def test_experiment_highway_end_to_end(tmp_path, capsys):
     out = tmp_path / "run"
-    code = main([
-        "experiment", "highway", "--horizon", "3", "--episodes", "16", "--eval-episodes", "16", "--seeds", "2",
-        "--num-envs", "16", "--epochs", "2", "--logger", "csv", "--out", str(out), "--no-progress",
-    ])
+    code = main(
+        [
+            "experiment",
+            "highway",
+            "--horizon",
+            "3",
+            "--episodes",
+            "16",
+            "--eval-episodes",
+            "16",
+            "--seeds",
+            "2",
+            "--num-envs",
+            "16",
+            "--epochs",
+            "2",
+            "--logger",
+            "csv",
+            "--out",
+            str(out),
+            "--no-progress",
+        ]
+    )
     assert code == 0
     printed = capsys.readouterr().out
     assert "causal" in printed and "naive" in printed and "results.json" in printed
@@ -51,7 +81,12 @@ def test_experiment_highway_end_to_end(tmp_path, capsys):
     # the default preset is the biting one, with its exogenous brake light; no env argument forced
     assert results["preset"] == results["config"]["preset"] == "confounded"
     assert results["config"]["env_kwargs"] == {}
-    assert set(results["certificate"]) >= {"first_order", "oracle_causal", "oracle_naive", "oracle_gap"}
+    assert set(results["certificate"]) >= {
+        "first_order",
+        "oracle_causal",
+        "oracle_naive",
+        "oracle_gap",
+    }
     summary = (out / "summary.md").read_text()
     assert "preset: confounded" in summary and "Bias certificate" in summary
     assert (out / "returns.png").exists()
@@ -59,24 +94,58 @@ def test_experiment_highway_end_to_end(tmp_path, capsys):
 
 def test_experiment_paper_preset_round_trips(tmp_path):
     out = tmp_path / "paper"
-    code = main([
-        "experiment", "highway", "--preset", "paper", "--brake-light", "exogenous", "--horizon", "2",
-        "--episodes", "8", "--eval-episodes", "8", "--seeds", "1", "--num-envs", "8", "--epochs", "1",
-        "--logger", "none", "--out", str(out), "--no-progress", "--no-certificate",
-    ])
+    code = main(
+        [
+            "experiment",
+            "highway",
+            "--preset",
+            "paper",
+            "--brake-light",
+            "exogenous",
+            "--horizon",
+            "2",
+            "--episodes",
+            "8",
+            "--eval-episodes",
+            "8",
+            "--seeds",
+            "1",
+            "--num-envs",
+            "8",
+            "--epochs",
+            "1",
+            "--logger",
+            "none",
+            "--out",
+            str(out),
+            "--no-progress",
+            "--no-certificate",
+        ]
+    )
     assert code == 0
     results = json.loads((out / "results.json").read_text())
-    assert results["preset"] == results["config"]["preset"] == "paper" and "certificate" not in results
+    assert (
+        results["preset"] == results["config"]["preset"] == "paper" and "certificate" not in results
+    )
     assert results["config"]["env_kwargs"] == {"brake_light": "exogenous"}
 
 
 @pytest.mark.parametrize(
     "argv, message",
     [
-        (["experiment", "highway", "--preset", "sunny", "--no-progress"], "unknown preset 'sunny' for HighwayEnv; choose one of ['paper', 'confounded']"),
+        (
+            ["experiment", "highway", "--preset", "sunny", "--no-progress"],
+            "unknown preset 'sunny' for HighwayEnv; choose one of ['paper', 'confounded']",
+        ),
         (["certify", "highway", "--preset", "sunny"], "choose one of ['paper', 'confounded']"),
-        (["certify", "highway", "--strength", "1.5", "--horizon", "2"], "confounding_strength must lie in [0, 1], got 1.5"),
-        (["experiment", "racetrack", "--brake-light", "physical", "--no-progress"], "--brake-light applies to highway"),
+        (
+            ["certify", "highway", "--strength", "1.5", "--horizon", "2"],
+            "confounding_strength must lie in [0, 1], got 1.5",
+        ),
+        (
+            ["experiment", "racetrack", "--brake-light", "physical", "--no-progress"],
+            "--brake-light applies to highway",
+        ),
     ],
 )
 def test_bad_presets_and_strengths_are_clear_errors(argv, message, tmp_path, capsys):
@@ -92,14 +161,38 @@ def test_envs_lists_presets(capsys):
     assert rows["highway"]["presets"]["confounded"]["brake_response"] == "always"
     assert rows["highway"]["experiment_preset"] == "confounded" and rows["highway"]["cue"] == "I"
     assert all(row["experiment_preset"] in row["presets"] for row in rows.values())
-    paper_envs = {"mnist", "single-step-highway", "highway", "highway-mdp", "racetrack"}  # the new envs have no paper
+    paper_envs = {
+        "mnist",
+        "single-step-highway",
+        "highway",
+        "highway-mdp",
+        "racetrack",
+    }  # the new envs have no paper
     assert all("paper" in rows[name]["presets"] for name in paper_envs)
-    assert set(rows["lunar-lander"]["presets"]) == {"confounded", "gymnasium"} and rows["lunar-lander"]["cue"] == "R"
+    assert (
+        set(rows["lunar-lander"]["presets"]) == {"confounded", "gymnasium"}
+        and rows["lunar-lander"]["cue"] == "R"
+    )
 
 
 def test_certify_writes_the_certificate(tmp_path, capsys):
-    code = main(["certify", "highway", "--horizon", "3", "--episodes", "16", "--eval-episodes", "16",
-                 "--num-envs", "16", "--no-progress", "--out", str(tmp_path)])
+    code = main(
+        [
+            "certify",
+            "highway",
+            "--horizon",
+            "3",
+            "--episodes",
+            "16",
+            "--eval-episodes",
+            "16",
+            "--num-envs",
+            "16",
+            "--no-progress",
+            "--out",
+            str(tmp_path),
+        ]
+    )
     assert code == 0
     assert "oracle_gap" in capsys.readouterr().out
     record = json.loads((tmp_path / "certificate.json").read_text())
@@ -131,7 +224,9 @@ def test_bad_arguments_are_rejected(argv, message, capsys):
 
 
 def test_bad_values_exit_with_status_2(tmp_path, capsys):
-    code = main(["experiment", "highway", "--episodes", "0", "--out", str(tmp_path), "--no-progress"])
+    code = main(
+        ["experiment", "highway", "--episodes", "0", "--out", str(tmp_path), "--no-progress"]
+    )
     assert code == 2
     assert "episodes must be an integer >= 1" in capsys.readouterr().err
 
@@ -162,8 +257,13 @@ def test_imitator_option_shares_the_config_defaults(capsys):
 
     parser = build_parser()
     args = parser.parse_args(["experiment", "highway"])
-    assert (args.imitator, args.sequence_batch_size) == (ExperimentConfig.imitator, ExperimentConfig.sequence_batch_size)
-    args = parser.parse_args(["experiment", "highway", "--imitator", "lstm", "--sequence-batch-size", "8"])
+    assert (args.imitator, args.sequence_batch_size) == (
+        ExperimentConfig.imitator,
+        ExperimentConfig.sequence_batch_size,
+    )
+    args = parser.parse_args(
+        ["experiment", "highway", "--imitator", "lstm", "--sequence-batch-size", "8"]
+    )
     assert (args.imitator, args.sequence_batch_size) == ("lstm", 8)
     with pytest.raises(SystemExit):
         parser.parse_args(["experiment", "highway", "--imitator", "cnn"])
@@ -184,7 +284,19 @@ def test_out_pointing_at_a_file_is_a_clear_error(tmp_path, capsys, where):
     target = tmp_path / "results.txt"
     target.write_text("not a folder")
     out = target if where == "file" else target / "run"
-    code = main(["experiment", "highway", "--horizon", "3", "--out", str(out), "--logger", "none", "--no-progress"])
+    code = main(
+        [
+            "experiment",
+            "highway",
+            "--horizon",
+            "3",
+            "--out",
+            str(out),
+            "--logger",
+            "none",
+            "--no-progress",
+        ]
+    )
     assert code == 2
     err = capsys.readouterr().err
     assert "Traceback" not in err and f"--out {out}" in err and "is a file, not a folder" in err
@@ -232,6 +344,10 @@ def test_python_dash_m_runs_the_cli():
     import subprocess
     import sys
 
-    done = subprocess.run([sys.executable, "-m", "cil_torchrl.cli", "--version"], capture_output=True, text=True,
-                          check=False)
+    done = subprocess.run(
+        [sys.executable, "-m", "cil_torchrl.cli", "--version"],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
     assert done.returncode == 0 and done.stdout.startswith("cil-torchrl ")

@@ -1,4 +1,5 @@
 """CopycatHighwayEnv: the ABS light, the persistent brake light, identification, plumbing, measures."""
+
 from __future__ import annotations
 
 import doctest
@@ -39,7 +40,10 @@ def test_check_env_specs(batch_size):
 def test_registered_and_layout():
     assert ENVIRONMENTS["copycat"] == "CopycatHighwayEnv"
     env, td = rollout(n=2, horizon=3)
-    assert set(td["observed"].keys()) == {"D", "L", "A", "B", "K"} and set(td["latent"].keys()) == {"I", "speed"}
+    assert set(td["observed"].keys()) == {"D", "L", "A", "B", "K"} and set(td["latent"].keys()) == {
+        "I",
+        "speed",
+    }
     assert env.observed_variables() == ("D", "L", "A", "B", "K", "X")
     assert env.action_nodes() == ["X0", "X1", "X2"] and env.outcome_node() == "Y3"
 
@@ -55,7 +59,9 @@ def test_same_seed_same_trajectory_also_in_a_fresh_process():
         "td = env.rollout(20, env.expert_policy(), break_when_any_done=False);"
         "print(td['observed', 'K'].sum().item(), td['action'].sum().item(), repr(td['next', 'reward'].sum().item()))"
     )
-    fresh = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    fresh = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True
+    ).stdout
     here = f"{a['observed', 'K'].sum().item()} {a['action'].sum().item()} {a['next', 'reward'].sum().item()!r}\n"
     assert fresh == here
 
@@ -63,7 +69,10 @@ def test_same_seed_same_trajectory_also_in_a_fresh_process():
 def test_abs_light_follows_the_previous_action():
     _, td = rollout(seed=1, n=128, horizon=30)
     k, a, inside = td["observed", "K"], td["action"], in_episode(td)
-    prev_slower = torch.cat([torch.zeros_like(a[:, :1], dtype=torch.bool), a[:, :-1] == scm.SLOWER], 1) & inside
+    prev_slower = (
+        torch.cat([torch.zeros_like(a[:, :1], dtype=torch.bool), a[:, :-1] == scm.SLOWER], 1)
+        & inside
+    )
     for cell, p in ((prev_slower, 0.95), (~prev_slower, 0.05)):
         m = cell.sum().item()
         assert m > 500 and abs(k[cell].float().mean().item() - p) < 4 * (p * (1 - p) / m) ** 0.5
@@ -84,7 +93,9 @@ def test_brake_light_is_a_persistent_chain_and_the_expert_obeys_it():
 def test_the_expert_never_reads_the_abs_light():
     _, plain = rollout(seed=5, n=16, horizon=20)
     _, blind = rollout(seed=5, n=16, horizon=20, confounding_strength=0.0)
-    assert torch.equal(plain["expert_action"], blind["expert_action"])  # K draws are made either way
+    assert torch.equal(
+        plain["expert_action"], blind["expert_action"]
+    )  # K draws are made either way
     assert not torch.equal(plain["observed", "K"], blind["observed", "K"])
 
 
@@ -102,11 +113,15 @@ def test_identification_admits_the_abs_light_only_with_the_past_actions():
     result = find_sequential_pi_backdoor(g, actions, y)
     assert result.imitable
     z = {a: sorted(v) for a, v in result.z_sets.items()}
-    assert all(f"X{s}" in z[f"X{t}"] for t in range(4) for s in range(t))  # the past actions are needed
+    assert all(
+        f"X{s}" in z[f"X{t}"] for t in range(4) for s in range(t)
+    )  # the past actions are needed
     assert not any(g.variable_of(v) == "K" for zs in z.values() for v in zs)
     with_k = {a: [*v, *(f"K{t}" for t in range(int(a[1:]) + 1))] for a, v in z.items()}
     assert check_sequential_pi_backdoor(g, actions, y, with_k)  # the criterion admits K ...
-    current = {f"X{t}": [f"{v}{t}" for v in "DABLK"] for t in range(4)}  # ... not a window without X_{t-1}
+    current = {
+        f"X{t}": [f"{v}{t}" for v in "DABLK"] for t in range(4)
+    }  # ... not a window without X_{t-1}
     assert not check_sequential_pi_backdoor(g, actions, y, current)
 
 
@@ -114,15 +129,25 @@ def test_partial_reset():
     env = CopycatHighwayEnv(horizon=20, batch_size=[3], seed=7)
     td = env.reset()
     for _ in range(4):
-        td = env.step(env.expert_policy()(td))["next"].exclude("reward", "done", "terminated", "truncated")
+        td = env.step(env.expert_policy()(td))["next"].exclude(
+            "reward", "done", "terminated", "truncated"
+        )
     before = td.clone()
     reset = env.reset(td.set("_reset", torch.tensor([[True], [False], [False]])))
-    for key in (("observed", "K"), ("observed", "D"), ("latent", "I"), ("latent", "speed"), "expert_action"):
+    for key in (
+        ("observed", "K"),
+        ("observed", "D"),
+        ("latent", "I"),
+        ("latent", "speed"),
+        "expert_action",
+    ):
         assert torch.equal(reset[key][1:], before[key][1:])
     assert reset["step_count"].reshape(-1).tolist() == [0, 4, 4]
 
 
-@pytest.mark.parametrize("action", [torch.tensor([5, 0]), torch.tensor([1.0, 1.0]), torch.tensor([[1], [1]])])
+@pytest.mark.parametrize(
+    "action", [torch.tensor([5, 0]), torch.tensor([1.0, 1.0]), torch.tensor([[1], [1]])]
+)
 def test_bad_actions(action):
     env = CopycatHighwayEnv(horizon=4, batch_size=[2], seed=0)
     with pytest.raises(ValueError):
@@ -146,7 +171,9 @@ def test_render_views_and_stream_untouched():
         td, frames, out = env.reset(), [], []
         for _ in range(10):
             if render:
-                frames.append((env.render(0, "truth"), env.render(0, "imitator"), int(env._nodes["K"][0])))
+                frames.append(
+                    (env.render(0, "truth"), env.render(0, "imitator"), int(env._nodes["K"][0]))
+                )
             td = env.step(env.expert_policy()(td))
             out.append(td["next"].clone())
             td = td["next"]
@@ -164,12 +191,16 @@ def test_render_views_and_stream_untouched():
 
 
 def test_lock_in_rate_and_agreement():
-    a = torch.tensor([[3, 4, 4, 4, 4, 4, 3], [4, 3, 4, 4, 4, 4, 4], [3, 3, 3, 3, 3, 3, 3], [3, 3, 3, 3, 4, 4, 4]])
+    a = torch.tensor(
+        [[3, 4, 4, 4, 4, 4, 3], [4, 3, 4, 4, 4, 4, 4], [3, 3, 3, 3, 3, 3, 3], [3, 3, 3, 3, 4, 4, 4]]
+    )
     mask = torch.ones_like(a, dtype=torch.bool)
     mask[3, 5:] = False  # the run is cut by the episode's end
     assert lock_in_rate(a, mask, run=5) == {"rate": 1 / 3, "episodes": 3}
     assert lock_in_rate(a, mask, run=1) == {"rate": 1.0, "episodes": 3}
-    assert agreement(a, torch.full_like(a, 3), mask) == pytest.approx(((a == 3) & mask).sum().item() / mask.sum().item())
+    assert agreement(a, torch.full_like(a, 3), mask) == pytest.approx(
+        ((a == 3) & mask).sum().item() / mask.sum().item()
+    )
     with pytest.raises(ValueError, match="run"):
         lock_in_rate(a, mask, run=0)
     with pytest.raises(ValueError, match="empty"):
@@ -177,7 +208,9 @@ def test_lock_in_rate_and_agreement():
 
 
 def test_parallel_env_and_collector():
-    parallel = ParallelEnv(2, lambda: CopycatHighwayEnv(horizon=6, batch_size=[2], seed=0), mp_start_method="spawn")
+    parallel = ParallelEnv(
+        2, lambda: CopycatHighwayEnv(horizon=6, batch_size=[2], seed=0), mp_start_method="spawn"
+    )
     try:
         assert parallel.rollout(6, break_when_any_done=False)["observed", "K"].shape == (2, 2, 6)
     finally:

@@ -1,4 +1,5 @@
 """Guard rails of the envs: the lazy module lists its classes, devices, stepping past the horizon."""
+
 from __future__ import annotations
 
 import pytest
@@ -11,12 +12,21 @@ from cil_torchrl.envs import HighwayEnv, check_device
 
 def test_dir_lists_the_lazy_env_classes():
     listed = dir(envs)
-    for name in ("HighwayEnv", "HighwayMDPEnv", "MNISTDigitsEnv", "RacetrackEnv", "SingleStepHighwayEnv", "make_env"):
+    for name in (
+        "HighwayEnv",
+        "HighwayMDPEnv",
+        "MNISTDigitsEnv",
+        "RacetrackEnv",
+        "SingleStepHighwayEnv",
+        "make_env",
+    ):
         assert name in listed
     assert set(envs.__all__) <= set(listed)
 
 
-@pytest.mark.skipif(torch.cuda.is_available(), reason="checks the message on a machine without CUDA")
+@pytest.mark.skipif(
+    torch.cuda.is_available(), reason="checks the message on a machine without CUDA"
+)
 @pytest.mark.parametrize("device", ["cuda", "cuda:0", torch.device("cuda")])
 def test_cuda_without_cuda_is_a_clear_error(device):
     with pytest.raises(ValueError, match=r"CUDA is not available here.*use device='cpu'"):
@@ -37,7 +47,9 @@ def test_stepping_past_the_horizon_without_reset_raises():
         td = step_mdp(env.step(td))
     assert (td["step_count"] == 2).all() and td["truncated"].all()
     td["action"] = td["expert_action"]
-    with pytest.raises(RuntimeError, match=r"stepping past the horizon \(2 steps\) without a reset"):
+    with pytest.raises(
+        RuntimeError, match=r"stepping past the horizon \(2 steps\) without a reset"
+    ):
         env.step(td)
     # a partial reset of the truncated envs makes stepping legal again
     td = env.reset()

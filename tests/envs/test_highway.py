@@ -1,4 +1,5 @@
 """Sequential highway env: specs, seeding, resets, bad input, rendering, mechanisms, diagram, collectors."""
+
 from __future__ import annotations
 
 import functools
@@ -34,7 +35,10 @@ def test_check_env_specs(batch_size):
 
 
 def test_same_seed_same_trajectory_and_different_seed_differs():
-    a, b = expert_rollout(small_env(batch_size=[2]), 4), expert_rollout(small_env(batch_size=[2]), 4)
+    a, b = (
+        expert_rollout(small_env(batch_size=[2]), 4),
+        expert_rollout(small_env(batch_size=[2]), 4),
+    )
     assert (a == b).all()
     c = expert_rollout(small_env(batch_size=[2], seed=1), 4)
     assert not torch.equal(a["next", "reward"], c["next", "reward"])
@@ -54,9 +58,13 @@ def test_seeding_is_exact_across_processes():
     here = expert_rollout(small_env(batch_size=[2]), 4)
     child = "import json\n" + _CHILD
     env = {**os.environ, "SDL_VIDEODRIVER": "dummy"}
-    out = subprocess.run([sys.executable, "-c", child], capture_output=True, text=True, check=True, env=env).stdout
+    out = subprocess.run(
+        [sys.executable, "-c", child], capture_output=True, text=True, check=True, env=env
+    ).stdout
     theirs = json.loads(out.strip().splitlines()[-1])
-    assert theirs == [here[k].flatten().tolist() for k in (("next", "reward"), ("observed", "L"), ("latent", "U"))]
+    assert theirs == [
+        here[k].flatten().tolist() for k in (("next", "reward"), ("observed", "L"), ("latent", "U"))
+    ]
 
 
 def test_partial_reset_leaves_other_envs_untouched():
@@ -66,7 +74,13 @@ def test_partial_reset_leaves_other_envs_untouched():
     td.set("_reset", torch.tensor([[True], [False]]))
     out = env.reset(td)
     assert out["step_count"].flatten().tolist() == [0, 1]
-    for key in (("observed", "L"), ("observed", "D"), ("latent", "U"), ("latent", "speed"), "expert_action"):
+    for key in (
+        ("observed", "L"),
+        ("observed", "D"),
+        ("latent", "U"),
+        ("latent", "speed"),
+        "expert_action",
+    ):
         assert out[key][1] == td[key][1], key
     assert out["latent", "speed"][0].item() == 25.0  # a fresh episode starts at 25 m/s
 
@@ -107,7 +121,12 @@ def test_rendering_does_not_change_the_trajectory():
     plain = expert_rollout(small_env(batch_size=[2]), 4)
     env = small_env(batch_size=[2])
     frames = []
-    rendered = env.rollout(4, env.expert_policy(), break_when_any_done=False, callback=lambda e, td: frames.append(e.render(1)))
+    rendered = env.rollout(
+        4,
+        env.expert_policy(),
+        break_when_any_done=False,
+        callback=lambda e, td: frames.append(e.render(1)),
+    )
     assert (plain == rendered).all()
     assert len(frames) == 3 and frames[0].shape == (150, 600, 3) and frames[0].std() > 10
     for view in ("expert", "imitator"):
@@ -132,7 +151,13 @@ def test_expert_and_nodes_follow_the_mechanisms():
 
 def test_warning_light_carries_fog_information_only_with_confounding():
     def w_given_u(strength: float) -> tuple[float, float]:
-        env = small_env(horizon=100, batch_size=[4096], confounding_strength=strength, backend=RandomTrafficBackend(4096), traffic_config=None)
+        env = small_env(
+            horizon=100,
+            batch_size=[4096],
+            confounding_strength=strength,
+            backend=RandomTrafficBackend(4096),
+            traffic_config=None,
+        )
         td = env.rollout(3, env.expert_policy(), break_when_any_done=False)
         w, u, i = td["observed", "W"], td["latent", "U"], td["latent", "I"]
         sel = i == 0
@@ -154,7 +179,9 @@ def test_brake_light_correlates_with_real_braking():
 
 @pytest.mark.slow
 def test_brake_light_tracks_highway_env_braking():
-    env = small_env(horizon=1, batch_size=[8], seed=3)  # fresh traffic each step: braking is frequent at spawn
+    env = small_env(
+        horizon=1, batch_size=[8], seed=3
+    )  # fresh traffic each step: braking is frequent at spawn
     td = expert_rollout(env, 16)
     i, brake = td["latent", "I"], td["latent", "brake"]
     assert brake.sum() >= 15  # real braking happens in highway-env traffic
@@ -164,7 +191,9 @@ def test_brake_light_tracks_highway_env_braking():
 @pytest.mark.parametrize("fog", ["per_step", "episode", "markov"])
 def test_paper_adjustment_sets_with_exogenous_brake_light(fog):
     env = small_env(horizon=5, brake_light="exogenous", fog=fog)
-    result = find_sequential_pi_backdoor(env.causal_diagram(), env.action_nodes(), env.outcome_node())
+    result = find_sequential_pi_backdoor(
+        env.causal_diagram(), env.action_nodes(), env.outcome_node()
+    )
     assert result.imitable
     for t in range(5):
         expected = {f"{v}{s}" for v in "DLAB" for s in range(t + 1)} | {f"X{s}" for s in range(t)}
@@ -180,7 +209,10 @@ def test_physical_brake_light_is_not_pi_backdoor_imitable():
 
 
 def test_diagram_follows_confounding_strength_and_fog_mode():
-    strong, none = small_env(horizon=2).causal_diagram(), small_env(horizon=2, confounding_strength=0.0).causal_diagram()
+    strong, none = (
+        small_env(horizon=2).causal_diagram(),
+        small_env(horizon=2, confounding_strength=0.0).causal_diagram(),
+    )
     assert ("U0", "W0") in strong.directed and ("U0", "W0") not in none.directed
     assert ("U0", "L0") in none.directed and ("U0", "Y2") in none.directed
     episode = small_env(horizon=2, fog="episode").causal_diagram()
@@ -192,7 +224,13 @@ def test_collector():
     from torchrl.collectors import Collector
 
     env = small_env(horizon=3, batch_size=[2])
-    collector = Collector(env, env.expert_policy(), frames_per_batch=6, total_frames=12, auto_register_policy_transforms=False)
+    collector = Collector(
+        env,
+        env.expert_policy(),
+        frames_per_batch=6,
+        total_frames=12,
+        auto_register_policy_transforms=False,
+    )
     batches = list(collector)
     collector.shutdown()
     assert len(batches) == 2 and batches[0].batch_size == torch.Size([2, 3])
@@ -212,7 +250,13 @@ def test_serial_parallel_env_and_multisync_collector():
         td = penv.rollout(3, policy, break_when_any_done=False)
         assert td.batch_size == torch.Size([2, 3])
         penv.close()
-    collector = MultiSyncCollector([make, make], policy, frames_per_batch=6, total_frames=6, auto_register_policy_transforms=False)
+    collector = MultiSyncCollector(
+        [make, make],
+        policy,
+        frames_per_batch=6,
+        total_frames=6,
+        auto_register_policy_transforms=False,
+    )
     batch = next(iter(collector))
     collector.shutdown()
     assert batch.numel() == 6 and (batch["action"] == batch["expert_action"]).all()

@@ -1,4 +1,5 @@
 """HighwayEnvBackend: seeding, the state read off the road objects, partial resets, rendering."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -29,7 +30,9 @@ def test_state_keys_and_seeding():
     assert set(sa.keys()) == set(TRAFFIC_STATE_KEYS)
     assert sa["lane_front_gap"].shape == (3, 4)
     assert (sa == sb).all()
-    assert torch.equal(sa["ego_x"][0], sa["ego_x"][1]) and not torch.equal(sa["ego_x"][0], sa["ego_x"][2])
+    assert torch.equal(sa["ego_x"][0], sa["ego_x"][1]) and not torch.equal(
+        sa["ego_x"][0], sa["ego_x"][2]
+    )
 
 
 def test_ego_speed_response():
@@ -62,7 +65,9 @@ def test_front_vehicle_is_nearest_ahead_in_true_lane(backend):
             gap = front.position[0] - sim.vehicle.position[0] - 5.0
             assert state["front_gap"][i].item() == pytest.approx(gap, abs=1e-4)
             assert state["front_speed"][i].item() == pytest.approx(front.speed, abs=1e-5)
-            assert state["lane_front_gap"][i, state["ego_lane"][i]].item() == pytest.approx(gap, abs=1e-4)
+            assert state["lane_front_gap"][i, state["ego_lane"][i]].item() == pytest.approx(
+                gap, abs=1e-4
+            )
 
 
 def test_front_accel_is_the_command_applied_at_the_next_tick():
@@ -88,7 +93,9 @@ def test_partial_reset_and_bad_input(backend):
     backend.reset(torch.tensor([False, True, False]), torch.tensor([0, 99, 0]))
     after = backend.state()
     assert (after[0] == before[0]).all() and (after[2] == before[2]).all()
-    assert not torch.equal(after["ego_x"][1], before["ego_x"][1]) or not torch.equal(after["ego_lane"][1], before["ego_lane"][1])
+    assert not torch.equal(after["ego_x"][1], before["ego_x"][1]) or not torch.equal(
+        after["ego_lane"][1], before["ego_lane"][1]
+    )
     with pytest.raises(ValueError):
         backend.step(torch.tensor([0, 5, 1]))
     with pytest.raises(ValueError):

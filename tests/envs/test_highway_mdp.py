@@ -1,4 +1,5 @@
 """MDP highway: same mechanisms as the sequential env, per-step reward nodes and a return node."""
+
 from __future__ import annotations
 
 from torchrl.envs.utils import check_env_specs
@@ -30,4 +31,6 @@ def test_per_step_reward_nodes_and_return_node():
     assert result.imitable
     assert set(result.z_sets["X2"]) == {f"{v}{s}" for v in "DLAB" for s in range(3)} | {"X0", "X1"}
     physical = HighwayMDPEnv(horizon=3, seed=0, traffic_config=SMALL)
-    assert not find_sequential_pi_backdoor(physical.causal_diagram(), env.action_nodes(), "Y3").imitable
+    assert not find_sequential_pi_backdoor(
+        physical.causal_diagram(), env.action_nodes(), "Y3"
+    ).imitable

@@ -1,10 +1,11 @@
 """The shared highway SCM layer: each mechanism on synthetic states, and on a random backend."""
+
 from __future__ import annotations
 
 import math
 
-import pytest
 import numpy as np
+import pytest
 import torch
 from tensordict import TensorDict
 
@@ -16,7 +17,9 @@ class RandomTrafficBackend(TrafficBackend):
     """A stand-in simulator: independent random physical states each step (own generator), so
     SCM statistics can be measured on thousands of envs in milliseconds."""
 
-    def __init__(self, batch_size: int, config: TrafficConfig = TrafficConfig(), device="cpu") -> None:
+    def __init__(
+        self, batch_size: int, config: TrafficConfig = TrafficConfig(), device="cpu"
+    ) -> None:
         super().__init__(batch_size, config, device)
         self._rng = torch.Generator().manual_seed(0)
         self._state = None
@@ -90,11 +93,19 @@ def test_brake_light_reflects_real_braking():
 def test_lanes_open_checks_the_lanes_beside_the_reading():
     inf = math.inf
     state = {
-        "lane_front_gap": torch.tensor([[inf, 9.9, inf, inf], [10.0, inf, inf, inf], [inf, inf, inf, inf]]),
-        "lane_rear_gap": torch.tensor([[inf, inf, 4.9, inf], [5.0, inf, inf, inf], [inf, inf, inf, inf]]),
+        "lane_front_gap": torch.tensor(
+            [[inf, 9.9, inf, inf], [10.0, inf, inf, inf], [inf, inf, inf, inf]]
+        ),
+        "lane_rear_gap": torch.tensor(
+            [[inf, inf, 4.9, inf], [5.0, inf, inf, inf], [inf, inf, inf, inf]]
+        ),
     }
     left, right = scm.lanes_open(state, torch.tensor([2, 1, 3]), 4)
-    assert left.tolist() == [False, True, True]  # lane 1 front gap 9.9 < 10; lane 0 exactly 10 / 5; lane 2 free
+    assert left.tolist() == [
+        False,
+        True,
+        True,
+    ]  # lane 1 front gap 9.9 < 10; lane 0 exactly 10 / 5; lane 2 free
     assert right.tolist() == [True, True, False]  # lane 3 free; lane 2 free; no lane right of 3
     left, _ = scm.lanes_open(state, torch.tensor([0, 0, 0]), 4)
     assert not left.any()
@@ -147,7 +158,11 @@ def test_step_reward_cases():
 
 def test_fog_modes():
     n = 20_000
-    for mode, same in (("episode", 1.0), ("per_step", 0.2**2 + 0.8**2), ("markov", 0.9 + 0.1 * (0.2**2 + 0.8**2))):
+    for mode, same in (
+        ("episode", 1.0),
+        ("per_step", 0.2**2 + 0.8**2),
+        ("markov", 0.9 + 0.1 * (0.2**2 + 0.8**2)),
+    ):
         fog = scm.FogProcess(mode, 0.2, 0.9, n, _gen())
         u0 = fog.reset(torch.ones(n, dtype=torch.bool)).clone()
         u1 = fog.step()

@@ -1,4 +1,5 @@
 """LunarLanderEnv / LunarLanderContinuousEnv: mechanisms, seeding, resets, specs, plumbing, rendering."""
+
 from __future__ import annotations
 
 import doctest
@@ -55,7 +56,10 @@ def test_registered_and_layout():
     assert env.observed_variables() == ("O", "W", "X") and env.latent_variables() == ("R", "U", "Y")
     assert env.action_nodes() == ["X0", "X1", "X2"] and env.outcome_node() == "Y3"
     cont = make_env("lunar-lander-continuous", horizon=3, batch_size=[2], seed=0)
-    assert cont.action_spec.shape == (2, 2) and cont.rollout(3, cont.expert_policy())["action"].dtype == torch.float32
+    assert (
+        cont.action_spec.shape == (2, 2)
+        and cont.rollout(3, cont.expert_policy())["action"].dtype == torch.float32
+    )
 
 
 @pytest.mark.parametrize("cls", CLASSES)
@@ -76,7 +80,9 @@ def test_seeding_is_exact_across_processes():
         "td = env.rollout(20, env.expert_policy(), break_when_any_done=False);"
         "print(repr(td['observed', 'O'].sum().item()), td['observed', 'W'].sum().item(), td['latent', 'U'].sum().item())"
     )
-    fresh = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    fresh = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True
+    ).stdout
     env = LunarLanderEnv(horizon=20, batch_size=[2], seed=11)
     td = env.rollout(20, env.expert_policy(), break_when_any_done=False)
     here = f"{td['observed', 'O'].sum().item()!r} {td['observed', 'W'].sum().item()} {td['latent', 'U'].sum().item()}\n"
@@ -112,7 +118,9 @@ def test_hold_rule_fires_main_only_while_airborne_and_descending(continuous):
 
 def test_main_engine_power_follows_gymnasium():
     assert main_engine_power(torch.tensor([0, 1, 2, 3]), False).tolist() == [0.0, 0.0, 1.0, 0.0]
-    power = main_engine_power(torch.tensor([[-1.0, 0.0], [0.0, 1.0], [0.2, 0.0], [1.0, -1.0], [0.6, 0.0]]), True)
+    power = main_engine_power(
+        torch.tensor([[-1.0, 0.0], [0.0, 1.0], [0.2, 0.0], [1.0, -1.0], [0.6, 0.0]]), True
+    )
     assert torch.allclose(power, torch.tensor([0.0, 0.0, 0.6, 1.0, 0.8]))
 
 
@@ -123,7 +131,9 @@ def test_expert_action_is_the_rule_of_the_published_nodes(cls):
     obs = td["observed", "O"].reshape(-1, 8).numpy()
     call = td["latent", "R"].reshape(-1).numpy().astype(bool)
     base = heuristic_action(obs, cls.continuous)
-    expected = np.where(call[:, None] if cls.continuous else call, hold_action(obs, base, cls.continuous), base)
+    expected = np.where(
+        call[:, None] if cls.continuous else call, hold_action(obs, base, cls.continuous), base
+    )
     got = td["expert_action"].reshape(expected.shape).numpy()
     assert np.array_equal(got, expected)
     assert call.any() and (~call).any()
@@ -135,27 +145,37 @@ def test_dynamics_and_reward_replay_gymnasium(cls):
     observations, and the env's reward is gymnasium's minus the gust cost of the main engine."""
     env = cls(horizon=80, batch_size=[2], seed=3, gust_cost=2.5)
     td = env.rollout(80, env.expert_policy(), break_when_any_done=False)
-    seeds = torch.randint(0, 2**31 - 1, (2,), generator=torch.Generator().manual_seed(3))  # the stream's first draw
+    seeds = torch.randint(
+        0, 2**31 - 1, (2,), generator=torch.Generator().manual_seed(3)
+    )  # the stream's first draw
     mask = first_episode(td)
     for i in range(2):
-        sim = gym_lander.LunarLander(continuous=cls.continuous, enable_wind=True, wind_power=0.0, turbulence_power=0.0)
+        sim = gym_lander.LunarLander(
+            continuous=cls.continuous, enable_wind=True, wind_power=0.0, turbulence_power=0.0
+        )
         obs, _ = sim.reset(seed=int(seeds[i]))
         assert np.array_equal(obs, td["observed", "O"][i, 0].numpy())
         for t in range(int(mask[i].sum())):
             gust = bool(td["latent", "U"][i, t])
-            sim.wind_power, sim.turbulence_power = (env.wind_power, env.turbulence_power) if gust else (0.0, 0.0)
+            sim.wind_power, sim.turbulence_power = (
+                (env.wind_power, env.turbulence_power) if gust else (0.0, 0.0)
+            )
             action = td["action"][i, t].numpy() if cls.continuous else int(td["action"][i, t])
             obs, reward, terminated, _, _ = sim.step(action)
             assert np.array_equal(obs, td["next", "observed", "O"][i, t].numpy())
             power = main_engine_power(td["action"][i, t], cls.continuous)
-            assert td["next", "reward"][i, t, 0].item() == pytest.approx(reward - 2.5 * float(power) * gust, abs=1e-4)
+            assert td["next", "reward"][i, t, 0].item() == pytest.approx(
+                reward - 2.5 * float(power) * gust, abs=1e-4
+            )
             assert bool(td["next", "terminated"][i, t]) == terminated
 
 
 def test_mechanism_frequencies_match_their_definitions():
     env = LunarLanderEnv(horizon=50, batch_size=[32], seed=4, u_prob=0.3, call_prob=0.35)
     td = env.rollout(50, env.expert_policy(), break_when_any_done=False)
-    r, u, w = (td[k].reshape(-1).float() for k in (("latent", "R"), ("latent", "U"), ("observed", "W")))
+    r, u, w = (
+        td[k].reshape(-1).float() for k in (("latent", "R"), ("latent", "U"), ("observed", "W"))
+    )
     n = r.numel()
     for value, p in ((r.mean(), 0.35), (u.mean(), 0.3)):
         assert abs(value.item() - p) < 4 * (p * (1 - p) / n) ** 0.5
@@ -186,7 +206,10 @@ def test_confounding_strength_zero_makes_the_light_blind_to_the_gust():
     for ri, p in ((1, 0.95), (0, 0.32)):
         for ui in (0, 1):
             cell = (r == ri) & (u == ui)
-            assert abs(w[cell].float().mean().item() - p) < 4 * (p * (1 - p) / cell.sum().item()) ** 0.5
+            assert (
+                abs(w[cell].float().mean().item() - p)
+                < 4 * (p * (1 - p) / cell.sum().item()) ** 0.5
+            )
     edges = set(env.causal_diagram(3).directed)
     assert ("U1", "W1") not in edges and ("R1", "W1") in edges
 
@@ -219,10 +242,18 @@ def test_partial_reset_leaves_other_envs_untouched():
     env = LunarLanderEnv(horizon=30, batch_size=[3], seed=7)
     td = env.reset()
     for _ in range(5):
-        td = env.step(env.expert_policy()(td))["next"].exclude("reward", "done", "terminated", "truncated")
+        td = env.step(env.expert_policy()(td))["next"].exclude(
+            "reward", "done", "terminated", "truncated"
+        )
     before = td.clone()
     reset = env.reset(td.set("_reset", torch.tensor([[False], [True], [False]])))
-    for key in (("observed", "O"), ("observed", "W"), ("latent", "U"), ("latent", "R"), "expert_action"):
+    for key in (
+        ("observed", "O"),
+        ("observed", "W"),
+        ("latent", "U"),
+        ("latent", "R"),
+        "expert_action",
+    ):
         assert torch.equal(reset[key][[0, 2]], before[key][[0, 2]])
     assert reset["step_count"].reshape(-1).tolist() == [5, 0, 5]
     assert not torch.equal(reset["observed", "O"][1], before["observed", "O"][1])
@@ -310,7 +341,10 @@ def test_render_views_and_stream_untouched(cls):
     assert frame.shape == (400, 600, 3) and frame.dtype == np.uint8
     states = plain[:-1]  # frame k shows the nodes published before step k (frame 0: the reset)
     for k in range(1, 12):
-        w, r, u = (int(states[k - 1][key][1]) for key in (("observed", "W"), ("latent", "R"), ("latent", "U")))
+        w, r, u = (
+            int(states[k - 1][key][1])
+            for key in (("observed", "W"), ("latent", "R"), ("latent", "U"))
+        )
 
         def px(view, x, k=k):
             return frames[k][view][int(2.5 * module.MARK), int(x * module.MARK)].tolist()
@@ -382,7 +416,10 @@ def test_experiment_command_runs(tmp_path, capsys):
     # result's own set is the whole history
     assert results["z_sets"]["X3"] == ["O3"]
     assert sorted(results["identified_z_sets"]["X3"]) == ["O0", "O1", "O2", "O3", "X0", "X1", "X2"]
-    assert results["config"]["env_kwargs"] == {"fog": "markov"} and len(results["causal"]["per_seed"]) == 2
+    assert (
+        results["config"]["env_kwargs"] == {"fog": "markov"}
+        and len(results["causal"]["per_seed"]) == 2
+    )
     from cil_torchrl.pipeline import ExperimentConfig
 
     arguments = ExperimentConfig(env="lunar-lander", env_kwargs={"fog": "markov"}).env_arguments()
@@ -390,7 +427,10 @@ def test_experiment_command_runs(tmp_path, capsys):
 
 
 def test_presets():
-    assert LunarLanderEnv.experiment_preset == "confounded" and set(LunarLanderEnv.presets) == {"confounded", "gymnasium"}
+    assert LunarLanderEnv.experiment_preset == "confounded" and set(LunarLanderEnv.presets) == {
+        "confounded",
+        "gymnasium",
+    }
     assert LunarLanderEnv(horizon=2, seed=0).preset == "confounded"
     env = LunarLanderEnv(horizon=2, seed=0, preset="gymnasium", gust_cost=1.0)
     assert (env.u_prob, env.call_prob, env.gust_cost) == (0.0, 0.0, 1.0)
@@ -413,4 +453,6 @@ def test_gymnasium_preset_is_the_plain_task_under_the_heuristic():
         for _ in range(int(mask[i].sum())):
             obs, reward, terminated, _, _ = sim.step(gym_lander.heuristic(sim, obs))
             total += reward
-        assert total == pytest.approx(float((td["next", "reward"][i, :, 0] * mask[i]).sum()), abs=1e-3)
+        assert total == pytest.approx(
+            float((td["next", "reward"][i, :, 0] * mask[i]).sum()), abs=1e-3
+        )

@@ -1,4 +1,5 @@
 """The MNIST IDX reader: the real t10k files, and every way a file can be missing or corrupt."""
+
 from __future__ import annotations
 
 import gzip
@@ -21,12 +22,24 @@ def _write_idx(path, magic: int, dims: tuple[int, ...], payload: bytes, compress
         path.write_bytes(data)
 
 
-def _write_split(root, images: torch.Tensor, labels: torch.Tensor, compress: bool = True, split: str = "t10k"):
+def _write_split(
+    root, images: torch.Tensor, labels: torch.Tensor, compress: bool = True, split: str = "t10k"
+):
     suffix = ".gz" if compress else ""
-    _write_idx(root / f"{split}-images-idx3-ubyte{suffix}", 0x803, tuple(images.shape),
-               images.to(torch.uint8).numpy().tobytes(), compress)
-    _write_idx(root / f"{split}-labels-idx1-ubyte{suffix}", 0x801, (labels.numel(),),
-               labels.to(torch.uint8).numpy().tobytes(), compress)
+    _write_idx(
+        root / f"{split}-images-idx3-ubyte{suffix}",
+        0x803,
+        tuple(images.shape),
+        images.to(torch.uint8).numpy().tobytes(),
+        compress,
+    )
+    _write_idx(
+        root / f"{split}-labels-idx1-ubyte{suffix}",
+        0x801,
+        (labels.numel(),),
+        labels.to(torch.uint8).numpy().tobytes(),
+        compress,
+    )
 
 
 @pytest.fixture
@@ -54,7 +67,18 @@ def test_real_t10k(mnist_root):
     images, labels = load_mnist(mnist_root, "t10k")
     assert images.shape == (10_000, 28, 28) and images.dtype == torch.uint8
     assert labels.shape == (10_000,) and labels.dtype == torch.int64
-    assert torch.bincount(labels).tolist() == [980, 1135, 1032, 1010, 982, 892, 958, 1028, 974, 1009]
+    assert torch.bincount(labels).tolist() == [
+        980,
+        1135,
+        1032,
+        1010,
+        982,
+        892,
+        958,
+        1028,
+        974,
+        1009,
+    ]
     assert labels[:5].tolist() == [7, 2, 1, 0, 4]
     assert int(images.max()) == 255 and int(images.min()) == 0
 
@@ -118,7 +142,9 @@ def test_truncated_or_oversized_payload(tmp_path, extra):
     _write_split(tmp_path, torch.zeros(2, 28, 28), torch.tensor([0, 1]))
     payload = bytes(2 * 28 * 28 + extra)
     _write_idx(tmp_path / "t10k-images-idx3-ubyte.gz", 0x803, (2, 28, 28), payload, True)
-    with pytest.raises(ValueError, match=f"{16 + len(payload)} bytes, expected {16 + 2 * 28 * 28} for 2 items"):
+    with pytest.raises(
+        ValueError, match=f"{16 + len(payload)} bytes, expected {16 + 2 * 28 * 28} for 2 items"
+    ):
         load_mnist(tmp_path, "t10k")
 
 

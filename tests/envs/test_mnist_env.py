@@ -1,4 +1,5 @@
 """MNISTDigitsEnv: the SCM's exact frequencies, the step-0 / "next" layout, seeding, specs."""
+
 from __future__ import annotations
 
 import itertools
@@ -104,7 +105,9 @@ def test_images_are_drawn_uniformly(expert_rollout):
     for digit, pool_size in ((0, 980), (1, 1135)):
         draws = w[d == digit]
         distinct = torch.unique(draws, dim=0).shape[0]
-        expected = pool_size * (1 - np.exp(-draws.shape[0] / pool_size))  # coverage of uniform draws
+        expected = pool_size * (
+            1 - np.exp(-draws.shape[0] / pool_size)
+        )  # coverage of uniform draws
         assert abs(distinct - expected) < 0.03 * pool_size, (digit, distinct, expected)
 
 
@@ -120,7 +123,11 @@ def test_step_zero_sees_nothing_and_next_holds_the_outcome(mnist_root):
     assert bool((nxt["observed", "W"].flatten(1).amax(1) > 0.5).all())
     assert torch.equal(nxt["latent", "U"], td["latent", "U"])
     assert torch.equal(nxt["expert_action"], td["expert_action"])
-    assert bool(nxt["terminated"].all()) and bool(nxt["done"].all()) and not bool(nxt["truncated"].any())
+    assert (
+        bool(nxt["terminated"].all())
+        and bool(nxt["done"].all())
+        and not bool(nxt["truncated"].any())
+    )
     assert torch.equal(nxt["step_count"], torch.ones(8, 1, dtype=torch.int64))
     assert env.observed_variables() == ("W", "S", "X")
     assert env.latent_variables() == ("U", "D", "Y")
@@ -141,7 +148,9 @@ def test_confounding_strength_zero_removes_u_x_dependence(mnist_root):
 
 def test_confounding_strength_is_linear(mnist_root):
     env = MNISTDigitsEnv(mnist_root, seed=0, confounding_strength=0.25)
-    assert env.expert_probabilities() == pytest.approx((0.25 * 0.1 + 0.75 * 0.82, 0.25 * 0.9 + 0.75 * 0.82))
+    assert env.expert_probabilities() == pytest.approx(
+        (0.25 * 0.1 + 0.75 * 0.82, 0.25 * 0.9 + 0.75 * 0.82)
+    )
     assert exact(env)["X"] == pytest.approx(0.82)
 
 

@@ -1,5 +1,6 @@
 """Presets: the paper preset is today's parameterisation, explicit arguments win, errors are clear,
 and every preset keeps the Fig. 4 / Fig. 2 identification (no W in any Z; U -> W iff s > 0)."""
+
 from __future__ import annotations
 
 import pytest
@@ -16,8 +17,15 @@ from cil_torchrl.envs import (
 from cil_torchrl.pipeline import ExperimentConfig, identify_env
 
 #: the reference parameterisation before presets existed (the constructor's old defaults)
-PAPER_HIGHWAY = dict(u_prob=0.2, l_dist=(0.2, 0.6, 0.2), i_prob=0.9, w_probs=(0.9, 0.6, 0.4, 0.1), fog="per_step",
-                     fog_persistence=0.9, brake_light="physical")
+PAPER_HIGHWAY = dict(
+    u_prob=0.2,
+    l_dist=(0.2, 0.6, 0.2),
+    i_prob=0.9,
+    w_probs=(0.9, 0.6, 0.4, 0.1),
+    fog="per_step",
+    fog_persistence=0.9,
+    brake_light="physical",
+)
 
 
 def _rollout(env, steps):
@@ -36,15 +44,24 @@ def test_paper_preset_is_the_default_and_the_old_parameterisation():
 
 
 def test_explicit_arguments_override_the_preset():
-    env = HighwayEnv(horizon=2, backend="torch", seed=0, preset="confounded", u_prob=0.5, fog="markov")
-    assert (env.u_prob, env.fog, env.brake_response, env.brake_light) == (0.5, "markov", "always", "exogenous")
+    env = HighwayEnv(
+        horizon=2, backend="torch", seed=0, preset="confounded", u_prob=0.5, fog="markov"
+    )
+    assert (env.u_prob, env.fog, env.brake_response, env.brake_light) == (
+        0.5,
+        "markov",
+        "always",
+        "exogenous",
+    )
     single = SingleStepHighwayEnv(backend="torch", seed=0, preset="confounded", witness="weather")
     assert single.witness == "weather" and single.preset == "confounded"
 
 
 @pytest.mark.parametrize("cls", [HighwayEnv, HighwayMDPEnv, SingleStepHighwayEnv, RacetrackEnv])
 def test_unknown_presets_name_the_choices(cls):
-    with pytest.raises(ValueError, match=r"unknown preset 'sunny' for \w+; choose one of \['paper'"):
+    with pytest.raises(
+        ValueError, match=r"unknown preset 'sunny' for \w+; choose one of \['paper'"
+    ):
         cls.check_preset("sunny")
     assert cls.experiment_preset in cls.presets and "paper" in cls.presets
 
@@ -52,7 +69,9 @@ def test_unknown_presets_name_the_choices(cls):
 @pytest.mark.parametrize("strength", [-0.1, 1.01, float("nan"), "strong"])
 def test_out_of_range_strength_is_rejected(strength):
     with pytest.raises(ValueError, match="confounding_strength must"):
-        HighwayEnv(horizon=2, backend="torch", seed=0, preset="confounded", confounding_strength=strength)
+        HighwayEnv(
+            horizon=2, backend="torch", seed=0, preset="confounded", confounding_strength=strength
+        )
 
 
 def test_experiment_config_defaults_to_the_biting_preset():
@@ -65,29 +84,45 @@ def test_experiment_config_defaults_to_the_biting_preset():
 
 
 def _w_edges(diagram):
-    return {e for e in diagram.directed if e[1].startswith("W")} | {e for e in diagram.bidirected if "W" in "".join(e)}
+    return {e for e in diagram.directed if e[1].startswith("W")} | {
+        e for e in diagram.bidirected if "W" in "".join(e)
+    }
 
 
 @pytest.mark.parametrize("cls", [HighwayEnv, HighwayMDPEnv])
 @pytest.mark.parametrize("strength", [0.0, 0.5, 1.0])
 def test_sequential_identification_per_preset(cls, strength):
-    env = cls(horizon=3, backend="torch", seed=0, preset="confounded", confounding_strength=strength)
+    env = cls(
+        horizon=3, backend="torch", seed=0, preset="confounded", confounding_strength=strength
+    )
     result = identify_env(env)
     assert result.imitable
     assert not any(node.startswith("W") for z in result.z_sets.values() for node in z)
     # the mechanisms: W_t <- I_t always, W_t <- U_t exactly when s > 0; no other edge into W
-    expected = {(f"I{t}", f"W{t}") for t in range(3)} | ({(f"U{t}", f"W{t}") for t in range(3)} if strength > 0 else set())
+    expected = {(f"I{t}", f"W{t}") for t in range(3)} | (
+        {(f"U{t}", f"W{t}") for t in range(3)} if strength > 0 else set()
+    )
     assert _w_edges(env.causal_diagram()) == expected
     # the same sets as the paper's SCM (the mechanisms changed, not the graph)
-    paper = identify_env(cls(horizon=3, backend="torch", seed=0, preset="paper", brake_light="exogenous",
-                             confounding_strength=strength))
+    paper = identify_env(
+        cls(
+            horizon=3,
+            backend="torch",
+            seed=0,
+            preset="paper",
+            brake_light="exogenous",
+            confounding_strength=strength,
+        )
+    )
     assert result.z_sets == paper.z_sets
 
 
 @pytest.mark.parametrize("preset", ["paper", "confounded"])
 @pytest.mark.parametrize("strength", [0.0, 1.0])
 def test_single_step_identification_per_preset(preset, strength):
-    env = SingleStepHighwayEnv(backend="torch", seed=0, preset=preset, confounding_strength=strength)
+    env = SingleStepHighwayEnv(
+        backend="torch", seed=0, preset=preset, confounding_strength=strength
+    )
     result = identify_env(env)
     assert result.imitable and sorted(result.z_sets["X"]) == ["Z"]
     assert (("U", "W") in env.causal_diagram().directed) == (strength > 0)

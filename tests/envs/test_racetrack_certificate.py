@@ -1,4 +1,5 @@
 """Racetrack's certificate hooks through the bias certificate: oracle imitators and the s = 0 case."""
+
 from __future__ import annotations
 
 import pytest
@@ -19,7 +20,13 @@ def test_oracle_handed_the_true_cue_is_the_expert(preset):
 
 def make(preset: str, strength: float, horizon: int, n: int):
     def make_env(seed: int) -> RacetrackEnv:
-        return RacetrackEnv(horizon=horizon, batch_size=(n,), seed=seed, preset=preset, confounding_strength=strength)
+        return RacetrackEnv(
+            horizon=horizon,
+            batch_size=(n,),
+            seed=seed,
+            preset=preset,
+            confounding_strength=strength,
+        )
 
     return make_env
 
@@ -36,6 +43,9 @@ def test_strength_zero_certificate_is_zero():
 @pytest.mark.slow
 def test_oracle_gap_grows_with_strength():
     """Derived: +0.06 s² per step (docs/environments.md); measured over s in {0, 0.5, 1}."""
-    gaps = [certify(make("confounded", s, 40, 64), episodes=128, eval_episodes=128).oracle_gap for s in (0.0, 0.5, 1.0)]
+    gaps = [
+        certify(make("confounded", s, 40, 64), episodes=128, eval_episodes=128).oracle_gap
+        for s in (0.0, 0.5, 1.0)
+    ]
     assert gaps[0]["ci95"][0] <= 0.0 <= gaps[0]["ci95"][1]
     assert gaps[2]["ci95"][0] > 0.0 and gaps[0]["mean"] < gaps[1]["mean"] < gaps[2]["mean"]

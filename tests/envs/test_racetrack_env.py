@@ -1,4 +1,5 @@
 """RacetrackEnv: mechanisms, seeding, partial resets, specs, TorchRL plumbing, rendering."""
+
 from __future__ import annotations
 
 import functools
@@ -33,7 +34,11 @@ def test_layout_and_metadata():
     assert td["action"].shape == (2, 3, 1) and td["expert_action"].dtype == torch.float32
     assert td["observed", "W"].dtype == torch.int64 and td["observed", "C"].shape == (2, 3)
     assert td["latent", "P"].shape == (2, 3, 3)
-    assert set(td["observed"].keys()) == {"W", "C", "H"} and set(td["latent"].keys()) == {"D", "U", "P"}
+    assert set(td["observed"].keys()) == {"W", "C", "H"} and set(td["latent"].keys()) == {
+        "D",
+        "U",
+        "P",
+    }
     assert env.observed_variables() == ("W", "C", "H", "X")
     assert env.latent_variables() == ("D", "U", "P", "Y")
     assert env.action_nodes() == ["X0", "X1", "X2"] and env.outcome_node() == "Y3"
@@ -62,7 +67,14 @@ def test_expert_rule():
     assert torch.allclose(sober, torch.tensor([-0.3, 0.2, -0.1, -0.5, 0.5, -0.8]))
     drunk = expert_steering(c, h, torch.ones(6), torch.full((6,), 3.0))
     assert torch.allclose(drunk, torch.tensor([0.0, 0.5, 0.2, -0.2, 0.6, -0.5]))
-    assert float(expert_steering(torch.tensor([1.0]), torch.tensor([-5.0]), torch.tensor([0]), torch.zeros(1))) == 1.0
+    assert (
+        float(
+            expert_steering(
+                torch.tensor([1.0]), torch.tensor([-5.0]), torch.tensor([0]), torch.zeros(1)
+            )
+        )
+        == 1.0
+    )
 
 
 @pytest.mark.parametrize("drunk", [0.0, 1.0])
@@ -70,7 +82,9 @@ def test_expert_in_the_env(drunk):
     env = RacetrackEnv(horizon=60, batch_size=(2,), seed=1, d_prob=drunk)
     td = env.rollout(60, env.expert_policy())
     x = td["expert_action"].squeeze(-1)
-    rule = expert_steering(td["observed", "C"], td["observed", "H"], td["latent", "D"], torch.zeros_like(x))
+    rule = expert_steering(
+        td["observed", "C"], td["observed", "H"], td["latent", "D"], torch.zeros_like(x)
+    )
     assert bool((td["latent", "D"] == int(drunk)).all())
     if drunk:
         assert float(x.abs().max()) <= 0.6 + 1e-6
@@ -145,7 +159,9 @@ def test_confounding_strength_mapping():
 
 @pytest.mark.parametrize("fog", ["per_step", "episode", "markov"])
 def test_fog_modes(fog):
-    env = RacetrackEnv(horizon=100, batch_size=(4,), seed=5, u_prob=0.5, fog=fog, fog_persistence=0.9)
+    env = RacetrackEnv(
+        horizon=100, batch_size=(4,), seed=5, u_prob=0.5, fog=fog, fog_persistence=0.9
+    )
     u = env.rollout(100, env.expert_policy())["latent", "U"]
     same = (u[:, 1:] == u[:, :-1]).float().mean()
     if fog == "episode":
@@ -186,8 +202,13 @@ def test_serial_env_and_collector():
     check_env_specs(serial)
     serial.close()
     env = RacetrackEnv(horizon=4, batch_size=(2,), seed=0)
-    collector = Collector(env, env.expert_policy(), frames_per_batch=16, total_frames=32,
-                          auto_register_policy_transforms=False)
+    collector = Collector(
+        env,
+        env.expert_policy(),
+        frames_per_batch=16,
+        total_frames=32,
+        auto_register_policy_transforms=False,
+    )
     batches = list(collector)
     collector.shutdown()
     assert len(batches) == 2 and batches[0].shape == (2, 8)
@@ -264,14 +285,26 @@ def test_causal_diagram_matches_mechanisms_and_identifies(fog):
     g = env.causal_diagram()
     fog_node = (lambda t: "U0") if fog == "episode" else (lambda t: f"U{t}")
     for t in range(3):
-        for src, dst in [("D0", f"X{t}"), ("D0", f"W{t}"), (fog_node(t), f"W{t}"), (fog_node(t), "Y3"),
-                         (f"P{t}", f"C{t}"), (f"P{t}", f"H{t}"), (f"C{t}", f"X{t}"), (f"H{t}", f"X{t}"),
-                         (f"C{t}", "Y3"), (f"H{t}", "Y3"), (f"X{t}", "Y3")]:
+        for src, dst in [
+            ("D0", f"X{t}"),
+            ("D0", f"W{t}"),
+            (fog_node(t), f"W{t}"),
+            (fog_node(t), "Y3"),
+            (f"P{t}", f"C{t}"),
+            (f"P{t}", f"H{t}"),
+            (f"C{t}", f"X{t}"),
+            (f"H{t}", f"X{t}"),
+            (f"C{t}", "Y3"),
+            (f"H{t}", "Y3"),
+            (f"X{t}", "Y3"),
+        ]:
             assert src in g.parents(dst), (src, dst)
         assert g.children(f"W{t}") == frozenset()  # the expert never reads the warning light
         assert g.parents(f"X{t}") == {"D0", f"C{t}", f"H{t}"}
     assert g.parents("P1") == {"P0", "X0"} and g.parents("P2") == {"P1", "X1"}
-    assert sorted(g.latent) == sorted(["D0", "Y3", "P0", "P1", "P2", *({fog_node(t) for t in range(3)})])
+    assert sorted(g.latent) == sorted(
+        ["D0", "Y3", "P0", "P1", "P2", *({fog_node(t) for t in range(3)})]
+    )
     if fog == "episode":
         assert "U1" not in g
     else:
@@ -282,8 +315,11 @@ def test_causal_diagram_matches_mechanisms_and_identifies(fog):
     actions = env.action_nodes()
     result = find_sequential_pi_backdoor(g, actions, env.outcome_node())
     assert result.imitable and result.verify()
-    history = {"X0": {"C0", "H0"}, "X1": {"C0", "H0", "X0", "C1", "H1"},
-               "X2": {"C0", "H0", "X0", "C1", "H1", "X1", "C2", "H2"}}
+    history = {
+        "X0": {"C0", "H0"},
+        "X1": {"C0", "H0", "X0", "C1", "H1"},
+        "X2": {"C0", "H0", "X0", "C1", "H1", "X1", "C2", "H2"},
+    }
     assert {k: set(v) for k, v in result.z_sets.items()} == history
     assert check_sequential_pi_backdoor(g, actions, "Y3", history)
     # the naive sets (every observed node so far) add the warning lights and fail
@@ -295,30 +331,63 @@ def test_causal_diagram_matches_mechanisms_and_identifies(fog):
 def test_presets_and_overrides():
     from cil_torchrl.envs.racetrack import RACETRACK_PRESETS
 
-    assert set(RacetrackEnv.presets) == {"paper", "confounded"} and RacetrackEnv.presets is RACETRACK_PRESETS
+    assert (
+        set(RacetrackEnv.presets) == {"paper", "confounded"}
+        and RacetrackEnv.presets is RACETRACK_PRESETS
+    )
     assert RacetrackEnv.experiment_preset == "confounded" and RacetrackEnv.cue == "D"
     paper = RacetrackEnv(horizon=2, seed=0)  # the env's default is the reference's parameterisation
     assert paper.preset == "paper" and paper.impairment == "episode"
-    assert (paper.d_prob, paper.u_prob, paper.w_probs, paper.fog) == (0.5, 0.2, (0.5, 0.4, 0.3, 0.2), "per_step")
+    assert (paper.d_prob, paper.u_prob, paper.w_probs, paper.fog) == (
+        0.5,
+        0.2,
+        (0.5, 0.4, 0.3, 0.2),
+        "per_step",
+    )
     assert (paper.drunk_noise, paper.impaired_clip) == (0.1, 0.6)
-    assert dict(paper.reward_weights) == {"clear": (1.0, 0.2, 0.05, 0.0), "fog": (0.5, 0.1, 0.1, 0.0)}
-    bite = RacetrackEnv(horizon=2, seed=0, preset="confounded", u_prob=0.4)  # explicit arguments win
-    assert bite.impairment == "per_step" and bite.u_prob == 0.4 and bite.w_probs == (1.0, 1.0, 1.0, 0.0)
-    assert (bite.drunk_noise, bite.impaired_clip) == (0.3, 1.0) and bite.reward_weights["fog"][3] == 10.0
+    assert dict(paper.reward_weights) == {
+        "clear": (1.0, 0.2, 0.05, 0.0),
+        "fog": (0.5, 0.1, 0.1, 0.0),
+    }
+    bite = RacetrackEnv(
+        horizon=2, seed=0, preset="confounded", u_prob=0.4
+    )  # explicit arguments win
+    assert (
+        bite.impairment == "per_step"
+        and bite.u_prob == 0.4
+        and bite.w_probs == (1.0, 1.0, 1.0, 0.0)
+    )
+    assert (bite.drunk_noise, bite.impaired_clip) == (0.3, 1.0) and bite.reward_weights["fog"][
+        3
+    ] == 10.0
 
 
 def test_paper_preset_is_the_old_parameterisation_bit_for_bit():
     """The values of a seeded rollout, pinned from main before presets existed."""
     env = RacetrackEnv(horizon=4, batch_size=(2,), seed=5, preset="paper")
     td = env.rollout(4, env.expert_policy())
-    explicit = RacetrackEnv(horizon=4, batch_size=(2,), seed=5, d_prob=0.5, u_prob=0.2, w_probs=(0.5, 0.4, 0.3, 0.2),
-                            fog="per_step", drunk_noise=0.1, impairment="episode", impaired_clip=0.6,
-                            reward_weights={"clear": (1.0, 0.2, 0.05, 0.0), "fog": (0.5, 0.1, 0.1, 0.0)})
+    explicit = RacetrackEnv(
+        horizon=4,
+        batch_size=(2,),
+        seed=5,
+        d_prob=0.5,
+        u_prob=0.2,
+        w_probs=(0.5, 0.4, 0.3, 0.2),
+        fog="per_step",
+        drunk_noise=0.1,
+        impairment="episode",
+        impaired_clip=0.6,
+        reward_weights={"clear": (1.0, 0.2, 0.05, 0.0), "fog": (0.5, 0.1, 0.1, 0.0)},
+    )
     assert (explicit.rollout(4, explicit.expert_policy()) == td).all()
     fog = td["latent", "U"]
     weights = torch.tensor([REWARD_WEIGHTS["clear"], REWARD_WEIGHTS["fog"]])[fog]
     x = td["action"].squeeze(-1)
-    expected = weights[..., 0] * td["observed", "C"].abs() - weights[..., 1] * x.abs() - weights[..., 2] * td["observed", "H"].abs()
+    expected = (
+        weights[..., 0] * td["observed", "C"].abs()
+        - weights[..., 1] * x.abs()
+        - weights[..., 2] * td["observed", "H"].abs()
+    )
     assert torch.equal(td["next", "reward"].squeeze(-1), expected)  # no slide term, same float ops
 
 
@@ -327,19 +396,31 @@ def test_confounded_mechanisms():
     td = env.rollout(100, env.expert_policy())
     d, u, w = td["latent", "D"], td["latent", "U"], td["observed", "W"]
     assert abs(float(d.float().mean()) - 0.5) < 0.06 and abs(float(u.float().mean()) - 0.2) < 0.05
-    assert 0.3 < float((d[:, 1:] != d[:, :-1]).float().mean()) < 0.7  # a fresh lapse draw every step
-    assert torch.equal(w, torch.maximum(d, u))  # the lamp: lit on a lapse or in fog, never otherwise
+    assert (
+        0.3 < float((d[:, 1:] != d[:, :-1]).float().mean()) < 0.7
+    )  # a fresh lapse draw every step
+    assert torch.equal(
+        w, torch.maximum(d, u)
+    )  # the lamp: lit on a lapse or in fog, never otherwise
     x = td["action"].squeeze(-1)
-    sober = expert_steering(td["observed", "C"], td["observed", "H"], torch.zeros_like(d), torch.zeros_like(x))
+    sober = expert_steering(
+        td["observed", "C"], td["observed", "H"], torch.zeros_like(d), torch.zeros_like(x)
+    )
     assert torch.equal(x[d == 0], sober[d == 0])
     lapse = (x - sober)[(d == 1) & (x.abs() < 1 - 1e-6)]
     assert 0.25 < float(lapse.std()) < 0.35 and abs(float(lapse.mean())) < 0.05
     assert float(x.abs().max()) > 0.6  # no reduced clip for a lapse
     weights = torch.tensor([env.reward_weights["clear"], env.reward_weights["fog"]])[u]
-    expected = (weights[..., 0] * td["observed", "C"].abs() - weights[..., 1] * x.abs()
-                - weights[..., 2] * td["observed", "H"].abs() - weights[..., 3] * x.square())
+    expected = (
+        weights[..., 0] * td["observed", "C"].abs()
+        - weights[..., 1] * x.abs()
+        - weights[..., 2] * td["observed", "H"].abs()
+        - weights[..., 3] * x.square()
+    )
     assert torch.allclose(td["next", "reward"].squeeze(-1), expected)
-    assert not bool(td["next", "terminated"].any())  # the lapses do not take the expert off the road
+    assert not bool(
+        td["next", "terminated"].any()
+    )  # the lapses do not take the expert off the road
 
 
 def test_confounded_strength_mapping():
@@ -383,7 +464,10 @@ def test_naive_skew_towards_fog_is_zero_at_s0_and_grows_with_s():
         ({"impairment": "weekly"}, "impairment must be one of"),
         ({"impaired_clip": 0.0}, "impaired_clip"),
         ({"reward_weights": {"clear": (1, 0, 0, 0)}}, "reward_weights must map"),
-        ({"reward_weights": {"clear": (1, 0, 0), "fog": (1, 0, 0, 0)}}, r"reward_weights\['clear'\]"),
+        (
+            {"reward_weights": {"clear": (1, 0, 0), "fog": (1, 0, 0, 0)}},
+            r"reward_weights\['clear'\]",
+        ),
     ],
 )
 def test_bad_preset_arguments(kwargs, match):
@@ -404,19 +488,29 @@ def windows(horizon: int, k: int, extra: str = "") -> dict[str, set[str]]:
 @pytest.mark.parametrize("fog", ["per_step", "episode", "markov"])
 def test_paper_preset_windows_are_not_valid_sets(fog):
     """Issue 12: the drunk driver reaches every action, so windows of 1, 2, 3 steps all fail."""
-    from cil_torchrl.identify import check_sequential_pi_backdoor, find_sequential_pi_backdoor, shrink_z_sets
+    from cil_torchrl.identify import (
+        check_sequential_pi_backdoor,
+        find_sequential_pi_backdoor,
+        shrink_z_sets,
+    )
 
     env = RacetrackEnv(horizon=6, seed=0, fog=fog)
     g, actions, y = env.causal_diagram(), env.action_nodes(), env.outcome_node()
     for k in (1, 2, 3):
         assert not check_sequential_pi_backdoor(g, actions, y, windows(6, k))
     result = find_sequential_pi_backdoor(g, actions, y)
-    assert shrink_z_sets(g, actions, y, result.z_sets) == {a: frozenset(z) for a, z in windows(6, 6).items()}
+    assert shrink_z_sets(g, actions, y, result.z_sets) == {
+        a: frozenset(z) for a, z in windows(6, 6).items()
+    }
 
 
 @pytest.mark.parametrize("fog", ["per_step", "episode", "markov"])
 def test_confounded_preset_diagram_and_current_step_sets(fog):
-    from cil_torchrl.identify import check_sequential_pi_backdoor, find_sequential_pi_backdoor, shrink_z_sets
+    from cil_torchrl.identify import (
+        check_sequential_pi_backdoor,
+        find_sequential_pi_backdoor,
+        shrink_z_sets,
+    )
 
     env = RacetrackEnv(horizon=4, seed=0, preset="confounded", fog=fog)
     g, actions, y = env.causal_diagram(), env.action_nodes(), env.outcome_node()
@@ -430,8 +524,12 @@ def test_confounded_preset_diagram_and_current_step_sets(fog):
     assert result.imitable and not any(n.startswith("W") for z in result.z_sets.values() for n in z)
     current = windows(4, 1)
     assert check_sequential_pi_backdoor(g, actions, y, current)
-    assert shrink_z_sets(g, actions, y, result.z_sets) == {a: frozenset(z) for a, z in current.items()}
-    assert not check_sequential_pi_backdoor(g, actions, y, windows(4, 1, extra="W"))  # the naive view
+    assert shrink_z_sets(g, actions, y, result.z_sets) == {
+        a: frozenset(z) for a, z in current.items()
+    }
+    assert not check_sequential_pi_backdoor(
+        g, actions, y, windows(4, 1, extra="W")
+    )  # the naive view
     assert not check_sequential_pi_backdoor(g, actions, y, {a: set() for a in actions})
 
 
@@ -443,7 +541,9 @@ def test_strength_zero_drops_the_warning_edges(preset):
     g = env.causal_diagram()
     assert all(g.parents(f"W{t}") == frozenset() for t in range(3))
     if preset == "confounded":  # W is then noise: the naive current-step view is valid as well
-        assert check_sequential_pi_backdoor(g, env.action_nodes(), env.outcome_node(), windows(3, 1, extra="W"))
+        assert check_sequential_pi_backdoor(
+            g, env.action_nodes(), env.outcome_node(), windows(3, 1, extra="W")
+        )
 
 
 # ---------------------------------------------------------------------------- certificate hooks
@@ -453,15 +553,21 @@ def test_expert_action_given_the_true_cue_is_the_expert(preset):
 
     def true_cue(td):
         both = env.expert_action_given_cue(td)
-        assert both.shape == (4, 2, 1) and torch.equal(both[:, 0], expert_steering(
-            td["observed", "C"], td["observed", "H"], torch.zeros(4), torch.zeros(4)).unsqueeze(-1))
+        assert both.shape == (4, 2, 1) and torch.equal(
+            both[:, 0],
+            expert_steering(
+                td["observed", "C"], td["observed", "H"], torch.zeros(4), torch.zeros(4)
+            ).unsqueeze(-1),
+        )
         td["action"] = both.gather(1, td["latent", "D"].view(4, 1, 1)).squeeze(1)
         return td
 
     td = env.rollout(30, true_cue)
     assert torch.equal(td["action"], td["expert_action"])
     reference = RacetrackEnv(horizon=30, batch_size=(4,), seed=2, preset=preset)
-    assert torch.equal(reference.rollout(30, reference.expert_policy())["next", "reward"], td["next", "reward"])
+    assert torch.equal(
+        reference.rollout(30, reference.expert_policy())["next", "reward"], td["next", "reward"]
+    )
 
 
 def test_cue_cells_per_step_lapses():
@@ -493,8 +599,12 @@ def test_cue_cells_drunk_driver_reveal_the_episode_cue():
     td = env.rollout(6, record)
     cells = {k: torch.stack([c[k] for c in cells], 1) for k in cells[0]}
     d, w, u = td["latent", "D"], td["observed", "W"], td["latent", "U"]
-    assert bool((cells["causal"][:, 0] == 0).all()) and torch.equal(cells["causal"][:, 1:], 1 + d[:, 1:])
-    assert torch.equal(cells["naive"][:, 0], w[:, 0]) and torch.equal(cells["naive"][:, 1:], 2 + d[:, 1:])
+    assert bool((cells["causal"][:, 0] == 0).all()) and torch.equal(
+        cells["causal"][:, 1:], 1 + d[:, 1:]
+    )
+    assert torch.equal(cells["naive"][:, 0], w[:, 0]) and torch.equal(
+        cells["naive"][:, 1:], 2 + d[:, 1:]
+    )
     assert torch.equal(cells["behaviour"][:, 0], 2 * w[:, 0] + u[:, 0])
     assert torch.equal(cells["behaviour"][:, 1:], 4 + d[:, 1:])
     assert 0 < int(d[:, 0].sum()) < 16

@@ -1,4 +1,5 @@
 """Single-step highway env: specs, mechanisms (real tail light, W, Y), diagram, bad input."""
+
 from __future__ import annotations
 
 import pytest
@@ -45,11 +46,15 @@ def test_mechanisms_on_highway_env_traffic():
 
 
 def test_warning_ignores_weather_at_zero_strength():
-    env = SingleStepHighwayEnv(batch_size=[4096], seed=0, confounding_strength=0.0, backend=_random_backend(4096))
+    env = SingleStepHighwayEnv(
+        batch_size=[4096], seed=0, confounding_strength=0.0, backend=_random_backend(4096)
+    )
     td = env.reset()
     w, l, u = td["observed", "W"], td["latent", "L"], td["latent", "U"]
     on = l == 1
-    assert w[on & (u == 1)].float().mean().item() == pytest.approx(w[on & (u == 0)].float().mean().item(), abs=0.04)
+    assert w[on & (u == 1)].float().mean().item() == pytest.approx(
+        w[on & (u == 0)].float().mean().item(), abs=0.04
+    )
     assert w[on].float().mean().item() == pytest.approx(0.62, abs=0.04) and not w[~on].any()
 
 
@@ -69,7 +74,9 @@ def test_diagram_admits_z_and_rejects_z_w():
     assert free.m_separated("X", "Y", ["Z", "W"])  # no fog → W is harmless
 
 
-@pytest.mark.parametrize("kwargs", [{"u_prob": -0.1}, {"backend": "nope"}, {"confounding_strength": float("nan")}])
+@pytest.mark.parametrize(
+    "kwargs", [{"u_prob": -0.1}, {"backend": "nope"}, {"confounding_strength": float("nan")}]
+)
 def test_bad_construction(kwargs):
     with pytest.raises(ValueError):
         small_env(**kwargs)

@@ -1,4 +1,5 @@
 """Physical invariants, seeding and highway-env agreement of the torch traffic backend."""
+
 from __future__ import annotations
 
 import math
@@ -13,8 +14,19 @@ from cil_torchrl.envs.backends._torch_road import MAX_VEHICLES, LaneIndex
 from cil_torchrl.envs.backends.torch_traffic import DriverParams, TorchTrafficBackend
 
 LEFT, IDLE, RIGHT, FASTER, SLOWER = range(5)
-STATE_NAMES = ("x", "y", "speed", "heading", "lane", "target_lane", "target_speed", "delta", "timer",
-               "crashed", "speed_index")
+STATE_NAMES = (
+    "x",
+    "y",
+    "speed",
+    "heading",
+    "lane",
+    "target_lane",
+    "target_speed",
+    "delta",
+    "timer",
+    "crashed",
+    "speed_index",
+)
 
 
 def _sim(n: int, seeds=None, **config) -> TorchTrafficBackend:
@@ -70,12 +82,16 @@ def test_sync_free_path_of_accelerators_gives_the_same_episodes(monkeypatch):
     runs = []
     for static in (False, True):
         monkeypatch.setattr(_torch_road, "static_shapes", lambda t, static=static: static)
-        sim = _sim(8, vehicles_count=30, vehicles_density=2.0)  # dense traffic: lane changes and crashes
+        sim = _sim(
+            8, vehicles_count=30, vehicles_density=2.0
+        )  # dense traffic: lane changes and crashes
         spawn_lane = sim.lane.clone()
         for a in actions:
             sim.step(a)
         runs.append(_snapshot(sim))
-    assert bool(runs[0]["crashed"].any()) and bool((runs[0]["lane"][:, 1:] != spawn_lane[:, 1:]).any())
+    assert bool(runs[0]["crashed"].any()) and bool(
+        (runs[0]["lane"][:, 1:] != spawn_lane[:, 1:]).any()
+    )
     for name in STATE_NAMES:
         assert torch.equal(runs[0][name], runs[1][name]), name
 
@@ -113,7 +129,9 @@ def test_spawn_matches_highway_env_layout():
     ratio = sim.x.diff(dim=1) / ((12 + sim.speed[:, others]) * factor)
     assert ratio.min() >= 0.9 - 1e-4 and ratio.max() <= 1.1 + 1e-4
     ego_offset = 2 * 37 * factor
-    assert torch.all((sim.x[:, 0] >= 3.9 * ego_offset - 1e-3) & (sim.x[:, 0] <= 4.1 * ego_offset + 1e-3))
+    assert torch.all(
+        (sim.x[:, 0] >= 3.9 * ego_offset - 1e-3) & (sim.x[:, 0] <= 4.1 * ego_offset + 1e-3)
+    )
     # every lane is used, uniformly
     counts = torch.bincount(sim.lane.flatten(), minlength=cfg.lanes_count).float()
     assert counts.min() / counts.max() > 0.85
@@ -154,8 +172,15 @@ def test_lane_meta_actions_change_lane_within_one_decision():
 def test_rear_end_collision_is_detected_and_crashed_vehicles_stop():
     sim = TorchTrafficBackend(1, TrafficConfig(vehicles_count=1, lanes_count=2))
     sim.reset(torch.ones(1, dtype=torch.bool), torch.zeros(1, dtype=torch.int64))
-    _set(sim, x=[0.0, 12.0], y=[0.0, 0.0], lane=[0, 0], target_lane=[0, 0], speed=[25.0, 0.0],
-         target_speed=[25.0, 0.0])
+    _set(
+        sim,
+        x=[0.0, 12.0],
+        y=[0.0, 0.0],
+        lane=[0, 0],
+        target_lane=[0, 0],
+        speed=[25.0, 0.0],
+        target_speed=[25.0, 0.0],
+    )
     sim.step(torch.tensor([IDLE]))
     s = sim.state()
     assert bool(s["crashed"]) and bool(sim.crashed[0, 1])
@@ -169,19 +194,32 @@ def test_rear_end_collision_is_detected_and_crashed_vehicles_stop():
 def test_side_by_side_vehicles_do_not_collide():
     sim = TorchTrafficBackend(1, TrafficConfig(vehicles_count=1, lanes_count=2))
     sim.reset(torch.ones(1, dtype=torch.bool), torch.zeros(1, dtype=torch.int64))
-    _set(sim, x=[0.0, 1.0], y=[0.0, 4.0], lane=[0, 1], target_lane=[0, 1], speed=[25.0, 25.0],
-         target_speed=[25.0, 25.0])
+    _set(
+        sim,
+        x=[0.0, 1.0],
+        y=[0.0, 4.0],
+        lane=[0, 1],
+        target_lane=[0, 1],
+        speed=[25.0, 25.0],
+        target_speed=[25.0, 25.0],
+    )
     sim.step(torch.tensor([IDLE]))
     assert not bool(sim.crashed.any())
 
 
 def test_idm_follower_converges_to_leader_speed_and_equilibrium_gap():
-    sim = TorchTrafficBackend(1, TrafficConfig(vehicles_count=2, lanes_count=1), recycle_behind=1e9,
-                              recycle_ahead=1e9)
+    sim = TorchTrafficBackend(
+        1, TrafficConfig(vehicles_count=2, lanes_count=1), recycle_behind=1e9, recycle_ahead=1e9
+    )
     sim.reset(torch.ones(1, dtype=torch.bool), torch.zeros(1, dtype=torch.int64))
     # the ego runs far ahead; vehicle 1 (target 24 m/s) follows vehicle 2 (target 20 m/s)
-    _set(sim, x=[5000.0, 0.0, 60.0], speed=[25.0, 24.0, 20.0], target_speed=[25.0, 24.0, 20.0],
-         delta=[4.0, 4.0, 4.0])
+    _set(
+        sim,
+        x=[5000.0, 0.0, 60.0],
+        speed=[25.0, 24.0, 20.0],
+        target_speed=[25.0, 24.0, 20.0],
+        delta=[4.0, 4.0, 4.0],
+    )
     for _ in range(60):
         sim.step(torch.tensor([IDLE]))
     v, gap = float(sim.speed[0, 1]), float(sim.x[0, 2] - sim.x[0, 1])
@@ -195,12 +233,25 @@ def test_idm_follower_converges_to_leader_speed_and_equilibrium_gap():
 def test_mobil_politeness_weighs_the_new_followers_loss(politeness, changes):
     # vehicle 1 (lane 0) follows a slightly slower car 70 m ahead; lane 1 is free ahead of it but
     # a fast car 80 m behind would have to brake by ~1.85 m/s^2 (safe: above -2) if it merged
-    sim = TorchTrafficBackend(1, TrafficConfig(vehicles_count=3, lanes_count=2), driver=DriverParams(politeness=politeness),
-                              recycle_behind=1e9, recycle_ahead=1e9)
+    sim = TorchTrafficBackend(
+        1,
+        TrafficConfig(vehicles_count=3, lanes_count=2),
+        driver=DriverParams(politeness=politeness),
+        recycle_behind=1e9,
+        recycle_ahead=1e9,
+    )
     sim.reset(torch.ones(1, dtype=torch.bool), torch.zeros(1, dtype=torch.int64))
-    _set(sim, x=[5000.0, 100.0, 170.0, 20.0], y=[0.0, 0.0, 0.0, 4.0], lane=[0, 0, 0, 1], target_lane=[0, 0, 0, 1],
-         speed=[25.0, 25.0, 24.0, 28.0], target_speed=[25.0, 25.0, 24.0, 28.0], delta=[4.0] * 4,
-         timer=[0.0, 1.5, 0.0, 0.0])
+    _set(
+        sim,
+        x=[5000.0, 100.0, 170.0, 20.0],
+        y=[0.0, 0.0, 0.0, 4.0],
+        lane=[0, 0, 0, 1],
+        target_lane=[0, 0, 0, 1],
+        speed=[25.0, 25.0, 24.0, 28.0],
+        target_speed=[25.0, 25.0, 24.0, 28.0],
+        delta=[4.0] * 4,
+        timer=[0.0, 1.5, 0.0, 0.0],
+    )
     sim._tick()
     assert int(sim.target_lane[0, 1]) == (1 if changes else 0)
 
@@ -226,7 +277,12 @@ def test_invariants_over_random_driving():
     sim._tick = tracked_tick
     violations = 0
     for _ in range(12):
-        x0, lane0, tl0, crashed0 = sim.x.clone(), sim.lane.clone(), sim.target_lane.clone(), sim.crashed.clone()
+        x0, lane0, tl0, crashed0 = (
+            sim.x.clone(),
+            sim.lane.clone(),
+            sim.target_lane.clone(),
+            sim.crashed.clone(),
+        )
         sim.step(torch.randint(0, 5, (n,), generator=gen))
         moved = (sim.x - x0).abs() > 100  # recycled this step
         quiet = torch.where(moved, 0, quiet)
@@ -239,7 +295,14 @@ def test_invariants_over_random_driving():
         centred = (sim.y - sim.target_lane.float() * lanes_w).abs() < 0.1
         assert torch.all(centred[(quiet >= 3 * cfg.simulation_frequency) & ~sim.crashed])
         # no overtaking inside a lane: same lane, neither changing nor crashed, before and after
-        keep = (sim.lane == lane0) & (sim.lane == sim.target_lane) & (lane0 == tl0) & ~sim.crashed & ~crashed0 & ~moved
+        keep = (
+            (sim.lane == lane0)
+            & (sim.lane == sim.target_lane)
+            & (lane0 == tl0)
+            & ~sim.crashed
+            & ~crashed0
+            & ~moved
+        )
         same = (sim.lane[:, :, None] == sim.lane[:, None, :]) & keep[:, :, None] & keep[:, None, :]
         before = x0[:, :, None] < x0[:, None, :]
         after = sim.x[:, :, None] > sim.x[:, None, :]
@@ -269,7 +332,9 @@ def test_lane_index_matches_a_loop_over_all_vehicles(v):
     # lane centres, lane boundaries, margins and off-road positions all occur
     y = torch.rand(n, v, generator=gen) * 22 - 5
     y[:, ::3] = (torch.randint(0, lanes, (n, (v + 2) // 3), generator=gen) * 4).float()
-    y[:, 1::5] = torch.tensor([-3.0, 1.0, 2.0, 3.0, 15.0, -3.5, 15.5])[torch.randint(0, 7, (n, (v + 3) // 5), generator=gen)]
+    y[:, 1::5] = torch.tensor([-3.0, 1.0, 2.0, 3.0, 15.0, -3.5, 15.5])[
+        torch.randint(0, 7, (n, (v + 3) // 5), generator=gen)
+    ]
     road = LaneIndex(x, y, lanes=lanes, lane_width=4.0, margin=1.0)
     env = torch.arange(n)[:, None]
     for lane in range(lanes):
@@ -283,7 +348,9 @@ def test_lane_index_matches_a_loop_over_all_vehicles(v):
                 assert got == want, (e, i, lane)
     # flat queries of a subset give the same answers
     pick = torch.tensor([0, v - 1, (v // 2)])
-    flat = road.query(env[:, 0].repeat_interleave(3), road.rank[:, pick].reshape(-1)).ahead(torch.ones(3 * n, dtype=torch.int64))
+    flat = road.query(env[:, 0].repeat_interleave(3), road.rank[:, pick].reshape(-1)).ahead(
+        torch.ones(3 * n, dtype=torch.int64)
+    )
     full = road.query(env, road.rank).ahead(torch.ones(n, v, dtype=torch.int64))
     assert torch.equal(flat.view(n, 3), full[:, pick])
 
@@ -292,7 +359,9 @@ def test_lane_index_from_an_earlier_order_equals_a_fresh_sort():
     gen = torch.Generator().manual_seed(0)
     x, y = torch.rand(32, 20, generator=gen) * 100, torch.rand(32, 20, generator=gen) * 12
     earlier = x.argsort(1)
-    x = x + torch.rand(32, 20, generator=gen) * torch.tensor([0.0, 30.0]).repeat(16)[:, None]  # half the rows reorder
+    x = (
+        x + torch.rand(32, 20, generator=gen) * torch.tensor([0.0, 30.0]).repeat(16)[:, None]
+    )  # half the rows reorder
     fresh = LaneIndex(x, y, lanes=4, lane_width=4.0, margin=1.0)
     reused = LaneIndex(x, y, lanes=4, lane_width=4.0, margin=1.0, order=earlier)
     assert not torch.equal(earlier, fresh.order)
@@ -302,7 +371,13 @@ def test_lane_index_from_an_earlier_order_equals_a_fresh_sort():
 
 def test_lane_index_rejects_what_it_cannot_hold():
     with pytest.raises(ValueError, match="at most"):
-        LaneIndex(torch.zeros(1, MAX_VEHICLES + 1), torch.zeros(1, MAX_VEHICLES + 1), lanes=2, lane_width=4.0, margin=1.0)
+        LaneIndex(
+            torch.zeros(1, MAX_VEHICLES + 1),
+            torch.zeros(1, MAX_VEHICLES + 1),
+            lanes=2,
+            lane_width=4.0,
+            margin=1.0,
+        )
     with pytest.raises(ValueError, match="lane_width"):
         LaneIndex(torch.zeros(1, 3), torch.zeros(1, 3), lanes=2, lane_width=2.0, margin=1.0)
 
@@ -343,8 +418,13 @@ def test_state_has_the_contract_keys_and_consistent_values():
 def test_front_accel_is_the_front_vehicles_idm_braking():
     sim = TorchTrafficBackend(1, TrafficConfig(vehicles_count=2, lanes_count=1))
     sim.reset(torch.ones(1, dtype=torch.bool), torch.zeros(1, dtype=torch.int64))
-    _set(sim, x=[0.0, 50.0, 65.0], speed=[25.0, 22.0, 15.0], target_speed=[25.0, 22.0, 15.0],
-         delta=[4.0, 4.0, 4.0])
+    _set(
+        sim,
+        x=[0.0, 50.0, 65.0],
+        speed=[25.0, 22.0, 15.0],
+        target_speed=[25.0, 22.0, 15.0],
+        delta=[4.0, 4.0, 4.0],
+    )
     s = sim.state()
     d_star = 10.0 + 22.0 * 1.5 + 22.0 * 7.0 / (2 * math.sqrt(15.0))
     expected = max(3.0 * (1 - 1.0) - 3.0 * (d_star / 15.0) ** 2, -6.0)
@@ -393,13 +473,20 @@ def test_bad_input_raises_value_error():
 # ---------------------------------------------------------------- agreement with highway-env
 def _load_highway_env_state(sim: TorchTrafficBackend, env) -> None:
     vehicles = env.unwrapped.road.vehicles
-    _set(sim,
-         x=[v.position[0] for v in vehicles], y=[v.position[1] for v in vehicles],
-         speed=[v.speed for v in vehicles], heading=[v.heading for v in vehicles],
-         lane=[v.lane_index[2] for v in vehicles], target_lane=[v.target_lane_index[2] for v in vehicles],
-         target_speed=[v.target_speed for v in vehicles], delta=[getattr(v, "DELTA", 4.0) for v in vehicles],
-         timer=[getattr(v, "timer", 0.0) for v in vehicles], crashed=[v.crashed for v in vehicles],
-         speed_index=int(vehicles[0].speed_index))
+    _set(
+        sim,
+        x=[v.position[0] for v in vehicles],
+        y=[v.position[1] for v in vehicles],
+        speed=[v.speed for v in vehicles],
+        heading=[v.heading for v in vehicles],
+        lane=[v.lane_index[2] for v in vehicles],
+        target_lane=[v.target_lane_index[2] for v in vehicles],
+        target_speed=[v.target_speed for v in vehicles],
+        delta=[getattr(v, "DELTA", 4.0) for v in vehicles],
+        timer=[getattr(v, "timer", 0.0) for v in vehicles],
+        crashed=[v.crashed for v in vehicles],
+        speed_index=int(vehicles[0].speed_index),
+    )
 
 
 @pytest.mark.parametrize("seed", [0, 3])

@@ -1,5 +1,6 @@
 """The bias certificate: cue tables, the first-order estimator, the oracle imitators, and what the
 certificate says at s = 0 and as s grows in the biting preset."""
+
 from __future__ import annotations
 
 import pytest
@@ -20,7 +21,11 @@ from cil_torchrl.pipeline.collect import MASK_KEY, collect_episodes, episode_ret
 def test_cue_tables_count_and_fall_back_to_the_marginal():
     cue = torch.tensor([1, 1, 0, 1, 0, 0])
     tables = estimate_cue_tables(cue, {"naive": torch.tensor([0, 0, 0, 2, 2, 2])}, 2)
-    assert tables.tables["naive"].tolist() == [[1 / 3, 2 / 3], [0.5, 0.5], [2 / 3, 1 / 3]]  # cell 1 unseen
+    assert tables.tables["naive"].tolist() == [
+        [1 / 3, 2 / 3],
+        [0.5, 0.5],
+        [2 / 3, 1 / 3],
+    ]  # cell 1 unseen
     probs = tables.probabilities("naive", torch.tensor([0, 1, 7]))
     assert probs.tolist() == [[1 / 3, 2 / 3], [0.5, 0.5], [0.5, 0.5]]  # 1 and 7: the marginal
     with pytest.raises(ValueError, match="non-negative"):
@@ -41,35 +46,49 @@ def test_cue_tables_prior_keeps_every_cue_possible():
 def test_first_order_gap_by_hand():
     # two episodes of two steps; the cue changes the action only at step 0 of episode 0
     tables = CueTables(
-        {"causal": torch.tensor([[0.5, 0.5]], dtype=torch.float64),
-         "naive": torch.tensor([[0.8, 0.2], [0.2, 0.8]], dtype=torch.float64),
-         "behaviour": torch.tensor([[0.9, 0.1], [0.5, 0.5]], dtype=torch.float64)},
+        {
+            "causal": torch.tensor([[0.5, 0.5]], dtype=torch.float64),
+            "naive": torch.tensor([[0.8, 0.2], [0.2, 0.8]], dtype=torch.float64),
+            "behaviour": torch.tensor([[0.9, 0.1], [0.5, 0.5]], dtype=torch.float64),
+        },
         torch.tensor([0.5, 0.5], dtype=torch.float64),
     )
-    episodes = TensorDict({
-        "cue_value": torch.tensor([[0, 1], [1, 0]]),
-        "cue_actions": torch.tensor([[[3, 4], [2, 2]], [[1, 1], [0, 0]]]),
-        ("cue_cell", "causal"): torch.zeros(2, 2, dtype=torch.long),
-        ("cue_cell", "naive"): torch.tensor([[0, 1], [1, 0]]),
-        ("cue_cell", "behaviour"): torch.tensor([[0, 1], [1, 0]]),
-        ("next", "reward"): torch.tensor([[[10.0], [2.0]], [[4.0], [6.0]]]),
-        MASK_KEY: torch.ones(2, 2, dtype=torch.bool),
-    }, batch_size=[2, 2])
+    episodes = TensorDict(
+        {
+            "cue_value": torch.tensor([[0, 1], [1, 0]]),
+            "cue_actions": torch.tensor([[[3, 4], [2, 2]], [[1, 1], [0, 0]]]),
+            ("cue_cell", "causal"): torch.zeros(2, 2, dtype=torch.long),
+            ("cue_cell", "naive"): torch.tensor([[0, 1], [1, 0]]),
+            ("cue_cell", "behaviour"): torch.tensor([[0, 1], [1, 0]]),
+            ("next", "reward"): torch.tensor([[[10.0], [2.0]], [[4.0], [6.0]]]),
+            MASK_KEY: torch.ones(2, 2, dtype=torch.bool),
+        },
+        batch_size=[2, 2],
+    )
     # step (0, 0): cue 0 gives action 3 only; weight (0.5 - 0.8) / 0.9; centred return-to-go
     # 12 - mean(12, 10) = 1; every other step's action does not depend on the cue: weight 0
     expected = torch.tensor([(0.5 - 0.8) / 0.9 * 1.0, 0.0], dtype=torch.float64)
     assert torch.allclose(first_order_gap(episodes, tables), expected)
 
 
-@pytest.mark.parametrize("make", [
-    lambda: HighwayEnv(horizon=6, batch_size=[16], backend="torch", seed=5, preset="confounded"),
-    lambda: SingleStepHighwayEnv(batch_size=[64], backend="torch", seed=5, preset="confounded"),
-])
+@pytest.mark.parametrize(
+    "make",
+    [
+        lambda: HighwayEnv(
+            horizon=6, batch_size=[16], backend="torch", seed=5, preset="confounded"
+        ),
+        lambda: SingleStepHighwayEnv(batch_size=[64], backend="torch", seed=5, preset="confounded"),
+    ],
+)
 def test_oracle_with_the_true_cue_is_the_expert(make):
     env = make()
-    expert = collect_episodes(env, env.expert_policy(), 32 if env.horizon > 1 else 64, progress=False)
+    expert = collect_episodes(
+        env, env.expert_policy(), 32 if env.horizon > 1 else 64, progress=False
+    )
     env = make()
-    oracle = collect_episodes(env, OracleImitator(env, "expert"), 32 if env.horizon > 1 else 64, progress=False)
+    oracle = collect_episodes(
+        env, OracleImitator(env, "expert"), 32 if env.horizon > 1 else 64, progress=False
+    )
     assert torch.equal(oracle["action"], expert["action"])
     assert torch.equal(episode_returns(oracle), episode_returns(expert))
 
@@ -84,8 +103,14 @@ def test_oracle_rejects_bad_views():
 
 def _certificate(strength: float, horizon: int = 6, episodes: int = 256):
     def make_env(seed: int):
-        return HighwayEnv(horizon=horizon, batch_size=[128], backend="torch", seed=seed, preset="confounded",
-                          confounding_strength=strength)
+        return HighwayEnv(
+            horizon=horizon,
+            batch_size=[128],
+            backend="torch",
+            seed=seed,
+            preset="confounded",
+            confounding_strength=strength,
+        )
 
     return certify(make_env, episodes=episodes, eval_episodes=episodes)
 

@@ -1,4 +1,5 @@
 """The ``>>>`` examples in the evaluation modules run and give the documented output."""
+
 from __future__ import annotations
 
 import doctest

@@ -1,4 +1,5 @@
 """Loggers: CSV files, an offline wandb run read back from disk, and the error paths."""
+
 from __future__ import annotations
 
 import csv
@@ -21,7 +22,11 @@ RESULTS = {
     "causal": {"mean_return": 8.5, "ci95": [8.0, 9.0], "n_seeds": 3, "n_episodes": 150, "tv": 0.05},
     "naive": {"mean_return": 6.0, "ci95": [float("nan"), float("nan")], "n_seeds": 1, "tv": 0.2},
 }
-CONFIG = {"env": "highway", "z_sets": {"X0": frozenset({"D0", "L0"})}, "train": {"lr": 1e-3, "epochs": 3}}
+CONFIG = {
+    "env": "highway",
+    "z_sets": {"X0": frozenset({"D0", "L0"})},
+    "train": {"lr": 1e-3, "epochs": 3},
+}
 LOSSES = {"causal/train_loss": [0.9, 0.5, 0.25], "naive/train_loss": [1.0, 0.6, 0.4]}
 
 
@@ -58,7 +63,11 @@ class TestCSV:
         with (run / "tables" / "comparison.csv").open() as handle:
             table = list(csv.DictReader(handle))
         assert [row["method"] for row in table] == ["expert", "causal", "naive"]
-        assert table[1]["mean_return"] == "8.5" and table[1]["ci95_lo"] == "8.0" and table[1]["tv"] == "0.05"
+        assert (
+            table[1]["mean_return"] == "8.5"
+            and table[1]["ci95_lo"] == "8.0"
+            and table[1]["tv"] == "0.05"
+        )
         assert table[2]["ci95_lo"] == "" and table[0]["l1"] == ""  # NaN / missing -> empty cell
         with (run / "histograms" / "eval" / "steering_0.csv").open() as handle:
             hist = list(csv.DictReader(handle))
@@ -78,7 +87,9 @@ class TestCSV:
         from tensordict import TensorDict
 
         dash = Dashboard.create("csv", "exp", tmp_path)
-        losses = TensorDict({"causal": {"loss_bc": torch.tensor(0.75)}, "loss_total": torch.tensor(1.5)})
+        losses = TensorDict(
+            {"causal": {"loss_bc": torch.tensor(0.75)}, "loss_total": torch.tensor(1.5)}
+        )
         dash.log_scalars(losses, step=4)
         dash.finish()
         assert (tmp_path / "exp" / "scalars" / "causal" / "loss_bc.csv").read_text() == "4,0.75\n"
@@ -125,6 +136,7 @@ def test_unknown_kind_and_misplaced_wandb_arguments(tmp_path):
 
 def test_tensorboard_missing_names_the_extra(tmp_path, monkeypatch):
     real_find_spec = importlib.util.find_spec
+
     def find_spec(name, *args):
         return None if name == "tensorboard" else real_find_spec(name, *args)
 
@@ -190,9 +202,13 @@ class TestWandbOffline:
         for record in records:
             if record.WhichOneof("record_type") == "history":
                 items = record.history.item
-                history.append({i.key or "/".join(i.nested_key): json.loads(i.value_json) for i in items})
+                history.append(
+                    {i.key or "/".join(i.nested_key): json.loads(i.value_json) for i in items}
+                )
         for name, values in LOSSES.items():
-            logged = [(row[name.rsplit("/", 1)[0] + "/step"], row[name]) for row in history if name in row]
+            logged = [
+                (row[name.rsplit("/", 1)[0] + "/step"], row[name]) for row in history if name in row
+            ]
             assert logged == list(enumerate(values))
         summary = {}
         for record in records:
@@ -203,7 +219,9 @@ class TestWandbOffline:
         config = {}
         for record in records:
             if record.WhichOneof("record_type") in ("config", "run"):
-                items = record.config.update if record.HasField("config") else record.run.config.update
+                items = (
+                    record.config.update if record.HasField("config") else record.run.config.update
+                )
                 config.update({item.key: json.loads(item.value_json) for item in items})
         # TorchRL's log_env_packages=True would overwrite config["env"] with the package list
         assert config["env"] == "highway"
@@ -211,7 +229,9 @@ class TestWandbOffline:
         assert config["train"] == {"lr": 1e-3, "epochs": 3}
         (histogram,) = [row for row in history if "eval/steering/values" in row]
         assert histogram["eval/steering/values"] == [1, 2, 1, 1] and histogram["eval/step"] == 0
-        assert histogram["eval/steering/bins"][0] == -0.5 and len(histogram["eval/steering/bins"]) == 5
+        assert (
+            histogram["eval/steering/bins"][0] == -0.5 and len(histogram["eval/steering/bins"]) == 5
+        )
         (image,) = [row for row in history if "plots/returns/path" in row]
         assert image["plots/returns/_type"] == "image-file"
 

@@ -1,4 +1,5 @@
 """The TensorBoard dashboard writes readable event files (scalars, histograms, images)."""
+
 from __future__ import annotations
 
 import matplotlib
@@ -24,7 +25,9 @@ def test_tensorboard_dashboard_round_trip(tmp_path):
     dash.log_image("returns_plot", tmp_path / "plot.png", step=0)
     table = dash.log_table("comparison", [{"method": "causal", "mean_return": 1.5}])
     dash.finish()
-    events = EventAccumulator(str(dash.run_dir), size_guidance={"images": 0, "histograms": 0, "scalars": 0})
+    events = EventAccumulator(
+        str(dash.run_dir), size_guidance={"images": 0, "histograms": 0, "scalars": 0}
+    )
     events.Reload()
     tags = events.Tags()
     values = [e.value for e in events.Scalars("causal/train_loss")]

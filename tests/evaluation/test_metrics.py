@@ -1,4 +1,5 @@
 """Metric values against hand-computed examples and closed forms (no scipy)."""
+
 from __future__ import annotations
 
 import json
@@ -50,11 +51,18 @@ class TestTCritical:
     @pytest.mark.parametrize("df", [1, 2, 4])
     @pytest.mark.parametrize("confidence", [0.9, 0.95, 0.99])
     def test_matches_closed_forms(self, df, confidence):
-        assert t_critical_value(df, confidence) == pytest.approx(_t_closed_form(df, confidence), rel=1e-12)
+        assert t_critical_value(df, confidence) == pytest.approx(
+            _t_closed_form(df, confidence), rel=1e-12
+        )
 
     def test_table_values(self):
         # standard t-table entries (two-sided 95 %)
-        for df, expected in [(3, 3.182446305), (9, 2.262157163), (29, 2.045229642), (100, 1.983971519)]:
+        for df, expected in [
+            (3, 3.182446305),
+            (9, 2.262157163),
+            (29, 2.045229642),
+            (100, 1.983971519),
+        ]:
             assert t_critical_value(df) == pytest.approx(expected, abs=1e-9)
 
     def test_large_df_tends_to_normal_and_is_continuous(self):
@@ -68,7 +76,9 @@ class TestTCritical:
         values = [t_critical_value(df) for df in range(1, 60)]
         assert all(a > b for a, b in zip(values, values[1:]))
 
-    @pytest.mark.parametrize("df, confidence", [(0, 0.95), (1.5, 0.95), (True, 0.95), (3, 1.0), (3, 0.0)])
+    @pytest.mark.parametrize(
+        "df, confidence", [(0, 0.95), (1.5, 0.95), (True, 0.95), (3, 1.0), (3, 0.0)]
+    )
     def test_rejects_bad_arguments(self, df, confidence):
         with pytest.raises(ValueError):
             t_critical_value(df, confidence)
@@ -86,7 +96,9 @@ class TestMeanCI95:
         data = [2.0, 4.0, 4.0, 5.0, 10.0]  # mean 5, s^2 = (9+1+1+0+25)/4 = 9
         stats = mean_ci95(data)
         assert stats["std"] == pytest.approx(3.0)
-        assert stats["half_width"] == pytest.approx(_t_closed_form(4, 0.95) * 3.0 / math.sqrt(5), rel=1e-12)
+        assert stats["half_width"] == pytest.approx(
+            _t_closed_form(4, 0.95) * 3.0 / math.sqrt(5), rel=1e-12
+        )
 
     def test_single_value_has_nan_interval(self):
         stats = mean_ci95([7.5])
@@ -115,7 +127,7 @@ class TestMeanCI95:
         gen = torch.Generator().manual_seed(0)
         samples = 3.0 + 2.0 * torch.randn(5, 4000, generator=gen, dtype=torch.float64)
         lo, hi = (torch.tensor(v) for v in mean_ci95(samples, dim=0)["ci95"])
-        coverage = ((lo <= 3.0) & (3.0 <= hi)).double().mean().item()
+        coverage = ((lo <= 3.0) & (hi >= 3.0)).double().mean().item()
         assert 0.935 < coverage < 0.965
 
     @pytest.mark.parametrize("bad", [[], [1.0, float("nan")], [[1.0, 2.0], [3.0]], ["a", "b"]])
@@ -179,10 +191,14 @@ class TestPairedGap:
         # a seed effect shared by both methods cancels: constant difference -> zero width
         seed_effect = torch.tensor([0.0, 10.0, -7.0, 3.0])
         gap = paired_gap(seed_effect + 2.0, seed_effect)
-        assert gap["mean"] == pytest.approx(2.0) and gap["half_width"] == pytest.approx(0.0, abs=1e-12)
+        assert gap["mean"] == pytest.approx(2.0) and gap["half_width"] == pytest.approx(
+            0.0, abs=1e-12
+        )
 
     def test_episode_matrices_are_averaged_per_seed(self):
-        gap = paired_gap(torch.tensor([[1.0, 3.0], [5.0, 7.0]]), torch.tensor([[0.0, 0.0], [1.0, 1.0]]))
+        gap = paired_gap(
+            torch.tensor([[1.0, 3.0], [5.0, 7.0]]), torch.tensor([[0.0, 0.0], [1.0, 1.0]])
+        )
         assert gap["per_seed"] == [2.0, 5.0]
 
     def test_rejects_unpaired(self):
@@ -249,7 +265,12 @@ class TestHistograms:
 
     @pytest.mark.parametrize(
         "values, n, match",
-        [([0, 3], 3, r"\[0, 2\]"), ([-1, 0], 3, r"\[0, 2\]"), ([0.5], 2, "integer"), ([0], 0, "positive")],
+        [
+            ([0, 3], 3, r"\[0, 2\]"),
+            ([-1, 0], 3, r"\[0, 2\]"),
+            ([0.5], 2, "integer"),
+            ([0], 0, "positive"),
+        ],
     )
     def test_rejects_bad_categories(self, values, n, match):
         with pytest.raises(ValueError, match=match):
@@ -338,7 +359,9 @@ class TestActionVariation:
         assert _only_json_types(v)
 
     def test_continuous_vector_actions_and_mask(self):
-        actions = torch.tensor([[[1.0, 0.0], [3.0, 2.0]], [[5.0, 4.0], [100.0, 100.0]]])  # [E=2, T=2, D=2]
+        actions = torch.tensor(
+            [[[1.0, 0.0], [3.0, 2.0]], [[5.0, 4.0], [100.0, 100.0]]]
+        )  # [E=2, T=2, D=2]
         w = torch.tensor([[1, 1], [0, 0]])
         mask = torch.tensor([[True, True], [True, False]])
         v = continuous_action_variation(actions, w, mask=mask)

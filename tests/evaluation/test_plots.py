@@ -1,4 +1,5 @@
 """Every figure function writes a real, non-trivial PNG and rejects malformed input."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -52,7 +53,9 @@ def data():
 
 
 def test_returns(tmp_path, data):
-    path = plots.plot_returns(data["returns"], tmp_path / "nested" / "returns.png", title="Highway (Fig. 8)")
+    path = plots.plot_returns(
+        data["returns"], tmp_path / "nested" / "returns.png", title="Highway (Fig. 8)"
+    )
     _check_png(path, tmp_path / "nested" / "returns.png")
 
 
@@ -62,7 +65,9 @@ def test_returns_accepts_mean_key_and_null_ci(tmp_path):
 
 
 def test_confusion_matrices(tmp_path, data):
-    path = plots.plot_confusion_matrices(data["confusion"], tmp_path / "cm.png", action_names=ACTIONS)
+    path = plots.plot_confusion_matrices(
+        data["confusion"], tmp_path / "cm.png", action_names=ACTIONS
+    )
     pixels = _check_png(path, tmp_path / "cm.png")
     assert pixels.shape[1] > pixels.shape[0]  # side by side
     counts = {m: cm["counts"] for m, cm in data["confusion"].items()}
@@ -77,7 +82,9 @@ def test_confusion_matrix_with_unseen_action(tmp_path):
 
 
 def test_action_variation(tmp_path, data):
-    path = plots.plot_action_variation(data["variation"], tmp_path / "var.png", action_names=ACTIONS)
+    path = plots.plot_action_variation(
+        data["variation"], tmp_path / "var.png", action_names=ACTIONS
+    )
     _check_png(path, tmp_path / "var.png")
 
 
@@ -91,10 +98,18 @@ def test_histograms(tmp_path, data):
 def test_learning_curves(tmp_path):
     epochs = np.arange(25)
     curves = {
-        "causal": {"train": np.exp(-epochs / 5).tolist(), "val": (np.exp(-epochs / 6) + 0.05).tolist()},
-        "naive": {"train": np.exp(-epochs / 4).tolist(), "val": (np.exp(-epochs / 5) + 0.1).tolist()},
+        "causal": {
+            "train": np.exp(-epochs / 5).tolist(),
+            "val": (np.exp(-epochs / 6) + 0.05).tolist(),
+        },
+        "naive": {
+            "train": np.exp(-epochs / 4).tolist(),
+            "val": (np.exp(-epochs / 5) + 0.1).tolist(),
+        },
     }
-    _check_png(plots.plot_learning_curves(curves, tmp_path / "lc.png", log_y=True), tmp_path / "lc.png")
+    _check_png(
+        plots.plot_learning_curves(curves, tmp_path / "lc.png", log_y=True), tmp_path / "lc.png"
+    )
 
 
 def test_strength_sweep(tmp_path):
@@ -102,7 +117,9 @@ def test_strength_sweep(tmp_path):
     strengths = [0.0, 0.25, 0.5, 0.75, 1.0]
     gaps = [metrics.paired_gap(gen.normal(10 * s, 1, 4), gen.normal(0, 1, 4)) for s in strengths]
     series = {"causal - naive": gaps}
-    _check_png(plots.plot_strength_sweep(strengths, series, tmp_path / "sweep.png"), tmp_path / "sweep.png")
+    _check_png(
+        plots.plot_strength_sweep(strengths, series, tmp_path / "sweep.png"), tmp_path / "sweep.png"
+    )
 
 
 def test_causal_diagram_uses_the_objects_draw(tmp_path):
@@ -142,14 +159,19 @@ def test_method_colours_are_fixed():
         (lambda p: plots.plot_returns({"a": {"mean_return": 1.0}}, p), "ci95"),
         (lambda p: plots.plot_confusion_matrices({"a": [[1, 0, 0], [0, 1, 0]]}, p), "square"),
         (lambda p: plots.plot_confusion_matrices({"a": np.eye(2), "b": np.eye(3)}, p), "2 x 2"),
-        (lambda p: plots.plot_confusion_matrices({"a": np.eye(2)}, p, action_names=["x"]), "action_names"),
+        (
+            lambda p: plots.plot_confusion_matrices({"a": np.eye(2)}, p, action_names=["x"]),
+            "action_names",
+        ),
         (lambda p: plots.plot_action_variation({"a": [0.1, 0.2], "b": [0.1]}, p), "2 values"),
         (lambda p: plots.plot_histograms({"a": [0.5, 0.5]}, p, distance="kl"), "distance"),
         (lambda p: plots.plot_histograms({"a": [0.5, 0.5], "b": [1.0]}, p), "bins"),
         (lambda p: plots.plot_learning_curves({"a": [0.1, 0.2]}, p), "split"),
         (lambda p: plots.plot_learning_curves({"a": {"train": []}}, p), "non-empty"),
         (
-            lambda p: plots.plot_strength_sweep([0.0, 1.0], {"g": [{"mean": 1.0, "ci95": [0, 2]}]}, p),
+            lambda p: plots.plot_strength_sweep(
+                [0.0, 1.0], {"g": [{"mean": 1.0, "ci95": [0, 2]}]}, p
+            ),
             "2 strengths",
         ),
         (lambda p: plots.plot_causal_diagram(object(), p), "draw"),
@@ -166,7 +188,9 @@ def test_causal_diagram_of_identify(tmp_path):
     from cil_torchrl.identify import CausalDiagram
 
     diagram = CausalDiagram(
-        directed=[("Z", "X"), ("X", "Y"), ("U", "W"), ("U", "Y")], bidirected=[("Z", "Y")], latent=["U"]
+        directed=[("Z", "X"), ("X", "Y"), ("U", "W"), ("U", "Y")],
+        bidirected=[("Z", "Y")],
+        latent=["U"],
     )
     path = plots.plot_causal_diagram(diagram, tmp_path / "graph.png", title="single step")
     _check_png(path, tmp_path / "graph.png")

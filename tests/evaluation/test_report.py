@@ -1,4 +1,5 @@
 """results.json round trip, schema errors, corrupt files, the summary and the terminal table."""
+
 from __future__ import annotations
 
 import copy
@@ -205,29 +206,59 @@ class TestLoadErrors:
 class TestCertificate:
     def test_rendered_and_validated(self, results, tmp_path):
         estimate = {"mean": 5.0, "ci95": [1.0, 9.0]}
-        cert = {k: dict(estimate) for k in ("first_order", "oracle_causal", "oracle_naive", "oracle_gap")}
-        with_cert = {**results, "certificate": {**cert, "cue": "I", "episodes": 4, "eval_episodes": 4}}
-        assert "oracle gap (causal - naive, paired over episodes): 5 [1, 9]" in format_table(with_cert)
+        cert = {
+            k: dict(estimate)
+            for k in ("first_order", "oracle_causal", "oracle_naive", "oracle_gap")
+        }
+        with_cert = {
+            **results,
+            "certificate": {**cert, "cue": "I", "episodes": 4, "eval_episodes": 4},
+        }
+        assert "oracle gap (causal - naive, paired over episodes): 5 [1, 9]" in format_table(
+            with_cert
+        )
         text = write_summary(tmp_path, with_cert).read_text()
         assert "## Bias certificate (before training)" in text and "cue `I`" in text
-        broken = {**with_cert, "certificate": {**cert, "oracle_gap": {"mean": 20.0, "ci95": [1.0, 9.0]}}}
+        broken = {
+            **with_cert,
+            "certificate": {**cert, "oracle_gap": {"mean": 20.0, "ci95": [1.0, 9.0]}},
+        }
         with pytest.raises(ValueError, match=r"results\['certificate'\]\['oracle_gap'\]"):
             validate_results(to_jsonable(broken))
         with pytest.raises(ValueError, match="missing the estimate 'first_order'"):
-            validate_results(to_jsonable({**results, "certificate": {k: v for k, v in cert.items() if k != "first_order"}}))
+            validate_results(
+                to_jsonable(
+                    {
+                        **results,
+                        "certificate": {k: v for k, v in cert.items() if k != "first_order"},
+                    }
+                )
+            )
 
 
 class TestRendering:
     def test_format_table(self, results):
         table = format_table(results)
         lines = table.splitlines()
-        assert lines[0].split() == ["method", "mean", "return", "95%", "CI", "seeds", "episodes", "L1", "TV"]
+        assert lines[0].split() == [
+            "method",
+            "mean",
+            "return",
+            "95%",
+            "CI",
+            "seeds",
+            "episodes",
+            "L1",
+            "TV",
+        ]
         causal = next(line for line in lines if line.startswith("causal"))
         assert "969.7" in causal and "0.1016" in causal and "0.2032" in causal
         assert causal.split()[-4:-2] == ["3", "6"]  # seeds, episodes
         gan = next(line for line in lines if line.startswith("gan"))
         assert "800" in gan and gan.split()[2] == "n/a"  # no interval
-        assert lines[-1].startswith("causal - naive (paired over 3 seeds): 192 [")  # diffs 195, 186, 195
+        assert lines[-1].startswith(
+            "causal - naive (paired over 3 seeds): 192 ["
+        )  # diffs 195, 186, 195
         assert lines[-1].endswith("(significant: the interval excludes 0)")
         column = lines[0].index("mean return")  # columns are aligned
         assert all(line[column - 2 : column] == "  " and line[column] != " " for line in lines[1:5])

@@ -4,6 +4,7 @@ Nothing here uses the package's own separation code: graphs go through networkx
 (``is_d_separator`` on the latent-root DAG, pi-backdoor.md §1.1) and distributions are
 enumerated exactly with numpy.
 """
+
 from __future__ import annotations
 
 import itertools
@@ -17,8 +18,16 @@ from cil_torchrl.identify import CausalDiagram
 
 
 # ---------------------------------------------------------------------------- random diagrams
-def random_diagram(rng: random.Random, *, n_observed=(3, 6), n_latent=(0, 2), p_edge=(0.25, 0.55),
-                   p_bi=(0.15, 0.45), n_actions=(1, 3), max_bidirected: int = 4) -> tuple[CausalDiagram, list[str], str]:
+def random_diagram(
+    rng: random.Random,
+    *,
+    n_observed=(3, 6),
+    n_latent=(0, 2),
+    p_edge=(0.25, 0.55),
+    p_bi=(0.15, 0.45),
+    n_actions=(1, 3),
+    max_bidirected: int = 4,
+) -> tuple[CausalDiagram, list[str], str]:
     """A random ADMG with explicit latents; returns ``(diagram, actions, outcome)``.
 
     Names are letters in a shuffled order (so the order is never alphabetical); the outcome is
@@ -32,7 +41,9 @@ def random_diagram(rng: random.Random, *, n_observed=(3, 6), n_latent=(0, 2), p_
     rng.shuffle(letters)
     names = letters[:n] + ["Y"]
     pe, pb = rng.uniform(*p_edge), rng.uniform(*p_bi)
-    directed = [(names[i], names[j]) for i in range(n + 1) for j in range(i + 1, n + 1) if rng.random() < pe]
+    directed = [
+        (names[i], names[j]) for i in range(n + 1) for j in range(i + 1, n + 1) if rng.random() < pe
+    ]
     pool = names[:n]
     latent = set(rng.sample(pool, k_lat)) | {"Y"}
     observed = [v for v in pool if v not in latent]
@@ -67,7 +78,9 @@ def latent_root_dag(g: CausalDiagram, *, cut_in=(), cut_out=(), extra=()) -> nx.
     return d
 
 
-def nx_sequential_holds(g: CausalDiagram, actions: Sequence[str], outcome, z_sets: Mapping[str, set]) -> dict[str, bool]:
+def nx_sequential_holds(
+    g: CausalDiagram, actions: Sequence[str], outcome, z_sets: Mapping[str, set]
+) -> dict[str, bool]:
     """K21 Def. 2.3 by the book, per action: one networkx graph copy and one d-separation test each.
 
     Action ``X_i`` holds iff its set is admissible (observed, before ``X_i``) and, in ``G'_i``,
@@ -81,7 +94,7 @@ def nx_sequential_holds(g: CausalDiagram, actions: Sequence[str], outcome, z_set
         if any(g.index(v) >= g.index(x) or v in g.latent for v in z):
             out[x] = False
             continue
-        later = actions[i + 1:]
+        later = actions[i + 1 :]
         extra = [(v, a) for a in later for v in z_sets[a]]
         gi = latent_root_dag(g, cut_in=later, extra=extra)
         if not any(nx.has_path(gi, x, y) for y in ys):
@@ -92,7 +105,9 @@ def nx_sequential_holds(g: CausalDiagram, actions: Sequence[str], outcome, z_set
     return out
 
 
-def nx_check_sequential(g: CausalDiagram, actions: Sequence[str], outcome, z_sets: Mapping[str, set]) -> bool:
+def nx_check_sequential(
+    g: CausalDiagram, actions: Sequence[str], outcome, z_sets: Mapping[str, set]
+) -> bool:
     """K21 Def. 2.3 by the book: every action of :func:`nx_sequential_holds` holds."""
     return all(nx_sequential_holds(g, actions, outcome, z_sets).values())
 
@@ -107,7 +122,9 @@ def subsets(items: Sequence[str]):
     return (set(c) for k in range(len(items) + 1) for c in itertools.combinations(items, k))
 
 
-def all_sequential_solutions(g: CausalDiagram, actions: Sequence[str], outcome) -> list[dict[str, set]]:
+def all_sequential_solutions(
+    g: CausalDiagram, actions: Sequence[str], outcome
+) -> list[dict[str, set]]:
     """Every combination of admissible sets that satisfies Def. 2.3 (networkx checker)."""
     actions = sorted(actions, key=g.index)
     spaces = [list(subsets(admissible(g, a, outcome))) for a in actions]
@@ -140,7 +157,9 @@ class BinaryScm:
             parents[b].append(col[("U", k)])
         self.col = col
         self.parents = {v: sorted(ps) for v, ps in parents.items()}
-        self.tables = {v: rng.uniform(low, 1 - low, size=2 ** len(self.parents[v])) for v in self.vars}
+        self.tables = {
+            v: rng.uniform(low, 1 - low, size=2 ** len(self.parents[v])) for v in self.vars
+        }
         n = len(self.vars)
         if n > 16:
             raise ValueError(f"{n} binary variables are too many to enumerate exactly")
@@ -152,7 +171,11 @@ class BinaryScm:
             key |= self.assign[:, c].astype(np.int64) << k
         return key
 
-    def joint(self, policies: Mapping[str, np.ndarray] | None = None, inputs: Mapping[str, Sequence[str]] | None = None) -> np.ndarray:
+    def joint(
+        self,
+        policies: Mapping[str, np.ndarray] | None = None,
+        inputs: Mapping[str, Sequence[str]] | None = None,
+    ) -> np.ndarray:
         """Probability of every assignment; ``policies[x][key(z)] = π(x=1 | z)`` replaces ``x``'s mechanism."""
         prob = np.ones(len(self.assign))
         for v in self.vars:
@@ -176,7 +199,9 @@ class BinaryScm:
         for x, z in z_sets.items():
             z = sorted(z, key=self.g.index)
             key = self._key([self.col[v] for v in z])
-            both = np.bincount(key, weights=expert * self.assign[:, self.col[x]], minlength=2 ** len(z))
+            both = np.bincount(
+                key, weights=expert * self.assign[:, self.col[x]], minlength=2 ** len(z)
+            )
             alone = np.bincount(key, weights=expert, minlength=2 ** len(z))
             policies[x] = both / alone
             inputs[x] = z

@@ -1,4 +1,5 @@
 """The 26 verified cases of docs/pi-backdoor.md §6 (tests/data/pi_backdoor_cases.json), asserted per §6.4."""
+
 from __future__ import annotations
 
 import itertools
@@ -28,7 +29,9 @@ def cases(pi_backdoor_cases_path):
 
 
 def _diagram(c) -> CausalDiagram:
-    return CausalDiagram(c["directed"], bidirected=c["bidirected"], latent=c["latent"], order=c["order"])
+    return CausalDiagram(
+        c["directed"], bidirected=c["bidirected"], latent=c["latent"], order=c["order"]
+    )
 
 
 def _names() -> list[str]:
@@ -99,8 +102,15 @@ def test_sequential_case(cases, name):
             assert not nx_check_sequential(g, c["X"], c["Y"], {**shrunk.z_sets, a: za - {v}})
 
 
-@pytest.mark.parametrize("name", ["R1_needs_cut_own_out", "R2_needs_parents", "R3_needs_cut_future",
-                                  "R4_needs_parents_even_with_cut"])
+@pytest.mark.parametrize(
+    "name",
+    [
+        "R1_needs_cut_own_out",
+        "R2_needs_parents",
+        "R3_needs_cut_future",
+        "R4_needs_parents_even_with_cut",
+    ],
+)
 def test_literal_hvc_failures_are_imitable(cases, name):
     c = cases[name]
     assert c["findox_literal_imitable"] is False
@@ -117,6 +127,8 @@ def test_oracle_agrees_with_ground_truth(cases, name):
         r = find_sequential_pi_backdoor(g, actions, y)
         assert max_gap(g, r.z_sets, y, seeds=range(3)) < 1e-9
         return
-    spaces = [list(subsets([v for v in g.order[: g.index(a)] if v not in g.latent])) for a in actions]
+    spaces = [
+        list(subsets([v for v in g.order[: g.index(a)] if v not in g.latent])) for a in actions
+    ]
     for combo in itertools.product(*spaces):
         assert max_gap(g, dict(zip(actions, combo)), y, seeds=range(4)) > 1e-4

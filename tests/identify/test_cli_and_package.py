@@ -1,4 +1,5 @@
 """The ``cil-torchrl identify`` subcommand, import purity, and the runnable docstring examples."""
+
 from __future__ import annotations
 
 import doctest
@@ -25,7 +26,11 @@ def test_list_examples(capsys):
 
 def test_example_sequential_highway(capsys):
     code, out, _ = run(capsys, "--example", "highway_sequential")
-    assert code == 0 and "Z[X1] = {D0, L0, A0, B0, X0, D1, L1, A1, B1}" in out and "W" not in out.split("reason")[0]
+    assert (
+        code == 0
+        and "Z[X1] = {D0, L0, A0, B0, X0, D1, L1, A1, B1}" in out
+        and "W" not in out.split("reason")[0]
+    )
 
 
 def test_not_imitable_exit_one_with_reason_and_surrogate(capsys):
@@ -38,7 +43,9 @@ def test_graph_file_and_json(tmp_path, capsys):
 
     path = tmp_path / "g.json"
     path.write_text(load_example("k21_fig2c").diagram.to_json())
-    code, out, _ = run(capsys, "--graph", str(path), "--actions", "X1,X2", "--outcome", "Y", "--json")
+    code, out, _ = run(
+        capsys, "--graph", str(path), "--actions", "X1,X2", "--outcome", "Y", "--json"
+    )
     doc = json.loads(out)
     assert code == 0 and doc["imitable"] and doc["z_sets"] == {"X1": [], "X2": ["Z"]}
     code, out, _ = run(capsys, "--graph", str(path), "--actions", "X1", "--outcome", "Y", "--json")
@@ -72,12 +79,25 @@ def test_malformed_graph_file(tmp_path, capsys):
 
 
 def test_identify_never_imports_torch():
-    code = "import sys, cil_torchrl.identify, cil_torchrl.cli.identify; print('torch' in sys.modules)"
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    code = (
+        "import sys, cil_torchrl.identify, cil_torchrl.cli.identify; print('torch' in sys.modules)"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True
+    ).stdout
     assert out.strip() == "False"
 
 
-MODULES = ["diagram", "result", "single_step", "sequential", "surrogate", "unroll", "drawing", "_examples"]
+MODULES = [
+    "diagram",
+    "result",
+    "single_step",
+    "sequential",
+    "surrogate",
+    "unroll",
+    "drawing",
+    "_examples",
+]
 
 
 @pytest.mark.parametrize("name", MODULES)

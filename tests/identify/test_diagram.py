@@ -1,4 +1,5 @@
 """CausalDiagram: validation, kinship, districts, projection, surgery, m-separation, I/O."""
+
 from __future__ import annotations
 
 import json
@@ -26,17 +27,36 @@ HIGHD = dict(
         (dict(directed=[("a", "b"), ("b", "a")], order=["a", "b"]), "cycle"),
         (dict(directed=[("a", "a")]), "self-loop on 'a'"),
         (dict(directed=[("a", "b")], bidirected=[("b", "b")]), "self-loop on 'b'"),
-        (dict(directed=[("a", "b")], bidirected=[("a", "q")]), "unknown node(s) ['q'] in bidirected"),
+        (
+            dict(directed=[("a", "b")], bidirected=[("a", "q")]),
+            "unknown node(s) ['q'] in bidirected",
+        ),
         (dict(directed=[("a", "b")], latent=["q"]), "unknown node(s) ['q'] in latent"),
-        (dict(directed=[("a", "b")], time={"a": 0, "b": 1, "q": 2}), "unknown node(s) ['q'] in time"),
+        (
+            dict(directed=[("a", "b")], time={"a": 0, "b": 1, "q": 2}),
+            "unknown node(s) ['q'] in time",
+        ),
         (dict(directed=[("a", "b")], time={"a": 0}), "time is missing node(s) ['b']"),
-        (dict(directed=[("a", "b")], time={"a": 0, "b": True}), "time of 'b' must be an int, got True (bool)"),
+        (
+            dict(directed=[("a", "b")], time={"a": 0, "b": True}),
+            "time of 'b' must be an int, got True (bool)",
+        ),
         (dict(directed=[("a", "b")], time={"a": 0, "b": 1.0}), "time of 'b' must be an int"),
         (dict(directed=[("a", "b")], time={"a": 1, "b": 0}), "points back in time"),
-        (dict(directed=[("a", "b")], order=["b", "a"]), "not topological: it reveals b before its parent a"),
+        (
+            dict(directed=[("a", "b")], order=["b", "a"]),
+            "not topological: it reveals b before its parent a",
+        ),
         (dict(directed=[("a", "b")], order=["a", "b", "a"]), "more than once: ['a']"),
         (dict(directed=[("a", "b")], order=["a"]), "order is missing node(s) ['b']"),
-        (dict(directed=[("a", "c"), ("b", "c")], time={"a": 1, "b": 0, "c": 1}, order=["a", "b", "c"]), "not sorted by time"),
+        (
+            dict(
+                directed=[("a", "c"), ("b", "c")],
+                time={"a": 1, "b": 0, "c": 1},
+                order=["a", "b", "c"],
+            ),
+            "not sorted by time",
+        ),
         (dict(directed=[("a", "b")], variables={"q": "Q"}), "unknown node(s) ['q'] in variables"),
         (dict(directed=[("a", "b")], variables={"a": ""}), "non-empty str"),
         (dict(directed=["ab"]), "must be a pair of node names"),
@@ -57,7 +77,9 @@ def test_isolated_nodes_come_from_order():
 
 
 def test_default_order_is_time_then_topological_then_name():
-    g = CausalDiagram([("b1", "a1"), ("c0", "b1"), ("z0", "a1")], time={"b1": 1, "a1": 1, "c0": 0, "z0": 0})
+    g = CausalDiagram(
+        [("b1", "a1"), ("c0", "b1"), ("z0", "a1")], time={"b1": 1, "a1": 1, "c0": 0, "z0": 0}
+    )
     assert g.order == ("c0", "z0", "b1", "a1")
     h = CausalDiagram([("B", "A"), ("A", "X"), ("B", "Y"), ("X", "Y")])
     assert h.order == ("B", "A", "X", "Y")
@@ -77,7 +99,9 @@ def test_result_is_independent_of_insertion_order():
 
 def test_accessors():
     g = CausalDiagram(**HIGHD, variables={"X": "ego"})
-    assert g.parents("X") == {"Z", "L"} and g.children("L") == {"X", "W"} and g.spouses("W") == {"Y"}
+    assert (
+        g.parents("X") == {"Z", "L"} and g.children("L") == {"X", "W"} and g.spouses("W") == {"Y"}
+    )
     assert g.latent == {"L", "Y"} and g.observed == {"W", "X", "Z"}
     assert g.before("X") == {"L", "W", "Z"} and g.index("X") == 3
     assert g.time_of("X") is None and g.variable_of("X") == "ego" and g.variable_of("Z") == "Z"
@@ -85,19 +109,30 @@ def test_accessors():
     with pytest.raises(ValueError, match="unknown node 'Q'"):
         g.parents("Q")
     assert g.ancestors("X") == {"Z", "L"} and g.ancestors("X", include_self=True) == {"Z", "L", "X"}
-    assert g.descendants("L") == {"X", "W", "Y"} and g.descendants(["Z"], include_self=True) == {"Z", "X", "Y"}
+    assert g.descendants("L") == {"X", "W", "Y"} and g.descendants(["Z"], include_self=True) == {
+        "Z",
+        "X",
+        "Y",
+    }
     assert g.ancestors(["X", "Z"]) == {"Z", "L"}  # a seed that is an ancestor of another seed stays
 
 
 def test_districts():
-    g = CausalDiagram([("a", "b"), ("c", "d")], bidirected=[("a", "c"), ("d", "e")], order=["a", "b", "c", "d", "e"])
+    g = CausalDiagram(
+        [("a", "b"), ("c", "d")],
+        bidirected=[("a", "c"), ("d", "e")],
+        order=["a", "b", "c", "d", "e"],
+    )
     assert g.districts() == (frozenset({"a", "c"}), frozenset({"b"}), frozenset({"d", "e"}))
 
 
 # ---------------------------------------------------------------------------- derived diagrams
 def test_latent_projection_of_explicit_latents():
     # U -> X, U -> S; X -> D -> W -> S -> Y with U, D, Y latent  ==>  X -> W -> S -> Y, X <-> S
-    g = CausalDiagram([("U", "X"), ("U", "S"), ("X", "D"), ("D", "W"), ("W", "S"), ("S", "Y")], latent=["U", "D", "Y"])
+    g = CausalDiagram(
+        [("U", "X"), ("U", "S"), ("X", "D"), ("D", "W"), ("W", "S"), ("S", "Y")],
+        latent=["U", "D", "Y"],
+    )
     h = g.latent_projection(["X", "W", "S", "Y"])
     assert set(h.directed) == {("X", "W"), ("W", "S"), ("S", "Y")}
     assert h.bidirected == (("X", "S"),) and h.latent == {"Y"}
@@ -106,8 +141,12 @@ def test_latent_projection_of_explicit_latents():
 
 def test_projection_chains_and_hyperedges():
     # a latent chain L1 -> L2 with children a, b, c: one confounder reaching all three
-    g = CausalDiagram([("L1", "L2"), ("L1", "a"), ("L2", "b"), ("L2", "c"), ("a", "L3"), ("L3", "c")],
-                      bidirected=[("L2", "d")], latent=["L1", "L2", "L3"], order=["L1", "L2", "a", "b", "L3", "c", "d"])
+    g = CausalDiagram(
+        [("L1", "L2"), ("L1", "a"), ("L2", "b"), ("L2", "c"), ("a", "L3"), ("L3", "c")],
+        bidirected=[("L2", "d")],
+        latent=["L1", "L2", "L3"],
+        order=["L1", "L2", "a", "b", "L3", "c", "d"],
+    )
     h = g.latent_projection()
     assert set(h.directed) == {("a", "c")}
     assert set(h.bidirected) == {("a", "b"), ("a", "c"), ("b", "c"), ("b", "d"), ("c", "d")}
@@ -130,7 +169,10 @@ def test_projection_preserves_m_separation():
 
 def test_mutilate_cuts_bidirected_as_incoming():
     g = CausalDiagram(**HIGHD)
-    assert g.mutilate(incoming=["W"]).bidirected == () and g.mutilate(incoming=["W"]).parents("W") == set()
+    assert (
+        g.mutilate(incoming=["W"]).bidirected == ()
+        and g.mutilate(incoming=["W"]).parents("W") == set()
+    )
     cut = g.mutilate(outgoing="X")
     assert cut.children("X") == set() and cut.bidirected == g.bidirected
     with pytest.raises(ValueError, match="unknown"):

@@ -1,4 +1,5 @@
 """Minimal views and per-action verdicts, against the networkx reference and the exact oracle."""
+
 from __future__ import annotations
 
 import random
@@ -9,8 +10,19 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import cil_torchrl.identify.sequential as sequential
-from cil_torchrl.identify import CausalDiagram, check_z_sets, find_sequential_pi_backdoor, shrink_z_sets
-from tests.identify._oracle import BinaryScm, admissible, nx_check_sequential, nx_sequential_holds, random_diagram
+from cil_torchrl.identify import (
+    CausalDiagram,
+    check_z_sets,
+    find_sequential_pi_backdoor,
+    shrink_z_sets,
+)
+from tests.identify._oracle import (
+    BinaryScm,
+    admissible,
+    nx_check_sequential,
+    nx_sequential_holds,
+    random_diagram,
+)
 
 
 def _assert_minimal(g, actions, y, z, seed):
@@ -34,7 +46,9 @@ def test_shrunk_sets_are_minimal(large, seed):
         return
     with pytest.MonkeyPatch.context() as patch:
         patch.setattr(sequential, "_LARGE_SET", large)
-        from_prefix = shrink_z_sets(g, actions, y, r.z_sets)  # the result's PrefixZSets, never materialised
+        from_prefix = shrink_z_sets(
+            g, actions, y, r.z_sets
+        )  # the result's PrefixZSets, never materialised
         from_dict = shrink_z_sets(g, actions, y, {a: set(z) for a, z in r.z_sets.items()})
     assert from_prefix == from_dict
     assert all(from_prefix[a] <= r.z_sets[a] for a in actions)
@@ -52,26 +66,44 @@ def test_check_z_sets_matches_networkx_action_by_action(seed):
         check = check_z_sets(g, actions, y, z)
         assert dict(check.holds) == expected
         failing = [a for a in sorted(actions, key=g.index) if not expected[a]]
-        assert check.valid == (not failing) and check.first_failure == (failing[0] if failing else None)
+        assert check.valid == (not failing) and check.first_failure == (
+            failing[0] if failing else None
+        )
         if failing:
-            assert check.reason.startswith(f"{failing[0]}: {failing[0]} ") and "is open given" in check.reason
+            assert (
+                check.reason.startswith(f"{failing[0]}: {failing[0]} ")
+                and "is open given" in check.reason
+            )
 
 
 def test_check_z_sets_names_inadmissible_nodes():
-    g = CausalDiagram([("X1", "W"), ("W", "X2"), ("X2", "Y"), ("Z", "Y")], bidirected=[("Z", "X1")],
-                      latent=["Y"], order=["X1", "Z", "W", "X2", "Y"])
+    g = CausalDiagram(
+        [("X1", "W"), ("W", "X2"), ("X2", "Y"), ("Z", "Y")],
+        bidirected=[("Z", "X1")],
+        latent=["Y"],
+        order=["X1", "Z", "W", "X2", "Y"],
+    )
     check = check_z_sets(g, ["X1", "X2"], "Y", {"X1": ["Z"], "X2": ["Z", "Y"]})
     assert dict(check.holds) == {"X1": False, "X2": False}
     assert check.reason == "X1: its set contains Z, which is not before it"
     assert check_z_sets(g, ["X1", "X2"], "Y", {"X1": [], "X2": ["Z", "Y"]}).reason == (
-        "X2: its set contains the latent node Y")
+        "X2: its set contains the latent node Y"
+    )
     assert check_z_sets(g, ["X1", "X2"], "Y", {"X1": [], "X2": ["Z"]}).to_dict() == {
-        "valid": True, "first_failure": None, "reason": "", "holds": {"X1": True, "X2": True}}
+        "valid": True,
+        "first_failure": None,
+        "reason": "",
+        "holds": {"X1": True, "X2": True},
+    }
 
 
 def test_shrink_refuses_invalid_sets_with_the_open_path():
-    g = CausalDiagram([("X1", "W"), ("W", "X2"), ("X2", "Y"), ("Z", "Y")], bidirected=[("Z", "X1")],
-                      latent=["Y"], order=["X1", "Z", "W", "X2", "Y"])
+    g = CausalDiagram(
+        [("X1", "W"), ("W", "X2"), ("X2", "Y"), ("Z", "Y")],
+        bidirected=[("Z", "X1")],
+        latent=["Y"],
+        order=["X1", "Z", "W", "X2", "Y"],
+    )
     with pytest.raises(ValueError, match=r"X2: X2 <- W <- X1 <-> Z -> Y is open given \{\}"):
         shrink_z_sets(g, ["X1", "X2"], "Y", {"X1": [], "X2": []})
 

@@ -1,4 +1,5 @@
 """Sequential π-backdoor: oracle, brute force, networkx checker, helpers, reference-bug regressions."""
+
 from __future__ import annotations
 
 import json
@@ -41,7 +42,11 @@ from ._oracle import (
     random_diagram,
 )
 
-FIG2C = dict(directed=[("X1", "W"), ("W", "X2"), ("X2", "Y"), ("Z", "Y")], bidirected=[("Z", "X1")], latent=["Y"])
+FIG2C = dict(
+    directed=[("X1", "W"), ("W", "X2"), ("X2", "Y"), ("Z", "Y")],
+    bidirected=[("Z", "X1")],
+    latent=["Y"],
+)
 
 
 def fig2c(order=("X1", "Z", "W", "X2", "Y")) -> CausalDiagram:
@@ -106,7 +111,9 @@ def test_checker_agrees_with_networkx_reference(seed):
     g, actions, y = random_diagram(rng)
     for _ in range(4):
         z = {a: {v for v in admissible(g, a, y) if rng.random() < 0.5} for a in actions}
-        assert check_sequential_pi_backdoor(g, actions, y, z) == nx_check_sequential(g, actions, y, z)
+        assert check_sequential_pi_backdoor(g, actions, y, z) == nx_check_sequential(
+            g, actions, y, z
+        )
 
 
 def test_results_do_not_depend_on_input_order():
@@ -118,11 +125,19 @@ def test_results_do_not_depend_on_input_order():
         for _ in range(3):
             rng.shuffle(edges)
             rng.shuffle(bi)
-            h = CausalDiagram(edges, bidirected=[(b, a) for a, b in bi], latent=sorted(g.latent, reverse=True),
-                              order=g.order)
+            h = CausalDiagram(
+                edges,
+                bidirected=[(b, a) for a, b in bi],
+                latent=sorted(g.latent, reverse=True),
+                order=g.order,
+            )
             r = find_sequential_pi_backdoor(h, list(reversed(actions)), y)
             assert (r.imitable, dict(r.z_sets), r.reason, dict(r.ox)) == (
-                base.imitable, dict(base.z_sets), base.reason, dict(base.ox))
+                base.imitable,
+                dict(base.z_sets),
+                base.reason,
+                dict(base.ox),
+            )
 
 
 def test_results_do_not_depend_on_hash_seed(tmp_path):
@@ -141,8 +156,14 @@ def test_results_do_not_depend_on_hash_seed(tmp_path):
     )
     root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     runs = {
-        subprocess.run([sys.executable, "-c", script], cwd=root, capture_output=True, text=True, check=True,
-                       env={**os.environ, "PYTHONHASHSEED": str(h)}).stdout
+        subprocess.run(
+            [sys.executable, "-c", script],
+            cwd=root,
+            capture_output=True,
+            text=True,
+            check=True,
+            env={**os.environ, "PYTHONHASHSEED": str(h)},
+        ).stdout
         for h in (0, 1, 12345)
     }
     assert len(runs) == 1 and json.loads(runs.pop())
@@ -164,16 +185,26 @@ def test_helpers_compose_to_the_result():
 
 
 def test_ancestral_graph_projects_explicit_latents():
-    g = CausalDiagram([("U", "A"), ("U", "B"), ("A", "X"), ("X", "Y"), ("B", "Y"), ("X", "W")], latent=["U", "Y"])
+    g = CausalDiagram(
+        [("U", "A"), ("U", "B"), ("A", "X"), ("X", "Y"), ("B", "Y"), ("X", "W")], latent=["U", "Y"]
+    )
     h = ancestral_graph(g, "Y")
     assert h.nodes == ("A", "B", "X", "Y") and h.bidirected == (("A", "B"),) and h.latent == {"Y"}
-    joint = ancestral_graph(CausalDiagram([("X", "Y1"), ("X", "Y2")], latent=["Y1", "Y2"]), ["Y1", "Y2"])
+    joint = ancestral_graph(
+        CausalDiagram([("X", "Y1"), ("X", "Y2")], latent=["Y1", "Y2"]), ["Y1", "Y2"]
+    )
     assert joint.nodes == ("X", "(Y1,Y2)") and joint.directed == (("X", "(Y1,Y2)"),)
 
 
 def test_effective_kinship_walks_through_latents():
-    g = CausalDiagram([("A", "L"), ("L", "B"), ("L", "M"), ("M", "C"), ("A", "D")], latent=["L", "M"])
-    assert ch_plus(g, "A") == {"B", "C", "D"} and pa_plus(g, "C") == {"A"} and pa_plus(g, ["B", "C"]) == {"A"}
+    g = CausalDiagram(
+        [("A", "L"), ("L", "B"), ("L", "M"), ("M", "C"), ("A", "D")], latent=["L", "M"]
+    )
+    assert (
+        ch_plus(g, "A") == {"B", "C", "D"}
+        and pa_plus(g, "C") == {"A"}
+        and pa_plus(g, ["B", "C"]) == {"A"}
+    )
 
 
 def test_prefix_sets_are_lazy_and_shared():
@@ -187,11 +218,17 @@ def test_prefix_sets_are_lazy_and_shared():
 
 
 def test_shrink_z_sets_and_its_errors():
-    fig2d = CausalDiagram([("Z", "W"), ("W", "X2"), ("X2", "Y"), ("X1", "Y")], bidirected=[("X1", "Z"), ("W", "Y")],
-                          latent=["Y"], order=["Z", "X1", "W", "X2", "Y"])
+    fig2d = CausalDiagram(
+        [("Z", "W"), ("W", "X2"), ("X2", "Y"), ("X1", "Y")],
+        bidirected=[("X1", "Z"), ("W", "Y")],
+        latent=["Y"],
+        order=["Z", "X1", "W", "X2", "Y"],
+    )
     full = {"X1": ["Z"], "X2": ["Z", "W", "X1"]}
     assert shrink_z_sets(fig2d, ["X1", "X2"], "Y", full) == {"X1": {"Z"}, "X2": {"W"}}
-    with pytest.raises(ValueError, match="do not satisfy"):  # X2 using X1 makes X1 matter, and X1 <-> Z -> Y
+    with pytest.raises(
+        ValueError, match="do not satisfy"
+    ):  # X2 using X1 makes X1 matter, and X1 <-> Z -> Y
         shrink_z_sets(fig2c(), ["X1", "X2"], "Y", {"X1": [], "X2": ["Z", "X1"]})
 
 
@@ -213,8 +250,12 @@ def test_checker_rejects_malformed_sets(z, message):
 def test_checker_rejects_inadmissible_sets():
     g = fig2c()
     assert check_sequential_pi_backdoor(g, ["X1", "X2"], "Y", {"X1": [], "X2": ["Z"]})
-    assert not check_sequential_pi_backdoor(g, ["X1", "X2"], "Y", {"X1": ["Z"], "X2": ["Z"]})  # Z is after X1
-    assert not check_sequential_pi_backdoor(g, ["X1", "X2"], "Y", {"X1": [], "X2": ["Z", "Y"]})  # Y latent
+    assert not check_sequential_pi_backdoor(
+        g, ["X1", "X2"], "Y", {"X1": ["Z"], "X2": ["Z"]}
+    )  # Z is after X1
+    assert not check_sequential_pi_backdoor(
+        g, ["X1", "X2"], "Y", {"X1": [], "X2": ["Z", "Y"]}
+    )  # Y latent
 
 
 def test_not_imitable_reason_names_actions_and_paths():
@@ -240,20 +281,31 @@ def test_input_errors():
 # ---------------------------------------------------------------------------- reference bugs
 def test_explicit_latent_confounders_are_projected():
     """B1: a latent node L -> X2, L -> Y confounds X2 and Y; it must not be ignored."""
-    g = CausalDiagram([("Z", "X1"), ("X1", "X2"), ("X2", "Y"), ("L", "X2"), ("L", "Y")], latent=["L", "Y"])
+    g = CausalDiagram(
+        [("Z", "X1"), ("X1", "X2"), ("X2", "Y"), ("L", "X2"), ("L", "Y")], latent=["L", "Y"]
+    )
     r = find_sequential_pi_backdoor(g, ["X1", "X2"], "Y")
-    assert not r and r.failed_actions == ("X2",) and "X2 <- L -> Y is open" in r.reason  # the path through L
+    assert (
+        not r and r.failed_actions == ("X2",) and "X2 <- L -> Y is open" in r.reason
+    )  # the path through L
     assert not all_sequential_solutions(g, ["X1", "X2"], "Y")
     # the same confounder through a latent chain and a bidirected edge to a latent node
-    h = CausalDiagram([("Z", "X1"), ("X1", "X2"), ("X2", "Y"), ("M", "L"), ("L", "X2")], bidirected=[("M", "Y")],
-                      latent=["L", "M", "Y"])
+    h = CausalDiagram(
+        [("Z", "X1"), ("X1", "X2"), ("X2", "Y"), ("M", "L"), ("L", "X2")],
+        bidirected=[("M", "Y")],
+        latent=["L", "M", "Y"],
+    )
     assert not find_sequential_pi_backdoor(h, ["X1", "X2"], "Y")
 
 
 def test_actions_outside_the_outcome_ancestors_are_imitable():
     """B2: an action that cannot affect Y gets Z = {} instead of failing the problem."""
-    g = CausalDiagram([("Z", "X1"), ("X1", "Y"), ("Z", "Y")], bidirected=[("X2", "Y")], latent=["Y"],
-                      order=["Z", "X1", "X2", "Y"])
+    g = CausalDiagram(
+        [("Z", "X1"), ("X1", "Y"), ("Z", "Y")],
+        bidirected=[("X2", "Y")],
+        latent=["Y"],
+        order=["Z", "X1", "X2", "Y"],
+    )
     r = find_sequential_pi_backdoor(g, ["X1", "X2"], "Y")
     assert r and r.non_ancestor_actions == {"X2"} and dict(r.z_sets) == {"X1": {"Z"}, "X2": set()}
     assert max_gap(g, r.z_sets, "Y", seeds=range(3)) < 1e-12
@@ -264,19 +316,31 @@ def test_outcome_without_time_digits_is_last():
     directed = [("Z1", "X1"), ("X1", "Y"), ("X0", "Y")]
     bidirected = [("X0", "Z1"), ("Z1", "Y")]
     g = CausalDiagram(directed, bidirected=bidirected, latent=["Y"])
-    timed = CausalDiagram(directed, bidirected=bidirected, latent=["Y"], time={"X0": 0, "Z1": 1, "X1": 1, "Y": 2})
-    digits = CausalDiagram([(a, "Y2" if b == "Y" else b) for a, b in directed],
-                           bidirected=[(a, "Y2" if b == "Y" else b) for a, b in bidirected], latent=["Y2"])
+    timed = CausalDiagram(
+        directed, bidirected=bidirected, latent=["Y"], time={"X0": 0, "Z1": 1, "X1": 1, "Y": 2}
+    )
+    digits = CausalDiagram(
+        [(a, "Y2" if b == "Y" else b) for a, b in directed],
+        bidirected=[(a, "Y2" if b == "Y" else b) for a, b in bidirected],
+        latent=["Y2"],
+    )
     assert g.order == timed.order == ("X0", "Z1", "X1", "Y")
-    verdicts = {find_sequential_pi_backdoor(d, ["X0", "X1"], y).imitable for d, y in
-                [(g, "Y"), (timed, "Y"), (digits, "Y2")]}
+    verdicts = {
+        find_sequential_pi_backdoor(d, ["X0", "X1"], y).imitable
+        for d, y in [(g, "Y"), (timed, "Y"), (digits, "Y2")]
+    }
     assert verdicts == {False} and not all_sequential_solutions(g, ["X0", "X1"], "Y")
 
 
 def test_per_step_outcomes_are_imitated_jointly():
     """B4: intermediate outcome nodes stay latent everywhere; their joint distribution is matched."""
-    t = StepTemplate(["S", "X"], [("S", "X", 0), ("X", "S", 1)], outcome_parents=["S", "X"], outcome_mode="per_step",
-                     confounders=[Confounder("U", ("S", "Y"), "per_step")])
+    t = StepTemplate(
+        ["S", "X"],
+        [("S", "X", 0), ("X", "S", 1)],
+        outcome_parents=["S", "X"],
+        outcome_mode="per_step",
+        confounders=[Confounder("U", ("S", "Y"), "per_step")],
+    )
     g = unroll(t, 2)
     outcomes = ["Y0", "Y1"]
     r = find_sequential_pi_backdoor(g, ["X0", "X1"], outcomes)
@@ -290,15 +354,32 @@ def test_per_step_outcomes_are_imitated_jointly():
 # ---------------------------------------------------------------------------- benchmark families
 HIGHWAY = StepTemplate(
     variables=["D", "L", "I", "A", "B", "W", "X"],
-    edges=[("D", "X", 0), ("I", "X", 0), ("L", "X", 0), ("L", "A", 0), ("L", "B", 0), ("A", "X", 0), ("B", "X", 0),
-           ("I", "W", 0), ("D", "D", 1), ("X", "D", 1), ("L", "L", 1), ("X", "L", 1), ("X", "X", 1), ("L", "X", 1)],
-    latent=["I"], confounders=[Confounder("U", ("W", "L", "Y"), "per_step")], outcome="Y",
+    edges=[
+        ("D", "X", 0),
+        ("I", "X", 0),
+        ("L", "X", 0),
+        ("L", "A", 0),
+        ("L", "B", 0),
+        ("A", "X", 0),
+        ("B", "X", 0),
+        ("I", "W", 0),
+        ("D", "D", 1),
+        ("X", "D", 1),
+        ("L", "L", 1),
+        ("X", "L", 1),
+        ("X", "X", 1),
+        ("L", "X", 1),
+    ],
+    latent=["I"],
+    confounders=[Confounder("U", ("W", "L", "Y"), "per_step")],
+    outcome="Y",
     outcome_parents=["D", "X", "A", "B"],
 )
 RACETRACK = StepTemplate(
     variables=["C", "H", "W", "X"],
     edges=[("C", "X", 0), ("H", "X", 0), ("X", "C", 1), ("H", "H", 1), ("X", "H", 1)],
-    confounders=[Confounder("D", ("X", "W"), "episode"), Confounder("U", ("W", "Y"), "per_step")], outcome="Y",
+    confounders=[Confounder("D", ("X", "W"), "episode"), Confounder("U", ("W", "Y"), "per_step")],
+    outcome="Y",
     outcome_parents=["C", "H", "X"],
 )
 
@@ -322,10 +403,14 @@ def test_racetrack_sets_never_use_w(horizon):
     r = find_sequential_pi_backdoor(g, actions, f"Y{horizon}")
     assert r
     for t in range(horizon):
-        assert r.z_sets[f"X{t}"] == {f"{v}{s}" for s in range(t + 1) for v in "CH"} | {f"X{s}" for s in range(t)}
+        assert r.z_sets[f"X{t}"] == {f"{v}{s}" for s in range(t + 1) for v in "CH"} | {
+            f"X{s}" for s in range(t)
+        }
     assert check_sequential_pi_backdoor(g, actions, f"Y{horizon}", r.z_sets)
     naive = {a: {v for v in g.before(a) if v not in g.latent} for a in actions}
-    assert not check_sequential_pi_backdoor(g, actions, f"Y{horizon}", naive)  # conditioning on W breaks it
+    assert not check_sequential_pi_backdoor(
+        g, actions, f"Y{horizon}", naive
+    )  # conditioning on W breaks it
 
 
 def test_racetrack_two_steps_exact_oracle():
@@ -340,7 +425,13 @@ def test_examples_json_are_documented():
     from cil_torchrl.identify import list_examples, load_example
 
     names = list_examples()
-    assert {"mnist", "highway_single_step", "highway_sequential", "highway_mdp", "racetrack"} <= set(names)
+    assert {
+        "mnist",
+        "highway_single_step",
+        "highway_sequential",
+        "highway_mdp",
+        "racetrack",
+    } <= set(names)
     for name in names:
         p = load_example(name)
         assert p.description and p.actions and p.outcome
@@ -353,13 +444,19 @@ def test_latent_state_chains_do_not_blow_up():
     """A latent Markov state (S_t -> S_{t+1}, X_t -> S_{t+1}) makes H quadratic; the search reads
     it through the latents, so the effective edges (X_0 -> every later D_t) are never built, and
     the answer is that of the projected diagram."""
-    template = StepTemplate(["S", "D", "X"], [("S", "D", 0), ("D", "X", 0), ("S", "S", 1), ("X", "S", 1)],
-                            latent=["S"], outcome_parents=["S", "X"])
+    template = StepTemplate(
+        ["S", "D", "X"],
+        [("S", "D", 0), ("D", "X", 0), ("S", "S", 1), ("X", "S", 1)],
+        latent=["S"],
+        outcome_parents=["S", "X"],
+    )
     g = unroll(template, 40)
     actions = [f"X{t}" for t in range(40)]
     r = find_sequential_pi_backdoor(g, actions, "Y40")
     projected = ancestral_graph(g, "Y40")
     assert ("X0", "D39") in projected.directed  # the quadratic edge set of H
     p = find_sequential_pi_backdoor(projected, actions, "Y40")
-    assert r.imitable and p.imitable and dict(r.z_sets) == dict(p.z_sets) and dict(r.ox) == dict(p.ox)
+    assert (
+        r.imitable and p.imitable and dict(r.z_sets) == dict(p.z_sets) and dict(r.ox) == dict(p.ox)
+    )
     assert nx_check_sequential(g, actions, "Y40", r.z_sets)

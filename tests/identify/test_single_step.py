@@ -1,4 +1,5 @@
 """Single-step π-backdoor: poly vs exhaustive vs networkx vs brute force vs the exact oracle."""
+
 from __future__ import annotations
 
 import random
@@ -13,7 +14,16 @@ from cil_torchrl.identify import CausalDiagram, find_pi_backdoor
 
 from ._oracle import BinaryScm, admissible, latent_root_dag, max_gap, random_diagram, subsets
 
-HORN = [("F", "H"), ("B", "H"), ("S", "H"), ("H", "X"), ("X", "Y"), ("F", "Y"), ("B", "Y"), ("S", "Y")]
+HORN = [
+    ("F", "H"),
+    ("B", "H"),
+    ("S", "H"),
+    ("H", "X"),
+    ("X", "Y"),
+    ("F", "Y"),
+    ("B", "Y"),
+    ("S", "Y"),
+]
 
 
 def _valid(g: CausalDiagram, x: str, y: str, z: set) -> bool:
@@ -27,7 +37,9 @@ def _single_problem(seed: int):
     return g, actions[0], y
 
 
-@settings(max_examples=250, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
+@settings(
+    max_examples=250, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow]
+)
 @given(st.integers(0, 10**9))
 def test_poly_exhaustive_networkx_and_brute_force_agree(seed):
     g, x, y = _single_problem(seed)
@@ -68,8 +80,11 @@ def test_imitable_answers_reproduce_the_outcome_exactly(seed):
 
 def test_oracle_detects_a_bad_set():
     """Sanity of the oracle itself: {Z, W} in highD (W opens X <- L -> W <-> Y) does not imitate."""
-    g = CausalDiagram([("X", "Y"), ("Z", "X"), ("Z", "Y"), ("L", "X"), ("L", "W")], bidirected=[("W", "Y")],
-                      latent=["L", "Y"])
+    g = CausalDiagram(
+        [("X", "Y"), ("Z", "X"), ("Z", "Y"), ("L", "X"), ("L", "W")],
+        bidirected=[("W", "Y")],
+        latent=["L", "Y"],
+    )
     assert max_gap(g, {"X": ["Z"]}, "Y", seeds=range(3)) < 1e-12
     assert max_gap(g, {"X": ["Z", "W"]}, "Y", seeds=range(3)) > 1e-4
     assert max_gap(g, {"X": []}, "Y", seeds=range(3)) > 1e-4
@@ -101,8 +116,11 @@ def test_non_ancestor_action_is_trivially_imitable():
 
 
 def test_several_outcome_nodes_are_imitated_jointly():
-    g = CausalDiagram([("Z", "X"), ("X", "Y1"), ("Z", "Y2"), ("X", "Y2")], bidirected=[("Y1", "Y2")],
-                      latent=["Y1", "Y2"])
+    g = CausalDiagram(
+        [("Z", "X"), ("X", "Y1"), ("Z", "Y2"), ("X", "Y2")],
+        bidirected=[("Y1", "Y2")],
+        latent=["Y1", "Y2"],
+    )
     r = find_pi_backdoor(g, "X", ["Y1", "Y2"])
     assert r.z_sets["X"] == {"Z"} and r.outcome == ("Y1", "Y2")
     assert BinaryScm(g, np.random.default_rng(0)).imitation_gap(r.z_sets, ["Y1", "Y2"]) < 1e-12

@@ -1,11 +1,18 @@
 """Imitation surrogates and identification formulas; MNIST's exact numbers (pi-backdoor.md §6.3)."""
+
 from __future__ import annotations
 
 from fractions import Fraction
 
 import pytest
 
-from cil_torchrl.identify import BackDoorFormula, CausalDiagram, FrontDoorFormula, find_imitation_surrogate, find_pi_backdoor
+from cil_torchrl.identify import (
+    BackDoorFormula,
+    CausalDiagram,
+    FrontDoorFormula,
+    find_imitation_surrogate,
+    find_pi_backdoor,
+)
 
 MNIST = CausalDiagram([("X", "W"), ("W", "S"), ("S", "Y")], bidirected=[("X", "S")], latent=["Y"])
 
@@ -14,7 +21,12 @@ def mnist_joint() -> dict[tuple[int, int, int], float]:
     """P(x, d, s) of the CausalGym MNIST SCM (the digit d stands for the image W), exact."""
     p_u = {1: Fraction(9, 10), 0: Fraction(1, 10)}
     p_x1 = {1: Fraction(9, 10), 0: Fraction(1, 10)}
-    p_s1 = {(0, 0): Fraction(1, 10), (0, 1): Fraction(9, 10), (1, 0): Fraction(9, 10), (1, 1): Fraction(1, 10)}
+    p_s1 = {
+        (0, 0): Fraction(1, 10),
+        (0, 1): Fraction(9, 10),
+        (1, 0): Fraction(9, 10),
+        (1, 1): Fraction(1, 10),
+    }
     joint = {}
     for x in (0, 1):
         for d in (0, 1):
@@ -52,7 +64,10 @@ def test_mnist_surrogate_and_front_door_values():
 
 def test_mnist_env_diagram_with_explicit_latents():
     """The env's diagram keeps U and the digit D as explicit latent nodes; W is still the mediator."""
-    g = CausalDiagram([("U", "X"), ("U", "S"), ("X", "D"), ("D", "W"), ("W", "S"), ("S", "Y")], latent=["U", "D", "Y"])
+    g = CausalDiagram(
+        [("U", "X"), ("U", "S"), ("X", "D"), ("D", "W"), ("W", "S"), ("S", "Y")],
+        latent=["U", "D", "Y"],
+    )
     r = find_imitation_surrogate(g, "X", "Y")
     assert r and r.surrogate == {"S"} and r.formula == FrontDoorFormula("X", ("W",), ("S",))
 
@@ -60,8 +75,12 @@ def test_mnist_env_diagram_with_explicit_latents():
 def test_back_door_surrogate():
     # C is confounded with X and revealed only after it: no pi-backdoor set (the policy cannot see
     # C), yet P(S | do(X)) is identified by adjusting for C in the data
-    g = CausalDiagram([("X", "S"), ("C", "S"), ("S", "Y")], bidirected=[("X", "C")], latent=["Y"],
-                      order=["X", "C", "S", "Y"])
+    g = CausalDiagram(
+        [("X", "S"), ("C", "S"), ("S", "Y")],
+        bidirected=[("X", "C")],
+        latent=["Y"],
+        order=["X", "C", "S", "Y"],
+    )
     assert not find_pi_backdoor(g, "X", "Y")
     r = find_imitation_surrogate(g, "X", "Y")
     assert r and r.surrogate == {"S"} and r.formula == BackDoorFormula("X", ("S",), ("C",))

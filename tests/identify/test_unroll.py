@@ -1,4 +1,5 @@
 """unroll: node naming, times, variables, edges with lags, confounder and outcome modes."""
+
 from __future__ import annotations
 
 import pytest
@@ -15,7 +16,14 @@ def test_highway_structure_matches_the_reference_diagram():
     assert len(g) == 17 and {"U0", "U1", "I0", "I1", "Y2"} <= g.latent
     h = g.latent_projection([n for n in g.order if g.variable_of(n) != "U"])
     assert (len(h), len(h.directed), len(h.bidirected)) == (15, 30, 6)
-    assert set(h.bidirected) == {("L0", "W0"), ("L0", "Y2"), ("W0", "Y2"), ("L1", "W1"), ("L1", "Y2"), ("W1", "Y2")}
+    assert set(h.bidirected) == {
+        ("L0", "W0"),
+        ("L0", "Y2"),
+        ("W0", "Y2"),
+        ("L1", "W1"),
+        ("L1", "Y2"),
+        ("W1", "Y2"),
+    }
     assert g.parents("X1") == {"D1", "I1", "L1", "A1", "B1", "X0", "L0"}
     assert g.parents("D1") == {"D0", "X0"} and g.children("X1") == {"Y2"}
     assert g.order[:8] == ("U0", "D0", "L0", "I0", "A0", "B0", "W0", "X0") and g.order[-1] == "Y2"
@@ -25,14 +33,21 @@ def test_highway_structure_matches_the_reference_diagram():
 def test_racetrack_structure_matches_the_reference_diagram():
     """reference-environments.md §2.5: T=2 gives 10 nodes, 17 directed edges, 2 bidirected pairs."""
     g = unroll(RACETRACK, 2)
-    assert g.order[0] == "D0" and g.time_of("D0") == 0 and g.children("D0") == {"X0", "X1", "W0", "W1"}
+    assert (
+        g.order[0] == "D0" and g.time_of("D0") == 0 and g.children("D0") == {"X0", "X1", "W0", "W1"}
+    )
     h = g.latent_projection([n for n in g.order if g.variable_of(n) != "U"])
     assert (len(h), len(h.directed), len(h.bidirected)) == (10, 17, 2)
 
 
 def test_markov_confounder_and_per_step_outcomes():
-    t = StepTemplate(["S", "X"], [("S", "X", 0), ("X", "S", 1)], outcome_parents=["X"], outcome_mode="per_step",
-                     confounders=[Confounder("U", ("S", "Y"), "markov")])
+    t = StepTemplate(
+        ["S", "X"],
+        [("S", "X", 0), ("X", "S", 1)],
+        outcome_parents=["X"],
+        outcome_mode="per_step",
+        confounders=[Confounder("U", ("S", "Y"), "markov")],
+    )
     g = unroll(t, 3)
     assert g.order == ("U0", "S0", "X0", "Y0", "U1", "S1", "X1", "Y1", "U2", "S2", "X2", "Y2")
     assert g.parents("U2") == {"U1"} and g.children("U1") == {"U2", "S1", "Y1"}

@@ -1,4 +1,5 @@
 """Small env settings shared by the interop tests (torch traffic, short horizons)."""
+
 from __future__ import annotations
 
 import pytest

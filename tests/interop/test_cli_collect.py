@@ -1,4 +1,5 @@
 """``cil-torchrl collect``: an ExpertDataset folder and a Minari dataset from the command line."""
+
 from __future__ import annotations
 
 import pytest
@@ -10,7 +11,17 @@ from cil_torchrl.pipeline import ExpertDataset
 minari = pytest.importorskip("minari")
 pytest.importorskip("h5py", reason="Minari's HDF5 storage needs h5py (the minari[hdf5] extra)")
 
-ARGS = ["collect", "highway", "--episodes", "3", "--horizon", "3", "--num-envs", "2", "--no-progress"]
+ARGS = [
+    "collect",
+    "highway",
+    "--episodes",
+    "3",
+    "--horizon",
+    "3",
+    "--num-envs",
+    "2",
+    "--no-progress",
+]
 
 
 @pytest.fixture(autouse=True)
@@ -20,15 +31,27 @@ def minari_root(tmp_path, monkeypatch):
 
 def test_collect_writes_both_and_they_agree(tmp_path, capsys):
     out = tmp_path / "data"
-    assert main([*ARGS, "--out", str(out), "--minari-id", "cil_torchrl/cli-v0", "--view", "causal"]) == 0
+    assert (
+        main([*ARGS, "--out", str(out), "--minari-id", "cil_torchrl/cli-v0", "--view", "causal"])
+        == 0
+    )
     assert "wrote Minari dataset cil_torchrl/cli-v0: 3 episodes" in capsys.readouterr().out
     saved = ExpertDataset.load(out)
-    assert saved.metadata["env"] == "highway" and saved.metadata["env_kwargs"]["brake_light"] == "exogenous"
+    assert (
+        saved.metadata["env"] == "highway"
+        and saved.metadata["env_kwargs"]["brake_light"] == "exogenous"
+    )
     loaded = minari.load_dataset("cil_torchrl/cli-v0")
     assert set(loaded.observation_space.keys()) == {"observed", "view"}
     back = ExpertDataset.from_minari(loaded)
     mask = saved.episodes["collector", "mask"]
-    for key in [("observed", "L"), ("next", "observed", "D"), "action", ("latent", "U"), ("next", "reward")]:
+    for key in [
+        ("observed", "L"),
+        ("next", "observed", "D"),
+        "action",
+        ("latent", "U"),
+        ("next", "reward"),
+    ]:
         assert torch.equal(back.episodes[key][mask], saved.episodes[key][mask]), key
 
 
@@ -42,7 +65,10 @@ def test_collect_writes_both_and_they_agree(tmp_path, capsys):
 )
 def test_collect_refuses_bad_destinations_before_collecting(tmp_path, capsys, extra, message):
     (tmp_path / "file").write_text("x")
-    extra = [str(tmp_path / "file") if a == "FILE" else str(tmp_path / "new") if a == "DIR" else a for a in extra]
+    extra = [
+        str(tmp_path / "file") if a == "FILE" else str(tmp_path / "new") if a == "DIR" else a
+        for a in extra
+    ]
     assert main([*ARGS, *extra]) == 2
     assert message in capsys.readouterr().err
     assert not (tmp_path / "new").exists()

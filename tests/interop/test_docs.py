@@ -1,4 +1,5 @@
 """The Python examples of docs/interop.md run as written (the SB3-free policy loop included)."""
+
 from __future__ import annotations
 
 import importlib.util

@@ -1,4 +1,5 @@
 """The gymnasium view: registration, gymnasium's checker, and observations equal to the TorchRL view."""
+
 from __future__ import annotations
 
 import os
@@ -55,15 +56,21 @@ def test_check_env(env_id, view, env_kwargs, request):
     if "LunarLander" in env_id:
         # known defect (issue 13 note): gymnasium's check_step_determinism finds the landers'
         # first step after two resets with the same seed differing; strict, so a fix shows
-        request.applymarker(pytest.mark.xfail(
-            strict=True, reason="lunar lander: a seeded reset does not reproduce the next step (gymnasium view)"))
+        request.applymarker(
+            pytest.mark.xfail(
+                strict=True,
+                reason="lunar lander: a seeded reset does not reproduce the next step (gymnasium view)",
+            )
+        )
     if env_id == "cil_torchrl/MNISTDigits-v0" and view == "causal":
         with pytest.raises(ValueError, match="no π-backdoor view.*surrogate"):
             gymnasium.make(env_id, view=view, **env_kwargs[env_id])
         return
     env = gymnasium.make(env_id, view=view, **env_kwargs[env_id])
     messages = _check(env)
-    if view == "expert":  # unbounded latents (speed, pose) are Box(-inf, inf), as their TorchRL specs
+    if (
+        view == "expert"
+    ):  # unbounded latents (speed, pose) are Box(-inf, inf), as their TorchRL specs
         assert all("infinity" in m for m in messages), messages
     else:
         assert messages == []
@@ -99,7 +106,9 @@ def test_observations_are_the_torchrl_view(env_id, view):
     T = td.batch_size[0]
     assert len(gym_rewards) == T
     np.testing.assert_array_equal(np.stack(gym_obs[:T]), expected)
-    np.testing.assert_array_equal(np.array(gym_rewards, dtype=np.float32), td["next", "reward"][:, 0].numpy())
+    np.testing.assert_array_equal(
+        np.array(gym_rewards, dtype=np.float32), td["next", "reward"][:, 0].numpy()
+    )
     for t in range(T):
         for key, value in latents[t].items():
             np.testing.assert_array_equal(value, td["latent", key][t].numpy())
@@ -129,7 +138,10 @@ def test_expert_view_holds_every_node():
     assert set(obs) == {"observed", "latent", "expert_action", "step_count"}
     assert set(obs["latent"]) == {"I", "U", "lane", "brake", "speed"}
     assert set(obs["observed"]) == {"D", "L", "A", "B", "W"}
-    assert obs["latent"]["U"] == td["latent", "U"].item() and obs["expert_action"] == td["expert_action"].item()
+    assert (
+        obs["latent"]["U"] == td["latent", "U"].item()
+        and obs["expert_action"] == td["expert_action"].item()
+    )
     assert obs["step_count"] == 0
 
 
@@ -153,11 +165,15 @@ def test_errors_are_specific():
         ConfoundedGymEnv("highway", view="naive", batch_size=[2], **kwargs)
     base = make_env("highway", **kwargs)
     with pytest.raises(ValueError, match="horizon 5"):
-        ConfoundedGymEnv(make_env("highway", **{**kwargs, "horizon": 5}), view=make_view(base, "naive"))
+        ConfoundedGymEnv(
+            make_env("highway", **{**kwargs, "horizon": 5}), view=make_view(base, "naive")
+        )
 
 
 def test_continuous_actions_round_trip():
-    env = gymnasium.make("cil_torchrl/Racetrack-v0", view="naive", info_keys=("expert_action",), horizon=2)
+    env = gymnasium.make(
+        "cil_torchrl/Racetrack-v0", view="naive", info_keys=("expert_action",), horizon=2
+    )
     _, info = env.reset(seed=1)
     assert env.action_space.shape == (1,) and info["expert_action"].dtype == np.float32
     _, reward, _, _, _ = env.step(info["expert_action"])

@@ -1,5 +1,6 @@
 """Minari export / import: minari.load_dataset and TorchRL's MinariExperienceReplay read the export,
 from_minari round-trips bit-exactly, and nothing in a dataset is ever unpickled."""
+
 from __future__ import annotations
 
 import pickle
@@ -29,7 +30,10 @@ def minari_root(tmp_path, monkeypatch):
 def highway():
     """Expert episodes of the highway, a few of them ended early by a crash."""
     env = HighwayEnv(batch_size=[8], seed=0, **KWARGS)
-    return env, ExpertDataset(collect_episodes(env, env.expert_policy(), 12, progress=False), {"env": "highway", "seed": 0})
+    return env, ExpertDataset(
+        collect_episodes(env, env.expert_policy(), 12, progress=False),
+        {"env": "highway", "seed": 0},
+    )
 
 
 def _assert_same_steps(a, b):
@@ -56,7 +60,10 @@ def test_round_trip_continuous_actions():
     env = RacetrackEnv(horizon=3, batch_size=[2], seed=1)
     data = ExpertDataset(collect_episodes(env, env.expert_policy(), 2, progress=False))
     exported = data.to_minari("cil_torchrl/racetrack-expert-v0", env=env)
-    assert exported.action_space.shape == (1,) and exported.observation_space["observed"]["C"].high == 1.0
+    assert (
+        exported.action_space.shape == (1,)
+        and exported.observation_space["observed"]["C"].high == 1.0
+    )
     _assert_same_steps(data.episodes, ExpertDataset.from_minari(exported).episodes)
 
 
@@ -65,7 +72,10 @@ def test_minari_load_dataset_layout(highway):
     data.to_minari("cil_torchrl/highway-expert-v0", env=env, view="causal")
     loaded = minari.load_dataset("cil_torchrl/highway-expert-v0")
     assert loaded.total_episodes == 12 and loaded.total_steps == data.num_steps
-    assert set(loaded.observation_space.keys()) == {"observed", "view"}  # no latent among observations
+    assert set(loaded.observation_space.keys()) == {
+        "observed",
+        "view",
+    }  # no latent among observations
     assert loaded.observation_space["observed"]["L"].n == 4 and loaded.action_space.n == 5
     episodes = data.episodes
     view = make_view(env, "causal")
@@ -73,10 +83,17 @@ def test_minari_load_dataset_layout(highway):
     for e, episode in enumerate(loaded.iterate_episodes()):
         n = int(episodes["collector", "mask"][e].sum())
         np.testing.assert_array_equal(episode.actions, episodes["action"][e, :n].numpy())
-        np.testing.assert_array_equal(episode.observations["observed"]["L"][:n], episodes["observed", "L"][e, :n].numpy())
-        np.testing.assert_array_equal(episode.observations["observed"]["L"][n], episodes["next", "observed", "L"][e, n - 1].numpy())
+        np.testing.assert_array_equal(
+            episode.observations["observed"]["L"][:n], episodes["observed", "L"][e, :n].numpy()
+        )
+        np.testing.assert_array_equal(
+            episode.observations["observed"]["L"][n],
+            episodes["next", "observed", "L"][e, n - 1].numpy(),
+        )
         np.testing.assert_array_equal(episode.observations["view"][:n], features[e, :n].numpy())
-        np.testing.assert_array_equal(episode.infos["latent"]["U"][:n], episodes["latent", "U"][e, :n].numpy())
+        np.testing.assert_array_equal(
+            episode.infos["latent"]["U"][:n], episodes["latent", "U"][e, :n].numpy()
+        )
         np.testing.assert_array_equal(episode.rewards, episodes["next", "reward"][e, :n, 0].numpy())
         assert bool(episode.terminations[-1] or episode.truncations[-1])
         assert episode.observations["view"][n] in loaded.observation_space["view"]
@@ -96,7 +113,9 @@ def test_final_view_matches_the_live_env():
     assert exported.total_steps == 4 and not next(exported.iterate_episodes()).terminations.any()
     episode = next(exported.iterate_episodes())
     live = gymnasium.make("cil_torchrl/Highway-v0", view="naive", **KWARGS)
-    observations = [live.reset(seed=4)[0]]  # a batch of one draws the same stream as the unbatched env
+    observations = [
+        live.reset(seed=4)[0]
+    ]  # a batch of one draws the same stream as the unbatched env
     for action in episode.actions:
         observations.append(live.step(int(action))[0])
     np.testing.assert_array_equal(np.stack(observations), episode.observations["view"])
@@ -107,7 +126,9 @@ def _torchrl_replay(highway, root):
 
     env, data = highway
     data.to_minari("cil_torchrl/highway-expert-v0", env=env, view="causal")
-    return MinariExperienceReplay("cil_torchrl/highway-expert-v0", batch_size=5, root=root, load_from_local_minari=True)
+    return MinariExperienceReplay(
+        "cil_torchrl/highway-expert-v0", batch_size=5, root=root, load_from_local_minari=True
+    )
 
 
 def test_torchrl_minari_experience_replay_loads_the_layout(highway, tmp_path):
@@ -118,11 +139,24 @@ def test_torchrl_minari_experience_replay_loads_the_layout(highway, tmp_path):
     assert len(replay) == data.num_steps
     steps = replay[: len(replay)]
     keys = set(steps.keys(True, True))
-    for key in [("observation", "observed", "D"), ("next", "observation", "observed", "L"), ("info", "latent", "U"),
-                ("info", "expert_action"), "action", ("next", "reward"), ("next", "terminated")]:
+    for key in [
+        ("observation", "observed", "D"),
+        ("next", "observation", "observed", "L"),
+        ("info", "latent", "U"),
+        ("info", "expert_action"),
+        "action",
+        ("next", "reward"),
+        ("next", "terminated"),
+    ]:
         assert key in keys, key
-    assert steps["observation", "observed", "D"].dtype == torch.int64 and steps["action"].dtype == torch.int64
-    assert steps["observation", "view"].shape == (data.num_steps, 2 * make_view(env, "causal").observation_size)
+    assert (
+        steps["observation", "observed", "D"].dtype == torch.int64
+        and steps["action"].dtype == torch.int64
+    )
+    assert steps["observation", "view"].shape == (
+        data.num_steps,
+        2 * make_view(env, "causal").observation_size,
+    )
     assert set(steps["observation"].keys()) == {"observed", "view"}  # latents only under "info"
     assert isinstance(replay.metadata["observation_space"]["observed"]["L"], Categorical)
     assert replay.sample().batch_size == (5,)
@@ -159,16 +193,24 @@ def test_import_refuses_foreign_and_non_numeric_data(tmp_path):
             rewards=np.zeros(1),
             terminations=np.array([True]),
             truncations=np.array([False]),
-            infos={"latent": {"U": latent_u}, "expert_action": np.zeros(2, dtype=np.int64), "step_count": np.arange(2)},
+            infos={
+                "latent": {"U": latent_u},
+                "expert_action": np.zeros(2, dtype=np.int64),
+                "step_count": np.arange(2),
+            },
         )
-        out = minari.create_dataset_from_buffers(dataset_id, [buffer], observation_space=space, action_space=spaces.Discrete(2))
+        out = minari.create_dataset_from_buffers(
+            dataset_id, [buffer], observation_space=space, action_space=spaces.Discrete(2)
+        )
         if metadata:
             layout = '{"format": "cil_torchrl.minari/1", "metadata": {}, "observed": ["D"], "latent": ["U"], "view": false}'
             out.storage.update_metadata({"cil_torchrl": layout})
         return out
 
     with pytest.raises(DatasetError, match="not written by cil_torchrl"):
-        ExpertDataset.from_minari(write("other/plain-v0", np.zeros(2, dtype=np.int64), metadata=False))
+        ExpertDataset.from_minari(
+            write("other/plain-v0", np.zeros(2, dtype=np.int64), metadata=False)
+        )
     payload = np.array([pickle.dumps(Payload())] * 2)  # bytes: a pickle that would create `marker`
     with pytest.raises(DatasetError, match="not a numeric array"):
         ExpertDataset.from_minari(write("other/payload-v0", payload))

@@ -1,4 +1,5 @@
 """CausalGym's see / do / ctf_do on the TorchRL envs: the same trajectories as TorchRL rollouts."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -94,7 +95,11 @@ def test_learning_regime_permissions(regime):
         "do": regime in {"do", "cool", "ctf_do", "see_do"},
         "ctf_do": regime == "ctf_do",
     }
-    calls = {"see": lambda: pch.see(), "do": lambda: pch.do(lambda o: 1), "ctf_do": lambda: pch.ctf_do(lambda o, n: n)}
+    calls = {
+        "see": lambda: pch.see(),
+        "do": lambda: pch.do(lambda o: 1),
+        "ctf_do": lambda: pch.ctf_do(lambda o, n: n),
+    }
     for name, call in calls.items():
         if allowed[name]:
             call()

@@ -1,4 +1,5 @@
 """stable-baselines3 accepts the gymnasium view: PPO learns on it, and its policy fits expert demos (BC)."""
+
 from __future__ import annotations
 
 import gymnasium
@@ -47,7 +48,9 @@ def test_demos_match_the_gym_env():
     obs, actions = _expert_demos(2, seed=5)
     env = gymnasium.make("cil_torchrl/Highway-v0", view="causal", **KWARGS)
     assert obs.shape[1:] == env.observation_space.shape
-    assert all(o in env.observation_space for o in obs) and all(env.action_space.contains(int(a)) for a in actions)
+    assert all(o in env.observation_space for o in obs) and all(
+        env.action_space.contains(int(a)) for a in actions
+    )
 
 
 def test_sb3_policy_fits_expert_demos_by_behavioural_cloning():

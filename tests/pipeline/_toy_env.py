@@ -1,4 +1,5 @@
 """A tiny confounded env for pipeline tests: U -> X, U -> Y; the expert copies U, crashes at random."""
+
 from __future__ import annotations
 
 import torch
@@ -10,7 +11,10 @@ class CrashToyEnv(ConfoundedEnv):
     """Each step: latent coin U, observed Z; expert plays U xor Z; reward 1 if the action matches;
     the episode terminates with probability ``crash_prob`` per step."""
 
-    variables = (Variable("U", "discrete", observed=False, n=2), Variable("Z", "discrete", observed=True, n=2))
+    variables = (
+        Variable("U", "discrete", observed=False, n=2),
+        Variable("Z", "discrete", observed=True, n=2),
+    )
     action = Variable("X", "discrete", observed=True, n=2)
 
     def __init__(self, *, crash_prob: float = 0.2, **kwargs) -> None:
@@ -23,8 +27,12 @@ class CrashToyEnv(ConfoundedEnv):
         from cil_torchrl.identify import CausalDiagram
 
         horizon = self._check_horizon(horizon)
-        directed = [(f"U{t}", f"X{t}") for t in range(horizon)] + [(f"Z{t}", f"X{t}") for t in range(horizon)]
-        directed += [(f"X{t}", f"Y{horizon}") for t in range(horizon)] + [(f"U{t}", f"Y{horizon}") for t in range(horizon)]
+        directed = [(f"U{t}", f"X{t}") for t in range(horizon)] + [
+            (f"Z{t}", f"X{t}") for t in range(horizon)
+        ]
+        directed += [(f"X{t}", f"Y{horizon}") for t in range(horizon)] + [
+            (f"U{t}", f"Y{horizon}") for t in range(horizon)
+        ]
         latent = [f"U{t}" for t in range(horizon)] + [f"Y{horizon}"]
         return CausalDiagram(directed, latent=latent)
 
@@ -73,7 +81,13 @@ class ColliderToyEnv(ConfoundedEnv):
         y = f"Y{horizon}"
         directed = []
         for t in range(horizon):
-            directed += [(f"I{t}", f"X{t}"), (f"I{t}", f"W{t}"), (f"U{t}", f"W{t}"), (f"U{t}", y), (f"X{t}", y)]
+            directed += [
+                (f"I{t}", f"X{t}"),
+                (f"I{t}", f"W{t}"),
+                (f"U{t}", f"W{t}"),
+                (f"U{t}", y),
+                (f"X{t}", y),
+            ]
         latent = [f"I{t}" for t in range(horizon)] + [f"U{t}" for t in range(horizon)] + [y]
         time = {**{f"{v}{t}": t for t in range(horizon) for v in "IUWX"}, y: horizon}
         variables = {**{f"{v}{t}": v for t in range(horizon) for v in "IUWX"}, y: "Y"}
@@ -84,7 +98,12 @@ class ColliderToyEnv(ConfoundedEnv):
         u = (torch.rand(self.batch_size, generator=self.generator) < 0.3).long()
         self._i = torch.where(mask, i, self._i)
         self._u = torch.where(mask, u, self._u)
-        return {"I": self._i, "U": self._u, "W": self._i & self._u, "expert_action": self._i.clone()}
+        return {
+            "I": self._i,
+            "U": self._u,
+            "W": self._i & self._u,
+            "expert_action": self._i.clone(),
+        }
 
     def _scm_reset(self, mask):
         return self._draw(mask)

@@ -1,7 +1,7 @@
 from __future__ import annotations
 
-import torch
 import pytest
+import torch
 
 from cil_torchrl.pipeline import DatasetError, ExpertDataset, collect_episodes, episode_returns
 from tests.pipeline._toy_env import CrashToyEnv

@@ -1,4 +1,5 @@
 """ExpertDataset.load on hostile or malformed folders: nothing is unpickled, every error is a DatasetError."""
+
 from __future__ import annotations
 
 import hashlib
@@ -40,7 +41,10 @@ def _regenerate_manifest(root: pathlib.Path) -> None:
     """What an attacker does after editing a dataset: a fresh, self-consistent manifest."""
     files = sorted(p for p in root.rglob("*") if p.is_file() and p.name != "manifest.json")
     manifest = {
-        p.relative_to(root).as_posix(): {"bytes": p.stat().st_size, "sha256": hashlib.sha256(p.read_bytes()).hexdigest()}
+        p.relative_to(root).as_posix(): {
+            "bytes": p.stat().st_size,
+            "sha256": hashlib.sha256(p.read_bytes()).hexdigest(),
+        }
         for p in files
     }
     (root / "manifest.json").write_text(json.dumps(manifest))

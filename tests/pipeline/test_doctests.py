@@ -1,4 +1,5 @@
 """The ``>>>`` examples of the pipeline's run-folder and sweep modules run and give the documented output."""
+
 from __future__ import annotations
 
 import doctest

@@ -1,4 +1,5 @@
 """End-to-end: the protocol separates causal from naive imitation where the theory says it must."""
+
 from __future__ import annotations
 
 import json
@@ -14,10 +15,20 @@ from tests.pipeline._toy_env import ColliderToyEnv
 def collider_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("collider")
     config = ExperimentConfig(
-        env="toy-collider", horizon=5, episodes=256, eval_episodes=500, seeds=(0, 1, 2), num_envs=250,
-        epochs=15, logger="wandb", out=out, progress=False,
+        env="toy-collider",
+        horizon=5,
+        episodes=256,
+        eval_episodes=500,
+        seeds=(0, 1, 2),
+        num_envs=250,
+        epochs=15,
+        logger="wandb",
+        out=out,
+        progress=False,
     )
-    results = run_experiment(config, make_env=lambda seed: ColliderToyEnv(horizon=5, batch_size=[250], seed=seed))
+    results = run_experiment(
+        config, make_env=lambda seed: ColliderToyEnv(horizon=5, batch_size=[250], seed=seed)
+    )
     return out, results
 
 
@@ -47,7 +58,14 @@ def test_outputs_are_written(collider_run):
     assert loaded["causal"]["method"] == "causal-bc" and loaded["naive"]["method"] == "naive-bc"
     summary = (out / "summary.md").read_text()
     assert "causal" in summary and "returns.png" in summary
-    for name in ("returns", "confusion", "actions", "w_variation", "learning_curves", "causal_diagram"):
+    for name in (
+        "returns",
+        "confusion",
+        "actions",
+        "w_variation",
+        "learning_curves",
+        "causal_diagram",
+    ):
         assert (out / f"{name}.png").stat().st_size > 5_000, name
     # the wandb offline run holds the logged metrics
     runs = list((out / "logs").rglob("*.wandb"))
@@ -67,7 +85,9 @@ def test_config_rejects_bad_settings():
     with pytest.raises(ValueError, match="unknown environment"):
         ExperimentConfig(env="nope").env_arguments()
     with pytest.raises(ValueError, match="does not take"):
-        ExperimentConfig(env="racetrack", backend="torch", env_kwargs={"brake_light": "physical"}).env_arguments()
+        ExperimentConfig(
+            env="racetrack", backend="torch", env_kwargs={"brake_light": "physical"}
+        ).env_arguments()
     with pytest.raises(ValueError, match="surrogate|run_mnist_experiment"):
         ExperimentConfig(env="mnist")
 
@@ -75,21 +95,38 @@ def test_config_rejects_bad_settings():
 def test_non_imitable_env_is_refused(tmp_path):
     from cil_torchrl.envs import HighwayEnv
 
-    config = ExperimentConfig(env="highway", horizon=2, episodes=2, eval_episodes=2, seeds=(0,), num_envs=2,
-                              logger="none", out=tmp_path, progress=False)
+    config = ExperimentConfig(
+        env="highway",
+        horizon=2,
+        episodes=2,
+        eval_episodes=2,
+        seeds=(0,),
+        num_envs=2,
+        logger="none",
+        out=tmp_path,
+        progress=False,
+    )
     with pytest.raises(ValueError, match="not imitable.*X0"):
-        run_experiment(config, make_env=lambda seed: HighwayEnv(horizon=2, batch_size=[2], seed=seed, backend="torch",
-                                                                 brake_light="physical"))
+        run_experiment(
+            config,
+            make_env=lambda seed: HighwayEnv(
+                horizon=2, batch_size=[2], seed=seed, backend="torch", brake_light="physical"
+            ),
+        )
 
 
 def test_mnist_surrogate_route(mnist_root, tmp_path):
     from cil_torchrl.pipeline import run_mnist_experiment
 
-    results = run_mnist_experiment(mnist_root, episodes=4000, eval_episodes=4000, seeds=(0, 1), out=tmp_path, progress=False)
+    results = run_mnist_experiment(
+        mnist_root, episodes=4000, eval_episodes=4000, seeds=(0, 1), out=tmp_path, progress=False
+    )
     assert results["identification"]["surrogate"] == ["S"] and results["z_sets"] == {"X": []}
     exact = results["exact"]
     assert exact["p_s1_do_x"] == pytest.approx([189 / 250, 61 / 250])
-    assert exact["imitating_pi_x1"] == pytest.approx(1.0) and exact["bc_l1_y"] == pytest.approx(0.18432)
+    assert exact["imitating_pi_x1"] == pytest.approx(1.0) and exact["bc_l1_y"] == pytest.approx(
+        0.18432
+    )
     assert results["causal"]["pi_x1"] > 0.95
     assert results["causal"]["exact_l1_y"] < 0.03 < 0.15 < results["naive"]["exact_l1_y"]
     assert abs(results["causal"]["mean_return"] - 0.756) < 0.03
@@ -100,8 +137,18 @@ def test_mnist_surrogate_route(mnist_root, tmp_path):
 
 def test_continuous_actions_end_to_end(tmp_path):
     """Racetrack (continuous steering): histograms on bins, W-variation of the mean action."""
-    config = ExperimentConfig(env="racetrack", horizon=3, episodes=4, eval_episodes=4, seeds=(0,), num_envs=4,
-                              epochs=1, logger="none", out=tmp_path, progress=False)
+    config = ExperimentConfig(
+        env="racetrack",
+        horizon=3,
+        episodes=4,
+        eval_episodes=4,
+        seeds=(0,),
+        num_envs=4,
+        epochs=1,
+        logger="none",
+        out=tmp_path,
+        progress=False,
+    )
     results = run_experiment(config)
     for key in ("expert", "causal", "naive"):
         hist = results[key]["action_histogram"]
@@ -115,9 +162,21 @@ def test_experiments_repeat_bit_for_bit(tmp_path):
     """Network initialisation and the imitators' action sampling are seeded from the training seed."""
 
     def once(out):
-        config = ExperimentConfig(env="toy-collider", horizon=3, episodes=32, eval_episodes=32, seeds=(0, 1),
-                                  num_envs=32, epochs=3, logger="none", out=out, progress=False)
-        return run_experiment(config, make_env=lambda seed: ColliderToyEnv(horizon=3, batch_size=[32], seed=seed))
+        config = ExperimentConfig(
+            env="toy-collider",
+            horizon=3,
+            episodes=32,
+            eval_episodes=32,
+            seeds=(0, 1),
+            num_envs=32,
+            epochs=3,
+            logger="none",
+            out=out,
+            progress=False,
+        )
+        return run_experiment(
+            config, make_env=lambda seed: ColliderToyEnv(horizon=3, batch_size=[32], seed=seed)
+        )
 
     first, second = once(tmp_path / "a"), once(tmp_path / "b")
     for key in ("expert", "causal", "naive"):
@@ -128,14 +187,29 @@ def test_experiments_repeat_bit_for_bit(tmp_path):
 def test_sequence_imitator_end_to_end(tmp_path):
     """--imitator gru: both views read step by step, the causal GRU matches the expert, the naive one
     copies the collider (exact per-episode values: expert = causal = 1.0, naive ≈ 0.38)."""
-    config = ExperimentConfig(env="toy-collider", horizon=5, episodes=256, eval_episodes=300, seeds=(0, 1), num_envs=150,
-                              epochs=10, logger="none", out=tmp_path, progress=False, imitator="gru")
-    results = run_experiment(config, make_env=lambda seed: ColliderToyEnv(horizon=5, batch_size=[150], seed=seed))
+    config = ExperimentConfig(
+        env="toy-collider",
+        horizon=5,
+        episodes=256,
+        eval_episodes=300,
+        seeds=(0, 1),
+        num_envs=150,
+        epochs=10,
+        logger="none",
+        out=tmp_path,
+        progress=False,
+        imitator="gru",
+    )
+    results = run_experiment(
+        config, make_env=lambda seed: ColliderToyEnv(horizon=5, batch_size=[150], seed=seed)
+    )
     expert, causal, naive = (results[k]["mean_return"] for k in ("expert", "causal", "naive"))
     assert abs(causal - expert) < 0.2 and naive < causal - 0.25, (expert, causal, naive)
     assert [b["imitator"] for b in results["causal"]["budget"]] == ["gru", "gru"]
     assert results["config"]["imitator"] == "gru"
-    assert results["causal"]["confusion"]["n"] == 2 * 300 * 5  # every real step of the held-out expert episodes
+    assert (
+        results["causal"]["confusion"]["n"] == 2 * 300 * 5
+    )  # every real step of the held-out expert episodes
 
 
 def test_config_rejects_bad_imitators():

@@ -1,4 +1,5 @@
 """Safe runs: atomic outputs, refusal and --force, resume from cached seeds, interrupts."""
+
 from __future__ import annotations
 
 import json
@@ -11,17 +12,40 @@ from cil_torchrl.cli import main
 from cil_torchrl.pipeline import ExperimentConfig, run_experiment
 from cil_torchrl.pipeline import experiment as experiment_module
 from cil_torchrl.pipeline import runs as runs_module
-from cil_torchrl.pipeline.runs import CLAIM_FILENAME, RunCache, RunConflictError, RunFolder, config_hash
+from cil_torchrl.pipeline.runs import (
+    CLAIM_FILENAME,
+    RunCache,
+    RunConflictError,
+    RunFolder,
+    config_hash,
+)
 from tests.evaluation.test_logging import _read_wandb_records
 from tests.pipeline._toy_env import ColliderToyEnv
 
-RESULTS = {"env": "toy", "horizon": 1, "episodes": 1, "seeds": [0], "z_sets": {},
-           **{m: {"mean_return": 1.0, "ci95": [None, None]} for m in ("expert", "causal", "naive")}}
+RESULTS = {
+    "env": "toy",
+    "horizon": 1,
+    "episodes": 1,
+    "seeds": [0],
+    "z_sets": {},
+    **{m: {"mean_return": 1.0, "ci95": [None, None]} for m in ("expert", "causal", "naive")},
+}
 
 
 def _config(out, **overrides) -> ExperimentConfig:
-    settings = {"env": "toy-collider", "horizon": 3, "episodes": 32, "eval_episodes": 32, "seeds": (0, 1), "num_envs": 32,
-                "epochs": 3, "logger": "none", "out": out, "progress": False, **overrides}
+    settings = {
+        "env": "toy-collider",
+        "horizon": 3,
+        "episodes": 32,
+        "eval_episodes": 32,
+        "seeds": (0, 1),
+        "num_envs": 32,
+        "epochs": 3,
+        "logger": "none",
+        "out": out,
+        "progress": False,
+        **overrides,
+    }
     return ExperimentConfig(**settings)
 
 
@@ -47,7 +71,9 @@ def seed_calls(monkeypatch):
 def test_config_hash_ignores_order_and_excluded_keys():
     assert config_hash({"a": 1, "b": [1, 2]}) == config_hash({"b": (1, 2), "a": 1})
     assert config_hash({"a": 1}) != config_hash({"a": 2})
-    assert config_hash({"a": 1, "out": "x"}, exclude=["out"]) == config_hash({"a": 1, "out": "y"}, exclude=["out"])
+    assert config_hash({"a": 1, "out": "x"}, exclude=["out"]) == config_hash(
+        {"a": 1, "out": "y"}, exclude=["out"]
+    )
 
 
 def test_folder_states_refusal_and_force(tmp_path):
@@ -102,7 +128,9 @@ def test_cache_entries_are_written_whole(tmp_path, monkeypatch):
     monkeypatch.setattr(runs_module.torch, "save", failing_save)
     with pytest.raises(KeyboardInterrupt):
         cache.seed_result("k", lambda: {"x": 1})
-    assert list((tmp_path / "seeds").iterdir()) == []  # ... leaves no entry, not even a temporary file
+    assert (
+        list((tmp_path / "seeds").iterdir()) == []
+    )  # ... leaves no entry, not even a temporary file
 
 
 # ---------------------------------------------------------------------------- experiments
@@ -119,7 +147,9 @@ def test_same_config_again_is_a_noop(tmp_path, seed_calls):
     assert redone["config"]["epochs"] == 4 and redone["config_hash"] != first["config_hash"]
 
 
-def test_kill_between_files_leaves_no_results_and_resume_skips_finished_seeds(tmp_path, monkeypatch, seed_calls):
+def test_kill_between_files_leaves_no_results_and_resume_skips_finished_seeds(
+    tmp_path, monkeypatch, seed_calls
+):
     out = tmp_path / "run"
     real_replace = os.replace
     moved = []
@@ -176,20 +206,28 @@ def test_interrupt_marks_the_wandb_run_failed(tmp_path, monkeypatch):
         run_experiment(_config(out, logger="wandb", seeds=(0,)), make_env=interrupted_env)
     assert not (out / "results.json").exists()
     (run_file,) = (out / "logs").rglob("*.wandb")
-    exits = [r.exit.exit_code for r in _read_wandb_records(run_file) if r.WhichOneof("record_type") == "exit"]
+    exits = [
+        r.exit.exit_code
+        for r in _read_wandb_records(run_file)
+        if r.WhichOneof("record_type") == "exit"
+    ]
     assert exits == [130]
 
 
 def test_finished_wandb_run_holds_the_evaluation_scalars(tmp_path, monkeypatch):
     monkeypatch.delenv("WANDB_MODE", raising=False)
     out = tmp_path / "run"
-    results = run_experiment(_config(out, logger="wandb", seeds=(0, 1)), make_env=_make_env, group="sweep-x")
+    results = run_experiment(
+        _config(out, logger="wandb", seeds=(0, 1)), make_env=_make_env, group="sweep-x"
+    )
     (run_file,) = (out / "logs").rglob("*.wandb")
     records = _read_wandb_records(run_file)
     summary = {}
     for record in records:
         if record.WhichOneof("record_type") == "summary":
-            summary.update({i.key: json.loads(i.value_json) for i in record.summary.update if i.key})
+            summary.update(
+                {i.key: json.loads(i.value_json) for i in record.summary.update if i.key}
+            )
     assert summary["causal/mean_return"] == pytest.approx(results["causal"]["mean_return"])
     assert summary["gap/mean"] == pytest.approx(results["gap"]["mean"])
     assert summary["gap/ci95_lo"] == pytest.approx(results["gap"]["ci95"][0])
@@ -205,16 +243,46 @@ def test_cli_interrupt_is_one_line_and_exit_130(tmp_path, monkeypatch, capsys):
 
     monkeypatch.setattr(experiment_module, "run_experiment", interrupted)
     monkeypatch.setattr("cil_torchrl.pipeline.run_experiment", interrupted)
-    code = main(["experiment", "highway", "--horizon", "2", "--logger", "none", "--out", str(tmp_path / "r"),
-                 "--no-progress"])
+    code = main(
+        [
+            "experiment",
+            "highway",
+            "--horizon",
+            "2",
+            "--logger",
+            "none",
+            "--out",
+            str(tmp_path / "r"),
+            "--no-progress",
+        ]
+    )
     err = capsys.readouterr().err
     assert code == 130
     assert err.count("\n") == 1 and "interrupted" in err and "resumes" in err
 
 
 def test_cli_rerun_says_nothing_to_do_and_refuses_other_settings(tmp_path, capsys):
-    argv = ["experiment", "highway", "--horizon", "3", "--episodes", "8", "--eval-episodes", "8", "--seeds", "2",
-            "--num-envs", "8", "--epochs", "1", "--logger", "none", "--out", str(tmp_path / "r"), "--no-progress"]
+    argv = [
+        "experiment",
+        "highway",
+        "--horizon",
+        "3",
+        "--episodes",
+        "8",
+        "--eval-episodes",
+        "8",
+        "--seeds",
+        "2",
+        "--num-envs",
+        "8",
+        "--epochs",
+        "1",
+        "--logger",
+        "none",
+        "--out",
+        str(tmp_path / "r"),
+        "--no-progress",
+    ]
     assert main(argv) == 0
     capsys.readouterr()
     assert main(argv) == 0

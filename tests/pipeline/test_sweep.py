@@ -1,4 +1,5 @@
 """Sweeps: the grid, cells on a local Ray cluster (resume, per-cell failures), merged outputs."""
+
 from __future__ import annotations
 
 import json
@@ -9,41 +10,73 @@ import pytest
 from cil_torchrl.cli import main
 from cil_torchrl.pipeline.sweep import SweepGrid, run_sweep
 
-TINY = {"episodes": 8, "eval_episodes": 8, "seeds": [0, 1], "num_envs": 8, "epochs": 1, "logger": "none"}
+TINY = {
+    "episodes": 8,
+    "eval_episodes": 8,
+    "seeds": [0, 1],
+    "num_envs": 8,
+    "epochs": 1,
+    "logger": "none",
+}
 
 
 # ---------------------------------------------------------------------------- the grid
 def test_cells_span_the_axes_and_fog_only_where_an_env_has_it():
-    grid = SweepGrid(envs=["highway", "single-step-highway"], strengths=[0.0, 1.0], fogs=["per_step", "markov"],
-                     horizons=[3], options={"brake_light": "exogenous", **TINY})
+    grid = SweepGrid(
+        envs=["highway", "single-step-highway"],
+        strengths=[0.0, 1.0],
+        fogs=["per_step", "markov"],
+        horizons=[3],
+        options={"brake_light": "exogenous", **TINY},
+    )
     names = [cell.name for cell in grid.cells("out")]
     assert names == [
-        "highway-fog_per_step-h3-s0", "highway-fog_per_step-h3-s1", "highway-fog_markov-h3-s0", "highway-fog_markov-h3-s1",
-        "single-step-highway-h3-s0", "single-step-highway-h3-s1",
+        "highway-fog_per_step-h3-s0",
+        "highway-fog_per_step-h3-s1",
+        "highway-fog_markov-h3-s0",
+        "highway-fog_markov-h3-s1",
+        "single-step-highway-h3-s0",
+        "single-step-highway-h3-s1",
     ]
     highway, single = grid.cells("out")[2].config, grid.cells("out")[4].config
-    assert highway.env_kwargs == {"brake_light": "exogenous", "fog": "markov"} and highway.horizon == 3
-    assert "brake_light" not in single.env_kwargs and "fog" not in single.env_kwargs  # arguments it does not take
+    assert (
+        highway.env_kwargs == {"brake_light": "exogenous", "fog": "markov"} and highway.horizon == 3
+    )
+    assert (
+        "brake_light" not in single.env_kwargs and "fog" not in single.env_kwargs
+    )  # arguments it does not take
     assert highway.seeds == (0, 1) and highway.episodes == 8 and not highway.progress
     assert str(highway.out) == "out/cells/highway-fog_markov-h3-s0"
 
 
-@pytest.mark.parametrize("bad, message", [
-    ({"envs": ["mnist"]}, "surrogate"),
-    ({"envs": ["nope"]}, "unknown environment"),
-    ({"envs": ["highway"], "strengths": [0.5, 0.5]}, "repeats"),
-    ({"envs": ["highway"], "options": {"strength": 0.5}}, "set by the grid"),
-    ({"envs": ["highway"], "options": {"colour": "red"}}, "unknown sweep options"),
-])
+@pytest.mark.parametrize(
+    "bad, message",
+    [
+        ({"envs": ["mnist"]}, "surrogate"),
+        ({"envs": ["nope"]}, "unknown environment"),
+        ({"envs": ["highway"], "strengths": [0.5, 0.5]}, "repeats"),
+        ({"envs": ["highway"], "options": {"strength": 0.5}}, "set by the grid"),
+        ({"envs": ["highway"], "options": {"colour": "red"}}, "unknown sweep options"),
+    ],
+)
 def test_bad_grids_are_refused(bad, message):
     with pytest.raises(ValueError, match=message):
         SweepGrid(**bad)
 
 
-@pytest.mark.parametrize("suffix, text", [
-    (".yaml", "envs: [highway, racetrack]\nstrengths: [0.0, 0.5]\nseeds: [0, 1, 2]\nepisodes: 16\n"),
-    (".toml", 'envs = ["highway", "racetrack"]\nstrengths = [0.0, 0.5]\nseeds = [0, 1, 2]\nepisodes = 16\n'),
-])
+@pytest.mark.parametrize(
+    "suffix, text",
+    [
+        (
+            ".yaml",
+            "envs: [highway, racetrack]\nstrengths: [0.0, 0.5]\nseeds: [0, 1, 2]\nepisodes: 16\n",
+        ),
+        (
+            ".toml",
+            'envs = ["highway", "racetrack"]\nstrengths = [0.0, 0.5]\nseeds = [0, 1, 2]\nepisodes = 16\n',
+        ),
+    ],
+)
 def test_grid_files(tmp_path, suffix, text):
     path = tmp_path / f"grid{suffix}"
     path.write_text(text)
@@ -55,7 +88,18 @@ def test_grid_files(tmp_path, suffix, text):
 
 def test_without_ray_the_command_says_how_to_install_it(tmp_path, monkeypatch, capsys):
     monkeypatch.setitem(sys.modules, "ray", None)  # import ray -> ImportError
-    code = main(["sweep", "--envs", "highway", "--horizon", "2", "--out", str(tmp_path / "s"), "--no-progress"])
+    code = main(
+        [
+            "sweep",
+            "--envs",
+            "highway",
+            "--horizon",
+            "2",
+            "--out",
+            str(tmp_path / "s"),
+            "--no-progress",
+        ]
+    )
     assert code == 2
     assert "pip install 'cil-torchrl[ray]'" in capsys.readouterr().err
 
@@ -72,8 +116,12 @@ def ray_cluster():
 @pytest.mark.slow  # ~50 s on two shared cores: Ray's start and two cells, twice
 def test_sweep_on_a_local_cluster_resumes_and_reports_failures(tmp_path, ray_cluster):
     # the physical brake light makes highway not π-backdoor imitable: that cell fails, the other runs
-    grid = SweepGrid(envs=["highway", "racetrack"], strengths=[0.5], horizons=[3],
-                     options={"brake_light": "physical", **TINY})
+    grid = SweepGrid(
+        envs=["highway", "racetrack"],
+        strengths=[0.5],
+        horizons=[3],
+        options={"brake_light": "physical", **TINY},
+    )
     out = tmp_path / "sweep"
     record = run_sweep(grid, out, progress=False)
     status = {cell["name"]: cell["status"] for cell in record["cells"]}
@@ -85,12 +133,17 @@ def test_sweep_on_a_local_cluster_resumes_and_reports_failures(tmp_path, ray_clu
     assert done["results"] == json.loads(results_file.read_text())
     assert done["config_hash"] == done["results"]["config_hash"]
     on_disk = json.loads((out / "sweep.json").read_text())
-    assert on_disk["engine"]["name"] == "ray" and on_disk["engine"]["ray_version"] == ray_cluster.__version__
+    assert (
+        on_disk["engine"]["name"] == "ray"
+        and on_disk["engine"]["ray_version"] == ray_cluster.__version__
+    )
     assert on_disk["engine"]["address"] == "local" and on_disk["engine"]["cluster_cpus"] == 2
     assert on_disk["cells"][1]["results"]["gap"] == done["results"]["gap"]
     summary = (out / "summary.md").read_text()
     assert "racetrack-h3-s0.5 | done" in summary and "failed: ValueError" in summary
-    plots = list(out.glob("gap_vs_strength_racetrack_*H3.png"))  # the key names the cell's preset (paper)
+    plots = list(
+        out.glob("gap_vs_strength_racetrack_*H3.png")
+    )  # the key names the cell's preset (paper)
     assert len(plots) == 1 and plots[0].stat().st_size > 5_000
     stamp = results_file.stat().st_mtime_ns
     again = run_sweep(grid, out, progress=False)

@@ -1,4 +1,5 @@
 """Expert steps drawn from known conditionals, for fitting tests."""
+
 from __future__ import annotations
 
 import torch
@@ -8,7 +9,14 @@ from tensordict import TensorDict
 TABLE = torch.tensor([[0.7, 0.2, 0.1], [0.1, 0.6, 0.3], [0.3, 0.3, 0.4]])
 
 
-def steps(n: int, table: torch.Tensor = TABLE, *, horizon: int = 1, seed: int = 0, time_shift: bool = False) -> TensorDict:
+def steps(
+    n: int,
+    table: torch.Tensor = TABLE,
+    *,
+    horizon: int = 1,
+    seed: int = 0,
+    time_shift: bool = False,
+) -> TensorDict:
     """``n`` steps with one-hot ``z`` and ``x ~ table[z]`` (rows rotated by ``t`` if ``time_shift``)."""
     g = torch.Generator().manual_seed(seed)
     k = table.shape[0]

@@ -1,4 +1,5 @@
 """Policy tests fit tiny networks: one intra-op thread is faster than several on a shared CPU."""
+
 from __future__ import annotations
 
 import pytest

@@ -1,4 +1,5 @@
 """BC actors, BehaviourCloningLoss and fit_bc: imitators reproduce known conditionals."""
+
 from __future__ import annotations
 
 import pytest
@@ -28,7 +29,9 @@ def fitted():
     """A categorical actor fitted on 4000 steps of TABLE, and its FitResult."""
     torch.manual_seed(0)
     actor = make_bc_actor(3, X3, horizon=1, hidden=(32,))
-    result = fit_bc(actor, steps(4000), epochs=40, batch_size=256, lr=1e-2, patience=5, progress=False)
+    result = fit_bc(
+        actor, steps(4000), epochs=40, batch_size=256, lr=1e-2, patience=5, progress=False
+    )
     return actor, result
 
 
@@ -69,9 +72,18 @@ class TestSequential:
     def test_per_step_and_shared_policies_fit_step_dependent_conditionals(self, shared):
         torch.manual_seed(0)
         actor = make_bc_actor(3, X3, horizon=3, shared=shared, hidden=(32,), time_embedding=8)
-        fit_bc(actor, steps(6000, horizon=3, time_shift=True), epochs=25, lr=5e-3, patience=None, progress=False)
+        fit_bc(
+            actor,
+            steps(6000, horizon=3, time_shift=True),
+            epochs=25,
+            lr=5e-3,
+            patience=None,
+            progress=False,
+        )
         for t in range(3):  # 600 steps per cell: sampling noise ~0.02, optimiser noise ~0.03
-            torch.testing.assert_close(fitted_probs(actor, t=t), TABLE.roll(-t, 0), atol=0.07, rtol=0)
+            torch.testing.assert_close(
+                fitted_probs(actor, t=t), TABLE.roll(-t, 0), atol=0.07, rtol=0
+            )
 
     def test_a_stationary_network_cannot(self):
         torch.manual_seed(0)
@@ -82,18 +94,30 @@ class TestSequential:
 
     def test_empty_view_learns_the_marginal(self):
         data = steps(3000)
-        data = data.set("observation", data["observation"][:, :0]).set("observation_mask", data["observation_mask"][:, :0])
+        data = data.set("observation", data["observation"][:, :0]).set(
+            "observation_mask", data["observation_mask"][:, :0]
+        )
         torch.manual_seed(0)
         actor = make_bc_actor(0, X3, horizon=1, hidden=(8,), allow_empty_view=True)
         fit_bc(actor, data, epochs=20, lr=1e-2, progress=False)
         marginal = torch.bincount(data["action"], minlength=3).float() / 3000
-        empty = TensorDict({"observation": torch.zeros(1, 0), "observation_mask": torch.zeros(1, 0, dtype=torch.bool),
-                            "step_count": torch.zeros(1, 1, dtype=torch.int64)}, [1])
-        torch.testing.assert_close(actor.get_dist(empty).probs[0].detach(), marginal, atol=0.02, rtol=0)
+        empty = TensorDict(
+            {
+                "observation": torch.zeros(1, 0),
+                "observation_mask": torch.zeros(1, 0, dtype=torch.bool),
+                "step_count": torch.zeros(1, 1, dtype=torch.int64),
+            },
+            [1],
+        )
+        torch.testing.assert_close(
+            actor.get_dist(empty).probs[0].detach(), marginal, atol=0.02, rtol=0
+        )
 
     def test_acts_in_a_transformed_env(self):
         env = MockConfoundedEnv(horizon=4, batch_size=(5,), seed=0)
-        transform = AdjustmentSetTransform(causal_z_sets(4), node_index(4), (*env.variables, env.action), 4)
+        transform = AdjustmentSetTransform(
+            causal_z_sets(4), node_index(4), (*env.variables, env.action), 4
+        )
         actor = make_bc_actor(transform.observation_size, env.action, horizon=4, hidden=(16,))
         rollout = TransformedEnv(env, transform).rollout(4, actor)
         assert rollout["action"].shape == (5, 4) and rollout["action"].dtype == torch.int64
@@ -105,8 +129,15 @@ class TestContinuous:
         g = torch.Generator().manual_seed(seed)
         z = torch.randint(0, 2, (n,), generator=g)
         x = torch.tensor([-0.5, 0.5])[z] + torch.tensor([0.1, 0.3])[z] * torch.randn(n, generator=g)
-        return TensorDict({"observation": torch.nn.functional.one_hot(z, 2).float(), "observation_mask": torch.ones(n, 2, dtype=torch.bool),
-                           "step_count": torch.zeros(n, 1, dtype=torch.int64), "action": x.clamp(-2, 2)}, [n])
+        return TensorDict(
+            {
+                "observation": torch.nn.functional.one_hot(z, 2).float(),
+                "observation_mask": torch.ones(n, 2, dtype=torch.bool),
+                "step_count": torch.zeros(n, 1, dtype=torch.int64),
+                "action": x.clamp(-2, 2),
+            },
+            [n],
+        )
 
     @pytest.mark.parametrize("distribution", ["normal", "tanh_normal"])
     def test_gaussian_fits_mean_and_std(self, distribution):
@@ -126,10 +157,14 @@ class TestContinuous:
         actor = make_bc_actor(2, STEER, horizon=1, hidden=(32,))
         data = self.gaussian_steps(2000)
         ours, theirs = BehaviourCloningLoss(actor)(data)["loss_bc"], BCLoss(actor)(data)["loss_bc"]
-        torch.testing.assert_close(ours, theirs)  # torchrl's BCLoss takes the NLL path for Gaussians
+        torch.testing.assert_close(
+            ours, theirs
+        )  # torchrl's BCLoss takes the NLL path for Gaussians
         fit_bc(actor, data, epochs=30, lr=1e-2, loss_function="mse", progress=False)
         with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
-            torch.testing.assert_close(actor(queries(2))["action"][0], torch.tensor([-0.5, 0.5]), atol=0.03, rtol=0)
+            torch.testing.assert_close(
+                actor(queries(2))["action"][0], torch.tensor([-0.5, 0.5]), atol=0.03, rtol=0
+            )
 
     def test_normal_samples_are_clipped_to_the_bounds(self):
         narrow = Variable("A", "continuous", observed=True, low=-0.1, high=0.1)
@@ -151,7 +186,9 @@ class TestFitting:
         def run(seed):
             torch.manual_seed(0)
             actor = make_bc_actor(3, X3, horizon=1, hidden=(16,))
-            return actor, fit_bc(actor, steps(1000), epochs=5, batch_size=64, seed=seed, progress=False)
+            return actor, fit_bc(
+                actor, steps(1000), epochs=5, batch_size=64, seed=seed, progress=False
+            )
 
         (a1, r1), (a2, r2), (_, r3) = run(0), run(0), run(1)
         assert r1.history == r2.history and r1.history != r3.history
@@ -161,9 +198,20 @@ class TestFitting:
     def test_early_stopping_keeps_the_best_epoch(self):
         torch.manual_seed(0)
         data = steps(400)
-        data["action"] = torch.randint(0, 3, (400,), generator=torch.Generator().manual_seed(5))  # pure noise
+        data["action"] = torch.randint(
+            0, 3, (400,), generator=torch.Generator().manual_seed(5)
+        )  # pure noise
         actor = make_bc_actor(3, X3, horizon=1, hidden=(64, 64))
-        result = fit_bc(actor, data, epochs=200, batch_size=32, lr=3e-2, val_fraction=0.25, patience=3, progress=False)
+        result = fit_bc(
+            actor,
+            data,
+            epochs=200,
+            batch_size=32,
+            lr=3e-2,
+            val_fraction=0.25,
+            patience=3,
+            progress=False,
+        )
         assert result.epochs == result.best_epoch + 4 < 200
         assert result.best_val == min(result.history["val"]) < result.history["val"][-1]
 
@@ -179,7 +227,10 @@ class TestFitting:
         per_step = BehaviourCloningLoss(actor, reduction="none")(data)["loss_bc"]
         assert per_step.shape == (32,)
         torch.testing.assert_close(per_step.mean(), renamed.detach())
-        torch.testing.assert_close(BehaviourCloningLoss(actor, reduction="sum")(data)["loss_bc"].detach(), per_step.sum().detach())
+        torch.testing.assert_close(
+            BehaviourCloningLoss(actor, reduction="sum")(data)["loss_bc"].detach(),
+            per_step.sum().detach(),
+        )
 
 
 class TestBadInput:
@@ -187,7 +238,9 @@ class TestBadInput:
         with pytest.raises(ValueError, match="categorical"):
             make_bc_actor(3, X3, horizon=1, distribution="normal")
         with pytest.raises(ValueError, match="tanh_normal' needs a bounded"):
-            make_bc_actor(3, Variable("A", "continuous", observed=True), horizon=1, distribution="tanh_normal")
+            make_bc_actor(
+                3, Variable("A", "continuous", observed=True), horizon=1, distribution="tanh_normal"
+            )
         with pytest.raises(ValueError, match="'normal' or 'tanh_normal'"):
             make_bc_actor(3, STEER, horizon=1, distribution="categorical")
         with pytest.raises(ValueError, match="must be a Variable"):
@@ -200,7 +253,11 @@ class TestBadInput:
     def test_bad_inputs_to_the_actor(self):
         actor = make_bc_actor(3, X3, horizon=2, hidden=(8,))
         with pytest.raises(ValueError, match=r"shape \[\.\.\., 3\]"):
-            actor(steps(4).set("observation", torch.zeros(4, 5)).set("observation_mask", torch.ones(4, 5, dtype=torch.bool)))
+            actor(
+                steps(4)
+                .set("observation", torch.zeros(4, 5))
+                .set("observation_mask", torch.ones(4, 5, dtype=torch.bool))
+            )
         with pytest.raises(ValueError, match="step_count must lie in 0..1"):
             actor(steps(4).set("step_count", torch.full((4, 1), 2)))
 

@@ -1,4 +1,5 @@
 """The conditional GAN imitator: losses, fitting to a known P(x | z), deterministic mode."""
+
 from __future__ import annotations
 
 import pytest
@@ -6,7 +7,13 @@ import torch
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from cil_torchrl.envs import Variable
-from cil_torchrl.policies import ConditionalGANLoss, fit_gan, gan_action_probs, make_discriminator, make_gan_actor
+from cil_torchrl.policies import (
+    ConditionalGANLoss,
+    fit_gan,
+    gan_action_probs,
+    make_discriminator,
+    make_gan_actor,
+)
 from tests.policies._data import frequencies, queries, steps
 
 X3 = Variable("X", "discrete", observed=True, n=3)
@@ -46,18 +53,31 @@ class TestLoss:
         actor, discriminator = make_gan_actor(2, X3), make_discriminator(2, X3)
         loss = ConditionalGANLoss(actor, discriminator)
         data = steps(64, TABLE)
-        for name, trained, frozen in (("loss_generator", actor, discriminator), ("loss_discriminator", discriminator, actor)):
+        for name, trained, frozen in (
+            ("loss_generator", actor, discriminator),
+            ("loss_discriminator", discriminator, actor),
+        ):
             for p in (*actor.parameters(), *discriminator.parameters()):
                 p.grad = None
             out = loss(data)
-            assert set(out.keys()) == {"loss_generator", "loss_discriminator"} and out[name].shape == ()
+            assert (
+                set(out.keys()) == {"loss_generator", "loss_discriminator"}
+                and out[name].shape == ()
+            )
             out[name].backward()
-            assert all(p.grad is not None and p.grad.abs().sum() > 0 for p in trained.parameters()), name
+            assert all(
+                p.grad is not None and p.grad.abs().sum() > 0 for p in trained.parameters()
+            ), name
             assert all(p.grad is None or not p.grad.any() for p in frozen.parameters()), name
 
     @pytest.mark.parametrize("straight_through", [True, False])
     def test_reduction_none_and_soft_samples(self, straight_through):
-        loss = ConditionalGANLoss(make_gan_actor(2, X3), make_discriminator(2, X3), straight_through=straight_through, reduction="none")
+        loss = ConditionalGANLoss(
+            make_gan_actor(2, X3),
+            make_discriminator(2, X3),
+            straight_through=straight_through,
+            reduction="none",
+        )
         out = loss(steps(16, TABLE))
         assert out["loss_generator"].shape == (16,) and out["loss_discriminator"].shape == (16,)
         assert (out["loss_discriminator"] > 0).all()
@@ -73,12 +93,18 @@ class TestFit:
 
     @pytest.mark.slow
     def test_reference_defaults_fit_a_simple_conditional(self):
-        actor, result = fit(n=4000)  # hidden 32, 60 epochs, Adam(1e-4, (0.5, 0.999)), batch 64; ~30 s
+        actor, result = fit(
+            n=4000
+        )  # hidden 32, 60 epochs, Adam(1e-4, (0.5, 0.999)), batch 64; ~30 s
         assert result.epochs == 60
         assert_matches(actor, 0.1)
 
     def test_seeded_fits_are_reproducible(self):
-        (a1, r1), (a2, r2), (_, r3) = fit(epochs=2, seed=0), fit(epochs=2, seed=0), fit(epochs=2, seed=0, val_fraction=0.2)
+        (a1, r1), (a2, r2), (_, r3) = (
+            fit(epochs=2, seed=0),
+            fit(epochs=2, seed=0),
+            fit(epochs=2, seed=0, val_fraction=0.2),
+        )
         assert r1.history == r2.history and r1.history != r3.history
         assert all(torch.equal(p, q) for p, q in zip(a1.parameters(), a2.parameters()))
 

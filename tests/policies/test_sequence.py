@@ -1,4 +1,5 @@
 """Sequence imitators: exact where an MLP is, long memory where a window is not, in collectors too."""
+
 from __future__ import annotations
 
 import pytest
@@ -33,8 +34,11 @@ X3 = Variable("X", "discrete", observed=True, n=3)
 
 def full_history(horizon: int, actions: bool = True) -> dict[str, set[str]]:
     """Z_t = {C_0..C_t} (∪ {X_0..X_{t-1}}): sets that only grow."""
-    return {f"X{t}": {f"C{s}" for s in range(t + 1)} | ({f"X{s}" for s in range(t)} if actions else set())
-            for t in range(horizon)}
+    return {
+        f"X{t}": {f"C{s}" for s in range(t + 1)}
+        | ({f"X{s}" for s in range(t)} if actions else set())
+        for t in range(horizon)
+    }
 
 
 def index(horizon: int) -> dict[str, tuple[str, int]]:
@@ -47,8 +51,15 @@ def episodes(n: int, horizon: int, policy, *, seed: int, n_c: int = 3) -> Tensor
     c = torch.randint(0, n_c, (n, horizon), generator=g)
     x = torch.stack([policy(c[:, 0], c[:, t], g) for t in range(horizon)], 1)
     steps = torch.arange(horizon).expand(n, horizon)
-    return TensorDict({("observed", "C"): c, "action": x, "step_count": steps.unsqueeze(-1),
-                       ("collector", "mask"): torch.ones(n, horizon, dtype=torch.bool)}, [n, horizon])
+    return TensorDict(
+        {
+            ("observed", "C"): c,
+            "action": x,
+            "step_count": steps.unsqueeze(-1),
+            ("collector", "mask"): torch.ones(n, horizon, dtype=torch.bool),
+        },
+        [n, horizon],
+    )
 
 
 def table_policy(c0, ct, g):
@@ -77,11 +88,28 @@ class TestShortHorizonToy:
         torch.manual_seed(0)
         mlp_view = AdjustmentSetTransform(z_sets, index(H), variables, H)
         mlp = make_bc_actor(mlp_view.observation_size, X3, H, hidden=(64,))
-        fit_bc(mlp, learner_steps(mlp_view, train), epochs=30, batch_size=256, lr=3e-3, patience=5, progress=False)
+        fit_bc(
+            mlp,
+            learner_steps(mlp_view, train),
+            epochs=30,
+            batch_size=256,
+            lr=3e-3,
+            patience=5,
+            progress=False,
+        )
         step_view = StepSlotTransform(z_sets, index(H), variables, H)
-        gru = make_sequence_actor(step_view.observation_size, X3, H, recurrent_size=32, hidden=(32,))
-        fit_sequence_bc(gru, learner_episodes(step_view, train), epochs=30, batch_size=64, lr=3e-3, patience=5,
-                        progress=False)
+        gru = make_sequence_actor(
+            step_view.observation_size, X3, H, recurrent_size=32, hidden=(32,)
+        )
+        fit_sequence_bc(
+            gru,
+            learner_episodes(step_view, train),
+            epochs=30,
+            batch_size=64,
+            lr=3e-3,
+            patience=5,
+            progress=False,
+        )
         with torch.no_grad():
             p_mlp = mlp.get_dist(mlp_view(test.clone())).probs
         p_gru = sequence_probs(gru, learner_episodes(step_view, test))
@@ -90,7 +118,10 @@ class TestShortHorizonToy:
 
     def test_both_recover_the_conditional_and_agree(self, fitted):
         p_mlp, p_gru, truth = fitted
-        tv = {name: 0.5 * (p - truth).abs().sum(-1).mean().item() for name, p in (("mlp", p_mlp), ("gru", p_gru))}
+        tv = {
+            name: 0.5 * (p - truth).abs().sum(-1).mean().item()
+            for name, p in (("mlp", p_mlp), ("gru", p_gru))
+        }
         assert tv["mlp"] < 0.05 and tv["gru"] < 0.05, tv
         assert 0.5 * (p_mlp - p_gru).abs().sum(-1).mean().item() < 0.05
 
@@ -107,23 +138,49 @@ class TestLongMemory:
 
     def test_gru_remembers_what_a_two_step_window_cannot(self):
         z_sets = full_history(self.H, actions=False)  # past actions would leak C_0
-        variables = (Variable("C", "discrete", observed=True, n=2), Variable("X", "discrete", observed=True, n=2))
+        variables = (
+            Variable("C", "discrete", observed=True, n=2),
+            Variable("X", "discrete", observed=True, n=2),
+        )
         x2 = variables[1]
         train = episodes(400, self.H, self.copy_first, seed=0, n_c=2)
         test = episodes(400, self.H, self.copy_first, seed=1, n_c=2)
         torch.manual_seed(0)
         step_view = StepSlotTransform(z_sets, index(self.H), variables, self.H)
-        gru = make_sequence_actor(step_view.observation_size, x2, self.H, recurrent_size=16, hidden=(16,))
-        fit_sequence_bc(gru, learner_episodes(step_view, train), epochs=40, batch_size=20, lr=1e-2, patience=10,
-                        progress=False)
+        gru = make_sequence_actor(
+            step_view.observation_size, x2, self.H, recurrent_size=16, hidden=(16,)
+        )
+        fit_sequence_bc(
+            gru,
+            learner_episodes(step_view, train),
+            epochs=40,
+            batch_size=20,
+            lr=1e-2,
+            patience=10,
+            progress=False,
+        )
         window = AdjustmentSetTransform(z_sets, index(self.H), variables, self.H, window=2)
         assert "C0" in window.dropped["X20"]
         mlp = make_bc_actor(window.observation_size, x2, self.H, hidden=(32,))
-        fit_bc(mlp, learner_steps(window, train), epochs=30, batch_size=256, lr=3e-3, patience=5, progress=False)
+        fit_bc(
+            mlp,
+            learner_steps(window, train),
+            epochs=30,
+            batch_size=256,
+            lr=3e-3,
+            patience=5,
+            progress=False,
+        )
         c0 = test["observed", "C"][:, 0]
-        gru_acc = (sequence_probs(gru, learner_episodes(step_view, test))[:, 20].argmax(-1) == c0).float().mean()
+        gru_acc = (
+            (sequence_probs(gru, learner_episodes(step_view, test))[:, 20].argmax(-1) == c0)
+            .float()
+            .mean()
+        )
         with torch.no_grad():
-            mlp_acc = (mlp.get_dist(window(test.clone())).probs[:, 20].argmax(-1) == c0).float().mean()
+            mlp_acc = (
+                (mlp.get_dist(window(test.clone())).probs[:, 20].argmax(-1) == c0).float().mean()
+            )
         # the best achievable agreement with C_0 is 1, chance is 0.5
         assert gru_acc > 0.95, float(gru_acc)
         assert abs(float(mlp_acc) - 0.5) < 0.1, float(mlp_acc)
@@ -134,12 +191,26 @@ class TestContinuous:
         """A_t ~ N(0.5 (C_0 - 1), 0.2^2): the location recovers 0.5 (C_0 - 1) at every step."""
         H = 6
         steer = Variable("X", "continuous", observed=True, low=-2.0, high=2.0)
-        data = episodes(600, H, lambda c0, ct, g: 0.5 * (c0 - 1.0) + 0.2 * torch.randn(c0.shape, generator=g), seed=0)
+        data = episodes(
+            600,
+            H,
+            lambda c0, ct, g: 0.5 * (c0 - 1.0) + 0.2 * torch.randn(c0.shape, generator=g),
+            seed=0,
+        )
         view = StepSlotTransform(full_history(H, actions=False), index(H), (C3, steer), H)
         torch.manual_seed(0)
-        actor = make_sequence_actor(view.observation_size, steer, H, cell="lstm", recurrent_size=16, hidden=(16,))
-        fit_sequence_bc(actor, learner_episodes(view, data), epochs=40, batch_size=32, lr=1e-2, patience=10,
-                        progress=False)
+        actor = make_sequence_actor(
+            view.observation_size, steer, H, cell="lstm", recurrent_size=16, hidden=(16,)
+        )
+        fit_sequence_bc(
+            actor,
+            learner_episodes(view, data),
+            epochs=40,
+            batch_size=32,
+            lr=1e-2,
+            patience=10,
+            progress=False,
+        )
         test = episodes(200, H, lambda c0, ct, g: torch.zeros(c0.shape), seed=1)
         with torch.no_grad(), set_recurrent_mode(True):
             dist = actor.get_dist(learner_episodes(view, test).exclude("action"))
@@ -156,10 +227,18 @@ def test_collector_steps_match_the_offline_recurrent_pass(cell):
     env = MockConfoundedEnv(horizon=H, batch_size=(3,), seed=0, crash_prob=0.3)
     view = StepSlotTransform(naive_z_sets(H), node_index(H), (*env.variables, env.action), H)
     torch.manual_seed(0)
-    actor = make_sequence_actor(view.observation_size, env.action, H, cell=cell, recurrent_size=8, hidden=(8,))
+    actor = make_sequence_actor(
+        view.observation_size, env.action, H, cell=cell, recurrent_size=8, hidden=(8,)
+    )
     tenv = TransformedEnv(env, Compose(view, sequence_env_transforms(actor)))
-    collector = Collector(tenv, actor, frames_per_batch=3 * 2 * H, total_frames=2 * 3 * 2 * H,
-                          exploration_type=ExplorationType.RANDOM, auto_register_policy_transforms=False)
+    collector = Collector(
+        tenv,
+        actor,
+        frames_per_batch=3 * 2 * H,
+        total_frames=2 * 3 * 2 * H,
+        exploration_type=ExplorationType.RANDOM,
+        auto_register_policy_transforms=False,
+    )
     state = "recurrent_state" if cell == "gru" else "recurrent_state_h"
     try:
         for i, batch in enumerate(collector):
@@ -168,7 +247,9 @@ def test_collector_steps_match_the_offline_recurrent_pass(cell):
                 assert batch[state][:, 0].abs().sum() > 0
             with torch.no_grad(), set_recurrent_mode(True):
                 offline = actor.get_dist(batch.exclude("logits", "action", "next")).logits
-            torch.testing.assert_close(offline, batch["logits"].log_softmax(-1), rtol=1e-5, atol=1e-5)
+            torch.testing.assert_close(
+                offline, batch["logits"].log_softmax(-1), rtol=1e-5, atol=1e-5
+            )
     finally:
         collector.shutdown()
 
@@ -181,7 +262,11 @@ def test_collect_episodes_with_a_sequence_actor():
     tenv = TransformedEnv(env, Compose(view, sequence_env_transforms(actor)))
     with set_exploration_type(ExplorationType.RANDOM):
         rollouts = collect_episodes(tenv, actor, 8, progress=False)
-    assert rollouts.batch_size == (8, H) and rollouts["is_init"][:, 0].all() and not rollouts["is_init"][:, 1:].any()
+    assert (
+        rollouts.batch_size == (8, H)
+        and rollouts["is_init"][:, 0].all()
+        and not rollouts["is_init"][:, 1:].any()
+    )
 
 
 def test_bad_arguments():
@@ -204,6 +289,8 @@ def test_torchrl_recurrent_mode_does_not_infer_episode_starts():
     needs the key and does not derive it from the data."""
     from torchrl.modules import GRUModule
 
-    gru = GRUModule(input_size=2, hidden_size=3, in_key="x", out_key="y", default_recurrent_mode=True)
+    gru = GRUModule(
+        input_size=2, hidden_size=3, in_key="x", out_key="y", default_recurrent_mode=True
+    )
     with pytest.raises(KeyError, match="is_init"):
         gru(TensorDict({"x": torch.zeros(2, 4, 2)}, [2, 4]))

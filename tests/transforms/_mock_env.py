@@ -9,6 +9,7 @@ Per step ``t`` (``X_{-1} = 0``):
 * expert: ``X_t = U_t`` with probability 0.9; reward ``1[X_t = U_t]``;
 * the episode terminates with probability ``crash_prob`` per step (partial resets).
 """
+
 from __future__ import annotations
 
 import torch
@@ -24,7 +25,15 @@ class MockConfoundedEnv(ConfoundedEnv):
     variables = (
         Variable("U", "discrete", observed=False, n=2, description="confounder"),
         Variable("Z", "discrete", observed=True, n=3, description="proxy of U"),
-        Variable("W", "continuous", observed=True, shape=(2,), low=-1.0, high=3.0, description="effect of X, U"),
+        Variable(
+            "W",
+            "continuous",
+            observed=True,
+            shape=(2,),
+            low=-1.0,
+            high=3.0,
+            description="effect of X, U",
+        ),
     )
     action = Variable("X", "discrete", observed=True, n=2, description="action")
 
@@ -49,7 +58,9 @@ class MockConfoundedEnv(ConfoundedEnv):
         time = {node: t for node, (_, t) in index.items()} | {f"Y{horizon}": horizon}
         variables = {node: var for node, (var, _) in index.items()} | {f"Y{horizon}": "Y"}
         latent = [f"U{t}" for t in range(horizon)] + [f"Y{horizon}"]
-        order = [f"{v}{t}" for t in range(horizon) for v in ("U", "Z", "W", "X")] + [f"Y{horizon}"]  # reveal order
+        order = [f"{v}{t}" for t in range(horizon) for v in ("U", "Z", "W", "X")] + [
+            f"Y{horizon}"
+        ]  # reveal order
         return CausalDiagram(directed, latent=latent, time=time, variables=variables, order=order)
 
     def _draw(self, mask: torch.Tensor, prev_x: torch.Tensor) -> dict[str, torch.Tensor]:
@@ -62,7 +73,12 @@ class MockConfoundedEnv(ConfoundedEnv):
         x = torch.where(torch.rand(shape, generator=g) < 0.9, u, 1 - u)
         new = {"U": u, "Z": z, "W": w, "expert_action": x}
         if self._values:  # keep the episodes that are not being reset
-            new = {k: torch.where(mask.reshape((*shape, *[1] * (v.ndim - len(shape)))), v, self._values[k]) for k, v in new.items()}
+            new = {
+                k: torch.where(
+                    mask.reshape((*shape, *[1] * (v.ndim - len(shape)))), v, self._values[k]
+                )
+                for k, v in new.items()
+            }
         self._values = new
         self._u = new["U"]
         return dict(new)

@@ -1,4 +1,5 @@
 """AdjustmentSetTransform: exactly Z_t reaches the learner, online and offline alike."""
+
 from __future__ import annotations
 
 import pytest
@@ -26,7 +27,9 @@ def random_z_sets(seed: int, horizon: int = T) -> dict[str, set[str]]:
     g = torch.Generator().manual_seed(seed)
     out = {}
     for t in range(horizon):
-        candidates = [f"{v}{s}" for s in range(t + 1) for v in ("Z", "W")] + [f"X{s}" for s in range(t)]
+        candidates = [f"{v}{s}" for s in range(t + 1) for v in ("Z", "W")] + [
+            f"X{s}" for s in range(t)
+        ]
         keep = torch.rand(len(candidates), generator=g) < 0.5
         out[f"X{t}"] = {c for c, k in zip(candidates, keep.tolist()) if k}
     return out
@@ -54,7 +57,9 @@ def assert_online_equals_offline(transform, rollout):
     for b, s, e in segments(rollout):
         episode = rollout[b, s:e].exclude("observation", "observation_mask", "next").unsqueeze(0)
         offline = transform(episode.clone())
-        torch.testing.assert_close(offline["observation"][0], rollout["observation"][b, s:e], rtol=0, atol=0)
+        torch.testing.assert_close(
+            offline["observation"][0], rollout["observation"][b, s:e], rtol=0, atol=0
+        )
         assert torch.equal(offline["observation_mask"][0], rollout["observation_mask"][b, s:e])
         checked += e - s
     assert checked > 0
@@ -63,7 +68,9 @@ def assert_online_equals_offline(transform, rollout):
 class TestLayout:
     def test_slots_grouped_by_variable_then_time(self):
         t = make(causal_z_sets(T))
-        assert t.slots == tuple(Slot("Z", s) for s in range(T)) + tuple(Slot("X", s) for s in range(T - 1))
+        assert t.slots == tuple(Slot("Z", s) for s in range(T)) + tuple(
+            Slot("X", s) for s in range(T - 1)
+        )
         assert t.observation_size == 3 * T + 2 * (T - 1)
 
     def test_encoding_values(self, episodes):
@@ -75,7 +82,12 @@ class TestLayout:
         w2 = episodes["observed", "W"][:, 2]
         x0 = episodes["action"][:, 0]
         expected = torch.cat(
-            [torch.nn.functional.one_hot(z1, 3).float(), (w2 - 1.0) / 2.0, torch.nn.functional.one_hot(x0, 2).float()], -1
+            [
+                torch.nn.functional.one_hot(z1, 3).float(),
+                (w2 - 1.0) / 2.0,
+                torch.nn.functional.one_hot(x0, 2).float(),
+            ],
+            -1,
         )
         torch.testing.assert_close(obs[:, 2], expected)
         assert mask[:, 2].all()
@@ -83,7 +95,9 @@ class TestLayout:
 
     def test_missing_actions_get_the_empty_set(self, episodes):
         out = make({"X1": {"Z0"}})(episodes.clone())
-        assert out["observation_mask"][:, 1].all() and not out["observation_mask"][:, [0, 2, 3]].any()
+        assert (
+            out["observation_mask"][:, 1].all() and not out["observation_mask"][:, [0, 2, 3]].any()
+        )
 
     def test_accepts_an_imitation_result(self):
         class Result:
@@ -98,7 +112,9 @@ class TestLayout:
 class TestExactlyZ:
     @pytest.mark.parametrize("seed", [0, 1, 2])
     @pytest.mark.parametrize("window", [None, 2, T])
-    def test_perturbing_a_node_changes_exactly_the_steps_conditioning_on_it(self, episodes, seed, window):
+    def test_perturbing_a_node_changes_exactly_the_steps_conditioning_on_it(
+        self, episodes, seed, window
+    ):
         z_sets = random_z_sets(seed)
         t = make(z_sets, window)
         base = t(episodes.clone())["observation"]
@@ -138,14 +154,21 @@ class TestOnline:
         assert_online_equals_offline(transform, rollout)
         # the "next" view at step t is the view at step t + 1 of the same episode
         continuing = ~rollout["next", "done"][..., :-1, 0]
-        assert torch.equal(rollout["next", "observation"][..., :-1, :][continuing], rollout["observation"][..., 1:, :][continuing])
+        assert torch.equal(
+            rollout["next", "observation"][..., :-1, :][continuing],
+            rollout["observation"][..., 1:, :][continuing],
+        )
 
     def test_collector_batches_match_offline(self):
         env = MockConfoundedEnv(horizon=T, batch_size=(3,), seed=4, crash_prob=0.2)
         transform = make(naive_z_sets(T))
         tenv = TransformedEnv(env, transform)
         collector = Collector(
-            tenv, tenv.expert_policy(), frames_per_batch=3 * 3 * T, total_frames=6 * 3 * T, auto_register_policy_transforms=False
+            tenv,
+            tenv.expert_policy(),
+            frames_per_batch=3 * 3 * T,
+            total_frames=6 * 3 * T,
+            auto_register_policy_transforms=False,
         )
         try:
             for batch in collector:
@@ -176,7 +199,9 @@ class TestOnline:
         assert sum(h.numel() for h in transform._history) == 5 * transform.observation_size
         windowed = make(naive_z_sets(50), window=3, horizon=50)
         TransformedEnv(MockConfoundedEnv(horizon=50, batch_size=(5,), seed=0), windowed).reset()
-        assert sum(h.numel() for h in windowed._history) == 5 * (3 * 3 + 3 * 2 + 3 * 2)  # rings of 3 steps
+        assert sum(h.numel() for h in windowed._history) == 5 * (
+            3 * 3 + 3 * 2 + 3 * 2
+        )  # rings of 3 steps
 
     def test_step_before_reset_is_an_error(self):
         env = MockConfoundedEnv(horizon=T, batch_size=(2,), seed=0)
@@ -208,7 +233,10 @@ class TestReplayBuffer:
     def test_one_storage_serves_every_learner(self, episodes):
         storage = LazyTensorStorage(8)
         causal, naive = make(causal_z_sets(T)), make(naive_z_sets(T))
-        buffers = [TensorDictReplayBuffer(storage=storage, transform=t, batch_size=5) for t in (causal, naive)]
+        buffers = [
+            TensorDictReplayBuffer(storage=storage, transform=t, batch_size=5)
+            for t in (causal, naive)
+        ]
         buffers[0].extend(episodes)
         assert "observation" not in storage[:8].keys()
         for buffer, t in zip(buffers, (causal, naive)):
@@ -245,10 +273,14 @@ class TestBadInput:
         with pytest.raises(ValueError, match="not before"):
             AdjustmentSetTransform({"X1": {"V0"}}, index, VARIABLES, T)
 
-    @pytest.mark.parametrize("kwargs, message", [({"horizon": 0}, "horizon"), ({"window": 0}, "window")])
+    @pytest.mark.parametrize(
+        "kwargs, message", [({"horizon": 0}, "horizon"), ({"window": 0}, "window")]
+    )
     def test_bad_horizon_or_window(self, kwargs, message):
         with pytest.raises(ValueError, match=message):
-            AdjustmentSetTransform(causal_z_sets(T), node_index(T), VARIABLES, **{"horizon": T, **kwargs})
+            AdjustmentSetTransform(
+                causal_z_sets(T), node_index(T), VARIABLES, **{"horizon": T, **kwargs}
+            )
 
     def test_bad_variables_or_index(self):
         with pytest.raises(ValueError, match="Variable"):
@@ -285,13 +317,19 @@ class TestFromEnv:
         env = MockConfoundedEnv(horizon=T, seed=0)
         t = AdjustmentSetTransform.from_env(env, causal_z_sets(T), allow_invalid=True)
         assert t.is_pi_backdoor is False  # Z is only a proxy of the confounder U
-        torch.testing.assert_close(t(episodes.clone())["observation"], make(causal_z_sets(T))(episodes.clone())["observation"])
+        torch.testing.assert_close(
+            t(episodes.clone())["observation"],
+            make(causal_z_sets(T))(episodes.clone())["observation"],
+        )
 
     def test_naive_is_all_observed_before_each_action(self):
         env = MockConfoundedEnv(horizon=T, seed=0)
         t = AdjustmentSetTransform.naive(env)
         assert t.z_sets == {a: frozenset(z) for a, z in naive_z_sets(T).items()}
-        assert AdjustmentSetTransform.naive(env, window=2).slots == make(naive_z_sets(T), window=2).slots
+        assert (
+            AdjustmentSetTransform.naive(env, window=2).slots
+            == make(naive_z_sets(T), window=2).slots
+        )
 
     def test_from_env_rejects_foreign_actions_and_diagram_latents(self):
         env = MockConfoundedEnv(horizon=T, seed=0)
@@ -305,9 +343,14 @@ class TestFromEnv:
     def test_accepts_a_real_identification_result(self):
         from cil_torchrl.identify import CausalDiagram, find_pi_backdoor
 
-        variables = (Variable("Z", "discrete", observed=True, n=2), Variable("W", "discrete", observed=True, n=2),
-                     Variable("X", "discrete", observed=True, n=2))
-        diagram = CausalDiagram([("Z", "X"), ("X", "Y"), ("Z", "Y"), ("W", "X")], bidirected=[("W", "Y")], latent=["Y"])
+        variables = (
+            Variable("Z", "discrete", observed=True, n=2),
+            Variable("W", "discrete", observed=True, n=2),
+            Variable("X", "discrete", observed=True, n=2),
+        )
+        diagram = CausalDiagram(
+            [("Z", "X"), ("X", "Y"), ("Z", "Y"), ("W", "X")], bidirected=[("W", "Y")], latent=["Y"]
+        )
         result = find_pi_backdoor(diagram, "X", "Y")
         assert result.imitable
         t = AdjustmentSetTransform(result, diagram, variables, horizon=1)
@@ -317,8 +360,11 @@ class TestFromEnv:
     def test_single_step_descendants_are_rejected(self):
         from cil_torchrl.identify import CausalDiagram
 
-        variables = (Variable("Z", "discrete", observed=True, n=2), Variable("S", "discrete", observed=True, n=2),
-                     Variable("X", "discrete", observed=True, n=2))
+        variables = (
+            Variable("Z", "discrete", observed=True, n=2),
+            Variable("S", "discrete", observed=True, n=2),
+            Variable("X", "discrete", observed=True, n=2),
+        )
         diagram = CausalDiagram([("Z", "X"), ("X", "S"), ("S", "Y")], latent=["Y"])
         t = AdjustmentSetTransform({"X": {"Z"}}, diagram, variables, horizon=1)
         assert t.slots == (Slot("Z", 0),)

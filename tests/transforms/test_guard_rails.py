@@ -1,4 +1,5 @@
 """Guard rails of the views: non-imitable results, empty views, horizon mismatch, standard transforms."""
+
 from __future__ import annotations
 
 import pytest
@@ -30,23 +31,37 @@ class TestNotImitable:
             with pytest.raises(ValueError) as info:
                 AdjustmentSetTransform.from_env(env, z_sets)
             message = str(info.value)
-            assert "X0 <- I0 <- S0 -> " in message and "is open" in message  # the open path (through the latent brake light and traffic state)
+            assert (
+                "X0 <- I0 <- S0 -> " in message and "is open" in message
+            )  # the open path (through the latent brake light and traffic state)
             assert 'brake_light="exogenous"' in message and "find_imitation_surrogate" in message
 
     def test_empty_sets_for_an_imitable_env_point_at_the_result(self):
         env = _highway(brake_light="exogenous")
-        with pytest.raises(ValueError, match="imitable with non-empty sets: pass ImitationResult.z_sets"):
+        with pytest.raises(
+            ValueError, match="imitable with non-empty sets: pass ImitationResult.z_sets"
+        ):
             AdjustmentSetTransform.from_env(env, {})
-        view = AdjustmentSetTransform.from_env(env, _identify(env).z_sets)  # the README idiom, imitable env
+        view = AdjustmentSetTransform.from_env(
+            env, _identify(env).z_sets
+        )  # the README idiom, imitable env
         assert view.observation_size > 0
 
     def test_make_bc_actor_refuses_an_empty_view_unless_asked(self):
         env = _highway(brake_light="exogenous")
-        with pytest.raises(ValueError, match=r"observation_size=0.*brake_light='exogenous'.*allow_empty_view=True"):
+        with pytest.raises(
+            ValueError, match=r"observation_size=0.*brake_light='exogenous'.*allow_empty_view=True"
+        ):
             make_bc_actor(0, env.action, env.horizon)
         actor = make_bc_actor(0, env.action, env.horizon, allow_empty_view=True)
-        td = TensorDict({"observation": torch.zeros(2, 0), "observation_mask": torch.zeros(2, 0, dtype=torch.bool),
-                         "step_count": torch.zeros(2, 1, dtype=torch.int64)}, [2])
+        td = TensorDict(
+            {
+                "observation": torch.zeros(2, 0),
+                "observation_mask": torch.zeros(2, 0, dtype=torch.bool),
+                "step_count": torch.zeros(2, 1, dtype=torch.int64),
+            },
+            [2],
+        )
         assert actor(td)["action"].shape == (2,)
         with pytest.raises(ValueError, match="non-negative integer"):
             make_bc_actor(-1, env.action, env.horizon)
@@ -57,7 +72,9 @@ class TestHorizonMismatch:
     def test_a_view_for_another_horizon_is_refused_at_reset(self, env_horizon):
         view = AdjustmentSetTransform.naive(_highway(horizon=3))
         env = TransformedEnv(_highway(horizon=env_horizon), view)
-        with pytest.raises(ValueError, match=f"built for horizon 3, but the env runs {env_horizon} steps"):
+        with pytest.raises(
+            ValueError, match=f"built for horizon 3, but the env runs {env_horizon} steps"
+        ):
             env.rollout(env_horizon)
 
     def test_matching_horizon_runs(self):
@@ -77,12 +94,15 @@ class TestStandardTransforms:
         base = _highway(horizon=5, batch=32, brake_light="exogenous")
         names = [v.name for v in base.variables if v.observed]
         norm = ObservationNorm(in_keys=["features"], standard_normal=True)
-        env = TransformedEnv(base, Compose(
-            ObservedTensor.from_env(base),
-            CatTensors([("observed_tensor", v) for v in names], "features", del_keys=False),
-            norm,
-            AdjustmentSetTransform.naive(base),  # the view still reads the untouched nodes
-        ))
+        env = TransformedEnv(
+            base,
+            Compose(
+                ObservedTensor.from_env(base),
+                CatTensors([("observed_tensor", v) for v in names], "features", del_keys=False),
+                norm,
+                AdjustmentSetTransform.naive(base),  # the view still reads the untouched nodes
+            ),
+        )
         norm.init_stats(num_iter=20, reduce_dim=(0, 1), cat_dim=0)
         check_env_specs(env)
         rollout = env.rollout(5)
@@ -91,7 +111,9 @@ class TestStandardTransforms:
         assert features.abs().max() < 10  # standardised, no exploded feature
         assert (features.mean(0).abs() < 0.5).all() and ((features.std(0) - 1).abs() < 0.5).all()
         # the feature is the node's value (before normalisation)
-        raw = ObservedTensor.from_env(base)(rollout.select(*[("observed", v) for v in names]).clone())
+        raw = ObservedTensor.from_env(base)(
+            rollout.select(*[("observed", v) for v in names]).clone()
+        )
         assert torch.equal(raw["observed_tensor", "L"][..., 0], rollout["observed", "L"].float())
 
     def test_onehot_encoding_matches_the_view(self):

@@ -1,4 +1,5 @@
 """StepSlotTransform: each node of a growing Z reaches a sequence learner once, at its own step."""
+
 from __future__ import annotations
 
 import pytest
@@ -18,7 +19,9 @@ VARIABLES = (*MockConfoundedEnv.variables, MockConfoundedEnv.action)
 def growing_z_sets(horizon: int = T) -> dict[str, set[str]]:
     """Z_t = {Z_0..Z_t} ∪ {X_0..X_{t-1}} ∪ {W_s : 2 <= s <= t}: W joins late, then stays."""
     return {
-        f"X{t}": {f"Z{s}" for s in range(t + 1)} | {f"X{s}" for s in range(t)} | {f"W{s}" for s in range(2, t + 1)}
+        f"X{t}": {f"Z{s}" for s in range(t + 1)}
+        | {f"X{s}" for s in range(t)}
+        | {f"W{s}" for s in range(2, t + 1)}
         for t in range(horizon)
     }
 
@@ -48,18 +51,26 @@ def test_step_features_are_the_exact_views_slots_read_once(episodes):
         entry = slot.position + (slot.variable == "X")
         for t in range(T):
             in_z = bool(exact["observation_mask"][0, t, feature])
-            assert in_z == (t >= entry and bool(step["observation_mask"][0, entry, offsets[slot.variable]]))
+            assert in_z == (
+                t >= entry and bool(step["observation_mask"][0, entry, offsets[slot.variable]])
+            )
             if in_z:
                 torch.testing.assert_close(
                     exact["observation"][:, t, feature : feature + w],
-                    step["observation"][:, entry, offsets[slot.variable] : offsets[slot.variable] + w],
-                    rtol=0, atol=0,
+                    step["observation"][
+                        :, entry, offsets[slot.variable] : offsets[slot.variable] + w
+                    ],
+                    rtol=0,
+                    atol=0,
                 )
                 checked += 1
         feature += w
     assert checked == sum(len(z) for z in z_sets.values())
     # outside Z the features are zero; X_{-1} and W_0, W_1 never reach the learner
-    assert not step["observation_mask"][:, 0, 5:].any() and not step["observation_mask"][:, :2, 3:5].any()
+    assert (
+        not step["observation_mask"][:, 0, 5:].any()
+        and not step["observation_mask"][:, :2, 3:5].any()
+    )
     assert (step["observation"][~step["observation_mask"]] == 0).all()
     assert torch.equal(step["is_init"][..., 0], episodes["step_count"][..., 0] == 0)
 
@@ -85,7 +96,9 @@ def test_online_with_partial_resets_matches_offline(batch_size):
     for b, s, e in segments(rollout):
         episode = rollout[b, s:e].exclude("observation", "observation_mask", "next").unsqueeze(0)
         offline = transform(episode.clone())
-        torch.testing.assert_close(offline["observation"][0], rollout["observation"][b, s:e], rtol=0, atol=0)
+        torch.testing.assert_close(
+            offline["observation"][0], rollout["observation"][b, s:e], rtol=0, atol=0
+        )
         assert torch.equal(offline["observation_mask"][0], rollout["observation_mask"][b, s:e])
 
 

@@ -1,5 +1,11 @@
 """Traffic simulators behind the highway environments (see :mod:`.base`)."""
-from cil_torchrl.envs.backends.base import META_ACTIONS, TRAFFIC_STATE_KEYS, TrafficBackend, TrafficConfig
+
+from cil_torchrl.envs.backends.base import (
+    META_ACTIONS,
+    TRAFFIC_STATE_KEYS,
+    TrafficBackend,
+    TrafficConfig,
+)
 
 __all__ = ["META_ACTIONS", "TRAFFIC_STATE_KEYS", "TrafficBackend", "TrafficConfig", "make_backend"]
 

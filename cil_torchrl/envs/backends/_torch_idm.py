@@ -12,6 +12,7 @@
 
 All functions are elementwise over arbitrary batch shapes; none allocates state.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -19,8 +20,16 @@ import math
 
 import torch
 
-__all__ = ["DriverParams", "not_zero", "idm_free_acceleration", "idm_interaction", "desired_gap", "mobil_gain",
-           "steering_control", "bicycle_step"]
+__all__ = [
+    "DriverParams",
+    "not_zero",
+    "idm_free_acceleration",
+    "idm_interaction",
+    "desired_gap",
+    "mobil_gain",
+    "steering_control",
+    "bicycle_step",
+]
 
 #: highway-env's ``utils.not_zero`` threshold.
 _EPS = 1e-2
@@ -72,7 +81,9 @@ class DriverParams:
         if self.comfort_acc_max <= 0 or self.comfort_acc_min >= 0:
             raise ValueError("need comfort_acc_max > 0 > comfort_acc_min")
         if not 0 < self.delta_range[0] <= self.delta_range[1]:
-            raise ValueError(f"delta_range must be an increasing positive pair, got {self.delta_range}")
+            raise ValueError(
+                f"delta_range must be an increasing positive pair, got {self.delta_range}"
+            )
         if min(self.tau_acc, self.tau_heading, self.tau_lateral, self.lane_change_delay) <= 0:
             raise ValueError("time constants and lane_change_delay must be positive")
 
@@ -121,7 +132,9 @@ def idm_free_acceleration(
     return p.comfort_acc_max * (1.0 - ratio_pow)
 
 
-def idm_interaction(p: DriverParams, speed: torch.Tensor, gap: torch.Tensor, dv: torch.Tensor) -> torch.Tensor:
+def idm_interaction(
+    p: DriverParams, speed: torch.Tensor, gap: torch.Tensor, dv: torch.Tensor
+) -> torch.Tensor:
     """The braking term ``a (d* / d)^2`` of ``IDMVehicle.acceleration`` behind a leader.
 
     Args:

@@ -9,6 +9,7 @@ episode a function of its own seed and actions only.
 Cost: ``O(N * K)`` integer operations for ``K`` draws of ``N`` simulations, no state; any
 subset of the draws can be computed alone.
 """
+
 from __future__ import annotations
 
 import torch
@@ -48,7 +49,9 @@ def seed_key(seeds: torch.Tensor) -> torch.Tensor:
     return _mix32(lo ^ _mix32(hi ^ 0x9E3779B9))
 
 
-def counter_uniform(key: torch.Tensor, counter: torch.Tensor, slots: int | torch.Tensor) -> torch.Tensor:
+def counter_uniform(
+    key: torch.Tensor, counter: torch.Tensor, slots: int | torch.Tensor
+) -> torch.Tensor:
     """Uniforms in ``[0, 1)`` for draws of each stream at ``counter``.
 
     Args:

@@ -16,13 +16,22 @@ vehicle" throughout.
   ``window`` nearest vehicles in ``x`` order of each vehicle (a collision needs overlapping
   ``x`` extents, so only neighbours in sorted order can collide).
 """
+
 from __future__ import annotations
 
 import functools
 
 import torch
 
-__all__ = ["MAX_VEHICLES", "LaneIndex", "LaneQuery", "static_shapes", "take", "compact", "collisions"]
+__all__ = [
+    "MAX_VEHICLES",
+    "LaneIndex",
+    "LaneQuery",
+    "static_shapes",
+    "take",
+    "compact",
+    "collisions",
+]
 
 #: Most vehicles per simulation a :class:`LaneIndex` supports: bits ``0 .. V-1`` of an int64
 #: hold the vehicles, bit ``V`` a sentinel, bit 63 is the sign.
@@ -118,11 +127,21 @@ class LaneIndex:
         [[4, 0, 0, 1]]
     """
 
-    def __init__(self, x: torch.Tensor, y: torch.Tensor, *, lanes: int, lane_width: float, margin: float,
-                 order: torch.Tensor | None = None) -> None:
+    def __init__(
+        self,
+        x: torch.Tensor,
+        y: torch.Tensor,
+        *,
+        lanes: int,
+        lane_width: float,
+        margin: float,
+        order: torch.Tensor | None = None,
+    ) -> None:
         n, v = x.shape
         if v > MAX_VEHICLES:
-            raise ValueError(f"a LaneIndex holds at most {MAX_VEHICLES} vehicles per simulation, got {v}")
+            raise ValueError(
+                f"a LaneIndex holds at most {MAX_VEHICLES} vehicles per simulation, got {v}"
+            )
         if lane_width <= 2 * margin:
             raise ValueError(f"lane_width must exceed 2 * margin = {2 * margin}, got {lane_width}")
         self.n_vehicles, self.lanes = v, lanes
@@ -134,13 +153,22 @@ class LaneIndex:
         # A vehicle is on the lanes k in [lo, hi], hi - lo in {0, 1} as lane_width > 2 margin.
         # Mask column k + 1 holds lane k; columns 0 and lanes + 1 collect off-road memberships.
         reach = lane_width / 2 + margin
-        first = torch.ceil((y + (lane_width - reach)) / lane_width).clamp(0, lanes + 1).to(torch.int64)  # lo + 1
-        second = torch.floor((y + (lane_width + reach)) / lane_width).clamp(0, lanes + 1).to(torch.int64)  # hi + 1
+        first = (
+            torch.ceil((y + (lane_width - reach)) / lane_width).clamp(0, lanes + 1).to(torch.int64)
+        )  # lo + 1
+        second = (
+            torch.floor((y + (lane_width + reach)) / lane_width).clamp(0, lanes + 1).to(torch.int64)
+        )  # hi + 1
         two = second - first  # 1 where the vehicle is on a second lane: add its bit there too
         self._one = torch.ones((), dtype=torch.int64, device=x.device)
         masks = []
-        for bit in (self._one << self.rank, self._one << (v - 1 - self.rank)):  # forward, reversed positions
-            m = torch.full((n, lanes + 2), 1 << v, dtype=torch.int64, device=x.device)  # sentinel bit v
+        for bit in (
+            self._one << self.rank,
+            self._one << (v - 1 - self.rank),
+        ):  # forward, reversed positions
+            m = torch.full(
+                (n, lanes + 2), 1 << v, dtype=torch.int64, device=x.device
+            )  # sentinel bit v
             m.scatter_add_(1, first, bit).scatter_add_(1, second, bit * two)
             masks.append(m.view(-1))
         self._ahead_masks, self._behind_masks = masks
@@ -162,7 +190,9 @@ class LaneQuery:
     @functools.cached_property
     def _ahead_keep_and_base(self) -> tuple[torch.Tensor, torch.Tensor]:
         keep = -(self._index._one << (self._pos + 1))  # bits (sorted positions) beyond pos
-        return keep, self._env * (self._index.n_vehicles + 2) + (1 - _EXPONENT_BIAS)  # + k + 127 -> row + 1 + k
+        return keep, self._env * (self._index.n_vehicles + 2) + (
+            1 - _EXPONENT_BIAS
+        )  # + k + 127 -> row + 1 + k
 
     @functools.cached_property
     def _behind_keep_and_base(self) -> tuple[torch.Tensor, torch.Tensor]:
@@ -214,7 +244,9 @@ def _separating_axis_test(a: torch.Tensor, b: torch.Tensor, length: float, width
     min_b, max_b = centre - radius_b, centre + radius_b
     intersecting = (_interval_distance(-radius_a, radius_a, min_b, max_b) <= 0).all(-1)
     vp = dot((a[:, 4:5] * da - b[:, 4:5] * db) * dt, axes)
-    distance = _interval_distance(-radius_a + vp.clamp(max=0.0), radius_a + vp.clamp(min=0.0), min_b, max_b)
+    distance = _interval_distance(
+        -radius_a + vp.clamp(max=0.0), radius_a + vp.clamp(min=0.0), min_b, max_b
+    )
     will = (distance <= 0).all(-1)
     best = distance.abs().argmin(-1, keepdim=True)
     magnitude = distance.abs().gather(-1, best)
@@ -289,8 +321,12 @@ def collisions(
         partner = partner.clamp(max=v * n - 1)
         lo_x, hi_x, lo_y, hi_y = (t.view(-1) for t in (x_lo, x_hi, y_lo, y_hi))
         own = start[:, None]
-        far = ok & (take(lo_x, partner) <= take(hi_x, own)) & (take(lo_y, partner) <= take(hi_y, own)) & (
-            take(lo_y, own) <= take(hi_y, partner))
+        far = (
+            ok
+            & (take(lo_x, partner) <= take(hi_x, own))
+            & (take(lo_y, partner) <= take(hi_y, own))
+            & (take(lo_y, own) <= take(hi_y, partner))
+        )
         found, far_used = compact(far.view(-1), budget=far.numel())
         first = take(start, found // (window - 1))
         pos = torch.cat([pos, first // n])
@@ -309,7 +345,9 @@ def collisions(
         flat = env * v + idx
         return torch.stack([take(t.view(-1), flat) for t in (x, y, c, s, speed)], -1)
 
-    intersecting, will, translation = _separating_axis_test(rows(a_idx), rows(b_idx), length, width, dt)
+    intersecting, will, translation = _separating_axis_test(
+        rows(a_idx), rows(b_idx), length, width, dt
+    )
 
     # Scatter the pair results onto both vehicles; unused slots land on a sentinel column.
     acc = torch.zeros(n * (v + 1), 4, dtype=x.dtype, device=x.device)

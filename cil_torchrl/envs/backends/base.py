@@ -11,6 +11,7 @@ simulator:
 * ``"torch"``: a vectorised pure-torch re-implementation (IDM + MOBIL on a straight
   multi-lane road) that steps thousands of environments at once.
 """
+
 from __future__ import annotations
 
 import abc
@@ -92,7 +93,9 @@ class TrafficConfig:
         if self.simulation_frequency < self.policy_frequency or self.policy_frequency < 1:
             raise ValueError("need simulation_frequency >= policy_frequency >= 1")
         if self.initial_lane_id is not None and not 0 <= self.initial_lane_id < self.lanes_count:
-            raise ValueError(f"initial_lane_id must be in 0..{self.lanes_count - 1}, got {self.initial_lane_id}")
+            raise ValueError(
+                f"initial_lane_id must be in 0..{self.lanes_count - 1}, got {self.initial_lane_id}"
+            )
 
 
 class TrafficBackend(abc.ABC):
@@ -111,7 +114,9 @@ class TrafficBackend(abc.ABC):
     #: longest episode (simulated seconds) the backend can run faithfully (e.g. a finite road).
     max_episode_seconds: float = math.inf
 
-    def __init__(self, batch_size: int, config: TrafficConfig, device: torch.device | str = "cpu") -> None:
+    def __init__(
+        self, batch_size: int, config: TrafficConfig, device: torch.device | str = "cpu"
+    ) -> None:
         if batch_size < 1:
             raise ValueError(f"batch_size must be >= 1, got {batch_size}")
         self.batch_size = int(batch_size)

@@ -18,6 +18,7 @@ highway-env's ``duration`` is set far beyond any episode, so the simulator never
 the confounded environment owns the horizon. Cost: highway-env is pure Python with an
 O(vehicles²) collision check per tick, a few decisions per second with 50 vehicles.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -74,7 +75,10 @@ def highway_env_config(config: TrafficConfig) -> dict:
         "simulation_frequency": config.simulation_frequency,
         "policy_frequency": config.policy_frequency,
         "duration": _NEVER_TRUNCATE_S,
-        "action": {"type": "DiscreteMetaAction", "target_speeds": [float(s) for s in config.target_speeds]},
+        "action": {
+            "type": "DiscreteMetaAction",
+            "target_speeds": [float(s) for s in config.target_speeds],
+        },
         "offscreen_rendering": True,
     }
 
@@ -89,7 +93,9 @@ def _commanded_acceleration(road, vehicle) -> float:
     accel = vehicle.acceleration(ego_vehicle=vehicle, front_vehicle=front, rear_vehicle=rear)
     if vehicle.lane_index != vehicle.target_lane_index:
         front, rear = road.neighbour_vehicles(vehicle, vehicle.target_lane_index)
-        accel = min(accel, vehicle.acceleration(ego_vehicle=vehicle, front_vehicle=front, rear_vehicle=rear))
+        accel = min(
+            accel, vehicle.acceleration(ego_vehicle=vehicle, front_vehicle=front, rear_vehicle=rear)
+        )
     return float(np.clip(accel, -vehicle.ACC_MAX, vehicle.ACC_MAX))
 
 
@@ -113,14 +119,17 @@ class HighwayEnvBackend(TrafficBackend):
 
     max_episode_seconds = _ROAD_SECONDS
 
-    def __init__(self, batch_size: int, config: TrafficConfig, device: torch.device | str = "cpu") -> None:
+    def __init__(
+        self, batch_size: int, config: TrafficConfig, device: torch.device | str = "cpu"
+    ) -> None:
         super().__init__(batch_size, config, device)
         import gymnasium as gym
         import highway_env  # noqa: F401  (registers highway-v0 with gymnasium)
 
         gym_config = highway_env_config(config)
         self._sims = [
-            gym.make("highway-v0", config=gym_config, render_mode="rgb_array").unwrapped for _ in range(self.batch_size)
+            gym.make("highway-v0", config=gym_config, render_mode="rgb_array").unwrapped
+            for _ in range(self.batch_size)
         ]
         lanes = config.lanes_count
         n = self.batch_size
@@ -157,8 +166,13 @@ class HighwayEnvBackend(TrafficBackend):
         if not self._started.all():
             raise RuntimeError("HighwayEnvBackend.step called before every simulation was reset")
         action = action.reshape(-1).cpu().numpy()
-        if action.shape != (self.batch_size,) or ((action < 0) | (action >= len(META_ACTIONS))).any():
-            raise ValueError(f"action must be {self.batch_size} meta-action indices in 0..{len(META_ACTIONS) - 1}, got {action}")
+        if (
+            action.shape != (self.batch_size,)
+            or ((action < 0) | (action >= len(META_ACTIONS))).any()
+        ):
+            raise ValueError(
+                f"action must be {self.batch_size} meta-action indices in 0..{len(META_ACTIONS) - 1}, got {action}"
+            )
         for i, sim in enumerate(self._sims):
             sim.step(int(action[i]))
             self._read(i)
@@ -167,12 +181,15 @@ class HighwayEnvBackend(TrafficBackend):
         if not self._started.all():
             raise RuntimeError("HighwayEnvBackend.state called before every simulation was reset")
         return TensorDict(
-            {k: torch.from_numpy(v.copy()) for k, v in self._arrays.items()}, batch_size=[self.batch_size]
+            {k: torch.from_numpy(v.copy()) for k, v in self._arrays.items()},
+            batch_size=[self.batch_size],
         ).to(self.device)
 
     def render(self, index: int) -> tuple[np.ndarray, dict[str, tuple[float, float]]]:
         if not 0 <= index < self.batch_size or not self._started[index]:
-            raise ValueError(f"cannot render simulation {index}: batch size {self.batch_size}, reset it first")
+            raise ValueError(
+                f"cannot render simulation {index}: batch size {self.batch_size}, reset it first"
+            )
         sim = self._sims[index]
         if sim.viewer is None:
             from highway_env.envs.common.graphics import EnvViewer
@@ -216,8 +233,16 @@ class HighwayEnvBackend(TrafficBackend):
             lane = road.network.get_lane(lane_index)
             s_ego = lane.local_coordinates(ego.position)[0]
             front, rear = road.neighbour_vehicles(ego, lane_index)
-            a["lane_front_gap"][i, k] = np.inf if front is None else lane.local_coordinates(front.position)[0] - s_ego - length
-            a["lane_rear_gap"][i, k] = np.inf if rear is None else s_ego - lane.local_coordinates(rear.position)[0] - length
+            a["lane_front_gap"][i, k] = (
+                np.inf
+                if front is None
+                else lane.local_coordinates(front.position)[0] - s_ego - length
+            )
+            a["lane_rear_gap"][i, k] = (
+                np.inf
+                if rear is None
+                else s_ego - lane.local_coordinates(rear.position)[0] - length
+            )
             if k == own:
                 a["front_exists"][i] = front is not None
                 a["front_gap"][i] = a["lane_front_gap"][i, k]

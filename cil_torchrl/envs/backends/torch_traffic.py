@@ -44,6 +44,7 @@ Deviations from highway-env, all deliberate:
 * **Randomness** is counter-based per simulation (:mod:`._torch_rng`), so episodes do not
   reproduce highway-env's numpy streams, only their distributions.
 """
+
 from __future__ import annotations
 
 import math
@@ -139,12 +140,20 @@ class TorchTrafficBackend(TrafficBackend):
     ) -> None:
         super().__init__(batch_size, config, device)
         if config.vehicles_count + 1 > MAX_VEHICLES:
-            raise ValueError(f"the torch backend simulates at most {MAX_VEHICLES - 1} other vehicles, "
-                             f"got vehicles_count={config.vehicles_count}")
+            raise ValueError(
+                f"the torch backend simulates at most {MAX_VEHICLES - 1} other vehicles, "
+                f"got vehicles_count={config.vehicles_count}"
+            )
         if config.lane_width <= 2 * _LANE_MARGIN:
-            raise ValueError(f"lane_width must exceed {2 * _LANE_MARGIN} m (twice the lane margin), got {config.lane_width}")
-        if len(config.target_speeds) < 1 or list(config.target_speeds) != sorted(config.target_speeds):
-            raise ValueError(f"target_speeds must be a non-empty increasing sequence, got {config.target_speeds}")
+            raise ValueError(
+                f"lane_width must exceed {2 * _LANE_MARGIN} m (twice the lane margin), got {config.lane_width}"
+            )
+        if len(config.target_speeds) < 1 or list(config.target_speeds) != sorted(
+            config.target_speeds
+        ):
+            raise ValueError(
+                f"target_speeds must be a non-empty increasing sequence, got {config.target_speeds}"
+            )
         if recycle_behind <= 0:
             raise ValueError(f"recycle_behind must be positive, got {recycle_behind}")
         self.driver = driver or DriverParams()
@@ -153,12 +162,21 @@ class TorchTrafficBackend(TrafficBackend):
         self.n_vehicles = config.vehicles_count + 1
         self._spawn_factor = math.exp(-5.0 / 40.0 * config.lanes_count)
         mean_speed = sum(config.other_speed_range) / 2
-        expected_length = config.vehicles_count * (12.0 + mean_speed) * self._spawn_factor / config.vehicles_density
+        expected_length = (
+            config.vehicles_count
+            * (12.0 + mean_speed)
+            * self._spawn_factor
+            / config.vehicles_density
+        )
         self.recycle_behind = float(recycle_behind)
-        self.recycle_ahead = float(expected_length + recycle_behind if recycle_ahead is None else recycle_ahead)
+        self.recycle_ahead = float(
+            expected_length + recycle_behind if recycle_ahead is None else recycle_ahead
+        )
         if self.recycle_ahead <= 0:
             raise ValueError(f"recycle_ahead must be positive, got {self.recycle_ahead}")
-        self._target_speeds = torch.tensor(config.target_speeds, dtype=torch.float32, device=self.device)
+        self._target_speeds = torch.tensor(
+            config.target_speeds, dtype=torch.float32, device=self.device
+        )
         self._is_ego = torch.zeros(self.n_vehicles, dtype=torch.bool, device=self.device)
         self._is_ego[0] = True
         self._lanes = torch.arange(config.lanes_count, device=self.device)[None, :]
@@ -190,12 +208,17 @@ class TorchTrafficBackend(TrafficBackend):
     # ------------------------------------------------------------------ public API
     def reset(self, mask: torch.Tensor, seeds: torch.Tensor) -> None:
         """Re-seeds and re-spawns the simulations where ``mask`` is True (others untouched)."""
-        mask, seeds = self._check_batch(mask, torch.bool, "mask"), self._check_batch(seeds, torch.int64, "seeds")
+        mask, seeds = (
+            self._check_batch(mask, torch.bool, "mask"),
+            self._check_batch(seeds, torch.int64, "seeds"),
+        )
         cfg = self.config
         rows = mask.nonzero()[:, 0]  # only the simulations that restart draw and place traffic
         key = seed_key(seeds[rows])
         counter = torch.zeros_like(key)
-        u = counter_uniform(key, counter, self.n_vehicles * _DRAWS).view(-1, self.n_vehicles, _DRAWS)
+        u = counter_uniform(key, counter, self.n_vehicles * _DRAWS).view(
+            -1, self.n_vehicles, _DRAWS
+        )
         lane, speed, offset, delta = self._spawn_draws(u)
         # The ego: ``Vehicle.create_random(speed=ego_initial_speed, spacing=ego_spacing)`` on an
         # empty road, then an ``MDPVehicle`` whose target speed is the nearest allowed speed.
@@ -241,7 +264,9 @@ class TorchTrafficBackend(TrafficBackend):
         x_pad, speed_pad = kin.x.view(n, v + 1), kin.speed.view(n, v + 1)
         front_x = x_pad.gather(1, ego_front)[:, 0]
         inf = torch.full_like(ego_x, float("inf"))
-        accel_pad = torch.cat([self._accelerations(table), torch.zeros(n, 1, device=self.device)], 1)
+        accel_pad = torch.cat(
+            [self._accelerations(table), torch.zeros(n, 1, device=self.device)], 1
+        )
         length = cfg.vehicle_length
         return TensorDict(
             {
@@ -253,11 +278,18 @@ class TorchTrafficBackend(TrafficBackend):
                 "crashed": self.crashed[:, 0].clone(),
                 "front_exists": exists,
                 "front_gap": torch.where(exists, front_x - ego_x - length, inf),
-                "front_speed": torch.where(exists, speed_pad.gather(1, ego_front)[:, 0],
-                                           torch.full_like(ego_x, float("nan"))),
+                "front_speed": torch.where(
+                    exists,
+                    speed_pad.gather(1, ego_front)[:, 0],
+                    torch.full_like(ego_x, float("nan")),
+                ),
                 "front_accel": accel_pad.gather(1, ego_front)[:, 0],
-                "lane_front_gap": torch.where(front < v, x_pad.gather(1, front) - ego_x[:, None] - length, inf[:, None]),
-                "lane_rear_gap": torch.where(rear < v, ego_x[:, None] - x_pad.gather(1, rear) - length, inf[:, None]),
+                "lane_front_gap": torch.where(
+                    front < v, x_pad.gather(1, front) - ego_x[:, None] - length, inf[:, None]
+                ),
+                "lane_rear_gap": torch.where(
+                    rear < v, ego_x[:, None] - x_pad.gather(1, rear) - length, inf[:, None]
+                ),
             },
             batch_size=[n],
             device=self.device,
@@ -273,7 +305,9 @@ class TorchTrafficBackend(TrafficBackend):
         x, y = self.x[index].cpu().numpy(), self.y[index].cpu().numpy()
         crashed = self.crashed[index].cpu().numpy()
         one = torch.tensor([index], device=self.device)
-        front_idx = int(self._road.query(one, self._road.rank[index, :1]).ahead(self.lane[index, :1]))
+        front_idx = int(
+            self._road.query(one, self._road.rank[index, :1]).ahead(self.lane[index, :1])
+        )
         origin_x = x[0] - _CENTERING[0] * _SCREEN_W / _SCALING
         origin_y = y[0] - _CENTERING[1] * _SCREEN_H / _SCALING
 
@@ -283,14 +317,23 @@ class TorchTrafficBackend(TrafficBackend):
         frame = np.empty((_SCREEN_H, _SCREEN_W, 3), dtype=np.uint8)
         frame[:] = _GRASS
         half = cfg.lane_width / 2
-        _fill(frame, 0, pix(0, -half)[1], _SCREEN_W, pix(0, (cfg.lanes_count - 1) * cfg.lane_width + half)[1], _ROAD)
+        _fill(
+            frame,
+            0,
+            pix(0, -half)[1],
+            _SCREEN_W,
+            pix(0, (cfg.lanes_count - 1) * cfg.lane_width + half)[1],
+            _ROAD,
+        )
         for k in range(cfg.lanes_count + 1):
             line_y = pix(0, k * cfg.lane_width - half)[1]
             if k in (0, cfg.lanes_count):
                 _fill(frame, 0, line_y - 1, _SCREEN_W, line_y + 1, _LINE)
                 continue
             first = math.floor(origin_x / _STRIPE_SPACING) * _STRIPE_SPACING
-            for s in np.arange(first, origin_x + _SCREEN_W / _SCALING + _STRIPE_SPACING, _STRIPE_SPACING):
+            for s in np.arange(
+                first, origin_x + _SCREEN_W / _SCALING + _STRIPE_SPACING, _STRIPE_SPACING
+            ):
                 x0, _ = pix(s, 0)
                 _fill(frame, x0, line_y - 1, x0 + _STRIPE_LENGTH * _SCALING, line_y + 1, _LINE)
         hl, hw = cfg.vehicle_length / 2 * _SCALING, cfg.vehicle_width / 2 * _SCALING
@@ -309,15 +352,25 @@ class TorchTrafficBackend(TrafficBackend):
         table = self._kinematics()
         idm = ~self._is_ego & ~self.crashed
         self._lane_change_policy(table, idm)
-        steering = steering_control(p, self.y - self.target_lane.to(torch.float32) * cfg.lane_width,
-                                    self.heading, self.speed, cfg.vehicle_length)
+        steering = steering_control(
+            p,
+            self.y - self.target_lane.to(torch.float32) * cfg.lane_width,
+            self.heading,
+            self.speed,
+            cfg.vehicle_length,
+        )
         accel = self._accelerations(table)
         # ``Vehicle.clip_actions``: a crashed vehicle brakes to a stop without steering.
         steering = steering.masked_fill(self.crashed, 0.0)
-        accel = torch.where(self.speed > p.max_speed, torch.minimum(accel, p.max_speed - self.speed), accel)
-        accel = torch.where(self.speed < -p.max_speed, torch.maximum(accel, -p.max_speed - self.speed), accel)
-        x, y, heading, speed = bicycle_step(self.x, self.y, self.heading, self.speed, steering, accel,
-                                            self.dt, cfg.vehicle_length)
+        accel = torch.where(
+            self.speed > p.max_speed, torch.minimum(accel, p.max_speed - self.speed), accel
+        )
+        accel = torch.where(
+            self.speed < -p.max_speed, torch.maximum(accel, -p.max_speed - self.speed), accel
+        )
+        x, y, heading, speed = bicycle_step(
+            self.x, self.y, self.heading, self.speed, steering, accel, self.dt, cfg.vehicle_length
+        )
         self.x = x + self.impact_x  # impacts are 0 but where pending
         self.y = y + self.impact_y
         self.crashed = self.crashed | self.impact_pending
@@ -326,8 +379,15 @@ class TorchTrafficBackend(TrafficBackend):
         self.lane = self._closest_lane(self.y)
         self._index_road()
         hit, will, impact_x, impact_y = collisions(
-            self._road, self.x, self.y, self.heading, self.speed, cfg.vehicle_length, cfg.vehicle_width,
-            self.dt, window=2 * cfg.lanes_count,
+            self._road,
+            self.x,
+            self.y,
+            self.heading,
+            self.speed,
+            cfg.vehicle_length,
+            cfg.vehicle_width,
+            self.dt,
+            window=2 * cfg.lanes_count,
         )
         self.crashed = self.crashed | hit
         self.impact_pending, self.impact_x, self.impact_y = will, impact_x, impact_y
@@ -337,15 +397,24 @@ class TorchTrafficBackend(TrafficBackend):
         cfg = self.config
         n_speeds = self._target_speeds.numel()
         current = self._speed_to_index(self.speed[:, 0])
-        index = torch.where(action == FASTER, current + 1, torch.where(action == SLOWER, current - 1, self.speed_index))
+        index = torch.where(
+            action == FASTER,
+            current + 1,
+            torch.where(action == SLOWER, current - 1, self.speed_index),
+        )
         self.speed_index = index.clamp(0, n_speeds - 1)
         target_speed = self.target_speed.clone()
-        target_speed[:, 0] = torch.where((action == FASTER) | (action == SLOWER),
-                                         self._target_speeds[self.speed_index], self.target_speed[:, 0])
+        target_speed[:, 0] = torch.where(
+            (action == FASTER) | (action == SLOWER),
+            self._target_speeds[self.speed_index],
+            self.target_speed[:, 0],
+        )
         self.target_speed = target_speed
         shift = torch.where(action == LANE_LEFT, -1, torch.where(action == LANE_RIGHT, 1, 0))
         candidate = (self.target_lane[:, 0] + shift).clamp(0, cfg.lanes_count - 1)
-        reachable = (self.y[:, 0] - candidate.to(torch.float32) * cfg.lane_width).abs() <= 2 * cfg.lane_width
+        reachable = (
+            self.y[:, 0] - candidate.to(torch.float32) * cfg.lane_width
+        ).abs() <= 2 * cfg.lane_width
         target_lane = self.target_lane.clone()
         target_lane[:, 0] = torch.where(reachable, candidate, self.target_lane[:, 0])
         self.target_lane = target_lane
@@ -386,8 +455,12 @@ class TorchTrafficBackend(TrafficBackend):
         me = self._vehicles(table, env, me_id)
         near = road.query(env, take(road.rank.view(-1), f))
 
-        def acceleration(follower_ids: torch.Tensor, follower: _Kinematics, leader: _Kinematics) -> torch.Tensor:
-            a = idm_free_acceleration(p, follower.speed, follower.target_speed, delta, cfg.speed_limit)
+        def acceleration(
+            follower_ids: torch.Tensor, follower: _Kinematics, leader: _Kinematics
+        ) -> torch.Tensor:
+            a = idm_free_acceleration(
+                p, follower.speed, follower.target_speed, delta, cfg.speed_limit
+            )
             return torch.where(follower_ids < v, a - self._braking_behind(follower, leader), 0.0)
 
         free_me = idm_free_acceleration(p, me.speed, me.target_speed, delta, cfg.speed_limit)
@@ -402,9 +475,16 @@ class TorchTrafficBackend(TrafficBackend):
         if p.politeness != 0.0:  # otherwise the followers' gains do not count
             old_fol_ids = near.behind(lane)
             old_fol = self._vehicles(table, env, old_fol_ids)
-            new_pre, old_pre = self._vehicles(table, env, new_pre_ids), self._vehicles(table, env, old_pre_ids)
-            courtesy = (new_following_pred_a - acceleration(new_fol_ids, new_fol, new_pre)
-                        + acceleration(old_fol_ids, old_fol, old_pre) - acceleration(old_fol_ids, old_fol, me))
+            new_pre, old_pre = (
+                self._vehicles(table, env, new_pre_ids),
+                self._vehicles(table, env, old_pre_ids),
+            )
+            courtesy = (
+                new_following_pred_a
+                - acceleration(new_fol_ids, new_fol, new_pre)
+                + acceleration(old_fol_ids, old_fol, old_pre)
+                - acceleration(old_fol_ids, old_fol, me)
+            )
         self_pred_a = free_me - self._braking(table, me, env, new_pre_ids)
         ok = mobil_gain(p, self_pred_a - self_a, new_following_pred_a, courtesy)
         reachable = (y - lane_c.to(torch.float32) * cfg.lane_width).abs() <= 2 * cfg.lane_width
@@ -423,22 +503,36 @@ class TorchTrafficBackend(TrafficBackend):
         ``-v`` for crashed vehicles."""
         p, v, road = self.driver, self.n_vehicles, self._road
         me = _Kinematics.of(table.view(len(_Kinematics._fields), self.batch_size, v + 1)[..., :v])
-        free = idm_free_acceleration(p, self.speed, self.target_speed, self.delta, self.config.speed_limit)
-        braking = self._braking(table, me, self._batch, road.query(self._batch, road.rank).ahead(self.lane)).view(-1)
+        free = idm_free_acceleration(
+            p, self.speed, self.target_speed, self.delta, self.config.speed_limit
+        )
+        braking = self._braking(
+            table, me, self._batch, road.query(self._batch, road.rank).ahead(self.lane)
+        ).view(-1)
         # While changing lanes: the min of the IDM accelerations behind both leaders, i.e. the
         # free-road term minus the larger braking term.
         f, used = compact((self.lane != self.target_lane).view(-1), budget=braking.numel())
         env, before = f // v, take(braking, f)
-        target_leader = road.query(env, take(road.rank.view(-1), f)).ahead(take(self.target_lane.view(-1), f))
+        target_leader = road.query(env, take(road.rank.view(-1), f)).ahead(
+            take(self.target_lane.view(-1), f)
+        )
         target_braking = self._braking(table, self._vehicles(table, env, f % v), env, target_leader)
-        braking = braking.index_put((f,), torch.where(used, torch.maximum(before, target_braking), before))
+        braking = braking.index_put(
+            (f,), torch.where(used, torch.maximum(before, target_braking), before)
+        )
         braking = braking.view_as(free)
         accel = (free - braking).clamp(-p.acc_max, p.acc_max)
         ego = (self.target_speed - self.speed) / p.tau_acc
         accel = torch.where(self._is_ego, ego, accel)
         return torch.where(self.crashed, -self.speed, accel)
 
-    def _braking(self, table: torch.Tensor, follower: _Kinematics, env: torch.Tensor, leader_ids: torch.Tensor) -> torch.Tensor:
+    def _braking(
+        self,
+        table: torch.Tensor,
+        follower: _Kinematics,
+        env: torch.Tensor,
+        leader_ids: torch.Tensor,
+    ) -> torch.Tensor:
         """IDM braking term of ``follower`` behind the vehicles ``leader_ids`` of simulations
         ``env`` (0 behind the sentinel ``V``, which is infinitely far ahead)."""
         return self._braking_behind(follower, self._vehicles(table, env, leader_ids))
@@ -453,7 +547,9 @@ class TorchTrafficBackend(TrafficBackend):
         """The kinematics of vehicles ``ids`` of simulations ``env`` (the sentinel ``V``: at
         ``x = inf``, zeros otherwise) from this tick's table."""
         flat = env * (self.n_vehicles + 1) + ids
-        return _Kinematics.of(table.index_select(1, flat.reshape(-1)).view(len(_Kinematics._fields), *flat.shape))
+        return _Kinematics.of(
+            table.index_select(1, flat.reshape(-1)).view(len(_Kinematics._fields), *flat.shape)
+        )
 
     def _recycle(self) -> None:
         """Re-spawns vehicles far behind the ego at the head of the traffic and vehicles far
@@ -468,13 +564,19 @@ class TorchTrafficBackend(TrafficBackend):
         env, slot = f // v, (f % v)[:, None] * _DRAWS + torch.arange(_DRAWS, device=self.device)
         draws = self._spawn_draws(counter_uniform(self._key[env], self._counter[env], slot))
         lane, speed, offset, delta = (
-            torch.zeros(n * v, dtype=d.dtype, device=self.device).index_put_((f,), torch.where(used, d, 0)).view(n, v)
-            for d in draws)
+            torch.zeros(n * v, dtype=d.dtype, device=self.device)
+            .index_put_((f,), torch.where(used, d, 0))
+            .view(n, v)
+            for d in draws
+        )
         inf = torch.tensor(float("inf"), device=self.device)
         head = torch.where(moved, -inf, self.x).amax(1, keepdim=True)
         tail = torch.where(moved, inf, self.x).amin(1, keepdim=True)
-        x = torch.where(behind, head + torch.where(behind, offset, 0.0).cumsum(1),
-                        tail - torch.where(ahead, offset, 0.0).cumsum(1))
+        x = torch.where(
+            behind,
+            head + torch.where(behind, offset, 0.0).cumsum(1),
+            tail - torch.where(ahead, offset, 0.0).cumsum(1),
+        )
         self._place(moved, x, lane, speed, speed, delta)
         self._index_road()
 
@@ -485,9 +587,19 @@ class TorchTrafficBackend(TrafficBackend):
         y = lane.to(torch.float32) * self.config.lane_width
         no, zero = torch.zeros_like(x, dtype=torch.bool), torch.zeros_like(x)
         new = {
-            "x": x, "y": y, "speed": speed, "heading": zero, "target_speed": target_speed,
-            "delta": delta, "timer": self._initial_timer(x, y), "lane": lane, "target_lane": lane,
-            "crashed": no, "impact_pending": no, "impact_x": zero, "impact_y": zero,
+            "x": x,
+            "y": y,
+            "speed": speed,
+            "heading": zero,
+            "target_speed": target_speed,
+            "delta": delta,
+            "timer": self._initial_timer(x, y),
+            "lane": lane,
+            "target_lane": lane,
+            "crashed": no,
+            "impact_pending": no,
+            "impact_x": zero,
+            "impact_y": zero,
         }
         for name, value in new.items():
             if where.dtype == torch.bool:
@@ -503,7 +615,9 @@ class TorchTrafficBackend(TrafficBackend):
         lane = (u[..., 0] * cfg.lanes_count).to(torch.int64).clamp(max=cfg.lanes_count - 1)
         lo, hi = cfg.other_speed_range
         speed = lo + (hi - lo) * u[..., 1]
-        offset = (12.0 + speed) * self._spawn_factor / cfg.vehicles_density * (0.9 + 0.2 * u[..., 2])
+        offset = (
+            (12.0 + speed) * self._spawn_factor / cfg.vehicles_density * (0.9 + 0.2 * u[..., 2])
+        )
         delta = p.delta_range[0] + (p.delta_range[1] - p.delta_range[0]) * u[..., 3]
         return lane, speed, offset, delta
 
@@ -522,13 +636,23 @@ class TorchTrafficBackend(TrafficBackend):
 
     def _closest_lane(self, y: torch.Tensor) -> torch.Tensor:
         """The lane with the nearest centre (ties to the lower index, like ``argmin``)."""
-        return torch.ceil(y / self.config.lane_width - 0.5).clamp(0, self.config.lanes_count - 1).to(torch.int64)
+        return (
+            torch.ceil(y / self.config.lane_width - 0.5)
+            .clamp(0, self.config.lanes_count - 1)
+            .to(torch.int64)
+        )
 
     def _index_road(self) -> None:
         """Re-sorts the vehicles and rebuilds the lane index after positions changed."""
         previous = None if self._road is None else self._road.order
-        self._road = LaneIndex(self.x, self.y, lanes=self.config.lanes_count, lane_width=self.config.lane_width,
-                               margin=_LANE_MARGIN, order=previous)
+        self._road = LaneIndex(
+            self.x,
+            self.y,
+            lanes=self.config.lanes_count,
+            lane_width=self.config.lane_width,
+            margin=_LANE_MARGIN,
+            order=previous,
+        )
 
     def _kinematics(self) -> torch.Tensor:
         """This tick's kinematics table ``[5, N * (V + 1)]`` (rows: the fields of
@@ -536,8 +660,16 @@ class TorchTrafficBackend(TrafficBackend):
         IDM braking behind it) and zero otherwise."""
         n, v = self.batch_size, self.n_vehicles
         table = torch.empty(len(_Kinematics._fields), n, v + 1, device=self.device)
-        for row, column in zip(table, (self.x, self.speed, torch.cos(self.heading), torch.sin(self.heading),
-                                       self.target_speed)):
+        for row, column in zip(
+            table,
+            (
+                self.x,
+                self.speed,
+                torch.cos(self.heading),
+                torch.sin(self.heading),
+                self.target_speed,
+            ),
+        ):
             row[:, :v] = column
         table[:, :, v] = 0.0
         table[0, :, v] = float("inf")
@@ -556,7 +688,9 @@ class TorchTrafficBackend(TrafficBackend):
         return t
 
 
-def _fill(frame: np.ndarray, x0: float, y0: float, x1: float, y1: float, colour: tuple[int, int, int]) -> None:
+def _fill(
+    frame: np.ndarray, x0: float, y0: float, x1: float, y1: float, colour: tuple[int, int, int]
+) -> None:
     """Paints the pixel rectangle ``[x0, x1) x [y0, y1)``, clipped to the frame."""
     h, w = frame.shape[:2]
     c0, c1 = max(int(round(x0)), 0), min(int(round(x1)), w)
