@@ -5,7 +5,10 @@ from __future__ import annotations
 import argparse
 import os
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from cil_torchrl.pipeline.runs import RunFolder
 
 __all__ = [
     "add_parser",
@@ -138,7 +141,7 @@ def run(args: argparse.Namespace) -> int:
     torch.set_num_threads(args.threads)
 
     if args.env == "mnist":
-        from cil_torchrl.pipeline.mnist import run_mnist_experiment
+        from cil_torchrl.pipeline.mnist import mnist_run_folder, run_mnist_experiment
 
         root = args.mnist_root or os.environ.get("CIL_MNIST_ROOT")
         if root is None:
@@ -149,16 +152,17 @@ def run(args: argparse.Namespace) -> int:
             raise ValueError(
                 f"unknown preset {args.preset!r} for MNISTDigitsEnv; choose one of ['paper']"
             )
-        seeds = {} if args.seeds is None else {"seeds": args.seeds}
-        results = run_mnist_experiment(
-            root,
-            episodes=args.episodes,
-            eval_episodes=args.eval_episodes,
-            **seeds,
-            strength=args.strength,
-            out=args.out,
-            progress=not args.no_progress,
-        )
+        settings = {
+            "episodes": args.episodes,
+            "eval_episodes": args.eval_episodes,
+            **({} if args.seeds is None else {"seeds": args.seeds}),
+            "strength": args.strength,
+            "out": args.out,
+            "logger": args.logger,
+            "progress": not args.no_progress,
+        }
+        _announce(mnist_run_folder(root, **settings), args.out)
+        results = run_mnist_experiment(root, **settings, force=args.force)
         print_report(results, args.out)
         return 0
     settings = cell_settings(args)
@@ -181,19 +185,22 @@ def run(args: argparse.Namespace) -> int:
         certificate=not args.no_certificate,
         **settings,
     )
-    folder = run_folder(config)
-    state = folder.state()
-    if state == "complete":
-        print(
-            f"{args.out} already holds this run, complete (config hash {folder.hash}): nothing to do"
-        )
-    elif state == "resume":
-        print(
-            f"{args.out} holds an unfinished run of this configuration (config hash {folder.hash}): resuming"
-        )
+    _announce(run_folder(config), args.out)
     results = run_experiment(config, force=args.force)
     print_report(results, args.out)
     return 0
+
+
+def _announce(folder: RunFolder, out: str) -> None:
+    """Says when ``folder`` is complete (nothing to do) or resumed."""
+    state = folder.state()
+    if state == "complete":
+        print(f"{out} already holds this run, complete (config hash {folder.hash}): nothing to do")
+    elif state == "resume":
+        print(
+            f"{out} holds an unfinished run of this configuration (config hash {folder.hash}): "
+            "resuming"
+        )
 
 
 def add_cell_options(parser: argparse.ArgumentParser, *, defaults: bool = True) -> None:

@@ -69,7 +69,6 @@ from cil_torchrl.evaluation import (
     plot_learning_curves,
     plot_returns,
     total_variation,
-    write_summary,
 )
 from cil_torchrl.identify import find_pi_backdoor, find_sequential_pi_backdoor
 from cil_torchrl.pipeline.collect import MASK_KEY, collect_episodes, episode_returns
@@ -759,21 +758,12 @@ def run_experiment(
     # the folder is claimed only once the settings have proved valid: a bad setting leaves no --out behind
     folder.open(force)
     cache = RunCache(out / "cache" if cache_dir is None else cache_dir)
-    wandb_options = {"group": group} if group is not None and config.logger == "wandb" else {}
     name = (
         f"{config.env}-{config.preset}-s{config.strength:g}"
         if config.preset
         else f"{config.env}-s{config.strength:g}"
     )
-    dash = Dashboard.create(
-        config.logger,
-        name,
-        out / "logs",
-        config={**config.to_dict(), "config_hash": folder.hash},
-        **wandb_options,
-    )
-    exit_code = 1  # anything but a clean finish marks the dashboard's run failed
-    try:
+    with folder.dashboard(config.logger, name, group) as dash:
         runs = []
         for seed in tqdm(config.seeds, desc="training seeds", disable=not config.progress):
             key = config_hash({**config.to_dict(), "seed": seed}, exclude=_NOT_PER_SEED)
@@ -811,19 +801,11 @@ def run_experiment(
                 ],
             )
         results["config_hash"] = folder.hash
-        with folder.staging() as stage:
-            plots = _plots(stage, probe, results, runs, diagram, config.methods)
-            write_summary(stage, results, plots)
-            dash.log_results(results)
-            for path in plots.values():
-                dash.log_image(Path(path).stem, path)
-            folder.commit(stage, results)  # results.json last: the run is complete
-        exit_code = 0
-    except KeyboardInterrupt:
-        exit_code = 130
-        raise
-    finally:
-        dash.finish(exit_code)
+        folder.publish(  # results.json last: the run is complete
+            dash,
+            results,
+            lambda stage: _plots(stage, probe, results, runs, diagram, config.methods),
+        )
     return results
 
 

@@ -17,8 +17,10 @@ Both are evaluated by interventional rollouts and against the exact values impli
 
 from __future__ import annotations
 
+import inspect
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Mapping, Sequence
+from functools import cache, partial
 from pathlib import Path
 from typing import Any
 
@@ -32,20 +34,21 @@ from cil_torchrl.envs.mnist_data import load_mnist
 from cil_torchrl.evaluation import (
     aggregate_returns,
     l1_distance,
+    load_results,
     paired_gap,
     plot_histograms,
     plot_returns,
-    write_results,
-    write_summary,
 )
 from cil_torchrl.identify import find_imitation_surrogate
 from cil_torchrl.pipeline.experiment import EVAL_SEED_OFFSET
+from cil_torchrl.pipeline.runs import RunCache, RunFolder, config_hash
 
 __all__ = [
     "ConstantPolicy",
     "fit_digit_classifier",
     "solve_surrogate_policy",
     "exact_mnist_values",
+    "mnist_run_folder",
     "run_mnist_experiment",
 ]
 
@@ -192,6 +195,36 @@ def exact_mnist_values(env: MNISTDigitsEnv) -> dict[str, Any]:
     }
 
 
+#: settings of :func:`run_mnist_experiment` that change no output (stored, not hashed)
+_UNHASHED = ("out", "progress")
+#: ... nor one training seed's numbers (the per-seed cache key)
+_NOT_PER_SEED = (*_UNHASHED, "logger", "seeds")
+
+
+def mnist_run_folder(root: str | Path, **settings: Any) -> RunFolder:
+    """The :class:`~cil_torchrl.pipeline.runs.RunFolder` of a :func:`run_mnist_experiment` call.
+
+    Args:
+        root: the MNIST folder (hashed as an absolute path: other data, other results).
+        **settings: the other arguments of :func:`run_mnist_experiment` (its defaults apply).
+
+    Examples:
+        >>> import tempfile
+        >>> out = tempfile.mkdtemp()
+        >>> default = mnist_run_folder("data", out=out).hash
+        >>> default == mnist_run_folder("data", out=out, seeds=[0, 1, 2, 3, 4]).hash
+        True
+        >>> default == mnist_run_folder("data", out=out, episodes=10).hash
+        False
+    """
+    bound = inspect.signature(run_mnist_experiment).bind(root, **settings)
+    bound.apply_defaults()
+    config = {"env": "mnist", **bound.arguments}
+    config["root"] = str(Path(root).resolve())
+    config["out"] = str(config["out"])
+    return RunFolder(config["out"], config, exclude=_UNHASHED)
+
+
 def run_mnist_experiment(
     root: str | Path,
     *,
@@ -201,9 +234,37 @@ def run_mnist_experiment(
     strength: float = 1.0,
     out: str | Path = "outputs/mnist",
     split: str = "t10k",
+    logger: str = "none",
     progress: bool = True,
+    force: bool = False,
+    cache_dir: str | Path | None = None,
+    group: str | None = None,
 ) -> dict[str, Any]:
     """Runs the surrogate route against naive BC on MNIST digits; writes ``out/results.json``.
+
+    ``out`` is a :class:`~cil_torchrl.pipeline.runs.RunFolder`, exactly as in
+    :func:`~cil_torchrl.pipeline.run_experiment`: outputs renamed into place with
+    ``results.json`` last; the same settings into a complete folder are a no-op, other settings
+    are refused unless ``force``; each finished training seed is cached, so an interrupted run
+    resumes where it stopped; an interrupt marks the dashboard's run failed (exit code 130).
+
+    Args:
+        root: folder of the MNIST IDX files.
+        episodes: expert episodes per training seed.
+        eval_episodes: evaluation episodes per method and training seed.
+        seeds: training seeds (intervals are over these).
+        strength: ``confounding_strength`` of the env.
+        out: output folder.
+        split: the MNIST split the images come from.
+        logger: ``"wandb"`` (offline), ``"csv"``, ``"tensorboard"`` or ``"none"``.
+        progress: progress bars.
+        force: clear ``out`` first when it holds a run of other settings.
+        cache_dir: where per-seed results are cached (default ``out/cache``).
+        group: the wandb group of the run (a sweep's id).
+
+    Raises:
+        RunConflictError: ``out`` holds another configuration's run (and not ``force``), or
+            files no run wrote.
 
     Examples:
         >>> import os, tempfile
@@ -213,72 +274,126 @@ def run_mnist_experiment(
         (True, 0.1843)
     """
     start = time.perf_counter()
-    out = Path(out)
+    settings = {
+        "episodes": episodes,
+        "eval_episodes": eval_episodes,
+        "seeds": seeds,
+        "strength": strength,
+        "out": out,
+        "split": split,
+        "logger": logger,
+        "progress": progress,
+    }
+    folder = mnist_run_folder(root, **settings)
+    if folder.state() == "complete":  # nothing to do
+        return load_results(folder.results_path)
     probe = MNISTDigitsEnv(root, seed=0, split=split, confounding_strength=strength)
     diagram = probe.causal_diagram()
     surrogate = find_imitation_surrogate(diagram, "X", "Y")
     if not surrogate:
         raise ValueError(f"MNIST: no imitation surrogate: {surrogate.reason}")
     exact = exact_mnist_values(probe)
-    classifier = fit_digit_classifier(root, split)
-    runs = {"expert": [], "causal": [], "naive": []}
-    estimates = []
-    for seed in tqdm(seeds, desc="training seeds", disable=not progress):
+    folder.open(force)
+    store = RunCache(Path(out) / "cache" if cache_dir is None else cache_dir)
+    classifier = cache(partial(fit_digit_classifier, root, split))  # only if needed
+    with folder.dashboard(logger, f"mnist-s{strength:g}", group) as dash:
+        runs = {"expert": [], "causal": [], "naive": []}
+        estimates = []
+        for seed in tqdm(seeds, desc="training seeds", disable=not progress):
+            key = config_hash({**folder.config, "seed": seed}, exclude=_NOT_PER_SEED)
+            run = store.seed_result(
+                key,
+                lambda seed=seed: _run_seed(
+                    root, classifier, surrogate, seed, episodes, eval_episodes, split, strength
+                ),
+            )
+            estimates.append(run["estimate"])
+            for name in runs:
+                runs[name].append(run[name])
+        results = _aggregate(settings, surrogate, exact, estimates, runs)
+        results["wall_time_s"] = time.perf_counter() - start
+        results["config_hash"] = folder.hash
+        folder.publish(dash, results, partial(_plots, results=results))
+    return results
+
+
+def _run_seed(
+    root: str | Path,
+    classifier: Callable[[], torch.nn.Module],
+    surrogate,
+    seed: int,
+    episodes: int,
+    eval_episodes: int,
+    split: str,
+    strength: float,
+) -> dict[str, Any]:
+    """One training seed: the surrogate estimate from expert data and each method's rewards."""
+    env = MNISTDigitsEnv(
+        root, batch_size=[episodes], seed=seed, split=split, confounding_strength=strength
+    )
+    data = env.rollout(1, env.expert_policy())
+    x = data.get("action").reshape(-1)
+    with torch.no_grad():
+        w_hat = (
+            (classifier()(data.get(("next", "observed", "W")).reshape(-1, 1, 28, 28)) > 0.5)
+            .long()
+            .reshape(-1)
+        )
+    s = data.get(("next", "observed", "S")).reshape(-1)
+    joint: dict[tuple, float] = {}
+    for key in zip(x.tolist(), w_hat.tolist(), s.tolist(), strict=True):
+        joint[key] = joint.get(key, 0.0) + 1.0 / x.numel()
+    p_do = surrogate.formula.evaluate(joint)
+    p_s_do_x = torch.tensor(
+        [[p_do[xv].get(sv, 0.0) for sv in (0, 1)] for xv in (0, 1)], dtype=torch.float64
+    )
+    p_s = torch.bincount(s, minlength=2).double() / s.numel()
+    pi, residual = solve_surrogate_policy(p_s_do_x, p_s)
+    pi_bc = torch.bincount(x, minlength=2).double() / x.numel()
+    run: dict[str, Any] = {
+        "estimate": {
+            "seed": seed,
+            "p_s1_do_x": p_s_do_x[:, 1].tolist(),
+            "p_s1": float(p_s[1]),
+            "pi_x1": float(pi[1]),
+            "residual": residual,
+            "bc_pi_x1": float(pi_bc[1]),
+        }
+    }
+    eval_seed = EVAL_SEED_OFFSET + seed
+    for name, policy in (
+        ("expert", None),
+        ("causal", ConstantPolicy(pi.tolist(), seed)),
+        ("naive", ConstantPolicy(pi_bc.tolist(), seed)),
+    ):
         env = MNISTDigitsEnv(
-            root, batch_size=[episodes], seed=seed, split=split, confounding_strength=strength
+            root,
+            batch_size=[eval_episodes],
+            seed=eval_seed,
+            split=split,
+            confounding_strength=strength,
         )
-        data = env.rollout(1, env.expert_policy())
-        x = data.get("action").reshape(-1)
-        with torch.no_grad():
-            w_hat = (
-                (classifier(data.get(("next", "observed", "W")).reshape(-1, 1, 28, 28)) > 0.5)
-                .long()
-                .reshape(-1)
-            )
-        s = data.get(("next", "observed", "S")).reshape(-1)
-        joint: dict[tuple, float] = {}
-        for key in zip(x.tolist(), w_hat.tolist(), s.tolist()):
-            joint[key] = joint.get(key, 0.0) + 1.0 / x.numel()
-        p_do = surrogate.formula.evaluate(joint)
-        p_s_do_x = torch.tensor(
-            [[p_do[xv].get(sv, 0.0) for sv in (0, 1)] for xv in (0, 1)], dtype=torch.float64
-        )
-        p_s = torch.bincount(s, minlength=2).double() / s.numel()
-        pi, residual = solve_surrogate_policy(p_s_do_x, p_s)
-        pi_bc = torch.bincount(x, minlength=2).double() / x.numel()
-        estimates.append(
-            {
-                "seed": seed,
-                "p_s1_do_x": p_s_do_x[:, 1].tolist(),
-                "p_s1": float(p_s[1]),
-                "pi_x1": float(pi[1]),
-                "residual": residual,
-                "bc_pi_x1": float(pi_bc[1]),
-            }
-        )
-        eval_seed = EVAL_SEED_OFFSET + seed
-        for name, policy in (
-            ("expert", None),
-            ("causal", ConstantPolicy(pi.tolist(), seed)),
-            ("naive", ConstantPolicy(pi_bc.tolist(), seed)),
-        ):
-            env = MNISTDigitsEnv(
-                root,
-                batch_size=[eval_episodes],
-                seed=eval_seed,
-                split=split,
-                confounding_strength=strength,
-            )
-            rollout = env.rollout(1, policy or env.expert_policy())
-            runs[name].append(rollout.get(("next", "reward")).reshape(-1))
+        rollout = env.rollout(1, policy or env.expert_policy())
+        run[name] = rollout.get(("next", "reward")).reshape(-1)
+    return run
+
+
+def _aggregate(
+    settings: Mapping[str, Any],
+    surrogate,
+    exact: Mapping[str, Any],
+    estimates: list[dict[str, Any]],
+    runs: Mapping[str, list[torch.Tensor]],
+) -> dict[str, Any]:
+    seeds = list(settings["seeds"])
     results: dict[str, Any] = {
         "env": "mnist",
         "horizon": 1,
-        "episodes": episodes,
-        "eval_episodes": eval_episodes,
-        "seeds": list(seeds),
+        "episodes": settings["episodes"],
+        "eval_episodes": settings["eval_episodes"],
+        "seeds": seeds,
         "eval_seeds": [EVAL_SEED_OFFSET + s for s in seeds],
-        "confounding_strength": strength,
+        "confounding_strength": settings["strength"],
         "z_sets": {"X": []},
         "identification": {
             "pi_backdoor": False,
@@ -286,7 +401,7 @@ def run_mnist_experiment(
             "formula": str(surrogate.formula),
             "reason": surrogate.reason,
         },
-        "exact": exact,
+        "exact": dict(exact),
         "estimates": estimates,
     }
     expert_y = torch.cat(runs["expert"]).mean()
@@ -307,21 +422,22 @@ def run_mnist_experiment(
         torch.stack([r.mean() for r in runs["causal"]]),
         torch.stack([r.mean() for r in runs["naive"]]),
     )
-    results["wall_time_s"] = time.perf_counter() - start
-    plots = {
+    return results
+
+
+def _plots(stage: Path, results: Mapping[str, Any]) -> dict[str, Path]:
+    methods = ("expert", "causal", "naive")
+    return {
         "E[Y] (95% CI over training seeds)": plot_returns(
-            {k: results[k] for k in runs},
-            out / "returns.png",
+            {k: results[k] for k in methods},
+            stage / "returns.png",
             title="MNIST digits: E[Y]",
             ylabel="E[Y]",
         ),
         "P(Y)": plot_histograms(
-            {k: results[k]["y_histogram"] for k in runs},
-            out / "outcome.png",
+            {k: results[k]["y_histogram"] for k in methods},
+            stage / "outcome.png",
             bin_labels=["Y=0", "Y=1"],
             xlabel="Y",
         ),
     }
-    write_results(out, results)
-    write_summary(out, results, plots)
-    return results

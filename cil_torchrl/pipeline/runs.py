@@ -13,7 +13,11 @@ A *run folder* is the ``--out`` of one experiment. Its life:
    the marker of a complete run, so a run killed at any point leaves either no ``results.json``
    or a complete folder. Files get the ordinary ``0o666 & ~umask`` mode (``0644`` under the
    usual umask), like every other file the run writes.
-3. Work that outlives an interruption goes to a :class:`RunCache` (by default ``OUT/cache``):
+3. While it runs, :meth:`RunFolder.dashboard` holds its dashboard (wandb, TensorBoard, CSV):
+   anything but a clean finish closes the dashboard's run as failed (exit code ``130`` for an
+   interrupt), so an unfinished run never looks complete; :meth:`RunFolder.publish` writes the
+   plots, ``summary.md`` and the dashboard's evaluation scalars, then commits.
+4. Work that outlives an interruption goes to a :class:`RunCache` (by default ``OUT/cache``):
    expert datasets and each training seed's results, keyed by the hash of exactly the settings
    that determine them, so a resumed run (or another cell of a sweep sharing the cache) skips
    what is already done.
@@ -37,6 +41,7 @@ from typing import Any, Literal
 import torch
 from tensordict import TensorDictBase
 
+from cil_torchrl.evaluation.logging import Dashboard
 from cil_torchrl.evaluation.report import (
     RESULTS_FILENAME,
     atomic_write_text,
@@ -44,6 +49,7 @@ from cil_torchrl.evaluation.report import (
     temporary_sibling,
     to_jsonable,
     write_results,
+    write_summary,
 )
 from cil_torchrl.pipeline.dataset import ExpertDataset
 
@@ -231,6 +237,56 @@ class RunFolder:
             os.replace(file, target)
         # written last (and synced with the folder): the marker of a complete run
         return write_results(self.path, {**results, "config_hash": self.hash})
+
+    @contextlib.contextmanager
+    def dashboard(self, kind: str, name: str, group: str | None = None) -> Iterator[Dashboard]:
+        """The run's dashboard under ``OUT/logs``, closed as failed unless the block finishes.
+
+        Args:
+            kind: the logger (``"wandb"``, ``"csv"``, ``"tensorboard"``, ``"none"``).
+            name: the run's name on the dashboard.
+            group: the wandb group (a sweep's id), so the dashboard shows the grid.
+
+        The dashboard's config is this folder's config and hash. An interrupt
+        (:class:`KeyboardInterrupt`) closes the run with exit code ``130``, any other error with
+        ``1``; both propagate.
+        """
+        options = {"group": group} if group is not None and kind == "wandb" else {}
+        config = {**self.config, "config_hash": self.hash}
+        dash = Dashboard.create(kind, name, self.path / "logs", config=config, **options)
+        exit_code = 1  # anything but a clean finish marks the dashboard's run failed
+        try:
+            yield dash
+            exit_code = 0
+        except KeyboardInterrupt:
+            exit_code = 130
+            raise
+        finally:
+            dash.finish(exit_code)
+
+    def publish(
+        self,
+        dash: Dashboard,
+        results: Mapping[str, Any],
+        draw: Callable[[Path], Mapping[str, str | os.PathLike]],
+    ) -> Path:
+        """Writes the run's outputs and commits them (``results.json`` last).
+
+        ``draw(stage)`` writes the plots into the staging folder and returns them (title ->
+        path); ``summary.md`` shows them; the dashboard gets the evaluation results (as a table
+        and as scalars) and every plot.
+
+        Returns:
+            The path of ``results.json``.
+        """
+        results = {**results, "config_hash": self.hash}
+        with self.staging() as stage:
+            plots = draw(stage)
+            write_summary(stage, results, plots)
+            dash.log_results(results)
+            for path in plots.values():
+                dash.log_image(Path(path).stem, path)
+            return self.commit(stage, results)
 
 
 class RunCache:

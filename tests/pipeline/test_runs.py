@@ -291,3 +291,137 @@ def test_cli_rerun_says_nothing_to_do_and_refuses_other_settings(tmp_path, capsy
     assert "--force" in capsys.readouterr().err
     assert main([*argv, "--epochs", "2", "--force"]) == 0
     assert json.loads((tmp_path / "r" / "results.json").read_text())["config"]["epochs"] == 2
+
+
+# ---------------------------------------------------------------------------- the MNIST route
+MNIST_SMALL = {"episodes": 400, "eval_episodes": 400, "seeds": (0, 1), "progress": False}
+
+
+@pytest.fixture
+def mnist_seed_calls(monkeypatch):
+    """The MNIST training seeds actually computed (not read from the cache), in order."""
+    from cil_torchrl.pipeline import mnist as mnist_module
+
+    calls = []
+    real = mnist_module._run_seed
+
+    def counting(root, classifier, surrogate, seed, *args):
+        calls.append(seed)
+        return real(root, classifier, surrogate, seed, *args)
+
+    monkeypatch.setattr(mnist_module, "_run_seed", counting)
+    return calls
+
+
+def test_mnist_same_config_is_a_noop_other_refused_force_clears(
+    tmp_path, mnist_root, mnist_seed_calls
+):
+    from cil_torchrl.pipeline.mnist import run_mnist_experiment
+
+    out = tmp_path / "run"
+    first = run_mnist_experiment(mnist_root, out=out, **MNIST_SMALL)
+    assert mnist_seed_calls == [0, 1] and first["config_hash"]
+    stamp = (out / "results.json").stat().st_mtime_ns
+    again = run_mnist_experiment(mnist_root, out=out, **MNIST_SMALL)
+    assert mnist_seed_calls == [0, 1] and again == json.loads(json.dumps(first))
+    assert (out / "results.json").stat().st_mtime_ns == stamp
+    with pytest.raises(RunConflictError, match="another configuration.*--force"):
+        run_mnist_experiment(mnist_root, out=out, **{**MNIST_SMALL, "strength": 0.5})
+    assert json.loads((out / "results.json").read_text())["config_hash"] == first["config_hash"]
+    redone = run_mnist_experiment(
+        mnist_root, out=out, **{**MNIST_SMALL, "strength": 0.5}, force=True
+    )
+    assert redone["confounding_strength"] == 0.5 and redone["config_hash"] != first["config_hash"]
+    assert mnist_seed_calls == [0, 1, 0, 1]
+
+
+def test_mnist_kill_between_files_leaves_no_results_and_resume_skips_seeds(
+    tmp_path, mnist_root, monkeypatch, mnist_seed_calls
+):
+    from cil_torchrl.pipeline.mnist import run_mnist_experiment
+
+    out = tmp_path / "run"
+    real_replace = os.replace
+    moved = []
+
+    def replace_then_die(src, dst):
+        if str(src).startswith(str(out / ".staging")):
+            if moved:
+                raise KeyboardInterrupt  # killed after the first plot was moved into place
+            moved.append(dst)
+        return real_replace(src, dst)
+
+    monkeypatch.setattr(runs_module.os, "replace", replace_then_die)
+    with pytest.raises(KeyboardInterrupt):
+        run_mnist_experiment(mnist_root, out=out, **MNIST_SMALL)
+    monkeypatch.setattr(runs_module.os, "replace", real_replace)
+    assert moved and not (out / "results.json").exists()
+    resumed = run_mnist_experiment(mnist_root, out=out, **MNIST_SMALL)
+    assert mnist_seed_calls == [0, 1]  # both seeds came from the cache
+    fresh = run_mnist_experiment(mnist_root, out=tmp_path / "fresh", **MNIST_SMALL)
+    for key in ("expert", "causal", "naive", "gap"):
+        assert resumed[key] == fresh[key]
+    assert resumed["estimates"] == fresh["estimates"]
+
+
+def test_mnist_interrupt_marks_the_wandb_run_failed(
+    tmp_path, mnist_root, monkeypatch, mnist_seed_calls
+):
+    from cil_torchrl.pipeline import mnist as mnist_module
+
+    monkeypatch.delenv("WANDB_MODE", raising=False)
+    real_aggregate = mnist_module._aggregate
+
+    def interrupted(*args):
+        raise KeyboardInterrupt  # Ctrl-C after the seeds, before anything is written
+
+    monkeypatch.setattr(mnist_module, "_aggregate", interrupted)
+    out = tmp_path / "run"
+    with pytest.raises(KeyboardInterrupt):
+        mnist_module.run_mnist_experiment(mnist_root, out=out, logger="wandb", **MNIST_SMALL)
+    assert not (out / "results.json").exists()
+    (run_file,) = (out / "logs").rglob("*.wandb")
+    records = _read_wandb_records(run_file)
+    assert [r.exit.exit_code for r in records if r.WhichOneof("record_type") == "exit"] == [130]
+    monkeypatch.setattr(mnist_module, "_aggregate", real_aggregate)
+    results = mnist_module.run_mnist_experiment(mnist_root, out=out, logger="wandb", **MNIST_SMALL)
+    assert mnist_seed_calls == [0, 1]  # resumed from the cached seeds
+    finished = [p for p in (out / "logs").rglob("*.wandb") if p != run_file]
+    summary = {}
+    for record in _read_wandb_records(finished[0]):
+        if record.WhichOneof("record_type") == "summary":
+            summary.update(
+                {i.key: json.loads(i.value_json) for i in record.summary.update if i.key}
+            )
+    assert summary["gap/mean"] == pytest.approx(results["gap"]["mean"])
+
+
+def test_mnist_cli_rerun_says_nothing_to_do_and_refuses_other_settings(
+    tmp_path, mnist_root, capsys
+):
+    argv = [
+        "experiment",
+        "mnist",
+        "--mnist-root",
+        str(mnist_root),
+        "--episodes",
+        "300",
+        "--eval-episodes",
+        "300",
+        "--seeds",
+        "2",
+        "--logger",
+        "none",
+        "--out",
+        str(tmp_path / "r"),
+        "--no-progress",
+    ]
+    assert main(argv) == 0
+    capsys.readouterr()
+    assert main(argv) == 0
+    assert "nothing to do" in capsys.readouterr().out
+    assert main([*argv, "--strength", "0.5"]) == 2
+    assert "--force" in capsys.readouterr().err
+    assert main([*argv, "--strength", "0.5", "--force"]) == 0
+    results = json.loads((tmp_path / "r" / "results.json").read_text())
+    assert results["confounding_strength"] == 0.5
