@@ -34,9 +34,9 @@ from cil_torchrl.envs import CopycatHighwayEnv
 from cil_torchrl.envs.copycat import agreement, lock_in_rate
 from cil_torchrl.evaluation import mean_ci95, paired_gap
 from cil_torchrl.pipeline import EVAL_SEED_OFFSET, identify_env
-from cil_torchrl.pipeline.collect import MASK_KEY, collect_episodes, episode_returns
+from cil_torchrl.pipeline.collect import collect_episodes, episode_returns
 from cil_torchrl.pipeline.methods import TrainContext, get_method
-from cil_torchrl.transforms import AdjustmentSetTransform, learner_steps
+from cil_torchrl.transforms import VIEW_KEYS, AdjustmentSetTransform, learner_steps
 
 VIEWS = ("Z", "Z+K", "now", "now+K")
 
@@ -69,7 +69,7 @@ def run_seed(seed: int, args, settings) -> dict[str, dict[str, float]]:
     held_out = collect_episodes(
         make(EVAL_SEED_OFFSET + seed), env.expert_policy(), args.eval_episodes, progress=False
     )
-    mask = held_out.get(MASK_KEY)
+    mask = held_out.get(VIEW_KEYS.episode_mask)
     out = {"expert": {"return": episode_returns(held_out).mean().item(),
                       "lock_in": lock_in_rate(held_out.get("action"), mask, args.run)["rate"]}}  # fmt: skip
     for name, view in views.items():
@@ -90,7 +90,7 @@ def run_seed(seed: int, args, settings) -> dict[str, dict[str, float]]:
             )
             rollouts = collect_episodes(TransformedEnv(make(EVAL_SEED_OFFSET + seed), view.clone()), policy,
                                         args.eval_episodes, progress=False)  # fmt: skip
-        m = rollouts.get(MASK_KEY)
+        m = rollouts.get(VIEW_KEYS.episode_mask)
         deployed = agreement(rollouts.get("action"), rollouts.get("expert_action"), m)
         out[name] = {
             "return": episode_returns(rollouts).mean().item(),

@@ -20,12 +20,9 @@ from torchrl.data import Bounded, Categorical
 from torchrl.envs import EnvBase
 from torchrl.modules import MLP, NormalParamExtractor, ProbabilisticActor, TanhNormal, ValueOperator
 
-from cil_torchrl.transforms import learner_steps
+from cil_torchrl.transforms import VIEW_KEYS, ViewKeys, learner_steps
 
 __all__ = [
-    "OBSERVATION_KEY",
-    "MASK_KEY",
-    "STEP_KEY",
     "LearnerView",
     "BaselineResult",
     "make_actor",
@@ -35,9 +32,6 @@ __all__ = [
     "completed_episode_returns",
 ]
 
-OBSERVATION_KEY = "observation"
-MASK_KEY = "observation_mask"
-STEP_KEY = "step_count"
 #: the key the policy and critic networks read (observation ⊕ mask ⊕ normalised step)
 POLICY_INPUT_KEY = "policy_input"
 
@@ -54,6 +48,7 @@ class LearnerView:
         action_low: lower bound of a continuous action (a scalar or ``[A]`` tensor).
         action_high: upper bound of a continuous action.
         action_dim: width ``A`` of a continuous action (``1`` for the steering envs).
+        keys: the view's keys (those of the env's view transform, :meth:`ViewKeys.of`).
     """
 
     features: int
@@ -63,6 +58,7 @@ class LearnerView:
     action_low: torch.Tensor | None = None
     action_high: torch.Tensor | None = None
     action_dim: int | None = None
+    keys: ViewKeys = VIEW_KEYS
 
     @classmethod
     def of(cls, env: EnvBase) -> LearnerView:
@@ -90,16 +86,17 @@ class LearnerView:
                 f"the baselines need a batched env (batch_size=[N]), got batch_size={tuple(env.batch_size)}"
             )
         spec = env.observation_spec
-        missing = [k for k in (OBSERVATION_KEY, MASK_KEY, STEP_KEY) if k not in spec.keys()]
+        keys = ViewKeys.of(env)
+        missing = [k for k in keys.network_inputs if k not in spec.keys(True)]
         if missing:
             raise ValueError(
                 f"the env has no {missing} entries: pass a TransformedEnv whose AdjustmentSetTransform "
-                "writes the learner's view ('observation', 'observation_mask')"
+                f"writes the learner's view ({keys.observation!r}, {keys.mask!r})"
             )
-        features = spec[OBSERVATION_KEY].shape[-1]
-        if spec[MASK_KEY].shape[-1] != features:
+        features = spec[keys.observation].shape[-1]
+        if spec[keys.mask].shape[-1] != features:
             raise ValueError(
-                f"'observation_mask' has width {spec[MASK_KEY].shape[-1]}, 'observation' has {features}"
+                f"{keys.mask!r} has width {spec[keys.mask].shape[-1]}, {keys.observation!r} has {features}"
             )
         base = getattr(env, "base_env", env)
         horizon = getattr(base, "horizon", None)
@@ -111,7 +108,7 @@ class LearnerView:
                 raise ValueError(
                     f"discrete actions must be scalars per env, got action spec shape {tuple(action_spec.shape)}"
                 )
-            return cls(features, horizon, True, num_actions=int(action_spec.space.n))
+            return cls(features, horizon, True, num_actions=int(action_spec.space.n), keys=keys)
         if not isinstance(action_spec, Bounded) or not action_spec.dtype.is_floating_point:
             raise ValueError(
                 f"continuous actions need a bounded float action spec, got {type(action_spec).__name__}"
@@ -124,6 +121,7 @@ class LearnerView:
             action_low=low.clone(),
             action_high=high.clone(),
             action_dim=low.shape[-1],
+            keys=keys,
         )
 
 
@@ -137,7 +135,7 @@ def _policy_input(view: LearnerView) -> TensorDictModule:
         )
 
     return TensorDictModule(
-        encode, in_keys=[OBSERVATION_KEY, MASK_KEY, STEP_KEY], out_keys=[POLICY_INPUT_KEY]
+        encode, in_keys=list(view.keys.network_inputs), out_keys=[POLICY_INPUT_KEY]
     )
 
 
@@ -176,7 +174,7 @@ def make_actor(env: EnvBase, *, hidden: int = 64, depth: int = 2) -> Probabilist
         return ProbabilisticActor(
             TensorDictSequential(_policy_input(view), head),
             in_keys=["logits"],
-            out_keys=["action"],
+            out_keys=[view.keys.action],
             spec=env.action_spec,
             distribution_class=torch.distributions.Categorical,
             return_log_prob=True,
@@ -192,7 +190,7 @@ def make_actor(env: EnvBase, *, hidden: int = 64, depth: int = 2) -> Probabilist
     return ProbabilisticActor(
         TensorDictSequential(_policy_input(view), head),
         in_keys=["loc", "scale"],
-        out_keys=["action"],
+        out_keys=[view.keys.action],
         spec=env.action_spec,
         distribution_class=TanhNormal,
         distribution_kwargs={"low": view.action_low, "high": view.action_high},
@@ -258,10 +256,11 @@ def validate_expert_steps(steps: TensorDictBase, view: LearnerView) -> None:
         )
     if steps.batch_size[0] == 0:  # TensorDict.numel() is 1 for an empty batch
         raise ValueError("expert_steps is empty")
-    missing = [k for k in (OBSERVATION_KEY, MASK_KEY, STEP_KEY, "action") if k not in steps.keys()]
+    keys = view.keys
+    missing = [k for k in keys.step_keys if k not in steps.keys(True)]
     if missing:
         raise ValueError(f"expert_steps lacks {missing}")
-    obs, mask = steps.get(OBSERVATION_KEY), steps.get(MASK_KEY)
+    obs, mask = steps.get(keys.observation), steps.get(keys.mask)
     if obs.shape[-1] != view.features or obs.ndim != 2:
         raise ValueError(
             f"expert 'observation' must be [N, {view.features}] (the env's view), got {tuple(obs.shape)}"
@@ -276,7 +275,7 @@ def validate_expert_steps(steps: TensorDictBase, view: LearnerView) -> None:
         raise ValueError(
             "expert 'observation' is non-zero outside 'observation_mask' (not an adjustment-set view)"
         )
-    action = steps.get("action")
+    action = steps.get(keys.action)
     if view.discrete:
         if (
             action.shape != steps.batch_size
@@ -301,7 +300,9 @@ def validate_expert_steps(steps: TensorDictBase, view: LearnerView) -> None:
             )
 
 
-def expert_steps_from_episodes(episodes: TensorDictBase, transform=None) -> TensorDict:
+def expert_steps_from_episodes(
+    episodes: TensorDictBase, transform=None, keys: ViewKeys = VIEW_KEYS
+) -> TensorDict:
     """Flattens expert episodes ``[E, T]`` into the valid steps the baselines train on.
 
     Args:
@@ -310,7 +311,9 @@ def expert_steps_from_episodes(episodes: TensorDictBase, transform=None) -> Tens
             ``"observation_mask"`` (collected through the learner's view) unless ``transform``
             is given.
         transform: an :class:`~cil_torchrl.transforms.AdjustmentSetTransform` applied offline
-            (``transform(episodes)``) to compute the learner's view of raw episodes.
+            (``transform(episodes)``) to compute the learner's view of raw episodes; its own
+            ``keys`` are used then.
+        keys: the keys of episodes already in the learner's view.
 
     Returns:
         A TensorDict ``[N]`` with ``"observation"``, ``"observation_mask"``, ``"step_count"``
@@ -329,15 +332,12 @@ def expert_steps_from_episodes(episodes: TensorDictBase, transform=None) -> Tens
     """
     if transform is not None:
         return learner_steps(transform, episodes)
-    if ("collector", "mask") not in episodes.keys(include_nested=True):
-        raise ValueError("episodes lack ('collector', 'mask'); collect them with collect_episodes")
-    missing = [
-        k for k in (OBSERVATION_KEY, MASK_KEY, STEP_KEY, "action") if k not in episodes.keys()
-    ]
+    keys.check_episodes(episodes)
+    missing = [k for k in keys.step_keys if k not in episodes.keys(True)]
     if missing:
         raise ValueError(f"episodes lack {missing}; pass the learner's transform")
-    valid = episodes.get(("collector", "mask"))
-    return episodes.select(OBSERVATION_KEY, MASK_KEY, STEP_KEY, "action")[valid].clone()
+    valid = episodes.get(keys.episode_mask)
+    return episodes.select(*keys.step_keys)[valid].clone()
 
 
 def completed_episode_returns(

@@ -17,7 +17,7 @@ TorchRL's ``GAILLoss`` builds its discriminator batch from two keys only (its
 ``expert_observation`` and ``expert_action``) and expects the discriminator's output at
 ``discriminator_pred`` to be a probability (it applies ``BCELoss``, despite the default key name
 ``"d_logits"``); with a gradient penalty it interpolates actions and asks them for gradients,
-which fails on ``int64`` categorical actions. :class:`DiscriminatorInput` is the small adapter
+which fails on ``int64`` categorical actions. :class:`GAILDiscriminatorInput` is the small adapter
 that makes it fit: it folds the mask into the observation (``observation ⊕ mask``) and encodes
 the action (one-hot for discrete actions, scaled to ``[-1, 1]`` for continuous ones), and the
 loss is pointed at those keys with ``set_keys``.
@@ -37,8 +37,6 @@ from torchrl.modules import MLP
 from torchrl.objectives import GAILLoss
 
 from cil_torchrl.baselines.common import (
-    MASK_KEY,
-    OBSERVATION_KEY,
     BaselineResult,
     LearnerView,
     make_actor,
@@ -49,9 +47,9 @@ from cil_torchrl.baselines.ppo import PPOConfig, run_ppo
 
 __all__ = [
     "GAILConfig",
-    "DiscriminatorInput",
-    "Discriminator",
-    "make_discriminator",
+    "GAILDiscriminatorInput",
+    "GAILDiscriminator",
+    "make_gail_discriminator",
     "make_gail_loss",
     "train_gail",
     "DISCRIMINATOR_OBSERVATION_KEY",
@@ -95,7 +93,7 @@ class GAILConfig(PPOConfig):
             raise ValueError(f"grad_penalty must be >= 0, got {self.grad_penalty!r}")
 
 
-class DiscriminatorInput(TensorDictModuleBase):
+class GAILDiscriminatorInput(TensorDictModuleBase):
     """Encodes a learner's step for the discriminator: ``observation ⊕ mask`` and the action.
 
     Writes ``"discriminator_observation"`` (float ``[..., 2F]``) and ``"discriminator_action"``
@@ -108,22 +106,22 @@ class DiscriminatorInput(TensorDictModuleBase):
     Examples:
         >>> import torch
         >>> from tensordict import TensorDict
-        >>> from cil_torchrl.baselines import DiscriminatorInput, LearnerView
+        >>> from cil_torchrl.baselines import GAILDiscriminatorInput, LearnerView
         >>> view = LearnerView(features=2, horizon=1, discrete=True, num_actions=3)
         >>> td = TensorDict({"observation": torch.tensor([[1.0, 0.0]]),
         ...                  "observation_mask": torch.tensor([[True, False]]),
         ...                  "action": torch.tensor([2])}, [1])
-        >>> out = DiscriminatorInput(view)(td)
+        >>> out = GAILDiscriminatorInput(view)(td)
         >>> out["discriminator_observation"].tolist(), out["discriminator_action"].tolist()
         ([[1.0, 0.0, 1.0, 0.0]], [[0.0, 0.0, 1.0]])
     """
 
-    in_keys = [OBSERVATION_KEY, MASK_KEY, "action"]
     out_keys = [DISCRIMINATOR_OBSERVATION_KEY, DISCRIMINATOR_ACTION_KEY]
 
     def __init__(self, view: LearnerView) -> None:
         super().__init__()
         self.view = view
+        self.in_keys = [view.keys.observation, view.keys.mask, view.keys.action]
 
     @property
     def action_features(self) -> int:
@@ -131,12 +129,13 @@ class DiscriminatorInput(TensorDictModuleBase):
         return self.view.num_actions if self.view.discrete else self.view.action_dim
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        obs = tensordict.get(OBSERVATION_KEY)
+        keys = self.view.keys
+        obs = tensordict.get(keys.observation)
         tensordict.set(
             DISCRIMINATOR_OBSERVATION_KEY,
-            torch.cat([obs, tensordict.get(MASK_KEY).to(obs.dtype)], -1),
+            torch.cat([obs, tensordict.get(keys.mask).to(obs.dtype)], -1),
         )
-        action = tensordict.get("action")
+        action = tensordict.get(keys.action)
         if self.view.discrete:
             encoded = nn.functional.one_hot(action, self.view.num_actions).to(obs.dtype)
         else:
@@ -146,7 +145,7 @@ class DiscriminatorInput(TensorDictModuleBase):
         return tensordict
 
 
-class Discriminator(nn.Module):
+class GAILDiscriminator(nn.Module):
     """``D(observation ⊕ mask, action)``: an MLP logit and its sigmoid.
 
     Args:
@@ -157,8 +156,8 @@ class Discriminator(nn.Module):
 
     Examples:
         >>> import torch
-        >>> from cil_torchrl.baselines import Discriminator
-        >>> prob, logit = Discriminator(4, 3)(torch.zeros(5, 4), torch.zeros(5, 3))
+        >>> from cil_torchrl.baselines import GAILDiscriminator
+        >>> prob, logit = GAILDiscriminator(4, 3)(torch.zeros(5, 4), torch.zeros(5, 3))
         >>> prob.shape, bool(torch.allclose(prob, logit.sigmoid()))
         (torch.Size([5, 1]), True)
     """
@@ -181,30 +180,30 @@ class Discriminator(nn.Module):
         return logit.sigmoid(), logit
 
 
-def make_discriminator(env: EnvBase, *, hidden: int = 64, depth: int = 2) -> TensorDictModule:
+def make_gail_discriminator(env: EnvBase, *, hidden: int = 64, depth: int = 2) -> TensorDictModule:
     """The GAIL discriminator for a learner's view, as a ``TensorDictModule``.
 
     It reads ``"discriminator_observation"`` and ``"discriminator_action"`` (written by
-    :class:`DiscriminatorInput`) and writes ``"discriminator_prob"`` (what ``GAILLoss`` reads)
+    :class:`GAILDiscriminatorInput`) and writes ``"discriminator_prob"`` (what ``GAILLoss`` reads)
     and ``"discriminator_logit"`` (what the reward uses). Its ``.module`` is a
-    :class:`Discriminator`; a forward hook on it sees exactly the tensors the discriminator
+    :class:`GAILDiscriminator`; a forward hook on it sees exactly the tensors the discriminator
     is trained and evaluated on.
 
     Examples:
         >>> from torchrl.envs import TransformedEnv
         >>> from cil_torchrl.envs import HighwayEnv
-        >>> from cil_torchrl.baselines import DiscriminatorInput, LearnerView, make_discriminator
+        >>> from cil_torchrl.baselines import GAILDiscriminatorInput, LearnerView, make_gail_discriminator
         >>> from cil_torchrl.transforms import AdjustmentSetTransform
         >>> base = HighwayEnv(horizon=4, batch_size=[2], backend="torch", seed=0)
         >>> env = TransformedEnv(base, AdjustmentSetTransform.naive(base))
-        >>> disc = make_discriminator(env)
-        >>> td = DiscriminatorInput(LearnerView.of(env))(env.rand_step(env.reset()))
+        >>> disc = make_gail_discriminator(env)
+        >>> td = GAILDiscriminatorInput(LearnerView.of(env))(env.rand_step(env.reset()))
         >>> disc(td)["discriminator_prob"].shape
         torch.Size([2, 1])
     """
     view = LearnerView.of(env)
-    encoder = DiscriminatorInput(view)
-    net = Discriminator(2 * view.features, encoder.action_features, hidden=hidden, depth=depth)
+    encoder = GAILDiscriminatorInput(view)
+    net = GAILDiscriminator(2 * view.features, encoder.action_features, hidden=hidden, depth=depth)
     return TensorDictModule(
         net,
         in_keys=[DISCRIMINATOR_OBSERVATION_KEY, DISCRIMINATOR_ACTION_KEY],
@@ -223,8 +222,8 @@ def make_gail_loss(discriminator: TensorDictModule, *, grad_penalty: float = 0.0
         >>> import torch
         >>> from tensordict import TensorDict
         >>> from tensordict.nn import TensorDictModule
-        >>> from cil_torchrl.baselines import Discriminator, make_gail_loss
-        >>> disc = TensorDictModule(Discriminator(4, 2), ["discriminator_observation", "discriminator_action"],
+        >>> from cil_torchrl.baselines import GAILDiscriminator, make_gail_loss
+        >>> disc = TensorDictModule(GAILDiscriminator(4, 2), ["discriminator_observation", "discriminator_action"],
         ...                         ["discriminator_prob", "discriminator_logit"])
         >>> td = TensorDict({k: torch.zeros(8, w) for k, w in [
         ...     ("discriminator_observation", 4), ("discriminator_action", 2),
@@ -249,7 +248,7 @@ class _GAILReward:
 
     def __init__(
         self,
-        encoder: DiscriminatorInput,
+        encoder: GAILDiscriminatorInput,
         discriminator: TensorDictModule,
         expert: TensorDictBase,
         config: GAILConfig,
@@ -321,7 +320,7 @@ def train_gail(
             ``"observation"``, ``"observation_mask"``, ``"step_count"`` and ``"action"`` (see
             :func:`~cil_torchrl.baselines.expert_steps_from_episodes`).
         name: the method's name recorded in the result (``"gail"`` or ``"causal-gail"``).
-        discriminator: a discriminator from :func:`make_discriminator` (e.g. with a forward
+        discriminator: a discriminator from :func:`make_gail_discriminator` (e.g. with a forward
             hook attached); built with ``hidden`` from the config when omitted.
         progress: show a progress bar.
         **config: fields of :class:`GAILConfig` (``frames``, ``frames_per_batch``,
@@ -355,14 +354,14 @@ def train_gail(
     settings = GAILConfig.from_options(config)
     view = LearnerView.of(env)
     validate_expert_steps(expert_steps, view)
-    encoder = DiscriminatorInput(view)
+    encoder = GAILDiscriminatorInput(view)
     expert = encoder(expert_steps.select(*encoder.in_keys).clone())
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(settings.seed)
         actor = make_actor(env, hidden=settings.hidden)
         critic = make_critic(env, hidden=settings.hidden)
         if discriminator is None:
-            discriminator = make_discriminator(env, hidden=settings.hidden)
+            discriminator = make_gail_discriminator(env, hidden=settings.hidden)
         reward = _GAILReward(encoder, discriminator, expert, settings)
         history = run_ppo(
             env,

@@ -35,6 +35,7 @@ from tensordict.nn import TensorDictModuleBase
 
 from cil_torchrl.envs.common import CUE_VIEWS, ConfoundedEnv
 from cil_torchrl.evaluation.metrics import mean_ci95
+from cil_torchrl.transforms import VIEW_KEYS
 
 __all__ = [
     "Certificate",
@@ -247,9 +248,7 @@ def first_order_gap(episodes: TensorDictBase, tables: CueTables) -> torch.Tensor
     which the expert would have taken ``x`` (so a step whose action the cue does not change
     weighs exactly 0, as its true contribution is).
     """
-    from cil_torchrl.pipeline.collect import MASK_KEY
-
-    mask = episodes.get(MASK_KEY)
+    mask = episodes.get(VIEW_KEYS.episode_mask)
     actions = episodes.get(_ACTIONS_KEY)  # [E, T, n_cue, *action_shape]
     cue = episodes.get(_CUE_KEY)
     taken = actions.gather(
@@ -301,7 +300,6 @@ def certify(
         ['cue', 'episodes', 'eval_episodes', 'expert']
     """
     from cil_torchrl.pipeline.collect import (  # the pipeline imports us
-        MASK_KEY,
         collect_episodes,
         episode_returns,
     )
@@ -324,7 +322,7 @@ def certify(
             env.close()
 
     fit, cue_name, n_cue = expert_data(data_seed)
-    mask = fit.get(MASK_KEY)
+    mask = fit.get(VIEW_KEYS.episode_mask)
     cue, cells = fit.get(_CUE_KEY)[mask], {v: fit.get((_CELL_KEY, v))[mask] for v in CUE_VIEWS}
     tables = estimate_cue_tables(cue, cells, n_cue)
     # the second collection's steps are weighed by the first's tables: one pseudo-observation per

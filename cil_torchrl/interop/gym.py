@@ -129,7 +129,7 @@ def variable_space(var: Variable) -> spaces.Space:
     """The gymnasium space of one SCM variable's value (as the ``"expert"`` view holds it).
 
     Examples:
-        >>> from cil_torchrl.envs import Variable
+        >>> from cil_torchrl.variables import Variable
         >>> variable_space(Variable("L", "discrete", observed=True, n=4))
         Discrete(4)
         >>> variable_space(Variable("C", "continuous", observed=True, low=-1.0, high=1.0))

@@ -47,8 +47,8 @@ import torch
 from gymnasium import spaces
 from tensordict import TensorDict, TensorDictBase
 
-from cil_torchrl.pipeline.collect import MASK_KEY
 from cil_torchrl.pipeline.dataset import DatasetError, ExpertDataset
+from cil_torchrl.transforms import VIEW_KEYS
 
 if TYPE_CHECKING:
     from cil_torchrl.envs import ConfoundedEnv
@@ -174,7 +174,7 @@ def to_minari(
     from minari.data_collector import EpisodeBuffer
 
     episodes = dataset.episodes
-    lengths = episodes.get(MASK_KEY).sum(-1)
+    lengths = episodes.get(VIEW_KEYS.episode_mask).sum(-1)
     E = episodes.batch_size[0]
     if isinstance(view, str):
         if env is None:
@@ -379,7 +379,7 @@ def from_minari(dataset: Any, *, scratch_dir=None) -> ExpertDataset:
                 "done": false,
                 "terminated": false.clone(),
                 "truncated": false.clone(),
-                MASK_KEY: torch.ones(n, dtype=torch.bool),
+                VIEW_KEYS.episode_mask: torch.ones(n, dtype=torch.bool),
                 TRAJ_KEY: torch.full((n,), len(episodes), dtype=torch.int64),
             }
         )

@@ -24,9 +24,9 @@ from torchrl.envs import EnvBase
 from torchrl.envs.utils import ExplorationType
 from tqdm.auto import tqdm
 
-__all__ = ["collect_episodes", "collect_shards", "episode_mask", "episode_returns"]
+from cil_torchrl.transforms import VIEW_KEYS
 
-MASK_KEY = ("collector", "mask")
+__all__ = ["collect_episodes", "collect_shards", "episode_mask", "episode_returns"]
 
 
 def episode_mask(batch: TensorDictBase) -> torch.Tensor:
@@ -94,7 +94,7 @@ def collect_episodes(
         ) as bar:
             for batch in collector:
                 batch = batch.clone()
-                batch.set(MASK_KEY, episode_mask(batch))
+                batch.set(VIEW_KEYS.episode_mask, episode_mask(batch))
                 batches.append(batch)
                 bar.update(min(n_envs, num_episodes - bar.n))
     finally:
@@ -105,7 +105,7 @@ def collect_episodes(
 def episode_returns(episodes: TensorDictBase) -> torch.Tensor:
     """``[E]`` sum of rewards over each episode's own steps."""
     reward = episodes.get(("next", "reward"))[..., 0]
-    return (reward * episodes.get(MASK_KEY)).sum(-1)
+    return (reward * episodes.get(VIEW_KEYS.episode_mask)).sum(-1)
 
 
 def collect_shards(
@@ -220,7 +220,7 @@ def _collect_in_workers(make_env, seeds, policy, n, exploration_type) -> list[Te
         for batch in collector:  # [workers, N, T]
             for w in range(len(seeds)):
                 episodes = batch[w].clone()
-                episodes.set(MASK_KEY, episode_mask(episodes))
+                episodes.set(VIEW_KEYS.episode_mask, episode_mask(episodes))
                 per_worker[w].append(episodes)
     finally:
         collector.shutdown()

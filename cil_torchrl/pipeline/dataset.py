@@ -33,6 +33,8 @@ from torchrl.data import (
     TensorDictReplayBuffer,
 )
 
+from cil_torchrl.transforms import VIEW_KEYS
+
 __all__ = ["ExpertDataset", "DatasetError"]
 
 _FORMAT = "cil_torchrl.expert_dataset/1"
@@ -103,10 +105,7 @@ class ExpertDataset:
             raise ValueError(
                 f"episodes must have batch dims [E, T], got {tuple(episodes.batch_size)}"
             )
-        if ("collector", "mask") not in episodes.keys(True):
-            raise ValueError(
-                "episodes lack the ('collector', 'mask') key marking each episode's steps"
-            )
+        VIEW_KEYS.check_episodes(episodes)
         self.metadata = dict(metadata or {})
         json.dumps(self.metadata)  # fail early on non-serialisable metadata
         n = episodes.batch_size[0]
@@ -133,7 +132,7 @@ class ExpertDataset:
     @property
     def num_steps(self) -> int:
         """Number of real (unpadded) steps."""
-        return int(self.episodes.get(("collector", "mask")).sum())
+        return int(self.episodes.get(VIEW_KEYS.episode_mask).sum())
 
     def save(self, path: str | Path) -> Path:
         """Writes the dataset folder ``path`` (created; must be empty or absent)."""

@@ -71,12 +71,13 @@ from cil_torchrl.evaluation import (
     total_variation,
 )
 from cil_torchrl.identify import find_pi_backdoor, find_sequential_pi_backdoor
-from cil_torchrl.pipeline.collect import MASK_KEY, collect_episodes, episode_returns
+from cil_torchrl.pipeline.collect import collect_episodes, episode_returns
 from cil_torchrl.pipeline.dataset import ExpertDataset
 from cil_torchrl.pipeline.methods import TrainContext, get_method
 from cil_torchrl.pipeline.runs import RunCache, RunFolder, config_hash, temporary_sibling
 from cil_torchrl.policies import IMITATORS, sequence_env_transforms
 from cil_torchrl.transforms import (
+    VIEW_KEYS,
     AdjustmentSetTransform,
     StepSlotTransform,
     learner_episodes,
@@ -413,8 +414,8 @@ def _action_pairs(policy, data: TensorDictBase) -> torch.Tensor:
     ):
         actions = policy(data.exclude("action").clone()).get("action")
     expert = data.get("action")
-    if MASK_KEY in data.keys(True):
-        mask = data.get(MASK_KEY)
+    if VIEW_KEYS.episode_mask in data.keys(True):
+        mask = data.get(VIEW_KEYS.episode_mask)
         expert, actions = expert[mask], actions[mask]
     return torch.stack([expert, actions])
 
@@ -433,7 +434,7 @@ class _SeedRun:
 
 
 def _rollout_record(episodes: TensorDictBase, split: str | None):
-    mask = episodes.get(MASK_KEY)
+    mask = episodes.get(VIEW_KEYS.episode_mask)
     w = episodes.get(("observed", split)) if split is not None else None
     return episode_returns(episodes), (episodes.get("action"), mask, w)
 

@@ -22,8 +22,8 @@ from cil_torchrl.policies import (
     fit_gan,
     fit_sequence_bc,
     make_bc_actor,
-    make_discriminator,
     make_gan_actor,
+    make_gan_discriminator,
     make_sequence_actor,
 )
 
@@ -102,9 +102,12 @@ def _train_bc(context: TrainContext, steps, settings, seed) -> TrainedPolicy:
         context.horizon,
         shared=settings.get("shared", True),
         hidden=hidden,
+        keys=context.view.keys,
         allow_empty_view=True,  # the views come from a verified imitable result: empty sets are valid ones
     )
-    fit = fit_bc(actor, steps, seed=seed, **_fit_options(settings, "batch_size", 256))
+    fit = fit_bc(
+        actor, steps, seed=seed, keys=context.view.keys, **_fit_options(settings, "batch_size", 256)
+    )
     return TrainedPolicy(
         actor, fit.history, {"epochs": fit.epochs, "best_epoch": fit.best_epoch, "imitator": "mlp"}
     )
@@ -133,9 +136,14 @@ def _train_sequence_bc(
         cell=cell,
         recurrent_size=hidden[0],
         hidden=hidden[1:],
+        keys=context.view.keys,
     )
     fit = fit_sequence_bc(
-        actor, episodes, seed=seed, **_fit_options(settings, "sequence_batch_size", 16)
+        actor,
+        episodes,
+        seed=seed,
+        keys=context.view.keys,
+        **_fit_options(settings, "sequence_batch_size", 16),
     )
     return TrainedPolicy(
         actor, fit.history, {"epochs": fit.epochs, "best_epoch": fit.best_epoch, "imitator": cell}
@@ -144,8 +152,9 @@ def _train_sequence_bc(
 
 def _train_gan(context: TrainContext, steps, settings, seed) -> TrainedPolicy:
     hidden = settings.get("gan_hidden", 32)
-    actor = make_gan_actor(context.view.observation_size, context.action, hidden=hidden)
-    discriminator = make_discriminator(context.view.observation_size, context.action, hidden=hidden)
+    size, keys = context.view.observation_size, context.view.keys
+    actor = make_gan_actor(size, context.action, hidden=hidden, keys=keys)
+    discriminator = make_gan_discriminator(size, context.action, hidden=hidden, keys=keys)
     fit = fit_gan(
         actor,
         discriminator,
@@ -154,6 +163,7 @@ def _train_gan(context: TrainContext, steps, settings, seed) -> TrainedPolicy:
         batch_size=settings.get("gan_batch_size", 64),
         seed=seed,
         progress=settings.get("progress", True),
+        keys=keys,
     )
     return TrainedPolicy(actor, fit.history, {"epochs": fit.epochs, "best_epoch": fit.best_epoch})
 

@@ -1,22 +1,21 @@
 """Imitators of confounded experts: BC actors, a conditional GAN, their losses and fitting.
 
-Every imitator reads a learner's view (``"observation"``, ``"observation_mask"`` and, for
-sequential problems, ``"step_count"``) produced by
+Every imitator reads a learner's view (the keys of
+:class:`~cil_torchrl.transforms.ViewKeys`: observation, mask and step) produced by
 :class:`~cil_torchrl.transforms.AdjustmentSetTransform` (MLP imitators: the whole ``Z_t`` at
 each step) or :class:`~cil_torchrl.transforms.StepSlotTransform` (sequence imitators: each
 step's own slots, remembered in a recurrent state), writes ``"action"``, and samples from its
 fitted conditional by default.
 """
 
-from cil_torchrl.policies.bc import DEFAULT_IN_KEYS, GaussianHead, make_bc_actor
+from cil_torchrl.policies.bc import GaussianHead, make_bc_actor
 from cil_torchrl.policies.fit import FitResult, fit_bc, fit_gan, fit_sequence_bc
 from cil_torchrl.policies.gan import (
-    GAN_IN_KEYS,
     ConditionalGenerator,
-    Discriminator,
+    GANDiscriminator,
     gan_action_probs,
-    make_discriminator,
     make_gan_actor,
+    make_gan_discriminator,
 )
 from cil_torchrl.policies.losses import BehaviourCloningLoss, ConditionalGANLoss
 from cil_torchrl.policies.networks import ImitatorNetwork
@@ -28,8 +27,6 @@ from cil_torchrl.policies.sequence import (
 )
 
 __all__ = [
-    "DEFAULT_IN_KEYS",
-    "GAN_IN_KEYS",
     "ImitatorNetwork",
     "GaussianHead",
     "make_bc_actor",
@@ -38,9 +35,9 @@ __all__ = [
     "make_sequence_actor",
     "sequence_env_transforms",
     "ConditionalGenerator",
-    "Discriminator",
+    "GANDiscriminator",
     "make_gan_actor",
-    "make_discriminator",
+    "make_gan_discriminator",
     "gan_action_probs",
     "BehaviourCloningLoss",
     "ConditionalGANLoss",

@@ -20,20 +20,17 @@ from tensordict.utils import NestedKey
 from torch import nn
 from torchrl.modules import IndependentNormal, ProbabilisticActor, TanhNormal
 
-from cil_torchrl.envs.common import Variable
 from cil_torchrl.policies.networks import ImitatorNetwork
+from cil_torchrl.transforms import VIEW_KEYS, ViewKeys
+from cil_torchrl.variables import Variable
 
 __all__ = [
     "make_bc_actor",
     "GaussianHead",
-    "DEFAULT_IN_KEYS",
     "ActionHead",
     "action_head",
     "probabilistic_actor",
 ]
-
-#: what an imitator reads: the transform's outputs and the env's step counter
-DEFAULT_IN_KEYS: tuple[NestedKey, ...] = ("observation", "observation_mask", "step_count")
 
 Distribution = Literal["categorical", "normal", "tanh_normal"]
 
@@ -73,7 +70,7 @@ def make_bc_actor(
     time_embedding: int = 16,
     distribution: Distribution | None = None,
     deterministic: bool = False,
-    in_keys: Sequence[NestedKey] = DEFAULT_IN_KEYS,
+    keys: ViewKeys = VIEW_KEYS,
     allow_empty_view: bool = False,
 ) -> ProbabilisticActor:
     """A BC imitator for ``action`` reading ``(observation, observation_mask, step_count)``.
@@ -89,7 +86,8 @@ def make_bc_actor(
             ``"normal"`` (continuous default; samples are clipped to the action bounds) or
             ``"tanh_normal"`` (continuous with bounds; squashed into them, exact likelihood).
         deterministic: take the mode instead of sampling when no exploration context is set.
-        in_keys: the three keys read, in the order (observation, mask, step count).
+        keys: the view's keys (``transform.keys``): the actor reads
+            ``keys.network_inputs`` and writes ``keys.action``.
         allow_empty_view: accept ``observation_size=0``, an imitator of ``P(x_t)`` per step
             that reads no input. Only right when the empty conditioning sets are themselves
             valid (an imitable result whose every ``Z`` set is empty).
@@ -106,7 +104,7 @@ def make_bc_actor(
     Examples:
         >>> import torch
         >>> from tensordict import TensorDict
-        >>> from cil_torchrl.envs import Variable
+        >>> from cil_torchrl.variables import Variable
         >>> actor = make_bc_actor(6, Variable("X", "discrete", observed=True, n=3), horizon=4)
         >>> td = TensorDict({"observation": torch.zeros(5, 6), "observation_mask": torch.ones(5, 6, dtype=torch.bool),
         ...                  "step_count": torch.zeros(5, 1, dtype=torch.int64)}, [5])
@@ -130,9 +128,6 @@ def make_bc_actor(
             "route (cil_torchrl.identify.find_imitation_surrogate) instead. If the empty sets are valid (an imitable "
             "result whose every Z set is empty), pass allow_empty_view=True"
         )
-    in_keys = list(in_keys)
-    if len(in_keys) != 3:
-        raise ValueError(f"in_keys must name (observation, mask, step count), got {in_keys}")
     head = action_head(action, distribution)
     net = ImitatorNetwork(
         observation_size,
@@ -145,7 +140,11 @@ def make_bc_actor(
     if head.event_shape is not None:
         net = GaussianHead(net, head.event_shape)
     return probabilistic_actor(
-        TensorDictModule(net, in_keys=in_keys, out_keys=head.dist_keys), action, head, deterministic
+        TensorDictModule(net, in_keys=list(keys.network_inputs), out_keys=head.dist_keys),
+        action,
+        head,
+        deterministic,
+        keys.action,
     )
 
 
@@ -177,7 +176,7 @@ def action_head(action: Variable, distribution: Distribution | None = None) -> A
         ValueError: unsupported action shape or distribution.
 
     Examples:
-        >>> from cil_torchrl.envs import Variable
+        >>> from cil_torchrl.variables import Variable
         >>> action_head(Variable("X", "discrete", observed=True, n=5)).out_features
         5
         >>> action_head(Variable("A", "continuous", observed=True, low=-1.0, high=1.0)).dist_keys
@@ -216,13 +215,18 @@ def action_head(action: Variable, distribution: Distribution | None = None) -> A
 
 
 def probabilistic_actor(
-    module, action: Variable, head: ActionHead, deterministic: bool = False
+    module,
+    action: Variable,
+    head: ActionHead,
+    deterministic: bool = False,
+    action_key: NestedKey = VIEW_KEYS.action,
 ) -> ProbabilisticActor:
-    """Wraps ``module`` (writing ``head.dist_keys``) into a ``ProbabilisticActor`` writing ``"action"``."""
+    """Wraps ``module`` (writing ``head.dist_keys``) into a ``ProbabilisticActor`` writing
+    ``action_key``."""
     return ProbabilisticActor(
         module,
         in_keys=head.dist_keys,
-        out_keys=["action"],
+        out_keys=[action_key],
         spec=action.spec(torch.Size([])),
         safe=head.safe,
         distribution_class=head.dist_class,

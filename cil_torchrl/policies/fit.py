@@ -25,6 +25,7 @@ from tqdm.auto import tqdm
 
 from cil_torchrl.policies.gan import gan_action_probs
 from cil_torchrl.policies.losses import BehaviourCloningLoss, ConditionalGANLoss
+from cil_torchrl.transforms import VIEW_KEYS, ViewKeys
 
 __all__ = ["FitResult", "fit_bc", "fit_gan", "fit_sequence_bc"]
 
@@ -156,7 +157,7 @@ def fit_bc(
     seed: int = 0,
     progress: bool = True,
     loss_function: str = "nll",
-    action_key: NestedKey = "action",
+    keys: ViewKeys = VIEW_KEYS,
 ) -> FitResult:
     """Fits a BC actor by minimising :class:`BehaviourCloningLoss` with Adam.
 
@@ -173,12 +174,12 @@ def fit_bc(
         seed: seeds the split, the shuffling and any sampling.
         progress: show a tqdm bar.
         loss_function: ``"nll"`` or ``"mse"`` (see :class:`BehaviourCloningLoss`).
-        action_key: where the expert action is.
+        keys: the view's keys (``transform.keys``); the expert action is ``keys.action``.
 
     Examples:
         >>> import torch
         >>> from tensordict import TensorDict
-        >>> from cil_torchrl.envs import Variable
+        >>> from cil_torchrl.variables import Variable
         >>> from cil_torchrl.policies import make_bc_actor
         >>> x = torch.randint(0, 2, (200,))
         >>> data = TensorDict({"observation": torch.nn.functional.one_hot(x, 2).float(),
@@ -193,7 +194,7 @@ def fit_bc(
     _positive_int("batch_size", batch_size)
     _positive_int("patience", patience, allow_none=True)
     loss_module = BehaviourCloningLoss(actor, loss_function=loss_function)
-    loss_module.set_keys(action=action_key)
+    loss_module.set_keys(action=keys.action)
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
         generator = torch.Generator().manual_seed(seed)
@@ -236,30 +237,28 @@ def fit_sequence_bc(
     patience: int | None = 10,
     seed: int = 0,
     progress: bool = True,
-    action_key: NestedKey = "action",
-    mask_key: NestedKey = ("collector", "mask"),
+    keys: ViewKeys = VIEW_KEYS,
 ) -> FitResult:
     """Fits a sequence BC actor on whole episodes, in recurrent mode, by masked NLL with Adam.
 
     Minibatches are whole episodes ``[batch_size, T]``; the recurrent modules run over the time
-    dim (restarting at ``"is_init"``) and the loss is :class:`BehaviourCloningLoss`'s
-    per-step NLL averaged over the steps marked by ``mask_key`` (padding after an episode's
+    dim (restarting at ``keys.is_init``) and the loss is :class:`BehaviourCloningLoss`'s
+    per-step NLL averaged over the steps marked by ``keys.episode_mask`` (padding after an episode's
     end never counts). Per-epoch ``"train"`` is the mean of the minibatch losses weighted by
     their number of episodes; ``"val"`` is the exact step-average on the held-out episodes.
 
     Args:
         actor: e.g. from :func:`~cil_torchrl.policies.make_sequence_actor`; trained in place.
         episodes: ``[E, T]`` in a step view (:func:`~cil_torchrl.transforms.learner_episodes`):
-            the actor's inputs, ``"is_init"``, the expert action and ``mask_key``.
-        epochs, lr, val_fraction, patience, seed, progress, action_key: as in :func:`fit_bc`
+            the actor's inputs, ``keys.is_init``, the expert action and ``keys.episode_mask``.
+        epochs, lr, val_fraction, patience, seed, progress, keys: as in :func:`fit_bc`
             (the validation split holds out whole episodes).
         batch_size: episodes per minibatch.
-        mask_key: the boolean ``[E, T]`` marking real steps.
 
     Examples:
         >>> import torch
         >>> from tensordict import TensorDict
-        >>> from cil_torchrl.envs import Variable
+        >>> from cil_torchrl.variables import Variable
         >>> from cil_torchrl.policies import make_sequence_actor
         >>> z = torch.randint(0, 2, (64, 5))
         >>> episodes = TensorDict({"observation": torch.nn.functional.one_hot(z, 2).float(),
@@ -276,7 +275,7 @@ def fit_sequence_bc(
     _positive_int("batch_size", batch_size)
     _positive_int("patience", patience, allow_none=True)
     loss_module = BehaviourCloningLoss(actor, reduction="none")
-    loss_module.set_keys(action=action_key)
+    loss_module.set_keys(action=keys.action)
     # recurrent states start at zero at each episode start: never read from the data
     states = {
         k
@@ -284,17 +283,17 @@ def fit_sequence_bc(
         if isinstance(m, (GRUModule, LSTMModule))
         for k in m.in_keys[1:-1]
     }
-    keys = sorted({*loss_module.in_keys, "is_init", mask_key} - states, key=str)
+    needed = sorted({*loss_module.in_keys, keys.is_init, keys.episode_mask} - states, key=str)
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
         generator = torch.Generator().manual_seed(seed)
-        train, val = _prepare(episodes, keys, val_fraction, generator, episodes=True)
+        train, val = _prepare(episodes, needed, val_fraction, generator, episodes=True)
         optimiser = torch.optim.Adam(loss_module.parameters(), lr=lr)
 
         def masked_loss(batch: TensorDictBase) -> torch.Tensor:
             with set_recurrent_mode(True):
                 loss = loss_module(batch)["loss_bc"]
-            mask = batch.get(mask_key).to(loss.dtype)
+            mask = batch.get(keys.episode_mask).to(loss.dtype)
             return (loss * mask).sum() / mask.sum().clamp_min(1.0)
 
         def step(batch: TensorDictBase) -> dict[str, torch.Tensor]:
@@ -338,7 +337,7 @@ def fit_gan(
     tau: float = 1.0,
     straight_through: bool = True,
     val_samples: int = 32,
-    action_key: NestedKey = "action",
+    keys: ViewKeys = VIEW_KEYS,
 ) -> FitResult:
     """Fits a conditional GAN (simultaneous Adam updates of generator and discriminator).
 
@@ -349,23 +348,23 @@ def fit_gan(
 
     Args:
         actor: the GAN imitator (:func:`~cil_torchrl.policies.make_gan_actor`), trained in place.
-        discriminator: its discriminator (:func:`~cil_torchrl.policies.make_discriminator`).
+        discriminator: its discriminator (:func:`~cil_torchrl.policies.make_gan_discriminator`).
         data: expert steps with the actor's inputs and the expert action.
         epochs, batch_size, lr, betas, val_fraction, patience, seed, progress: as in :func:`fit_bc`.
         tau, straight_through: see :class:`ConditionalGANLoss`.
         val_samples: noise draws per step for the implied conditional.
-        action_key: where the expert action is.
+        keys: the view's keys (``transform.keys``); the expert action is ``keys.action``.
 
     Examples:
         >>> import torch
         >>> from tensordict import TensorDict
-        >>> from cil_torchrl.envs import Variable
-        >>> from cil_torchrl.policies import make_discriminator, make_gan_actor
+        >>> from cil_torchrl.variables import Variable
+        >>> from cil_torchrl.policies import make_gan_discriminator, make_gan_actor
         >>> x_var = Variable("X", "discrete", observed=True, n=2)
         >>> x = torch.randint(0, 2, (100,))
         >>> data = TensorDict({"observation": torch.nn.functional.one_hot(x, 2).float(),
         ...                    "observation_mask": torch.ones(100, 2, dtype=torch.bool), "action": x}, [100])
-        >>> result = fit_gan(make_gan_actor(2, x_var), make_discriminator(2, x_var), data, epochs=2, progress=False)
+        >>> result = fit_gan(make_gan_actor(2, x_var), make_gan_discriminator(2, x_var), data, epochs=2, progress=False)
         >>> sorted(result.history)
         ['loss_discriminator', 'loss_generator', 'train', 'val']
     """
@@ -376,7 +375,7 @@ def fit_gan(
     loss_module = ConditionalGANLoss(
         actor, discriminator, tau=tau, straight_through=straight_through
     )
-    loss_module.set_keys(action=action_key)
+    loss_module.set_keys(action=keys.action)
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
         generator = torch.Generator().manual_seed(seed)
@@ -399,7 +398,7 @@ def fit_gan(
 
         def evaluate(split: TensorDictBase) -> float:
             probs = gan_action_probs(actor, split, samples=val_samples)
-            picked = probs.gather(-1, split.get(action_key).long().unsqueeze(-1)).squeeze(-1)
+            picked = probs.gather(-1, split.get(keys.action).long().unsqueeze(-1)).squeeze(-1)
             return float(-picked.clamp_min(1e-8).log().mean())
 
         return _train(

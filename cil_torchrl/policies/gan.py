@@ -16,8 +16,6 @@ single-step experiments and for comparison.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-
 import torch
 from tensordict import TensorDictBase
 from tensordict.nn import InteractionType, TensorDictModule, set_interaction_type
@@ -26,20 +24,19 @@ from tensordict.utils import NestedKey
 from torch import nn
 from torchrl.modules import MLP, ProbabilisticActor
 
-from cil_torchrl.envs.common import Variable
 from cil_torchrl.policies.networks import check_sizes, masked_input
+from cil_torchrl.transforms import VIEW_KEYS, ViewKeys
+from cil_torchrl.variables import Variable
 
 __all__ = [
     "ConditionalGenerator",
-    "Discriminator",
+    "GANDiscriminator",
     "make_gan_actor",
-    "make_discriminator",
+    "make_gan_discriminator",
     "gan_action_probs",
-    "GAN_IN_KEYS",
 ]
 
 #: what the GAN's networks read (single step: no step counter)
-GAN_IN_KEYS: tuple[NestedKey, ...] = ("observation", "observation_mask")
 
 _DETERMINISTIC = (
     InteractionType.DETERMINISTIC,
@@ -111,12 +108,12 @@ class ConditionalGenerator(nn.Module):
         return self.net(torch.cat([x, noise], -1))
 
 
-class Discriminator(nn.Module):
+class GANDiscriminator(nn.Module):
     """``(observation, mask, action vector [..., n]) -> logit [..., 1]`` (real vs generated).
 
     Examples:
         >>> import torch
-        >>> d = Discriminator(4, 3)
+        >>> d = GANDiscriminator(4, 3)
         >>> d(torch.zeros(2, 4), torch.ones(2, 4, dtype=torch.bool), torch.eye(3)[:2]).shape
         torch.Size([2, 1])
     """
@@ -153,14 +150,14 @@ def make_gan_actor(
     hidden: int = 32,
     noise_dim: int = 3,
     deterministic: bool = False,
-    in_keys: Sequence[NestedKey] = GAN_IN_KEYS,
+    keys: ViewKeys = VIEW_KEYS,
 ) -> ProbabilisticActor:
     """The GAN imitator: a ``ProbabilisticActor`` sampling ``Categorical(G(z, noise))``.
 
     Examples:
         >>> import torch
         >>> from tensordict import TensorDict
-        >>> from cil_torchrl.envs import Variable
+        >>> from cil_torchrl.variables import Variable
         >>> actor = make_gan_actor(4, Variable("X", "discrete", observed=True, n=3))
         >>> td = TensorDict({"observation": torch.zeros(5, 4),
         ...                  "observation_mask": torch.ones(5, 4, dtype=torch.bool)}, [5])
@@ -172,9 +169,9 @@ def make_gan_actor(
         observation_size, action.n, hidden=hidden, noise_dim=noise_dim, deterministic=deterministic
     )
     return ProbabilisticActor(
-        TensorDictModule(generator, in_keys=list(in_keys), out_keys=["logits"]),
+        TensorDictModule(generator, in_keys=[keys.observation, keys.mask], out_keys=["logits"]),
         in_keys=["logits"],
-        out_keys=["action"],
+        out_keys=[keys.action],
         spec=action.spec(torch.Size([])),
         distribution_class=torch.distributions.Categorical,
         default_interaction_type=InteractionType.DETERMINISTIC
@@ -183,26 +180,26 @@ def make_gan_actor(
     )
 
 
-def make_discriminator(
+def make_gan_discriminator(
     observation_size: int,
     action: Variable,
     *,
     hidden: int = 32,
-    in_keys: Sequence[NestedKey] = GAN_IN_KEYS,
+    keys: ViewKeys = VIEW_KEYS,
     action_value_key: NestedKey = "action_value",
     out_key: NestedKey = "d_logits",
 ) -> TensorDictModule:
     """The discriminator as a ``TensorDictModule`` reading ``(*in_keys, action_value_key)``.
 
     Examples:
-        >>> from cil_torchrl.envs import Variable
-        >>> make_discriminator(4, Variable("X", "discrete", observed=True, n=3)).out_keys
+        >>> from cil_torchrl.variables import Variable
+        >>> make_gan_discriminator(4, Variable("X", "discrete", observed=True, n=3)).out_keys
         ['d_logits']
     """
     _check_discrete(action)
     return TensorDictModule(
-        Discriminator(observation_size, action.n, hidden=hidden),
-        in_keys=[*in_keys, action_value_key],
+        GANDiscriminator(observation_size, action.n, hidden=hidden),
+        in_keys=[keys.observation, keys.mask, action_value_key],
         out_keys=[out_key],
     )
 
@@ -216,7 +213,7 @@ def gan_action_probs(
     Examples:
         >>> import torch
         >>> from tensordict import TensorDict
-        >>> from cil_torchrl.envs import Variable
+        >>> from cil_torchrl.variables import Variable
         >>> actor = make_gan_actor(4, Variable("X", "discrete", observed=True, n=3))
         >>> td = TensorDict({"observation": torch.zeros(5, 4),
         ...                  "observation_mask": torch.ones(5, 4, dtype=torch.bool)}, [5])

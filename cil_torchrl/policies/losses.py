@@ -69,7 +69,7 @@ class BehaviourCloningLoss(LossModule):
     Examples:
         >>> import torch
         >>> from tensordict import TensorDict
-        >>> from cil_torchrl.envs import Variable
+        >>> from cil_torchrl.variables import Variable
         >>> from cil_torchrl.policies import make_bc_actor
         >>> actor = make_bc_actor(4, Variable("X", "discrete", observed=True, n=2), horizon=1)
         >>> data = TensorDict({"observation": torch.zeros(8, 4),
@@ -151,7 +151,7 @@ class ConditionalGANLoss(LossModule):
     Args:
         generator_actor: the GAN imitator (:func:`~cil_torchrl.policies.make_gan_actor`).
         discriminator_network: a module reading the actor's inputs and an action vector
-            (:func:`~cil_torchrl.policies.make_discriminator`).
+            (:func:`~cil_torchrl.policies.make_gan_discriminator`).
 
     Keyword Args:
         tau: Gumbel-softmax temperature.
@@ -165,10 +165,10 @@ class ConditionalGANLoss(LossModule):
     Examples:
         >>> import torch
         >>> from tensordict import TensorDict
-        >>> from cil_torchrl.envs import Variable
-        >>> from cil_torchrl.policies import make_discriminator, make_gan_actor
+        >>> from cil_torchrl.variables import Variable
+        >>> from cil_torchrl.policies import make_gan_discriminator, make_gan_actor
         >>> x = Variable("X", "discrete", observed=True, n=3)
-        >>> loss = ConditionalGANLoss(make_gan_actor(4, x), make_discriminator(4, x))
+        >>> loss = ConditionalGANLoss(make_gan_actor(4, x), make_gan_discriminator(4, x))
         >>> data = TensorDict({"observation": torch.zeros(8, 4), "observation_mask": torch.ones(8, 4, dtype=torch.bool),
         ...                    "action": torch.zeros(8, dtype=torch.int64)}, [8])
         >>> sorted(loss(data).keys())

@@ -28,21 +28,20 @@ from typing import Literal
 
 import torch
 from tensordict.nn import TensorDictModule, TensorDictSequential
-from tensordict.utils import NestedKey
 from torch import nn
 from torchrl.envs.transforms import Compose, InitTracker
 from torchrl.modules import MLP, GRUModule, LSTMModule, ProbabilisticActor
 from torchrl.modules.utils import get_primers_from_module
 
-from cil_torchrl.envs.common import Variable
 from cil_torchrl.policies.bc import (
-    DEFAULT_IN_KEYS,
     Distribution,
     GaussianHead,
     action_head,
     probabilistic_actor,
 )
 from cil_torchrl.policies.networks import check_sizes, masked_input
+from cil_torchrl.transforms import VIEW_KEYS, ViewKeys
+from cil_torchrl.variables import Variable
 
 __all__ = [
     "IMITATORS",
@@ -153,7 +152,7 @@ def make_sequence_actor(
     time_embedding: int = 16,
     distribution: Distribution | None = None,
     deterministic: bool = False,
-    in_keys: Sequence[NestedKey] = DEFAULT_IN_KEYS,
+    keys: ViewKeys = VIEW_KEYS,
 ) -> ProbabilisticActor:
     """A recurrent BC imitator reading a step view ``(observation, observation_mask, step_count)``.
 
@@ -167,7 +166,8 @@ def make_sequence_actor(
         hidden: hidden widths of the head on top of the recurrent output.
         time_embedding: width of the head's learned step embedding (0: none).
         distribution, deterministic: as in :func:`~cil_torchrl.policies.make_bc_actor`.
-        in_keys: the three keys read, in the order (observation, mask, step count).
+        keys: the step view's keys (``transform.keys``): the actor reads
+            ``keys.network_inputs`` and ``keys.is_init`` and writes ``keys.action``.
 
     Returns:
         A ``ProbabilisticActor`` writing ``"action"``; it reads ``"is_init"`` and its recurrent
@@ -181,7 +181,7 @@ def make_sequence_actor(
         >>> import torch
         >>> from tensordict import TensorDict
         >>> from torchrl.modules import set_recurrent_mode
-        >>> from cil_torchrl.envs import Variable
+        >>> from cil_torchrl.variables import Variable
         >>> actor = make_sequence_actor(4, Variable("X", "discrete", observed=True, n=3), horizon=6, recurrent_size=8)
         >>> episodes = TensorDict({"observation": torch.zeros(2, 6, 4),
         ...                        "observation_mask": torch.ones(2, 6, 4, dtype=torch.bool),
@@ -206,23 +206,20 @@ def make_sequence_actor(
         or recurrent_size < 1
     ):
         raise ValueError(f"recurrent_size must be an integer >= 1, got {recurrent_size!r}")
-    in_keys = list(in_keys)
-    if len(in_keys) != 3:
-        raise ValueError(f"in_keys must name (observation, mask, step count), got {in_keys}")
     head = action_head(action, distribution)
     step_input = StepInput(observation_size)
     if cell == "gru":
         rnn = GRUModule(
             input_size=step_input.out_features,
             hidden_size=recurrent_size,
-            in_keys=[_INPUT_KEY, "recurrent_state", "is_init"],
+            in_keys=[_INPUT_KEY, "recurrent_state", keys.is_init],
             out_keys=[_FEATURES_KEY, ("next", "recurrent_state")],
         )
     else:
         rnn = LSTMModule(
             input_size=step_input.out_features,
             hidden_size=recurrent_size,
-            in_keys=[_INPUT_KEY, "recurrent_state_h", "recurrent_state_c", "is_init"],
+            in_keys=[_INPUT_KEY, "recurrent_state_h", "recurrent_state_c", keys.is_init],
             out_keys=[_FEATURES_KEY, ("next", "recurrent_state_h"), ("next", "recurrent_state_c")],
         )
     net: nn.Module = SequenceHead(
@@ -231,11 +228,11 @@ def make_sequence_actor(
     if head.event_shape is not None:
         net = GaussianHead(net, head.event_shape)
     module = TensorDictSequential(
-        TensorDictModule(step_input, in_keys=in_keys[:2], out_keys=[_INPUT_KEY]),
+        TensorDictModule(step_input, in_keys=[keys.observation, keys.mask], out_keys=[_INPUT_KEY]),
         rnn,
-        TensorDictModule(net, in_keys=[_FEATURES_KEY, in_keys[2]], out_keys=head.dist_keys),
+        TensorDictModule(net, in_keys=[_FEATURES_KEY, keys.step], out_keys=head.dist_keys),
     )
-    return probabilistic_actor(module, action, head, deterministic)
+    return probabilistic_actor(module, action, head, deterministic, keys.action)
 
 
 def sequence_env_transforms(policy: nn.Module) -> Compose:
@@ -246,7 +243,7 @@ def sequence_env_transforms(policy: nn.Module) -> Compose:
     modules it holds the ``InitTracker`` only.
 
     Examples:
-        >>> from cil_torchrl.envs import Variable
+        >>> from cil_torchrl.variables import Variable
         >>> actor = make_sequence_actor(4, Variable("X", "discrete", observed=True, n=2), horizon=3, recurrent_size=8)
         >>> [type(t).__name__ for t in sequence_env_transforms(actor)]
         ['InitTracker', 'TensorDictPrimer']

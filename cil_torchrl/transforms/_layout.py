@@ -21,7 +21,8 @@ from typing import Any
 import torch
 from tensordict.utils import NestedKey
 
-from cil_torchrl.envs.common import Variable
+from cil_torchrl.transforms.keys import VIEW_KEYS
+from cil_torchrl.variables import Variable
 
 __all__ = [
     "NodeIndex",
@@ -303,7 +304,7 @@ class SlotLayout:
             positions = [s.position for s in self.slots if s.variable == var.name]
             if not positions:
                 continue
-            key = "action" if var.name == self.action_name else ("observed", var.name)
+            key = VIEW_KEYS.action if var.name == self.action_name else ("observed", var.name)
             block = Block(
                 var, key, torch.tensor(positions, dtype=torch.int64), _width(var), offset, first
             )

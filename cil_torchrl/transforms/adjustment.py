@@ -27,8 +27,9 @@ from torchrl.data import Binary, Composite, Unbounded
 from torchrl.envs.transforms import Transform
 from torchrl.envs.transforms.utils import _get_reset
 
-from cil_torchrl.envs.common import Variable
 from cil_torchrl.transforms._layout import Slot, SlotLayout, encode, normalise_z_sets, resolve_nodes
+from cil_torchrl.transforms.keys import VIEW_KEYS, ViewKeys
+from cil_torchrl.variables import Variable
 
 __all__ = ["AdjustmentSetTransform", "learner_steps", "history_length"]
 
@@ -63,7 +64,7 @@ class AdjustmentSetTransform(Transform):
 
     Examples:
         >>> import torch
-        >>> from cil_torchrl.envs import Variable
+        >>> from cil_torchrl.variables import Variable
         >>> from tensordict import TensorDict
         >>> variables = (Variable("Z", "discrete", observed=True, n=2),
         ...              Variable("X", "discrete", observed=True, n=2))
@@ -89,14 +90,16 @@ class AdjustmentSetTransform(Transform):
         variables: Sequence[Variable],
         horizon: int,
         window: int | None = None,
-        out_key: NestedKey = "observation",
-        mask_key: NestedKey = "observation_mask",
+        out_key: NestedKey = VIEW_KEYS.observation,
+        mask_key: NestedKey = VIEW_KEYS.mask,
         *,
         exclude_latent: bool = False,
     ) -> None:
         layout = SlotLayout(z_sets, diagram_or_node_index, variables, horizon, window)
-        observed_keys = [b.key for b in layout.blocks if b.key != "action"]
-        super().__init__(in_keys=[*observed_keys, "step_count"], out_keys=[out_key, mask_key])
+        #: the keys this view writes (and every method built on it reads)
+        self.keys = ViewKeys(observation=out_key, mask=mask_key)
+        observed_keys = [b.key for b in layout.blocks if b.key != self.keys.action]
+        super().__init__(in_keys=[*observed_keys, self.keys.step], out_keys=[out_key, mask_key])
         self.layout = layout
         self.exclude_latent = exclude_latent
         self.register_buffer("_member", layout.member, persistent=False)
@@ -339,8 +342,8 @@ class AdjustmentSetTransform(Transform):
                 "(unsqueeze(-1) single-step data)"
             )
         if (
-            "step_count" in tensordict.keys()
-            and (tensordict.get("step_count")[..., 0, :] != 0).any()
+            self.keys.step in tensordict.keys()
+            and (tensordict.get(self.keys.step)[..., 0, :] != 0).any()
         ):
             raise ValueError(
                 "episodes must start at step 0 (step_count of the first step is not 0)"
@@ -399,9 +402,9 @@ class AdjustmentSetTransform(Transform):
         return _masked_cat(parts, mask), mask
 
     def _record_observed(self, tensordict: TensorDictBase, which: torch.Tensor) -> torch.Tensor:
-        step = tensordict.get("step_count").reshape(-1)
+        step = tensordict.get(self.keys.step).reshape(-1)
         for i, block in enumerate(self.layout.blocks):
-            if block.key != "action":
+            if block.key != self.keys.action:
                 value = encode(
                     block.variable, tensordict.get(block.key).reshape(-1, *block.variable.shape), 1
                 )
@@ -433,7 +436,7 @@ class AdjustmentSetTransform(Transform):
         if self._history is None:
             raise RuntimeError("AdjustmentSetTransform: the env must be reset before it is stepped")
         batch = next_tensordict.batch_size
-        step = next_tensordict.get("step_count").reshape(-1)
+        step = next_tensordict.get(self.keys.step).reshape(-1)
         if (step > self.horizon).any():
             raise ValueError(
                 f"this view was built for horizon {self.horizon}, but the env reached step {int(step.max())}; "
@@ -441,8 +444,8 @@ class AdjustmentSetTransform(Transform):
             )
         every = torch.ones_like(step, dtype=torch.bool)
         for i, block in enumerate(self.layout.blocks):
-            if block.key == "action":
-                action = tensordict.get("action").reshape(-1, *block.variable.shape)
+            if block.key == self.keys.action:
+                action = tensordict.get(self.keys.action).reshape(-1, *block.variable.shape)
                 self._record(i, encode(block.variable, action, 1), step - 1, every)
         self._record_observed(next_tensordict, every)
         observation, mask = self._observe(step)
@@ -454,17 +457,17 @@ class AdjustmentSetTransform(Transform):
     def _write(
         self, tensordict: TensorDictBase, observation: torch.Tensor, mask: torch.Tensor
     ) -> TensorDictBase:
-        tensordict.set(self.out_keys[0], observation)
-        tensordict.set(self.out_keys[1], mask)
+        tensordict.set(self.keys.observation, observation)
+        tensordict.set(self.keys.mask, mask)
         if self.exclude_latent:
             tensordict = tensordict.exclude("latent")
         return tensordict
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
         if (
-            "step_count" in observation_spec.keys()
+            self.keys.step in observation_spec.keys()
         ):  # the env's horizon is the bound of its step counter
-            high = getattr(getattr(observation_spec["step_count"], "space", None), "high", None)
+            high = getattr(getattr(observation_spec[self.keys.step], "space", None), "high", None)
             if high is not None and high.numel() and int(high.max()) != self.horizon:
                 raise ValueError(
                     f"this view was built for horizon {self.horizon}, but the env runs {int(high.max())} steps "
@@ -472,10 +475,10 @@ class AdjustmentSetTransform(Transform):
                 )
         shape = (*observation_spec.shape, self.observation_size)
         device = observation_spec.device
-        observation_spec[self.out_keys[0]] = Unbounded(
+        observation_spec[self.keys.observation] = Unbounded(
             shape=shape, dtype=torch.float32, device=device
         )
-        observation_spec[self.out_keys[1]] = Binary(
+        observation_spec[self.keys.mask] = Binary(
             n=self.observation_size, shape=shape, dtype=torch.bool, device=device
         )
         if self.exclude_latent and "latent" in observation_spec.keys():
@@ -558,12 +561,13 @@ def learner_steps(
     Raises:
         ValueError: the episodes carry no ``("collector", "mask")``.
     """
-    if ("collector", "mask") not in episodes.keys(include_nested=True):
-        raise ValueError("episodes lack ('collector', 'mask'); collect them with collect_episodes")
-    keys = [*view.in_keys, "action", ("collector", "mask")]
+    keys = view.keys
+    keys.check_episodes(episodes)
     parts = []
     for start in range(0, episodes.batch_size[0], chunk):
-        block = view(episodes[start : start + chunk].select(*keys, strict=False).clone())
-        mask = block.get(("collector", "mask"))
-        parts.append(block[mask].select(view.out_keys[0], view.out_keys[1], "step_count", "action"))
+        block = episodes[start : start + chunk]
+        block = view(
+            block.select(*view.in_keys, keys.action, keys.episode_mask, strict=False).clone()
+        )
+        parts.append(block[block.get(keys.episode_mask)].select(*keys.step_keys))
     return torch.cat(parts, 0)

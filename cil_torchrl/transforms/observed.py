@@ -36,8 +36,8 @@ from tensordict.utils import NestedKey
 from torchrl.data import Bounded, Composite, Unbounded
 from torchrl.envs.transforms import Transform
 
-from cil_torchrl.envs.common import Variable
 from cil_torchrl.transforms._layout import _width, encode
+from cil_torchrl.variables import Variable
 
 __all__ = ["ObservedTensor"]
 
@@ -61,7 +61,7 @@ class ObservedTensor(Transform):
     Examples:
         >>> import torch
         >>> from tensordict import TensorDict
-        >>> from cil_torchrl.envs import Variable
+        >>> from cil_torchrl.variables import Variable
         >>> t = ObservedTensor([Variable("L", "discrete", observed=True, n=3),
         ...                     Variable("S", "continuous", observed=True, low=0.0, high=2.0)])
         >>> td = t(TensorDict({("observed", "L"): torch.tensor([2, 0]),

@@ -31,13 +31,14 @@ from tensordict.utils import NestedKey
 from torchrl.data import Binary, Composite, Unbounded
 from torchrl.envs.transforms import Transform
 
-from cil_torchrl.envs.common import Variable
 from cil_torchrl.transforms._layout import SlotLayout, _width, encode
+from cil_torchrl.transforms.keys import VIEW_KEYS, ViewKeys
+from cil_torchrl.variables import Variable
 
 __all__ = ["StepSlotTransform", "learner_episodes", "INIT_KEY"]
 
 #: TorchRL's episode-start marker (:class:`~torchrl.envs.transforms.InitTracker`)
-INIT_KEY = "is_init"
+INIT_KEY = VIEW_KEYS.is_init
 
 
 class StepSlotTransform(Transform):
@@ -62,7 +63,7 @@ class StepSlotTransform(Transform):
     Examples:
         >>> import torch
         >>> from tensordict import TensorDict
-        >>> from cil_torchrl.envs import Variable
+        >>> from cil_torchrl.variables import Variable
         >>> variables = (Variable("Z", "discrete", observed=True, n=2), Variable("X", "discrete", observed=True, n=2))
         >>> index = {"Z0": ("Z", 0), "Z1": ("Z", 1), "X0": ("X", 0), "X1": ("X", 1)}
         >>> t = StepSlotTransform({"X0": {"Z0"}, "X1": {"Z0", "Z1", "X0"}}, index, variables, horizon=2)
@@ -84,8 +85,8 @@ class StepSlotTransform(Transform):
         diagram_or_node_index: Any,
         variables: Sequence[Variable],
         horizon: int,
-        out_key: NestedKey = "observation",
-        mask_key: NestedKey = "observation_mask",
+        out_key: NestedKey = VIEW_KEYS.observation,
+        mask_key: NestedKey = VIEW_KEYS.mask,
     ) -> None:
         self._build(
             SlotLayout(z_sets, diagram_or_node_index, variables, horizon), out_key, mask_key
@@ -99,9 +100,11 @@ class StepSlotTransform(Transform):
             )
         self._variables: tuple[Variable, ...] = tuple(b.variable for b in layout.blocks)
         self._keys: tuple[NestedKey, ...] = tuple(b.key for b in layout.blocks)
-        step_member = _step_membership(layout, [1 if k == "action" else 0 for k in self._keys])
-        observed = [k for k in self._keys if k != "action"]
-        Transform.__init__(self, in_keys=[*observed, "step_count"], out_keys=[out_key, mask_key])
+        #: the keys this view writes (and every method built on it reads)
+        self.keys = keys = ViewKeys(observation=out_key, mask=mask_key)
+        step_member = _step_membership(layout, [1 if k == keys.action else 0 for k in self._keys])
+        observed = [k for k in self._keys if k != keys.action]
+        Transform.__init__(self, in_keys=[*observed, keys.step], out_keys=[out_key, mask_key])
         self.layout = layout
         widths = torch.tensor([_width(v) for v in self._variables], dtype=torch.int64)
         self.register_buffer("_step_member", step_member, persistent=False)
@@ -122,7 +125,7 @@ class StepSlotTransform(Transform):
             (845, 17)
         """
         step_view = cls.__new__(cls)
-        step_view._build(view.layout, *view.out_keys[:2])
+        step_view._build(view.layout, view.keys.observation, view.keys.mask)
         return step_view
 
     # ------------------------------------------------------------------ introspection
@@ -162,9 +165,11 @@ class StepSlotTransform(Transform):
             raise ValueError(
                 f"episodes of {T} steps exceed the horizon {self.horizon}; time must be the last batch dim"
             )
-        step_count = tensordict.get("step_count", None)
+        step_count = tensordict.get(self.keys.step, None)
         if step_count is None:
-            raise ValueError("episodes lack 'step_count', which places each step in its episode")
+            raise ValueError(
+                f"episodes lack {self.keys.step!r}, which places each step in its episode"
+            )
         if (step_count[..., 0, :] != 0).any():
             raise ValueError(
                 "episodes must start at step 0 (step_count of the first step is not 0)"
@@ -173,13 +178,13 @@ class StepSlotTransform(Transform):
         parts = []
         for var, key in zip(self._variables, self._keys):
             values = encode(var, tensordict.get(key), nd)
-            if key == "action":  # X_{t-1} at step t; nothing at t = 0
+            if key == self.keys.action:  # X_{t-1} at step t; nothing at t = 0
                 values = torch.cat([torch.zeros_like(values[..., :1, :]), values[..., :-1, :]], -2)
             parts.append(values)
         step = step_count.reshape(tensordict.batch_size).long()
         self._write(tensordict, parts, step)
-        if INIT_KEY not in tensordict.keys():
-            tensordict.set(INIT_KEY, (step == 0).unsqueeze(-1))
+        if self.keys.is_init not in tensordict.keys():
+            tensordict.set(self.keys.is_init, (step == 0).unsqueeze(-1))
         return tensordict
 
     # ------------------------------------------------------------------ online (stateless)
@@ -189,7 +194,7 @@ class StepSlotTransform(Transform):
         batch = tensordict.batch_size
         parts = []
         for var, key in zip(self._variables, self._keys):
-            if key == "action":
+            if key == self.keys.action:
                 if previous_action is None:
                     parts.append(torch.zeros(*batch, _width(var), device=tensordict.device))
                 else:
@@ -203,14 +208,13 @@ class StepSlotTransform(Transform):
     def _reset(
         self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase
     ) -> TensorDictBase:
-        step = tensordict_reset.get("step_count").reshape(tensordict_reset.batch_size).long()
+        step = tensordict_reset.get(self.keys.step).reshape(tensordict_reset.batch_size).long()
         return self._write(tensordict_reset, self._current(tensordict_reset, None), step)
 
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
-        step = next_tensordict.get("step_count").reshape(next_tensordict.batch_size).long()
-        return self._write(
-            next_tensordict, self._current(next_tensordict, tensordict.get("action")), step
-        )
+        step = next_tensordict.get(self.keys.step).reshape(next_tensordict.batch_size).long()
+        previous_action = tensordict.get(self.keys.action)
+        return self._write(next_tensordict, self._current(next_tensordict, previous_action), step)
 
     def _write(
         self, tensordict: TensorDictBase, parts: list[torch.Tensor], step: torch.Tensor
@@ -220,17 +224,17 @@ class StepSlotTransform(Transform):
             observation = torch.cat(parts, -1) * mask
         else:
             observation = torch.zeros(mask.shape, dtype=torch.float32, device=mask.device)
-        tensordict.set(self.out_keys[0], observation)
-        tensordict.set(self.out_keys[1], mask)
+        tensordict.set(self.keys.observation, observation)
+        tensordict.set(self.keys.mask, mask)
         return tensordict
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
         shape = (*observation_spec.shape, self.observation_size)
         device = observation_spec.device
-        observation_spec[self.out_keys[0]] = Unbounded(
+        observation_spec[self.keys.observation] = Unbounded(
             shape=shape, dtype=torch.float32, device=device
         )
-        observation_spec[self.out_keys[1]] = Binary(
+        observation_spec[self.keys.mask] = Binary(
             n=self.observation_size, shape=shape, dtype=torch.bool, device=device
         )
         return observation_spec
@@ -287,11 +291,8 @@ def learner_episodes(view: StepSlotTransform, episodes: TensorDictBase) -> Tenso
     Raises:
         ValueError: the episodes carry no ``("collector", "mask")``.
     """
-    mask_key = ("collector", "mask")
-    if mask_key not in episodes.keys(include_nested=True):
-        raise ValueError("episodes lack ('collector', 'mask'); collect them with collect_episodes")
-    keys = [*view.in_keys, "action", mask_key]
-    out = view(episodes.select(*keys, strict=False).clone(False))
-    return out.select(
-        view.out_keys[0], view.out_keys[1], "step_count", INIT_KEY, "action", mask_key
-    )
+    keys = view.keys
+    keys.check_episodes(episodes)
+    selected = episodes.select(*view.in_keys, keys.action, keys.episode_mask, strict=False)
+    out = view(selected.clone(False))
+    return out.select(*keys.step_keys, keys.is_init, keys.episode_mask)

@@ -11,9 +11,9 @@ from tensordict import TensorDict
 from cil_torchrl.baselines import (
     DISCRIMINATOR_ACTION_KEY,
     DISCRIMINATOR_OBSERVATION_KEY,
-    DiscriminatorInput,
+    GAILDiscriminatorInput,
     LearnerView,
-    make_discriminator,
+    make_gail_discriminator,
     make_gail_loss,
     train_gail,
 )
@@ -34,16 +34,16 @@ def test_discriminator_input_one_hot_and_scaled_actions():
         },
         [1],
     )
-    out = DiscriminatorInput(discrete)(td)
+    out = GAILDiscriminatorInput(discrete)(td)
     assert out[DISCRIMINATOR_OBSERVATION_KEY].tolist() == [[0.0, 1.0, 0.0, 1.0]]
     assert out[DISCRIMINATOR_ACTION_KEY].tolist() == [[0.0, 1.0, 0.0]]
     continuous = LearnerView(
         2, 1, False, action_low=torch.tensor([0.0]), action_high=torch.tensor([4.0]), action_dim=1
     )
     td.set("action", torch.tensor([[0.0], [1.0], [4.0]])[:1])
-    assert DiscriminatorInput(continuous)(td)[DISCRIMINATOR_ACTION_KEY].tolist() == [[-1.0]]
+    assert GAILDiscriminatorInput(continuous)(td)[DISCRIMINATOR_ACTION_KEY].tolist() == [[-1.0]]
     td.set("action", torch.tensor([[3.0]]))
-    assert DiscriminatorInput(continuous)(td)[DISCRIMINATOR_ACTION_KEY].tolist() == [[0.5]]
+    assert GAILDiscriminatorInput(continuous)(td)[DISCRIMINATOR_ACTION_KEY].tolist() == [[0.5]]
 
 
 @pytest.mark.parametrize("env_cls", [ProxyToyEnv, SteerToyEnv])
@@ -53,12 +53,12 @@ def test_torchrl_gail_loss_trains_the_discriminator(env_cls, grad_penalty):
     random-policy steps (with and without its gradient penalty, which needs float actions)."""
     torch.manual_seed(0)
     env = make_view(env_cls, "causal")
-    encoder = DiscriminatorInput(LearnerView.of(env))
+    encoder = GAILDiscriminatorInput(LearnerView.of(env))
     expert = encoder(expert_steps(env, 32).select(*encoder.in_keys))
     random = encoder(
         env.rollout(HORIZON, break_when_any_done=False).reshape(-1).select(*encoder.in_keys)
     )
-    disc = make_discriminator(env)
+    disc = make_gail_discriminator(env)
     loss_module = make_gail_loss(disc, grad_penalty=grad_penalty)
     optimizer = torch.optim.Adam(loss_module.parameters(), lr=3e-3)
     n = random.numel()
@@ -86,8 +86,8 @@ def test_torchrl_gail_loss_trains_the_discriminator(env_cls, grad_penalty):
 def test_gail_reward_is_minus_log_one_minus_d_and_replaces_the_env_reward(discrete_causal):
     env, steps = discrete_causal
     view = LearnerView.of(env)
-    encoder = DiscriminatorInput(view)
-    disc = make_discriminator(env)
+    encoder = GAILDiscriminatorInput(view)
+    disc = make_gail_discriminator(env)
     hook = _GAILReward(
         encoder,
         disc,
@@ -105,7 +105,7 @@ def test_gail_reward_is_minus_log_one_minus_d_and_replaces_the_env_reward(discre
 def _captured_inputs(env, steps, **config):
     """Trains GAIL with a forward hook on the discriminator; returns every input it saw."""
     torch.manual_seed(0)  # a discriminator passed in is initialised by the caller
-    disc = make_discriminator(env)
+    disc = make_gail_discriminator(env)
     seen = []
     disc.module.register_forward_hook(
         lambda module, args, out: seen.append(torch.cat([a.detach() for a in args], -1))

@@ -15,7 +15,8 @@ from cil_torchrl.evaluation import (
     estimate_cue_tables,
     first_order_gap,
 )
-from cil_torchrl.pipeline.collect import MASK_KEY, collect_episodes, episode_returns
+from cil_torchrl.pipeline.collect import collect_episodes, episode_returns
+from cil_torchrl.transforms import VIEW_KEYS
 
 
 def test_cue_tables_count_and_fall_back_to_the_marginal():
@@ -61,7 +62,7 @@ def test_first_order_gap_by_hand():
             ("cue_cell", "naive"): torch.tensor([[0, 1], [1, 0]]),
             ("cue_cell", "behaviour"): torch.tensor([[0, 1], [1, 0]]),
             ("next", "reward"): torch.tensor([[[10.0], [2.0]], [[4.0], [6.0]]]),
-            MASK_KEY: torch.ones(2, 2, dtype=torch.bool),
+            VIEW_KEYS.episode_mask: torch.ones(2, 2, dtype=torch.bool),
         },
         batch_size=[2, 2],
     )

@@ -11,8 +11,8 @@ from cil_torchrl.policies import (
     ConditionalGANLoss,
     fit_gan,
     gan_action_probs,
-    make_discriminator,
     make_gan_actor,
+    make_gan_discriminator,
 )
 from tests.policies._data import frequencies, queries, steps
 
@@ -22,7 +22,7 @@ TABLE = torch.tensor([[0.7, 0.2, 0.1], [0.1, 0.6, 0.3]])
 
 def fit(seed: int = 0, n: int = 2000, **kwargs):
     torch.manual_seed(seed)
-    actor, discriminator = make_gan_actor(2, X3), make_discriminator(2, X3)
+    actor, discriminator = make_gan_actor(2, X3), make_gan_discriminator(2, X3)
     result = fit_gan(actor, discriminator, steps(n, TABLE), progress=False, **kwargs)
     return actor, result
 
@@ -50,7 +50,7 @@ def short_fit():
 
 class TestLoss:
     def test_each_loss_reaches_only_its_network(self):
-        actor, discriminator = make_gan_actor(2, X3), make_discriminator(2, X3)
+        actor, discriminator = make_gan_actor(2, X3), make_gan_discriminator(2, X3)
         loss = ConditionalGANLoss(actor, discriminator)
         data = steps(64, TABLE)
         for name, trained, frozen in (
@@ -74,7 +74,7 @@ class TestLoss:
     def test_reduction_none_and_soft_samples(self, straight_through):
         loss = ConditionalGANLoss(
             make_gan_actor(2, X3),
-            make_discriminator(2, X3),
+            make_gan_discriminator(2, X3),
             straight_through=straight_through,
             reduction="none",
         )
@@ -127,10 +127,10 @@ class TestBadInput:
         with pytest.raises(ValueError, match="scalar discrete action"):
             make_gan_actor(2, steer)
         with pytest.raises(ValueError, match="scalar discrete action"):
-            make_discriminator(2, steer)
+            make_gan_discriminator(2, steer)
 
     def test_bad_loss_arguments_and_data(self):
-        actor, discriminator = make_gan_actor(2, X3), make_discriminator(2, X3)
+        actor, discriminator = make_gan_actor(2, X3), make_gan_discriminator(2, X3)
         with pytest.raises(ValueError, match="tau"):
             ConditionalGANLoss(actor, discriminator, tau=0.0)
         loss = ConditionalGANLoss(actor, discriminator)
