@@ -28,6 +28,7 @@ __all__ = [
     "districts",
     "project",
     "minimal_separator",
+    "prune_separator",
 ]
 
 Neighbours = Callable[[int], Sequence[int]]
@@ -138,19 +139,41 @@ def minimal_separator(
     z0: Sequence[int],
     ancestral: bytearray,
 ) -> list[int]:
-    """Prunes a separator ``z0 ⊆ An(xs ∪ ys)`` to an inclusion-minimal one (van der Zander &
-    Liśkiewicz, UAI 2020): keep the members of ``z0`` the moral-graph closure of ``xs`` reaches,
-    then those the closure of ``ys`` reaches given what is left. ``O(|V| + |E|)``.
+    """Prunes a separator ``z0 ⊆ An(xs ∪ ys)`` to an inclusion-minimal one (:func:`prune_separator`
+    with the moral-graph closure of :func:`bayes_ball`). ``O(|V| + |E|)``.
 
     Args:
         ancestral: mask of ``An(xs ∪ ys)`` in the graph given by ``parents``/``children``.
     """
-    _, reach_x = bayes_ball(xs, set(z0), parents, children, allowed=ancestral, moral=True)
-    near_x = {s >> 1 for s in reach_x}
-    z1 = [v for v in z0 if v in near_x]
-    _, reach_y = bayes_ball(ys, set(z1), parents, children, allowed=ancestral, moral=True)
-    near_y = {s >> 1 for s in reach_y}
-    return [v for v in z1 if v in near_y]
+
+    def closure(sources: Sequence[int], cond: set[int]) -> bytearray:
+        _, reach = bayes_ball(sources, cond, parents, children, allowed=ancestral, moral=True)
+        mask = bytearray(len(ancestral))
+        for state in reach:
+            mask[state >> 1] = 1
+        return mask
+
+    return prune_separator(closure, xs, ys, z0)
+
+
+def prune_separator(
+    closure: Callable[[Sequence[int], set[int]], Sequence[int]],
+    xs: Sequence[int],
+    ys: Sequence[int],
+    z0: Sequence[int],
+) -> list[int]:
+    """Prunes a separator ``z0 ⊆ An(xs ∪ ys)`` to an inclusion-minimal one (van der Zander &
+    Liśkiewicz, UAI 2020): keep the members of ``z0`` the moral-graph closure of ``xs`` reaches,
+    then those the closure of ``ys`` reaches given what is left.
+
+    Args:
+        closure: ``closure(sources, cond)[v]`` truthy iff ``v`` is reached from ``sources``
+            given ``cond`` in the moral graph of ``An(xs ∪ ys)`` (``bayes_ball(moral=True)``).
+    """
+    near_x = closure(xs, set(z0))
+    z1 = [v for v in z0 if near_x[v]]
+    near_y = closure(ys, set(z1))
+    return [v for v in z1 if near_y[v]]
 
 
 def _reach_mask(size: int, seeds: Iterable[int], step: Neighbours) -> bytearray:
@@ -190,6 +213,7 @@ def bayes_ball(
     *,
     allowed: Sequence[int] | None = None,
     moral: bool = False,
+    wires: int | None = None,
 ) -> tuple[int | None, dict[int, int]]:
     """Breadth-first Bayes-ball (Shachter 1998) over the states ``(node, direction)``.
 
@@ -205,13 +229,21 @@ def bayes_ball(
     that set: the ``REACHABLE`` closure of van der Zander & Liśkiewicz (UAI 2020) used to find
     minimal separators.
 
+    Ids ``>= wires`` (if given) are *directed wires*: auxiliary nodes that stand for a bundle of
+    edges (a wire between ``a`` and ``b`` is the edge ``a -> b``). A wire is never conditioned
+    and passes a ball on in the direction it was moving (up to its parents, down to its
+    children), so d-separation between the other nodes is that of the graph with the bundled
+    edges themselves.
+
     Args:
         sources: start nodes (never conditioned).
         conditioned: the conditioning set ``Z``.
         parents / children: adjacency of the (possibly mutilated) graph.
         targets: stop as soon as one of these is reached.
-        allowed: a mask over ids; if given, the ball never enters an id ``v`` with ``not allowed[v]``.
+        allowed: a mask over ids; if given, the ball never enters an id ``v`` with
+            ``not allowed[v]``.
         moral: open every unconditioned collider (see above).
+        wires: ids from here on are directed wires (see above).
 
     Returns:
         ``(target, pred)``: the first target reached (``None`` if none) and the predecessor map
@@ -230,7 +262,9 @@ def bayes_ball(
         state = queue.popleft()
         v = state >> 1
         up = state & 1
-        if v in conditioned:
+        if wires is not None and v >= wires:
+            nexts_up, nexts_down = (parents(v), ()) if up else ((), children(v))
+        elif v in conditioned:
             if up:
                 continue
             nexts_up, nexts_down = parents(v), ()

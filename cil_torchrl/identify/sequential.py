@@ -25,12 +25,17 @@ aggregated per latent node); each HVC* first answers from the uncut c-component 
 the c-factor, ``O(N)``; FINDOX makes at most ``n + 1`` passes (in practice 2-3); the
 construction ``O(N)``. The sets ``Z_i`` are prefixes of one ordered list, kept as such
 (:class:`PrefixZSets`), so memory stays linear in the horizon.
+
+The Def. 2.3 tests (the safety net, :func:`check_z_sets`, SHRINK) run on the full diagram with
+the edges ``Z_j -> X_j`` of the later actions bundled through one directed wire per action
+(:class:`_Rewiring`); nested sets (histories that grow) share their wires, so a test costs
+``O(N + |∪ Z_j|)`` rather than ``O(N + Σ |Z_j|)``, which is quadratic in the horizon.
 """
 
 from __future__ import annotations
 
-from bisect import bisect_left, bisect_right, insort
-from collections.abc import Iterable, Mapping, Sequence
+from bisect import bisect_left, insort
+from collections.abc import Callable, Container, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 
 from cil_torchrl.identify._dag import (
@@ -38,8 +43,8 @@ from cil_torchrl.identify._dag import (
     ancestors_mask,
     bayes_ball,
     format_trail,
-    minimal_separator,
     project,
+    prune_separator,
     trail_to,
 )
 from cil_torchrl.identify._inputs import resolve_problem
@@ -394,37 +399,89 @@ def _construct(p: _Problem, ox: Mapping[int, int]) -> _Construction:
 
 
 # ============================================================================ Def. 2.3 checker
-class _ExplicitZ:
-    """Conditioning sets given explicitly (per action rank), with the inverse index for ``Z_j -> X_j``."""
+class _Rewiring:
+    """The edges ``Z_r -> X_r`` of ``G'_i``, bundled through one directed wire per action.
 
-    def __init__(self, actions: list[int], sets: list[set[int]]) -> None:
-        self.actions = actions
-        self.sets = sets
-        self.sorted = [tuple(sorted(s)) for s in sets]
-        self.inverse: dict[int, list[int]] = {}
-        for r, s in enumerate(self.sorted):
-            for v in s:
-                self.inverse.setdefault(v, []).append(r)
+    ``X_r``'s only parent is its wire (id ``offset + r``, see :func:`bayes_ball`), whose parents
+    are ``Z_r``. When ``Z_{r-1} ⊆ Z_r`` the wire of ``r - 1`` feeds the wire of ``r``, whose own
+    parents are then only ``Z_r \\ Z_{r-1}``: histories that grow (nested sets) cost their union,
+    not the sum of their sizes, in every traversal. A wire ``r <= i`` never leads into ``X_r``
+    (``X_r`` keeps its own parents in ``G'_i``), only on down its chain.
 
-    def member(self, i: int) -> set[int]:
-        return self.sets[i]
+    Build with :meth:`from_sets` (explicit sets, :meth:`replace` to update one) or
+    :meth:`from_prefix` (prefixes ``base[:cuts[r]]`` of one list, never materialised).
+    """
 
-    def parents_of(self, r: int) -> tuple[int, ...]:
-        return self.sorted[r]
+    __slots__ = ("actions", "offset", "sets", "where", "cuts", "own", "up", "down", "chain", "fed")
 
-    def children_after(self, v: int, i: int) -> list[int]:
-        ranks = self.inverse.get(v)
-        if not ranks:
-            return []
-        return [self.actions[r] for r in ranks[bisect_right(ranks, i) :]]
+    def __init__(self, actions: list[int], offset: int) -> None:
+        self.actions, self.offset = actions, offset
+        self.sets: list[set[int]] | None = None  # explicit sets, or:
+        self.where: dict[int, int] = {}  # prefix sets: position in base,
+        self.cuts: list[int] = []  # and the prefix length per rank
+        self.own: list[tuple[int, ...]] = [() for _ in actions]  # nodes feeding each wire
+        self.up: list[tuple[int, ...]] = [() for _ in actions]  # parents of each wire
+        #: children of wire r when X_r is re-wired (r > i), and when it is not
+        self.down: list[tuple[int, ...]] = [(a,) for a in actions]
+        self.chain: list[tuple[int, ...]] = [() for _ in actions]
+        self.fed: dict[int, list[int]] = {}  # node -> wire ids it feeds, ascending
+
+    @classmethod
+    def from_sets(cls, actions: list[int], offset: int, sets: list[set[int]]) -> _Rewiring:
+        w = cls(actions, offset)
+        w.sets = [set() for _ in actions]
+        for r in range(len(actions) - 1, -1, -1):
+            w.replace(r, sets[r])
+        return w
+
+    @classmethod
+    def from_prefix(
+        cls, actions: list[int], offset: int, base: list[int], cuts: list[int]
+    ) -> _Rewiring:
+        w = cls(actions, offset)
+        w.where = {v: k for k, v in enumerate(base)}
+        w.cuts = list(cuts)
+        prev = 0
+        for r, c in enumerate(cuts):
+            linked = r > 0 and prev <= c
+            w._set(r, base[prev:c] if linked else base[:c], linked)
+            prev = c
+        return w
+
+    def _set(self, r: int, own: Iterable[int], linked: bool) -> None:
+        """Wire ``r`` fed by ``own`` (and by wire ``r - 1`` if ``linked``)."""
+        own = tuple(sorted(own))
+        wire = self.offset + r
+        for v in self.own[r]:
+            self.fed[v].remove(wire)
+        for v in own:
+            insort(self.fed.setdefault(v, []), wire)
+        self.own[r] = own
+        self.up[r] = (*own, wire - 1) if linked else own
+        if r:
+            self.chain[r - 1] = (wire,) if linked else ()
+            self.down[r - 1] = (self.actions[r - 1], *self.chain[r - 1])
+
+    def _rewire(self, r: int) -> None:
+        """Re-derives wire ``r``'s link and own parents from the explicit sets."""
+        if r >= len(self.actions):
+            return
+        here = self.sets[r]
+        below = self.sets[r - 1] if r else None
+        linked = below is not None and below <= here
+        self._set(r, here - below if linked else here, linked)
 
     def replace(self, r: int, new: set[int]) -> None:
-        for v in self.sets[r] - new:
-            self.inverse[v].remove(r)
-        for v in new - self.sets[r]:
-            insort(self.inverse.setdefault(v, []), r)
-        self.sets[r] = new
-        self.sorted[r] = tuple(sorted(new))
+        """Sets ``Z_r = new`` (explicit sets only)."""
+        self.sets[r] = set(new)
+        self._rewire(r)
+        self._rewire(r + 1)
+
+    def member(self, i: int) -> Container[int]:
+        """``Z_i`` as a container."""
+        if self.sets is not None:
+            return self.sets[i]
+        return _PrefixMember(self.where, self.cuts[i])
 
 
 class _PrefixMember:
@@ -438,56 +495,58 @@ class _PrefixMember:
         return k is not None and k < self.cut
 
 
-class _PrefixZ:
-    """``Z_r = base[:cuts[r]]`` (the construction's sets) without materialising them."""
-
-    def __init__(
-        self, actions: list[int], base: list[int], cuts: list[int], reach: list[int]
-    ) -> None:
-        self.actions, self.base, self.cuts = actions, base, cuts
-        self.reach = reach  # non-decreasing: reach[r] = |base ∩ before(X_r)|
-        self.where = {v: k for k, v in enumerate(base)}
-
-    def member(self, i: int) -> _PrefixMember:
-        return _PrefixMember(self.where, self.cuts[i])
-
-    def parents_of(self, r: int) -> list[int]:
-        return self.base[: self.cuts[r]]
-
-    def children_after(self, v: int, i: int) -> list[int]:
-        k = self.where.get(v)
-        if k is None:
-            return []
-        start = max(i + 1, bisect_right(self.reach, k))
-        return [self.actions[r] for r in range(start, len(self.actions)) if self.cuts[r] > k]
-
-
 class _Checker:
     """Def. 2.3 tests on the full diagram's DAG, one Bayes-ball per action over re-wired adjacency."""
 
     def __init__(self, dag: Dag, actions: list[int], targets: set[int]) -> None:
         self.dag, self.actions, self.targets = dag, actions, targets
-        self.rank = {a: r for r, a in enumerate(actions)}
-        # per node with an action child: the rank of its latest action child
-        self.last_action_kid: dict[int, int] = {}
+        self.wires = dag.size  # wire ids (see _Rewiring) start here
+        self.rank = [-1] * dag.size  # action rank per id (-1: not an action)
         for r, a in enumerate(actions):
-            for v in dag.parents[a]:
-                self.last_action_kid[v] = r
+            self.rank[a] = r
+        # per id: children that are not actions, and action children by rank
+        self.plain_kids: list[tuple[int, ...]] = []
+        self.action_kids: list[tuple[int, ...]] = []
+        #: per id: the rank of its latest action child (-1: none)
+        self.last_action_kid = [-1] * dag.size
+        for v, kids in enumerate(dag.children):
+            acts = tuple(sorted((c for c in kids if self.rank[c] >= 0), key=self.rank.__getitem__))
+            self.plain_kids.append(tuple(c for c in kids if self.rank[c] < 0) if acts else kids)
+            self.action_kids.append(acts)
+            if acts:
+                self.last_action_kid[v] = self.rank[acts[-1]]
 
-    def _adjacency(self, i: int, z):
+    def sets(self, sets: list[set[int]]) -> _Rewiring:
+        """Explicit sets (per action rank) as the re-wiring the tests read."""
+        return _Rewiring.from_sets(self.actions, self.wires, sets)
+
+    def prefix(self, base: list[int], cuts: list[int]) -> _Rewiring:
+        """Sets ``Z_r = base[:cuts[r]]`` as the re-wiring the tests read (never materialised)."""
+        return _Rewiring.from_prefix(self.actions, self.wires, base, cuts)
+
+    def _adjacency(self, i: int, z: _Rewiring):
         """``(parents, children of G'_i, children with X_i's out-edges cut)`` as callables."""
-        dag, rank, last_kid = self.dag, self.rank, self.last_action_kid
+        rank, last_kid, wires = self.rank, self.last_action_kid, self.wires
+        plain, action_kids = self.plain_kids, self.action_kids
         x = self.actions[i]
+        dag_parents, dag_children = self.dag.parents, self.dag.children
+        up, down, chain, fed = z.up, z.down, z.chain, z.fed.get
 
         def parents(v: int):
-            r = rank.get(v, -1)
-            return z.parents_of(r) if r > i else dag.parents[v]
+            if v >= wires:
+                return up[v - wires]
+            r = rank[v]
+            return (wires + r,) if r > i else dag_parents[v]
 
         def children_full(v: int):
-            kids = dag.children[v]
-            if last_kid.get(v, -1) > i:
-                kids = [c for c in kids if rank.get(c, -1) <= i]
-            extra = z.children_after(v, i)
+            if v >= wires:
+                r = v - wires
+                return down[r] if r > i else chain[r]
+            if last_kid[v] > i:
+                kids = [*plain[v], *(c for c in action_kids[v] if rank[c] <= i)]
+            else:
+                kids = dag_children[v]
+            extra = fed(v)
             return [*kids, *extra] if extra else kids
 
         def children(v: int):
@@ -495,32 +554,132 @@ class _Checker:
 
         return parents, children_full, children
 
-    def holds(self, i: int, cond, z) -> bool:
+    def holds(self, i: int, cond, z: _Rewiring) -> bool:
         """Def. 2.3 for action ``i`` given ``Z_i = cond`` and the later sets in ``z``.
 
         ``(X_i ⊥ Y | Z_i)`` in ``G'_i`` with ``X_i``'s out-edges cut, or ``X_i ∉ An(Y)`` in ``G'_i``.
         """
-        return self._open_path(i, cond, z) is None
+        connected = self._ball(i, z, [self.actions[i]], cond) is True
+        return not connected or not self._reaches_outcome(i, z)
 
-    def _open_path(self, i: int, cond, z) -> tuple[list[int], object] | None:
-        """``None`` if Def. 2.3 holds for action ``i``; else an open path (ids) and the children it used."""
+    def _ball(
+        self,
+        i: int,
+        z: _Rewiring,
+        sources: Iterable[int],
+        cond: Container[int],
+        *,
+        allowed: bytearray | None = None,
+        moral: bool = False,
+    ) -> bool | bytearray:
+        """The Bayes-ball of :func:`bayes_ball` on ``G'_i`` with ``X_i``'s out-edges cut, over
+        :meth:`_adjacency` inlined (the hot loop of every test; depth-first, no trail kept).
+
+        Returns ``True`` as soon as the outcome is reached; otherwise the mask of the reached
+        ids (``allowed`` and ``moral`` as in :func:`bayes_ball`; with ``moral`` the outcome
+        does not stop the ball).
+        """
+        rank, last_kid, wires = self.rank, self.last_action_kid, self.wires
+        plain, action_kids = self.plain_kids, self.action_kids
+        dag_parents, dag_children = self.dag.parents, self.dag.children
+        up, down, chain, fed = z.up, z.down, z.chain, z.fed.get
+        targets = () if moral else self.targets
         x = self.actions[i]
-        parents, children_full, children = self._adjacency(i, z)
-        targets = self.targets
-        hit, pred = bayes_ball([x], cond, parents, children, targets)
-        if hit is None:
-            return None
+        size = wires + len(self.actions)
+        seen, reached = bytearray(2 * size), bytearray(size)
+        expanded = bytearray(size) if moral else None  # an open node moves both ways alike
+        stack = []
+        for v in sources:
+            seen[2 * v + 1] = reached[v] = 1
+            stack.append(2 * v + 1)
+        pop, push = stack.pop, stack.append
+        while stack:
+            state = pop()
+            v = state >> 1
+            ups = downs = extra = ()
+            if v >= wires:  # a wire passes a ball on in its direction
+                r = v - wires
+                if state & 1:
+                    ups = up[r]
+                else:
+                    downs = down[r] if r > i else chain[r]
+            elif v in cond:  # bounces a ball from a parent back up, stops one from a child
+                if state & 1:
+                    continue
+                r = rank[v]
+                ups = (wires + r,) if r > i else dag_parents[v]
+            else:
+                if moral:
+                    if expanded[v]:
+                        continue
+                    expanded[v] = 1
+                if state & 1 or moral:
+                    r = rank[v]
+                    ups = (wires + r,) if r > i else dag_parents[v]
+                if v != x:
+                    if last_kid[v] > i:
+                        downs = [*plain[v], *(c for c in action_kids[v] if rank[c] <= i)]
+                    else:
+                        downs = dag_children[v]
+                    extra = fed(v) or ()
+            for p in ups:
+                s = 2 * p + 1
+                if not seen[s] and p != x and (allowed is None or allowed[p]):
+                    if p in targets:
+                        return True
+                    seen[s] = reached[p] = 1
+                    push(s)
+            for c in (*downs, *extra) if extra else downs:
+                s = 2 * c
+                if not seen[s] and (allowed is None or allowed[c]):
+                    if c in targets:
+                        return True
+                    seen[s] = reached[c] = 1
+                    push(s)
+        return reached
+
+    def _reaches_outcome(self, i: int, z: _Rewiring) -> bool:
+        """Whether ``X_i`` is an ancestor of the outcome in ``G'_i``."""
+        _, children_full, _ = self._adjacency(i, z)
+        targets, x = self.targets, self.actions[i]
         stack, seen = [x], {x}
         while stack:
             for c in children_full(stack.pop()):
                 if c in targets:
-                    return trail_to(pred, hit), children_full
+                    return True
                 if c not in seen:
                     seen.add(c)
                     stack.append(c)
-        return None
+        return False
 
-    def minimal_separator(self, i: int, cond: Sequence[int], z) -> set[int]:
+    def _open_path(self, i: int, cond, z: _Rewiring) -> tuple[list[int], object] | None:
+        """``None`` if Def. 2.3 holds for action ``i``; else an open path (ids, wires left out)
+        and the children (wires read through) it used."""
+        x = self.actions[i]
+        parents, children_full, children = self._adjacency(i, z)
+        targets, wires = self.targets, self.wires
+        hit, pred = bayes_ball([x], cond, parents, children, targets, wires=wires)
+        if hit is None or not self._reaches_outcome(i, z):
+            return None
+        return self._unwired(trail_to(pred, hit), children_full)
+
+    def _unwired(self, path: list[int], children_full) -> tuple[list[int], object]:
+        """The path without its wires, and children that read through wires."""
+        wires = self.wires
+
+        def children(v: int) -> list[int]:
+            out, stack = [], list(children_full(v))
+            while stack:
+                c = stack.pop()
+                if c >= wires:
+                    stack.extend(children_full(c))
+                else:
+                    out.append(c)
+            return out
+
+        return [v for v in path if v < wires], children
+
+    def minimal_separator(self, i: int, cond: Sequence[int], z: _Rewiring) -> set[int]:
         """An inclusion-minimal subset of a separating ``cond`` (van der Zander & Liśkiewicz 2020).
 
         Runs on ``G'_i`` with ``X_i``'s outgoing edges cut: ``cond ∩ An(X_i ∪ Y)`` still
@@ -528,20 +687,24 @@ class _Checker:
         independent of ``|cond|``.
         """
         x = self.actions[i]
-        parents, _, children = self._adjacency(i, z)
-
-        def parents_cut(v: int):
-            ps = parents(v)
-            return tuple(p for p in ps if p != x) if x in ps else ps
-
-        seeds = [x, *self.targets]
-        ancestral = ancestors_mask(self.dag, seeds, parents_cut)
+        parents, _, _ = self._adjacency(i, z)
+        ancestral = bytearray(self.wires + len(self.actions))
+        stack = [x, *self.targets]
+        for v in stack:
+            ancestral[v] = 1
+        while stack:
+            for q in parents(stack.pop()):
+                if not ancestral[q] and q != x:
+                    ancestral[q] = 1
+                    stack.append(q)
         z0 = [v for v in cond if ancestral[v]]
-        return set(
-            minimal_separator(parents_cut, children, [x], sorted(self.targets), z0, ancestral)
-        )
 
-    def explain(self, i: int, cond, z) -> str:
+        def closure(sources: Sequence[int], given: set[int]) -> bytearray:
+            return self._ball(i, z, sources, given, allowed=ancestral, moral=True)
+
+        return set(prune_separator(closure, [x], sorted(self.targets), z0))
+
+    def explain(self, i: int, cond, z: _Rewiring) -> str:
         """Why Def. 2.3 fails for action ``i`` (an open back-door path); empty if it holds."""
         found = self._open_path(i, cond, z)
         if found is None:
@@ -555,7 +718,7 @@ class _Checker:
             f"(outgoing edges of {names[self.actions[i]]} cut{later})"
         )
 
-    def first_failure(self, z) -> int | None:
+    def first_failure(self, z: _Rewiring) -> int | None:
         """Rank of the first action whose test fails, or ``None``."""
         for i in range(len(self.actions)):
             if not self.holds(i, z.member(i), z):
@@ -638,7 +801,7 @@ def check_z_sets(
     act, ys = resolve_problem(diagram, actions, outcome)
     sets, bad = _admissible_sets(diagram, act, z_sets)
     checker = _Checker(diagram._dag, act, set(ys))
-    z = _ExplicitZ(act, sets)
+    z = checker.sets(sets)
     names = diagram.nodes
     holds = {names[a]: r not in bad and checker.holds(r, sets[r], z) for r, a in enumerate(act)}
     first = next((r for r, a in enumerate(act) if not holds[names[a]]), None)
@@ -678,7 +841,8 @@ def check_sequential_pi_backdoor(
     sets = _explicit_sets(diagram, act, z_sets)
     if sets is None:
         return False
-    return _Checker(diagram._dag, act, set(ys)).first_failure(_ExplicitZ(act, sets)) is None
+    checker = _Checker(diagram._dag, act, set(ys))
+    return checker.first_failure(checker.sets(sets)) is None
 
 
 def shrink_z_sets(
@@ -695,8 +859,9 @@ def shrink_z_sets(
     preferentially: the search first looks for a valid suffix (the latest 1, 2, 4, ...
     covariates), then drops covariates of that suffix in halving blocks, earliest first, and
     re-tries single covariates until none can go. A set of ``n`` covariates of which ``k``
-    stay costs ``O(k log n)`` tests (each a Bayes-ball, local when the set blocks nearby), and
-    sets given as a :class:`PrefixZSets` are never materialised. The result is *minimal*:
+    stay costs ``O(k log n)`` tests (each a Bayes-ball, local when the set blocks nearby, and
+    linear in the union of the later sets when they are nested, never in the sum of their
+    sizes); sets given as a :class:`PrefixZSets` are never all materialised. The result is *minimal*:
     dropping any one covariate from any set breaks Def. 2.3 (minimal sets are not unique, and
     this is not a minimum-cardinality search).
 
@@ -726,35 +891,43 @@ def shrink_z_sets(
             raise ValueError(
                 "z_sets do not satisfy the sequential pi-backdoor criterion: a set holds latent or late nodes"
             )
-        prefix = _PrefixZ(act, base, cuts, reach)
+        prefix = checker.prefix(base, cuts)
         failure = checker.first_failure(prefix)
         if failure is not None:
             why = checker.explain(failure, set(base[: cuts[failure]]), prefix)
             raise ValueError(
                 f"z_sets do not satisfy the sequential pi-backdoor criterion; nothing to shrink: {why}"
             )
-        ordered = [base[:c] for c in cuts]
+
+        def ordered(r: int) -> list[int]:
+            return base[: cuts[r]]
+
     else:
         check = check_z_sets(diagram, actions, outcome, z_sets)
         if not check.valid:
             raise ValueError(
                 f"z_sets do not satisfy the sequential pi-backdoor criterion; nothing to shrink: {check.reason}"
             )
-        ordered = [sorted(s) for s in _explicit_sets(diagram, act, z_sets)]
+        explicit = [sorted(s) for s in _explicit_sets(diagram, act, z_sets)]
+        ordered = explicit.__getitem__
     return _shrink(diagram, act, checker, ordered)
 
 
 def _shrink(
-    diagram: CausalDiagram, act: list[int], checker: _Checker, ordered: list[Sequence[int]]
+    diagram: CausalDiagram,
+    act: list[int],
+    checker: _Checker,
+    ordered: Callable[[int], Sequence[int]],
 ) -> dict[str, frozenset[str]]:
-    """Minimal sets from valid ones (``ordered[r]``: the set of action ``r`` in the diagram's order)."""
-    z = _ExplicitZ(act, [set() for _ in act])  # only the later sets matter for an action's test
+    """Minimal sets from valid ones (``ordered(r)``: the set of action ``r``, in the diagram's
+    order, asked for once, when its turn comes: sets given as prefixes are never all held)."""
+    z = checker.sets([set() for _ in act])  # only the later sets matter for an action's test
     for i in range(len(act) - 1, -1, -1):
 
         def holds(trial: set[int], i: int = i) -> bool:
             return checker.holds(i, trial, z)
 
-        full = ordered[i]
+        full = ordered(i)
         if holds(set()):
             z.replace(i, set())
             continue
@@ -1070,20 +1243,14 @@ def find_sequential_pi_backdoor(
     g_base = c.base
     reach = [bisect_left(g_base, a) for a in act]
     cuts = [reach[r] if p.region[a] else 0 for r, a in enumerate(act)]
-    failure = _Checker(p.g, act, set(p.g_outcomes)).first_failure(
-        _PrefixZ(act, g_base, cuts, reach)
-    )
+    checker = _Checker(p.g, act, set(p.g_outcomes))
+    failure = checker.first_failure(checker.prefix(g_base, cuts))
     if failure is not None:
         raise RuntimeError(
             f"internal error: the constructed set for {g_names[act[failure]]} fails Def. 2.3; please report this diagram"
         )
     if shrink:
-        z = _shrink(
-            diagram,
-            act,
-            _Checker(p.g, act, set(p.g_outcomes)),
-            [g_base[: cuts[r]] for r in range(len(act))],
-        )
+        z = _shrink(diagram, act, checker, lambda r: g_base[: cuts[r]])
     n_trivial = len(p.non_ancestors)
     return ImitationResult(
         imitable=True,

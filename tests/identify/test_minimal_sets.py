@@ -122,3 +122,27 @@ def test_minimal_highway_view_is_the_two_step_window():
     for a, za in z.items():  # minimal on the env's diagram too (networkx reference)
         for v in za:
             assert not nx_sequential_holds(g, actions, y, {**z, a: za - {v}})[a]
+
+
+
+@pytest.mark.parametrize("seed", range(40))
+def test_nested_later_sets_share_their_wires(seed):
+    """Growing histories cost their union in every test (not the sum of the set sizes); sets
+    that stop nesting get their own wire; the verdicts are those of the networkx reference."""
+    rng = random.Random(seed)
+    g, actions, y = random_diagram(rng, n_observed=(7, 10), n_actions=(3, 4))
+    act = sorted(g.ids(actions))
+    checker = sequential._Checker(g._dag, act, {g.index(y)})
+    observed = [v for v in range(len(g)) if g.nodes[v] not in g.latent]
+    sets = [{v for v in observed if v < a and rng.random() < 0.8} for a in act]
+    for r in range(1, len(act)):  # nested: every set holds the previous one
+        sets[r] |= sets[r - 1]
+    wires = checker.sets(sets)
+    assert sum(len(own) for own in wires.own) == len(set().union(*sets))
+    assert all(wires.up[r][-1] == checker.wires + r - 1 for r in range(1, len(act)))
+    for trial in (sets, [sets[0], *(s - {min(s, default=-1)} for s in sets[1:])]):
+        for r, s in enumerate(trial):
+            wires.replace(r, s)
+        named = {g.nodes[a]: {g.nodes[v] for v in s} for a, s in zip(act, trial, strict=True)}
+        expected = nx_sequential_holds(g, actions, y, named)
+        assert {g.nodes[a]: checker.holds(r, trial[r], wires) for r, a in enumerate(act)} == expected
