@@ -6,14 +6,19 @@
   ``RacetrackEnv().causal_diagram()`` (an episode-long drunk driver) for T = 50 ... 400; the
   growth exponent is the least-squares slope of log(time) against log(T) over T >= 100.
 * ``shrink_z_sets`` (minimal valid sets, what the experiment pipeline hands the causal learner)
-  on the same diagrams, T <= 1000 (highway) and <= 400 (racetrack).
+  on the same diagrams, T <= 3000 (highway) and <= 400 (racetrack; its sets cannot shrink, the
+  drunk driver is episode-long, so their total size, the output, grows as T^2).
+* The other sequential envs' diagrams (``highway-mdp``, ``copycat``, the lunar landers) for
+  T = 100 ... 1000: find, and shrink where imitable.
 * Baseline, same run: the textbook Def. 2.3 check of the same sets with networkx (one graph copy
   and one ``is_d_separator`` per action, pi-backdoor.md §4), where it finishes (T <= 100).
 * Single-step π-backdoor with 10-40 candidate inputs: the polynomial search against the
   exhaustive subset search on the same diagrams (minimum valid set of size 4).
 
-Writes ``benchmarks/results/identify.json`` and prints a table. Run:
-``python benchmarks/bench_identify.py [--quick]`` (``--quick``: T <= 1000, racetrack <= 200).
+Every time is the best of several rounds (the machine is shared; the load average at the start
+and end of the run is recorded). Writes ``benchmarks/results/identify.json`` and prints a table.
+Run: ``python benchmarks/bench_identify.py [--quick]`` (``--quick``: T <= 1000, racetrack <= 200,
+the other envs T <= 300).
 """
 
 from __future__ import annotations
@@ -22,6 +27,7 @@ import argparse
 import gc
 import json
 import math
+import os
 import platform
 import statistics
 import time
@@ -29,7 +35,7 @@ from pathlib import Path
 
 import networkx as nx
 
-from cil_torchrl.envs import HighwayEnv, RacetrackEnv
+from cil_torchrl.envs import HighwayEnv, RacetrackEnv, make_env
 from cil_torchrl.identify import (
     CausalDiagram,
     find_pi_backdoor,
@@ -45,6 +51,10 @@ DIAGRAMS = {
         horizon=horizon, backend="torch", seed=0, brake_light="exogenous"
     ),
     "racetrack": lambda horizon: RacetrackEnv(horizon=horizon, seed=0),
+    "highway-mdp": lambda horizon: make_env("highway-mdp", horizon=horizon, backend="torch"),
+    "copycat": lambda horizon: make_env("copycat", horizon=horizon, backend="torch"),
+    "lunar-lander": lambda horizon: make_env("lunar-lander", horizon=horizon),
+    "lunar-lander-continuous": lambda horizon: make_env("lunar-lander-continuous", horizon=horizon),
 }
 #: targets of issue 12 on the 2-core development machine (seconds)
 TARGETS_S = {
@@ -55,15 +65,22 @@ TARGETS_S = {
 }
 
 
+#: best process CPU time of the last :func:`timed` call (less inflated by other jobs than wall time)
+LAST_CPU_S = [0.0]
+
+
 def timed(fn, repeats: int) -> tuple[float, object]:
-    """Median wall time of ``repeats`` calls and the last result."""
-    times, out = [], None
+    """Best wall time of ``repeats`` calls (the least disturbed by other load), last result; the
+    best CPU time of the same calls goes to ``LAST_CPU_S[0]``."""
+    times, cpu, out = [], [], None
     for _ in range(repeats):
         gc.collect()
-        t0 = time.perf_counter()
+        c0, t0 = time.process_time(), time.perf_counter()
         out = fn()
         times.append(time.perf_counter() - t0)
-    return statistics.median(times), out
+        cpu.append(time.process_time() - c0)
+    LAST_CPU_S[0] = min(cpu)
+    return min(times), out
 
 
 def networkx_check(g: CausalDiagram, actions: list[str], outcome: str, z_sets) -> bool:
@@ -100,7 +117,6 @@ def bench_sequential(
     t_build, g = timed(env.causal_diagram, 1)
     actions, outcome = env.action_nodes(), env.outcome_node()
     t_solve, r = timed(lambda: find_sequential_pi_backdoor(g, actions, outcome), repeats)
-    assert r.imitable, r.reason
     row = {
         "diagram": name,
         "horizon": horizon,
@@ -108,14 +124,17 @@ def bench_sequential(
         "directed_edges": len(g.directed),
         "diagram_s": t_build,
         "solve_s": t_solve,
-        "total_z_set_size": sum(len(r.z_sets.ordered(a)) for a in actions),
+        "solve_cpu_s": LAST_CPU_S[0],
+        "imitable": r.imitable,
+        "total_z_set_size": sum(len(r.z_sets.ordered(a)) for a in actions) if r.imitable else 0,
         "repeats": repeats,
     }
-    if shrink:
-        t_shrink, z = timed(lambda: shrink_z_sets(g, actions, outcome, r.z_sets), 1)
+    if shrink and r.imitable:
+        t_shrink, z = timed(lambda: shrink_z_sets(g, actions, outcome, r.z_sets), min(repeats, 3))
         row["shrink_s"] = t_shrink
+        row["shrink_cpu_s"] = LAST_CPU_S[0]
         row["minimal_z_set_size"] = sum(len(s) for s in z.values())
-    if baseline:
+    if baseline and r.imitable:
         t_nx, ok = timed(lambda: networkx_check(g, actions, outcome, r.z_sets), 1)
         assert ok
         row["networkx_def23_check_s"] = t_nx
@@ -153,16 +172,19 @@ def main() -> None:
         help="highway T <= 1000, racetrack T <= 200, fewer single-step cases",
     )
     args = parser.parse_args()
+    load_start = os.getloadavg()
     plan = [("highway", t) for t in ([10, 100, 300, 1000] + ([] if args.quick else [3000, 10000]))]
     plan += [("racetrack", t) for t in ([50, 100, 200] + ([] if args.quick else [400]))]
-    repeats = {10: 10, 50: 5, 100: 5, 200: 3, 300: 3, 400: 2, 1000: 3, 3000: 2, 10000: 1}
+    others = [n for n in DIAGRAMS if n not in ("highway", "racetrack")]
+    plan += [(n, t) for n in others for t in ([100, 300] + ([] if args.quick else [1000]))]
+    repeats = {10: 10, 50: 5, 100: 5, 200: 5, 300: 5, 400: 3, 1000: 3, 3000: 2, 10000: 2}
     sequential = [
         bench_sequential(
             name,
             t,
-            repeats[t],
-            shrink=t <= 1000 and not (name == "racetrack" and t > 400),
-            baseline=t <= 100,
+            repeats[t] if name in ("highway", "racetrack") or t < 1000 else 1,
+            shrink=t <= (3000 if name == "highway" else 400 if name == "racetrack" else 300),
+            baseline=t <= 100 and name in ("highway", "racetrack"),
         )
         for name, t in plan
     ]
@@ -177,7 +199,7 @@ def main() -> None:
             if len(points) >= 2:
                 growth[f"{name} {key[:-2]}"] = growth_exponent(points)
     single = [bench_single(k, 5) for k in ([10, 20, 30] + ([] if args.quick else [40]))]
-    targets = {}
+    targets, targets_cpu = {}, {}
     for (name, what, t), limit in TARGETS_S.items():
         row = next(
             (
@@ -189,22 +211,27 @@ def main() -> None:
         )
         if row is not None:
             targets[f"{name} T={t} {what} < {limit:g} s"] = row[f"{what}_s"] < limit
+            targets_cpu[f"{name} T={t} {what} < {limit:g} s"] = row[f"{what}_cpu_s"] < limit
     doc = {
         "machine": {
             "python": platform.python_version(),
             "processor": platform.processor() or platform.machine(),
             "networkx": nx.__version__,
+            "cpus": os.cpu_count(),
+            "load_average_1_5_15_min_at_start": load_start,
+            "load_average_1_5_15_min_at_end": os.getloadavg(),
         },
         "sequential": sequential,
         "growth_exponents": growth,
         "single_step": single,
         "targets_met": targets,
+        "targets_met_by_cpu_time": targets_cpu,
     }
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
     RESULTS.write_text(json.dumps(doc, indent=2) + "\n")
 
     print(
-        f"{'diagram':10s} {'T':>6s} {'nodes':>7s} {'diagram':>9s} {'solve':>9s} {'shrink':>9s} {'nx check':>10s}"
+        f"{'diagram':24s} {'T':>6s} {'nodes':>7s} {'diagram':>9s} {'solve':>9s} {'shrink':>9s} {'nx check':>10s}"
     )
     for r in sequential:
         nx_s = (
@@ -214,7 +241,7 @@ def main() -> None:
         )
         shrunk = f"{r['shrink_s'] * 1e3:7.1f}ms" if "shrink_s" in r else f"{'-':>9s}"
         print(
-            f"{r['diagram']:10s} {r['horizon']:6d} {r['nodes']:7d} {r['diagram_s'] * 1e3:7.1f}ms "
+            f"{r['diagram']:24s} {r['horizon']:6d} {r['nodes']:7d} {r['diagram_s'] * 1e3:7.1f}ms "
             f"{r['solve_s'] * 1e3:7.1f}ms {shrunk} {nx_s}"
         )
     for name, value in growth.items():
@@ -226,7 +253,7 @@ def main() -> None:
             f"{r['exhaustive_over_poly']:7.0f}x"
         )
     for name, ok in targets.items():
-        print(f"{'PASS' if ok else 'FAIL'}  {name}")
+        print(f"{'PASS' if ok else 'FAIL'}  {name} (wall; by CPU time: {targets_cpu[name]})")
     print(f"wrote {RESULTS}")
 
 

@@ -41,7 +41,7 @@ def _load(path: Path) -> Any:
 
 
 def identification_rows(data: Any) -> list[dict[str, Any]]:
-    """``(diagram, horizon, nodes, unroll + solve seconds)`` per sequential identification row."""
+    """``(diagram, horizon, nodes, diagram + solve seconds, shrink seconds)`` per sequential row."""
     if not data:
         return []
     return [
@@ -49,7 +49,8 @@ def identification_rows(data: Any) -> list[dict[str, Any]]:
             "diagram": r["diagram"],
             "horizon": r["horizon"],
             "nodes": r["nodes"],
-            "identify_s": r["unroll_s"] + r["solve_s"],
+            "identify_s": r["diagram_s"] + r["solve_s"],
+            "shrink_s": r.get("shrink_s"),
             "networkx_check_over_solve": r.get("networkx_check_over_solve"),
         }
         for r in data.get("sequential", [])
@@ -116,9 +117,10 @@ def _fmt(value: float | None, digits: int = 1) -> str:
 
 def to_markdown(summary: dict[str, Any]) -> str:
     """The summary as Markdown tables."""
-    lines = ["| diagram | horizon | nodes | identify (s) |", "|---|---|---|---|"]
+    lines = ["| diagram | horizon | nodes | identify (s) | shrink (s) |", "|---|---|---|---|---|"]
     lines += [
-        f"| {r['diagram']} | {r['horizon']} | {r['nodes']} | {r['identify_s']:.4f} |"
+        f"| {r['diagram']} | {r['horizon']} | {r['nodes']} | {r['identify_s']:.4f} "
+        f"| {_fmt(r['shrink_s'], 4)} |"
         for r in summary["identification"]
     ]
     lines += ["", "| env / backend | frames/s | ratio vs baseline |", "|---|---|---|"]
