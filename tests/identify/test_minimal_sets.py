@@ -124,7 +124,6 @@ def test_minimal_highway_view_is_the_two_step_window():
             assert not nx_sequential_holds(g, actions, y, {**z, a: za - {v}})[a]
 
 
-
 @pytest.mark.parametrize("seed", range(40))
 def test_nested_later_sets_share_their_wires(seed):
     """Growing histories cost their union in every test (not the sum of the set sizes); sets
@@ -145,4 +144,6 @@ def test_nested_later_sets_share_their_wires(seed):
             wires.replace(r, s)
         named = {g.nodes[a]: {g.nodes[v] for v in s} for a, s in zip(act, trial, strict=True)}
         expected = nx_sequential_holds(g, actions, y, named)
-        assert {g.nodes[a]: checker.holds(r, trial[r], wires) for r, a in enumerate(act)} == expected
+        assert {
+            g.nodes[a]: checker.holds(r, trial[r], wires) for r, a in enumerate(act)
+        } == expected
