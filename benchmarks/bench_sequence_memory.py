@@ -6,9 +6,11 @@ variables, random values) is fitted for one epoch at each horizon ``T``, by
 - the **MLP** on the exact full-history view (:class:`~cil_torchrl.transforms.AdjustmentSetTransform`
   with the naive "all observed" sets): :func:`~cil_torchrl.transforms.learner_steps`
   materialises ``[N, F]`` with ``F`` growing linearly in ``T``;
-- the **GRU** on the step view of the same sets (:class:`~cil_torchrl.transforms.StepSlotTransform`,
+- the **GRU** and the **causal transformer** on the step view of the same sets
+  (:class:`~cil_torchrl.transforms.StepSlotTransform`,
   :func:`~cil_torchrl.transforms.learner_episodes`): ``[E, T, F_step]``, ``F_step`` fixed, in
-  minibatches of ``max(1, 1600 // T)`` whole episodes (about 1600 steps whatever ``T``).
+  minibatches of ``max(1, 1600 // T)`` whole episodes (about 1600 steps whatever ``T``; the
+  transformer's attention adds ``[B, heads, T, T]`` per layer, i.e. ``1600 T`` scores).
 
 Each (imitator, T) runs in a fresh process. After the raw episodes are built the peak resident
 set is reset (``/proc/self/clear_refs``, Linux) and the peak of *view + one epoch of fitting*
@@ -25,6 +27,8 @@ import json
 import subprocess
 import sys
 from pathlib import Path
+
+from cil_torchrl.policies import IMITATORS
 
 RESULTS = Path(__file__).resolve().parent / "results" / "sequence_memory.json"
 STEPS_PER_BATCH = 1600
@@ -85,7 +89,9 @@ def measure(imitator: str, horizon: int, steps: int) -> dict:
         step_view = StepSlotTransform.from_view(view)
         inputs = learner_episodes(step_view, episodes)
         size = step_view.observation_size
-        actor = make_sequence_actor(size, env.action, horizon, recurrent_size=128, hidden=(128,))
+        actor = make_sequence_actor(
+            size, env.action, horizon, cell=imitator, recurrent_size=128, hidden=(128,)
+        )
         fit_sequence_bc(
             actor,
             inputs,
@@ -117,7 +123,7 @@ def main() -> None:
         return
     rows = []
     for horizon in (int(h) for h in args.horizons.split(",")):
-        for imitator in ("mlp", "gru"):
+        for imitator in IMITATORS:
             cmd = [
                 sys.executable,
                 __file__,
@@ -137,12 +143,13 @@ def main() -> None:
     by = {(r["imitator"], r["horizon"]): r for r in rows}
     horizons = sorted({r["horizon"] for r in rows})
     for h in horizons:
-        by[("gru", h)]["ratio_to_mlp"] = (
-            by[("gru", h)]["extra_peak_mb"] / by[("mlp", h)]["extra_peak_mb"]
-        )
+        for im in IMITATORS[1:]:
+            by[(im, h)]["ratio_to_mlp"] = (
+                by[(im, h)]["extra_peak_mb"] / by[("mlp", h)]["extra_peak_mb"]
+            )
     growth = {
         im: by[(im, horizons[-1])]["extra_peak_mb"] / by[(im, horizons[0])]["extra_peak_mb"]
-        for im in ("mlp", "gru")
+        for im in IMITATORS
     }
     record = {
         "command": "python " + " ".join(["benchmarks/bench_sequence_memory.py", *sys.argv[1:]]),
@@ -152,15 +159,12 @@ def main() -> None:
     }
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
     RESULTS.write_text(json.dumps(record, indent=2) + "\n")
-    print(f"\n{'T':>5} {'MLP F':>7} {'MLP MB':>9} {'GRU F':>6} {'GRU MB':>8} {'GRU/MLP':>8}")
+    print(f"\n{'T':>5} " + " ".join(f"{im + ' MB':>15}" for im in IMITATORS))
     for h in horizons:
-        m, g = by[("mlp", h)], by[("gru", h)]
-        print(
-            f"{h:5d} {m['features']:7d} {m['extra_peak_mb']:9.1f} {g['features']:6d} {g['extra_peak_mb']:8.1f} "
-            f"{g['ratio_to_mlp']:8.3f}"
-        )
+        print(f"{h:5d} " + " ".join(f"{by[(im, h)]['extra_peak_mb']:15.1f}" for im in IMITATORS))
     print(
-        f"growth from T={horizons[0]} to T={horizons[-1]}: MLP x{growth['mlp']:.1f}, GRU x{growth['gru']:.2f}"
+        f"growth from T={horizons[0]} to T={horizons[-1]}: "
+        + ", ".join(f"{im} x{growth[im]:.2f}" for im in IMITATORS)
     )
     print(f"written {RESULTS}")
 

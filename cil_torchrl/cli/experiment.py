@@ -306,8 +306,9 @@ def add_cell_options(parser: argparse.ArgumentParser, *, defaults: bool = True) 
         "--imitator",
         choices=IMITATORS,
         default=default(ExperimentConfig.imitator),
-        help=f"network of the BC methods: 'mlp' over the whole Z_t, or a sequence imitator ('gru', 'lstm') reading "
-        f"each step's own slots once, for exact histories of any length (default: {ExperimentConfig.imitator})",
+        help="network of the BC methods: 'mlp' over the whole Z_t, or a sequence imitator ('gru', "
+        "'lstm', or 'transformer': causal attention over the episode so far) reading each step's "
+        f"own slots once, for exact histories of any length (default: {ExperimentConfig.imitator})",
     )
     parser.add_argument(
         "--sequence-batch-size",

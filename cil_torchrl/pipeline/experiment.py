@@ -156,9 +156,10 @@ class ExperimentConfig:
         num_envs: environments stepped side by side when collecting and evaluating.
         epochs, batch_size, lr, hidden, shared, patience: BC training settings.
         imitator: the BC methods' network (``cil_torchrl.policies.IMITATORS``): ``"mlp"`` over
-            the whole ``Z_t`` at each step, or a sequence imitator (``"gru"``, ``"lstm"``) reading
-            each step's own slots once (:class:`~cil_torchrl.transforms.StepSlotTransform`),
-            for exact histories that grow with the horizon; its recurrent width is
+            the whole ``Z_t`` at each step, or a sequence imitator (``"gru"``, ``"lstm"``,
+            ``"transformer"``) reading each step's own slots once
+            (:class:`~cil_torchrl.transforms.StepSlotTransform`), for exact histories that grow
+            with the horizon; its recurrent width (the transformer's ``d_model``) is
             ``hidden[0]``, its head's ``hidden[1:]``.
         sequence_batch_size: episodes per minibatch of a sequence imitator.
         view: the causal learner's sets: ``"minimal"`` (the identified sets reduced to minimal

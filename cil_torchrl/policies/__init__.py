@@ -22,7 +22,9 @@ from cil_torchrl.policies.networks import ImitatorNetwork
 from cil_torchrl.policies.sequence import (
     IMITATORS,
     SEQUENCE_CELLS,
+    CausalTransformerModule,
     make_sequence_actor,
+    memory_keys,
     sequence_env_transforms,
 )
 
@@ -32,7 +34,9 @@ __all__ = [
     "make_bc_actor",
     "IMITATORS",
     "SEQUENCE_CELLS",
+    "CausalTransformerModule",
     "make_sequence_actor",
+    "memory_keys",
     "sequence_env_transforms",
     "ConditionalGenerator",
     "GANDiscriminator",

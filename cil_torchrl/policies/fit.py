@@ -20,11 +20,12 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.utils import NestedKey
 from torch import nn
-from torchrl.modules import GRUModule, LSTMModule, ProbabilisticActor, set_recurrent_mode
+from torchrl.modules import ProbabilisticActor, set_recurrent_mode
 from tqdm.auto import tqdm
 
 from cil_torchrl.policies.gan import gan_action_probs
 from cil_torchrl.policies.losses import BehaviourCloningLoss, ConditionalGANLoss
+from cil_torchrl.policies.sequence import memory_keys
 from cil_torchrl.transforms import VIEW_KEYS, ViewKeys
 
 __all__ = ["FitResult", "fit_bc", "fit_gan", "fit_sequence_bc"]
@@ -276,13 +277,8 @@ def fit_sequence_bc(
     _positive_int("patience", patience, allow_none=True)
     loss_module = BehaviourCloningLoss(actor, reduction="none")
     loss_module.set_keys(action=keys.action)
-    # recurrent states start at zero at each episode start: never read from the data
-    states = {
-        k
-        for m in actor.modules()
-        if isinstance(m, (GRUModule, LSTMModule))
-        for k in m.in_keys[1:-1]
-    }
+    # recurrent states (contexts) start empty at each episode start: never read from the data
+    states = memory_keys(actor)
     needed = sorted({*loss_module.in_keys, keys.is_init, keys.episode_mask} - states, key=str)
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)

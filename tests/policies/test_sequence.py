@@ -73,7 +73,8 @@ def sequence_probs(actor, data) -> torch.Tensor:
 
 
 class TestShortHorizonToy:
-    """H = 3, X_t ~ TABLE[(C_0 + C_t) mod 3]: an MLP on the exact view and a GRU are both exact."""
+    """H = 3, X_t ~ TABLE[(C_0 + C_t) mod 3]: an MLP on the exact view, a GRU and a causal
+    transformer are all exact."""
 
     H = 3
 
@@ -97,33 +98,36 @@ class TestShortHorizonToy:
             patience=5,
             progress=False,
         )
+        probs = {}
         step_view = StepSlotTransform(z_sets, index(H), variables, H)
-        gru = make_sequence_actor(
-            step_view.observation_size, X3, H, recurrent_size=32, hidden=(32,)
-        )
-        fit_sequence_bc(
-            gru,
-            learner_episodes(step_view, train),
-            epochs=30,
-            batch_size=64,
-            lr=3e-3,
-            patience=5,
-            progress=False,
-        )
+        for cell in ("gru", "transformer"):
+            actor = make_sequence_actor(
+                step_view.observation_size, X3, H, cell=cell, recurrent_size=32, hidden=(32,)
+            )
+            fit_sequence_bc(
+                actor,
+                learner_episodes(step_view, train),
+                epochs=30,
+                batch_size=64,
+                lr=3e-3,
+                patience=5,
+                progress=False,
+            )
+            probs[cell] = sequence_probs(actor, learner_episodes(step_view, test))
         with torch.no_grad():
-            p_mlp = mlp.get_dist(mlp_view(test.clone())).probs
-        p_gru = sequence_probs(gru, learner_episodes(step_view, test))
+            probs["mlp"] = mlp.get_dist(mlp_view(test.clone())).probs
         truth = TABLE[(test["observed", "C"][:, :1] + test["observed", "C"]) % 3]
-        return p_mlp, p_gru, truth
+        return probs, truth
 
-    def test_both_recover_the_conditional_and_agree(self, fitted):
-        p_mlp, p_gru, truth = fitted
-        tv = {
-            name: 0.5 * (p - truth).abs().sum(-1).mean().item()
-            for name, p in (("mlp", p_mlp), ("gru", p_gru))
-        }
-        assert tv["mlp"] < 0.05 and tv["gru"] < 0.05, tv
-        assert 0.5 * (p_mlp - p_gru).abs().sum(-1).mean().item() < 0.05
+    def test_all_recover_the_conditional_and_agree(self, fitted):
+        probs, truth = fitted
+        tv = {name: 0.5 * (p - truth).abs().sum(-1).mean().item() for name, p in probs.items()}
+        assert all(v < 0.05 for v in tv.values()), str(tv)
+        # each estimate carries its own finite-sample error (up to 0.05 from the truth), so two
+        # exact learners may disagree by up to the sum; 0.075 still fails any systematic gap
+        for cell in ("gru", "transformer"):
+            gap = 0.5 * (probs["mlp"] - probs[cell]).abs().sum(-1).mean().item()
+            assert gap < 0.075, (cell, gap)
 
 
 class TestLongMemory:
@@ -136,7 +140,8 @@ class TestLongMemory:
         flip = torch.rand(c0.shape, generator=g) < 0.05
         return torch.where(flip, 1 - c0, c0)
 
-    def test_gru_remembers_what_a_two_step_window_cannot(self):
+    @pytest.mark.parametrize("cell", ["gru", "transformer"])
+    def test_sequence_model_remembers_what_a_two_step_window_cannot(self, cell):
         z_sets = full_history(self.H, actions=False)  # past actions would leak C_0
         variables = (
             Variable("C", "discrete", observed=True, n=2),
@@ -148,7 +153,7 @@ class TestLongMemory:
         torch.manual_seed(0)
         step_view = StepSlotTransform(z_sets, index(self.H), variables, self.H)
         gru = make_sequence_actor(
-            step_view.observation_size, x2, self.H, recurrent_size=16, hidden=(16,)
+            step_view.observation_size, x2, self.H, cell=cell, recurrent_size=16, hidden=(16,)
         )
         fit_sequence_bc(
             gru,
@@ -187,7 +192,8 @@ class TestLongMemory:
 
 
 class TestContinuous:
-    def test_gaussian_head_fits_a_delayed_mean(self):
+    @pytest.mark.parametrize("cell", ["lstm", "transformer"])
+    def test_gaussian_head_fits_a_delayed_mean(self, cell):
         """A_t ~ N(0.5 (C_0 - 1), 0.2^2): the location recovers 0.5 (C_0 - 1) at every step."""
         H = 6
         steer = Variable("X", "continuous", observed=True, low=-2.0, high=2.0)
@@ -200,7 +206,7 @@ class TestContinuous:
         view = StepSlotTransform(full_history(H, actions=False), index(H), (C3, steer), H)
         torch.manual_seed(0)
         actor = make_sequence_actor(
-            view.observation_size, steer, H, cell="lstm", recurrent_size=16, hidden=(16,)
+            view.observation_size, steer, H, cell=cell, recurrent_size=16, hidden=(16,)
         )
         fit_sequence_bc(
             actor,
@@ -219,7 +225,7 @@ class TestContinuous:
         assert (dist.stddev - 0.2).abs().mean() < 0.05
 
 
-@pytest.mark.parametrize("cell", ["gru", "lstm"])
+@pytest.mark.parametrize("cell", ["gru", "lstm", "transformer"])
 def test_collector_steps_match_the_offline_recurrent_pass(cell):
     """Step by step in a collector (state carried, reset at every episode start, across batches)
     the actor's logits equal one recurrent pass over the collected rows."""
@@ -239,7 +245,7 @@ def test_collector_steps_match_the_offline_recurrent_pass(cell):
         exploration_type=ExplorationType.RANDOM,
         auto_register_policy_transforms=False,
     )
-    state = "recurrent_state" if cell == "gru" else "recurrent_state_h"
+    state = {"gru": "recurrent_state", "lstm": "recurrent_state_h", "transformer": "context"}[cell]
     try:
         for i, batch in enumerate(collector):
             assert batch["is_init"][:, 1:].any(), "no episode start inside the batch"
@@ -271,7 +277,11 @@ def test_collect_episodes_with_a_sequence_actor():
 
 def test_bad_arguments():
     with pytest.raises(ValueError, match="cell"):
-        make_sequence_actor(3, X3, 4, cell="transformer")
+        make_sequence_actor(3, X3, 4, cell="rnn")
+    with pytest.raises(ValueError, match=r"heads \(3\) must divide d_model \(8\)"):
+        make_sequence_actor(3, X3, 4, cell="transformer", recurrent_size=8, heads=3)
+    with pytest.raises(ValueError, match="layers"):
+        make_sequence_actor(3, X3, 4, cell="transformer", recurrent_size=8, layers=0)
     with pytest.raises(ValueError, match="recurrent_size"):
         make_sequence_actor(3, X3, 4, recurrent_size=0)
     view = StepSlotTransform(full_history(4), index(4), (C3, X3), 4)
@@ -294,3 +304,21 @@ def test_torchrl_recurrent_mode_does_not_infer_episode_starts():
     )
     with pytest.raises(KeyError, match="is_init"):
         gru(TensorDict({"x": torch.zeros(2, 4, 2)}, [2, 4]))
+
+
+def test_transformer_context_holds_one_episode():
+    """The context buffer holds ``horizon`` steps: a longer episode is refused, in both modes."""
+    H = 3
+    view = StepSlotTransform(full_history(H), index(H), (C3, X3), H)
+    actor = make_sequence_actor(view.observation_size, X3, H, cell="transformer", recurrent_size=8)
+    data = learner_episodes(view, episodes(2, H, table_policy, seed=0)).exclude("action")
+    step = data[:, 0].clone()
+    for _ in range(H):
+        step = actor(step)
+        step = step.set("is_init", torch.zeros_like(step["is_init"]))
+        step.update(step["next"].select("context", "context_length"))
+    with pytest.raises(ValueError, match="the context holds 3 steps"):
+        actor(step)
+    longer = torch.cat([data, data], 1).set("is_init", torch.zeros(2, 2 * H, 1, dtype=torch.bool))
+    with pytest.raises(ValueError, match="the context holds 3 steps"), set_recurrent_mode(True):
+        actor(longer)
