@@ -350,6 +350,11 @@ class LunarLanderEnv(ConfoundedEnv):
         )
         rows = torch.nonzero(mask).reshape(-1).tolist()
         if rows:
+            for i in rows:
+                # gymnasium's reset ends with one no-op step, wind included: it must blow calm
+                # (as in a fresh simulator), or the initial state would depend on the last
+                # step's gust and a seeded reset would not reproduce the episode
+                self._sims[i].wind_power = self._sims[i].turbulence_power = 0.0
             obs = [self._sims[i].reset(seed=int(seeds[i]))[0] for i in rows]
             self._nodes["O"][rows] = torch.as_tensor(
                 np.stack(obs), dtype=torch.float32, device=self.device

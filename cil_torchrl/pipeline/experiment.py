@@ -74,7 +74,13 @@ from cil_torchrl.identify import find_pi_backdoor, find_sequential_pi_backdoor
 from cil_torchrl.pipeline.collect import collect_episodes, episode_returns
 from cil_torchrl.pipeline.dataset import ExpertDataset
 from cil_torchrl.pipeline.methods import TrainContext, get_method
-from cil_torchrl.pipeline.runs import RunCache, RunFolder, config_hash, temporary_sibling
+from cil_torchrl.pipeline.runs import (
+    RunCache,
+    RunFolder,
+    config_hash,
+    field_defaults,
+    temporary_sibling,
+)
 from cil_torchrl.policies import IMITATORS, sequence_env_transforms
 from cil_torchrl.transforms import (
     VIEW_KEYS,
@@ -306,9 +312,21 @@ class ExperimentConfig:
         return json.loads(json.dumps(out, default=list))
 
 
+def _settings_hash(config: ExperimentConfig, exclude: Sequence[str], **extra: Any) -> str:
+    """:func:`~cil_torchrl.pipeline.runs.config_hash` of ``config`` (and ``extra``) without
+    ``exclude``, settings at their :class:`ExperimentConfig` default left out."""
+    return config_hash({**config.to_dict(), **extra}, exclude, field_defaults(type(config)))
+
+
 def run_folder(config: ExperimentConfig) -> RunFolder:
-    """The :class:`~cil_torchrl.pipeline.runs.RunFolder` of ``config.out`` for this configuration."""
-    return RunFolder(config.out, config.to_dict(), exclude=UNHASHED_SETTINGS)
+    """The :class:`~cil_torchrl.pipeline.runs.RunFolder` of ``config.out`` for this configuration.
+
+    Its hash covers the settings that differ from :class:`ExperimentConfig`'s defaults (and
+    :data:`~cil_torchrl.pipeline.runs.RESULTS_VERSION`): a new setting with a default keeps
+    every finished run valid.
+    """
+    defaults = field_defaults(type(config))
+    return RunFolder(config.out, config.to_dict(), exclude=UNHASHED_SETTINGS, defaults=defaults)
 
 
 def identify_env(env) -> Any:
@@ -448,9 +466,7 @@ def _expert_episodes(
     label: str,
 ) -> TensorDictBase:
     """``n`` expert episodes on ``env_seed``, from the cache when this data was collected before."""
-    key = config_hash(
-        {**config.to_dict(), "episodes": n, "env_seed": env_seed}, exclude=_NOT_EXPERT_DATA
-    )
+    key = _settings_hash(config, _NOT_EXPERT_DATA, episodes=n, env_seed=env_seed)
 
     def collect() -> TensorDictBase:
         env = make_env(env_seed)
@@ -767,7 +783,7 @@ def run_experiment(
     with folder.dashboard(config.logger, name, group) as dash:
         runs = []
         for seed in tqdm(config.seeds, desc="training seeds", disable=not config.progress):
-            key = config_hash({**config.to_dict(), "seed": seed}, exclude=_NOT_PER_SEED)
+            key = _settings_hash(config, _NOT_PER_SEED, seed=seed)
             run = _SeedRun(
                 **cache.seed_result(
                     key,

@@ -195,6 +195,8 @@ def exact_mnist_values(env: MNISTDigitsEnv) -> dict[str, Any]:
     }
 
 
+#: arguments of :func:`run_mnist_experiment` that steer the run, not its settings (not stored)
+_RUN_CONTROL = ("force", "cache_dir", "group")
 #: settings of :func:`run_mnist_experiment` that change no output (stored, not hashed)
 _UNHASHED = ("out", "progress")
 #: ... nor one training seed's numbers (the per-seed cache key)
@@ -206,7 +208,9 @@ def mnist_run_folder(root: str | Path, **settings: Any) -> RunFolder:
 
     Args:
         root: the MNIST folder (hashed as an absolute path: other data, other results).
-        **settings: the other arguments of :func:`run_mnist_experiment` (its defaults apply).
+        **settings: the other arguments of :func:`run_mnist_experiment` (its defaults apply;
+            a setting at its default is left out of the hash, see
+            :func:`~cil_torchrl.pipeline.runs.config_hash`).
 
     Examples:
         >>> import tempfile
@@ -217,12 +221,15 @@ def mnist_run_folder(root: str | Path, **settings: Any) -> RunFolder:
         >>> default == mnist_run_folder("data", out=out, episodes=10).hash
         False
     """
-    bound = inspect.signature(run_mnist_experiment).bind(root, **settings)
+    signature = inspect.signature(run_mnist_experiment)
+    bound = signature.bind(root, **settings)
     bound.apply_defaults()
-    config = {"env": "mnist", **bound.arguments}
-    config["root"] = str(Path(root).resolve())
-    config["out"] = str(config["out"])
-    return RunFolder(config["out"], config, exclude=_UNHASHED)
+    config = {k: v for k, v in bound.arguments.items() if k not in _RUN_CONTROL}
+    config.update(env="mnist", root=str(Path(root).resolve()), out=str(config["out"]))
+    defaults = {
+        name: p.default for name, p in signature.parameters.items() if p.default is not p.empty
+    }
+    return RunFolder(config["out"], config, exclude=_UNHASHED, defaults=defaults)
 
 
 def run_mnist_experiment(
@@ -300,7 +307,7 @@ def run_mnist_experiment(
         runs = {"expert": [], "causal": [], "naive": []}
         estimates = []
         for seed in tqdm(seeds, desc="training seeds", disable=not progress):
-            key = config_hash({**folder.config, "seed": seed}, exclude=_NOT_PER_SEED)
+            key = config_hash({**folder.config, "seed": seed}, _NOT_PER_SEED, folder.defaults)
             run = store.seed_result(
                 key,
                 lambda seed=seed: _run_seed(

@@ -29,6 +29,7 @@ writers of one cache entry (two sweep cells) both end with one complete entry.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import hashlib
 import json
 import os
@@ -57,7 +58,9 @@ __all__ = [
     "CLAIM_FILENAME",
     "RunState",
     "RunConflictError",
+    "RESULTS_VERSION",
     "config_hash",
+    "field_defaults",
     "RunFolder",
     "RunCache",
 ]
@@ -67,6 +70,11 @@ CLAIM_FILENAME = ".cil-run.json"
 _STAGING_PREFIX = ".staging-"
 _HASH_CHARS = 16
 
+#: the version of what a configuration's run computes and writes, part of every config hash:
+#: bump it when a code change makes an unchanged configuration produce other numbers or another
+#: results layout, so that no finished run of the old code is taken for one of the new code
+RESULTS_VERSION = 1
+
 RunState = Literal["new", "resume", "complete"]
 
 
@@ -74,22 +82,67 @@ class RunConflictError(ValueError):
     """The output folder holds something other than this configuration's run."""
 
 
-def config_hash(config: Mapping[str, Any], exclude: Sequence[str] = ()) -> str:
-    """A short SHA-256 of ``config``'s canonical JSON, without the keys in ``exclude``.
-
-    Key order, tuples vs lists and sets are normalised (:func:`~cil_torchrl.evaluation.to_jsonable`),
-    so equal settings always hash alike.
+def field_defaults(cls: type) -> dict[str, Any]:
+    """The default of every field of the dataclass ``cls`` that has one (factories called).
 
     Examples:
-        >>> config_hash({"lr": 0.001, "seeds": (0, 1)}) == config_hash({"seeds": [0, 1], "lr": 1e-3})
+        >>> import dataclasses
+        >>> @dataclasses.dataclass
+        ... class Settings:
+        ...     lr: float = 1e-3
+        ...     hidden: list = dataclasses.field(default_factory=lambda: [64])
+        >>> field_defaults(Settings)
+        {'lr': 0.001, 'hidden': [64]}
+    """
+    defaults = {}
+    for field in dataclasses.fields(cls):
+        if field.default is not dataclasses.MISSING:
+            defaults[field.name] = field.default
+        elif field.default_factory is not dataclasses.MISSING:
+            defaults[field.name] = field.default_factory()
+    return defaults
+
+
+def config_hash(
+    config: Mapping[str, Any],
+    exclude: Sequence[str] = (),
+    defaults: Mapping[str, Any] | None = None,
+) -> str:
+    """A short SHA-256 of the settings that make ``config``'s results, and the results version.
+
+    What is hashed is the canonical JSON of :data:`RESULTS_VERSION` and of the settings of
+    ``config`` that are neither in ``exclude`` nor equal to their value in ``defaults``. A
+    setting at its default is thus absent from the hash: adding a new setting whose default
+    keeps the old behaviour leaves every existing hash (and every finished run) valid, while a
+    setting given another value changes it. Key order, tuples vs lists and sets are normalised
+    (:func:`~cil_torchrl.evaluation.to_jsonable`), so equal settings always hash alike. A code
+    change that alters what an unchanged configuration computes must bump
+    :data:`RESULTS_VERSION`, which changes every hash.
+
+    Examples:
+        >>> a = config_hash({"lr": 0.001, "seeds": (0, 1)})
+        >>> a == config_hash({"seeds": [0, 1], "lr": 1e-3})
         True
         >>> config_hash({"lr": 0.001, "out": "a"}, exclude=["out"]) == config_hash({"lr": 0.001})
+        True
+        >>> defaults = {"lr": 0.001, "new_setting": 3}
+        >>> config_hash({"lr": 0.001}, defaults=defaults) == config_hash({}, defaults=defaults)
+        True
+        >>> config_hash({"lr": 0.001, "new_setting": 3}, defaults=defaults) == config_hash(
+        ...     {"lr": 0.001}, defaults=defaults)
         True
         >>> len(config_hash({}))
         16
     """
-    kept = {key: value for key, value in config.items() if key not in set(exclude)}
-    text = json.dumps(to_jsonable(kept, "config"), sort_keys=True, separators=(",", ":"))
+    settings = to_jsonable(dict(config), "config")
+    base = {} if defaults is None else to_jsonable(dict(defaults), "defaults")
+    kept = {
+        key: value
+        for key, value in settings.items()
+        if key not in set(exclude) and not (key in base and base[key] == value)
+    }
+    payload = {"results_version": RESULTS_VERSION, "settings": kept}
+    text = json.dumps(payload, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(text.encode()).hexdigest()[:_HASH_CHARS]
 
 
@@ -101,6 +154,8 @@ class RunFolder:
         config: the run's JSON-able settings, stored in the claim file and hashed.
         exclude: keys of ``config`` that change no output (e.g. ``"out"``, ``"progress"``); they
             are stored but not hashed.
+        defaults: the settings' defaults: a setting at its default is left out of the hash
+            (:func:`config_hash`), so a new setting with a default keeps finished runs valid.
 
     Examples:
         >>> import tempfile, pathlib
@@ -125,11 +180,16 @@ class RunFolder:
     """
 
     def __init__(
-        self, path: str | os.PathLike, config: Mapping[str, Any], exclude: Sequence[str] = ()
+        self,
+        path: str | os.PathLike,
+        config: Mapping[str, Any],
+        exclude: Sequence[str] = (),
+        defaults: Mapping[str, Any] | None = None,
     ) -> None:
         self.path = Path(path)
         self.config = to_jsonable(dict(config), "config")
-        self.hash = config_hash(self.config, exclude)
+        self.defaults = dict(defaults or {})
+        self.hash = config_hash(self.config, exclude, self.defaults)
 
     @property
     def results_path(self) -> Path:

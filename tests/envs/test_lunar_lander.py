@@ -73,6 +73,18 @@ def test_same_seed_same_trajectory_and_different_seed_differs(cls):
     assert not torch.equal(a["observed", "O"], c["observed", "O"])
 
 
+@pytest.mark.parametrize("cls", CLASSES)
+def test_reseeding_a_used_env_replays_a_fresh_one(cls):
+    """A seeded reset after gusty steps reproduces a fresh env's episode: gymnasium's reset
+    ends with a no-op step that must not feel the last step's gust (gymnasium's check_env)."""
+    used = cls(horizon=30, batch_size=[4], seed=0, u_prob=1.0)  # a gust on every step
+    used.rollout(10, used.expert_policy(), break_when_any_done=False)
+    used.set_seed(9)
+    replay = used.rollout(30, used.expert_policy(), break_when_any_done=False)
+    fresh = cls(horizon=30, batch_size=[4], seed=9, u_prob=1.0)
+    assert (replay == fresh.rollout(30, fresh.expert_policy(), break_when_any_done=False)).all()
+
+
 def test_seeding_is_exact_across_processes():
     code = (
         "import torch; from cil_torchrl.envs import LunarLanderEnv;"

@@ -52,16 +52,7 @@ def _check(env) -> list[str]:
 
 @pytest.mark.parametrize("env_id", ALL_IDS)
 @pytest.mark.parametrize("view", ["causal", "naive", "expert"])
-def test_check_env(env_id, view, env_kwargs, request):
-    if "LunarLander" in env_id:
-        # known defect (issue 13 note): gymnasium's check_step_determinism finds the landers'
-        # first step after two resets with the same seed differing; strict, so a fix shows
-        request.applymarker(
-            pytest.mark.xfail(
-                strict=True,
-                reason="lunar lander: a seeded reset does not reproduce the next step (gymnasium view)",
-            )
-        )
+def test_check_env(env_id, view, env_kwargs):
     if env_id == "cil_torchrl/MNISTDigits-v0" and view == "causal":
         with pytest.raises(ValueError, match="no π-backdoor view.*surrogate"):
             gymnasium.make(env_id, view=view, **env_kwargs[env_id])

@@ -76,6 +76,49 @@ def test_config_hash_ignores_order_and_excluded_keys():
     )
 
 
+def test_hash_leaves_out_settings_at_their_default():
+    defaults = {"lr": 1e-3, "epochs": 10}
+    assert config_hash({"lr": 1e-3, "epochs": 10}, defaults=defaults) == config_hash(
+        {}, defaults=defaults
+    )
+    assert config_hash({"epochs": 11}, defaults=defaults) != config_hash({}, defaults=defaults)
+
+
+def test_hash_changes_with_the_results_version(monkeypatch):
+    before = config_hash({"lr": 1e-3})
+    monkeypatch.setattr(runs_module, "RESULTS_VERSION", runs_module.RESULTS_VERSION + 1)
+    assert config_hash({"lr": 1e-3}) != before
+
+
+def test_a_new_setting_with_a_default_keeps_finished_runs_valid(tmp_path, seed_calls):
+    """A code update that adds a config field (default: the old behaviour) keeps the hashes of
+    every finished run, so the run is still complete; giving the new field a value changes it."""
+    import dataclasses
+
+    first = run_experiment(_config(tmp_path / "run"), make_env=_make_env)
+    Extended = dataclasses.make_dataclass(
+        "Extended", [("new_knob", int, dataclasses.field(default=3))], bases=(ExperimentConfig,)
+    )
+    settings = dataclasses.asdict(_config(tmp_path / "run"))
+    same = Extended(**settings)
+    assert experiment_module.run_folder(same).hash == first["config_hash"]
+    assert experiment_module.run_folder(same).state() == "complete"
+    assert (
+        experiment_module.run_folder(Extended(**settings, new_knob=3)).hash == first["config_hash"]
+    )
+    changed = experiment_module.run_folder(Extended(**settings, new_knob=4))
+    assert changed.hash != first["config_hash"] and changed.state() is None
+    # any value that differs from the default changes the hash; the default's own value does not
+    assert (
+        experiment_module.run_folder(_config(tmp_path / "run", epochs=4)).hash
+        != first["config_hash"]
+    )
+    explicit = _config(tmp_path / "run", lr=ExperimentConfig.lr, patience=ExperimentConfig.patience)
+    assert experiment_module.run_folder(explicit).hash == first["config_hash"]
+    again = run_experiment(same, make_env=_make_env)
+    assert seed_calls == [0, 1] and again["config_hash"] == first["config_hash"]
+
+
 def test_folder_states_refusal_and_force(tmp_path):
     out = tmp_path / "run"
     run = RunFolder(out, {"lr": 1})

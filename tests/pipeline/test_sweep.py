@@ -150,3 +150,20 @@ def test_sweep_on_a_local_cluster_resumes_and_reports_failures(tmp_path, ray_clu
     assert [cell["status"] for cell in again["cells"]] == ["failed", "skipped"]
     assert results_file.stat().st_mtime_ns == stamp  # the finished cell was not recomputed
     assert again["cells"][1]["results"] == done["results"]
+
+
+def test_the_documented_grid_file_is_a_valid_grid(tmp_path):
+    """docs/sweeps.md's example YAML reads as the grid the page describes."""
+    import re
+    from pathlib import Path
+
+    page = Path(__file__).resolve().parents[2] / "docs" / "sweeps.md"
+    (block,) = re.findall(r"```yaml\n(.*?)```", page.read_text(), flags=re.S)
+    (tmp_path / "sweep.yaml").write_text(block)
+    grid = SweepGrid.from_file(tmp_path / "sweep.yaml", overrides={"episodes": 100})
+    cells = grid.cells(tmp_path / "out")
+    assert len(cells) == 2 * 2 * 3  # envs x fogs x strengths, one horizon
+    assert cells[0].name == "highway-fog_per_step-h20-s0"
+    config = cells[0].config
+    assert config.episodes == 100 and config.seeds == (0, 1, 2, 3, 4) and config.horizon == 20
+    assert config.methods == ("causal-bc", "naive-bc") and config.logger == "wandb"
