@@ -2,15 +2,15 @@
 
 The highway-env backend steps its vehicles in Python, one simulation after another, so expert
 collection is CPU-bound in one process. :func:`cil_torchrl.pipeline.collect.collect_shards`
-splits the work into shards (one batched env per seed) and steps them in a
-:class:`torchrl.collectors.MultiSyncCollector`, one shard per worker; the episodes are the same
-bit for bit as one process collecting the shards one after another (checked here on every
-round, and by ``tests/pipeline/test_collect_shards.py``).
+splits the work into shards (one batched env per seed) and collects them in a pool of forked
+worker processes, one shard per worker; the episodes are the same bit for bit as one process
+collecting the shards one after another (checked here on every round, and by
+``tests/pipeline/test_collect_shards.py``).
 
 Each round times the one-process collection and the two-worker one back to back (interleaved,
 so a shared machine's load biases both alike); the speed-up is reported per round and as the
 ratio of the medians and of the best times. The two-worker time includes starting the worker
-processes (spawn, imports), as a user would pay it.
+processes (fork) and sending the shards back, as a user would pay it.
 
 Usage::
 

@@ -6,20 +6,22 @@ each iteration, so each batch holds exactly one fresh episode per env. Steps aft
 ends (a crash) belong to the next, unfinished episode and are masked out rather than kept, so
 long episodes are never under-represented the way "first ``k`` finished trajectories" would.
 
-:func:`collect_shards` spreads a collection over worker processes (a
-:class:`torchrl.collectors.MultiSyncCollector`, one env per seed) for slow simulators, with the
-same episodes as one process collecting the seeds one after another.
+:func:`collect_shards` spreads a collection over worker processes (one env per seed, each
+collected by :func:`collect_episodes` in a forked worker) for slow simulators, with the same
+episodes as one process collecting the seeds one after another.
 """
 
 from __future__ import annotations
 
 import math
+import multiprocessing
 from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor
 from functools import partial
 
 import torch
 from tensordict import TensorDict, TensorDictBase
-from torchrl.collectors import Collector, MultiSyncCollector
+from torchrl.collectors import Collector
 from torchrl.envs import EnvBase
 from torchrl.envs.utils import ExplorationType
 from tqdm.auto import tqdm
@@ -121,18 +123,24 @@ def collect_shards(
 
     Shard ``k`` is ``collect_episodes(make_env(seeds[k]), policy, episodes_per_shard)``; the
     result is the shards concatenated in seed order, ``[len(seeds) * episodes_per_shard, T]``.
-    With ``workers > 1`` the shards are stepped in ``workers`` processes at once by a
-    :class:`torchrl.collectors.MultiSyncCollector` (one shard's env per worker), and the
-    episodes are the same bit for bit: each env draws only from its own generator, seeded by
-    its shard's seed. That holds for policies that draw no random numbers of their own (the
-    expert); a sampling imitator would draw from each worker's torch generator instead.
+    With ``workers > 1`` the shards are collected by a pool of ``workers`` forked processes
+    (``concurrent.futures`` on a ``"fork"`` context, so a worker starts in milliseconds, with
+    the parent's imports), each running exactly the one-process code on its shards and sending
+    each shard back once: no per-step synchronisation between workers. The episodes are the
+    same bit for bit: each env draws only from its own generator, seeded by its shard's seed.
+    That holds for policies that draw no random numbers of their own (the expert); a sampling
+    imitator would draw from each worker's torch generator instead. (A
+    :class:`torchrl.collectors.MultiSyncCollector` was slower than one process here: it spawns
+    fresh interpreters that import torch, torchrl and the simulator, and synchronises the
+    workers at every batch; measured in ``benchmarks/bench_collect.py``.) Linux and macOS only
+    (``fork``).
 
     This is what makes slow simulators (the highway-env backend steps its vehicles in Python)
     scale with cores: the work per shard is fixed by the seeds, the parallelism is free.
 
     Args:
-        make_env: ``seed -> batched env``; with ``workers > 1`` it is sent to worker processes
-            (spawned), so it must pickle: a :func:`functools.partial` of an importable class.
+        make_env: ``seed -> batched env``; with ``workers > 1`` it is sent to the worker
+            processes, so it must pickle: a :func:`functools.partial` of an importable class.
         seeds: one env seed per shard (distinct).
         policy: a TensorDict policy writing ``"action"`` (pickled to the workers).
         episodes_per_shard: episodes of each shard.
@@ -157,29 +165,23 @@ def collect_shards(
         raise ValueError(f"seeds must be distinct env seeds, one per shard, got {seeds!r}")
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
+    collect = partial(
+        _collect_shard,
+        make_env,
+        policy=policy,
+        episodes=episodes_per_shard,
+        exploration_type=exploration_type,
+    )
     if workers == 1:
-        shards = []
-        for seed in seeds:
-            env = make_env(seed)
-            try:
-                shards.append(
-                    collect_episodes(
-                        env,
-                        policy,
-                        episodes_per_shard,
-                        exploration_type=exploration_type,
-                        progress=False,
-                    )
-                )
-            finally:
-                env.close()
+        shards = [collect(seed) for seed in seeds]
     else:
-        shards = []
-        for start in range(0, len(seeds), workers):
-            group = seeds[start : start + workers]
-            shards += _collect_in_workers(
-                make_env, group, policy, episodes_per_shard, exploration_type
-            )
+        # forked workers: no interpreter start-up or imports to pay, and one transfer per shard
+        # (no per-step synchronisation); each worker runs exactly the serial code on its seeds
+        context = multiprocessing.get_context("fork")
+        with ProcessPoolExecutor(
+            min(workers, len(seeds)), mp_context=context, initializer=_one_thread
+        ) as pool:
+            shards = list(pool.map(collect, seeds))
     return _renumber_trajectories(shards)
 
 
@@ -198,30 +200,24 @@ def _renumber_trajectories(shards: list[TensorDict]) -> TensorDict:
     return torch.cat(out, 0)
 
 
-def _collect_in_workers(make_env, seeds, policy, n, exploration_type) -> list[TensorDict]:
-    """One MultiSyncCollector over ``len(seeds)`` workers; each worker's episodes, in seed order."""
-    probe = make_env(seeds[0])
-    n_envs, horizon = probe.batch_size[0], getattr(probe, "base_env", probe).horizon
-    probe.close()
-    rounds = math.ceil(n / n_envs)
-    frames = n_envs * horizon
-    collector = MultiSyncCollector(
-        [partial(make_env, seed) for seed in seeds],
-        policy,
-        frames_per_batch=[frames] * len(seeds),
-        total_frames=rounds * frames * len(seeds),
-        reset_at_each_iter=True,
-        exploration_type=exploration_type,
-        cat_results="stack",
-        auto_register_policy_transforms=False,
-    )
-    per_worker = [[] for _ in seeds]
+def _one_thread() -> None:
+    """A forked worker's torch runs on one thread (the shards already use the cores)."""
+    torch.set_num_threads(1)
+
+
+def _collect_shard(
+    make_env: Callable[[int], EnvBase],
+    seed: int,
+    *,
+    policy,
+    episodes: int,
+    exploration_type: ExplorationType,
+) -> TensorDict:
+    """One shard: ``episodes`` episodes of ``make_env(seed)``, the env closed afterwards."""
+    env = make_env(seed)
     try:
-        for batch in collector:  # [workers, N, T]
-            for w in range(len(seeds)):
-                episodes = batch[w].clone()
-                episodes.set(VIEW_KEYS.episode_mask, episode_mask(episodes))
-                per_worker[w].append(episodes)
+        return collect_episodes(
+            env, policy, episodes, exploration_type=exploration_type, progress=False
+        )
     finally:
-        collector.shutdown()
-    return [torch.cat(chunks, 0)[:n] for chunks in per_worker]
+        env.close()
