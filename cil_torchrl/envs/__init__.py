@@ -25,6 +25,8 @@ __all__ = [
     "LunarLanderEnv",
     "LunarLanderContinuousEnv",
     "CopycatHighwayEnv",
+    "MergeEnv",
+    "RoundaboutEnv",
     "ENVIRONMENTS",
     "make_env",
 ]
@@ -38,6 +40,8 @@ _LAZY = {
     "LunarLanderEnv": "cil_torchrl.envs.lunar_lander",
     "LunarLanderContinuousEnv": "cil_torchrl.envs.lunar_lander",
     "CopycatHighwayEnv": "cil_torchrl.envs.copycat",
+    "MergeEnv": "cil_torchrl.envs.merge",
+    "RoundaboutEnv": "cil_torchrl.envs.roundabout",
 }
 
 #: command-line name -> environment class name
@@ -50,6 +54,8 @@ ENVIRONMENTS = {
     "lunar-lander": "LunarLanderEnv",
     "lunar-lander-continuous": "LunarLanderContinuousEnv",
     "copycat": "CopycatHighwayEnv",
+    "merge": "MergeEnv",
+    "roundabout": "RoundaboutEnv",
 }
 
 

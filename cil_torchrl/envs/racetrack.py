@@ -76,6 +76,12 @@ from typing import TYPE_CHECKING, Literal
 import numpy as np
 import torch
 
+from cil_torchrl.envs._highway_sims import (
+    CHEAP_OBSERVATION,
+    build_simulators,
+    render_simulator,
+    reset_simulators,
+)
 from cil_torchrl.envs.common import ConfoundedEnv, Variable
 
 if TYPE_CHECKING:  # envs import identify lazily, when a diagram is asked for
@@ -120,7 +126,7 @@ WARNING_LIGHT_SIZE = 1.6
 SIM_CONFIG = {
     "other_vehicles": 0,
     "duration": math.inf,  # the env's horizon, not highway-env's clock, ends episodes
-    "observation": {"type": "Kinematics", "vehicles_count": 1, "features": ["presence"]},
+    "observation": {**CHEAP_OBSERVATION, "features": ["presence"]},
 }
 
 
@@ -324,13 +330,8 @@ class RacetrackEnv(ConfoundedEnv):
             confounding_strength=confounding_strength,
             preset=preset,
         )
-        import highway_env.envs  # imports pygame: only once an env is built
-
         n = self.batch_size.numel()
-        self._sims = [
-            highway_env.envs.RacetrackEnv(config=dict(self.sim_config), render_mode="rgb_array")
-            for _ in range(n)
-        ]
+        self._sims = build_simulators("RacetrackEnv", self.sim_config, n)
         self._w_table = self.warning_probabilities().to(self.device)
         self._weights = torch.tensor([clear, fog_weights], device=self.device)
         ints, floats = torch.zeros(n, dtype=torch.int64), torch.zeros(n)
@@ -514,9 +515,7 @@ class RacetrackEnv(ConfoundedEnv):
         if self.impairment == "episode":
             drunk = (self._rand() < self.d_prob).long()
             st["D"] = torch.where(mask, drunk, st["D"])
-        rows = torch.nonzero(mask).squeeze(1).tolist()
-        for i in rows:
-            self._sims[i].reset(seed=int(seeds[i]))
+        rows = reset_simulators(self._sims, mask, seeds)
         self._read_poses(rows)
         redrawn = ("U", "W", "noise", "expert") + (("D",) if self.impairment == "per_step" else ())
         previous = {k: st[k].clone() for k in redrawn}
@@ -564,13 +563,7 @@ class RacetrackEnv(ConfoundedEnv):
         if isinstance(index, bool) or not isinstance(index, int) or not 0 <= index < n:
             raise ValueError(f"index must be an integer in [0, {n}), got {index!r}")
         sim, st = self._sims[index], self._state
-        if sim.viewer is None:
-            from highway_env.envs.common.graphics import EnvViewer
-
-            sim.viewer = EnvViewer(sim)
-            sim.viewer.enabled = True  # highway-env disables drawing under SDL_VIDEODRIVER=dummy
-        frame = sim.render()
-        sim.enable_auto_render = False  # else the next step would also draw every simulator tick
+        frame = render_simulator(sim)
         if bool(st["U"][index]):
             frame = rendering.fog_haze(frame)
         if bool(st["W"][index]):

@@ -36,13 +36,14 @@ VIEWS = ("truth", "expert", "imitator")
 _DEFAULT_SCALE = 5.5
 
 
-def fog_haze(frame: np.ndarray, opacity: float = 0.45) -> np.ndarray:
-    """Blends a grey haze of mean ``opacity`` over ``frame`` with a fixed, random-free texture."""
+def fog_haze(frame: np.ndarray, opacity: float = 0.45, colour=FOG_COLOUR) -> np.ndarray:
+    """Blends a haze of ``colour`` (grey fog by default) and mean ``opacity`` over ``frame``,
+    with a fixed, random-free texture."""
     h, w = frame.shape[:2]
     y, x = np.mgrid[0:h, 0:w].astype(np.float32)
     texture = np.sin(x / 7.0) * np.cos(y / 5.0) + 0.5 * np.sin((x + 2.0 * y) / 11.0)
     alpha = np.clip(opacity + 0.12 * texture, 0.0, 1.0)[..., None]
-    out = (1.0 - alpha) * frame.astype(np.float32) + alpha * np.asarray(FOG_COLOUR, np.float32)
+    out = (1.0 - alpha) * frame.astype(np.float32) + alpha * np.asarray(colour, np.float32)
     return out.round().astype(np.uint8)
 
 

@@ -23,6 +23,8 @@ GYM_IDS: dict[str, str] = {
     "cil_torchrl/LunarLander-v0": "lunar-lander",
     "cil_torchrl/LunarLanderContinuous-v0": "lunar-lander-continuous",
     "cil_torchrl/CopycatHighway-v0": "copycat",
+    "cil_torchrl/Merge-v0": "merge",
+    "cil_torchrl/Roundabout-v0": "roundabout",
 }
 
 _ENTRY_POINT = "cil_torchrl.interop.gym:ConfoundedGymEnv"

@@ -290,10 +290,10 @@ class ExperimentConfig:
             kwargs["horizon"] = self.horizon
         if "backend" in accepted:
             kwargs.setdefault("backend", self.backend)
-        if (
-            "fog" in kwargs and "fog" not in accepted and "gust" in accepted
-        ):  # the landers' confounder: a gust
-            kwargs["gust"] = kwargs.pop("fog")
+        if "fog" in kwargs and "fog" not in accepted:  # the confounder's mode under its own name
+            alias = next((name for name in CONFOUNDER_MODE_ALIASES if name in accepted), None)
+            if alias is not None:
+                kwargs[alias] = kwargs.pop("fog")
         unknown = sorted(set(kwargs) - set(accepted))
         if unknown:
             raise ValueError(f"{cls.__name__} does not take {unknown}")
@@ -304,6 +304,11 @@ class ExperimentConfig:
         out = dataclasses.asdict(self)
         out["out"] = str(self.out)
         return json.loads(json.dumps(out, default=list))
+
+
+#: what ``fog`` (the ``--fog`` option) is called by the envs whose confounder is not fog: the
+#: landers' gust, the merge / roundabout weather
+CONFOUNDER_MODE_ALIASES = ("gust", "weather")
 
 
 def run_folder(config: ExperimentConfig) -> RunFolder:

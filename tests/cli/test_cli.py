@@ -37,7 +37,10 @@ def test_envs_lists_observed_and_latent_variables(capsys):
         "lunar-lander",
         "lunar-lander-continuous",
         "copycat",
+        "merge",
+        "roundabout",
     }
+    assert rows["merge"]["latent"] == ["R", "U", "Y"] and "W" in rows["roundabout"]["observed"]
     assert (
         rows["lunar-lander"]["observed"] == ["O", "W", "X"] and "K" in rows["copycat"]["observed"]
     )

@@ -13,6 +13,8 @@ FAST_KWARGS = {
     "cil_torchrl/LunarLander-v0": {"horizon": 4},
     "cil_torchrl/LunarLanderContinuous-v0": {"horizon": 4},
     "cil_torchrl/CopycatHighway-v0": {"horizon": 3},
+    "cil_torchrl/Merge-v0": {"horizon": 3},
+    "cil_torchrl/Roundabout-v0": {"horizon": 3},
 }
 
 
