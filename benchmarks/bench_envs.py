@@ -15,6 +15,7 @@ the expert in the same run, and report ``ratio`` = torch frames/s over highway-e
     python benchmarks/bench_envs.py --torch --threads 1 2
     python benchmarks/bench_envs.py --racetrack --mnist tests/data/mnist
     python benchmarks/bench_envs.py --lander --repeats 3
+    python benchmarks/bench_envs.py --roads --frames 400 --repeats 2
 """
 
 from __future__ import annotations
@@ -42,6 +43,7 @@ __all__ = [
     "torch_rows",
     "racetrack_rows",
     "lander_rows",
+    "road_rows",
     "mnist_rows",
     "RESULTS",
 ]
@@ -350,6 +352,60 @@ def lander_rows(n: int, frames: int, repeats: int) -> list[dict]:
     return rows
 
 
+def _raw_road_run(task: str, n: int, frames: int) -> Callable[[], int]:
+    """``n`` raw highway-env ``task`` simulators (the envs' configuration) stepped in turn with
+    IDLE, each reset when highway-env ends its episode."""
+    from cil_torchrl.envs._highway_sims import build_simulators
+
+    sims = build_simulators(task, {}, n)
+    for i, sim in enumerate(sims):
+        sim.reset(seed=i)
+    seed = [n]
+
+    def run() -> int:
+        for _ in range(max(frames // n, 1)):
+            for sim in sims:
+                _, _, terminated, _, _ = sim.step(1)
+                if terminated:
+                    seed[0] += 1
+                    sim.reset(seed=seed[0])
+        return max(frames // n, 1) * n
+
+    return run
+
+
+def road_rows(n: int, frames: int, repeats: int) -> list[dict]:
+    """MergeEnv and RoundaboutEnv (``N = n`` simulators, the expert acting) next to ``n`` raw
+    highway-env simulators of the same task, interleaved in the same run; ``overhead_in_run`` is
+    the time outside highway-env's ``reset`` / ``step`` over the time inside them, within the
+    env's own rollout (insensitive to the load of a shared machine)."""
+    from cil_torchrl.envs import MergeEnv, RoundaboutEnv
+
+    envs, runs = {}, {}
+    for cls in (MergeEnv, RoundaboutEnv):
+        raw = f"{cls.task} raw step (highway-env, IDLE) N={n}"
+        env = cls(batch_size=[n], seed=0)
+        envs[f"{cls.__name__} N={n}"] = (env, raw)
+        runs[raw] = _raw_road_run(cls.task, n, frames)
+        runs[f"{cls.__name__} N={n}"] = _expert_run(env, frames)
+    best = best_of_rounds(runs, repeats)
+    rows = []
+    for name, (env, raw) in envs.items():
+        total, inside = _time_inside_simulator(env.simulators, runs[name])
+        rows.append({"name": raw, "frames_per_s": best[raw]})
+        rows.append(
+            {
+                "name": name,
+                "frames_per_s": best[name],
+                "baseline": raw,
+                "overhead": best[raw] / best[name] - 1.0,
+                "overhead_in_run": total / inside - 1.0,
+            }
+        )
+        env.close()
+    return rows
+
+
 def mnist_rows(root: str, episodes: int, repeats: int) -> list[dict]:
     """MNISTDigitsEnv: expert episodes per second in one batch (one step each)."""
     from cil_torchrl.envs import MNISTDigitsEnv
@@ -384,6 +440,10 @@ def main() -> None:
     )
     parser.add_argument("--lander-n", type=int, default=8)
     parser.add_argument(
+        "--roads", action="store_true", help="benchmark merge and roundabout (N=--roads-n)"
+    )
+    parser.add_argument("--roads-n", type=int, default=8)
+    parser.add_argument(
         "--mnist",
         default=None,
         metavar="ROOT",
@@ -402,11 +462,14 @@ def main() -> None:
         rows += racetrack_rows(max(args.frames, 200), args.repeats)
     if args.lander:
         rows += lander_rows(args.lander_n, max(args.frames, 2000), args.repeats)
+    if args.roads:
+        rows += road_rows(args.roads_n, args.frames, args.repeats)
     if args.mnist:
         rows += mnist_rows(args.mnist, 20_000, args.repeats)
     if not rows:
         parser.error(
-            "choose at least one group of rows (--highway, --torch, --racetrack, --lander, --mnist ROOT)"
+            "choose at least one group of rows (--highway, --torch, --racetrack, --lander, --roads, "
+            "--mnist ROOT)"
         )
     record_rows(rows)
     for r in rows:
