@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import doctest
+import json
 import math
 import subprocess
 import sys
@@ -19,6 +20,7 @@ from torchrl.envs.utils import check_env_specs
 import cil_torchrl.envs._signalled_road as road_module
 import cil_torchrl.envs.merge as merge_module
 import cil_torchrl.envs.roundabout as roundabout_module
+from cil_torchrl.cli import main
 from cil_torchrl.envs import ENVIRONMENTS, MergeEnv, RoundaboutEnv, make_env
 from cil_torchrl.envs._highway_scm import warning_table
 from cil_torchrl.envs._signalled_road import FASTER, LANE_LEFT, LANE_RIGHT
@@ -381,3 +383,22 @@ def test_experiment_settings_map_fog_to_the_weather():
 def test_doctests(module):
     result = doctest.testmod(module, optionflags=doctest.ELLIPSIS)
     assert result.failed == 0 and result.attempted >= 2
+
+
+@pytest.mark.parametrize("name", ["merge", "roundabout"])
+def test_experiment_and_certify_commands_run(name, tmp_path):
+    out = tmp_path / "run"
+    code = main(["experiment", name, "--horizon", "3", "--episodes", "4", "--eval-episodes", "4",
+                 "--seeds", "1", "--num-envs", "2", "--epochs", "1", "--window", "1",
+                 "--fog", "markov", "--logger", "none", "--out", str(out), "--no-progress"])  # fmt: skip
+    assert code == 0
+    results = json.loads((out / "results.json").read_text())
+    assert results["z_sets"]["X2"] == ["O2"] and results["preset"] == "confounded"
+    assert results["config"]["env_kwargs"] == {"fog": "markov"}
+    cert = tmp_path / "cert"
+    code = main(["certify", name, "--horizon", "3", "--episodes", "4", "--eval-episodes", "4",
+                 "--num-envs", "2", "--out", str(cert), "--no-progress"])  # fmt: skip
+    assert code == 0
+    certificate = json.loads((cert / "certificate.json").read_text())["certificate"]
+    assert set(certificate) >= {"first_order", "oracle_causal", "oracle_naive", "oracle_gap"}
+    assert certificate["cue"] == "R" and certificate["episodes"] == 4
