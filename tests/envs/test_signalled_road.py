@@ -390,7 +390,8 @@ def test_experiment_and_certify_commands_run(name, tmp_path):
     out = tmp_path / "run"
     code = main(["experiment", name, "--horizon", "3", "--episodes", "4", "--eval-episodes", "4",
                  "--seeds", "1", "--num-envs", "2", "--epochs", "1", "--window", "1",
-                 "--fog", "markov", "--logger", "none", "--out", str(out), "--no-progress"])  # fmt: skip
+                 "--fog", "markov", "--logger", "none", "--out", str(out),
+                 "--no-progress"])  # fmt: skip
     assert code == 0
     results = json.loads((out / "results.json").read_text())
     assert results["z_sets"]["X2"] == ["O2"] and results["preset"] == "confounded"
