@@ -35,7 +35,7 @@ from cil_torchrl.envs.copycat import agreement, lock_in_rate
 from cil_torchrl.evaluation import mean_ci95, paired_gap
 from cil_torchrl.pipeline import EVAL_SEED_OFFSET, identify_env
 from cil_torchrl.pipeline.collect import collect_episodes, episode_returns
-from cil_torchrl.pipeline.methods import TrainContext, get_method
+from cil_torchrl.pipeline.methods import TrainContext, TrainSettings, get_method
 from cil_torchrl.transforms import VIEW_KEYS, AdjustmentSetTransform, learner_steps
 
 VIEWS = ("Z", "Z+K", "now", "now+K")
@@ -130,8 +130,7 @@ def main() -> None:
     parser.add_argument("--run", type=int, default=5, help="SLOWERs in a row counted as lock-in")
     args = parser.parse_args()
     setup(args.threads)
-    settings = {"epochs": 100, "batch_size": 256, "lr": 1e-3, "hidden": (128, 128), "shared": True, "patience": 10,
-                "progress": args.progress}  # fmt: skip
+    settings = TrainSettings(progress=args.progress)
     start = time.perf_counter()
     per_seed = [run_seed(seed, args, settings) for seed in range(args.seeds)]
     result = {"args": {k: v for k, v in vars(args).items() if k != "out"} | {"out": str(args.out)},

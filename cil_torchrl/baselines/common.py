@@ -14,12 +14,14 @@ from typing import Any
 
 import torch
 from tensordict import TensorDict, TensorDictBase
-from tensordict.nn import InteractionType, TensorDictModule, TensorDictSequential
+from tensordict.nn import TensorDictModule, TensorDictSequential
 from torch import nn
 from torchrl.data import Bounded, Categorical
 from torchrl.envs import EnvBase
 from torchrl.modules import MLP, NormalParamExtractor, ProbabilisticActor, TanhNormal, ValueOperator
 
+from cil_torchrl.policies.bc import ActionHead, probabilistic_actor
+from cil_torchrl.policies.networks import ViewInput
 from cil_torchrl.transforms import VIEW_KEYS, ViewKeys, learner_steps
 
 __all__ = [
@@ -127,15 +129,10 @@ class LearnerView:
 
 def _policy_input(view: LearnerView) -> TensorDictModule:
     """observation ⊕ float(mask) ⊕ step_count / horizon  ->  ``"policy_input"``."""
-    horizon = float(view.horizon)
-
-    def encode(observation: torch.Tensor, mask: torch.Tensor, step: torch.Tensor) -> torch.Tensor:
-        return torch.cat(
-            [observation, mask.to(observation.dtype), step.to(observation.dtype) / horizon], -1
-        )
-
     return TensorDictModule(
-        encode, in_keys=list(view.keys.network_inputs), out_keys=[POLICY_INPUT_KEY]
+        ViewInput(view.features, view.horizon),
+        in_keys=list(view.keys.network_inputs),
+        out_keys=[POLICY_INPUT_KEY],
     )
 
 
@@ -165,37 +162,34 @@ def make_actor(env: EnvBase, *, hidden: int = 64, depth: int = 2) -> Probabilist
         torch.Size([2, 4])
     """
     view = LearnerView.of(env)
-    in_features = 2 * view.features + 1
+    encoder = _policy_input(view)
+    in_features = encoder.module.out_features
     if view.discrete:
         net = MLP(
             in_features=in_features, out_features=view.num_actions, depth=depth, num_cells=hidden
         )
-        head = TensorDictModule(net, in_keys=[POLICY_INPUT_KEY], out_keys=["logits"])
-        return ProbabilisticActor(
-            TensorDictSequential(_policy_input(view), head),
-            in_keys=["logits"],
-            out_keys=[view.keys.action],
-            spec=env.action_spec,
-            distribution_class=torch.distributions.Categorical,
-            return_log_prob=True,
-            default_interaction_type=InteractionType.RANDOM,
+        head = ActionHead(
+            view.num_actions, ["logits"], None, torch.distributions.Categorical, {}, False
         )
-    net = nn.Sequential(
-        MLP(
-            in_features=in_features, out_features=2 * view.action_dim, depth=depth, num_cells=hidden
-        ),
-        NormalParamExtractor(),
-    )
-    head = TensorDictModule(net, in_keys=[POLICY_INPUT_KEY], out_keys=["loc", "scale"])
-    return ProbabilisticActor(
-        TensorDictSequential(_policy_input(view), head),
-        in_keys=["loc", "scale"],
-        out_keys=[view.keys.action],
+    else:
+        net = nn.Sequential(
+            MLP(
+                in_features=in_features,
+                out_features=2 * view.action_dim,
+                depth=depth,
+                num_cells=hidden,
+            ),
+            NormalParamExtractor(),
+        )
+        bounds = {"low": view.action_low, "high": view.action_high}
+        head = ActionHead(2 * view.action_dim, ["loc", "scale"], None, TanhNormal, bounds, False)
+    return probabilistic_actor(
+        TensorDictSequential(encoder, TensorDictModule(net, [POLICY_INPUT_KEY], head.dist_keys)),
+        None,
+        head,
+        action_key=view.keys.action,
         spec=env.action_spec,
-        distribution_class=TanhNormal,
-        distribution_kwargs={"low": view.action_low, "high": view.action_high},
         return_log_prob=True,
-        default_interaction_type=InteractionType.RANDOM,
     )
 
 
@@ -213,8 +207,11 @@ def make_critic(env: EnvBase, *, hidden: int = 64, depth: int = 2) -> TensorDict
         torch.Size([2, 1])
     """
     view = LearnerView.of(env)
-    net = MLP(in_features=2 * view.features + 1, out_features=1, depth=depth, num_cells=hidden)
-    return TensorDictSequential(_policy_input(view), ValueOperator(net, in_keys=[POLICY_INPUT_KEY]))
+    encoder = _policy_input(view)
+    net = MLP(
+        in_features=encoder.module.out_features, out_features=1, depth=depth, num_cells=hidden
+    )
+    return TensorDictSequential(encoder, ValueOperator(net, in_keys=[POLICY_INPUT_KEY]))
 
 
 @dataclasses.dataclass

@@ -44,6 +44,7 @@ from cil_torchrl.baselines.common import (
     validate_expert_steps,
 )
 from cil_torchrl.baselines.ppo import PPOConfig, run_ppo
+from cil_torchrl.policies.networks import ViewInput
 
 __all__ = [
     "GAILConfig",
@@ -122,6 +123,12 @@ class GAILDiscriminatorInput(TensorDictModuleBase):
         super().__init__()
         self.view = view
         self.in_keys = [view.keys.observation, view.keys.mask, view.keys.action]
+        self.encoder = ViewInput(view.features)
+
+    @property
+    def observation_features(self) -> int:
+        """Width of ``"discriminator_observation"``."""
+        return self.encoder.out_features
 
     @property
     def action_features(self) -> int:
@@ -131,10 +138,7 @@ class GAILDiscriminatorInput(TensorDictModuleBase):
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         keys = self.view.keys
         obs = tensordict.get(keys.observation)
-        tensordict.set(
-            DISCRIMINATOR_OBSERVATION_KEY,
-            torch.cat([obs, tensordict.get(keys.mask).to(obs.dtype)], -1),
-        )
+        tensordict.set(DISCRIMINATOR_OBSERVATION_KEY, self.encoder(obs, tensordict.get(keys.mask)))
         action = tensordict.get(keys.action)
         if self.view.discrete:
             encoded = nn.functional.one_hot(action, self.view.num_actions).to(obs.dtype)
@@ -203,7 +207,9 @@ def make_gail_discriminator(env: EnvBase, *, hidden: int = 64, depth: int = 2) -
     """
     view = LearnerView.of(env)
     encoder = GAILDiscriminatorInput(view)
-    net = GAILDiscriminator(2 * view.features, encoder.action_features, hidden=hidden, depth=depth)
+    net = GAILDiscriminator(
+        encoder.observation_features, encoder.action_features, hidden=hidden, depth=depth
+    )
     return TensorDictModule(
         net,
         in_keys=[DISCRIMINATOR_OBSERVATION_KEY, DISCRIMINATOR_ACTION_KEY],

@@ -8,6 +8,7 @@ entries or dicts, so the pipeline composes it after its interventional rollouts.
 * :mod:`~cil_torchrl.evaluation.plots` — the paper's figures (Fig. 8-11, 13) as PNG files;
 * :mod:`~cil_torchrl.evaluation.logging` — TorchRL loggers (wandb offline by default, CSV,
   TensorBoard) and a :class:`Dashboard` for tables, histograms, images and config;
+* :mod:`~cil_torchrl.evaluation.results` — the typed results schema and its one builder;
 * :mod:`~cil_torchrl.evaluation.report` — ``results.json`` (validated), ``summary.md`` and a
   terminal table;
 * :mod:`~cil_torchrl.evaluation.certificate` — the bias certificate: oracle (perfectly fitted)
@@ -65,6 +66,15 @@ from cil_torchrl.evaluation.report import (
     write_results,
     write_summary,
 )
+from cil_torchrl.evaluation.results import (
+    ROUTES,
+    Identification,
+    Interval,
+    MethodResult,
+    Results,
+    ViewRecord,
+    build_results,
+)
 
 __all__ = [
     # metrics
@@ -95,6 +105,14 @@ __all__ = [
     "make_logger",
     "evaluation_scalars",
     "Dashboard",
+    # results schema
+    "ROUTES",
+    "Interval",
+    "MethodResult",
+    "ViewRecord",
+    "Identification",
+    "Results",
+    "build_results",
     # report
     "REQUIRED_METHODS",
     "CERTIFICATE_ESTIMATES",

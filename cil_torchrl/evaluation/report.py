@@ -69,6 +69,8 @@ CERTIFICATE_ESTIMATES = ("first_order", "oracle_causal", "oracle_naive", "oracle
 PI_BACKDOOR = "π-backdoor imitator"
 NOT_PI_BACKDOOR = "not a π-backdoor imitator"
 RESULTS_FILENAME = "results.json"
+#: the identification routes (``results["identification"]["route"]``)
+_ROUTES = ("pi-backdoor", "surrogate")
 SUMMARY_FILENAME = "summary.md"
 
 
@@ -184,7 +186,16 @@ def validate_results(results: Mapping[str, Any]) -> None:
     """
     if not isinstance(results, Mapping):
         raise ValueError(f"results must be a mapping, got {type(results).__name__}")
-    required = ("env", "horizon", "episodes", "seeds", "z_sets", *REQUIRED_METHODS)
+    identification = results.get("identification")
+    route = identification.get("route") if isinstance(identification, Mapping) else None
+    if identification is not None and "route" in identification and route not in _ROUTES:
+        raise ValueError(
+            f"results['identification']['route'] must be one of {_ROUTES}, got {route!r}"
+        )
+    # z_sets: what a π-backdoor learner receives (files written before routes were recorded are
+    # π-backdoor ones); the surrogate route hands no adjustment set to a learner
+    sets = () if route == "surrogate" else ("z_sets",)
+    required = ("env", "horizon", "episodes", "seeds", *sets, *REQUIRED_METHODS)
     missing = [key for key in required if key not in results]
     if missing:
         raise ValueError(f"results is missing {', '.join(map(repr, missing))}")
@@ -204,7 +215,7 @@ def validate_results(results: Mapping[str, Any]) -> None:
         )
     if len(set(seeds)) != len(seeds):
         raise ValueError(f"results['seeds'] has repeated seeds: {list(seeds)!r}")
-    z_sets = results["z_sets"]
+    z_sets = results.get("z_sets", {})
     if not isinstance(z_sets, Mapping):
         raise ValueError(
             f"results['z_sets'] must map action nodes to sets of nodes, got {type(z_sets).__name__}"
@@ -441,7 +452,19 @@ def format_table(results: Mapping[str, Any]) -> str:
 
 
 def _view_lines(results: Mapping[str, Any]) -> list[str]:
-    """The summary's sets section: the causal view's verdict, then each received set."""
+    """The summary's sets section: the causal view's verdict, then each received set (the
+    surrogate route: the surrogate and its identification formula instead)."""
+    identification = results.get("identification")
+    if isinstance(identification, Mapping) and identification.get("route") == "surrogate":
+        surrogate = ", ".join(identification.get("surrogate", ())) or "none"
+        return [
+            "## Identification: imitation surrogate (no π-backdoor set exists)",
+            "",
+            f"- surrogate S: {{{surrogate}}}",
+            f"- P(s | do(x)) by the {identification.get('formula_kind', '')} formula: "
+            f"`{identification.get('formula', '')}`",
+            f"- {identification.get('reason', '')}",
+        ]
     view = results.get("view")
     checks = view.get("actions", {}) if isinstance(view, Mapping) else {}
     lines = []

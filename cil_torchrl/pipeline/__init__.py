@@ -21,7 +21,14 @@ from cil_torchrl.pipeline.experiment import (
     run_experiment,
     view_record,
 )
-from cil_torchrl.pipeline.methods import METHODS, Method, TrainContext, TrainedPolicy, get_method
+from cil_torchrl.pipeline.methods import (
+    METHODS,
+    Method,
+    TrainContext,
+    TrainedPolicy,
+    TrainSettings,
+    get_method,
+)
 from cil_torchrl.transforms import (
     learner_steps,
 )  # re-exported: the pipeline's way from episodes to fit data
@@ -43,6 +50,7 @@ __all__ = [
     "METHODS",
     "Method",
     "TrainContext",
+    "TrainSettings",
     "TrainedPolicy",
     "get_method",
     "learner_steps",

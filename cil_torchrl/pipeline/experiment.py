@@ -50,10 +50,14 @@ from cil_torchrl.evaluation import (
     NOT_PI_BACKDOOR,
     PI_BACKDOOR,
     Dashboard,
+    Identification,
+    MethodResult,
+    Results,
     action_histogram,
     action_variation,
     aggregate_returns,
     binned_histogram,
+    build_results,
     certify,
     confusion_matrix,
     continuous_action_variation,
@@ -73,7 +77,7 @@ from cil_torchrl.evaluation import (
 from cil_torchrl.identify import find_pi_backdoor, find_sequential_pi_backdoor
 from cil_torchrl.pipeline.collect import collect_episodes, episode_returns
 from cil_torchrl.pipeline.dataset import ExpertDataset
-from cil_torchrl.pipeline.methods import TrainContext, get_method
+from cil_torchrl.pipeline.methods import TrainContext, TrainSettings, get_method
 from cil_torchrl.pipeline.runs import RunCache, RunFolder, config_hash, temporary_sibling
 from cil_torchrl.policies import IMITATORS, sequence_env_transforms
 from cil_torchrl.transforms import (
@@ -189,14 +193,14 @@ class ExperimentConfig:
     backend: str = "torch"
     methods: Sequence[str] | None = None
     num_envs: int = 64
-    epochs: int = 100
-    batch_size: int = 256
-    lr: float = 1e-3
-    hidden: Sequence[int] = (128, 128)
-    shared: bool = True
-    patience: int = 10
-    imitator: str = "mlp"
-    sequence_batch_size: int = 16
+    epochs: int = TrainSettings.epochs
+    batch_size: int = TrainSettings.batch_size
+    lr: float = TrainSettings.lr
+    hidden: Sequence[int] = TrainSettings.hidden
+    shared: bool = TrainSettings.shared
+    patience: int = TrainSettings.patience
+    imitator: str = TrainSettings.imitator
+    sequence_batch_size: int = TrainSettings.sequence_batch_size
     view: str = "minimal"
     window: int | None = None
     allow_invalid_view: bool = False
@@ -299,6 +303,21 @@ class ExperimentConfig:
             raise ValueError(f"{cls.__name__} does not take {unknown}")
         return kwargs
 
+    def train_settings(self) -> TrainSettings:
+        """The trainers' settings of this configuration."""
+        return TrainSettings(
+            epochs=self.epochs,
+            batch_size=self.batch_size,
+            lr=self.lr,
+            hidden=tuple(self.hidden),
+            shared=self.shared,
+            patience=self.patience,
+            imitator=self.imitator,
+            sequence_batch_size=self.sequence_batch_size,
+            baseline=dict(self.baseline_options),
+            progress=self.progress,
+        )
+
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready settings."""
         out = dataclasses.asdict(self)
@@ -318,6 +337,16 @@ def identify_env(env) -> Any:
     if env.is_single_step:
         return find_pi_backdoor(diagram, actions[0], env.outcome_node())
     return find_sequential_pi_backdoor(diagram, actions, env.outcome_node())
+
+
+def identification_record(env, result) -> Identification:
+    """The ``results.json`` identification entry of the π-backdoor route for ``env``."""
+    return {
+        "route": "pi-backdoor",
+        "criterion": "π-backdoor" if env.is_single_step else "sequential π-backdoor",
+        "imitable": bool(result.imitable),
+        "reason": result.reason,
+    }
 
 
 def build_views(
@@ -490,18 +519,7 @@ def _run_seed(
         config, make_env, eval_seed, config.eval_episodes, cache, f"seed {seed}: expert eval"
     )
     run.returns["expert"], run.actions["expert"] = _rollout_record(expert_eval, split)
-    settings = {
-        "epochs": config.epochs,
-        "batch_size": config.batch_size,
-        "lr": config.lr,
-        "hidden": tuple(config.hidden),
-        "shared": config.shared,
-        "patience": config.patience,
-        "progress": progress,
-        "imitator": config.imitator,
-        "sequence_batch_size": config.sequence_batch_size,
-        "baseline": dict(config.baseline_options),
-    }
+    settings = config.train_settings()
     used = {get_method(name).view for name in config.methods}
     # each view of the expert data (for fitting) and of the held-out expert episodes (for the
     # confusion matrices) is computed once, however many methods share it
@@ -573,23 +591,16 @@ def _result_keys(methods: Sequence[str]) -> dict[str, str]:
 
 
 def _aggregate(
-    config: ExperimentConfig, env, runs: list[_SeedRun], record: Mapping[str, Any], elapsed: float
-) -> dict[str, Any]:
+    config: ExperimentConfig,
+    env,
+    runs: list[_SeedRun],
+    identification: Identification,
+    record: Mapping[str, Any],
+    elapsed: float,
+    certificate: Mapping[str, Any] | None = None,
+) -> Results:
     action_var = env.action
     keys = _result_keys(config.methods)
-    results: dict[str, Any] = {
-        "env": config.env,
-        "horizon": env.horizon,
-        "episodes": config.episodes,
-        "eval_episodes": config.eval_episodes,
-        "seeds": list(config.seeds),
-        "eval_seeds": [EVAL_SEED_OFFSET + s for s in config.seeds],
-        "confounding_strength": config.strength,
-        "preset": config.preset,
-        **record,
-        "config": config.to_dict(),
-        "wall_time_s": elapsed,
-    }
     pooled = {}
     for name in keys:
         actions = torch.cat(
@@ -598,6 +609,7 @@ def _aggregate(
         mask = torch.cat([r.actions[name][1].reshape(-1) for r in runs])
         pooled[name] = (actions, mask, [r.actions[name][2] for r in runs])
     expert_hist = _histogram(action_var, pooled["expert"][0], pooled["expert"][1])
+    methods: dict[str, MethodResult] = {}
     for name, key in keys.items():
         stats = aggregate_returns(
             [r.returns[name] for r in runs], over="episodes" if name == "expert" else "seeds"
@@ -626,14 +638,29 @@ def _aggregate(
                 stats["w_variation"] = continuous_action_variation(
                     actions.reshape(w.shape[0], -1)[:, 0], w, mask=mask
                 )
-        results[key] = stats
+        methods[key] = stats
     per_seed = {
         view: torch.stack([r.returns[name].mean() for r in runs])
         for name, view in keys.items()
         if view in ("causal", "naive")
     }
-    results["gap"] = paired_gap(per_seed["causal"], per_seed["naive"])
-    return results
+    return build_results(
+        env=config.env,
+        horizon=env.horizon,
+        episodes=config.episodes,
+        eval_episodes=config.eval_episodes,
+        seeds=config.seeds,
+        eval_seeds=[EVAL_SEED_OFFSET + s for s in config.seeds],
+        strength=config.strength,
+        preset=config.preset,
+        identification=identification,
+        view=record,
+        certificate=certificate,
+        config=config.to_dict(),
+        wall_time_s=elapsed,
+        methods=methods,
+        gap=paired_gap(per_seed["causal"], per_seed["naive"]),
+    )
 
 
 def _plots(
@@ -776,10 +803,10 @@ def run_experiment(
             )
             _log_history(dash, seed, run)
             runs.append(run)
-        results = _aggregate(config, probe, runs, record, time.perf_counter() - start)
+        certificate = None
         if config.certificate and probe.cue is not None:
             seed = config.seeds[0]
-            results["certificate"] = certify(
+            certificate = certify(
                 make_env,
                 episodes=config.episodes,
                 eval_episodes=config.eval_episodes,
@@ -787,7 +814,6 @@ def run_experiment(
                 eval_seed=EVAL_SEED_OFFSET + seed,
                 progress=config.progress,
             ).to_dict()
-            results["wall_time_s"] = time.perf_counter() - start
             dash.log_table(
                 "certificate",
                 [
@@ -797,10 +823,13 @@ def run_experiment(
                         "ci95_lo": v["ci95"][0],
                         "ci95_hi": v["ci95"][1],
                     }
-                    for key, v in results["certificate"].items()
+                    for key, v in certificate.items()
                     if isinstance(v, Mapping)
                 ],
             )
+        identification = identification_record(probe, result)
+        elapsed = time.perf_counter() - start
+        results = _aggregate(config, probe, runs, identification, record, elapsed, certificate)
         results["config_hash"] = folder.hash
         folder.publish(  # results.json last: the run is complete
             dash,

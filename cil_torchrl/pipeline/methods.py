@@ -27,7 +27,7 @@ from cil_torchrl.policies import (
     make_sequence_actor,
 )
 
-__all__ = ["Method", "TrainContext", "TrainedPolicy", "METHODS", "get_method"]
+__all__ = ["Method", "TrainContext", "TrainSettings", "TrainedPolicy", "METHODS", "get_method"]
 
 View = Literal["causal", "naive"]
 
@@ -65,8 +65,48 @@ class TrainContext:
     make_env: Callable[[], EnvBase]
 
 
+@dataclasses.dataclass(frozen=True)
+class TrainSettings:
+    """What the trainers read: the one place their defaults live.
+
+    :class:`~cil_torchrl.pipeline.ExperimentConfig` takes its training defaults from here.
+
+    Attributes:
+        epochs, batch_size, lr, patience: BC optimisation (Adam; early stopping on held-out
+            expert steps); ``batch_size`` counts steps.
+        hidden: BC hidden widths (a sequence imitator: ``hidden[0]`` is the recurrent width).
+        shared: one BC network with a step embedding (``True``) or one head per step.
+        imitator: the BC network (:data:`~cil_torchrl.policies.IMITATORS`).
+        sequence_batch_size: episodes per minibatch of a sequence imitator.
+        gan_hidden, gan_epochs, gan_batch_size: the conditional GAN's (reference values).
+        baseline: budget options of the TorchRL baselines (``{"frames": 20000}``).
+        progress: progress bars.
+
+    Examples:
+        >>> TrainSettings().epochs, TrainSettings(epochs=3).hidden
+        (100, (128, 128))
+    """
+
+    epochs: int = 100
+    batch_size: int = 256
+    lr: float = 1e-3
+    hidden: tuple[int, ...] = (128, 128)
+    shared: bool = True
+    patience: int = 10
+    imitator: str = "mlp"
+    sequence_batch_size: int = 16
+    gan_hidden: int = 32
+    gan_epochs: int = 60
+    gan_batch_size: int = 64
+    baseline: Mapping[str, Any] = dataclasses.field(default_factory=dict)
+    progress: bool = True
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "hidden", tuple(self.hidden))
+
+
 #: trainer(context, steps, settings, seed) -> TrainedPolicy
-Trainer = Callable[[TrainContext, TensorDictBase, Mapping[str, Any], int], TrainedPolicy]
+Trainer = Callable[[TrainContext, TensorDictBase, TrainSettings, int], TrainedPolicy]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -91,44 +131,47 @@ class Method:
     imitators: tuple[str, ...] = ("mlp",)
 
 
-def _train_bc(context: TrainContext, steps, settings, seed) -> TrainedPolicy:
-    imitator = settings.get("imitator", "mlp")
-    hidden = tuple(settings.get("hidden", (128, 128)))
-    if imitator != "mlp":  # a sequence imitator on whole episodes of the step view
-        return _train_sequence_bc(context, steps, settings, seed, imitator, hidden)
+def _train_bc(context: TrainContext, steps, settings: TrainSettings, seed) -> TrainedPolicy:
+    if settings.imitator != "mlp":  # a sequence imitator on whole episodes of the step view
+        return _train_sequence_bc(context, steps, settings, seed)
     actor = make_bc_actor(
         context.view.observation_size,
         context.action,
         context.horizon,
-        shared=settings.get("shared", True),
-        hidden=hidden,
+        shared=settings.shared,
+        hidden=settings.hidden,
         keys=context.view.keys,
         allow_empty_view=True,  # the views come from a verified imitable result: empty sets are valid ones
     )
     fit = fit_bc(
-        actor, steps, seed=seed, keys=context.view.keys, **_fit_options(settings, "batch_size", 256)
+        actor,
+        steps,
+        seed=seed,
+        keys=context.view.keys,
+        **_fit_options(settings, settings.batch_size),
     )
     return TrainedPolicy(
         actor, fit.history, {"epochs": fit.epochs, "best_epoch": fit.best_epoch, "imitator": "mlp"}
     )
 
 
-def _fit_options(settings, batch_key: str, batch_default: int) -> dict:
-    """The optimisation settings both BC trainers read, with the fitting functions' defaults;
-    ``batch_key`` names the minibatch size (steps for the MLP, episodes for a sequence model)."""
+def _fit_options(settings: TrainSettings, batch_size: int) -> dict:
+    """The optimisation settings both BC trainers read; ``batch_size`` counts steps for the MLP,
+    episodes for a sequence model."""
     return {
-        "epochs": settings.get("epochs", 100),
-        "batch_size": settings.get(batch_key, batch_default),
-        "lr": settings.get("lr", 1e-3),
-        "patience": settings.get("patience", 10),
-        "progress": settings.get("progress", True),
+        "epochs": settings.epochs,
+        "batch_size": batch_size,
+        "lr": settings.lr,
+        "patience": settings.patience,
+        "progress": settings.progress,
     }
 
 
 def _train_sequence_bc(
-    context: TrainContext, episodes, settings, seed, cell: str, hidden
+    context: TrainContext, episodes, settings: TrainSettings, seed
 ) -> TrainedPolicy:
     """The first hidden width is the recurrent state's, the others the head's."""
+    cell, hidden = settings.imitator, settings.hidden
     actor = make_sequence_actor(
         context.view.observation_size,
         context.action,
@@ -143,15 +186,15 @@ def _train_sequence_bc(
         episodes,
         seed=seed,
         keys=context.view.keys,
-        **_fit_options(settings, "sequence_batch_size", 16),
+        **_fit_options(settings, settings.sequence_batch_size),
     )
     return TrainedPolicy(
         actor, fit.history, {"epochs": fit.epochs, "best_epoch": fit.best_epoch, "imitator": cell}
     )
 
 
-def _train_gan(context: TrainContext, steps, settings, seed) -> TrainedPolicy:
-    hidden = settings.get("gan_hidden", 32)
+def _train_gan(context: TrainContext, steps, settings: TrainSettings, seed) -> TrainedPolicy:
+    hidden = settings.gan_hidden
     size, keys = context.view.observation_size, context.view.keys
     actor = make_gan_actor(size, context.action, hidden=hidden, keys=keys)
     discriminator = make_gan_discriminator(size, context.action, hidden=hidden, keys=keys)
@@ -159,10 +202,10 @@ def _train_gan(context: TrainContext, steps, settings, seed) -> TrainedPolicy:
         actor,
         discriminator,
         steps,
-        epochs=settings.get("gan_epochs", 60),
-        batch_size=settings.get("gan_batch_size", 64),
+        epochs=settings.gan_epochs,
+        batch_size=settings.gan_batch_size,
         seed=seed,
-        progress=settings.get("progress", True),
+        progress=settings.progress,
         keys=keys,
     )
     return TrainedPolicy(actor, fit.history, {"epochs": fit.epochs, "best_epoch": fit.best_epoch})
@@ -171,13 +214,13 @@ def _train_gan(context: TrainContext, steps, settings, seed) -> TrainedPolicy:
 def _baseline_trainer(baseline) -> Trainer:
     """Adapts a :class:`~cil_torchrl.baselines.BaselineMethod` (on-policy, in the view env)."""
 
-    def train(context: TrainContext, steps, settings, seed) -> TrainedPolicy:
+    def train(context: TrainContext, steps, settings: TrainSettings, seed) -> TrainedPolicy:
         env = context.make_env()
-        options = {"seed": seed, **settings.get("baseline", {})}
+        options = {"seed": seed, **settings.baseline}
         result = baseline.fit(
             env,
             steps if baseline.uses_expert else None,
-            progress=settings.get("progress", True),
+            progress=settings.progress,
             **options,
         )
         env.close()

@@ -32,14 +32,17 @@ from tqdm.auto import tqdm
 from cil_torchrl.envs import MNISTDigitsEnv
 from cil_torchrl.envs.mnist_data import load_mnist
 from cil_torchrl.evaluation import (
+    MethodResult,
+    Results,
     aggregate_returns,
+    build_results,
     l1_distance,
     load_results,
     paired_gap,
     plot_histograms,
     plot_returns,
 )
-from cil_torchrl.identify import find_imitation_surrogate
+from cil_torchrl.identify import FrontDoorFormula, find_imitation_surrogate
 from cil_torchrl.pipeline.experiment import EVAL_SEED_OFFSET
 from cil_torchrl.pipeline.runs import RunCache, RunFolder, config_hash
 
@@ -310,8 +313,8 @@ def run_mnist_experiment(
             estimates.append(run["estimate"])
             for name in runs:
                 runs[name].append(run[name])
-        results = _aggregate(settings, surrogate, exact, estimates, runs)
-        results["wall_time_s"] = time.perf_counter() - start
+        elapsed = time.perf_counter() - start
+        results = _aggregate(settings, surrogate, exact, estimates, runs, elapsed)
         results["config_hash"] = folder.hash
         folder.publish(dash, results, partial(_plots, results=results))
     return results
@@ -384,27 +387,11 @@ def _aggregate(
     exact: Mapping[str, Any],
     estimates: list[dict[str, Any]],
     runs: Mapping[str, list[torch.Tensor]],
-) -> dict[str, Any]:
+    elapsed: float,
+) -> Results:
     seeds = list(settings["seeds"])
-    results: dict[str, Any] = {
-        "env": "mnist",
-        "horizon": 1,
-        "episodes": settings["episodes"],
-        "eval_episodes": settings["eval_episodes"],
-        "seeds": seeds,
-        "eval_seeds": [EVAL_SEED_OFFSET + s for s in seeds],
-        "confounding_strength": settings["strength"],
-        "z_sets": {"X": []},
-        "identification": {
-            "pi_backdoor": False,
-            "surrogate": sorted(surrogate.surrogate),
-            "formula": str(surrogate.formula),
-            "reason": surrogate.reason,
-        },
-        "exact": dict(exact),
-        "estimates": estimates,
-    }
     expert_y = torch.cat(runs["expert"]).mean()
+    methods: dict[str, MethodResult] = {}
     for name in runs:
         stats = aggregate_returns(runs[name], over="episodes" if name == "expert" else "seeds")
         p_y1 = torch.cat(runs[name]).mean()
@@ -417,12 +404,32 @@ def _aggregate(
             fitted = stats["pi_x1"]
             exact_s1 = (1 - fitted) * exact["p_s1_do_x"][0] + fitted * exact["p_s1_do_x"][1]
             stats["exact_l1_y"] = 2 * abs(exact_s1 - exact["p_s1"])
-        results[name] = stats
-    results["gap"] = paired_gap(
-        torch.stack([r.mean() for r in runs["causal"]]),
-        torch.stack([r.mean() for r in runs["naive"]]),
+        methods[name] = stats
+    formula = surrogate.formula
+    return build_results(
+        env="mnist",
+        horizon=1,
+        episodes=settings["episodes"],
+        eval_episodes=settings["eval_episodes"],
+        seeds=seeds,
+        eval_seeds=[EVAL_SEED_OFFSET + s for s in seeds],
+        strength=settings["strength"],
+        identification={
+            "route": "surrogate",
+            "imitable": False,  # by the π-backdoor criterion: no adjustment set exists
+            "surrogate": sorted(surrogate.surrogate),
+            "formula": str(formula),
+            "formula_kind": "front-door" if isinstance(formula, FrontDoorFormula) else "back-door",
+            "reason": surrogate.reason,
+        },
+        methods=methods,
+        gap=paired_gap(
+            torch.stack([r.mean() for r in runs["causal"]]),
+            torch.stack([r.mean() for r in runs["naive"]]),
+        ),
+        wall_time_s=elapsed,
+        extra={"exact": dict(exact), "estimates": estimates},
     )
-    return results
 
 
 def _plots(stage: Path, results: Mapping[str, Any]) -> dict[str, Path]:

@@ -216,21 +216,53 @@ def action_head(action: Variable, distribution: Distribution | None = None) -> A
 
 def probabilistic_actor(
     module,
-    action: Variable,
+    action: Variable | None,
     head: ActionHead,
     deterministic: bool = False,
     action_key: NestedKey = VIEW_KEYS.action,
+    *,
+    spec=None,
+    return_log_prob: bool = False,
 ) -> ProbabilisticActor:
-    """Wraps ``module`` (writing ``head.dist_keys``) into a ``ProbabilisticActor`` writing
-    ``action_key``."""
+    """The one actor factory: wraps ``module`` (writing ``head.dist_keys``) into a
+    ``ProbabilisticActor`` writing ``action_key``.
+
+    Every actor of the package is built here, whatever its network: the BC imitators (MLP and
+    sequence), and the TorchRL baselines' policies (which add ``"action_log_prob"`` for PPO).
+
+    Args:
+        module: a TensorDict module writing ``head.dist_keys``.
+        action: the env's action variable (its spec is the actor's), or ``None`` with ``spec``.
+        head: the distribution (:func:`action_head`, or a baseline's own :class:`ActionHead`).
+        deterministic: take the mode when no exploration context is set (default: sample).
+        action_key: where the action goes.
+        spec: the action spec (default: ``action.spec()``).
+        return_log_prob: also write ``"action_log_prob"`` (on-policy training).
+
+    Examples:
+        >>> import torch
+        >>> from tensordict.nn import TensorDictModule
+        >>> head = ActionHead(3, ["logits"], None, torch.distributions.Categorical, {}, False)
+        >>> actor = probabilistic_actor(TensorDictModule(torch.nn.Linear(2, 3), ["x"], ["logits"]),
+        ...                             Variable("X", "discrete", observed=True, n=3), head,
+        ...                             return_log_prob=True)
+        >>> from tensordict import TensorDict
+        >>> sorted(actor(TensorDict({"x": torch.zeros(4, 2)}, [4])).keys())
+        ['action', 'action_log_prob', 'logits', 'x']
+    """
+    if spec is None:
+        if action is None:
+            raise ValueError("probabilistic_actor needs the action variable or its spec")
+        spec = action.spec(torch.Size([]))
     return ProbabilisticActor(
         module,
         in_keys=head.dist_keys,
         out_keys=[action_key],
-        spec=action.spec(torch.Size([])),
+        spec=spec,
         safe=head.safe,
         distribution_class=head.dist_class,
         distribution_kwargs=head.dist_kwargs,
+        return_log_prob=return_log_prob,
         default_interaction_type=InteractionType.DETERMINISTIC
         if deterministic
         else InteractionType.RANDOM,

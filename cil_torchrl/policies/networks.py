@@ -14,7 +14,7 @@ import torch
 from torch import nn
 from torchrl.modules import MLP
 
-__all__ = ["ImitatorNetwork", "check_sizes", "masked_input"]
+__all__ = ["ImitatorNetwork", "ViewInput", "check_sizes", "masked_input"]
 
 
 def check_sizes(observation: torch.Tensor, mask: torch.Tensor, size: int) -> None:
@@ -31,6 +31,46 @@ def masked_input(observation: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     if observation.shape[-1] == 0:
         return observation.new_ones(*observation.shape[:-1], 1)
     return torch.cat([observation, mask.to(observation.dtype)], -1)
+
+
+class ViewInput(nn.Module):
+    """The one encoder of a learner's view: ``observation ⊕ mask`` (:func:`masked_input`, sizes
+    checked), followed by ``step_count / horizon`` when a ``horizon`` is given.
+
+    Sequence imitators read the step view without the step (their head embeds it); the TorchRL
+    baselines' policy and critic MLPs read it scaled to ``[0, 1]``.
+
+    Args:
+        observation_size: ``F``.
+        horizon: scale the step by it and append it (``None``: no step input).
+
+    Examples:
+        >>> import torch
+        >>> obs, mask = torch.zeros(2, 3), torch.ones(2, 3, dtype=torch.bool)
+        >>> ViewInput(3)(obs, mask).shape
+        torch.Size([2, 6])
+        >>> ViewInput(3, horizon=4)(obs, mask, torch.tensor([[1], [2]]))[:, -1].tolist()
+        [0.25, 0.5]
+    """
+
+    def __init__(self, observation_size: int, horizon: int | None = None) -> None:
+        super().__init__()
+        self.observation_size, self.horizon = observation_size, horizon
+
+    @property
+    def out_features(self) -> int:
+        """Width of the output."""
+        width = 2 * self.observation_size if self.observation_size else 1
+        return width + (self.horizon is not None)
+
+    def forward(
+        self, observation: torch.Tensor, mask: torch.Tensor, step: torch.Tensor | None = None
+    ) -> torch.Tensor:
+        check_sizes(observation, mask, self.observation_size)
+        x = masked_input(observation, mask)
+        if self.horizon is None:
+            return x
+        return torch.cat([x, step.to(x.dtype) / float(self.horizon)], -1)
 
 
 class ImitatorNetwork(nn.Module):

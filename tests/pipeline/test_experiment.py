@@ -121,7 +121,9 @@ def test_mnist_surrogate_route(mnist_root, tmp_path):
     results = run_mnist_experiment(
         mnist_root, episodes=4000, eval_episodes=4000, seeds=(0, 1), out=tmp_path, progress=False
     )
-    assert results["identification"]["surrogate"] == ["S"] and results["z_sets"] == {"X": []}
+    identification = results["identification"]
+    assert identification["route"] == "surrogate" and identification["surrogate"] == ["S"]
+    assert identification["formula_kind"] == "front-door" and "z_sets" not in results
     exact = results["exact"]
     assert exact["p_s1_do_x"] == pytest.approx([189 / 250, 61 / 250])
     assert exact["imitating_pi_x1"] == pytest.approx(1.0) and exact["bc_l1_y"] == pytest.approx(

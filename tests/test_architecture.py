@@ -1,0 +1,41 @@
+"""docs/architecture.md's layer table is the code's import graph, and no import runs upward
+without a stated reason (scripts/architecture.py)."""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+_spec = importlib.util.spec_from_file_location("architecture", ROOT / "scripts" / "architecture.py")
+architecture = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(architecture)
+
+
+def test_the_document_is_current():
+    text = architecture.DOC.read_text()
+    assert architecture.render(text, architecture.imports()) == text, (
+        "docs/architecture.md is stale: run python scripts/architecture.py --write"
+    )
+
+
+def test_only_stated_upward_imports():
+    found = architecture.upward(architecture.imports())
+    assert set(found) <= set(architecture.ALLOWED_UPWARD), sorted(found)
+
+
+def test_every_allowed_upward_import_still_exists():
+    """A reason for an import that is gone is stale documentation."""
+    assert set(architecture.ALLOWED_UPWARD) <= set(architecture.upward(architecture.imports()))
+
+
+def test_the_check_catches_an_upward_import():
+    graph = {("identify", "envs"): ["cil_torchrl/identify/x"], ("envs", "identify"): ["y"]}
+    assert architecture.upward(graph) == {("identify", "envs"): ["cil_torchrl/identify/x"]}
+    assert "NOT ALLOWED" in architecture.diagram(graph)
+
+
+def test_identify_never_imports_torch():
+    for path in (ROOT / "cil_torchrl" / "identify").rglob("*.py"):
+        text = path.read_text()
+        assert "import torch" not in text and "from torch" not in text, path
