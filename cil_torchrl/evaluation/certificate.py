@@ -247,6 +247,13 @@ def first_order_gap(episodes: TensorDictBase, tables: CueTables) -> torch.Tensor
     ``x`` is the expert's action and ``π_v(x)`` sums ``P_v(h)`` over the cue values ``h`` under
     which the expert would have taken ``x`` (so a step whose action the cue does not change
     weighs exactly 0, as its true contribution is).
+
+    The estimate is unbiased only where the behaviour cell gives every action the causal or naive
+    oracle can take a positive probability. Where ``W`` pins the cue down (single-step highway's
+    ``W = L ∧ V``: a lit warning means the tail light is on), the expert never takes the
+    light-off action in a ``W = 1`` cell and the term ``(π_c - π_n)(off) · (Q(off) - b)`` is
+    dropped, whatever the data size and the smoothing prior
+    (``benchmarks/diag_first_order_support.py``); the oracle gap has no such restriction.
     """
     mask = episodes.get(VIEW_KEYS.episode_mask)
     actions = episodes.get(_ACTIONS_KEY)  # [E, T, n_cue, *action_shape]
