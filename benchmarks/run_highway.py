@@ -1,17 +1,17 @@
 """Paper §5.1, Fig. 8-10: expert vs causal vs naive behavioural cloning on sequential highway.
 
-The biting preset (``--preset confounded``, default) or the paper's SCM (``--preset paper``, with its
-exogenous brake light), horizon 100, π-backdoor sets from the unrolled diagram, the bias certificate,
-per-step sampling imitators, interventional evaluation on held-out env seeds, 95 % intervals over
-training seeds; confusion matrices on held-out expert trajectories (Fig. 9) and the action
-variation across ``W = 0 / 1`` (Fig. 10). Also records the identification verdict for the
+The biting preset (``--preset confounded``, default) or the paper's SCM (``--preset paper``, with
+its exogenous brake light), horizon 100, π-backdoor sets from the unrolled diagram, the bias
+certificate, per-step sampling imitators, interventional evaluation on held-out env seeds, 95 %
+intervals over training seeds; confusion matrices on held-out expert trajectories (Fig. 9) and the
+action variation across ``W = 0 / 1`` (Fig. 10). Also records the identification verdict for the
 physical brake light, whose honest diagram is not π-backdoor imitable.
 
 Usage::
 
     python benchmarks/run_highway.py                 # default scale (~8 min on 2 CPU cores)
     python benchmarks/run_highway.py --scale full    # the paper's: 1000 expert / 1000 eval episodes
-    python benchmarks/run_highway.py --window 2 --out benchmarks/results/highway_window2   # 2-step views
+    python benchmarks/run_highway.py --window 2 --out benchmarks/results/highway_window2  # 2-step
     python benchmarks/run_highway.py --preset paper --out benchmarks/results/highway_paper
 """
 
@@ -116,9 +116,12 @@ def main() -> None:
     write_json(args.out / "brake_light_physical.json", physical)
     summary = headline(results)
     write_run_record(args.out, args.scale, seconds, settings, {"headline": summary})
-    rows = {k: v for k, v in summary.items() if k != "certificate"} | summary.get("certificate", {})
+    # the certificate has its own "expert" (seed 0's rollout): prefix its rows, never overwrite
+    rows = {k: v for k, v in summary.items() if k != "certificate"} | {
+        f"cert {k}": v for k, v in summary.get("certificate", {}).items()
+    }
     for key, stats in rows.items():
-        print(f"{key:13s} {stats['mean']:9.1f}  95% CI {stats['ci95']}")
+        print(f"{key:18s} {stats['mean']:9.1f}  95% CI {stats['ci95']}")
     print(f"physical brake light imitable: {physical['imitable']} ({physical['first_reason']})")
     print(f"wall time {seconds:.0f} s")
 

@@ -26,11 +26,14 @@ from _common import RESULTS, write_json
 #: experiment folder -> run.json paths below it (one per setting)
 EXPERIMENTS = (
     "highway",
+    "highway_full_confounded",
     "racetrack/confounded",
     "racetrack/paper",
     "single_step",
     "mnist",
     "strength_sweep",
+    "strength_sweep_confounded/per_step",
+    "single_step_confounded",
     "methods/highway",
     "methods/racetrack",
 )
