@@ -47,9 +47,12 @@ def main() -> None:
     prune_outputs(args.out)
     summary = headline(results)
     write_run_record(args.out, args.scale, seconds, scale, {"headline": summary})
-    for key, stats in summary.items():
+    rows = {k: v for k, v in summary.items() if k != "certificate"} | {
+        f"cert {k}": v for k, v in summary.get("certificate", {}).items()
+    }
+    for key, stats in rows.items():
         l1 = f"  L1 {stats['l1']:.3f}" if "l1" in stats else ""
-        print(f"{key:7s} {stats['mean']:.4f}  95% CI {stats['ci95']}{l1}")
+        print(f"{key:18s} {stats['mean']:.4f}  95% CI {stats['ci95']}{l1}")
     print(f"wall time {seconds:.0f} s")
 
 
