@@ -1,4 +1,4 @@
-"""The causal - naive return gap against ``confounding_strength``, per fog mode, on sequential highway.
+"""The causal - naive gap against ``confounding_strength``, per fog mode, on sequential highway.
 
 For every fog mode (``per_step``, ``episode``, ``markov``) and strength ``s`` in 0, 0.25, 0.5,
 0.75, 1 the full protocol runs in the biting preset (``confounded``; ``--preset paper`` for the
@@ -14,6 +14,7 @@ Usage::
     python benchmarks/run_strength_sweep.py                 # default scale (~10 min on 2 CPU cores)
     python benchmarks/run_strength_sweep.py --scale full    # horizon 100, 1000 episodes
     python benchmarks/run_strength_sweep.py --fog per_step  # one fog mode
+    python benchmarks/run_strength_sweep.py --strengths 0 1  # chosen strengths, in this order
 """
 
 from __future__ import annotations
@@ -55,17 +56,33 @@ def main() -> None:
     parser.add_argument(
         "--preset", choices=("confounded", "paper"), default="confounded", help="highway preset"
     )
+    parser.add_argument(
+        "--strengths",
+        type=float,
+        nargs="+",
+        default=list(STRENGTHS),
+        help="strengths, run in this order (sweep.json is rewritten after every finished cell)",
+    )
     args = parser.parse_args()
     fog_modes = tuple(args.fog or FOG_MODES)
+    strengths = tuple(args.strengths)
+    if not strengths or any(not 0.0 <= s <= 1.0 for s in strengths):
+        parser.error(f"--strengths must be in [0, 1], got {strengths}")
     setup(args.threads)
     from cil_torchrl.evaluation import plot_strength_sweep
     from cil_torchrl.pipeline import ExperimentConfig, run_experiment
 
     scale = SCALES[args.scale]
+    settings = {
+        **scale,
+        "preset": args.preset,
+        "strengths": list(strengths),
+        "fog_modes": list(fog_modes),
+    }
     runs, total = {}, 0.0
     for fog in fog_modes:
         runs[fog] = []
-        for strength in STRENGTHS:
+        for strength in strengths:
             with tempfile.TemporaryDirectory() as tmp:
                 config = ExperimentConfig(
                     env="highway",
@@ -83,30 +100,28 @@ def main() -> None:
                     out=Path(tmp),
                     progress=args.progress,
                 )
-                results, seconds = timed(lambda: run_experiment(config))
+                results, seconds = timed(lambda config=config: run_experiment(config))
             total += seconds
             runs[fog].append({"strength": strength, "wall_time_s": seconds, **headline(results)})
             row = runs[fog][-1]
             cert = row["certificate"]
+            gap, oracle, first = row["gap"], cert["oracle_gap"], cert["first_order"]
             print(
-                f"{fog:8s} s={strength:.2f} gap {row['gap']['mean']:8.2f} {row['gap']['ci95']}  oracle "
-                f"{cert['oracle_gap']['mean']:8.2f} {cert['oracle_gap']['ci95']}  first order "
-                f"{cert['first_order']['mean']:8.2f} {cert['first_order']['ci95']}  ({seconds:.0f} s)"
+                f"{fog:8s} s={strength:.2f} gap {gap['mean']:8.2f} {gap['ci95']}  oracle "
+                f"{oracle['mean']:8.2f} {oracle['ci95']}  first order "
+                f"{first['mean']:8.2f} {first['ci95']}  ({seconds:.0f} s)"
             )
-    settings = {
-        **scale,
-        "preset": args.preset,
-        "strengths": list(STRENGTHS),
-        "fog_modes": list(fog_modes),
-    }
-    write_json(args.out / "sweep.json", {**settings, "runs": runs})
+            # a sweep stopped early keeps every finished cell
+            write_json(args.out / "sweep.json", {**settings, "runs": runs})
+    order = sorted(range(len(strengths)), key=lambda i: strengths[i])
     series = {}
     for fog in fog_modes:
-        series[f"{fog}: trained"] = [r["gap"] for r in runs[fog]]
-        series[f"{fog}: oracle"] = [r["certificate"]["oracle_gap"] for r in runs[fog]]
-        series[f"{fog}: first order"] = [r["certificate"]["first_order"] for r in runs[fog]]
+        cells = [runs[fog][i] for i in order]
+        series[f"{fog}: trained"] = [r["gap"] for r in cells]
+        series[f"{fog}: oracle"] = [r["certificate"]["oracle_gap"] for r in cells]
+        series[f"{fog}: first order"] = [r["certificate"]["first_order"] for r in cells]
     plot_strength_sweep(
-        STRENGTHS,
+        sorted(strengths),
         series,
         args.out / "strength_sweep.png",
         title=f"Sequential highway ({args.preset}): causal - naive gap",
