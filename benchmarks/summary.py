@@ -32,7 +32,6 @@ EXPERIMENTS = (
     "single_step",
     "mnist",
     "strength_sweep",
-    "strength_sweep_confounded/per_step",
     "single_step_confounded",
     "methods/highway",
     "methods/racetrack",
