@@ -216,8 +216,9 @@ def test_sequence_imitator_end_to_end(tmp_path):
 
 def test_config_rejects_bad_imitators():
     assert ExperimentConfig(env="highway").imitator == "mlp"
-    with pytest.raises(ValueError, match="unknown imitator 'transformer'"):
-        ExperimentConfig(env="highway", imitator="transformer")
+    assert ExperimentConfig(env="highway", imitator="transformer").imitator == "transformer"
+    with pytest.raises(ValueError, match="unknown imitator 'mamba'"):
+        ExperimentConfig(env="highway", imitator="mamba")
     with pytest.raises(ValueError, match="takes no window"):
         ExperimentConfig(env="highway", imitator="gru", window=2)
     with pytest.raises(ValueError, match=r"BC methods only, not to \['gail'\]"):
