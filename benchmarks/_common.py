@@ -140,7 +140,8 @@ def write_run_record(
 
 
 def prune_outputs(out: Path) -> None:
-    """Removes from a run_experiment folder everything but its small JSON, Markdown and PNG files."""
+    """Removes from a run_experiment folder everything but its small JSON, Markdown and PNG
+    files."""
     for path in list(out.iterdir()):
         if path.is_dir():
             shutil.rmtree(path)

@@ -64,10 +64,11 @@ def main() -> None:
         same = (outputs["1 process"] == outputs["2 workers"]).all()
         identical.append(bool(same))
         print(
-            f"round {r}: 1 process {times['1 process'][-1]:.1f} s, 2 workers {times['2 workers'][-1]:.1f} s, "
-            f"speed-up {times['1 process'][-1] / times['2 workers'][-1]:.2f}x, identical {bool(same)}"
+            f"round {r}: 1 process {times['1 process'][-1]:.1f} s, 2 workers "
+            f"{times['2 workers'][-1]:.1f} s, speed-up "
+            f"{times['1 process'][-1] / times['2 workers'][-1]:.2f}x, identical {bool(same)}"
         )
-    speedups = [a / b for a, b in zip(times["1 process"], times["2 workers"])]
+    speedups = [a / b for a, b in zip(times["1 process"], times["2 workers"], strict=True)]
     steps = len(seeds) * args.episodes * args.horizon
     summary = {
         "settings": {
@@ -94,8 +95,9 @@ def main() -> None:
     write_json(args.out / "collect_workers.json", summary)
     write_run_record(args.out, "default", sum(map(sum, times.values())), summary["settings"])
     print(
-        f"speed-up: median {summary['speedup_of_medians']:.2f}x, best {summary['speedup_of_best']:.2f}x "
-        f"(rounds: {', '.join(f'{s:.2f}' for s in speedups)}); bit-identical: {all(identical)}"
+        f"speed-up: median {summary['speedup_of_medians']:.2f}x, best "
+        f"{summary['speedup_of_best']:.2f}x (rounds: {', '.join(f'{s:.2f}' for s in speedups)}); "
+        f"bit-identical: {all(identical)}"
     )
 
 

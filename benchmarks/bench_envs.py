@@ -1,4 +1,5 @@
-"""Environment throughput: expert frames per second, each next to its baseline measured in the same run.
+"""Environment throughput: expert frames per second, each next to its baseline measured in the same
+run.
 
 Rows are named; every run merges its rows into ``benchmarks/results/envs.json`` (a row with the
 same name is replaced), so other benchmarks add theirs with :func:`record_rows`. A row reports
@@ -346,8 +347,15 @@ def lander_rows(n: int, frames: int, repeats: int) -> list[dict]:
     for name, (env, raw) in envs.items():
         total, inside = _time_inside_simulator(env.simulators, runs[name])
         rows.append({"name": raw, "frames_per_s": best[raw]})
-        rows.append({"name": name, "frames_per_s": best[name], "baseline": raw, "overhead": best[raw] / best[name] - 1.0,
-                     "overhead_in_run": total / inside - 1.0})  # fmt: skip
+        rows.append(
+            {
+                "name": name,
+                "frames_per_s": best[name],
+                "baseline": raw,
+                "overhead": best[raw] / best[name] - 1.0,
+                "overhead_in_run": total / inside - 1.0,
+            }
+        )
         env.close()
     return rows
 
@@ -468,8 +476,8 @@ def main() -> None:
         rows += mnist_rows(args.mnist, 20_000, args.repeats)
     if not rows:
         parser.error(
-            "choose at least one group of rows (--highway, --torch, --racetrack, --lander, --roads, "
-            "--mnist ROOT)"
+            "choose at least one group of rows (--highway, --torch, --racetrack, --lander, "
+            "--roads, --mnist ROOT)"
         )
     record_rows(rows)
     for r in rows:

@@ -84,7 +84,8 @@ def timed(fn, repeats: int) -> tuple[float, object]:
 
 
 def networkx_check(g: CausalDiagram, actions: list[str], outcome: str, z_sets) -> bool:
-    """Def. 2.3 by the book: per action, copy the graph, re-wire later actions, one d-separation test."""
+    """Def. 2.3 by the book: per action, copy the graph, re-wire later actions, one d-separation
+    test."""
     base = nx.DiGraph()
     base.add_nodes_from(g.nodes)
     base.add_edges_from(g.directed)
@@ -107,7 +108,9 @@ def growth_exponent(points: list[tuple[int, float]]) -> float:
     xs = [math.log(t) for t, _ in points]
     ys = [math.log(s) for _, s in points]
     mx, my = statistics.fmean(xs), statistics.fmean(ys)
-    return sum((x - mx) * (y - my) for x, y in zip(xs, ys)) / sum((x - mx) ** 2 for x in xs)
+    return sum((x - mx) * (y - my) for x, y in zip(xs, ys, strict=True)) / sum(
+        (x - mx) ** 2 for x in xs
+    )
 
 
 def bench_sequential(
@@ -231,7 +234,8 @@ def main() -> None:
     RESULTS.write_text(json.dumps(doc, indent=2) + "\n")
 
     print(
-        f"{'diagram':24s} {'T':>6s} {'nodes':>7s} {'diagram':>9s} {'solve':>9s} {'shrink':>9s} {'nx check':>10s}"
+        f"{'diagram':24s} {'T':>6s} {'nodes':>7s} {'diagram':>9s} {'solve':>9s} {'shrink':>9s} "
+        f"{'nx check':>10s}"
     )
     for r in sequential:
         nx_s = (

@@ -3,9 +3,10 @@
 The same number of expert steps (``--steps``, split into ``steps / T`` episodes of highway's
 variables, random values) is fitted for one epoch at each horizon ``T``, by
 
-- the **MLP** on the exact full-history view (:class:`~cil_torchrl.transforms.AdjustmentSetTransform`
-  with the naive "all observed" sets): :func:`~cil_torchrl.transforms.learner_steps`
-  materialises ``[N, F]`` with ``F`` growing linearly in ``T``;
+- the **MLP** on the exact full-history view
+  (:class:`~cil_torchrl.transforms.AdjustmentSetTransform` with the naive "all observed" sets):
+  :func:`~cil_torchrl.transforms.learner_steps` materialises ``[N, F]`` with ``F`` growing linearly
+  in ``T``;
 - the **GRU** and the **causal transformer** on the step view of the same sets
   (:class:`~cil_torchrl.transforms.StepSlotTransform`,
   :func:`~cil_torchrl.transforms.learner_episodes`): ``[E, T, F_step]``, ``F_step`` fixed, in
@@ -137,7 +138,8 @@ def main() -> None:
             rows.append(json.loads(out.strip().splitlines()[-1]))
             r = rows[-1]
             print(
-                f"T={horizon:4d} {imitator:4s} F={r['features']:6d} extra peak {r['extra_peak_mb']:8.1f} MB",
+                f"T={horizon:4d} {imitator:4s} F={r['features']:6d} extra peak "
+                f"{r['extra_peak_mb']:8.1f} MB",
                 flush=True,
             )
     by = {(r["imitator"], r["horizon"]): r for r in rows}

@@ -93,13 +93,15 @@ def main() -> None:
                 }
             )
             print(
-                f"torch N={n:5d} threads={threads}: {rate:10.1f} env-steps/s  ({rate / baseline:8.1f}x highway-env)"
+                f"torch N={n:5d} threads={threads}: {rate:10.1f} env-steps/s  "
+                f"({rate / baseline:8.1f}x highway-env)"
             )
     result = {
         "highway_env_steps_per_s": baseline,
         "torch": rows,
         "torch_version": torch.__version__,
-        "machine": f"{platform.machine()}, {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f}",
+        "machine": f"{platform.machine()}, {os.cpu_count()} CPUs, load average "
+        f"{os.getloadavg()[0]:.1f}",
     }
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
     RESULTS.write_text(json.dumps(result, indent=2) + "\n")

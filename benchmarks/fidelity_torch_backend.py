@@ -12,7 +12,8 @@ difference is inside it. Writes ``benchmarks/results/fidelity_torch_backend.{jso
 
 Usage::
 
-    python benchmarks/fidelity_torch_backend.py [--horizon 20] [--episodes-highway 80] [--episodes-torch 2000]
+    python benchmarks/fidelity_torch_backend.py [--horizon 20] [--episodes-highway 80]
+    [--episodes-torch 2000]
 """
 
 from __future__ import annotations
@@ -138,7 +139,7 @@ def plot(h: dict[str, np.ndarray], t: dict[str, np.ndarray], path: Path) -> None
 
     names = ("D", "A", "B", "W", "lane", "speed", "length", "return")
     fig, axes = plt.subplots(2, 4, figsize=(16, 7))
-    for ax, name in zip(axes.flat, names):
+    for ax, name in zip(axes.flat, names, strict=True):
         a, b = h[name].astype(float), t[name].astype(float)
         bins = (
             np.arange(-0.5, max(a.max(), b.max()) + 1.5)
@@ -174,8 +175,9 @@ def main() -> None:
     rows = compare(h, t, lanes=4)
     for r in rows:
         print(
-            f"{r['statistic']:14s} highway-env {r['highway_env']!s:>28.28s} torch {r['torch']!s:>28.28s} "
-            f"diff {r['difference']:+.4f} tol {r['tolerance']:.4f} {'ok' if r['agrees'] else 'DIFFERS'}"
+            f"{r['statistic']:14s} highway-env {r['highway_env']!s:>28.28s} torch "
+            f"{r['torch']!s:>28.28s} diff {r['difference']:+.4f} tol {r['tolerance']:.4f} "
+            f"{'ok' if r['agrees'] else 'DIFFERS'}"
         )
     RESULTS.mkdir(parents=True, exist_ok=True)
     result = {
@@ -191,7 +193,8 @@ def main() -> None:
     )
     plot(h, t, RESULTS / "fidelity_torch_backend.png")
     print(
-        f"highway-env {t_h:.0f} s, torch {t_t:.1f} s; wrote {RESULTS / 'fidelity_torch_backend.json'}"
+        f"highway-env {t_h:.0f} s, torch {t_t:.1f} s; wrote "
+        f"{RESULTS / 'fidelity_torch_backend.json'}"
     )
 
 

@@ -7,8 +7,8 @@ of training seed 0). Intervals are over episodes.
 
 Usage::
 
-    python benchmarks/run_certificate.py                      # H=100, both presets, and the s sweeps at H=20
-    python benchmarks/run_certificate.py --episodes 1000 --out benchmarks/results/certificate
+    python benchmarks/run_certificate.py # H=100, both presets, and the s sweeps at H=20 python
+    benchmarks/run_certificate.py --episodes 1000 --out benchmarks/results/certificate
 """
 
 from __future__ import annotations
@@ -103,10 +103,11 @@ def main() -> None:
         rows.append({**cell, "wall_time_s": seconds, **cert.to_dict()})
         gap, first = cert.oracle_gap, cert.first_order
         print(
-            f"{cell['env']:20s} {cell['preset']:10s} s={cell['strength']:.2f} {cell.get('fog', '-'):8s} "
-            f"H={cell['horizon']}: expert {cert.expert['mean']:.3f} causal {cert.oracle_causal['mean']:.3f} "
-            f"naive {cert.oracle_naive['mean']:.3f} gap {gap['mean']:.3f} {gap['ci95']} "
-            f"first order {first['mean']:.3f} {first['ci95']} ({seconds:.0f} s)",
+            f"{cell['env']:20s} {cell['preset']:10s} s={cell['strength']:.2f} "
+            f"{cell.get('fog', '-'):8s} H={cell['horizon']}: expert {cert.expert['mean']:.3f} "
+            f"causal {cert.oracle_causal['mean']:.3f} naive {cert.oracle_naive['mean']:.3f} gap "
+            f"{gap['mean']:.3f} {gap['ci95']} first order {first['mean']:.3f} {first['ci95']} "
+            f"({seconds:.0f} s)",
             flush=True,
         )
         write_json(args.out / "certificate.json", {"rows": rows})

@@ -70,8 +70,12 @@ def run_seed(seed: int, args, settings) -> dict[str, dict[str, float]]:
         make(EVAL_SEED_OFFSET + seed), env.expert_policy(), args.eval_episodes, progress=False
     )
     mask = held_out.get(VIEW_KEYS.episode_mask)
-    out = {"expert": {"return": episode_returns(held_out).mean().item(),
-                      "lock_in": lock_in_rate(held_out.get("action"), mask, args.run)["rate"]}}  # fmt: skip
+    out = {
+        "expert": {
+            "return": episode_returns(held_out).mean().item(),
+            "lock_in": lock_in_rate(held_out.get("action"), mask, args.run)["rate"],
+        }
+    }
     for name, view in views.items():
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(seed)
@@ -88,8 +92,12 @@ def run_seed(seed: int, args, settings) -> dict[str, dict[str, float]]:
                 steps.get("action"),
                 torch.ones_like(steps.get("action"), dtype=torch.bool),
             )
-            rollouts = collect_episodes(TransformedEnv(make(EVAL_SEED_OFFSET + seed), view.clone()), policy,
-                                        args.eval_episodes, progress=False)  # fmt: skip
+            rollouts = collect_episodes(
+                TransformedEnv(make(EVAL_SEED_OFFSET + seed), view.clone()),
+                policy,
+                args.eval_episodes,
+                progress=False,
+            )
         m = rollouts.get(VIEW_KEYS.episode_mask)
         deployed = agreement(rollouts.get("action"), rollouts.get("expert_action"), m)
         out[name] = {
@@ -107,15 +115,21 @@ def summarise(per_seed: list[dict]) -> dict:
     summary: dict = {}
     for name in ("expert", *VIEWS):
         summary[name] = {
-            metric: mean_ci95(torch.tensor([s[name][metric] for s in per_seed], dtype=torch.float64))
-            for metric in per_seed[0][name] if metric != "epochs"
-        }  # fmt: skip
+            metric: mean_ci95(
+                torch.tensor([s[name][metric] for s in per_seed], dtype=torch.float64)
+            )
+            for metric in per_seed[0][name]
+            if metric != "epochs"
+        }
     gaps = {}
     for a, b in (("Z", "Z+K"), ("now", "now+K"), ("Z", "now+K")):
         gaps[f"{a} - {b}"] = {
-            metric: paired_gap(torch.tensor([s[a][metric] for s in per_seed]), torch.tensor([s[b][metric] for s in per_seed]))
+            metric: paired_gap(
+                torch.tensor([s[a][metric] for s in per_seed]),
+                torch.tensor([s[b][metric] for s in per_seed]),
+            )
             for metric in ("return", "lock_in", "agreement_drop")
-        }  # fmt: skip
+        }
     summary["gaps"] = gaps
     return summary
 
@@ -133,8 +147,12 @@ def main() -> None:
     settings = TrainSettings(progress=args.progress)
     start = time.perf_counter()
     per_seed = [run_seed(seed, args, settings) for seed in range(args.seeds)]
-    result = {"args": {k: v for k, v in vars(args).items() if k != "out"} | {"out": str(args.out)},
-              "per_seed": per_seed, "summary": summarise(per_seed), "wall_time_s": time.perf_counter() - start}  # fmt: skip
+    result = {
+        "args": {k: v for k, v in vars(args).items() if k != "out"} | {"out": str(args.out)},
+        "per_seed": per_seed,
+        "summary": summarise(per_seed),
+        "wall_time_s": time.perf_counter() - start,
+    }
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "results.json").write_text(json.dumps(result, indent=2, default=float) + "\n")

@@ -7,7 +7,8 @@ backend):
 - **GRU, exact full history**: the π-backdoor sets ``find_sequential_pi_backdoor`` returns
   (``Z_t = {D, L, A, B}_{0..t} ∪ {X}_{0..t-1}``), read step by step by
   :class:`~cil_torchrl.transforms.StepSlotTransform` into a GRU imitator
-  (:func:`~cil_torchrl.policies.make_sequence_actor`, :func:`~cil_torchrl.policies.fit_sequence_bc`);
+  (:func:`~cil_torchrl.policies.make_sequence_actor`,
+  :func:`~cil_torchrl.policies.fit_sequence_bc`);
 - **MLP, minimal sets**: the same sets reduced by ``shrink_z_sets`` (``{D_t, L_t, A_t, B_t,
   L_{t-1}, X_{t-1}}``, verified by ``check_sequential_pi_backdoor``) for the MLP imitator, as
   an :class:`~cil_torchrl.transforms.AdjustmentSetTransform` with a 2-step window — which drops
@@ -21,9 +22,10 @@ how many are in), so an interrupted run still reports the seeds it finished.
 
 Usage::
 
-    python benchmarks/run_highway_sequence.py                  # default scale (200 / 50 episodes x 5 seeds)
-    python benchmarks/run_highway_sequence.py --scale full     # the paper's 1000 / 1000 episodes
-    python benchmarks/run_highway_sequence.py --episodes 300 --eval-episodes 200 --seeds 5   # an explicit scale
+    python benchmarks/run_highway_sequence.py # default scale (200 / 50 episodes x 5 seeds) python
+    benchmarks/run_highway_sequence.py --scale full # the paper's 1000 / 1000 episodes python
+    benchmarks/run_highway_sequence.py --episodes 300 --eval-episodes 200 --seeds 5 # an explicit
+    scale
 """
 
 from __future__ import annotations
@@ -127,7 +129,8 @@ def run_seed(seed: int, settings: dict, views: dict, progress: bool) -> dict:
 
 
 def summarise(runs: list[dict], full_sets, minimal, valid: bool, views) -> dict:
-    """Per-seed returns aggregated over the seeds done: intervals, fractions of the expert, the gap."""
+    """Per-seed returns aggregated over the seeds done: intervals, fractions of the expert, the
+    gap."""
     from cil_torchrl.evaluation import aggregate_returns, paired_gap
 
     per_seed = {name: [r[name] for r in runs] for name in ("expert", "gru", "mlp")}

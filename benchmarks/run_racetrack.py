@@ -1,4 +1,5 @@
-"""Paper §5.2, Fig. 11: expert vs causal vs naive behavioural cloning on racetrack (continuous steering).
+"""Paper §5.2, Fig. 11: expert vs causal vs naive behavioural cloning on racetrack (continuous
+steering).
 
 Two presets, each with π-backdoor views that ``check_sequential_pi_backdoor`` accepts (the script
 verifies the sets each learner actually receives and records the verdict in ``views.json``):
@@ -151,7 +152,8 @@ def main() -> None:
         for key, stats in summary.items():
             print(f"{name:10s} {key:7s} {stats['mean']:8.2f}  95% CI {stats['ci95']}")
         print(
-            f"{name}: views valid { ({k: v['valid'] for k, v in validity.items()}) }, {seconds:.0f} s"
+            f"{name}: views valid { ({k: v['valid'] for k, v in validity.items()}) }, "
+            f"{seconds:.0f} s"
         )
     print(f"wall time {total:.0f} s")
 

@@ -108,8 +108,8 @@ def main() -> None:
             gap, oracle, first = row["gap"], cert["oracle_gap"], cert["first_order"]
             print(
                 f"{fog:8s} s={strength:.2f} gap {gap['mean']:8.2f} {gap['ci95']}  oracle "
-                f"{oracle['mean']:8.2f} {oracle['ci95']}  first order "
-                f"{first['mean']:8.2f} {first['ci95']}  ({seconds:.0f} s)"
+                f"{oracle['mean']:8.2f} {oracle['ci95']}  first order {first['mean']:8.2f} "
+                f"{first['ci95']}  ({seconds:.0f} s)"
             )
             # a sweep stopped early keeps every finished cell
             write_json(args.out / "sweep.json", {**settings, "runs": runs})

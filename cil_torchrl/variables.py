@@ -36,7 +36,8 @@ class Variable:
     Examples:
         >>> from cil_torchrl.variables import Variable
         >>> Variable("L", "discrete", observed=True, n=4, description="perceived lane")
-        Variable(name='L', kind='discrete', observed=True, n=4, shape=(), low=None, high=None, description='perceived lane')
+        Variable(name='L', kind='discrete', observed=True, n=4, shape=(), low=None, high=None,
+        description='perceived lane')
     """
 
     name: str
@@ -51,7 +52,8 @@ class Variable:
     def __post_init__(self) -> None:
         if self.kind not in ("discrete", "continuous"):
             raise ValueError(
-                f"Variable {self.name!r}: kind must be 'discrete' or 'continuous', got {self.kind!r}"
+                f"Variable {self.name!r}: kind must be 'discrete' or 'continuous', got "
+                f"{self.kind!r}"
             )
         if self.kind == "discrete" and (self.n is None or self.n < 2):
             raise ValueError(f"Variable {self.name!r}: a discrete variable needs n >= 2 categories")

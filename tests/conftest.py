@@ -1,23 +1,13 @@
-"""Shared fixtures and environment settings for the test suite."""
+"""Shared fixtures of the test suite."""
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import pytest
-import torch
 
-os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
-os.environ.setdefault("WANDB_MODE", "offline")
-os.environ.setdefault("WANDB_SILENT", "true")
-os.environ.setdefault("RL_WARNINGS", "0")
-os.environ.setdefault("RL_LOGGING_LEVEL", "WARNING")
-
-# pytest-xdist runs one worker per core: one torch thread each (tiny ops slow down ~20x when
-# two workers' thread pools fight over two cores).
-torch.set_num_threads(1)
-
+# the environment settings (headless SDL, offline wandb, one torch thread) are in the root
+# conftest.py, shared with the package's examples
 REPO_ROOT = Path(__file__).resolve().parents[1]
 #: the repository's own test data (``tests/data/README.md``): MNIST t10k, the π-backdoor cases
 DATA = Path(__file__).resolve().parent / "data"

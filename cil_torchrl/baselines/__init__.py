@@ -2,9 +2,10 @@
 
 All of them train in a learner's view (a ``TransformedEnv`` holding an
 :class:`~cil_torchrl.transforms.AdjustmentSetTransform`) with TorchRL's own pieces: a
-:class:`~torchrl.collectors.Collector` for on-policy rollouts, :class:`~torchrl.objectives.ClipPPOLoss`
-with :class:`~torchrl.objectives.value.GAE`, and :class:`~torchrl.objectives.GAILLoss` for the
-discriminator. :data:`BASELINE_METHODS` is the registry the experiment runner uses.
+:class:`~torchrl.collectors.Collector` for on-policy rollouts,
+:class:`~torchrl.objectives.ClipPPOLoss` with :class:`~torchrl.objectives.value.GAE`, and
+:class:`~torchrl.objectives.GAILLoss` for the discriminator. :data:`BASELINE_METHODS` is the
+registry the experiment runner uses.
 """
 
 from cil_torchrl.baselines.common import (

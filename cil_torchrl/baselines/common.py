@@ -51,6 +51,13 @@ class LearnerView:
         action_high: upper bound of a continuous action.
         action_dim: width ``A`` of a continuous action (``1`` for the steering envs).
         keys: the view's keys (those of the env's view transform, :meth:`ViewKeys.of`).
+
+    Examples:
+        >>> view = LearnerView(features=6, horizon=4, discrete=True, num_actions=5)
+        >>> view.num_actions, view.action_dim is None
+        (5, True)
+
+        :meth:`of` reads the view off an env.
     """
 
     features: int
@@ -81,24 +88,28 @@ class LearnerView:
         """
         if not isinstance(env, EnvBase):
             raise ValueError(
-                f"expected a TorchRL env (a TransformedEnv with the learner's view), got {type(env).__name__}"
+                "expected a TorchRL env (a TransformedEnv with the learner's view), got "
+                f"{type(env).__name__}"
             )
         if len(env.batch_size) != 1:
             raise ValueError(
-                f"the baselines need a batched env (batch_size=[N]), got batch_size={tuple(env.batch_size)}"
+                "the baselines need a batched env (batch_size=[N]), got "
+                f"batch_size={tuple(env.batch_size)}"
             )
         spec = env.observation_spec
         keys = ViewKeys.of(env)
         missing = [k for k in keys.network_inputs if k not in spec.keys(True)]
         if missing:
             raise ValueError(
-                f"the env has no {missing} entries: pass a TransformedEnv whose AdjustmentSetTransform "
-                f"writes the learner's view ({keys.observation!r}, {keys.mask!r})"
+                f"the env has no {missing} entries: pass a TransformedEnv whose "
+                f"AdjustmentSetTransform writes the learner's view ({keys.observation!r}, "
+                f"{keys.mask!r})"
             )
         features = spec[keys.observation].shape[-1]
         if spec[keys.mask].shape[-1] != features:
             raise ValueError(
-                f"{keys.mask!r} has width {spec[keys.mask].shape[-1]}, {keys.observation!r} has {features}"
+                f"{keys.mask!r} has width {spec[keys.mask].shape[-1]}, {keys.observation!r} has "
+                f"{features}"
             )
         base = getattr(env, "base_env", env)
         horizon = getattr(base, "horizon", None)
@@ -108,12 +119,14 @@ class LearnerView:
         if isinstance(action_spec, Categorical):
             if action_spec.shape != env.batch_size:
                 raise ValueError(
-                    f"discrete actions must be scalars per env, got action spec shape {tuple(action_spec.shape)}"
+                    "discrete actions must be scalars per env, got action spec shape "
+                    f"{tuple(action_spec.shape)}"
                 )
             return cls(features, horizon, True, num_actions=int(action_spec.space.n), keys=keys)
         if not isinstance(action_spec, Bounded) or not action_spec.dtype.is_floating_point:
             raise ValueError(
-                f"continuous actions need a bounded float action spec, got {type(action_spec).__name__}"
+                "continuous actions need a bounded float action spec, got "
+                f"{type(action_spec).__name__}"
             )
         low, high = action_spec.space.low[0], action_spec.space.high[0]
         return cls(
@@ -228,6 +241,28 @@ class BaselineResult:
             of the episodes completed in the iteration, ...).
         budget: the training budget and hyper-parameters, for the run's record.
         modules: the other trained networks (``"critic"``, and ``"discriminator"`` for GAIL).
+
+    Examples:
+        >>> from torchrl.envs import TransformedEnv
+        >>> from torchrl.envs.utils import ExplorationType, set_exploration_type
+        >>> from cil_torchrl.envs import HighwayEnv
+        >>> from cil_torchrl.baselines import train_ppo_reward
+        >>> from cil_torchrl.transforms import AdjustmentSetTransform
+        >>> base = HighwayEnv(horizon=4, batch_size=[4], backend="torch", seed=1)
+        >>> result = train_ppo_reward(
+        ...     TransformedEnv(base, AdjustmentSetTransform.naive(base)),
+        ...     frames=32,
+        ...     frames_per_batch=32,
+        ...     minibatch=16,
+        ...     progress=False,
+        ... )
+        >>> result.method, sorted(result.modules)
+        ('ppo-reward', ['critic'])
+        >>> td = TransformedEnv(base, AdjustmentSetTransform.naive(base)).reset()
+        >>> with set_exploration_type(ExplorationType.DETERMINISTIC):
+        ...     first, second = (result.policy(td.clone())["action"] for _ in range(2))
+        >>> torch.equal(first, second)  # its mode, not a sample
+        True
     """
 
     method: str
@@ -260,17 +295,20 @@ def validate_expert_steps(steps: TensorDictBase, view: LearnerView) -> None:
     obs, mask = steps.get(keys.observation), steps.get(keys.mask)
     if obs.shape[-1] != view.features or obs.ndim != 2:
         raise ValueError(
-            f"expert 'observation' must be [N, {view.features}] (the env's view), got {tuple(obs.shape)}"
+            f"expert 'observation' must be [N, {view.features}] (the env's view), got "
+            f"{tuple(obs.shape)}"
         )
     if mask.shape != obs.shape or mask.dtype != torch.bool:
         raise ValueError(
-            f"expert 'observation_mask' must be bool {tuple(obs.shape)}, got {mask.dtype} {tuple(mask.shape)}"
+            f"expert 'observation_mask' must be bool {tuple(obs.shape)}, got {mask.dtype} "
+            f"{tuple(mask.shape)}"
         )
     if not torch.isfinite(obs).all():
         raise ValueError("expert 'observation' contains NaN or inf")
     if (obs[~mask] != 0).any():
         raise ValueError(
-            "expert 'observation' is non-zero outside 'observation_mask' (not an adjustment-set view)"
+            "expert 'observation' is non-zero outside 'observation_mask' (not an adjustment-set "
+            "view)"
         )
     action = steps.get(keys.action)
     if view.discrete:
@@ -280,20 +318,23 @@ def validate_expert_steps(steps: TensorDictBase, view: LearnerView) -> None:
             or action.dtype == torch.bool
         ):
             raise ValueError(
-                f"expert discrete actions must be int64 [N], got {action.dtype} {tuple(action.shape)}"
+                f"expert discrete actions must be int64 [N], got {action.dtype} "
+                f"{tuple(action.shape)}"
             )
         if ((action < 0) | (action >= view.num_actions)).any():
             raise ValueError(f"expert actions must lie in 0..{view.num_actions - 1}")
     else:
         if action.shape != (*steps.batch_size, view.action_dim) or not action.is_floating_point():
             raise ValueError(
-                f"expert continuous actions must be float [N, {view.action_dim}], got {action.dtype} {tuple(action.shape)}"
+                f"expert continuous actions must be float [N, {view.action_dim}], got "
+                f"{action.dtype} {tuple(action.shape)}"
             )
         if not torch.isfinite(action).all():
             raise ValueError("expert actions contain NaN or inf")
         if ((action < view.action_low) | (action > view.action_high)).any():
             raise ValueError(
-                f"expert actions must lie in the action spec's bounds [{view.action_low}, {view.action_high}]"
+                f"expert actions must lie in the action spec's bounds [{view.action_low}, "
+                f"{view.action_high}]"
             )
 
 

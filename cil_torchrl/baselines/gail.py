@@ -21,6 +21,14 @@ which fails on ``int64`` categorical actions. :class:`GAILDiscriminatorInput` is
 that makes it fit: it folds the mask into the observation (``observation ⊕ mask``) and encodes
 the action (one-hot for discrete actions, scaled to ``[-1, 1]`` for continuous ones), and the
 loss is pointed at those keys with ``set_keys``.
+
+References:
+    * J. Ho and S. Ermon. "Generative Adversarial Imitation Learning". Advances in Neural
+      Information Processing Systems 29 (NeurIPS), 2016.
+    * K. Ruan, J. Zhang, X. Di and E. Bareinboim. "Causal Imitation Learning via Inverse
+      Reinforcement Learning". International Conference on Learning Representations (ICLR), 2023.
+    * J. Schulman, F. Wolski, P. Dhariwal, A. Radford and O. Klimov. "Proximal Policy Optimization
+      Algorithms". arXiv:1707.06347, 2017.
 """
 
 from __future__ import annotations
@@ -109,9 +117,14 @@ class GAILDiscriminatorInput(TensorDictModuleBase):
         >>> from tensordict import TensorDict
         >>> from cil_torchrl.baselines import GAILDiscriminatorInput, LearnerView
         >>> view = LearnerView(features=2, horizon=1, discrete=True, num_actions=3)
-        >>> td = TensorDict({"observation": torch.tensor([[1.0, 0.0]]),
-        ...                  "observation_mask": torch.tensor([[True, False]]),
-        ...                  "action": torch.tensor([2])}, [1])
+        >>> td = TensorDict(
+        ...     {
+        ...         "observation": torch.tensor([[1.0, 0.0]]),
+        ...         "observation_mask": torch.tensor([[True, False]]),
+        ...         "action": torch.tensor([2]),
+        ...     },
+        ...     [1],
+        ... )
         >>> out = GAILDiscriminatorInput(view)(td)
         >>> out["discriminator_observation"].tolist(), out["discriminator_action"].tolist()
         ([[1.0, 0.0, 1.0, 0.0]], [[0.0, 0.0, 1.0]])
@@ -196,7 +209,11 @@ def make_gail_discriminator(env: EnvBase, *, hidden: int = 64, depth: int = 2) -
     Examples:
         >>> from torchrl.envs import TransformedEnv
         >>> from cil_torchrl.envs import HighwayEnv
-        >>> from cil_torchrl.baselines import GAILDiscriminatorInput, LearnerView, make_gail_discriminator
+        >>> from cil_torchrl.baselines import (
+        ...     GAILDiscriminatorInput,
+        ...     LearnerView,
+        ...     make_gail_discriminator,
+        ... )
         >>> from cil_torchrl.transforms import AdjustmentSetTransform
         >>> base = HighwayEnv(horizon=4, batch_size=[2], backend="torch", seed=0)
         >>> env = TransformedEnv(base, AdjustmentSetTransform.naive(base))
@@ -229,11 +246,23 @@ def make_gail_loss(discriminator: TensorDictModule, *, grad_penalty: float = 0.0
         >>> from tensordict import TensorDict
         >>> from tensordict.nn import TensorDictModule
         >>> from cil_torchrl.baselines import GAILDiscriminator, make_gail_loss
-        >>> disc = TensorDictModule(GAILDiscriminator(4, 2), ["discriminator_observation", "discriminator_action"],
-        ...                         ["discriminator_prob", "discriminator_logit"])
-        >>> td = TensorDict({k: torch.zeros(8, w) for k, w in [
-        ...     ("discriminator_observation", 4), ("discriminator_action", 2),
-        ...     ("policy_discriminator_observation", 4), ("policy_discriminator_action", 2)]}, [8])
+        >>> disc = TensorDictModule(
+        ...     GAILDiscriminator(4, 2),
+        ...     ["discriminator_observation", "discriminator_action"],
+        ...     ["discriminator_prob", "discriminator_logit"],
+        ... )
+        >>> td = TensorDict(
+        ...     {
+        ...         k: torch.zeros(8, w)
+        ...         for k, w in [
+        ...             ("discriminator_observation", 4),
+        ...             ("discriminator_action", 2),
+        ...             ("policy_discriminator_observation", 4),
+        ...             ("policy_discriminator_action", 2),
+        ...         ]
+        ...     },
+        ...     [8],
+        ... )
         >>> loss = make_gail_loss(disc)(td)["loss"]  # identical sides: at least 2 ln 2
         >>> bool(loss >= 2 * torch.log(torch.tensor(2.0)))
         True
@@ -351,9 +380,17 @@ def train_gail(
         >>> from cil_torchrl.transforms import AdjustmentSetTransform
         >>> base = HighwayEnv(horizon=4, batch_size=[4], backend="torch", seed=0)
         >>> view = AdjustmentSetTransform.naive(base)
-        >>> steps = expert_steps_from_episodes(collect_episodes(base, base.expert_policy(), 8, progress=False), view)
-        >>> result = train_gail(TransformedEnv(base, view.clone()), steps, frames=64,
-        ...                     frames_per_batch=32, minibatch=16, progress=False)
+        >>> steps = expert_steps_from_episodes(
+        ...     collect_episodes(base, base.expert_policy(), 8, progress=False), view
+        ... )
+        >>> result = train_gail(
+        ...     TransformedEnv(base, view.clone()),
+        ...     steps,
+        ...     frames=64,
+        ...     frames_per_batch=32,
+        ...     minibatch=16,
+        ...     progress=False,
+        ... )
         >>> result.history["loss_discriminator"].shape
         torch.Size([2])
     """

@@ -2,9 +2,9 @@
 
 :func:`run_ppo` is the on-policy loop every baseline shares: a
 :class:`torchrl.collectors.Collector` gathers rollouts of the current policy in the learner's
-view, an optional reward hook replaces the env's reward (GAIL), :class:`torchrl.objectives.value.GAE`
-computes advantages and value targets, and :class:`torchrl.objectives.ClipPPOLoss` updates
-the actor and the critic over shuffled minibatches.
+view, an optional reward hook replaces the env's reward (GAIL),
+:class:`torchrl.objectives.value.GAE` computes advantages and value targets, and
+:class:`torchrl.objectives.ClipPPOLoss` updates the actor and the critic over shuffled minibatches.
 
 The horizon of a confounded env is part of its task, so reaching it (``truncated``) ends the
 return exactly like a crash (``terminated``): GAE reads ``"done"`` as its terminal flag and
@@ -13,6 +13,13 @@ never bootstraps past the last step. A batch that stops mid-episode still bootst
 
 :func:`train_ppo_reward` trains on the env's own (latent) reward while seeing only the
 learner's view: the reference of what reward-based RL reaches with the imitator's inputs.
+
+References:
+    * J. Schulman, F. Wolski, P. Dhariwal, A. Radford and O. Klimov. "Proximal Policy Optimization
+      Algorithms". arXiv:1707.06347, 2017.
+    * J. Schulman, P. Moritz, S. Levine, M. Jordan and P. Abbeel. "High-Dimensional Continuous
+      Control Using Generalized Advantage Estimation". International Conference on Learning
+      Representations (ICLR), 2016.
 """
 
 from __future__ import annotations
@@ -271,7 +278,9 @@ def train_ppo_reward(env: EnvBase, *, progress: bool | str = True, **config) -> 
         >>> from cil_torchrl.transforms import AdjustmentSetTransform
         >>> base = HighwayEnv(horizon=4, batch_size=[4], backend="torch", seed=0)
         >>> env = TransformedEnv(base, AdjustmentSetTransform.naive(base))
-        >>> result = train_ppo_reward(env, frames=64, frames_per_batch=32, minibatch=16, progress=False)
+        >>> result = train_ppo_reward(
+        ...     env, frames=64, frames_per_batch=32, minibatch=16, progress=False
+        ... )
         >>> result.history.batch_size
         torch.Size([2])
     """

@@ -23,7 +23,8 @@ def find_benchmarks(start: Path | None = None) -> Path:
         if candidate.is_dir() and (folder / "pyproject.toml").is_file():
             return candidate
     raise FileNotFoundError(
-        f"no benchmarks/ folder above {start}: the benchmarks ship with the source checkout; run this from inside it"
+        f"no benchmarks/ folder above {start}: the benchmarks ship with the source checkout; run "
+        "this from inside it"
     )
 
 
@@ -59,8 +60,9 @@ def add_parser(subparsers) -> None:
     parser = subparsers.add_parser(
         "bench",
         help="run a benchmark or reproduction script of the checkout",
-        description="Run benchmarks/bench_NAME.py or benchmarks/run_NAME.py of the source checkout "
-        "(`cil-torchrl bench list` shows them); arguments after NAME go to the script (`-- --help` for its options).",
+        description="Run benchmarks/bench_NAME.py or benchmarks/run_NAME.py of the source "
+        "checkout (`cil-torchrl bench list` shows them); arguments after NAME go to "
+        "the script (`-- --help` for its options).",
     )
     parser.add_argument(
         "name", nargs="?", default=None, metavar="NAME", help="benchmark name, or 'list'"

@@ -84,9 +84,11 @@ def add_parser(subparsers) -> None:
 
     parser = subparsers.add_parser(
         "certify",
-        help="bias certificate: oracle causal vs naive imitators and the first-order gap, no training",
-        description="Estimate, inside ENV where the latents are known, what a perfectly fitted naive imitator loses "
-        "against a perfectly fitted causal one: oracle imitators rolled out on held-out seeds, and the first-order "
+        help="bias certificate: oracle causal vs naive imitators and the first-order gap, no "
+        "training",
+        description="Estimate, inside ENV where the latents are known, what a perfectly fitted "
+        "naive imitator loses against a perfectly fitted causal one: oracle "
+        "imitators rolled out on held-out seeds, and the first-order "
         "(importance-weighted) gap from an expert collection with latents.",
         epilog=_EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,

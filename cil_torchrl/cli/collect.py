@@ -1,4 +1,5 @@
-"""``cil-torchrl collect``: expert episodes of one env, saved as an ExpertDataset and/or to Minari."""
+"""``cil-torchrl collect``: expert episodes of one env, saved as an ExpertDataset and/or to
+Minari."""
 
 from __future__ import annotations
 
@@ -82,12 +83,14 @@ def run(args: argparse.Namespace) -> int:
         data = ExpertDataset(episodes, metadata)
         if args.out is not None:
             print(
-                f"saved {data.num_episodes} episodes ({data.num_steps} steps) to {data.save(args.out)}"
+                f"saved {data.num_episodes} episodes ({data.num_steps} steps) to "
+                f"{data.save(args.out)}"
             )
         if args.minari_id is not None:
             exported = data.to_minari(args.minari_id, env=env, view=args.view, author=args.author)
             print(
-                f"wrote Minari dataset {args.minari_id}: {exported.total_episodes} episodes, {exported.total_steps} steps"
+                f"wrote Minari dataset {args.minari_id}: {exported.total_episodes} episodes, "
+                f"{exported.total_steps} steps"
             )
     finally:
         env.close()
@@ -100,9 +103,10 @@ def add_parser(subparsers) -> None:
     parser = subparsers.add_parser(
         "collect",
         help="collect expert episodes (an ExpertDataset folder and/or a Minari dataset)",
-        description="Collect expert (observational, `see`) episodes of ENV and write them as an ExpertDataset "
-        "folder (--out) and/or a Minari dataset under $MINARI_DATASETS_PATH (--minari-id): observed nodes "
-        "as observations, latents under infos['latent'], optionally a learner view's features (--view).",
+        description="Collect expert (observational, `see`) episodes of ENV and write them as an "
+        "ExpertDataset folder (--out) and/or a Minari dataset under $MINARI_DATASETS_PATH "
+        "(--minari-id): observed nodes as observations, latents under infos['latent'], "
+        "optionally a learner view's features (--view).",
     )
     parser.add_argument(
         "env",

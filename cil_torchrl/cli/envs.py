@@ -67,8 +67,8 @@ def add_parser(subparsers) -> None:
     parser = subparsers.add_parser(
         "envs",
         help="list the confounded environments",
-        description="List the confounded environments with their observed and latent SCM variables and presets "
-        "(--json: each preset's arguments).",
+        description="List the confounded environments with their observed and latent SCM variables "
+        "and presets (--json: each preset's arguments).",
     )
     parser.add_argument("--json", action="store_true", help="print machine-readable JSON")
     parser.set_defaults(func=run)

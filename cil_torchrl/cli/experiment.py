@@ -45,9 +45,10 @@ settings into a used --out are refused unless --force.
 #: how fog is drawn (highway, racetrack)
 FOG_MODES = ("per_step", "episode", "markov")
 _BRAKE_LIGHT_HELP = (
-    "highway brake light (default: the preset's, 'exogenous' in 'confounded', 'physical' in 'paper'): 'exogenous' is "
-    "the reference's effective one, where the π-backdoor sets exist; 'physical' follows the front car's real braking "
-    "and its honest diagram is not π-backdoor imitable (docs/environments.md)"
+    "highway brake light (default: the preset's, 'exogenous' in 'confounded', 'physical' in "
+    "'paper'): 'exogenous' is the reference's effective one, where the π-backdoor sets exist; "
+    "'physical' follows the front car's real braking and its honest diagram is not π-backdoor "
+    "imitable (docs/environments.md)"
 )
 
 
@@ -65,8 +66,8 @@ def parse_seeds(text: str) -> tuple[int, ...]:
             count = int(text)
             if count < 1:
                 raise argparse.ArgumentTypeError(
-                    f"--seeds {text}: a single number is a count of seeds (3 means 0,1,2) and must be >= 1; "
-                    "for seed 0 alone write --seeds 0,"
+                    f"--seeds {text}: a single number is a count of seeds (3 means 0,1,2) and "
+                    "must be >= 1; for seed 0 alone write --seeds 0,"
                 )
             seeds = tuple(range(count))
     except ValueError:
@@ -106,7 +107,8 @@ def _int_list(text: str) -> tuple[int, ...]:
 
 
 def cell_settings(args: argparse.Namespace) -> dict[str, Any]:
-    """:class:`~cil_torchrl.pipeline.ExperimentConfig` settings of the :func:`add_cell_options` in ``args``.
+    """:class:`~cil_torchrl.pipeline.ExperimentConfig` settings of the :func:`add_cell_options` in
+    ``args``.
 
     Options missing from ``args`` (``defaults=False`` and not given) are left out, so the
     config's own defaults (or a sweep file's values) apply; ``"brake_light"`` is an env
@@ -146,7 +148,8 @@ def run(args: argparse.Namespace) -> int:
         root = args.mnist_root or os.environ.get("CIL_MNIST_ROOT")
         if root is None:
             raise ValueError(
-                "the mnist experiment needs --mnist-root (or $CIL_MNIST_ROOT) pointing at the MNIST IDX files"
+                "the mnist experiment needs --mnist-root (or $CIL_MNIST_ROOT) pointing at the "
+                "MNIST IDX files"
             )
         if args.preset not in (None, "paper"):
             raise ValueError(
@@ -255,14 +258,15 @@ def add_cell_options(parser: argparse.ArgumentParser, *, defaults: bool = True) 
     parser.add_argument(
         "--methods",
         default=default(None),
-        help="comma list of causal-bc, naive-bc, causal-gan, naive-gan, causal-gail, gail, ppo-reward "
-        "(default: causal-bc,naive-bc; the GANs for single-step-highway)",
+        help="comma list of causal-bc, naive-bc, causal-gan, naive-gan, causal-gail, gail, "
+        "ppo-reward (default: causal-bc,naive-bc; the GANs for single-step-highway)",
     )
     parser.add_argument(
         "--frames",
         type=int,
         default=default(None),
-        help="env frames for the on-policy baselines gail, causal-gail, ppo-reward (default: 20000)",
+        help="env frames for the on-policy baselines gail, causal-gail, ppo-reward (default: "
+        "20000)",
     )
     parser.add_argument(
         "--num-envs", type=int, default=default(64), help="envs stepped side by side (default: 64)"
@@ -286,21 +290,23 @@ def add_cell_options(parser: argparse.ArgumentParser, *, defaults: bool = True) 
         "--view",
         choices=("minimal", "identified"),
         default=default("minimal"),
-        help="the causal learner's sets: minimal valid ones (default) or the identification result's own",
+        help="the causal learner's sets: minimal valid ones (default) or the identification "
+        "result's own",
     )
     parser.add_argument(
         "--window",
         type=int,
         default=default(None),
-        help="keep only the last K steps of each set (refused unless still a valid π-backdoor; default: "
-        "exact, over the shortest window holding the minimal sets); the naive learner gets the same",
+        help="keep only the last K steps of each set (refused unless still a valid π-backdoor; "
+        "default: exact, over the shortest window holding the minimal sets); the naive "
+        "learner gets the same",
     )
     parser.add_argument(
         "--allow-invalid-view",
         action="store_true",
         default=default(False),
-        help="train the causal learner even on sets that are not a valid π-backdoor; every output then "
-        "labels it 'not a π-backdoor imitator'",
+        help="train the causal learner even on sets that are not a valid π-backdoor; every "
+        "output then labels it 'not a π-backdoor imitator'",
     )
     parser.add_argument(
         "--imitator",
@@ -314,7 +320,8 @@ def add_cell_options(parser: argparse.ArgumentParser, *, defaults: bool = True) 
         "--sequence-batch-size",
         type=int,
         default=default(ExperimentConfig.sequence_batch_size),
-        help=f"episodes per minibatch of a sequence imitator (default: {ExperimentConfig.sequence_batch_size})",
+        help="episodes per minibatch of a sequence imitator (default: "
+        f"{ExperimentConfig.sequence_batch_size})",
     )
     parser.add_argument(
         "--logger",
@@ -375,8 +382,9 @@ def add_parser(subparsers) -> None:
     parser = subparsers.add_parser(
         "experiment",
         help="run causal vs naive imitation on a confounded env",
-        description="Identify the π-backdoor sets of ENV, collect expert episodes, train causal and naive "
-        "imitators on the same data, evaluate them by interventional rollouts on held-out seeds, and report.",
+        description="Identify the π-backdoor sets of ENV, collect expert episodes, train causal "
+        "and naive imitators on the same data, evaluate them by interventional "
+        "rollouts on held-out seeds, and report.",
         epilog=_EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )

@@ -31,9 +31,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     p = subparsers.add_parser(
         "identify",
         help="find (sequential) pi-backdoor conditioning sets of a causal diagram",
-        description="Finds the sets Z_i that make imitation with pi_i(x_i | z_i) = P(x_i | z_i) exact, or "
-        "explains why none exist. One action: single-step pi-backdoor (inclusion-minimal set); several: "
-        "sequential pi-backdoor (Kumor et al. 2021). Exit status 0 imitable, 1 not imitable, 2 bad input.",
+        description="Finds the sets Z_i that make imitation with pi_i(x_i | z_i) = P(x_i | z_i) "
+        "exact, or explains why none exist. One action: single-step pi-backdoor "
+        "(inclusion-minimal set); several: sequential pi-backdoor (Kumor et al. "
+        "2021). Exit status 0 imitable, 1 not imitable, 2 bad input.",
     )
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument(
@@ -113,7 +114,8 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(doc, indent=2))
     else:
         print(
-            f"diagram: {problem.name} ({len(g)} nodes, {len(g.directed)} directed, {len(g.bidirected)} bidirected edges)"
+            f"diagram: {problem.name} ({len(g)} nodes, {len(g.directed)} directed, "
+            f"{len(g.bidirected)} bidirected edges)"
         )
         print(f"actions: {', '.join(result.actions)}    outcome: {', '.join(result.outcome)}")
         print(f"imitable: {'yes' if result else 'no'} ({result.criterion})")

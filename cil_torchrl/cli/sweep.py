@@ -10,7 +10,8 @@ __all__ = ["add_parser", "run"]
 
 _EPILOG = """\
 examples:
-  cil-torchrl sweep --envs highway,racetrack --strengths 0,0.5,1 --seeds 5 --episodes 100 --out outputs/sweep
+  cil-torchrl sweep --envs highway,racetrack --strengths 0,0.5,1 --seeds 5 --episodes 100 \
+      --out outputs/sweep
   cil-torchrl sweep --grid sweep.yaml --max-concurrent 2
   cil-torchrl sweep --grid sweep.toml --address ray://head-node:10001 --cpus-per-cell 2
 
@@ -83,8 +84,8 @@ def run(args: argparse.Namespace) -> int:
     statuses = [cell["status"] for cell in record["cells"]]
     failed = [cell for cell in record["cells"] if cell["status"] == "failed"]
     print(
-        f"{len(statuses)} cells: {statuses.count('done')} run, {statuses.count('skipped')} already complete, "
-        f"{len(failed)} failed"
+        f"{len(statuses)} cells: {statuses.count('done')} run, {statuses.count('skipped')} "
+        f"already complete, {len(failed)} failed"
     )
     for cell in failed:
         print(f"  failed {cell['name']}: {cell['error']}")
@@ -96,8 +97,9 @@ def add_parser(subparsers) -> None:
     parser = subparsers.add_parser(
         "sweep",
         help="run a grid of experiments on Ray (resumable)",
-        description="Run one experiment per cell of a grid (envs x presets x strengths x fog modes x horizons) "
-        "as Ray tasks, on a local embedded cluster or an existing one; skip finished cells; merge the results.",
+        description="Run one experiment per cell of a grid (envs x presets x strengths x fog "
+        "modes x horizons) as Ray tasks, on a local embedded cluster or an existing "
+        "one; skip finished cells; merge the results.",
         epilog=_EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
@@ -129,7 +131,8 @@ def add_parser(subparsers) -> None:
     parser.add_argument(
         "--address",
         default=None,
-        help="an existing Ray cluster: 'auto' or ray://HOST:PORT (default: a local embedded cluster)",
+        help="an existing Ray cluster: 'auto' or ray://HOST:PORT (default: a local embedded "
+        "cluster)",
     )
     parser.add_argument(
         "--cpus-per-cell", type=float, default=1, help="Ray CPUs each cell reserves (default: 1)"

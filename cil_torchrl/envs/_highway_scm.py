@@ -3,8 +3,11 @@
 Every function takes flat ``[N]`` tensors (the backend's batch) and draws every random sample
 from the ``generator`` it is given — the env's SCM stream — with a fixed number of draws per
 call, so a trajectory depends only on the seed and the actions. The mechanisms follow CausalGym's
-highway SCM (``reference-environments.md`` §2.3) with its bugs fixed; ``docs/environments.md``
+highway SCM (``docs/reference-environments.md`` §2.3) with its bugs fixed; ``docs/environments.md``
 lists every deviation.
+
+References:
+    * the paper, "Gymnasium for Causal Imitation Learning" (see :mod:`cil_torchrl`).
 """
 
 from __future__ import annotations
@@ -115,7 +118,8 @@ def resolve_traffic_config(traffic_config: TrafficConfig | Mapping | None) -> Tr
         except TypeError as err:
             raise ValueError(f"bad traffic_config {dict(traffic_config)!r}: {err}") from None
     raise ValueError(
-        f"traffic_config must be a TrafficConfig, a dict or None, got {type(traffic_config).__name__}"
+        "traffic_config must be a TrafficConfig, a dict or None, got "
+        f"{type(traffic_config).__name__}"
     )
 
 
@@ -145,8 +149,8 @@ def build_backend(
     if seconds > backend.max_episode_seconds:
         backend.close()
         raise ValueError(
-            f"horizon {horizon} ({seconds:g} s) exceeds what the {type(backend).__name__} simulates faithfully "
-            f"({backend.max_episode_seconds:g} s)"
+            f"horizon {horizon} ({seconds:g} s) exceeds what the {type(backend).__name__} "
+            f"simulates faithfully ({backend.max_episode_seconds:g} s)"
         )
     return backend
 
@@ -295,7 +299,8 @@ def expert_action(
     lanes: int,
     brake_response: str = "tailgating",
 ) -> torch.Tensor:
-    """The expert's rule (reference §2.3, bugs fixed); it never reads the warning light.
+    """The expert's rule (``docs/reference-environments.md`` §2.3, bugs fixed); it never reads the
+    warning light.
 
     1. Fog detector (:func:`fog_evidence`) → drive carefully.
     2. Brake light on → SLOWER: only while tailgating (``brake_response="tailgating"``, the

@@ -88,16 +88,19 @@ def check_device(device: torch.device | str | None) -> torch.device | None:
         if not torch.cuda.is_available():
             built = torch.version.cuda
             why = (
-                f"torch {torch.__version__} is built with CUDA {built}, but no CUDA device is usable"
+                f"torch {torch.__version__} is built with CUDA {built}, but no CUDA device is "
+                "usable"
                 if built
                 else (f"torch {torch.__version__} is built without CUDA")
             )
             raise ValueError(
-                f"device={str(device)!r} requested, but CUDA is not available here ({why}); use device='cpu'"
+                f"device={str(device)!r} requested, but CUDA is not available here ({why}); use "
+                "device='cpu'"
             )
         if device.index is not None and device.index >= torch.cuda.device_count():
             raise ValueError(
-                f"device={str(device)!r}: this machine has {torch.cuda.device_count()} CUDA device(s)"
+                f"device={str(device)!r}: this machine has {torch.cuda.device_count()} CUDA "
+                "device(s)"
             )
     elif device.type == "mps" and not torch.backends.mps.is_available():
         raise ValueError(
@@ -136,6 +139,32 @@ class ConfoundedEnv(EnvBase):
     Raises:
         ValueError: a bad horizon, batch size or strength, or a device this machine lacks
             (see :func:`check_device`).
+
+    Examples:
+        A latent coin ``U`` that the expert copies and the reward pays for matching:
+
+        >>> import torch
+        >>> from cil_torchrl.identify import CausalDiagram
+        >>> class Coin(ConfoundedEnv):
+        ...     variables = (Variable("U", "discrete", observed=False, n=2),)
+        ...     action = Variable("X", "discrete", observed=True, n=2)
+        ...
+        ...     def _scm_reset(self, mask):
+        ...         self._u = (torch.rand(self.batch_size, generator=self.generator) < 0.5).long()
+        ...         return {"U": self._u, "expert_action": self._u}
+        ...
+        ...     def _scm_step(self, action):
+        ...         reward = (action == self._u).float()
+        ...         done = torch.zeros(self.batch_size, dtype=torch.bool)
+        ...         return self._scm_reset(None), reward, done
+        ...
+        ...     def causal_diagram(self, horizon=None):
+        ...         edges = [("U0", "X0"), ("U0", "Y1"), ("X0", "Y1")]
+        ...         return CausalDiagram(edges, latent=["U0", "Y1"])
+        >>> env = Coin(horizon=1, batch_size=[4], seed=0)
+        >>> td = env.rollout(1, env.expert_policy())
+        >>> td["next", "reward"].sum().item(), td["latent", "U"].shape
+        (4.0, torch.Size([4, 1]))
     """
 
     variables: tuple[Variable, ...] = ()
@@ -190,7 +219,8 @@ class ConfoundedEnv(EnvBase):
     # ------------------------------------------------------------------ presets
     @classmethod
     def check_preset(cls, preset: str) -> str:
-        """``preset`` if it names one of :attr:`presets`; ValueError naming the choices otherwise."""
+        """``preset`` if it names one of :attr:`presets`; ValueError naming the choices
+        otherwise."""
         if not isinstance(preset, str) or preset not in cls.presets:
             raise ValueError(
                 f"unknown preset {preset!r} for {cls.__name__}; choose one of {list(cls.presets)}"
@@ -236,7 +266,8 @@ class ConfoundedEnv(EnvBase):
         )
 
     def expert_action_given_cue(self, tensordict: TensorDictBase) -> torch.Tensor:
-        """The expert's action at the current step for every value of :attr:`cue` (certificate hook).
+        """The expert's action at the current step for every value of :attr:`cue` (certificate
+        hook).
 
         Returns:
             ``[*batch_size, n_cue, *action_shape]``; entry ``[..., h, ...]`` is what the expert
@@ -265,7 +296,8 @@ class ConfoundedEnv(EnvBase):
             if v.name == name:
                 return v
         raise KeyError(
-            f"{cls.__name__} has no variable {name!r}; it has {[v.name for v in (*cls.variables, cls.action)]}"
+            f"{cls.__name__} has no variable {name!r}; it has "
+            f"{[v.name for v in (*cls.variables, cls.action)]}"
         )
 
     @abc.abstractmethod
@@ -354,7 +386,8 @@ class ConfoundedEnv(EnvBase):
         missing = {v.name for v in self.variables} - set(values)
         if missing or "expert_action" not in values:
             raise RuntimeError(
-                f"{type(self).__name__} SCM hook did not return {sorted(missing) or ['expert_action']}"
+                f"{type(self).__name__} SCM hook did not return "
+                f"{sorted(missing) or ['expert_action']}"
             )
         out = TensorDict(
             {
@@ -384,29 +417,34 @@ class ConfoundedEnv(EnvBase):
         expected = self.action_spec.shape
         if action.shape != expected:
             raise ValueError(
-                f"{type(self).__name__}: action must have shape {tuple(expected)}, got {tuple(action.shape)}"
+                f"{type(self).__name__}: action must have shape {tuple(expected)}, got "
+                f"{tuple(action.shape)}"
             )
         if self.action.kind == "discrete":
             if action.is_floating_point() or action.dtype == torch.bool:
                 raise ValueError(
-                    f"{type(self).__name__}: a discrete action must be an integer tensor, got {action.dtype}"
+                    f"{type(self).__name__}: a discrete action must be an integer tensor, got "
+                    f"{action.dtype}"
                 )
             bad = (action < 0) | (action >= self.action.n)
             if bad.any():
                 raise ValueError(
-                    f"{type(self).__name__}: actions must lie in 0..{self.action.n - 1}, got {action[bad].tolist()}"
+                    f"{type(self).__name__}: actions must lie in 0..{self.action.n - 1}, got "
+                    f"{action[bad].tolist()}"
                 )
             return action.to(torch.int64)
         if not action.is_floating_point():
             raise ValueError(
-                f"{type(self).__name__}: a continuous action must be a float tensor, got {action.dtype}"
+                f"{type(self).__name__}: a continuous action must be a float tensor, got "
+                f"{action.dtype}"
             )
         if torch.isnan(action).any():
             raise ValueError(f"{type(self).__name__}: action contains NaN")
         low, high = self.action.low, self.action.high
         if low is not None and high is not None and ((action < low) | (action > high)).any():
             raise ValueError(
-                f"{type(self).__name__}: actions must lie in [{low}, {high}], got {action.flatten().tolist()[:8]}"
+                f"{type(self).__name__}: actions must lie in [{low}, {high}], got "
+                f"{action.flatten().tolist()[:8]}"
             )
         return action.to(torch.float32)
 
@@ -415,9 +453,10 @@ class ConfoundedEnv(EnvBase):
         if over.any():
             envs = over.reshape(-1).nonzero().reshape(-1).tolist()
             raise RuntimeError(
-                f"{type(self).__name__}: stepping past the horizon ({self.horizon} steps) without a reset "
-                f"(envs {envs[:8]}{' ...' if len(envs) > 8 else ''} are truncated); reset them first — env.reset(), "
-                "env.step_and_maybe_reset(td), env.rollout(...) or a TorchRL collector do it for you"
+                f"{type(self).__name__}: stepping past the horizon ({self.horizon} steps) "
+                f"without a reset (envs {envs[:8]}{' ...' if len(envs) > 8 else ''} are "
+                "truncated); reset them first — env.reset(), env.step_and_maybe_reset(td), "
+                "env.rollout(...) or a TorchRL collector do it for you"
             )
         action = self._validate_action(tensordict.get("action"))
         values, reward, terminated = self._scm_step(action)

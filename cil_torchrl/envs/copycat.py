@@ -20,6 +20,14 @@ without ``K`` reproduces the expert. What it does not protect against is estimat
 near-copy of the previous action, so a learner that leans on it (finite data, a window that
 drops ``X_{t-1}``, regularisation) can brake because it braked — copycat lock-in (de Haan et al.
 2019). The env provides the measures: :func:`lock_in_rate` and :func:`agreement`.
+
+References:
+    * P. de Haan, D. Jayaraman and S. Levine. "Causal Confusion in Imitation Learning". Advances in
+      Neural Information Processing Systems 32 (NeurIPS), 2019.
+    * C. Wen, J. Lin, T. Darrell, D. Jayaraman and Y. Gao. "Fighting Copycat Agents in Behavioral
+      Cloning from Observation Histories". Advances in Neural Information Processing Systems 33
+      (NeurIPS), 2020.
+    * the paper, "Gymnasium for Causal Imitation Learning" (see :mod:`cil_torchrl`).
 """
 
 from __future__ import annotations
@@ -49,9 +57,13 @@ __all__ = [
 ]
 
 #: preset name -> SCM arguments (one regime so far: the default)
-COPYCAT_PRESETS = MappingProxyType({
-    "copycat": MappingProxyType({"brake_prob": 0.5, "brake_persistence": 0.8, "k_on": 0.95, "k_off": 0.05}),
-})  # fmt: skip
+COPYCAT_PRESETS = MappingProxyType(
+    {
+        "copycat": MappingProxyType(
+            {"brake_prob": 0.5, "brake_persistence": 0.8, "k_on": 0.95, "k_off": 0.05}
+        ),
+    }
+)
 #: the ABS light's colour (drawn behind the ego)
 ABS_COLOUR = (255, 0, 255)
 
@@ -99,7 +111,8 @@ def lock_in_rate(actions: torch.Tensor, mask: torch.Tensor, run: int = 5) -> dic
     """
     if actions.shape != mask.shape or actions.ndim != 2:
         raise ValueError(
-            f"actions and mask must both be [E, T], got {tuple(actions.shape)} and {tuple(mask.shape)}"
+            f"actions and mask must both be [E, T], got {tuple(actions.shape)} and "
+            f"{tuple(mask.shape)}"
         )
     if isinstance(run, bool) or not isinstance(run, int) or run < 1:
         raise ValueError(f"run must be an integer >= 1, got {run!r}")
@@ -123,7 +136,11 @@ def agreement(predicted: torch.Tensor, target: torch.Tensor, mask: torch.Tensor)
 
     Examples:
         >>> import torch
-        >>> agreement(torch.tensor([[1, 2, 3]]), torch.tensor([[1, 2, 4]]), torch.tensor([[True, True, False]]))
+        >>> agreement(
+        ...     torch.tensor([[1, 2, 3]]),
+        ...     torch.tensor([[1, 2, 4]]),
+        ...     torch.tensor([[True, True, False]]),
+        ... )
         1.0
     """
     if not (predicted.shape == target.shape == mask.shape):
@@ -248,9 +265,16 @@ class CopycatHighwayEnv(ConfoundedEnv):
             "speed": state["ego_speed"].to(torch.float32),
         }
         nodes["expert_action"] = scm.expert_action(
-            prev_action=torch.zeros_like(lane), prev_lane=lane, has_prev=torch.zeros_like(self._braked),
-            lane=lane, brake=brake, tailgate=nodes["D"].bool(), left_open=left, right_open=right, lanes=lanes,
-        )  # fmt: skip
+            prev_action=torch.zeros_like(lane),
+            prev_lane=lane,
+            has_prev=torch.zeros_like(self._braked),
+            lane=lane,
+            brake=brake,
+            tailgate=nodes["D"].bool(),
+            left_open=left,
+            right_open=right,
+            lanes=lanes,
+        )
         return nodes
 
     def _publish(self) -> dict[str, torch.Tensor]:
@@ -298,10 +322,20 @@ class CopycatHighwayEnv(ConfoundedEnv):
         from cil_torchrl.identify import StepTemplate
 
         edges = [
-            ("S", "D", 0), ("S", "L", 0), ("S", "A", 0), ("S", "B", 0), ("L", "A", 0), ("L", "B", 0),
-            ("I", "I", 1), ("D", "X", 0), ("I", "X", 0), ("A", "X", 0), ("B", "X", 0),
-            ("S", "S", 1), ("X", "S", 1),
-        ]  # fmt: skip
+            ("S", "D", 0),
+            ("S", "L", 0),
+            ("S", "A", 0),
+            ("S", "B", 0),
+            ("L", "A", 0),
+            ("L", "B", 0),
+            ("I", "I", 1),
+            ("D", "X", 0),
+            ("I", "X", 0),
+            ("A", "X", 0),
+            ("B", "X", 0),
+            ("S", "S", 1),
+            ("X", "S", 1),
+        ]
         if self.confounding_strength > 0:
             edges.append(("X", "K", 1))
         return StepTemplate(
@@ -320,8 +354,12 @@ class CopycatHighwayEnv(ConfoundedEnv):
             >>> from cil_torchrl.identify import check_sequential_pi_backdoor
             >>> g = env.causal_diagram()
             >>> history = ["A0", "B0", "D0", "L0", "X0", "A1", "B1", "D1", "L1"]
-            >>> check_sequential_pi_backdoor(g, env.action_nodes(), env.outcome_node(),
-            ...                              {"X0": ["A0", "B0", "D0"], "X1": [*history, "K1"]})
+            >>> check_sequential_pi_backdoor(
+            ...     g,
+            ...     env.action_nodes(),
+            ...     env.outcome_node(),
+            ...     {"X0": ["A0", "B0", "D0"], "X1": [*history, "K1"]},
+            ... )
             True
         """
         from cil_torchrl.identify import unroll
@@ -335,7 +373,8 @@ class CopycatHighwayEnv(ConfoundedEnv):
         frame, pixels = self.backend.render(index)
         n = {k: int(v[index]) for k, v in self._nodes.items() if k != "speed"}
         cfg = self.traffic_config
-        text = f"t={int(self._step_count.reshape(-1)[index])} D={n['D']} A={n['A']} B={n['B']} K={n['K']}"
+        step = int(self._step_count.reshape(-1)[index])
+        text = f"t={step} D={n['D']} A={n['A']} B={n['B']} K={n['K']}"
         if view != "imitator":
             text += f" I={n['I']}"
         out = draw_traffic_overlays(

@@ -3,11 +3,13 @@ light and a red-herring dashboard warning, on highway-env traffic.
 
 Per step ``t`` (the physical traffic state ``S_t`` is the backend's state, latent):
 
-* ``U_t`` fog ~ :class:`~cil_torchrl.envs._highway_scm.FogProcess` (per step, per episode or Markov);
+* ``U_t`` fog ~ :class:`~cil_torchrl.envs._highway_scm.FogProcess` (per step, per episode or
+  Markov);
 * ``D_t`` = tailgating (front gap < 20 m) — from ``S_t``;
 * ``L_t`` = lane reading: the true lane, in fog shifted by ``{-1, 0, +1} ~ l_dist`` — ``S_t, U_t``;
 * ``I_t`` = brake light: ``Bern(i_prob)`` when the front car really brakes (commanded acceleration
-  below -1 m/s²), ``Bern(1 - i_prob)`` otherwise — ``S_t`` (``brake_light="exogenous"``: pure noise);
+  below -1 m/s²), ``Bern(1 - i_prob)`` otherwise — ``S_t`` (``brake_light="exogenous"``: pure
+  noise);
 * ``A_t`` / ``B_t`` = room to merge left / right of the *perceived* lane — ``S_t, L_t``;
 * ``W_t`` ~ ``Bern(P(W | I_t, U_t))`` dashboard warning — ``I_t, U_t`` (fog-free at strength 0);
 * ``X_t`` = action (expert: ``X_{t-1}, L_{t-1}, L_t, I_t, D_t, A_t, B_t``);
@@ -23,6 +25,11 @@ flip (``I_t ~ Bern(1/2)``, exogenous), fog blinds the dashboard warning (it rela
 with the reference's 0.9 / 0.1 in clear weather and fires with 0.1 whatever ``I`` in fog), and
 speeding up in fog earns the fog's reckless-driving penalty (-20) instead of half the speed.
 ``docs/environments.md`` derives what each does to the naive imitator.
+
+References:
+    * the paper, "Gymnasium for Causal Imitation Learning" (see :mod:`cil_torchrl`).
+    * E. Leurent. "An Environment for Autonomous Driving Decision-Making". GitHub repository
+      eleurent/highway-env, 2018.
 """
 
 from __future__ import annotations
@@ -46,7 +53,8 @@ if TYPE_CHECKING:
 
 __all__ = ["HighwayEnv", "highway_variables", "HIGHWAY_PRESETS"]
 
-#: preset name -> SCM arguments of :class:`HighwayEnv` (and :class:`~cil_torchrl.envs.HighwayMDPEnv`)
+#: preset name -> SCM arguments of :class:`HighwayEnv` (and
+#: :class:`~cil_torchrl.envs.HighwayMDPEnv`)
 HIGHWAY_PRESETS = MappingProxyType({
     "paper": MappingProxyType({
         "u_prob": 0.2, "l_dist": (0.2, 0.6, 0.2), "i_prob": 0.9, "w_probs": (0.9, 0.6, 0.4, 0.1),
@@ -320,13 +328,17 @@ class HighwayEnv(ConfoundedEnv):
         """
         if self.brake_light != "exogenous":
             raise ValueError(
-                "the certificate needs brake_light='exogenous' (the physical brake light is not imitable)"
+                "the certificate needs brake_light='exogenous' (the physical brake light is not "
+                "imitable)"
             )
         n = self._nodes
         evidence = scm.fog_evidence(
-            prev_action=self._prev_action, prev_lane=self._prev_lane, has_prev=self._has_prev, lane=n["L"],
+            prev_action=self._prev_action,
+            prev_lane=self._prev_lane,
+            has_prev=self._has_prev,
+            lane=n["L"],
             lanes=self.traffic_config.lanes_count,
-        )  # fmt: skip
+        )
         cells = {
             "causal": torch.zeros_like(n["W"]),
             "naive": 2 * n["W"] + evidence.long(),
@@ -381,7 +393,11 @@ class HighwayEnv(ConfoundedEnv):
             >>> env = HighwayEnv(horizon=2, backend="torch", seed=0, brake_light="exogenous")
             >>> from cil_torchrl.identify import find_sequential_pi_backdoor
             >>> g = env.causal_diagram()
-            >>> sorted(find_sequential_pi_backdoor(g, env.action_nodes(), env.outcome_node()).z_sets["X1"])
+            >>> sorted(
+            ...     find_sequential_pi_backdoor(g, env.action_nodes(), env.outcome_node()).z_sets[
+            ...         "X1"
+            ...     ]
+            ... )
             ['A0', 'A1', 'B0', 'B1', 'D0', 'D1', 'L0', 'L1', 'X0']
         """
         from cil_torchrl.identify import unroll
@@ -398,7 +414,8 @@ class HighwayEnv(ConfoundedEnv):
         frame, pixels = self.backend.render(index)
         n = {k: int(v[index]) for k, v in self._nodes.items() if k != "speed"}
         cfg = self.traffic_config
-        text = f"t={int(self._step_count.reshape(-1)[index])} L={n['L']} D={n['D']} A={n['A']} B={n['B']} W={n['W']}"
+        step = int(self._step_count.reshape(-1)[index])
+        text = f"t={step} L={n['L']} D={n['D']} A={n['A']} B={n['B']} W={n['W']}"
         if view != "imitator":
             text += f" I={n['I']}"
         return draw_traffic_overlays(

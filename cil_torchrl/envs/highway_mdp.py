@@ -6,6 +6,11 @@ differs: every step ``t`` has its own reward node ``Y_t`` with parents ``X_t, D_
 S_t`` and the fog ``U_t`` (``r_t`` reads the ego's speed after the action, which the physical
 state ``S_t`` and ``X_t`` determine), and the imitation outcome is the return node
 ``Y{T} = Σ_t Y_t`` whose parents are the per-step reward nodes.
+
+References:
+    * the paper, "Gymnasium for Causal Imitation Learning" (see :mod:`cil_torchrl`).
+    * E. Leurent. "An Environment for Autonomous Driving Decision-Making". GitHub repository
+      eleurent/highway-env, 2018.
 """
 
 from __future__ import annotations

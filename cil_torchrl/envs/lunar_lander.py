@@ -175,7 +175,12 @@ def hold_action(obs: np.ndarray, base: np.ndarray, continuous: bool) -> np.ndarr
 
     Examples:
         >>> import numpy as np
-        >>> obs = np.array([[0.0, 1.0, 0.0, -0.5, 0.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, -0.1, 0.0, 0.0, 1.0, 1.0]])
+        >>> obs = np.array(
+        ...     [
+        ...         [0.0, 1.0, 0.0, -0.5, 0.0, 0.0, 0.0, 0.0],
+        ...         [0.0, 0.0, 0.0, -0.1, 0.0, 0.0, 1.0, 1.0],
+        ...     ]
+        ... )
         >>> hold_action(obs, np.array([0, 0]), continuous=False)
         array([2, 0])
     """
@@ -260,8 +265,9 @@ class LunarLanderEnv(ConfoundedEnv):
     ) -> None:
         lunar_lander = require_box2d()
         p = self.preset_arguments(
-            preset, u_prob=u_prob, call_prob=call_prob, w_probs=w_probs, gust=gust, gust_persistence=gust_persistence,
-            wind_power=wind_power, turbulence_power=turbulence_power, gust_cost=gust_cost,
+            preset, u_prob=u_prob, call_prob=call_prob, w_probs=w_probs, gust=gust,
+            gust_persistence=gust_persistence, wind_power=wind_power,
+            turbulence_power=turbulence_power, gust_cost=gust_cost,
         )  # fmt: skip
         self.u_prob = scm.check_probability("u_prob", p["u_prob"])
         self.call_prob = scm.check_probability("call_prob", p["call_prob"])
@@ -290,9 +296,11 @@ class LunarLanderEnv(ConfoundedEnv):
         )
         n = max(self.batch_size.numel(), 1)
         self._sims = [
-            lunar_lander.LunarLander(continuous=self.continuous, enable_wind=True, wind_power=0.0, turbulence_power=0.0)
+            lunar_lander.LunarLander(
+                continuous=self.continuous, enable_wind=True, wind_power=0.0, turbulence_power=0.0
+            )
             for _ in range(n)
-        ]  # fmt: skip
+        ]
         # ``warning_table`` indexes [cue, confounder]: here [R, U]
         self._light = scm.warning_table(self.w_probs, self.u_prob, self.confounding_strength).to(
             self.device
@@ -312,7 +320,8 @@ class LunarLanderEnv(ConfoundedEnv):
 
     @property
     def simulators(self) -> tuple:
-        """The gymnasium ``LunarLander`` simulators, one per batch entry (read them, don't step them)."""
+        """The gymnasium ``LunarLander`` simulators, one per batch entry (read them, don't step
+        them)."""
         return tuple(self._sims)
 
     # ------------------------------------------------------------------ SCM
@@ -372,8 +381,9 @@ class LunarLanderEnv(ConfoundedEnv):
     ) -> tuple[dict[str, torch.Tensor], torch.Tensor, torch.Tensor]:
         if self._finished.any():
             raise RuntimeError(
-                f"{type(self).__name__}: envs {torch.nonzero(self._finished).reshape(-1).tolist()} ended; reset them "
-                "(a '_reset' mask) before stepping again"
+                f"{type(self).__name__}: envs "
+                f"{torch.nonzero(self._finished).reshape(-1).tolist()} ended; reset them (a "
+                "'_reset' mask) before stepping again"
             )
         action = action.reshape(len(self._sims), *self.action.shape)
         gust = self._nodes["U"].bool()
@@ -457,7 +467,9 @@ class LunarLanderEnv(ConfoundedEnv):
         Examples:
             >>> env = LunarLanderEnv(horizon=2, seed=0)
             >>> from cil_torchrl.identify import find_sequential_pi_backdoor
-            >>> result = find_sequential_pi_backdoor(env.causal_diagram(), env.action_nodes(), env.outcome_node())
+            >>> result = find_sequential_pi_backdoor(
+            ...     env.causal_diagram(), env.action_nodes(), env.outcome_node()
+            ... )
             >>> result.imitable, any(v.startswith("W") for z in result.z_sets.values() for v in z)
             (True, False)
         """
@@ -513,7 +525,8 @@ class LunarLanderEnv(ConfoundedEnv):
 
 
 class LunarLanderContinuousEnv(LunarLanderEnv):
-    """gymnasium's lunar lander with gusts, a hidden hold call and a comm light (continuous engines).
+    """gymnasium's lunar lander with gusts, a hidden hold call and a comm light (continuous
+    engines).
 
     Takes the arguments of :class:`LunarLanderEnv`; the action is gymnasium's continuous
     ``(main, lateral)`` in ``[-1, 1]²`` and a hold call sets the main command to 1.

@@ -30,6 +30,11 @@ open and the imitator observes nothing before ``X``), ``{S}`` is an imitation su
 Exact values under the defaults (``confounding_strength = 1``): ``P(X=1) = 0.82``,
 ``P(S=1) = 0.244``, ``E[Y] = 0.756``, ``E[Y | do(X=1)] = 0.756``, ``E[Y | do(X=0)] = 0.244``;
 behavioural cloning of the marginal ``P(X=1) = 0.82`` reaches ``E[Y] = 0.664``.
+
+References:
+    * J. Zhang, D. Kumor and E. Bareinboim. "Causal Imitation Learning with Unobserved Confounders".
+      Advances in Neural Information Processing Systems 33 (NeurIPS), 2020.
+    * the paper, "Gymnasium for Causal Imitation Learning" (see :mod:`cil_torchrl`).
 """
 
 from __future__ import annotations
@@ -95,8 +100,9 @@ class MNISTDigitsEnv(ConfoundedEnv):
     Examples:
         >>> import os
         >>> from cil_torchrl.envs import MNISTDigitsEnv
-        >>> env = MNISTDigitsEnv(os.environ.get("CIL_MNIST_ROOT", "tests/data/mnist"),
-        ...                      batch_size=(4,), seed=0)
+        >>> env = MNISTDigitsEnv(
+        ...     os.environ.get("CIL_MNIST_ROOT", "tests/data/mnist"), batch_size=(4,), seed=0
+        ... )
         >>> td = env.rollout(1, env.expert_policy())
         >>> td["next", "observed", "W"].shape
         torch.Size([4, 1, 1, 28, 28])
@@ -176,7 +182,8 @@ class MNISTDigitsEnv(ConfoundedEnv):
             root = os.environ.get(MNIST_ROOT_ENV)
             if root is None:
                 raise FileNotFoundError(
-                    f"MNISTDigitsEnv needs the MNIST IDX files: pass root=<folder> or set ${MNIST_ROOT_ENV}"
+                    "MNISTDigitsEnv needs the MNIST IDX files: pass root=<folder> or set "
+                    f"${MNIST_ROOT_ENV}"
                 )
         root = Path(root).expanduser()
         if split == "auto":

@@ -39,7 +39,8 @@ Presets (:attr:`RacetrackEnv.presets`; explicit arguments override them):
   imitator reads the lit lamp as "a lapse is likely" — and the lamp is lit in every foggy step,
   so it lapses most where lapses cost most. ``docs/environments.md`` derives the bias.
 
-Deviations from CausalGym's ``RaceSCM`` (reference §4 item 11), each deliberate:
+Deviations from CausalGym's ``RaceSCM`` (``docs/reference-environments.md`` §4 item 11), each
+deliberate:
 
 * the centring term is ``|C_t|`` in clear weather too (the reference pays a constant ``1.0``,
   so centring only mattered in fog — a bug);
@@ -64,6 +65,11 @@ bidirected edges among the ``C``\\ s and ``H``\\ s. ``W_t`` is a collider on
 episode the sets are the whole ``C``, ``H`` and past-action histories (``D`` reaches every
 action, so each past action must be in ``Z_t``, and each opens a collider its ``C`` and ``H``
 must close); with per-step lapses the current step ``{C_t, H_t}`` is a valid set.
+
+References:
+    * the paper, "Gymnasium for Causal Imitation Learning" (see :mod:`cil_torchrl`).
+    * E. Leurent. "An Environment for Autonomous Driving Decision-Making". GitHub repository
+      eleurent/highway-env, 2018.
 """
 
 from __future__ import annotations
@@ -153,8 +159,12 @@ def expert_steering(
 
     Examples:
         >>> import torch
-        >>> expert_steering(torch.tensor([1.0, 0.5]), torch.tensor([0.2, 0.0]),
-        ...                 torch.tensor([0, 0]), torch.zeros(2))
+        >>> expert_steering(
+        ...     torch.tensor([1.0, 0.5]),
+        ...     torch.tensor([0.2, 0.0]),
+        ...     torch.tensor([0, 0]),
+        ...     torch.zeros(2),
+        ... )
         tensor([-0.2000, -0.5000])
     """
     drunk = drunk.to(torch.bool)
@@ -178,8 +188,8 @@ def _check_weights(
         weights = tuple(float(w) for w in reward_weights[weather])
         if len(weights) != 4 or not all(math.isfinite(w) for w in weights):
             raise ValueError(
-                f"reward_weights[{weather!r}] must be 4 finite weights (centre, steering, heading, slide), "
-                f"got {reward_weights[weather]!r}"
+                f"reward_weights[{weather!r}] must be 4 finite weights (centre, steering, "
+                f"heading, slide), got {reward_weights[weather]!r}"
             )
         out.append(weights)
     return out[0], out[1]
@@ -431,7 +441,15 @@ class RacetrackEnv(ConfoundedEnv):
             >>> env = RacetrackEnv(horizon=2, batch_size=(3,), seed=0, preset="confounded")
             >>> td = env.reset()
             >>> both = env.expert_action_given_cue(td)
-            >>> both.shape, bool((both.gather(1, td["latent", "D"].view(3, 1, 1)).squeeze(1) == td["expert_action"]).all())
+            >>> (
+            ...     both.shape,
+            ...     bool(
+            ...         (
+            ...             both.gather(1, td["latent", "D"].view(3, 1, 1)).squeeze(1)
+            ...             == td["expert_action"]
+            ...         ).all()
+            ...     ),
+            ... )
             (torch.Size([3, 2, 1]), True)
         """
         st = self._state
@@ -454,7 +472,8 @@ class RacetrackEnv(ConfoundedEnv):
         return torch.rand(n, *shape, generator=self.generator, device=self.device)
 
     def _draw_observation(self, new_episode: torch.Tensor) -> None:
-        """Draws the fog, the lapse (per-step impairment), the warning light and the expert's decision."""
+        """Draws the fog, the lapse (per-step impairment), the warning light and the expert's
+        decision."""
         st = self._state
         fresh_fog = (self._rand() < self.u_prob).long()
         if self.fog == "per_step":

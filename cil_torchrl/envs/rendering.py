@@ -54,7 +54,8 @@ def fill_rect(
     colour,
     alpha: float = 1.0,
 ) -> None:
-    """Blends an axis-aligned rectangle (``size`` = width, height in pixels) into ``frame`` in place."""
+    """Blends an axis-aligned rectangle (``size`` = width, height in pixels) into ``frame`` in
+    place."""
     h, w = frame.shape[:2]
     x0, x1 = int(round(centre[0] - size[0] / 2)), int(round(centre[0] + size[0] / 2))
     y0, y1 = int(round(centre[1] - size[1] / 2)), int(round(centre[1] + size[1] / 2))
@@ -122,8 +123,15 @@ def draw_traffic_overlays(
     Examples:
         >>> import numpy as np
         >>> frame = np.zeros((150, 600, 3), np.uint8)
-        >>> px = {"ego": (100.0, 75.0), "front": (160.0, 75.0), "lane0": (100.0, 53.0), "lane1": (100.0, 75.0)}
-        >>> out = draw_traffic_overlays(frame, px, lane_width=4.0, vehicle_length=5.0, brake_light=True)
+        >>> px = {
+        ...     "ego": (100.0, 75.0),
+        ...     "front": (160.0, 75.0),
+        ...     "lane0": (100.0, 53.0),
+        ...     "lane1": (100.0, 75.0),
+        ... }
+        >>> out = draw_traffic_overlays(
+        ...     frame, px, lane_width=4.0, vehicle_length=5.0, brake_light=True
+        ... )
         >>> out[75, 146].tolist()
         [255, 100, 0]
     """

@@ -25,6 +25,17 @@ and bad weather hides the left car's brake lights, ``W = ¬U ∧ L``. The graph 
 braking", holds its speed in bad weather, where ``Y`` rewards falling back, and, since ``W = 0`` is
 also what bad weather shows, brakes more than the expert in clear weather, where ``Y`` rewards
 keeping up (``docs/environments.md``).
+
+References:
+    * the paper, "Gymnasium for Causal Imitation Learning" (see :mod:`cil_torchrl`).
+    * J. Zhang, D. Kumor and E. Bareinboim. "Causal Imitation Learning with Unobserved Confounders".
+      Advances in Neural Information Processing Systems 33 (NeurIPS), 2020.
+    * R. Krajewski, J. Bock, L. Kloeker and L. Eckstein. "The highD Dataset: A Drone Dataset of
+      Naturalistic Vehicle Trajectories on German Highways for Validation of Highly Automated
+      Driving Systems". 21st International Conference on Intelligent Transportation Systems (ITSC),
+      IEEE, 2018.
+    * E. Leurent. "An Environment for Autonomous Driving Decision-Making". GitHub repository
+      eleurent/highway-env, 2018.
 """
 
 from __future__ import annotations
@@ -109,10 +120,16 @@ class SingleStepHighwayEnv(ConfoundedEnv):
         ),
     )
     action = Variable("X", "discrete", observed=True, n=3, description="SLOWER, IDLE, FASTER")
-    presets = MappingProxyType({
-        "paper": MappingProxyType({"u_prob": 0.62, "witness": "weather", "expert_rule": "relative_speed"}),
-        "confounded": MappingProxyType({"u_prob": 0.62, "witness": "clear", "expert_rule": "tail_light"}),
-    })  # fmt: skip
+    presets = MappingProxyType(
+        {
+            "paper": MappingProxyType(
+                {"u_prob": 0.62, "witness": "weather", "expert_rule": "relative_speed"}
+            ),
+            "confounded": MappingProxyType(
+                {"u_prob": 0.62, "witness": "clear", "expert_rule": "tail_light"}
+            ),
+        }
+    )
     experiment_preset = "confounded"
     cue = "L"
 

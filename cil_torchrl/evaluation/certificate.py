@@ -14,13 +14,21 @@ light), both are the expert's rule applied to a cue resampled from ``P(H | Z_t)`
 * computes the **first-order** gap from a second, independent expert collection with latents:
   the importance-weighted average of ``(π_c(x) - π_n(x)) / P(x | Z, W, U)`` times the
   return-to-go over the expert's steps, with ``π_c(x) = Σ P(h | Z)`` and ``π_n(x) = Σ P(h | Z, W)``
-  over the cues ``h`` under which the expert takes ``x`` (:func:`first_order_gap`) — the covariance of the naive imitator's W-driven
-  shift in action with the confounder's effect on the return (``confounding.md`` §1), to first
-  order (it ignores how the shift moves later states; the oracle rollouts do not).
+  over the cues ``h`` under which the expert takes ``x`` (:func:`first_order_gap`) — the covariance
+  of the naive imitator's W-driven shift in action with the confounder's effect on the return
+  (the first-order decomposition
+  ``Δ = Σ P(z, w, u) Σ_x [P(x | z, w) − P(x | z)] E[Y | x, z, u]`` of ``docs/environments.md``), to
+  first order (it ignores how the shift moves later states; the oracle rollouts do not).
 
 Every gap is causal − naive, the sign convention of the experiment's ``gap``. At
 ``confounding_strength = 0`` W carries no information about the confounder and both gaps are
 zero in expectation.
+
+References:
+    * J. Zhang, D. Kumor and E. Bareinboim. "Causal Imitation Learning with Unobserved Confounders".
+      Advances in Neural Information Processing Systems 33 (NeurIPS), 2020.
+    * D. Kumor, J. Zhang and E. Bareinboim. "Sequential Causal Imitation Learning with Unobserved
+      Confounders". Advances in Neural Information Processing Systems 34 (NeurIPS), 2021.
 """
 
 from __future__ import annotations
@@ -54,7 +62,12 @@ _ACTIONS_KEY = "cue_actions"
 
 
 class Estimate(TypedDict):
-    """A mean with its 95 % Student-t interval (over episodes)."""
+    """A mean with its 95 % Student-t interval (over episodes).
+
+    Examples:
+        >>> Estimate(mean=0.2, ci95=[0.1, 0.3])
+        {'mean': 0.2, 'ci95': [0.1, 0.3]}
+    """
 
     mean: float
     ci95: list[float]
@@ -70,6 +83,14 @@ class CueTables:
     """``P(cue | cell)`` per view (``[n_cells, n_cue]`` each) and the cue's marginal.
 
     A cell outside a table (never seen in the expert collection) falls back to the marginal.
+
+    Examples:
+        >>> import torch
+        >>> t = estimate_cue_tables(
+        ...     torch.tensor([0, 1, 1, 1]), {"causal": torch.tensor([0, 0, 1, 1])}, 2
+        ... )
+        >>> t.probabilities("causal", torch.tensor([0, 1, 2])).tolist()  # cell 2: the marginal
+        [[0.5, 0.5], [0.0, 1.0], [0.25, 0.75]]
     """
 
     tables: Mapping[str, torch.Tensor]
@@ -99,7 +120,9 @@ def estimate_cue_tables(
             bias it adds shrinks as ``prior / total``. ``0`` gives the raw frequencies.
 
     Examples:
-        >>> t = estimate_cue_tables(torch.tensor([0, 1, 1, 1]), {"causal": torch.tensor([0, 0, 1, 1])}, 2)
+        >>> t = estimate_cue_tables(
+        ...     torch.tensor([0, 1, 1, 1]), {"causal": torch.tensor([0, 0, 1, 1])}, 2
+        ... )
         >>> t.tables["causal"].tolist(), t.marginal.tolist()
         ([[0.5, 0.5], [0.0, 1.0]], [0.25, 0.75])
     """
@@ -137,7 +160,9 @@ class OracleImitator(TensorDictModuleBase):
 
     Examples:
         >>> from cil_torchrl.envs import HighwayEnv
-        >>> env = HighwayEnv(horizon=4, batch_size=[3], backend="torch", seed=0, preset="confounded")
+        >>> env = HighwayEnv(
+        ...     horizon=4, batch_size=[3], backend="torch", seed=0, preset="confounded"
+        ... )
         >>> td = env.rollout(4, OracleImitator(env, "expert"), break_when_any_done=False)
         >>> bool((td["action"] == td["expert_action"]).all())
         True
@@ -215,6 +240,14 @@ class Certificate:
         cue: the hidden cue's name.
         episodes: expert episodes of each collection (tables, first-order estimate).
         eval_episodes: episodes of each oracle rollout.
+
+    Examples:
+        :func:`certify` computes one; it serialises with :meth:`to_dict`:
+
+        >>> e = Estimate(mean=1.0, ci95=[0.0, 2.0])
+        >>> cert = Certificate(e, e, e, e, e, cue="I", episodes=64, eval_episodes=64)
+        >>> cert.to_dict()["cue"], cert.to_dict()["oracle_gap"]
+        ('I', {'mean': 1.0, 'ci95': [0.0, 2.0]})
     """
 
     first_order: Estimate
@@ -301,7 +334,9 @@ def certify(
     Examples:
         >>> from cil_torchrl.envs import HighwayEnv
         >>> def make_env(seed):
-        ...     return HighwayEnv(horizon=5, batch_size=[32], backend="torch", seed=seed, preset="confounded")
+        ...     return HighwayEnv(
+        ...         horizon=5, batch_size=[32], backend="torch", seed=seed, preset="confounded"
+        ...     )
         >>> cert = certify(make_env, episodes=64, eval_episodes=64)
         >>> sorted(cert.to_dict())[:4]
         ['cue', 'episodes', 'eval_episodes', 'expert']

@@ -154,10 +154,14 @@ def evaluation_scalars(results: Mapping[str, Any]) -> dict[str, float]:
     be estimated (``null``) are left out.
 
     Examples:
-        >>> evaluation_scalars({"expert": {"mean_return": 2.0, "ci95": [None, None]},
-        ...                     "causal": {"mean_return": 1.5, "ci95": [1.0, 2.0]},
-        ...                     "gap": {"mean": 0.5, "ci95": [0.1, 0.9]},
-        ...                     "certificate": {"oracle_gap": {"mean": 0.6, "ci95": [0.5, 0.7]}}})
+        >>> evaluation_scalars(
+        ...     {
+        ...         "expert": {"mean_return": 2.0, "ci95": [None, None]},
+        ...         "causal": {"mean_return": 1.5, "ci95": [1.0, 2.0]},
+        ...         "gap": {"mean": 0.5, "ci95": [0.1, 0.9]},
+        ...         "certificate": {"oracle_gap": {"mean": 0.6, "ci95": [0.5, 0.7]}},
+        ...     }
+        ... )
         ... # doctest: +NORMALIZE_WHITESPACE
         {'expert/mean_return': 2.0, 'causal/mean_return': 1.5, 'causal/ci95_lo': 1.0,
          'causal/ci95_hi': 2.0, 'gap/mean': 0.5, 'gap/ci95_lo': 0.1, 'gap/ci95_hi': 0.9,
@@ -328,10 +332,10 @@ class Dashboard:
         One row per method: ``method, mean_return, ci95_lo, ci95_hi, n_seeds, n_episodes, l1,
         tv``. The numbers also go out as scalars (:func:`evaluation_scalars`: each method's mean
         and interval, the paired gap, the certificate): the run summary on wandb, scalars at
-        step 0 on TensorBoard and CSV, so runs of a grid can be compared on the dashboard. A learner whose view is not a valid
-        π-backdoor is labelled so in ``method``; with a ``"view"`` entry (the causal view's
-        verdicts) a second table ``view`` lists per action its set, size and validity, and the
-        scalar ``view/valid`` is 1 or 0.
+        step 0 on TensorBoard and CSV, so runs of a grid can be compared on the dashboard. A learner
+        whose view is not a valid π-backdoor is labelled so in ``method``; with a ``"view"`` entry
+        (the causal view's verdicts) a second table ``view`` lists per action its set, size and
+        validity, and the scalar ``view/valid`` is 1 or 0.
         """
         safe = to_jsonable(results)
         rows = []
@@ -396,7 +400,9 @@ class Dashboard:
         with path.open("w", newline="", encoding="utf-8") as handle:
             writer = csv.writer(handle)
             writer.writerow(["bin_low", "bin_high", "count"])
-            writer.writerows(zip(edges[:-1].tolist(), edges[1:].tolist(), counts.tolist()))
+            writer.writerows(
+                zip(edges[:-1].tolist(), edges[1:].tolist(), counts.tolist(), strict=True)
+            )
         return path
 
     def log_image(

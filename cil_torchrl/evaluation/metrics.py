@@ -26,7 +26,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from statistics import NormalDist
-from typing import Any, Literal, TypedDict, Union
+from typing import Any, Literal, TypedDict
 
 import numpy as np
 import torch
@@ -48,7 +48,7 @@ __all__ = [
 ]
 
 #: what the metrics accept: a tensor, an array, a (nested) list of numbers or a scalar
-ArrayLike = Union[torch.Tensor, np.ndarray, Sequence[Any], float, int]
+ArrayLike = torch.Tensor | np.ndarray | Sequence[Any] | float | int
 
 #: tolerance on a probability vector's sum
 _PROB_ATOL = 1e-6
@@ -58,7 +58,13 @@ _BISECTION_STEPS = 200
 
 
 class MeanCI(TypedDict):
-    """A mean with its 95 % Student-t confidence interval (what :func:`mean_ci95` returns)."""
+    """A mean with its 95 % Student-t confidence interval (what :func:`mean_ci95` returns).
+
+    Examples:
+        >>> stats = mean_ci95([1.0, 2.0, 3.0])
+        >>> stats["mean"], stats["n"], sorted(stats)
+        (2.0, 3, ['ci95', 'half_width', 'mean', 'n', 'std'])
+    """
 
     mean: float
     ci95: list[float]

@@ -144,9 +144,13 @@ def plot_returns(
 
     Examples:
         >>> import tempfile, pathlib
-        >>> out = plot_returns({"expert": {"mean_return": 1.0, "ci95": [0.9, 1.1]},
-        ...                     "causal": {"mean_return": 0.8, "ci95": [0.7, 0.9]}},
-        ...                    pathlib.Path(tempfile.mkdtemp()) / "returns.png")
+        >>> out = plot_returns(
+        ...     {
+        ...         "expert": {"mean_return": 1.0, "ci95": [0.9, 1.1]},
+        ...         "causal": {"mean_return": 0.8, "ci95": [0.7, 0.9]},
+        ...     },
+        ...     pathlib.Path(tempfile.mkdtemp()) / "returns.png",
+        ... )
         >>> out.stat().st_size > 0
         True
     """
@@ -208,7 +212,7 @@ def plot_confusion_matrices(
         raise ValueError(f"action_names has {len(labels)} names for {n} actions")
     vmax = 1.0 if normalized else max(float(np.nanmax(a)) for a in arrays) or 1.0
     fig, axes = _figure(len(names), width=max(3.6, 0.7 * n + 1.4), height=max(3.4, 0.7 * n + 1.2))
-    for ax, name, array in zip(axes, names, arrays):
+    for ax, name, array in zip(axes, names, arrays, strict=True):
         image = ax.imshow(array, vmin=0.0, vmax=vmax, cmap="Blues")
         for (i, j), value in np.ndenumerate(array):
             text = "-" if math.isnan(value) else (f"{value:.2f}" if normalized else f"{value:.0f}")
@@ -268,7 +272,7 @@ def plot_action_variation(
         raise ValueError(f"action_names has {len(labels)} names for {n} actions")
     offsets, width = _bar_offsets(len(names))
     fig, (ax,) = _figure(width=max(4.5, 0.9 * n * max(1, len(names) / 2) + 1.5))
-    for offset, name, row, color in zip(offsets, names, rows, _colors(names)):
+    for offset, name, row, color in zip(offsets, names, rows, _colors(names), strict=True):
         ax.bar(np.arange(n) + offset, row, width, label=name, color=color, zorder=2)
     ax.axhline(0.0, color="black", linewidth=0.8)
     ax.set_xticks(range(n), labels)
@@ -320,7 +324,7 @@ def plot_histograms(
     measure = l1_distance if distance == "l1" else total_variation
     offsets, width = _bar_offsets(len(names))
     fig, (ax,) = _figure(width=max(4.5, 0.8 * k * max(1, len(names) / 2) + 1.5))
-    for offset, name, row, color in zip(offsets, names, rows, _colors(names)):
+    for offset, name, row, color in zip(offsets, names, rows, _colors(names), strict=True):
         label = name
         if reference in histograms and name != reference:
             label = f"{name} ({distance.upper()} = {measure(row, histograms[reference]):.3f})"
@@ -358,7 +362,7 @@ def plot_learning_curves(
     """
     names = _nonempty(curves, "curves")
     fig, (ax,) = _figure(width=6.0)
-    for name, color in zip(names, _colors(names)):
+    for name, color in zip(names, _colors(names), strict=True):
         splits = curves[name]
         if not isinstance(splits, Mapping) or not splits:
             raise ValueError(
@@ -417,7 +421,7 @@ def plot_strength_sweep(
         raise ValueError("strengths must be a non-empty list of numbers")
     names = _nonempty(series, "series")
     fig, (ax,) = _figure(width=5.5)
-    for name, color in zip(names, _colors(names)):
+    for name, color in zip(names, _colors(names), strict=True):
         entries = series[name]
         if len(entries) != x.size:
             raise ValueError(f"series[{name!r}] has {len(entries)} entries for {x.size} strengths")

@@ -160,8 +160,14 @@ def method_names(results: Mapping[str, Any]) -> list[str]:
     """The methods of ``results``: the required ones first, then extra ones in insertion order.
 
     Examples:
-        >>> method_names({"naive": {"mean_return": 1}, "gan": {"mean_return": 2},
-        ...               "expert": {"mean_return": 3}, "causal": {"mean_return": 2}})
+        >>> method_names(
+        ...     {
+        ...         "naive": {"mean_return": 1},
+        ...         "gan": {"mean_return": 2},
+        ...         "expert": {"mean_return": 3},
+        ...         "causal": {"mean_return": 2},
+        ...     }
+        ... )
         ['expert', 'causal', 'naive', 'gan']
     """
     extra = [
@@ -304,10 +310,16 @@ def write_results(out_dir: str | os.PathLike, results: Mapping[str, Any]) -> Pat
 
     Examples:
         >>> import tempfile
-        >>> res = {"env": "toy", "horizon": 1, "episodes": 10, "seeds": [0], "z_sets": {"X": {"Z"}},
-        ...        "expert": {"mean_return": 1.0, "ci95": [float("nan")] * 2},
-        ...        "causal": {"mean_return": 0.9, "ci95": [0.8, 1.0]},
-        ...        "naive": {"mean_return": 0.7, "ci95": [0.6, 0.8]}}
+        >>> res = {
+        ...     "env": "toy",
+        ...     "horizon": 1,
+        ...     "episodes": 10,
+        ...     "seeds": [0],
+        ...     "z_sets": {"X": {"Z"}},
+        ...     "expert": {"mean_return": 1.0, "ci95": [float("nan")] * 2},
+        ...     "causal": {"mean_return": 0.9, "ci95": [0.8, 1.0]},
+        ...     "naive": {"mean_return": 0.7, "ci95": [0.6, 0.8]},
+        ... }
         >>> path = write_results(tempfile.mkdtemp(), res)
         >>> load_results(path)["expert"]["ci95"]
         [None, None]
@@ -371,7 +383,10 @@ def labelled(method: str, entry: Mapping[str, Any]) -> str:
     """The method's display name: labelled when its learner is not a π-backdoor imitator.
 
     Examples:
-        >>> labelled("causal", {"label": NOT_PI_BACKDOOR}), labelled("causal", {"label": PI_BACKDOOR})
+        >>> (
+        ...     labelled("causal", {"label": NOT_PI_BACKDOOR}),
+        ...     labelled("causal", {"label": PI_BACKDOOR}),
+        ... )
         ('causal (not a π-backdoor imitator)', 'causal')
     """
     return f"{method} ({NOT_PI_BACKDOOR})" if entry.get("label") == NOT_PI_BACKDOOR else method
@@ -409,7 +424,8 @@ def _gap_line(results: Mapping[str, Any]) -> str | None:
             if lo > 0 or hi < 0
             else " (not significant: the interval contains 0)"
         )
-    return f"causal - naive (paired over {seeds} seeds): {_fmt(gap['mean'])} {_fmt_ci(gap['ci95'])}{verdict}"
+    interval = f"{_fmt(gap['mean'])} {_fmt_ci(gap['ci95'])}"
+    return f"causal - naive (paired over {seeds} seeds): {interval}{verdict}"
 
 
 def _certificate_lines(results: Mapping[str, Any]) -> list[str]:
@@ -433,8 +449,10 @@ def format_table(results: Mapping[str, Any]) -> str:
     """The methods of ``results`` as an aligned plain-text table (for the terminal).
 
     Examples:
-        >>> res = {"expert": {"mean_return": 1.0, "ci95": [0.9, 1.1]},
-        ...        "causal": {"mean_return": 0.95, "ci95": [0.9, 1.0], "tv": 0.05}}
+        >>> res = {
+        ...     "expert": {"mean_return": 1.0, "ci95": [0.9, 1.1]},
+        ...     "causal": {"mean_return": 0.95, "ci95": [0.9, 1.0], "tv": 0.05},
+        ... }
         >>> print(format_table(res))
         method  mean return  95% CI      seeds  episodes  L1   TV
         expert  1            [0.9, 1.1]  n/a    n/a       n/a  n/a
@@ -443,7 +461,10 @@ def format_table(results: Mapping[str, Any]) -> str:
     safe = to_jsonable(results)
     rows = _rows(safe)
     widths = [max(len(row[i]) for row in rows) for i in range(len(rows[0]))]
-    lines = ["  ".join(cell.ljust(w) for cell, w in zip(row, widths)).rstrip() for row in rows]
+    lines = [
+        "  ".join(cell.ljust(w) for cell, w in zip(row, widths, strict=True)).rstrip()
+        for row in rows
+    ]
     gap = _gap_line(safe)
     certificate = _certificate_lines(safe)
     if certificate:
@@ -478,7 +499,8 @@ def _view_lines(results: Mapping[str, Any]) -> list[str]:
         ]
         if view.get("valid"):
             lines.append(
-                "- verdict: a valid (sequential) π-backdoor — the causal learner is a π-backdoor imitator"
+                "- verdict: a valid (sequential) π-backdoor — the causal learner is a "
+                "π-backdoor imitator"
             )
         else:
             lines.append(
@@ -489,7 +511,8 @@ def _view_lines(results: Mapping[str, Any]) -> list[str]:
         if isinstance(identified, Mapping) and identified:
             sizes = [len(z) for z in identified.values()]
             lines.append(
-                f"- identified sets (`identified_z_sets` in results.json): {min(sizes)}–{max(sizes)} nodes"
+                "- identified sets (`identified_z_sets` in results.json): "
+                f"{min(sizes)}–{max(sizes)} nodes"
             )
         lines.append("")
     lines += ["## Adjustment sets (Z) the causal learner receives", ""]
@@ -561,9 +584,10 @@ def write_summary(
             "",
             "## Bias certificate (before training)",
             "",
-            f"Perfectly fitted imitators inside the env (hidden cue `{cert.get('cue', '?')}` resampled from its "
-            f"conditional), {cert.get('eval_episodes', '?')} held-out episodes each; first-order estimate from "
-            f"{cert.get('episodes', '?')} expert episodes with latents. 95 % intervals over episodes.",
+            f"Perfectly fitted imitators inside the env (hidden cue `{cert.get('cue', '?')}` "
+            f"resampled from its conditional), {cert.get('eval_episodes', '?')} held-out "
+            f"episodes each; first-order estimate from {cert.get('episodes', '?')} expert "
+            "episodes with latents. 95 % intervals over episodes.",
             "",
             *(f"- {line}" for line in certificate),
         ]

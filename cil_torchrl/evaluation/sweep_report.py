@@ -72,8 +72,11 @@ def sweep_series(record: Mapping[str, Any]) -> dict[tuple[str, ...], dict[str, A
     """The finished cells grouped for plotting: key -> strengths, gaps and oracle gaps (sorted).
 
     Examples:
-        >>> cell = lambda s, gap: {"status": "done", "config": {"env": "highway", "strength": s},
-        ...                        "results": {"gap": {"mean": gap, "ci95": [gap - 1, gap + 1]}}}
+        >>> cell = lambda s, gap: {
+        ...     "status": "done",
+        ...     "config": {"env": "highway", "strength": s},
+        ...     "results": {"gap": {"mean": gap, "ci95": [gap - 1, gap + 1]}},
+        ... }
         >>> series = sweep_series({"cells": [cell(1.0, 5.0), cell(0.0, 0.5), {"status": "failed"}]})
         >>> series[("highway",)]["strengths"], [g["mean"] for g in series[("highway",)]["gap"]]
         ([0.0, 1.0], [0.5, 5.0])
@@ -102,7 +105,11 @@ def format_sweep_table(record: Mapping[str, Any]) -> str:
     """One Markdown row per cell: status, mean returns, the paired gap and the oracle gap.
 
     Examples:
-        >>> print(format_sweep_table({"cells": [{"name": "highway-s1", "status": "failed", "error": "boom"}]}))
+        >>> print(
+        ...     format_sweep_table(
+        ...         {"cells": [{"name": "highway-s1", "status": "failed", "error": "boom"}]}
+        ...     )
+        ... )
         | cell | status | expert | causal | naive | causal - naive [95% CI] | seeds | oracle gap |
         |---|---|---|---|---|---|---|---|
         | highway-s1 | failed: boom | n/a | n/a | n/a | n/a | n/a | n/a |
@@ -175,9 +182,11 @@ def write_sweep_outputs(out: str | os.PathLike, record: Mapping[str, Any]) -> di
     lines = [
         f"# Sweep {safe.get('sweep_id', '')}",
         "",
-        f"- cells: {len(safe['cells'])} ({', '.join(f'{n} {s}' for s, n in sorted(counts.items()))})",
-        f"- engine: {engine.get('name', 'n/a')} {engine.get('ray_version', '')} at {engine.get('address', 'n/a')}"
-        f" ({_fmt(engine.get('cluster_cpus'))} CPUs, {engine.get('cpus_per_cell', 'n/a')} per cell)",
+        f"- cells: {len(safe['cells'])} "
+        f"({', '.join(f'{n} {s}' for s, n in sorted(counts.items()))})",
+        f"- engine: {engine.get('name', 'n/a')} {engine.get('ray_version', '')} at "
+        f"{engine.get('address', 'n/a')} ({_fmt(engine.get('cluster_cpus'))} CPUs, "
+        f"{engine.get('cpus_per_cell', 'n/a')} per cell)",
         "- gaps are causal - naive, paired over each cell's training seeds, with 95 % t-intervals;"
         " a gap is significant only where its interval excludes 0",
         "",

@@ -6,11 +6,18 @@ are *confounder roots*: latent exogenous nodes with children only. A bidirected 
 is a root with the two children ``a`` and ``b``; a latent projection produces roots with any
 number of children (one per maximal latent confounder, so its size stays linear in the number
 of confounded nodes instead of quadratic). m-separation in the ADMG equals d-separation in this
-DAG (pi-backdoor.md §1.1).
+DAG (``docs/pi-backdoor.md`` §1.1).
 
 Every traversal here is linear in the part of the graph it visits; nothing is rebuilt per query:
 graph surgery (cutting edges into / out of a set, re-wiring actions to their policy inputs) is
 expressed through the ``parents`` / ``children`` callables the traversals take.
+
+References:
+    * R. D. Shachter. "Bayes-Ball: The Rational Pastime (for Determining Irrelevance and Requisite
+      Information in Belief Networks and Influence Diagrams)". Proceedings of the 14th Conference on
+      Uncertainty in Artificial Intelligence (UAI), 1998.
+    * T. Verma and J. Pearl. "Equivalence and Synthesis of Causal Models". Proceedings of the 6th
+      Conference on Uncertainty in Artificial Intelligence (UAI), 1990.
 """
 
 from __future__ import annotations
@@ -362,7 +369,8 @@ def districts(dag: Dag) -> list[int]:
 def project(
     dag: Dag, region: Sequence[int] | bytearray, keep: Sequence[int], root_prefix: str = "U"
 ) -> tuple[Dag, list[int]]:
-    """Latent projection of the subgraph induced by ``region`` onto ``keep`` (pi-backdoor.md §1.2).
+    """Latent projection of the subgraph induced by ``region`` onto ``keep``
+    (``docs/pi-backdoor.md`` §1.2).
 
     * ``a -> b`` iff a directed path ``a -> ... -> b`` has all internal nodes outside ``keep``;
     * one confounder root per *source* of the projected-away part (a non-kept region node with

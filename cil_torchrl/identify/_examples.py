@@ -58,7 +58,8 @@ def load_example(name: str) -> Problem:
     path = EXAMPLES_DIR / f"{name}.json"
     if not isinstance(name, str) or "/" in name or not path.is_file():
         raise ValueError(
-            f"unknown example {name!r}; available: {sorted(p.stem for p in EXAMPLES_DIR.glob('*.json'))}"
+            f"unknown example {name!r}; available: "
+            f"{sorted(p.stem for p in EXAMPLES_DIR.glob('*.json'))}"
         )
     return load_problem(path)
 

@@ -1,10 +1,17 @@
 """Causal diagrams: acyclic directed mixed graphs with explicit latents, times and a reveal order.
 
 A :class:`CausalDiagram` is immutable. It is validated once, then stored as an integer-indexed
-DAG in which every bidirected edge is an exogenous latent root (pi-backdoor.md §1.1), so each
-query (ancestors, m-separation, projection) is a linear-time traversal of one persistent
-structure. Node names are opaque strings: time steps come from ``time``, never from digits in
-names, and latency comes from ``latent``, never from name prefixes.
+DAG in which every bidirected edge is an exogenous latent root (``docs/pi-backdoor.md`` §1.1), so
+each query (ancestors, m-separation, projection) is a linear-time traversal of one persistent
+structure. Node names are opaque strings: time steps come from ``time``, never from digits in names,
+and latency comes from ``latent``, never from name prefixes.
+
+References:
+    * R. D. Shachter. "Bayes-Ball: The Rational Pastime (for Determining Irrelevance and Requisite
+      Information in Belief Networks and Influence Diagrams)". Proceedings of the 14th Conference on
+      Uncertainty in Artificial Intelligence (UAI), 1998.
+    * T. Verma and J. Pearl. "Equivalence and Synthesis of Causal Models". Proceedings of the 6th
+      Conference on Uncertainty in Artificial Intelligence (UAI), 1990.
 """
 
 from __future__ import annotations
@@ -12,6 +19,7 @@ from __future__ import annotations
 import heapq
 import json
 from collections.abc import Iterable, Mapping
+from itertools import pairwise
 from types import MappingProxyType
 from typing import TYPE_CHECKING, Any
 
@@ -90,8 +98,11 @@ class CausalDiagram:
             of the nodes or not topological.
 
     Examples:
-        >>> g = CausalDiagram([("Z", "X"), ("X", "Y"), ("Z", "Y"), ("L", "X"), ("L", "W")],
-        ...                   bidirected=[("W", "Y")], latent=["L", "Y"])
+        >>> g = CausalDiagram(
+        ...     [("Z", "X"), ("X", "Y"), ("Z", "Y"), ("L", "X"), ("L", "W")],
+        ...     bidirected=[("W", "Y")],
+        ...     latent=["L", "Y"],
+        ... )
         >>> g.order
         ('L', 'W', 'Z', 'X', 'Y')
         >>> sorted(g.parents("X")), sorted(g.observed)
@@ -144,8 +155,8 @@ class CausalDiagram:
             unknown = sorted(n for n in names if n not in nodes)
             if unknown:
                 raise ValueError(
-                    f"unknown node(s) {unknown} in {what} (nodes are the endpoints of directed edges "
-                    "plus the entries of `order`)"
+                    f"unknown node(s) {unknown} in {what} (nodes are the endpoints of directed "
+                    "edges plus the entries of `order`)"
                 )
 
         bi_pairs = _pairs(bidirected, "bidirected")
@@ -174,7 +185,8 @@ class CausalDiagram:
             for a, b in edges:
                 if time_map[a] > time_map[b]:
                     raise ValueError(
-                        f"edge {a} -> {b} points back in time ({a} at t={time_map[a]}, {b} at t={time_map[b]})"
+                        f"edge {a} -> {b} points back in time ({a} at t={time_map[a]}, {b} at "
+                        f"t={time_map[b]})"
                     )
 
         var_map: dict[str, str] | None = None
@@ -244,10 +256,11 @@ class CausalDiagram:
                         f"order is not topological: it reveals {b} before its parent {a}"
                     )
             if time is not None:
-                for a, b in zip(order, order[1:]):
+                for a, b in pairwise(order):
                     if time[a] > time[b]:
                         raise ValueError(
-                            f"order is not sorted by time: {a} (t={time[a]}) comes before {b} (t={time[b]})"
+                            f"order is not sorted by time: {a} (t={time[a]}) comes before {b} "
+                            f"(t={time[b]})"
                         )
             return order
         indeg = dict.fromkeys(nodes, 0)
@@ -344,8 +357,8 @@ class CausalDiagram:
 
     def __repr__(self) -> str:
         return (
-            f"CausalDiagram({len(self._names)} nodes, {len(self._edges)} directed, {len(self._bi)} bidirected, "
-            f"{len(self._latent)} latent)"
+            f"CausalDiagram({len(self._names)} nodes, {len(self._edges)} directed, "
+            f"{len(self._bi)} bidirected, {len(self._latent)} latent)"
         )
 
     def index(self, node: str) -> int:
@@ -454,7 +467,8 @@ class CausalDiagram:
         )
 
     def latent_projection(self, keep: str | Iterable[str] | None = None) -> CausalDiagram:
-        """The latent projection onto ``keep`` (default: the observed nodes), pi-backdoor.md §1.2.
+        """The latent projection onto ``keep`` (default: the observed nodes),
+        ``docs/pi-backdoor.md`` §1.2.
 
         ``a -> b`` iff a directed path from ``a`` to ``b`` has no internal node in ``keep``;
         ``a <-> b`` iff some dropped node (or bidirected edge) reaches both through dropped nodes
@@ -478,7 +492,8 @@ class CausalDiagram:
     def mutilate(
         self, incoming: str | Iterable[str] = (), outgoing: str | Iterable[str] = ()
     ) -> CausalDiagram:
-        """Cuts the edges into ``incoming`` (bidirected edges at them count as incoming) and out of ``outgoing``."""
+        """Cuts the edges into ``incoming`` (bidirected edges at them count as incoming) and out of
+        ``outgoing``."""
         cut_in = set(as_node_set(incoming, "incoming"))
         cut_out = set(as_node_set(outgoing, "outgoing"))
         self.ids(list(cut_in) + list(cut_out), "mutilate")
@@ -487,7 +502,8 @@ class CausalDiagram:
         return self._derived(self._names, directed, bidirected)
 
     def ancestral_subgraph(self, nodes: str | Iterable[str]) -> CausalDiagram:
-        """The subgraph induced by ``An(nodes)`` (``nodes`` included), bidirected edges inside it kept."""
+        """The subgraph induced by ``An(nodes)`` (``nodes`` included), bidirected edges inside it
+        kept."""
         keep = self.ancestors(nodes, include_self=True)
         directed = [(a, b) for a, b in self._edges if a in keep and b in keep]
         bidirected = [(a, b) for a, b in self._bi if a in keep and b in keep]
@@ -497,7 +513,8 @@ class CausalDiagram:
     def m_separated(
         self, xs: str | Iterable[str], ys: str | Iterable[str], zs: str | Iterable[str] = ()
     ) -> bool:
-        """Whether ``zs`` m-separates ``xs`` from ``ys`` (linear-time Bayes-ball on the persistent DAG).
+        """Whether ``zs`` m-separates ``xs`` from ``ys`` (linear-time Bayes-ball on the persistent
+        DAG).
 
         Raises:
             ValueError: unknown nodes, or overlapping sets.
@@ -560,7 +577,7 @@ class CausalDiagram:
         )
 
     def to_networkx(self) -> nx.DiGraph:
-        """The latent-root DAG as a ``networkx.DiGraph`` (pi-backdoor.md §1.1).
+        """The latent-root DAG as a ``networkx.DiGraph`` (``docs/pi-backdoor.md`` §1.1).
 
         Each bidirected edge ``a <-> b`` becomes a root ``U[a<->b]`` with edges into ``a`` and
         ``b`` (node attribute ``kind="confounder"``); other nodes carry ``kind="node"``,

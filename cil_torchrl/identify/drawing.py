@@ -14,7 +14,8 @@ __all__ = ["draw_diagram", "default_layout"]
 
 
 def default_layout(diagram: CausalDiagram) -> dict[str, tuple[float, float]]:
-    """Node positions: x = time step (or topological depth), y = variable row (or rank in the layer)."""
+    """Node positions: x = time step (or topological depth), y = variable row (or rank in the
+    layer)."""
     pos: dict[str, tuple[float, float]] = {}
     if diagram.time is not None:
         rows: dict[str, int] = {}

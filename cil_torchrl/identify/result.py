@@ -1,4 +1,9 @@
-"""The answer of an identification search: verdict, conditioning sets, reason, intermediate sets."""
+"""The answer of an identification search: verdict, conditioning sets, reason, intermediate sets.
+
+References:
+    * D. Kumor, J. Zhang and E. Bareinboim. "Sequential Causal Imitation Learning with Unobserved
+      Confounders". Advances in Neural Information Processing Systems 34 (NeurIPS), 2021.
+"""
 
 from __future__ import annotations
 
@@ -16,9 +21,9 @@ class PrefixZSets(Mapping[str, frozenset[str]]):
     """Conditioning sets that are prefixes of one ordered node list, materialised on access.
 
     The sequential construction gives every action ``Z_i = B ∩ before(X_i)`` for one set ``B``
-    (K21 Thm 3.1), so storing ``B`` in order plus one cut per action takes linear memory, while
-    explicit sets take ``Θ(Σ|Z_i|)`` (quadratic in the horizon). Each set is built on first access
-    and cached.
+    (Kumor et al. 2021, Thm. 3.1), so storing ``B`` in order plus one cut per action takes linear
+    memory, while explicit sets take ``Θ(Σ|Z_i|)`` (quadratic in the horizon). Each set is built on
+    first access and cached.
 
     Args:
         base: the nodes of ``B`` in the diagram's order.
@@ -75,8 +80,8 @@ class ImitationResult:
         actions: the actions, in the diagram's order.
         outcome: the outcome node(s).
         imitable: the verdict; ``bool(result)`` is the same.
-        z_sets: action -> its conditioning set ``Z_i``; imitate with ``π_i(x_i | z_i) = P(x_i | z_i)``.
-            Empty when not imitable.
+        z_sets: action -> its conditioning set ``Z_i``; imitate with ``π_i(x_i | z_i) = P(x_i |
+            z_i)``. Empty when not imitable.
         reason: why, in words; when not imitable it names the open path.
         criterion: ``"pi-backdoor"`` (single action) or ``"sequential-pi-backdoor"``.
         method: the search used (``"poly"``, ``"exhaustive"``, ``"findox"``).
@@ -84,8 +89,8 @@ class ImitationResult:
         candidates: single step: the admissible inputs searched over (observed, before X).
         canonical_set: single step: ``Z0 = candidates ∩ An(X ∪ Y)``, valid iff any set is.
         ox: sequential: the absorption map ``O^X`` (node -> action), keys in the diagram's order.
-        markov_boundary: sequential: the Markov boundary of ``O^X`` (K21 Lemma 3.1).
-        boundary_actions: sequential: ``X^B`` (K21 Def. 3.1).
+        markov_boundary: sequential: the Markov boundary of ``O^X`` (Kumor et al. 2021, Lemma 3.1).
+        boundary_actions: sequential: ``X^B`` (Kumor et al. 2021, Def. 3.1).
         failed_actions: actions that cannot be imitated.
 
     Examples:
@@ -124,14 +129,15 @@ class ImitationResult:
     def verify(self) -> bool:
         """Re-checks the answer with m-separation tests independent of the search.
 
-        * imitable: the sets satisfy Def. 2.3 of K21 on the full diagram (explicit latents and
-          all), checked by :func:`check_sequential_pi_backdoor` (for one action this is the
-          π-backdoor criterion, or the action is not an ancestor of the outcome);
+        * imitable: the sets satisfy Def. 2.3 of Kumor et al. (2021) on the full diagram (explicit
+          latents and all), checked by :func:`check_sequential_pi_backdoor` (for one action this is
+          the π-backdoor criterion, or the action is not an ancestor of the outcome);
         * not imitable, single step: the canonical set ``Z0`` does not separate ``X`` and
           ``Y`` once ``X``'s outgoing edges are cut, which by the separator lemma rules out
           every admissible set;
         * not imitable, sequential: every failed action is an ancestor of the outcome (there is
-          no polynomial certificate of non-existence; the search itself is K21's complete one).
+          no polynomial certificate of non-existence; the search itself is Kumor et al.'s complete
+          one).
         """
         from cil_torchrl.identify.sequential import check_sequential_pi_backdoor  # noqa: PLC0415
 

@@ -3,7 +3,7 @@
 Actions ``X_1 ≺ ... ≺ X_n`` are imitable, with ``π_i(x_i | z_i) = P(x_i | z_i)``, iff sets
 ``Z_i ⊆ O ∩ before(X_i)`` satisfy Def. 2.3: for each ``i``, ``(X_i ⊥ Y | Z_i)`` in ``G'_i``
 with ``X_i``'s outgoing edges cut, or ``X_i ∉ An(Y)`` in ``G'_i`` (``G'_i``: edges into every
-later action replaced by ``Z_j -> X_j``). The search (pi-backdoor.md §5.2):
+later action replaced by ``Z_j -> X_j``). The search (``docs/pi-backdoor.md`` §5.2):
 
 0. actions that are not ancestors of ``Y`` get ``Z_i = ∅`` (any policy);
 1. ``H``: latent projection of ``G[An(Y)]`` onto ``(O ∩ An(Y)) ∪ {Y}`` (read through the
@@ -12,7 +12,7 @@ later action replaced by ``Z_j -> X_j``). The search (pi-backdoor.md §5.2):
 2. ``O^X`` by FINDOX with the clarified test HVC* (cut the tested action's own out-edges,
    condition on the earlier parents of the c-component, cut the later actions already in
    ``O^X``); stop when a pass adds no key;
-3. not imitable iff an action misses ``O^X`` (K21 Thms 3.3, 4.1);
+3. not imitable iff an action misses ``O^X`` (Kumor et al. 2021, Thms. 3.3 and 4.1);
 4. ``Z_i = (MB ∪ X^B) ∩ before(X_i)`` with ``MB`` the Markov boundary of ``O^X`` in ``H`` with
    the out-edges of ``X' = O^X ∩ X`` cut (Lemma 3.1) and ``X^B`` the boundary actions;
 5. the sets are re-checked against Def. 2.3 (a cheap safety net); 6. optional SHRINK.
@@ -30,6 +30,15 @@ The Def. 2.3 tests (the safety net, :func:`check_z_sets`, SHRINK) run on the ful
 the edges ``Z_j -> X_j`` of the later actions bundled through one directed wire per action
 (:class:`_Rewiring`); nested sets (histories that grow) share their wires, so a test costs
 ``O(N + |∪ Z_j|)`` rather than ``O(N + Σ |Z_j|)``, which is quadratic in the horizon.
+
+References:
+    * D. Kumor, J. Zhang and E. Bareinboim. "Sequential Causal Imitation Learning with Unobserved
+      Confounders". Advances in Neural Information Processing Systems 34 (NeurIPS), 2021.
+    * R. D. Shachter. "Bayes-Ball: The Rational Pastime (for Determining Irrelevance and Requisite
+      Information in Belief Networks and Influence Diagrams)". Proceedings of the 14th Conference on
+      Uncertainty in Artificial Intelligence (UAI), 1998.
+    * T. Verma and J. Pearl. "Equivalence and Synthesis of Causal Models". Proceedings of the 6th
+      Conference on Uncertainty in Artificial Intelligence (UAI), 1990.
 """
 
 from __future__ import annotations
@@ -143,8 +152,9 @@ class _Problem:
         self.comp = self._districts()
 
     def _districts(self) -> list[int]:
-        """c-component id per kept node (``-1`` elsewhere): latent nodes joined to their children."""
-        h, kept, region = self.h, self.kept, self.region
+        """c-component id per kept node (``-1`` elsewhere): latent nodes joined to their
+        children."""
+        h, kept = self.h, self.kept
         parent = list(range(h.size))
 
         def find(a: int) -> int:
@@ -214,7 +224,8 @@ class _Problem:
 
 # ============================================================================ FINDOX with HVC*
 class _FindOX:
-    """FINDOX (K21 Alg. 1) with the clarified HASVALIDCONDITIONING of pi-backdoor.md §5.2."""
+    """FINDOX (Kumor et al. 2021, Alg. 1) with the clarified HASVALIDCONDITIONING of
+    ``docs/pi-backdoor.md`` §5.2."""
 
     def __init__(self, p: _Problem) -> None:
         self.p = p
@@ -364,7 +375,7 @@ class _FindOX:
         return False, f"{path} is open given {p.fmt(cond)} in the c-factor of {p.fmt(comp)}"
 
 
-# ============================================================================ construction (K21 §3)
+# =================================================================== construction (Kumor et al. §3)
 @dataclass(frozen=True)
 class _Construction:
     base: list[int]  # (MB ∪ X^B) ∩ O, ascending ids
@@ -373,7 +384,8 @@ class _Construction:
 
 
 def _construct(p: _Problem, ox: Mapping[int, int]) -> _Construction:
-    """Markov boundary (Lemma 3.1, in ``H`` with the out-edges of ``X'`` cut) and ``X^B`` (Def. 3.1).
+    """Markov boundary (Lemma 3.1, in ``H`` with the out-edges of ``X'`` cut) and ``X^B`` (Def.
+    3.1).
 
     Linear: ``ch⁺`` of the keys and ``pa⁺`` of the members by one shared walk each through the
     latents; "every effective child is a key" per latent node by one pass in reverse order.
@@ -496,7 +508,8 @@ class _PrefixMember:
 
 
 class _Checker:
-    """Def. 2.3 tests on the full diagram's DAG, one Bayes-ball per action over re-wired adjacency."""
+    """Def. 2.3 tests on the full diagram's DAG, one Bayes-ball per action over re-wired
+    adjacency."""
 
     def __init__(self, dag: Dag, actions: list[int], targets: set[int]) -> None:
         self.dag, self.actions, self.targets = dag, actions, targets
@@ -557,7 +570,8 @@ class _Checker:
     def holds(self, i: int, cond, z: _Rewiring) -> bool:
         """Def. 2.3 for action ``i`` given ``Z_i = cond`` and the later sets in ``z``.
 
-        ``(X_i ⊥ Y | Z_i)`` in ``G'_i`` with ``X_i``'s out-edges cut, or ``X_i ∉ An(Y)`` in ``G'_i``.
+        ``(X_i ⊥ Y | Z_i)`` in ``G'_i`` with ``X_i``'s out-edges cut, or ``X_i ∉ An(Y)`` in
+        ``G'_i``.
         """
         connected = self._ball(i, z, [self.actions[i]], cond) is True
         return not connected or not self._reaches_outcome(i, z)
@@ -714,8 +728,8 @@ class _Checker:
         given = "{" + ", ".join(names[v] for v in sorted(cond)) + "}"
         later = " and the later actions fed their own sets" if i + 1 < len(self.actions) else ""
         return (
-            f"{names[self.actions[i]]}: {format_trail(self.dag, path, children)} is open given {given} "
-            f"(outgoing edges of {names[self.actions[i]]} cut{later})"
+            f"{names[self.actions[i]]}: {format_trail(self.dag, path, children)} is open given "
+            f"{given} (outgoing edges of {names[self.actions[i]]} cut{later})"
         )
 
     def first_failure(self, z: _Rewiring) -> int | None:
@@ -788,8 +802,12 @@ def check_z_sets(
 
     Examples:
         >>> from cil_torchrl.identify import CausalDiagram
-        >>> g = CausalDiagram([("X1", "W"), ("W", "X2"), ("X2", "Y"), ("Z", "Y")], bidirected=[("Z", "X1")],
-        ...                   latent=["Y"], order=["X1", "Z", "W", "X2", "Y"])
+        >>> g = CausalDiagram(
+        ...     [("X1", "W"), ("W", "X2"), ("X2", "Y"), ("Z", "Y")],
+        ...     bidirected=[("Z", "X1")],
+        ...     latent=["Y"],
+        ...     order=["X1", "Z", "W", "X2", "Y"],
+        ... )
         >>> c = check_z_sets(g, ["X1", "X2"], "Y", {"X1": [], "X2": []})
         >>> c.valid, dict(c.holds)
         (False, {'X1': True, 'X2': False})
@@ -818,7 +836,8 @@ def check_sequential_pi_backdoor(
     outcome: str | Iterable[str],
     z_sets: Mapping[str, Iterable[str]],
 ) -> bool:
-    """Whether ``z_sets`` satisfy the sequential π-backdoor (K21 Def. 2.3) on the full diagram.
+    """Whether ``z_sets`` satisfy the sequential π-backdoor (Kumor et al. 2021, Def. 2.3) on the
+    full diagram.
 
     Each ``Z_i`` must be observed nodes before ``X_i``; then for each action, in ``G'_i`` (edges
     into later actions replaced by ``Z_j -> X_j``) either ``Z_i`` separates ``X_i`` from the
@@ -830,8 +849,12 @@ def check_sequential_pi_backdoor(
 
     Examples:
         >>> from cil_torchrl.identify import CausalDiagram
-        >>> g = CausalDiagram([("X1", "W"), ("W", "X2"), ("X2", "Y"), ("Z", "Y")], bidirected=[("Z", "X1")],
-        ...                   latent=["Y"], order=["X1", "Z", "W", "X2", "Y"])
+        >>> g = CausalDiagram(
+        ...     [("X1", "W"), ("W", "X2"), ("X2", "Y"), ("Z", "Y")],
+        ...     bidirected=[("Z", "X1")],
+        ...     latent=["Y"],
+        ...     order=["X1", "Z", "W", "X2", "Y"],
+        ... )
         >>> check_sequential_pi_backdoor(g, ["X1", "X2"], "Y", {"X1": [], "X2": ["Z"]})
         True
         >>> check_sequential_pi_backdoor(g, ["X1", "X2"], "Y", {"X1": [], "X2": []})
@@ -861,9 +884,9 @@ def shrink_z_sets(
     re-tries single covariates until none can go. A set of ``n`` covariates of which ``k``
     stay costs ``O(k log n)`` tests (each a Bayes-ball, local when the set blocks nearby, and
     linear in the union of the later sets when they are nested, never in the sum of their
-    sizes); sets given as a :class:`PrefixZSets` are never all materialised. The result is *minimal*:
-    dropping any one covariate from any set breaks Def. 2.3 (minimal sets are not unique, and
-    this is not a minimum-cardinality search).
+    sizes); sets given as a :class:`PrefixZSets` are never all materialised. The result is
+    *minimal*: dropping any one covariate from any set breaks Def. 2.3 (minimal sets are not unique,
+    and this is not a minimum-cardinality search).
 
     Raises:
         ValueError: the given sets do not satisfy Def. 2.3 (naming the first failing action and
@@ -887,16 +910,20 @@ def shrink_z_sets(
         base = sorted(diagram.ids(z_sets.base, "z_sets"))  # ids in the diagram's order
         cuts = [z_sets.cut(n) for n in wanted]
         reach = [bisect_left(base, a) for a in act]
-        if any(c > r for c, r in zip(cuts, reach)) or any(names[v] in diagram.latent for v in base):
+        if any(c > r for c, r in zip(cuts, reach, strict=True)) or any(
+            names[v] in diagram.latent for v in base
+        ):
             raise ValueError(
-                "z_sets do not satisfy the sequential pi-backdoor criterion: a set holds latent or late nodes"
+                "z_sets do not satisfy the sequential pi-backdoor criterion: a set holds latent "
+                "or late nodes"
             )
         prefix = checker.prefix(base, cuts)
         failure = checker.first_failure(prefix)
         if failure is not None:
             why = checker.explain(failure, set(base[: cuts[failure]]), prefix)
             raise ValueError(
-                f"z_sets do not satisfy the sequential pi-backdoor criterion; nothing to shrink: {why}"
+                "z_sets do not satisfy the sequential pi-backdoor criterion; nothing to shrink: "
+                f"{why}"
             )
 
         def ordered(r: int) -> list[int]:
@@ -906,7 +933,8 @@ def shrink_z_sets(
         check = check_z_sets(diagram, actions, outcome, z_sets)
         if not check.valid:
             raise ValueError(
-                f"z_sets do not satisfy the sequential pi-backdoor criterion; nothing to shrink: {check.reason}"
+                "z_sets do not satisfy the sequential pi-backdoor criterion; nothing to shrink: "
+                f"{check.reason}"
             )
         explicit = [sorted(s) for s in _explicit_sets(diagram, act, z_sets)]
         ordered = explicit.__getitem__
@@ -1076,14 +1104,19 @@ def _effective(diagram: CausalDiagram, nodes: str | Iterable[str], step) -> froz
 def find_ox(
     diagram: CausalDiagram, actions: str | Iterable[str], outcome: str | Iterable[str]
 ) -> dict[str, str]:
-    """``O^X`` of FINDOX with HVC* (pi-backdoor.md §5.2): node -> the action it is absorbed into.
+    """``O^X`` of FINDOX with HVC* (``docs/pi-backdoor.md`` §5.2): node -> the action it is absorbed
+    into.
 
     Keys come in the diagram's order. Actions that are not ancestors of the outcome are ignored.
 
     Examples:
         >>> from cil_torchrl.identify import CausalDiagram
-        >>> g = CausalDiagram([("X1", "W"), ("W", "X2"), ("X2", "Y"), ("Z", "Y")], bidirected=[("Z", "X1")],
-        ...                   latent=["Y"], order=["X1", "Z", "W", "X2", "Y"])
+        >>> g = CausalDiagram(
+        ...     [("X1", "W"), ("W", "X2"), ("X2", "Y"), ("Z", "Y")],
+        ...     bidirected=[("Z", "X1")],
+        ...     latent=["Y"],
+        ...     order=["X1", "Z", "W", "X2", "Y"],
+        ... )
         >>> find_ox(g, ["X1", "X2"], "Y")
         {'X1': 'X2', 'W': 'X2', 'X2': 'X2'}
     """
@@ -1109,15 +1142,20 @@ def markov_boundary(
     outcome: str | Iterable[str],
     ox: Mapping[str, str] | None = None,
 ) -> frozenset[str]:
-    """The Markov boundary ``Pa(C(Ch(O^X))) \\ O^X`` in ``H`` with the out-edges of ``O^X ∩ X`` cut (K21 Lemma 3.1).
+    """The Markov boundary ``Pa(C(Ch(O^X))) \\ O^X`` in ``H`` with the out-edges of ``O^X ∩ X`` cut
+    (Kumor et al. 2021, Lemma 3.1).
 
     Args:
         ox: an absorption map (default: :func:`find_ox`).
 
     Examples:
         >>> from cil_torchrl.identify import CausalDiagram
-        >>> g = CausalDiagram([("X1", "W"), ("W", "X2"), ("X2", "Y"), ("Z", "Y")], bidirected=[("Z", "X1")],
-        ...                   latent=["Y"], order=["X1", "Z", "W", "X2", "Y"])
+        >>> g = CausalDiagram(
+        ...     [("X1", "W"), ("W", "X2"), ("X2", "Y"), ("Z", "Y")],
+        ...     bidirected=[("Z", "X1")],
+        ...     latent=["Y"],
+        ...     order=["X1", "Z", "W", "X2", "Y"],
+        ... )
         >>> sorted(markov_boundary(g, ["X1", "X2"], "Y"))
         ['Z']
     """
@@ -1131,12 +1169,17 @@ def boundary_actions(
     outcome: str | Iterable[str],
     ox: Mapping[str, str] | None = None,
 ) -> frozenset[str]:
-    """``X^B``: actions in ``O^X`` with a child in ``H`` outside ``O^X`` (K21 Def. 3.1).
+    """``X^B``: actions in ``O^X`` with a child in ``H`` outside ``O^X`` (Kumor et al. 2021, Def.
+    3.1).
 
     Examples:
         >>> from cil_torchrl.identify import CausalDiagram
-        >>> g = CausalDiagram([("X1", "W"), ("W", "X2"), ("X2", "Y"), ("Z", "Y")], bidirected=[("Z", "X1")],
-        ...                   latent=["Y"], order=["X1", "Z", "W", "X2", "Y"])
+        >>> g = CausalDiagram(
+        ...     [("X1", "W"), ("W", "X2"), ("X2", "Y"), ("Z", "Y")],
+        ...     bidirected=[("Z", "X1")],
+        ...     latent=["Y"],
+        ...     order=["X1", "Z", "W", "X2", "Y"],
+        ... )
         >>> sorted(boundary_actions(g, ["X1", "X2"], "Y"))
         ['X2']
     """
@@ -1150,14 +1193,19 @@ def construct_z_sets(
     outcome: str | Iterable[str],
     ox: Mapping[str, str] | None = None,
 ) -> dict[str, frozenset[str]]:
-    """``Z_i = (MB ∪ X^B) ∩ O ∩ before(X_i)`` (K21 Thm 3.1); ``∅`` for non-ancestor actions.
+    """``Z_i = (MB ∪ X^B) ∩ O ∩ before(X_i)`` (Kumor et al. 2021, Thm. 3.1); ``∅`` for non-ancestor
+    actions.
 
     Valid (Def. 2.3) whenever every action that is an ancestor of the outcome is in ``O^X``.
 
     Examples:
         >>> from cil_torchrl.identify import CausalDiagram
-        >>> g = CausalDiagram([("X1", "W"), ("W", "X2"), ("X2", "Y"), ("Z", "Y")], bidirected=[("Z", "X1")],
-        ...                   latent=["Y"], order=["X1", "Z", "W", "X2", "Y"])
+        >>> g = CausalDiagram(
+        ...     [("X1", "W"), ("W", "X2"), ("X2", "Y"), ("Z", "Y")],
+        ...     bidirected=[("Z", "X1")],
+        ...     latent=["Y"],
+        ...     order=["X1", "Z", "W", "X2", "Y"],
+        ... )
         >>> {a: sorted(z) for a, z in construct_z_sets(g, ["X1", "X2"], "Y").items()}
         {'X1': [], 'X2': ['Z']}
     """
@@ -1201,12 +1249,18 @@ def find_sequential_pi_backdoor(
 
     Examples:
         >>> from cil_torchrl.identify import CausalDiagram
-        >>> g = CausalDiagram([("X1", "W"), ("W", "X2"), ("X2", "Y"), ("Z", "Y")], bidirected=[("Z", "X1")],
-        ...                   latent=["Y"], order=["X1", "Z", "W", "X2", "Y"])
+        >>> g = CausalDiagram(
+        ...     [("X1", "W"), ("W", "X2"), ("X2", "Y"), ("Z", "Y")],
+        ...     bidirected=[("Z", "X1")],
+        ...     latent=["Y"],
+        ...     order=["X1", "Z", "W", "X2", "Y"],
+        ... )
         >>> r = find_sequential_pi_backdoor(g, ["X1", "X2"], "Y")
         >>> {a: sorted(z) for a, z in r.z_sets.items()}, sorted(r.ox)
         ({'X1': [], 'X2': ['Z']}, ['W', 'X1', 'X2'])
-        >>> late = CausalDiagram(g.directed, bidirected=g.bidirected, latent=["Y"], order=["X1", "W", "X2", "Z", "Y"])
+        >>> late = CausalDiagram(
+        ...     g.directed, bidirected=g.bidirected, latent=["Y"], order=["X1", "W", "X2", "Z", "Y"]
+        ... )
         >>> find_sequential_pi_backdoor(late, ["X1", "X2"], "Y").imitable
         False
     """
@@ -1233,7 +1287,7 @@ def find_sequential_pi_backdoor(
         return ImitationResult(
             imitable=False,
             z_sets={},
-            reason="not imitable (K21 Thms 3.3, 4.1): " + "; ".join(lines),
+            reason="not imitable (Kumor et al. 2021, Thms. 3.3 and 4.1): " + "; ".join(lines),
             failed_actions=tuple(p.name(a) for a in missing),
             **common,
         )
@@ -1247,7 +1301,8 @@ def find_sequential_pi_backdoor(
     failure = checker.first_failure(checker.prefix(g_base, cuts))
     if failure is not None:
         raise RuntimeError(
-            f"internal error: the constructed set for {g_names[act[failure]]} fails Def. 2.3; please report this diagram"
+            f"internal error: the constructed set for {g_names[act[failure]]} fails Def. 2.3; "
+            "please report this diagram"
         )
     if shrink:
         z = _shrink(diagram, act, checker, lambda r: g_base[: cuts[r]])
@@ -1256,8 +1311,8 @@ def find_sequential_pi_backdoor(
         imitable=True,
         z_sets=z,
         reason=(
-            f"every action is in O^X ({len(ox)} nodes); Z_i = (MB ∪ X^B) ∩ before(X_i) satisfies the sequential "
-            f"pi-backdoor"
+            f"every action is in O^X ({len(ox)} nodes); Z_i = (MB ∪ X^B) ∩ before(X_i) satisfies "
+            "the sequential pi-backdoor"
             + (" after SHRINK" if shrink else "")
             + (
                 f"; {n_trivial} action(s) are not ancestors of the outcome (any policy)"

@@ -4,14 +4,22 @@
 the imitator can use (observed nodes revealed before ``X``) and ``(Y ⊥ X | Z)`` once ``X``'s
 outgoing edges are cut; the imitator ``π(x | z) = P(x | z)`` then reproduces ``P(y)`` in every
 compatible model, and no imitator exists when no such ``Z`` does (the criterion is complete).
-If ``X`` is not an ancestor of ``Y``, every policy imitates (pi-backdoor.md §2.1).
+If ``X`` is not an ancestor of ``Y``, every policy imitates (``docs/pi-backdoor.md`` §2.1).
 
-Search (pi-backdoor.md §3): a separator drawn from the candidates ``R`` exists iff the canonical
-set ``Z0 = R ∩ An(X ∪ Y)`` separates (van der Zander, Liśkiewicz & Textor 2014/2019); it is then
-pruned to an inclusion-minimal separator by two moral-graph closures (van der Zander &
-Liśkiewicz, UAI 2020). ``O(|V| + |E|)``. The exhaustive mode tries subsets of ``R`` by
-increasing size (``O(2^|R|)`` tests) and returns a minimum-cardinality set; it exists to
-cross-check.
+Search (``docs/pi-backdoor.md`` §3): a separator drawn from the candidates ``R`` exists iff the
+canonical set ``Z0 = R ∩ An(X ∪ Y)`` separates (van der Zander, Liśkiewicz & Textor 2014/2019); it
+is then pruned to an inclusion-minimal separator by two moral-graph closures (van der Zander &
+Liśkiewicz, UAI 2019). ``O(|V| + |E|)``. The exhaustive mode tries subsets of ``R`` by increasing
+size (``O(2^|R|)`` tests) and returns a minimum-cardinality set; it exists to cross-check.
+
+References:
+    * J. Zhang, D. Kumor and E. Bareinboim. "Causal Imitation Learning with Unobserved Confounders".
+      Advances in Neural Information Processing Systems 33 (NeurIPS), 2020.
+    * B. van der Zander, M. Liśkiewicz and J. Textor. "Separators and Adjustment Sets in Causal
+      Graphs: Complete Criteria and an Algorithmic Framework". Artificial Intelligence 270, 2019.
+    * B. van der Zander and M. Liśkiewicz. "Finding Minimal d-separators in Linear Time and
+      Applications". Proceedings of the 35th Conference on Uncertainty in Artificial Intelligence
+      (UAI 2019), PMLR 115, 2020.
 """
 
 from __future__ import annotations
@@ -90,7 +98,16 @@ def find_pi_backdoor(
 
     Examples:
         >>> from cil_torchrl.identify import CausalDiagram
-        >>> horn = [("F", "H"), ("B", "H"), ("S", "H"), ("H", "X"), ("X", "Y"), ("F", "Y"), ("B", "Y"), ("S", "Y")]
+        >>> horn = [
+        ...     ("F", "H"),
+        ...     ("B", "H"),
+        ...     ("S", "H"),
+        ...     ("H", "X"),
+        ...     ("X", "Y"),
+        ...     ("F", "Y"),
+        ...     ("B", "Y"),
+        ...     ("S", "Y"),
+        ... ]
         >>> r = find_pi_backdoor(CausalDiagram(horn, latent=["H", "Y"]), "X", "Y")
         >>> sorted(r.z_sets["X"])
         ['B', 'F', 'S']
@@ -117,7 +134,8 @@ def find_pi_backdoor(
         return ImitationResult(
             imitable=True,
             z_sets={names[x]: frozenset()},
-            reason=f"{names[x]} is not an ancestor of {_fmt(dag, ys)}: every policy imitates (Z = {{}})",
+            reason=f"{names[x]} is not an ancestor of {_fmt(dag, ys)}: every policy imitates (Z = "
+            f"{{}})",
             non_ancestor_actions=frozenset({names[x]}),
             **common,
         )
@@ -143,9 +161,9 @@ def find_pi_backdoor(
             imitable=False,
             z_sets={},
             reason=(
-                f"not imitable: {path} is open given the canonical set Z0 = {_fmt(dag, z0)}, so no subset of the "
-                f"admissible inputs {_fmt(dag, admissible)} blocks every back-door path from {names[x]} to "
-                f"{_fmt(dag, ys)}"
+                f"not imitable: {path} is open given the canonical set Z0 = {_fmt(dag, z0)}, so "
+                f"no subset of the admissible inputs {_fmt(dag, admissible)} blocks every "
+                f"back-door path from {names[x]} to {_fmt(dag, ys)}"
             ),
             failed_actions=(names[x],),
             **common,
@@ -159,8 +177,8 @@ def find_pi_backdoor(
         imitable=True,
         z_sets={names[x]: _names(dag, z)},
         reason=(
-            f"Z = {_fmt(dag, z)} ({kind}) blocks every back-door path from {names[x]} to {_fmt(dag, ys)}; "
-            f"imitate with pi(x | z) = P(x | z)"
+            f"Z = {_fmt(dag, z)} ({kind}) blocks every back-door path from {names[x]} to "
+            f"{_fmt(dag, ys)}; imitate with pi(x | z) = P(x | z)"
         ),
         **common,
     )

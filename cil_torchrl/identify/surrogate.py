@@ -1,4 +1,5 @@
-"""Data-dependent imitation through an imitation surrogate (Zhang, Kumor & Bareinboim 2020, §2.2).
+"""Data-dependent imitation through an imitation surrogate (Zhang, Kumor & Bareinboim
+2020; ``docs/pi-backdoor.md`` §2.2).
 
 When no π-backdoor set exists, ``P(y)`` may still be imitable for the given ``P(o)``: if an
 observed set ``S`` separates the policy regime ``X̂`` (a new root with the single edge
@@ -11,6 +12,14 @@ the back-door or the front-door formula) and solve a linear feasibility problem 
 Liśkiewicz's separator search in the augmented graph, restricted to observed nodes other than
 ``X``), the policy subspace (input-free), and the formula as data: :class:`BackDoorFormula` /
 :class:`FrontDoorFormula` evaluate ``P(s | do(x))`` from a discrete joint distribution.
+
+References:
+    * J. Zhang, D. Kumor and E. Bareinboim. "Causal Imitation Learning with Unobserved Confounders".
+      Advances in Neural Information Processing Systems 33 (NeurIPS), 2020.
+    * J. Pearl. "Causal Diagrams for Empirical Research". Biometrika 82(4), 1995.
+    * B. van der Zander and M. Liśkiewicz. "Finding Minimal d-separators in Linear Time and
+      Applications". Proceedings of the 35th Conference on Uncertainty in Artificial Intelligence
+      (UAI 2019), PMLR 115, 2020.
 """
 
 from __future__ import annotations
@@ -212,7 +221,9 @@ class SurrogateResult:
 
     Examples:
         >>> from cil_torchrl.identify import CausalDiagram
-        >>> g = CausalDiagram([("X", "W"), ("W", "S"), ("S", "Y")], bidirected=[("X", "S")], latent=["Y"])
+        >>> g = CausalDiagram(
+        ...     [("X", "W"), ("W", "S"), ("S", "Y")], bidirected=[("X", "S")], latent=["Y"]
+        ... )
         >>> r = find_imitation_surrogate(g, "X", "Y")
         >>> sorted(r.surrogate), str(r.formula)
         (['S'], "P(S | do(X)) = sum_{W} P(W | X) sum_{X'} P(S | W, X') P(X')")
@@ -277,8 +288,8 @@ def find_imitation_surrogate(
             frozenset(surrogate),
             frozenset(),
             None,
-            f"{{{_set(surrogate)}}} is an i-surrogate, but P({_set(surrogate)} | do({names[x]})) is identified "
-            "neither by a back-door nor by the front-door formula",
+            f"{{{_set(surrogate)}}} is an i-surrogate, but P({_set(surrogate)} | do({names[x]})) "
+            "is identified neither by a back-door nor by the front-door formula",
         )
     return SurrogateResult(
         True,

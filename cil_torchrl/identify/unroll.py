@@ -54,7 +54,8 @@ class Confounder:
             raise ValueError(f"confounder {self.name!r} needs at least one child")
         if self.mode not in CONFOUNDER_MODES:
             raise ValueError(
-                f"mode of confounder {self.name!r} must be one of {CONFOUNDER_MODES}, got {self.mode!r}"
+                f"mode of confounder {self.name!r} must be one of {CONFOUNDER_MODES}, got "
+                f"{self.mode!r}"
             )
 
 
@@ -103,7 +104,8 @@ class StepTemplate:
         known = set(names)
         if not isinstance(self.outcome, str) or not self.outcome or self.outcome in known:
             raise ValueError(
-                f"outcome must be a non-empty name distinct from the variables, got {self.outcome!r}"
+                "outcome must be a non-empty name distinct from the variables, got "
+                f"{self.outcome!r}"
             )
         if self.outcome_mode not in OUTCOME_MODES:
             raise ValueError(
@@ -121,7 +123,8 @@ class StepTemplate:
         for src, dst, lag in self.edges:
             if lag == 0 and pos[src] >= pos[dst]:
                 raise ValueError(
-                    f"intra-step edge {src} -> {dst} contradicts the reveal order of `variables` ({list(names)})"
+                    f"intra-step edge {src} -> {dst} contradicts the reveal order of `variables` "
+                    f"({list(names)})"
                 )
         for what, vs in (("latent", self.latent), ("outcome_parents", self.outcome_parents)):
             bad = [v for v in vs if v not in known]
@@ -152,8 +155,12 @@ def unroll(template: StepTemplate, horizon: int) -> CausalDiagram:
             index is appended (e.g. variables ``"X"`` and ``"X1"``).
 
     Examples:
-        >>> t = StepTemplate(["C", "X"], [("C", "X", 0), ("X", "C", 1)],
-        ...                  confounders=[Confounder("D", ("X",), "episode")], outcome_parents=["C", "X"])
+        >>> t = StepTemplate(
+        ...     ["C", "X"],
+        ...     [("C", "X", 0), ("X", "C", 1)],
+        ...     confounders=[Confounder("D", ("X",), "episode")],
+        ...     outcome_parents=["C", "X"],
+        ... )
         >>> g = unroll(t, 2)
         >>> g.order, sorted(g.latent)
         (('D0', 'C0', 'X0', 'C1', 'X1', 'Y2'), ['D0', 'Y2'])

@@ -96,8 +96,9 @@ def make_view(
         if getattr(env, "brake_light", None) == "physical":
             hint = " (the highway envs are π-backdoor imitable with brake_light='exogenous')"
         raise ValueError(
-            f"{type(env).__name__} has no π-backdoor view: {result.reason}. Use view='naive' (biased), "
-            f"view='expert', or the surrogate route (cil_torchrl.identify.find_imitation_surrogate){hint}"
+            f"{type(env).__name__} has no π-backdoor view: {result.reason}. Use view='naive' "
+            "(biased), view='expert', or the surrogate route "
+            f"(cil_torchrl.identify.find_imitation_surrogate){hint}"
         )
     return AdjustmentSetTransform.from_env(env, result.z_sets, window=window)
 
@@ -105,7 +106,8 @@ def make_view(
 def view_features(
     view: AdjustmentSetTransform, tensordict: TensorDictBase, *, include_mask: bool = True
 ) -> torch.Tensor:
-    """The learner-view features of a TensorDict the ``view`` has written: ``[..., F]`` or ``[..., 2F]``.
+    """The learner-view features of a TensorDict the ``view`` has written: ``[..., F]`` or ``[...,
+    2F]``.
 
     The gymnasium observation of a learner view: ``observation`` followed, when ``include_mask``,
     by ``observation_mask`` as 0/1 floats. Works on one step (the online env) and on whole
@@ -150,7 +152,8 @@ def _to_numpy(var: Variable, value: torch.Tensor) -> Any:
 
 def view_space(view: AdjustmentSetTransform, *, include_mask: bool = True) -> spaces.Box:
     """The ``Box`` of :func:`view_features`: ``[0, 1]`` for one-hot and mask features, ``[-1, 1]``
-    for bounded continuous ones, unbounded otherwise (the encoding of ``transforms._layout.encode``).
+    for bounded continuous ones, unbounded otherwise (the encoding of
+    ``transforms._layout.encode``).
 
     Examples:
         >>> from cil_torchrl.envs import SingleStepHighwayEnv
@@ -202,8 +205,13 @@ class ConfoundedGymEnv(gymnasium.Env):
 
     Examples:
         >>> import gymnasium, cil_torchrl
-        >>> env = gymnasium.make("cil_torchrl/Highway-v0", view="causal", horizon=3,
-        ...                      backend="torch", brake_light="exogenous")
+        >>> env = gymnasium.make(
+        ...     "cil_torchrl/Highway-v0",
+        ...     view="causal",
+        ...     horizon=3,
+        ...     backend="torch",
+        ...     brake_light="exogenous",
+        ... )
         >>> obs, info = env.reset(seed=0)
         >>> obs.shape, obs.dtype, info
         ((80,), dtype('float32'), {})
@@ -244,7 +252,8 @@ class ConfoundedGymEnv(gymnasium.Env):
             raise ValueError(f"unknown info_keys {unknown}; choose from {INFO_KEYS}")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(
-                f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}"
+                f"render_mode must be None or one of {self.metadata['render_modes']}, got "
+                f"{render_mode!r}"
             )
         if isinstance(view, AdjustmentSetTransform):
             self.view_name, transform = "custom", view
@@ -258,7 +267,8 @@ class ConfoundedGymEnv(gymnasium.Env):
             )
         if transform is not None and transform.horizon != env.horizon:
             raise ValueError(
-                f"the view is built for horizon {transform.horizon}, the env has horizon {env.horizon}"
+                f"the view is built for horizon {transform.horizon}, the env has horizon "
+                f"{env.horizon}"
             )
         self.base_env = env
         self.view = transform

@@ -164,7 +164,11 @@ def to_minari(
         >>> env = HighwayEnv(horizon=3, batch_size=[4], backend="torch", seed=0)
         >>> data = ExpertDataset(collect_episodes(env, env.expert_policy(), 4, progress=False))
         >>> m = to_minari(data, "cil_torchrl/highway-expert-v0", env=env, view="naive")
-        >>> m.total_episodes, m.observation_space["observed"]["L"], m.observation_space["view"].shape
+        >>> (
+        ...     m.total_episodes,
+        ...     m.observation_space["observed"]["L"],
+        ...     m.observation_space["view"].shape,
+        ... )
         (4, Discrete(4), (92,))
         >>> episode = next(m.iterate_episodes())
         >>> episode.observations["observed"]["L"].shape, sorted(episode.infos["latent"])
@@ -184,7 +188,8 @@ def to_minari(
         view = make_view(env, view)
     if view is not None and view.horizon < int(lengths.max()):
         raise ValueError(
-            f"the view's horizon {view.horizon} is shorter than the episodes ({int(lengths.max())} steps)"
+            f"the view's horizon {view.horizon} is shorter than the episodes "
+            f"({int(lengths.max())} steps)"
         )
     features = None if view is None else _view_of_states(view, episodes, lengths)
     rows = torch.arange(E)
@@ -267,7 +272,8 @@ def _numeric(name: str, value: Any) -> torch.Tensor:
     ):
         kind = getattr(value, "dtype", type(value).__name__)
         raise DatasetError(
-            f"Minari field {name} is not a numeric array ({kind}); expert datasets hold numbers only"
+            f"Minari field {name} is not a numeric array ({kind}); expert datasets hold numbers "
+            "only"
         )
     return torch.from_numpy(np.ascontiguousarray(value))
 
@@ -303,7 +309,9 @@ def from_minari(dataset: Any, *, scratch_dir=None) -> ExpertDataset:
         >>> from cil_torchrl.envs import RacetrackEnv
         >>> from cil_torchrl.pipeline import ExpertDataset, collect_episodes
         >>> env = RacetrackEnv(horizon=3, batch_size=[2], seed=0)
-        >>> data = ExpertDataset(collect_episodes(env, env.expert_policy(), 2, progress=False), {"env": "racetrack"})
+        >>> data = ExpertDataset(
+        ...     collect_episodes(env, env.expert_policy(), 2, progress=False), {"env": "racetrack"}
+        ... )
         >>> _ = to_minari(data, "cil_torchrl/racetrack-expert-v0")
         >>> back = from_minari("cil_torchrl/racetrack-expert-v0")
         >>> back.metadata, bool((back.episodes["action"] == data.episodes["action"]).all())
@@ -332,8 +340,8 @@ def from_minari(dataset: Any, *, scratch_dir=None) -> ExpertDataset:
         expected = {"observed", "view"} if layout.get("view") else {"observed"}
         if set(obs) != expected or set(infos) != _INFO_FIELDS:
             raise DatasetError(
-                f"{name}: expected observations {sorted(expected)} and infos {sorted(_INFO_FIELDS)}, "
-                f"found {sorted(obs)} and {sorted(infos)}"
+                f"{name}: expected observations {sorted(expected)} and infos "
+                f"{sorted(_INFO_FIELDS)}, found {sorted(obs)} and {sorted(infos)}"
             )
         observed = _nodes(f"{name} observations['observed']", obs.get("observed"), observed_keys)
         latent = _nodes(f"{name} infos['latent']", infos.get("latent"), latent_keys)

@@ -163,7 +163,8 @@ class PCH:
         if self.learning_regime not in _ALLOWED[call]:
             allowed = sorted(_ALLOWED[call])
             raise PermissionError(
-                f"{call}() is not allowed in the {self.learning_regime!r} learning regime (allowed in {allowed})"
+                f"{call}() is not allowed in the {self.learning_regime!r} learning regime "
+                f"(allowed in {allowed})"
             )
 
     def _step(self, action: Any, show_reward: bool, extra: dict) -> Step:

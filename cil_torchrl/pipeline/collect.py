@@ -73,7 +73,8 @@ def collect_episodes(
         raise ValueError(f"num_episodes must be an integer >= 1, got {num_episodes!r}")
     if len(env.batch_size) != 1:
         raise ValueError(
-            f"collect_episodes needs a batched env (batch_size=[N]), got batch_size={tuple(env.batch_size)}"
+            "collect_episodes needs a batched env (batch_size=[N]), got "
+            f"batch_size={tuple(env.batch_size)}"
         )
     if horizon is None:
         horizon = getattr(env, "base_env", env).horizon

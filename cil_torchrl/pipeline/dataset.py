@@ -61,7 +61,16 @@ _DTYPES = {
 
 
 class DatasetError(ValueError):
-    """A dataset folder is missing, truncated, corrupted or of an unknown format."""
+    """A dataset folder is missing, truncated, corrupted or of an unknown format.
+
+    Examples:
+        >>> import tempfile
+        >>> try:
+        ...     ExpertDataset.load(tempfile.mkdtemp())
+        ... except DatasetError as err:
+        ...     print(isinstance(err, ValueError))
+        True
+    """
 
 
 def _sha256(path: Path) -> str:
@@ -225,7 +234,8 @@ def _read_manifest(path: Path) -> dict[str, dict[str, Any]]:
             )
         if not isinstance(entry, dict) or set(entry) != {"bytes", "sha256"}:
             raise DatasetError(
-                f"{manifest_path} is malformed: the entry of {name!r} must be {{bytes, sha256}}, got {entry!r}"
+                f"{manifest_path} is malformed: the entry of {name!r} must be {{bytes, sha256}}, "
+                f"got {entry!r}"
             )
         size, digest = entry["bytes"], entry["sha256"]
         if isinstance(size, bool) or not isinstance(size, int) or size < 0:
@@ -271,14 +281,16 @@ def _check_files(path: Path, manifest: Mapping[str, Mapping[str, Any]]) -> None:
         size = file.stat().st_size
         if size != entry["bytes"]:
             raise DatasetError(
-                f"dataset file {file} is truncated or padded: {size} bytes, expected {entry['bytes']}"
+                f"dataset file {file} is truncated or padded: {size} bytes, expected "
+                f"{entry['bytes']}"
             )
         if _sha256(file) != entry["sha256"]:
             raise DatasetError(f"dataset file {file} is corrupted (SHA-256 mismatch)")
 
 
 def _check_tensor_layout(folder: Path, root: Path) -> None:
-    """``folder`` is a memory-mapped TensorDict of plain tensors, as :meth:`ExpertDataset.save` writes.
+    """``folder`` is a memory-mapped TensorDict of plain tensors, as :meth:`ExpertDataset.save`
+    writes.
 
     Reads JSON only. Every ``meta.json`` must describe a ``TensorDict`` whose entries are
     nested TensorDicts (sub-folders, checked recursively) or dense tensors of a known dtype
@@ -321,7 +333,8 @@ def _check_tensor_layout(folder: Path, root: Path) -> None:
             or not _is_shape(entry["shape"])
         ):
             raise DatasetError(
-                f"{where}/{key}: not a dense tensor of a known dtype ({entry!r}); a dataset holds tensors only"
+                f"{where}/{key}: not a dense tensor of a known dtype ({entry!r}); a dataset "
+                "holds tensors only"
             )
         numel = math.prod(entry["shape"])
         if numel:

@@ -1,6 +1,6 @@
 """One experiment, end to end: identify -> collect -> train -> evaluate -> report.
 
-The paper's protocol (§3, §5) with its evaluation flaws fixed:
+The paper's protocol (its §3 and §5; see References) with its evaluation flaws fixed:
 
 1. **identify** the π-backdoor sets of the env's causal diagram (sequential criterion for
    multi-step envs, single-step criterion otherwise);
@@ -25,6 +25,9 @@ place with ``results.json`` last (the marker of a complete run, holding the conf
 same configuration into a complete folder is a no-op, another one is refused unless
 ``force=True``; expert data and each finished training seed are cached
 (:class:`~cil_torchrl.pipeline.runs.RunCache`), so an interrupted run resumes where it stopped.
+
+References:
+    * the paper, "Gymnasium for Causal Imitation Learning" (see :mod:`cil_torchrl`).
 """
 
 from __future__ import annotations
@@ -188,6 +191,11 @@ class ExperimentConfig:
             :class:`~cil_torchrl.baselines.GAILConfig`, :class:`~cil_torchrl.baselines.PPOConfig`).
         certificate: also compute the env's bias certificate (envs with the certificate hooks).
         progress: progress bars.
+
+    Examples:
+        >>> config = ExperimentConfig(env="racetrack", seeds=(0, 1))
+        >>> config.preset, config.methods, config.seeds
+        ('confounded', ('causal-bc', 'naive-bc'), (0, 1))
     """
 
     env: str = "highway"
@@ -254,7 +262,8 @@ class ExperimentConfig:
         views = {get_method(name).view for name in self.methods}
         if views != {"causal", "naive"}:
             raise ValueError(
-                f"methods must include at least one causal and one naive method, got {list(self.methods)}"
+                "methods must include at least one causal and one naive method, got "
+                f"{list(self.methods)}"
             )
         if self.view not in VIEW_KINDS:
             raise ValueError(f"view must be one of {VIEW_KINDS}, got {self.view!r}")
@@ -767,9 +776,19 @@ def run_experiment(
 
     Examples:
         >>> import tempfile
-        >>> config = ExperimentConfig(env="highway", horizon=3, episodes=16, eval_episodes=16, seeds=(0,),
-        ...                           num_envs=16, epochs=2, logger="none", out=tempfile.mkdtemp(), progress=False,
-        ...                           env_kwargs={"brake_light": "exogenous"})
+        >>> config = ExperimentConfig(
+        ...     env="highway",
+        ...     horizon=3,
+        ...     episodes=16,
+        ...     eval_episodes=16,
+        ...     seeds=(0,),
+        ...     num_envs=16,
+        ...     epochs=2,
+        ...     logger="none",
+        ...     out=tempfile.mkdtemp(),
+        ...     progress=False,
+        ...     env_kwargs={"brake_light": "exogenous"},
+        ... )
         >>> results = run_experiment(config)
         >>> results["z_sets"]["X2"], results["view"]["valid"], results["causal"]["label"]
         (['L1', 'X1', 'D2', 'L2', 'A2', 'B2'], True, 'π-backdoor imitator')
@@ -805,7 +824,8 @@ def run_experiment(
     if config.imitator != "mlp":  # the same sets, each node read once at its own step
         views = {name: StepSlotTransform.from_view(view) for name, view in views.items()}
     probe.close()
-    # the folder is claimed only once the settings have proved valid: a bad setting leaves no --out behind
+    # the folder is claimed only once the settings have proved valid: a bad setting leaves no --out
+    # behind
     folder.open(force)
     cache = RunCache(out / "cache" if cache_dir is None else cache_dir)
     name = (

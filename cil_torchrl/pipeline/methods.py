@@ -40,6 +40,12 @@ class TrainedPolicy:
         policy: TensorDict policy reading the view's ``"observation"`` keys, writing ``"action"``.
         history: per-epoch (or per-iteration) training curves, name -> values.
         budget: the training budget actually used (epochs, frames, ...), for the results file.
+
+    Examples:
+        >>> import torch
+        >>> trained = TrainedPolicy(torch.nn.Identity(), {"train": [0.7, 0.5]}, {"epochs": 2})
+        >>> trained.history["train"][-1], trained.budget
+        (0.5, {'epochs': 2})
     """
 
     policy: torch.nn.Module
@@ -57,6 +63,24 @@ class TrainContext:
         horizon: decisions per episode.
         make_env: builds a fresh ``TransformedEnv`` in the view (on-policy methods only; the
             offline ones never pay for building simulators).
+
+    Examples:
+        >>> from torchrl.envs import TransformedEnv
+        >>> from cil_torchrl.envs import HighwayEnv
+        >>> from cil_torchrl.pipeline import collect_episodes, learner_steps
+        >>> from cil_torchrl.transforms import AdjustmentSetTransform
+        >>> env = HighwayEnv(horizon=3, batch_size=[8], backend="torch", seed=0)
+        >>> view = AdjustmentSetTransform.naive(env)
+        >>> expert = collect_episodes(env, env.expert_policy(), 16, progress=False)
+        >>> context = TrainContext(
+        ...     view, env.action, env.horizon, lambda: TransformedEnv(env, view.clone())
+        ... )
+        >>> settings = {"epochs": 2, "progress": False}
+        >>> trained = get_method("naive-bc").train(
+        ...     context, learner_steps(view, expert), settings, 0
+        ... )
+        >>> trained.budget["epochs"], sorted(trained.history)
+        (2, ['train', 'val'])
     """
 
     view: Any
@@ -121,6 +145,11 @@ class Method:
         single_step_only: only meaningful for one-decision envs (the conditional GAN).
         imitators: the networks it can fit (``settings["imitator"]``;
             :data:`~cil_torchrl.policies.IMITATORS` for BC, the MLP only otherwise).
+
+    Examples:
+        >>> method = get_method("causal-bc")
+        >>> method.view, method.single_step_only, "gru" in method.imitators
+        ('causal', False, True)
     """
 
     name: str
@@ -141,7 +170,8 @@ def _train_bc(context: TrainContext, steps, settings: TrainSettings, seed) -> Tr
         shared=settings.shared,
         hidden=settings.hidden,
         keys=context.view.keys,
-        allow_empty_view=True,  # the views come from a verified imitable result: empty sets are valid ones
+        # the views come from a verified imitable result: empty sets are valid ones
+        allow_empty_view=True,
     )
     fit = fit_bc(
         actor,

@@ -1,7 +1,7 @@
 """The MNIST digits experiment: imitation through a surrogate when no π-backdoor set exists.
 
 The imitator sees nothing before acting (``Pa(Π) = ∅``) and ``X <-> S`` is confounded, so no
-π-backdoor set exists (Zhang et al. 2020; ``pi-backdoor.md`` §6.3). The data-dependent route:
+π-backdoor set exists (Zhang et al. 2020; ``docs/pi-backdoor.md`` §6.3). The data-dependent route:
 
 1. :func:`~cil_torchrl.identify.find_imitation_surrogate` finds the i-surrogate ``{S}`` and
    identifies ``P(s | do(x))`` by the front-door formula through the image ``W``;
@@ -13,6 +13,12 @@ The imitator sees nothing before acting (``Pa(Π) = ∅``) and ``X <-> S`` is co
 4. naive BC copies the expert's marginal ``P(X)``.
 
 Both are evaluated by interventional rollouts and against the exact values implied by the SCM.
+
+References:
+    * J. Zhang, D. Kumor and E. Bareinboim. "Causal Imitation Learning with Unobserved Confounders".
+      Advances in Neural Information Processing Systems 33 (NeurIPS), 2020.
+    * J. Pearl. "Causal Diagrams for Empirical Research". Biometrika 82(4), 1995.
+    * the paper, "Gymnasium for Causal Imitation Learning" (see :mod:`cil_torchrl`).
 """
 
 from __future__ import annotations
@@ -278,8 +284,14 @@ def run_mnist_experiment(
 
     Examples:
         >>> import os, tempfile
-        >>> r = run_mnist_experiment(os.environ.get("CIL_MNIST_ROOT", "tests/data/mnist"), episodes=2000,
-        ...                          eval_episodes=2000, seeds=(0,), out=tempfile.mkdtemp(), progress=False)
+        >>> r = run_mnist_experiment(
+        ...     os.environ.get("CIL_MNIST_ROOT", "tests/data/mnist"),
+        ...     episodes=2000,
+        ...     eval_episodes=2000,
+        ...     seeds=(0,),
+        ...     out=tempfile.mkdtemp(),
+        ...     progress=False,
+        ... )
         >>> r["causal"]["pi_x1"] > 0.95, round(r["exact"]["bc_l1_y"], 4)
         (True, 0.1843)
     """

@@ -79,7 +79,18 @@ RunState = Literal["new", "resume", "complete"]
 
 
 class RunConflictError(ValueError):
-    """The output folder holds something other than this configuration's run."""
+    """The output folder holds something other than this configuration's run.
+
+    Examples:
+        >>> import tempfile, pathlib
+        >>> folder = pathlib.Path(tempfile.mkdtemp())
+        >>> _ = (folder / "notes.txt").write_text("mine")
+        >>> try:
+        ...     RunFolder(folder, {"lr": 0.001}).clear()
+        ... except RunConflictError as err:
+        ...     print("refused; notes kept:", (folder / "notes.txt").exists())
+        refused; notes kept: True
+    """
 
 
 def field_defaults(cls: type) -> dict[str, Any]:
@@ -129,7 +140,8 @@ def config_hash(
         >>> config_hash({"lr": 0.001}, defaults=defaults) == config_hash({}, defaults=defaults)
         True
         >>> config_hash({"lr": 0.001, "new_setting": 3}, defaults=defaults) == config_hash(
-        ...     {"lr": 0.001}, defaults=defaults)
+        ...     {"lr": 0.001}, defaults=defaults
+        ... )
         True
         >>> len(config_hash({}))
         16
@@ -165,10 +177,19 @@ class RunFolder:
         'new'
         >>> with run.staging() as stage:
         ...     _ = (stage / "summary.md").write_text("# done")
-        ...     path = run.commit(stage, {"env": "toy", "horizon": 1, "episodes": 1, "seeds": [0], "z_sets": {},
-        ...                        "expert": {"mean_return": 1.0, "ci95": [None, None]},
-        ...                        "causal": {"mean_return": 1.0, "ci95": [None, None]},
-        ...                        "naive": {"mean_return": 0.5, "ci95": [None, None]}})
+        ...     path = run.commit(
+        ...         stage,
+        ...         {
+        ...             "env": "toy",
+        ...             "horizon": 1,
+        ...             "episodes": 1,
+        ...             "seeds": [0],
+        ...             "z_sets": {},
+        ...             "expert": {"mean_return": 1.0, "ci95": [None, None]},
+        ...             "causal": {"mean_return": 1.0, "ci95": [None, None]},
+        ...             "naive": {"mean_return": 0.5, "ci95": [None, None]},
+        ...         },
+        ...     )
         >>> sorted(p.name for p in out.iterdir())
         ['.cil-run.json', 'results.json', 'summary.md']
         >>> RunFolder(out, {"lr": 0.001}).open()
@@ -245,14 +266,14 @@ class RunFolder:
                 raise RunConflictError(f"--out {self.path} exists and is not a folder")
             if not self.is_run_folder():
                 raise RunConflictError(
-                    f"--out {self.path} is not empty and holds no cil-torchrl run; choose a new or empty folder "
-                    "(--force clears only folders a run wrote)"
+                    f"--out {self.path} is not empty and holds no cil-torchrl run; choose a new "
+                    "or empty folder (--force clears only folders a run wrote)"
                 )
             if not force:
                 old = self._claimed_hash() or "unknown"
                 raise RunConflictError(
-                    f"--out {self.path} holds a run of another configuration (config hash {old}, this one is "
-                    f"{self.hash}); pass --force to clear it and start over"
+                    f"--out {self.path} holds a run of another configuration (config hash {old}, "
+                    f"this one is {self.hash}); pass --force to clear it and start over"
                 )
             self.clear()
             state = "new"
@@ -375,7 +396,8 @@ class RunCache:
         self.root = Path(root)
 
     def seed_result(self, key: str, compute: Callable[[], Mapping[str, Any]]) -> dict[str, Any]:
-        """The cached result ``key`` (tensors, lists, numbers, strings), else ``compute()``, stored."""
+        """The cached result ``key`` (tensors, lists, numbers, strings), else ``compute()``,
+        stored."""
         path = self.root / "seeds" / f"{key}.pt"
         if path.is_file():
             return torch.load(path, weights_only=True)

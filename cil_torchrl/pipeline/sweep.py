@@ -55,7 +55,8 @@ def _env_parameters(env: str) -> frozenset[str]:
         raise ValueError(f"unknown environment {env!r}; choose from {', '.join(envs.ENVIRONMENTS)}")
     if env == "mnist":
         raise ValueError(
-            "mnist has no π-backdoor set (it runs the surrogate route); sweep the other environments"
+            "mnist has no π-backdoor set (it runs the surrogate route); sweep the other "
+            "environments"
         )
     cls = getattr(envs, envs.ENVIRONMENTS[env])
     return frozenset(inspect.signature(cls.__init__).parameters)
@@ -72,7 +73,13 @@ def _axis(name: str, values: Sequence[Any] | Any) -> tuple[Any, ...]:
 
 @dataclasses.dataclass(frozen=True)
 class SweepCell:
-    """One experiment of a sweep: its folder name under ``OUT/cells`` and its settings."""
+    """One experiment of a sweep: its folder name under ``OUT/cells`` and its settings.
+
+    Examples:
+        >>> cells = SweepGrid(envs=["highway"], strengths=[0.0, 1.0]).cells("outputs/sweep")
+        >>> [cell.name for cell in cells], cells[1].config.strength
+        (['highway-s0', 'highway-s1'], 1.0)
+    """
 
     name: str
     config: ExperimentConfig
@@ -93,10 +100,15 @@ class SweepGrid:
             env argument given to the envs that take it.
 
     Examples:
-        >>> grid = SweepGrid(envs=["highway", "racetrack"], strengths=[0.0, 1.0], fogs=["markov"],
-        ...                  options={"seeds": [0, 1], "brake_light": "exogenous"})
+        >>> grid = SweepGrid(
+        ...     envs=["highway", "racetrack"],
+        ...     strengths=[0.0, 1.0],
+        ...     fogs=["markov"],
+        ...     options={"seeds": [0, 1], "brake_light": "exogenous"},
+        ... )
         >>> [cell.name for cell in grid.cells("sweep")]
-        ['highway-fog_markov-s0', 'highway-fog_markov-s1', 'racetrack-fog_markov-s0', 'racetrack-fog_markov-s1']
+        ['highway-fog_markov-s0', 'highway-fog_markov-s1', 'racetrack-fog_markov-s0',
+        'racetrack-fog_markov-s1']
         >>> cell = grid.cells("sweep")[0]
         >>> cell.config.env_kwargs, cell.config.seeds, str(cell.config.out)
         ({'brake_light': 'exogenous', 'fog': 'markov'}, (0, 1), 'sweep/cells/highway-fog_markov-s0')
@@ -126,7 +138,8 @@ class SweepGrid:
         unknown = sorted(set(self.options) - _CONFIG_FIELDS - env_args)
         if unknown:
             raise ValueError(
-                f"unknown sweep options {unknown}: neither experiment settings nor arguments of {list(self.envs)}"
+                f"unknown sweep options {unknown}: neither experiment settings nor arguments of "
+                f"{list(self.envs)}"
             )
         self.options = dict(self.options)
 
@@ -141,7 +154,7 @@ class SweepGrid:
 
             envs: [highway, racetrack]
             strengths: [0.0, 0.5, 1.0]
-            methods: [causal-bc, naive-bc]
+            methods: [causal - bc, naive - bc]
             seeds: [0, 1, 2, 3, 4]
             episodes: 100
 

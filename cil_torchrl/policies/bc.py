@@ -106,8 +106,14 @@ def make_bc_actor(
         >>> from tensordict import TensorDict
         >>> from cil_torchrl.variables import Variable
         >>> actor = make_bc_actor(6, Variable("X", "discrete", observed=True, n=3), horizon=4)
-        >>> td = TensorDict({"observation": torch.zeros(5, 6), "observation_mask": torch.ones(5, 6, dtype=torch.bool),
-        ...                  "step_count": torch.zeros(5, 1, dtype=torch.int64)}, [5])
+        >>> td = TensorDict(
+        ...     {
+        ...         "observation": torch.zeros(5, 6),
+        ...         "observation_mask": torch.ones(5, 6, dtype=torch.bool),
+        ...         "step_count": torch.zeros(5, 1, dtype=torch.int64),
+        ...     },
+        ...     [5],
+        ... )
         >>> actor(td)["action"].shape
         torch.Size([5])
     """
@@ -121,12 +127,14 @@ def make_bc_actor(
         )
     if observation_size == 0 and not allow_empty_view:
         raise ValueError(
-            "observation_size=0: the view has no features, so the imitator would ignore every input. This is what "
-            "AdjustmentSetTransform.from_env builds from the empty z_sets of a non-imitable ImitationResult (e.g. "
-            "the default HighwayEnv, brake_light='physical', where an open backdoor path through the brake light "
-            "remains): check result.imitable and result.reason, and use brake_light='exogenous' or the surrogate "
-            "route (cil_torchrl.identify.find_imitation_surrogate) instead. If the empty sets are valid (an imitable "
-            "result whose every Z set is empty), pass allow_empty_view=True"
+            "observation_size=0: the view has no features, so the imitator would ignore every "
+            "input. This is what AdjustmentSetTransform.from_env builds from the empty z_sets "
+            "of a non-imitable ImitationResult (e.g. the default HighwayEnv, "
+            "brake_light='physical', where an open backdoor path through the brake light "
+            "remains): check result.imitable and result.reason, and use brake_light='exogenous' "
+            "or the surrogate route (cil_torchrl.identify.find_imitation_surrogate) instead. If "
+            "the empty sets are valid (an imitable result whose every Z set is empty), pass "
+            "allow_empty_view=True"
         )
     head = action_head(action, distribution)
     net = ImitatorNetwork(
@@ -159,6 +167,11 @@ class ActionHead:
             :class:`GaussianHead`).
         dist_class, dist_kwargs: the distribution of :class:`~torchrl.modules.ProbabilisticActor`.
         safe: project samples onto the action spec (clipping a ``"normal"`` to its bounds).
+
+    Examples:
+        >>> head = action_head(Variable("X", "discrete", observed=True, n=3))
+        >>> head.out_features, head.dist_keys, head.event_shape
+        (3, ['logits'], None)
     """
 
     out_features: int
@@ -205,7 +218,8 @@ def action_head(action: Variable, distribution: Distribution | None = None) -> A
     if distribution == "tanh_normal":
         if not bounded:
             raise ValueError(
-                f"distribution='tanh_normal' needs a bounded action; {action.name!r} has no low/high"
+                f"distribution='tanh_normal' needs a bounded action; {action.name!r} has no "
+                "low/high"
             )
         kwargs = {"low": action.low, "high": action.high, "event_dims": len(shape)}
         return ActionHead(2 * width, keys, shape, TanhNormal, kwargs, False)

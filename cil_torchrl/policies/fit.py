@@ -40,6 +40,11 @@ class FitResult:
             log-likelihood of its implied conditional), plus ``"loss_generator"`` /
             ``"loss_discriminator"`` for the GAN.
         best_epoch: the epoch whose parameters were kept (0-based).
+
+    Examples:
+        >>> result = FitResult({"train": [0.9, 0.5, 0.6], "val": [1.0, 0.7, 0.8]}, best_epoch=1)
+        >>> result.epochs, result.best_val
+        (3, 0.7)
     """
 
     history: dict[str, list[float]]
@@ -183,10 +188,18 @@ def fit_bc(
         >>> from cil_torchrl.variables import Variable
         >>> from cil_torchrl.policies import make_bc_actor
         >>> x = torch.randint(0, 2, (200,))
-        >>> data = TensorDict({"observation": torch.nn.functional.one_hot(x, 2).float(),
-        ...                    "observation_mask": torch.ones(200, 2, dtype=torch.bool),
-        ...                    "step_count": torch.zeros(200, 1, dtype=torch.int64), "action": x}, [200])
-        >>> actor = make_bc_actor(2, Variable("X", "discrete", observed=True, n=2), horizon=1, hidden=(16,))
+        >>> data = TensorDict(
+        ...     {
+        ...         "observation": torch.nn.functional.one_hot(x, 2).float(),
+        ...         "observation_mask": torch.ones(200, 2, dtype=torch.bool),
+        ...         "step_count": torch.zeros(200, 1, dtype=torch.int64),
+        ...         "action": x,
+        ...     },
+        ...     [200],
+        ... )
+        >>> actor = make_bc_actor(
+        ...     2, Variable("X", "discrete", observed=True, n=2), horizon=1, hidden=(16,)
+        ... )
         >>> result = fit_bc(actor, data, epochs=30, batch_size=32, lr=1e-2, progress=False)
         >>> result.best_val < 0.1
         True
@@ -262,13 +275,23 @@ def fit_sequence_bc(
         >>> from cil_torchrl.variables import Variable
         >>> from cil_torchrl.policies import make_sequence_actor
         >>> z = torch.randint(0, 2, (64, 5))
-        >>> episodes = TensorDict({"observation": torch.nn.functional.one_hot(z, 2).float(),
-        ...                        "observation_mask": torch.ones(64, 5, 2, dtype=torch.bool),
-        ...                        "step_count": torch.arange(5).expand(64, 5).unsqueeze(-1),
-        ...                        "is_init": (torch.arange(5) == 0).expand(64, 5).unsqueeze(-1),
-        ...                        "action": z, ("collector", "mask"): torch.ones(64, 5, dtype=torch.bool)}, [64, 5])
-        >>> actor = make_sequence_actor(2, Variable("X", "discrete", observed=True, n=2), horizon=5, recurrent_size=16)
-        >>> result = fit_sequence_bc(actor, episodes, epochs=40, batch_size=8, lr=1e-2, progress=False)
+        >>> episodes = TensorDict(
+        ...     {
+        ...         "observation": torch.nn.functional.one_hot(z, 2).float(),
+        ...         "observation_mask": torch.ones(64, 5, 2, dtype=torch.bool),
+        ...         "step_count": torch.arange(5).expand(64, 5).unsqueeze(-1),
+        ...         "is_init": (torch.arange(5) == 0).expand(64, 5).unsqueeze(-1),
+        ...         "action": z,
+        ...         ("collector", "mask"): torch.ones(64, 5, dtype=torch.bool),
+        ...     },
+        ...     [64, 5],
+        ... )
+        >>> actor = make_sequence_actor(
+        ...     2, Variable("X", "discrete", observed=True, n=2), horizon=5, recurrent_size=16
+        ... )
+        >>> result = fit_sequence_bc(
+        ...     actor, episodes, epochs=40, batch_size=8, lr=1e-2, progress=False
+        ... )
         >>> result.best_val < 0.1
         True
     """
@@ -358,9 +381,21 @@ def fit_gan(
         >>> from cil_torchrl.policies import make_gan_discriminator, make_gan_actor
         >>> x_var = Variable("X", "discrete", observed=True, n=2)
         >>> x = torch.randint(0, 2, (100,))
-        >>> data = TensorDict({"observation": torch.nn.functional.one_hot(x, 2).float(),
-        ...                    "observation_mask": torch.ones(100, 2, dtype=torch.bool), "action": x}, [100])
-        >>> result = fit_gan(make_gan_actor(2, x_var), make_gan_discriminator(2, x_var), data, epochs=2, progress=False)
+        >>> data = TensorDict(
+        ...     {
+        ...         "observation": torch.nn.functional.one_hot(x, 2).float(),
+        ...         "observation_mask": torch.ones(100, 2, dtype=torch.bool),
+        ...         "action": x,
+        ...     },
+        ...     [100],
+        ... )
+        >>> result = fit_gan(
+        ...     make_gan_actor(2, x_var),
+        ...     make_gan_discriminator(2, x_var),
+        ...     data,
+        ...     epochs=2,
+        ...     progress=False,
+        ... )
         >>> sorted(result.history)
         ['loss_discriminator', 'loss_generator', 'train', 'val']
     """

@@ -12,6 +12,12 @@ reference: hidden width 32, 3 noise dimensions, Adam(1e-4, betas=(0.5, 0.999)), 
 For a discrete action the same conditional can be fitted directly by cross-entropy
 (:func:`~cil_torchrl.policies.make_bc_actor`); the GAN exists to reproduce the paper's
 single-step experiments and for comparison.
+
+References:
+    * M. Mirza and S. Osindero. "Conditional Generative Adversarial Nets". arXiv:1411.1784, 2014.
+    * E. Jang, S. Gu and B. Poole. "Categorical Reparameterization with Gumbel-Softmax".
+      International Conference on Learning Representations (ICLR), 2017.
+    * the paper, "Gymnasium for Causal Imitation Learning" (see :mod:`cil_torchrl`).
 """
 
 from __future__ import annotations
@@ -136,7 +142,8 @@ class GANDiscriminator(nn.Module):
         check_sizes(observation, mask, self.observation_size)
         if action_value.shape != (*observation.shape[:-1], self.n_actions):
             raise ValueError(
-                f"action vector must have shape [..., {self.n_actions}], got {tuple(action_value.shape)}"
+                f"action vector must have shape [..., {self.n_actions}], got "
+                f"{tuple(action_value.shape)}"
             )
         return self.net(
             torch.cat([masked_input(observation, mask), action_value.to(observation.dtype)], -1)
@@ -159,8 +166,13 @@ def make_gan_actor(
         >>> from tensordict import TensorDict
         >>> from cil_torchrl.variables import Variable
         >>> actor = make_gan_actor(4, Variable("X", "discrete", observed=True, n=3))
-        >>> td = TensorDict({"observation": torch.zeros(5, 4),
-        ...                  "observation_mask": torch.ones(5, 4, dtype=torch.bool)}, [5])
+        >>> td = TensorDict(
+        ...     {
+        ...         "observation": torch.zeros(5, 4),
+        ...         "observation_mask": torch.ones(5, 4, dtype=torch.bool),
+        ...     },
+        ...     [5],
+        ... )
         >>> actor(td)["action"].shape
         torch.Size([5])
     """
@@ -215,8 +227,13 @@ def gan_action_probs(
         >>> from tensordict import TensorDict
         >>> from cil_torchrl.variables import Variable
         >>> actor = make_gan_actor(4, Variable("X", "discrete", observed=True, n=3))
-        >>> td = TensorDict({"observation": torch.zeros(5, 4),
-        ...                  "observation_mask": torch.ones(5, 4, dtype=torch.bool)}, [5])
+        >>> td = TensorDict(
+        ...     {
+        ...         "observation": torch.zeros(5, 4),
+        ...         "observation_mask": torch.ones(5, 4, dtype=torch.bool),
+        ...     },
+        ...     [5],
+        ... )
         >>> probs = gan_action_probs(actor, td)
         >>> probs.shape, bool(torch.allclose(probs.sum(-1), torch.ones(5)))
         (torch.Size([5, 3]), True)

@@ -41,14 +41,16 @@ def _check_action(action: torch.Tensor, dist: torch.distributions.Distribution) 
     categorical = isinstance(dist, torch.distributions.Categorical)
     if categorical and (action.is_floating_point() or action.dtype == torch.bool):
         raise ValueError(
-            f"a categorical actor needs integer expert actions, got {action.dtype} (one-hot actions are not accepted)"
+            f"a categorical actor needs integer expert actions, got {action.dtype} (one-hot "
+            "actions are not accepted)"
         )
     if not categorical and not action.is_floating_point():
         raise ValueError(f"a continuous actor needs float expert actions, got {action.dtype}")
     expected = dist.batch_shape + dist.event_shape
     if action.shape != expected:
         raise ValueError(
-            f"expert actions of shape {tuple(action.shape)} do not match the actor's {tuple(expected)}"
+            f"expert actions of shape {tuple(action.shape)} do not match the actor's "
+            f"{tuple(expected)}"
         )
 
 
@@ -72,10 +74,15 @@ class BehaviourCloningLoss(LossModule):
         >>> from cil_torchrl.variables import Variable
         >>> from cil_torchrl.policies import make_bc_actor
         >>> actor = make_bc_actor(4, Variable("X", "discrete", observed=True, n=2), horizon=1)
-        >>> data = TensorDict({"observation": torch.zeros(8, 4),
-        ...                    "observation_mask": torch.ones(8, 4, dtype=torch.bool),
-        ...                    "step_count": torch.zeros(8, 1, dtype=torch.int64),
-        ...                    "action": torch.ones(8, dtype=torch.int64)}, [8])
+        >>> data = TensorDict(
+        ...     {
+        ...         "observation": torch.zeros(8, 4),
+        ...         "observation_mask": torch.ones(8, 4, dtype=torch.bool),
+        ...         "step_count": torch.zeros(8, 1, dtype=torch.int64),
+        ...         "action": torch.ones(8, dtype=torch.int64),
+        ...     },
+        ...     [8],
+        ... )
         >>> loss = BehaviourCloningLoss(actor)
         >>> loss(data)["loss_bc"].shape
         torch.Size([])
@@ -169,8 +176,14 @@ class ConditionalGANLoss(LossModule):
         >>> from cil_torchrl.policies import make_gan_discriminator, make_gan_actor
         >>> x = Variable("X", "discrete", observed=True, n=3)
         >>> loss = ConditionalGANLoss(make_gan_actor(4, x), make_gan_discriminator(4, x))
-        >>> data = TensorDict({"observation": torch.zeros(8, 4), "observation_mask": torch.ones(8, 4, dtype=torch.bool),
-        ...                    "action": torch.zeros(8, dtype=torch.int64)}, [8])
+        >>> data = TensorDict(
+        ...     {
+        ...         "observation": torch.zeros(8, 4),
+        ...         "observation_mask": torch.ones(8, 4, dtype=torch.bool),
+        ...         "action": torch.zeros(8, dtype=torch.int64),
+        ...     },
+        ...     [8],
+        ... )
         >>> sorted(loss(data).keys())
         ['loss_discriminator', 'loss_generator']
     """

@@ -89,7 +89,11 @@ class ImitatorNetwork(nn.Module):
     Examples:
         >>> import torch
         >>> net = ImitatorNetwork(6, 2, horizon=3, shared=False, hidden=(16,))
-        >>> out = net(torch.zeros(5, 6), torch.zeros(5, 6, dtype=torch.bool), torch.tensor([[0], [1], [2], [1], [0]]))
+        >>> out = net(
+        ...     torch.zeros(5, 6),
+        ...     torch.zeros(5, 6, dtype=torch.bool),
+        ...     torch.tensor([[0], [1], [2], [1], [0]]),
+        ... )
         >>> out.shape
         torch.Size([5, 2])
     """
@@ -138,7 +142,8 @@ class ImitatorNetwork(nn.Module):
         """``step_count`` as a long tensor of ``batch_shape``, checked to lie in the horizon."""
         if step_count.numel() != batch_shape.numel():
             raise ValueError(
-                f"step_count of shape {tuple(step_count.shape)} does not match the batch {tuple(batch_shape)}"
+                f"step_count of shape {tuple(step_count.shape)} does not match the batch "
+                f"{tuple(batch_shape)}"
             )
         step = step_count.reshape(batch_shape).long()
         if ((step < 0) | (step >= self.horizon)).any():

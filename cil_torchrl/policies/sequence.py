@@ -140,7 +140,8 @@ class SequenceHead(nn.Module):
     def forward(self, features: torch.Tensor, step_count: torch.Tensor) -> torch.Tensor:
         if step_count.numel() != features.shape[:-1].numel():
             raise ValueError(
-                f"step_count of shape {tuple(step_count.shape)} does not match the batch {tuple(features.shape[:-1])}"
+                f"step_count of shape {tuple(step_count.shape)} does not match the batch "
+                f"{tuple(features.shape[:-1])}"
             )
         step = step_count.reshape(features.shape[:-1]).long()
         if ((step < 0) | (step >= self.horizon)).any():
@@ -367,11 +368,18 @@ def make_sequence_actor(
         >>> from tensordict import TensorDict
         >>> from torchrl.modules import set_recurrent_mode
         >>> from cil_torchrl.variables import Variable
-        >>> actor = make_sequence_actor(4, Variable("X", "discrete", observed=True, n=3), horizon=6, recurrent_size=8)
-        >>> episodes = TensorDict({"observation": torch.zeros(2, 6, 4),
-        ...                        "observation_mask": torch.ones(2, 6, 4, dtype=torch.bool),
-        ...                        "step_count": torch.arange(6).expand(2, 6).unsqueeze(-1),
-        ...                        "is_init": (torch.arange(6) == 0).expand(2, 6).unsqueeze(-1)}, [2, 6])
+        >>> actor = make_sequence_actor(
+        ...     4, Variable("X", "discrete", observed=True, n=3), horizon=6, recurrent_size=8
+        ... )
+        >>> episodes = TensorDict(
+        ...     {
+        ...         "observation": torch.zeros(2, 6, 4),
+        ...         "observation_mask": torch.ones(2, 6, 4, dtype=torch.bool),
+        ...         "step_count": torch.arange(6).expand(2, 6).unsqueeze(-1),
+        ...         "is_init": (torch.arange(6) == 0).expand(2, 6).unsqueeze(-1),
+        ...     },
+        ...     [2, 6],
+        ... )
         >>> with set_recurrent_mode(True):
         ...     dist = actor.get_dist(episodes)
         >>> dist.logits.shape
@@ -457,7 +465,9 @@ def sequence_env_transforms(policy: nn.Module) -> Compose:
 
     Examples:
         >>> from cil_torchrl.variables import Variable
-        >>> actor = make_sequence_actor(4, Variable("X", "discrete", observed=True, n=2), horizon=3, recurrent_size=8)
+        >>> actor = make_sequence_actor(
+        ...     4, Variable("X", "discrete", observed=True, n=2), horizon=3, recurrent_size=8
+        ... )
         >>> [type(t).__name__ for t in sequence_env_transforms(actor)]
         ['InitTracker', 'TensorDictPrimer']
     """

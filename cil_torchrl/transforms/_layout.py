@@ -40,7 +40,21 @@ NodeIndex = Mapping[str, tuple[str, int]]
 
 @dataclasses.dataclass(frozen=True)
 class Slot:
-    """One slot: ``variable`` at absolute ``time`` (exact mode) or ``lag`` steps back (window)."""
+    """One slot: ``variable`` at absolute ``time`` (exact mode) or ``lag`` steps back (window).
+
+    Examples:
+        >>> from cil_torchrl.envs import Variable
+        >>> variables = (
+        ...     Variable("Z", "discrete", observed=True, n=2),
+        ...     Variable("X", "discrete", observed=True, n=2),
+        ... )
+        >>> index = {"Z0": ("Z", 0), "Z1": ("Z", 1), "X0": ("X", 0), "X1": ("X", 1)}
+        >>> z_sets = {"X0": {"Z0"}, "X1": {"Z1", "X0"}}
+        >>> SlotLayout(z_sets, index, variables, horizon=2).slots[:2]  # exact: absolute times
+        (Slot(variable='Z', position=0), Slot(variable='Z', position=1))
+        >>> SlotLayout(z_sets, index, variables, horizon=2, window=2).slots  # window: lags
+        (Slot(variable='Z', position=0), Slot(variable='X', position=1))
+    """
 
     variable: str
     position: int
@@ -104,7 +118,8 @@ def encode(var: Variable, value: torch.Tensor, batch_ndim: int) -> torch.Tensor:
         bad = (value < 0) | (value >= var.n)
         if bad.any():
             raise ValueError(
-                f"discrete variable {var.name!r} must lie in 0..{var.n - 1}, got {value[bad].unique().tolist()}"
+                f"discrete variable {var.name!r} must lie in 0..{var.n - 1}, got "
+                f"{value[bad].unique().tolist()}"
             )
         onehot = torch.nn.functional.one_hot(value.long(), var.n).to(torch.float32)
         return onehot.reshape(*batch, -1)
@@ -145,8 +160,8 @@ def resolve_nodes(
     diagram = diagram_or_node_index
     if not (hasattr(diagram, "variable_of") and hasattr(diagram, "time_of")):
         raise ValueError(
-            "expected a causal diagram (with variable_of / time_of) or a mapping node -> (variable, time), "
-            f"got {type(diagram).__name__}"
+            "expected a causal diagram (with variable_of / time_of) or a mapping node -> "
+            f"(variable, time), got {type(diagram).__name__}"
         )
     index = {}
     nodes = diagram.nodes() if callable(diagram.nodes) else diagram.nodes
@@ -238,14 +253,16 @@ class SlotLayout:
         def lookup(node: str, role: str) -> tuple[str, int]:
             if node not in index:
                 raise ValueError(
-                    f"unknown {role} {node!r}: it is not a node of any variable in {sorted(by_name)}"
+                    f"unknown {role} {node!r}: it is not a node of any variable in "
+                    f"{sorted(by_name)}"
                 )
             return index[node]
 
         action_vars = {lookup(a, "action node")[0] for a in z_sets}
         if len(action_vars) != 1:
             raise ValueError(
-                f"the action nodes {sorted(z_sets)} belong to several variables {sorted(action_vars)}"
+                f"the action nodes {sorted(z_sets)} belong to several variables "
+                f"{sorted(action_vars)}"
             )
         self.action_name = action_vars.pop()
         self.action_variable = by_name[self.action_name]
@@ -265,7 +282,8 @@ class SlotLayout:
                     var not in (None, self.action_name) and not by_name[var].observed
                 ):
                     raise ValueError(
-                        f"Z set of {action!r} contains the latent node {node!r}; latents are never observed"
+                        f"Z set of {action!r} contains the latent node {node!r}; latents are "
+                        "never observed"
                     )
                 var, s = lookup(node, f"conditioning node (Z set of {action!r}):")
                 if node in below or s > t or (var == self.action_name and s >= t):
@@ -279,7 +297,7 @@ class SlotLayout:
         self.dropped: dict[str, frozenset[str]] = {}
         if window is not None:
             inverse = {entry: node for node, entry in index.items()}
-            for action, nodes in z_sets.items():
+            for action in z_sets:
                 t = index[action][1]
                 old = frozenset(inverse[e] for e in per_time[t] if t - e[1] >= window)
                 if old:

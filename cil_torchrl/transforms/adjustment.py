@@ -13,6 +13,12 @@ per-env history buffer of the slot values only) and offline (``forward`` on whol
 ``[..., T]``, e.g. as a replay-buffer sample transform, so one expert buffer serves every
 learner). Both compute the per-step vector on demand; nothing quadratic in the horizon is
 stored beyond the membership table ``[T + 1, slots]``, which is the size of the sets.
+
+References:
+    * D. Kumor, J. Zhang and E. Bareinboim. "Sequential Causal Imitation Learning with Unobserved
+      Confounders". Advances in Neural Information Processing Systems 34 (NeurIPS), 2021.
+    * J. Zhang, D. Kumor and E. Bareinboim. "Causal Imitation Learning with Unobserved Confounders".
+      Advances in Neural Information Processing Systems 33 (NeurIPS), 2020.
 """
 
 from __future__ import annotations
@@ -66,14 +72,21 @@ class AdjustmentSetTransform(Transform):
         >>> import torch
         >>> from cil_torchrl.variables import Variable
         >>> from tensordict import TensorDict
-        >>> variables = (Variable("Z", "discrete", observed=True, n=2),
-        ...              Variable("X", "discrete", observed=True, n=2))
+        >>> variables = (
+        ...     Variable("Z", "discrete", observed=True, n=2),
+        ...     Variable("X", "discrete", observed=True, n=2),
+        ... )
         >>> index = {"Z0": ("Z", 0), "Z1": ("Z", 1), "X0": ("X", 0), "X1": ("X", 1)}
-        >>> t = AdjustmentSetTransform({"X0": {"Z0"}, "X1": {"Z1", "X0"}}, index, variables, horizon=2)
+        >>> t = AdjustmentSetTransform(
+        ...     {"X0": {"Z0"}, "X1": {"Z1", "X0"}}, index, variables, horizon=2
+        ... )
         >>> t.slots
-        (Slot(variable='Z', position=0), Slot(variable='Z', position=1), Slot(variable='X', position=0))
-        >>> episode = TensorDict({("observed", "Z"): torch.tensor([[1, 0]]),
-        ...                       "action": torch.tensor([[1, 1]])}, batch_size=[1, 2])
+        (Slot(variable='Z', position=0), Slot(variable='Z', position=1), Slot(variable='X',
+        position=0))
+        >>> episode = TensorDict(
+        ...     {("observed", "Z"): torch.tensor([[1, 0]]), "action": torch.tensor([[1, 1]])},
+        ...     batch_size=[1, 2],
+        ... )
         >>> out = t(episode)
         >>> out["observation"]
         tensor([[[0., 1., 0., 0., 0., 0.],
@@ -129,7 +142,8 @@ class AdjustmentSetTransform(Transform):
 
         The sets the learner actually receives (``z_sets``, reduced if ``minimal``, minus what a
         window drops) are verified against the env's own diagram with
-        :func:`~cil_torchrl.identify.check_z_sets` (the sequential π-backdoor, K21 Def. 2.3; for
+        :func:`~cil_torchrl.identify.check_z_sets` (the sequential π-backdoor, Kumor et al. 2021,
+        Def. 2.3; for
         a single-step env the π-backdoor criterion); the verdict is :attr:`validity`.
 
         Args:
@@ -158,7 +172,9 @@ class AdjustmentSetTransform(Transform):
             >>> from cil_torchrl.envs import HighwayEnv
             >>> from cil_torchrl.identify import find_sequential_pi_backdoor
             >>> env = HighwayEnv(horizon=3, backend="torch", seed=0, brake_light="exogenous")
-            >>> result = find_sequential_pi_backdoor(env.causal_diagram(), env.action_nodes(), env.outcome_node())
+            >>> result = find_sequential_pi_backdoor(
+            ...     env.causal_diagram(), env.action_nodes(), env.outcome_node()
+            ... )
             >>> view = AdjustmentSetTransform.from_env(env, result, "fit", minimal=True)
             >>> view.window, sorted(view.received_z_sets["X2"]), view.is_pi_backdoor
             (2, ['A2', 'B2', 'D2', 'L1', 'L2', 'X1'], True)
@@ -205,9 +221,9 @@ class AdjustmentSetTransform(Transform):
         view.validity = check_z_sets(diagram, actions, outcome, view.received_z_sets)
         if not view.validity.valid and not allow_invalid:
             raise ValueError(
-                f"the view is not a valid π-backdoor set: {view.validity.reason}. A learner on it is not a "
-                "π-backdoor imitator; pass allow_invalid=True (command line: --allow-invalid-view) to train on it "
-                "anyway, labelled as such"
+                f"the view is not a valid π-backdoor set: {view.validity.reason}. A learner on "
+                "it is not a π-backdoor imitator; pass allow_invalid=True (command line: "
+                "--allow-invalid-view) to train on it anyway, labelled as such"
             )
         return view
 
@@ -239,7 +255,8 @@ class AdjustmentSetTransform(Transform):
         if like is not None:
             if window is not None:
                 raise ValueError(
-                    "give either window or like (the causal view whose history length to use), not both"
+                    "give either window or like (the causal view whose history length to use), "
+                    "not both"
                 )
             window = like.window
         diagram = env.causal_diagram()
@@ -301,7 +318,8 @@ class AdjustmentSetTransform(Transform):
 
     @property
     def received_z_sets(self) -> dict[str, frozenset[str]]:
-        """Action node -> the nodes the learner actually receives (:attr:`z_sets` minus :attr:`dropped`)."""
+        """Action node -> the nodes the learner actually receives (:attr:`z_sets` minus
+        :attr:`dropped`)."""
         dropped = self.layout.dropped
         return {a: z - dropped.get(a, frozenset()) for a, z in self.layout.z_sets.items()}
 
@@ -333,18 +351,16 @@ class AdjustmentSetTransform(Transform):
         """
         if tensordict.batch_dims < 1:
             raise ValueError(
-                "forward expects episodes with time as the last batch dim, got an unbatched TensorDict"
+                "forward expects episodes with time as the last batch dim, got an unbatched "
+                "TensorDict"
             )
         T = tensordict.batch_size[-1]
         if self.horizon < T:
             raise ValueError(
-                f"episodes of {T} steps exceed the horizon {self.horizon}; time must be the last batch dim "
-                "(unsqueeze(-1) single-step data)"
+                f"episodes of {T} steps exceed the horizon {self.horizon}; time must be the last "
+                "batch dim (unsqueeze(-1) single-step data)"
             )
-        if (
-            self.keys.step in tensordict.keys()
-            and (tensordict.get(self.keys.step)[..., 0, :] != 0).any()
-        ):
+        if self.keys.step in tensordict and (tensordict.get(self.keys.step)[..., 0, :] != 0).any():
             raise ValueError(
                 "episodes must start at step 0 (step_count of the first step is not 0)"
             )
@@ -439,8 +455,9 @@ class AdjustmentSetTransform(Transform):
         step = next_tensordict.get(self.keys.step).reshape(-1)
         if (step > self.horizon).any():
             raise ValueError(
-                f"this view was built for horizon {self.horizon}, but the env reached step {int(step.max())}; "
-                "build the view from this env (AdjustmentSetTransform.from_env(env, ...))"
+                f"this view was built for horizon {self.horizon}, but the env reached step "
+                f"{int(step.max())}; build the view from this env "
+                "(AdjustmentSetTransform.from_env(env, ...))"
             )
         every = torch.ones_like(step, dtype=torch.bool)
         for i, block in enumerate(self.layout.blocks):
@@ -464,14 +481,15 @@ class AdjustmentSetTransform(Transform):
         return tensordict
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
-        if (
-            self.keys.step in observation_spec.keys()
+        if self.keys.step in observation_spec.keys(
+            True
         ):  # the env's horizon is the bound of its step counter
             high = getattr(getattr(observation_spec[self.keys.step], "space", None), "high", None)
             if high is not None and high.numel() and int(high.max()) != self.horizon:
                 raise ValueError(
-                    f"this view was built for horizon {self.horizon}, but the env runs {int(high.max())} steps "
-                    "per episode; build the view from this env (AdjustmentSetTransform.from_env(env, ...))"
+                    f"this view was built for horizon {self.horizon}, but the env runs "
+                    f"{int(high.max())} steps per episode; build the view from this env "
+                    "(AdjustmentSetTransform.from_env(env, ...))"
                 )
         shape = (*observation_spec.shape, self.observation_size)
         device = observation_spec.device
@@ -481,7 +499,7 @@ class AdjustmentSetTransform(Transform):
         observation_spec[self.keys.mask] = Binary(
             n=self.observation_size, shape=shape, dtype=torch.bool, device=device
         )
-        if self.exclude_latent and "latent" in observation_spec.keys():
+        if self.exclude_latent and "latent" in observation_spec.keys(True):
             del observation_spec["latent"]
         return observation_spec
 
@@ -503,16 +521,20 @@ def _empty_view_error(env, what: str, reason: str | None = None) -> str | None:
         if result.imitable:
             if not any(result.z_sets.get(a) for a in actions):
                 return None
-            return f"{what}, but the env is π-backdoor imitable with non-empty sets: pass ImitationResult.z_sets"
+            return (
+                f"{what}, but the env is π-backdoor imitable with non-empty sets: pass "
+                "ImitationResult.z_sets"
+            )
         reason = result.reason
     options = []
     if getattr(env, "brake_light", None) == "physical":
         options.append(
-            f'{type(env.base_env if hasattr(env, "base_env") else env).__name__}(brake_light="exogenous") '
+            f'{type(getattr(env, "base_env", env)).__name__}(brake_light="exogenous") '
             "(the paper's SCM, where the π-backdoor sets exist)"
         )
     options.append(
-        "the surrogate route (cil_torchrl.identify.find_imitation_surrogate; see the MNIST experiment)"
+        "the surrogate route (cil_torchrl.identify.find_imitation_surrogate; see the MNIST "
+        "experiment)"
     )
     return (
         f"{what}. Identification says: {reason}. No π-backdoor imitator exists for this diagram; "
@@ -534,7 +556,9 @@ def history_length(diagram, z_sets: Any) -> int:
 
     Examples:
         >>> from cil_torchrl.identify import StepTemplate, unroll
-        >>> g = unroll(StepTemplate(["S", "X"], [("S", "X", 0), ("X", "S", 1)], outcome_parents=["X"]), 3)
+        >>> g = unroll(
+        ...     StepTemplate(["S", "X"], [("S", "X", 0), ("X", "S", 1)], outcome_parents=["X"]), 3
+        ... )
         >>> history_length(g, {"X0": {"S0"}, "X1": {"S1", "X0"}, "X2": {"S2", "S0"}})
         3
     """

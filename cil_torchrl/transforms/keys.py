@@ -77,7 +77,9 @@ class ViewKeys:
             >>> from cil_torchrl.envs import HighwayEnv
             >>> from cil_torchrl.transforms import AdjustmentSetTransform
             >>> base = HighwayEnv(horizon=3, backend="torch", seed=0)
-            >>> env = TransformedEnv(base, AdjustmentSetTransform.naive(base, out_key="z", mask_key="z_mask"))
+            >>> env = TransformedEnv(
+            ...     base, AdjustmentSetTransform.naive(base, out_key="z", mask_key="z_mask")
+            ... )
             >>> ViewKeys.of(env).network_inputs
             ('z', 'z_mask', 'step_count')
         """

@@ -11,12 +11,18 @@ transform works on those.
 
 Pattern (documented in ``docs/architecture.md``)::
 
-    env = TransformedEnv(HighwayEnv(...), Compose(
-        ObservedTensor.from_env(base),                      # ("observed_tensor", V), float [N, w]
-        CatTensors([("observed_tensor", v) for v in base.observed_variables()[:-1]], "features",
-                   del_keys=False),
-        ObservationNorm(in_keys=["features"], standard_normal=True),  # then init_stats(...)
-    ))
+    env = TransformedEnv(
+        HighwayEnv(...),
+        Compose(
+            ObservedTensor.from_env(base),  # ("observed_tensor", V), float [N, w]
+            CatTensors(
+                [("observed_tensor", v) for v in base.observed_variables()[:-1]],
+                "features",
+                del_keys=False,
+            ),
+            ObservationNorm(in_keys=["features"], standard_normal=True),  # then init_stats(...)
+        ),
+    )
 
 ``encoding="value"`` (default) keeps the node's value as a float (a discrete node's category
 index, a continuous node unscaled, an image flattened) so ``ObservationNorm`` standardises real
@@ -62,10 +68,21 @@ class ObservedTensor(Transform):
         >>> import torch
         >>> from tensordict import TensorDict
         >>> from cil_torchrl.variables import Variable
-        >>> t = ObservedTensor([Variable("L", "discrete", observed=True, n=3),
-        ...                     Variable("S", "continuous", observed=True, low=0.0, high=2.0)])
-        >>> td = t(TensorDict({("observed", "L"): torch.tensor([2, 0]),
-        ...                    ("observed", "S"): torch.tensor([0.5, 2.0])}, [2]))
+        >>> t = ObservedTensor(
+        ...     [
+        ...         Variable("L", "discrete", observed=True, n=3),
+        ...         Variable("S", "continuous", observed=True, low=0.0, high=2.0),
+        ...     ]
+        ... )
+        >>> td = t(
+        ...     TensorDict(
+        ...         {
+        ...             ("observed", "L"): torch.tensor([2, 0]),
+        ...             ("observed", "S"): torch.tensor([0.5, 2.0]),
+        ...         },
+        ...         [2],
+        ...     )
+        ... )
         >>> td["observed_tensor", "L"], td["observed_tensor", "S"]
         (tensor([[2.],
                 [0.]]), tensor([[0.5000],
@@ -84,7 +101,8 @@ class ObservedTensor(Transform):
             raise ValueError(f"encoding must be 'value' or 'onehot', got {encoding!r}")
         if out_root == in_root:
             raise ValueError(
-                f"out_root must differ from in_root {in_root!r}: the nodes themselves stay unchanged"
+                f"out_root must differ from in_root {in_root!r}: the nodes themselves stay "
+                "unchanged"
             )
         observed = tuple(v for v in variables if v.observed)
         if not observed:
@@ -111,7 +129,7 @@ class ObservedTensor(Transform):
 
     def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
         keys = next_tensordict.keys(include_nested=True)
-        for var, in_key, out_key in zip(self.variables, self.in_keys, self.out_keys):
+        for var, in_key, out_key in zip(self.variables, self.in_keys, self.out_keys, strict=True):
             if in_key in keys:
                 next_tensordict.set(out_key, self._features(var, next_tensordict.get(in_key)))
         return next_tensordict
@@ -127,9 +145,9 @@ class ObservedTensor(Transform):
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
         batch, device = observation_spec.shape, observation_spec.device
-        if self.out_root not in observation_spec.keys():
+        if self.out_root not in observation_spec.keys(True):
             observation_spec[self.out_root] = Composite(shape=batch, device=device)
-        for var, out_key in zip(self.variables, self.out_keys):
+        for var, out_key in zip(self.variables, self.out_keys, strict=True):
             shape = (*batch, self.width(var))
             if self.encoding == "onehot":
                 low, high = (0.0, 1.0) if var.kind == "discrete" else (-1.0, 1.0)

@@ -64,13 +64,24 @@ class StepSlotTransform(Transform):
         >>> import torch
         >>> from tensordict import TensorDict
         >>> from cil_torchrl.variables import Variable
-        >>> variables = (Variable("Z", "discrete", observed=True, n=2), Variable("X", "discrete", observed=True, n=2))
+        >>> variables = (
+        ...     Variable("Z", "discrete", observed=True, n=2),
+        ...     Variable("X", "discrete", observed=True, n=2),
+        ... )
         >>> index = {"Z0": ("Z", 0), "Z1": ("Z", 1), "X0": ("X", 0), "X1": ("X", 1)}
-        >>> t = StepSlotTransform({"X0": {"Z0"}, "X1": {"Z0", "Z1", "X0"}}, index, variables, horizon=2)
+        >>> t = StepSlotTransform(
+        ...     {"X0": {"Z0"}, "X1": {"Z0", "Z1", "X0"}}, index, variables, horizon=2
+        ... )
         >>> t.observation_size
         4
-        >>> episode = TensorDict({("observed", "Z"): torch.tensor([[1, 0]]), "action": torch.tensor([[1, 0]]),
-        ...                       "step_count": torch.tensor([[[0], [1]]])}, batch_size=[1, 2])
+        >>> episode = TensorDict(
+        ...     {
+        ...         ("observed", "Z"): torch.tensor([[1, 0]]),
+        ...         "action": torch.tensor([[1, 0]]),
+        ...         "step_count": torch.tensor([[[0], [1]]]),
+        ...     },
+        ...     batch_size=[1, 2],
+        ... )
         >>> t(episode)["observation"]
         tensor([[[0., 1., 0., 0.],
                  [1., 0., 0., 1.]]])
@@ -95,8 +106,8 @@ class StepSlotTransform(Transform):
     def _build(self, layout: SlotLayout, out_key: NestedKey, mask_key: NestedKey) -> None:
         if layout.window is not None:
             raise ValueError(
-                f"a sequence imitator needs an exact-history view, got a {layout.window}-step window "
-                "(a window forgets what a recurrent state keeps)"
+                f"a sequence imitator needs an exact-history view, got a {layout.window}-step "
+                "window (a window forgets what a recurrent state keeps)"
             )
         self._variables: tuple[Variable, ...] = tuple(b.variable for b in layout.blocks)
         self._keys: tuple[NestedKey, ...] = tuple(b.key for b in layout.blocks)
@@ -150,7 +161,8 @@ class StepSlotTransform(Transform):
 
     # ------------------------------------------------------------------ offline
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        """Per-step features ``[..., T, F_step]`` of whole episodes ``[..., T]`` (time last, from step 0).
+        """Per-step features ``[..., T, F_step]`` of whole episodes ``[..., T]`` (time last, from
+        step 0).
 
         Also writes ``"is_init"`` (``step_count == 0``) where absent, as
         :class:`~torchrl.envs.transforms.InitTracker` does online, so recurrent imitators
@@ -158,12 +170,14 @@ class StepSlotTransform(Transform):
         """
         if tensordict.batch_dims < 1:
             raise ValueError(
-                "forward expects episodes with time as the last batch dim, got an unbatched TensorDict"
+                "forward expects episodes with time as the last batch dim, got an unbatched "
+                "TensorDict"
             )
         T = tensordict.batch_size[-1]
         if self.horizon < T:
             raise ValueError(
-                f"episodes of {T} steps exceed the horizon {self.horizon}; time must be the last batch dim"
+                f"episodes of {T} steps exceed the horizon {self.horizon}; time must be the last "
+                "batch dim"
             )
         step_count = tensordict.get(self.keys.step, None)
         if step_count is None:
@@ -176,14 +190,14 @@ class StepSlotTransform(Transform):
             )
         nd = tensordict.batch_dims
         parts = []
-        for var, key in zip(self._variables, self._keys):
+        for var, key in zip(self._variables, self._keys, strict=True):
             values = encode(var, tensordict.get(key), nd)
             if key == self.keys.action:  # X_{t-1} at step t; nothing at t = 0
                 values = torch.cat([torch.zeros_like(values[..., :1, :]), values[..., :-1, :]], -2)
             parts.append(values)
         step = step_count.reshape(tensordict.batch_size).long()
         self._write(tensordict, parts, step)
-        if self.keys.is_init not in tensordict.keys():
+        if self.keys.is_init not in tensordict:
             tensordict.set(self.keys.is_init, (step == 0).unsqueeze(-1))
         return tensordict
 
@@ -193,7 +207,7 @@ class StepSlotTransform(Transform):
     ) -> list[torch.Tensor]:
         batch = tensordict.batch_size
         parts = []
-        for var, key in zip(self._variables, self._keys):
+        for var, key in zip(self._variables, self._keys, strict=True):
             if key == self.keys.action:
                 if previous_action is None:
                     parts.append(torch.zeros(*batch, _width(var), device=tensordict.device))

@@ -9,7 +9,7 @@ from torchrl.envs import TransformedEnv
 from cil_torchrl.baselines import expert_steps_from_episodes
 from cil_torchrl.pipeline.collect import collect_episodes
 from cil_torchrl.transforms import AdjustmentSetTransform
-from tests.baselines._toy_env import ProxyToyEnv, SteerToyEnv
+from tests._toy_env import ProxyToyEnv, SteerToyEnv
 
 HORIZON = 4
 N_ENVS = 8

@@ -1,4 +1,5 @@
-"""GAIL's pieces: the discriminator adapter, TorchRL's GAILLoss on it, the reward, the view it sees."""
+"""GAIL's pieces: the discriminator adapter, TorchRL's GAILLoss on it, the reward, the view it
+sees."""
 
 from __future__ import annotations
 
@@ -18,7 +19,7 @@ from cil_torchrl.baselines import (
     train_gail,
 )
 from cil_torchrl.baselines.gail import GAILConfig, _GAILReward
-from tests.baselines._toy_env import ProxyToyEnv, SteerToyEnv
+from tests._toy_env import ProxyToyEnv, SteerToyEnv
 from tests.baselines.conftest import HORIZON, expert_steps, make_view
 
 TINY = dict(frames=640, frames_per_batch=320, ppo_epochs=2, minibatch=80, discriminator_steps=4)
@@ -134,7 +135,7 @@ def test_causal_gail_discriminator_sees_only_the_adjustment_set():
     flipped_env = make_view(ProxyToyEnv, "causal", flip_w=True)
     flipped, flipped_history = _captured_inputs(flipped_env, expert_steps(flipped_env, 32), **TINY)
     assert torch.equal(seen, flipped)
-    for key in history.keys():
+    for key in history.keys():  # noqa: SIM118 (iterating a TensorDict yields its rows)
         torch.testing.assert_close(history[key], flipped_history[key], rtol=0, atol=0, msg=key)
 
     naive_env = make_view(ProxyToyEnv, "naive")

@@ -14,7 +14,7 @@ from cil_torchrl.baselines import (
     train_gail,
     train_ppo_reward,
 )
-from tests.baselines._toy_env import ProxyToyEnv
+from tests._toy_env import ProxyToyEnv
 from tests.baselines.conftest import HORIZON, make_view
 
 TINY = dict(frames=64, frames_per_batch=32, minibatch=16)

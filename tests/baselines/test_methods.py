@@ -17,14 +17,15 @@ from cil_torchrl.baselines import (
     train_ppo_reward,
 )
 from cil_torchrl.transforms import AdjustmentSetTransform
-from tests.baselines._toy_env import ProxyToyEnv, SteerToyEnv
+from tests._toy_env import ProxyToyEnv, SteerToyEnv
 from tests.baselines.conftest import HORIZON, N_ENVS, expert_steps, make_view
 
 TINY = dict(frames=640, frames_per_batch=320, ppo_epochs=2, minibatch=80, discriminator_steps=2)
 
 
 def _act(result: BaselineResult, env) -> torch.Tensor:
-    """Rolls the trained policy out in ``env`` (the env validates every action) and returns the actions."""
+    """Rolls the trained policy out in ``env`` (the env validates every action) and returns the
+    actions."""
     with torch.no_grad():
         rollout = env.rollout(HORIZON, result.policy, break_when_any_done=False)
     return rollout["action"]
@@ -85,7 +86,7 @@ def test_ppo_reward_runs_end_to_end_and_acts(env_cls):
     )
     assert result.method == "ppo-reward" and set(result.modules) == {"critic"}
     assert result.budget["frames"] == 640 and result.budget["ppo_epochs"] == 4
-    assert "loss_discriminator" not in result.history.keys()
+    assert "loss_discriminator" not in result.history
     _act(result, env)
 
 
@@ -130,7 +131,7 @@ def test_same_seed_same_losses_other_seed_other_losses(train, discrete_causal):
         ).history
 
     first, again, other = run(3), run(3), run(4)
-    for key in first.keys():
+    for key in first.keys():  # noqa: SIM118 (iterating a TensorDict yields its rows)
         torch.testing.assert_close(first[key], again[key], rtol=0, atol=0, equal_nan=True, msg=key)
     assert not torch.equal(first["loss_objective"], other["loss_objective"])
 
@@ -141,7 +142,7 @@ def test_gail_never_uses_the_env_reward(discrete_causal):
     scaled = make_view(ProxyToyEnv, "causal", reward_scale=7.0)
     plain = train_gail(env, steps, progress=False, **TINY).history
     other = train_gail(scaled, steps, progress=False, **TINY).history
-    for key in plain.keys():
+    for key in plain.keys():  # noqa: SIM118 (iterating a TensorDict yields its rows)
         if key in ("env_reward", "episode_return"):
             torch.testing.assert_close(other[key], 7.0 * plain[key])
         else:
@@ -196,7 +197,8 @@ def test_toy_views_pass_torchrl_spec_checks(env_cls, view):
 
 
 def test_gail_runs_on_an_empty_adjustment_set():
-    """A problem with no π-backdoor set gives empty Z sets (F = 0): the networks see only the step."""
+    """A problem with no π-backdoor set gives empty Z sets (F = 0): the networks see only the
+    step."""
     base = ProxyToyEnv(horizon=HORIZON, batch_size=[N_ENVS], seed=0)
     variables = (*ProxyToyEnv.variables, ProxyToyEnv.action)
     empty = {f"X{t}": set() for t in range(HORIZON)}

@@ -1,4 +1,5 @@
-"""Guard rails of the envs: the lazy module lists its classes, devices, stepping past the horizon."""
+"""Guard rails of the envs: the lazy module lists its classes, devices, stepping past the
+horizon."""
 
 from __future__ import annotations
 

@@ -1,4 +1,5 @@
-"""Sequential highway env: specs, seeding, resets, bad input, rendering, mechanisms, diagram, collectors."""
+"""Sequential highway env: specs, seeding, resets, bad input, rendering, mechanisms, diagram,
+collectors."""
 
 from __future__ import annotations
 
@@ -49,7 +50,8 @@ import torch
 from cil_torchrl.envs.highway import HighwayEnv
 env = HighwayEnv(horizon=4, batch_size=[2], seed=0, traffic_config={"vehicles_count": 10})
 td = env.rollout(4, env.expert_policy(), break_when_any_done=False)
-print(json.dumps([td[k].flatten().tolist() for k in (("next", "reward"), ("observed", "L"), ("latent", "U"))]))
+keys = (("next", "reward"), ("observed", "L"), ("latent", "U"))
+print(json.dumps([td[k].flatten().tolist() for k in keys]))
 """
 
 
@@ -95,9 +97,10 @@ def test_horizon_truncates_and_auto_resets():
 @pytest.mark.parametrize(
     "kwargs",
     [
-        {"horizon": 0}, {"fog": "daily"}, {"backend": "carla"}, {"u_prob": 1.2}, {"i_prob": float("nan")},
-        {"l_dist": (0.5, 0.5, 0.5)}, {"w_probs": (0.9, 0.6)}, {"fog_persistence": -0.1},
-        {"brake_light": "led"}, {"confounding_strength": 2.0}, {"traffic_config": {"lane_count": 3}},
+        {"horizon": 0}, {"fog": "daily"}, {"backend": "carla"}, {"u_prob": 1.2},
+        {"i_prob": float("nan")}, {"l_dist": (0.5, 0.5, 0.5)}, {"w_probs": (0.9, 0.6)},
+        {"fog_persistence": -0.1}, {"brake_light": "led"}, {"confounding_strength": 2.0},
+        {"traffic_config": {"lane_count": 3}},
         {"traffic_config": {"vehicles_count": 10, "lane_width": 3.5}}, {"horizon": 400},
     ],
 )  # fmt: skip
@@ -107,8 +110,9 @@ def test_bad_construction_raises_value_error(kwargs):
 
 
 @pytest.mark.parametrize(
-    "action", [torch.tensor([[1], [1]]), torch.tensor([1.0, 1.0]), torch.tensor([5, 0]), torch.tensor([-1, 0]),
-               torch.tensor([float("nan"), 0.0]), torch.tensor([True, False])],
+    "action",
+    [torch.tensor([[1], [1]]), torch.tensor([1.0, 1.0]), torch.tensor([5, 0]),
+     torch.tensor([-1, 0]), torch.tensor([float("nan"), 0.0]), torch.tensor([True, False])],
 )  # fmt: skip
 def test_bad_actions_raise_value_error(action):
     env = small_env(batch_size=[2])
@@ -138,12 +142,14 @@ def test_expert_and_nodes_follow_the_mechanisms():
     td = expert_rollout(env, 6)
     obs, lat = td["observed"], td["latent"]
     assert (td["action"] == td["expert_action"]).all()
-    # lanes are exact in clear weather; I needs a front car; expert brakes on a brake light when tailgating
+    # lanes are exact in clear weather; I needs a front car; expert brakes on a brake light when
+    # tailgating
     clear = lat["U"] == 0
     assert (obs["L"][clear] == lat["lane"][clear]).all()
     assert ((obs["D"] == 1) & (lat["I"] == 1) <= (td["action"] == scm.SLOWER)).all()
     assert ((obs["D"] == 0) <= ((td["action"] == scm.FASTER) | (td["action"] == scm.IDLE))).all()
-    # rewards: speed-based unless a penalty applies; the ego speed after the step is the next "speed"
+    # rewards: speed-based unless a penalty applies; the ego speed after the step is the next
+    # "speed"
     r, x, speed_next = td["next", "reward"][..., 0], td["action"], td["next", "latent", "speed"]
     plain = (x == scm.IDLE) | (x == scm.SLOWER)
     assert torch.allclose(r[plain], speed_next[plain])

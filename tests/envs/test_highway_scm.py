@@ -12,13 +12,15 @@ from tensordict import TensorDict
 from cil_torchrl.envs import _highway_scm as scm
 from cil_torchrl.envs.backends import TrafficBackend, TrafficConfig
 
+_DEFAULT_CONFIG = TrafficConfig()
+
 
 class RandomTrafficBackend(TrafficBackend):
     """A stand-in simulator: independent random physical states each step (own generator), so
     SCM statistics can be measured on thousands of envs in milliseconds."""
 
     def __init__(
-        self, batch_size: int, config: TrafficConfig = TrafficConfig(), device="cpu"
+        self, batch_size: int, config: TrafficConfig = _DEFAULT_CONFIG, device="cpu"
     ) -> None:
         super().__init__(batch_size, config, device)
         self._rng = torch.Generator().manual_seed(0)
@@ -34,15 +36,23 @@ class RandomTrafficBackend(TrafficBackend):
         lane_front[torch.arange(n), ego_lane] = gap
         return TensorDict(
             {
-                "ego_x": torch.zeros(n), "ego_y": ego_lane * 4.0, "ego_speed": 20 + 10 * torch.rand(n, generator=g),
-                "ego_heading": torch.zeros(n), "ego_lane": ego_lane, "crashed": torch.zeros(n, dtype=torch.bool),
-                "front_exists": exists, "front_gap": gap,
+                "ego_x": torch.zeros(n),
+                "ego_y": ego_lane * 4.0,
+                "ego_speed": 20 + 10 * torch.rand(n, generator=g),
+                "ego_heading": torch.zeros(n),
+                "ego_lane": ego_lane,
+                "crashed": torch.zeros(n, dtype=torch.bool),
+                "front_exists": exists,
+                "front_gap": gap,
                 "front_speed": torch.where(exists, 22.0, math.nan) * torch.ones(n),
-                "front_accel": torch.where(exists, torch.randn(n, generator=g) * 1.5, torch.zeros(n)),
-                "lane_front_gap": lane_front, "lane_rear_gap": lane_rear,
+                "front_accel": torch.where(
+                    exists, torch.randn(n, generator=g) * 1.5, torch.zeros(n)
+                ),
+                "lane_front_gap": lane_front,
+                "lane_rear_gap": lane_rear,
             },
             batch_size=[n],
-        )  # fmt: skip
+        )
 
     def reset(self, mask, seeds) -> None:
         fresh = self._draw()
@@ -140,9 +150,16 @@ def test_warning_table_interpolates_from_fog_free_to_reference():
 def test_expert_rule(prev_action, prev_lane, has_prev, lane, brake, tail, left, right, expected):
     t = lambda v: torch.tensor([v])  # noqa: E731
     action = scm.expert_action(
-        prev_action=t(prev_action), prev_lane=t(prev_lane), has_prev=t(has_prev), lane=t(lane), brake=t(brake),
-        tailgate=t(tail), left_open=t(left), right_open=t(right), lanes=4,
-    )  # fmt: skip
+        prev_action=t(prev_action),
+        prev_lane=t(prev_lane),
+        has_prev=t(has_prev),
+        lane=t(lane),
+        brake=t(brake),
+        tailgate=t(tail),
+        left_open=t(left),
+        right_open=t(right),
+        lanes=4,
+    )
     assert action.item() == expected
 
 

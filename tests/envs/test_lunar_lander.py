@@ -1,8 +1,8 @@
-"""LunarLanderEnv / LunarLanderContinuousEnv: mechanisms, seeding, resets, specs, plumbing, rendering."""
+"""LunarLanderEnv / LunarLanderContinuousEnv: mechanisms, seeding, resets, specs, plumbing,
+rendering."""
 
 from __future__ import annotations
 
-import doctest
 import json
 import subprocess
 import sys
@@ -87,17 +87,20 @@ def test_reseeding_a_used_env_replays_a_fresh_one(cls):
 
 def test_seeding_is_exact_across_processes():
     code = (
-        "import torch; from cil_torchrl.envs import LunarLanderEnv;"
-        "env = LunarLanderEnv(horizon=20, batch_size=[2], seed=11);"
-        "td = env.rollout(20, env.expert_policy(), break_when_any_done=False);"
-        "print(repr(td['observed', 'O'].sum().item()), td['observed', 'W'].sum().item(), td['latent', 'U'].sum().item())"
+        "import torch; from cil_torchrl.envs import LunarLanderEnv;env = "
+        "LunarLanderEnv(horizon=20, batch_size=[2], seed=11);td = env.rollout(20, "
+        "env.expert_policy(), break_when_any_done=False);print(repr(td['observed', "
+        "'O'].sum().item()), td['observed', 'W'].sum().item(), td['latent', 'U'].sum().item())"
     )
     fresh = subprocess.run(
         [sys.executable, "-c", code], capture_output=True, text=True, check=True
     ).stdout
     env = LunarLanderEnv(horizon=20, batch_size=[2], seed=11)
     td = env.rollout(20, env.expert_policy(), break_when_any_done=False)
-    here = f"{td['observed', 'O'].sum().item()!r} {td['observed', 'W'].sum().item()} {td['latent', 'U'].sum().item()}\n"
+    o, w, u = (
+        td[key].sum().item() for key in (("observed", "O"), ("observed", "W"), ("latent", "U"))
+    )
+    here = f"{o!r} {w} {u}\n"
     assert fresh == here
 
 
@@ -392,11 +395,6 @@ def test_serial_parallel_env_and_collector():
     assert len(batches) == 2 and (batches[0]["action"] == batches[0]["expert_action"]).all()
 
 
-def test_doctests():
-    result = doctest.testmod(module, optionflags=doctest.ELLIPSIS)
-    assert result.failed == 0 and result.attempted >= 5
-
-
 @pytest.mark.parametrize("cls", CLASSES)
 def test_certificate_hooks(cls):
     env = cls(horizon=40, batch_size=[8], seed=10)
@@ -419,9 +417,11 @@ def test_experiment_command_runs(tmp_path, capsys):
     from cil_torchrl.cli import main
 
     out = tmp_path / "run"
-    code = main(["experiment", "lunar-lander", "--horizon", "6", "--episodes", "8", "--eval-episodes", "8", "--seeds", "2",
-                 "--num-envs", "4", "--epochs", "2", "--window", "1", "--fog", "markov", "--logger", "none",
-                 "--out", str(out), "--no-progress"])  # fmt: skip
+    args = (
+        "experiment lunar-lander --horizon 6 --episodes 8 --eval-episodes 8 --seeds 2 "
+        "--num-envs 4 --epochs 2 --window 1 --fog markov --logger none --no-progress"
+    )
+    code = main([*args.split(), "--out", str(out)])
     assert code == 0
     results = json.loads((out / "results.json").read_text())
     # the learner receives the minimal valid set (the current observation); the identification

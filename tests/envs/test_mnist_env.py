@@ -72,7 +72,7 @@ def test_expert_frequencies(expert_rollout):
     assert abs((x[u == 0]).mean() - 0.1) < tol(0.1, int((u == 0).sum()))
     assert abs((d == td["action"]).float().mean() - 0.9) < tol(0.9)
     # P(S=1 | U, D) = 0.1, 0.9, 0.9, 0.1 for (U, D) = 00, 01, 10, 11
-    for (uu, dd), p in zip(itertools.product((0, 1), repeat=2), (0.1, 0.9, 0.9, 0.1)):
+    for (uu, dd), p in zip(itertools.product((0, 1), repeat=2), (0.1, 0.9, 0.9, 0.1), strict=True):
         sel = (u == uu) & (d == dd)
         assert abs(s[sel].mean() - p) < tol(p, int(sel.sum())), (uu, dd)
     # observational E[Y | X]: 0.812 and 0.5 (reference §2.1)
@@ -90,7 +90,7 @@ def test_interventional_values(big_env, action, expected):
 
 def test_images_match_the_digit(mnist_root, expert_rollout):
     images, labels = load_mnist(mnist_root, "t10k")
-    label_of = {img.numpy().tobytes(): int(lab) for img, lab in zip(images, labels)}
+    label_of = {img.numpy().tobytes(): int(lab) for img, lab in zip(images, labels, strict=True)}
     nxt = expert_rollout[:2000, 0]["next"]
     w = nxt["observed", "W"].mul(255).round().to(torch.uint8).reshape(-1, 28, 28)
     shown = [label_of[img.numpy().tobytes()] for img in w]  # KeyError: not an MNIST image
@@ -265,7 +265,7 @@ def test_causal_diagram_identification(mnist_root):
 def test_front_door_on_expert_data_recovers_do_values(mnist_root, expert_rollout):
     """P(s | do(x)) = sum_w P(w | x) sum_x' P(s | w, x') P(x'), with w read off the image alone."""
     images, labels = load_mnist(mnist_root, "t10k")
-    label_of = {img.numpy().tobytes(): int(lab) for img, lab in zip(images, labels)}
+    label_of = {img.numpy().tobytes(): int(lab) for img, lab in zip(images, labels, strict=True)}
     td = expert_rollout[:, 0]
     w_img = td["next", "observed", "W"].mul(255).round().to(torch.uint8).reshape(-1, 28, 28)
     w = torch.tensor([label_of[img.numpy().tobytes()] for img in w_img])

@@ -1,4 +1,5 @@
-"""Racetrack's certificate hooks through the bias certificate: oracle imitators and the s = 0 case."""
+"""Racetrack's certificate hooks through the bias certificate: oracle imitators and the s = 0
+case."""
 
 from __future__ import annotations
 

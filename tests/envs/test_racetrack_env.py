@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import functools
+from itertools import pairwise
 
 import numpy as np
 import pytest
@@ -137,7 +138,7 @@ def test_warning_light_table_and_frequencies():
     td = env.rollout(100, env.expert_policy())
     d = td["latent", "D"]
     u, w = td["latent", "U"], td["observed", "W"].float()
-    for (dd, uu), p in zip(((1, 1), (1, 0), (0, 1), (0, 0)), w_probs):
+    for (dd, uu), p in zip(((1, 1), (1, 0), (0, 1), (0, 0)), w_probs, strict=True):
         sel = (d == dd) & (u == uu)
         n = int(sel.sum())
         assert n >= 50, (dd, uu, n)
@@ -453,7 +454,7 @@ def test_naive_skew_towards_fog_is_zero_at_s0_and_grows_with_s():
         env = RacetrackEnv(horizon=2, seed=0, preset="confounded", confounding_strength=s)
         skews.append(naive_lapse_in_fog(env) - p)
         assert skews[-1] == pytest.approx(p * (1 - m) * s**2 / m, abs=1e-6)
-    assert skews[0] == pytest.approx(0.0, abs=1e-9) and all(a < b for a, b in zip(skews, skews[1:]))
+    assert skews[0] == pytest.approx(0.0, abs=1e-9) and all(a < b for a, b in pairwise(skews))
 
 
 @pytest.mark.parametrize(
@@ -475,9 +476,10 @@ def test_bad_preset_arguments(kwargs, match):
         RacetrackEnv(**{"seed": 0, **kwargs})
 
 
-# ---------------------------------------------------------------------------- identification per preset
+# ------------------------------------------------------------------ identification per preset
 def windows(horizon: int, k: int, extra: str = "") -> dict[str, set[str]]:
-    """``k``-step windows of ``C, H`` (and ``extra`` variables) with the past actions inside them."""
+    """``k``-step windows of ``C, H`` (and ``extra`` variables) with the past actions inside
+    them."""
     return {
         f"X{t}": {f"{v}{s}" for s in range(max(0, t - k + 1), t + 1) for v in "CH" + extra}
         | {f"X{s}" for s in range(max(0, t - k + 1), t)}

@@ -34,15 +34,16 @@ def test_mechanisms_on_highway_env_traffic():
     td = env.rollout(1, env.expert_policy(), break_when_any_done=False)
     for _ in range(5):
         td = torch.cat([td, env.rollout(1, env.expert_policy())], 0)
-    z, w, l, u = td["observed", "Z"], td["observed", "W"], td["latent", "L"], td["latent", "U"]
+    z, w, light, u = td["observed", "Z"], td["observed", "W"], td["latent", "L"], td["latent", "U"]
     x, x_after, y = td["action"], td["next", "latent", "speed"], td["next", "reward"][..., 0]
     assert ((z <= FRONT_RANGE) & (z >= 0)).all()
-    assert torch.equal(w, l & u)  # strength 1: the reference's W = U ∧ L
-    assert ((l == 1) <= (x == 0)).all()  # the expert slows for a tail light
+    assert torch.equal(w, light & u)  # strength 1: the reference's W = U ∧ L
+    assert ((light == 1) <= (x == 0)).all()  # the expert slows for a tail light
     assert torch.equal(y, (u.bool() ^ (x_after - z > -CLOSING_MARGIN)).float())
-    # L is real braking, not a function of Z: both values of L occur among cars at the same speed range
-    assert l.sum() > 0 and (l == 0).any()
-    assert not torch.equal(l.bool(), z < 25.4)
+    # L is real braking, not a function of Z: both values of L occur among cars at the same speed
+    # range
+    assert light.sum() > 0 and (light == 0).any()
+    assert not torch.equal(light.bool(), z < 25.4)
 
 
 def test_warning_ignores_weather_at_zero_strength():
@@ -50,8 +51,8 @@ def test_warning_ignores_weather_at_zero_strength():
         batch_size=[4096], seed=0, confounding_strength=0.0, backend=_random_backend(4096)
     )
     td = env.reset()
-    w, l, u = td["observed", "W"], td["latent", "L"], td["latent", "U"]
-    on = l == 1
+    w, light, u = td["observed", "W"], td["latent", "L"], td["latent", "U"]
+    on = light == 1
     assert w[on & (u == 1)].float().mean().item() == pytest.approx(
         w[on & (u == 0)].float().mean().item(), abs=0.04
     )

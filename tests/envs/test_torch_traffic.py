@@ -74,7 +74,8 @@ def test_episode_depends_only_on_its_seed_and_actions():
 
 
 def test_sync_free_path_of_accelerators_gives_the_same_episodes(monkeypatch):
-    """The ``nonzero_static`` compaction used off the CPU, run on the CPU: same states bit for bit."""
+    """The ``nonzero_static`` compaction used off the CPU, run on the CPU: same states bit for
+    bit."""
     from cil_torchrl.envs.backends import _torch_road
 
     gen = torch.Generator().manual_seed(3)
@@ -312,7 +313,8 @@ def test_invariants_over_random_driving():
 
 
 def _neighbours_by_loop(x, y, i, lane, lane_width=4.0, margin=1.0):
-    """highway-env's ``Road.neighbour_vehicles`` for vehicle ``i`` on ``lane``: one loop over all."""
+    """highway-env's ``Road.neighbour_vehicles`` for vehicle ``i`` on ``lane``: one loop over
+    all."""
     front = rear = None
     for j in range(len(x)):
         if j == i or abs(y[j] - lane * lane_width) > lane_width / 2 + margin:
@@ -504,7 +506,7 @@ def test_trajectories_match_highway_env_from_the_same_state(seed):
         env.step(action)
         sim.step(torch.tensor([action]))
         vehicles = env.unwrapped.road.vehicles
-        changes += sum(v.target_lane_index[2] != t for v, t in zip(vehicles, targets))
+        changes += sum(v.target_lane_index[2] != t for v, t in zip(vehicles, targets, strict=True))
         np.testing.assert_allclose(sim.x[0].numpy(), [v.position[0] for v in vehicles], atol=0.02)
         np.testing.assert_allclose(sim.y[0].numpy(), [v.position[1] for v in vehicles], atol=0.01)
         np.testing.assert_allclose(sim.speed[0].numpy(), [v.speed for v in vehicles], atol=1e-3)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from itertools import pairwise
 from statistics import NormalDist
 
 import numpy as np
@@ -74,7 +75,7 @@ class TestTCritical:
 
     def test_decreasing_in_df(self):
         values = [t_critical_value(df) for df in range(1, 60)]
-        assert all(a > b for a, b in zip(values, values[1:]))
+        assert all(a > b for a, b in pairwise(values))
 
     @pytest.mark.parametrize(
         "df, confidence", [(0, 0.95), (1.5, 0.95), (True, 0.95), (3, 1.0), (3, 0.0)]

@@ -84,7 +84,8 @@ def nx_sequential_holds(
     """K21 Def. 2.3 by the book, per action: one networkx graph copy and one d-separation test each.
 
     Action ``X_i`` holds iff its set is admissible (observed, before ``X_i``) and, in ``G'_i``,
-    ``X_i`` is not an ancestor of the outcome or ``Z_i`` separates them with ``X_i``'s out-edges cut.
+    ``X_i`` is not an ancestor of the outcome or ``Z_i`` separates them with ``X_i``'s out-edges
+    cut.
     """
     ys = {outcome} if isinstance(outcome, str) else set(outcome)
     actions = sorted(actions, key=g.index)
@@ -129,9 +130,9 @@ def all_sequential_solutions(
     actions = sorted(actions, key=g.index)
     spaces = [list(subsets(admissible(g, a, outcome))) for a in actions]
     return [
-        dict(zip(actions, combo))
+        dict(zip(actions, combo, strict=True))
         for combo in itertools.product(*spaces)
-        if nx_check_sequential(g, actions, outcome, dict(zip(actions, combo)))
+        if nx_check_sequential(g, actions, outcome, dict(zip(actions, combo, strict=True)))
     ]
 
 
@@ -176,7 +177,8 @@ class BinaryScm:
         policies: Mapping[str, np.ndarray] | None = None,
         inputs: Mapping[str, Sequence[str]] | None = None,
     ) -> np.ndarray:
-        """Probability of every assignment; ``policies[x][key(z)] = π(x=1 | z)`` replaces ``x``'s mechanism."""
+        """Probability of every assignment; ``policies[x][key(z)] = π(x=1 | z)`` replaces ``x``'s
+        mechanism."""
         prob = np.ones(len(self.assign))
         for v in self.vars:
             c = self.col[v]

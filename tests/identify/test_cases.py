@@ -1,4 +1,5 @@
-"""The 26 verified cases of docs/pi-backdoor.md §6 (tests/data/pi_backdoor_cases.json), asserted per §6.4."""
+"""The 26 verified cases of docs/pi-backdoor.md §6 (tests/data/pi_backdoor_cases.json), asserted per
+§6.4."""
 
 from __future__ import annotations
 
@@ -131,4 +132,4 @@ def test_oracle_agrees_with_ground_truth(cases, name):
         list(subsets([v for v in g.order[: g.index(a)] if v not in g.latent])) for a in actions
     ]
     for combo in itertools.product(*spaces):
-        assert max_gap(g, dict(zip(actions, combo)), y, seeds=range(4)) > 1e-4
+        assert max_gap(g, dict(zip(actions, combo, strict=True)), y, seeds=range(4)) > 1e-4

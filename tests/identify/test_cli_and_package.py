@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import doctest
-import importlib
 import json
 import subprocess
 import sys
@@ -86,22 +84,3 @@ def test_identify_never_imports_torch():
         [sys.executable, "-c", code], capture_output=True, text=True, check=True
     ).stdout
     assert out.strip() == "False"
-
-
-MODULES = [
-    "diagram",
-    "result",
-    "single_step",
-    "sequential",
-    "surrogate",
-    "unroll",
-    "drawing",
-    "_examples",
-]
-
-
-@pytest.mark.parametrize("name", MODULES)
-def test_docstring_examples_run(name):
-    module = importlib.import_module(f"cil_torchrl.identify.{name}")
-    failed, attempted = doctest.testmod(module, optionflags=doctest.ELLIPSIS)
-    assert attempted > 0 and failed == 0

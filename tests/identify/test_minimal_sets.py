@@ -39,7 +39,8 @@ def _assert_minimal(g, actions, y, z, seed):
 @settings(max_examples=250, deadline=None, derandomize=True)
 @given(st.integers(0, 10**9))
 def test_shrunk_sets_are_minimal(large, seed):
-    """Both pruning routes (single tests for small sets, the linear separator for large) are minimal."""
+    """Both pruning routes (single tests for small sets, the linear separator for large) are
+    minimal."""
     g, actions, y = random_diagram(random.Random(seed))
     r = find_sequential_pi_backdoor(g, actions, y)
     if not r.imitable:

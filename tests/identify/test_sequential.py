@@ -1,4 +1,5 @@
-"""Sequential π-backdoor: oracle, brute force, networkx checker, helpers, reference-bug regressions."""
+"""Sequential π-backdoor: oracle, brute force, networkx checker, helpers, reference-bug
+regressions."""
 
 from __future__ import annotations
 
@@ -143,16 +144,12 @@ def test_results_do_not_depend_on_input_order():
 def test_results_do_not_depend_on_hash_seed(tmp_path):
     """Reference bug B5: nothing may depend on set iteration order (string hashing)."""
     script = (
-        "import json, random\n"
-        "from tests.identify._oracle import random_diagram\n"
-        "from cil_torchrl.identify import find_sequential_pi_backdoor, find_pi_backdoor\n"
-        "out = []\n"
-        "for s in range(25):\n"
-        "    g, a, y = random_diagram(random.Random(s))\n"
-        "    r = find_sequential_pi_backdoor(g, a, y)\n"
-        "    p = find_pi_backdoor(g, a[0], y)\n"
-        "    out.append([r.reason, sorted((k, sorted(v)) for k, v in r.z_sets.items()), p.reason])\n"
-        "print(json.dumps(out))\n"
+        "import json, random\nfrom tests.identify._oracle import random_diagram\nfrom "
+        "cil_torchrl.identify import find_sequential_pi_backdoor, find_pi_backdoor\nout = "
+        "[]\nfor s in range(25):\n    g, a, y = random_diagram(random.Random(s))\n    r = "
+        "find_sequential_pi_backdoor(g, a, y)\n    p = find_pi_backdoor(g, a[0], y)\n    "
+        "out.append([r.reason, sorted((k, sorted(v)) for k, v in r.z_sets.items()), "
+        "p.reason])\nprint(json.dumps(out))\n"
     )
     root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     runs = {
@@ -312,7 +309,8 @@ def test_actions_outside_the_outcome_ancestors_are_imitable():
 
 
 def test_outcome_without_time_digits_is_last():
-    """B3: an outcome named ``Y`` (no digits) must not sort before the actions (K21 Fig. 1d here)."""
+    """B3: an outcome named ``Y`` (no digits) must not sort before the actions (K21 Fig. 1d
+    here)."""
     directed = [("Z1", "X1"), ("X1", "Y"), ("X0", "Y")]
     bidirected = [("X0", "Z1"), ("Z1", "Y")]
     g = CausalDiagram(directed, bidirected=bidirected, latent=["Y"])
@@ -333,7 +331,8 @@ def test_outcome_without_time_digits_is_last():
 
 
 def test_per_step_outcomes_are_imitated_jointly():
-    """B4: intermediate outcome nodes stay latent everywhere; their joint distribution is matched."""
+    """B4: intermediate outcome nodes stay latent everywhere; their joint distribution is
+    matched."""
     t = StepTemplate(
         ["S", "X"],
         [("S", "X", 0), ("X", "S", 1)],

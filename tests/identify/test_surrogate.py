@@ -63,7 +63,8 @@ def test_mnist_surrogate_and_front_door_values():
 
 
 def test_mnist_env_diagram_with_explicit_latents():
-    """The env's diagram keeps U and the digit D as explicit latent nodes; W is still the mediator."""
+    """The env's diagram keeps U and the digit D as explicit latent nodes; W is still the
+    mediator."""
     g = CausalDiagram(
         [("U", "X"), ("U", "S"), ("X", "D"), ("D", "W"), ("W", "S"), ("S", "Y")],
         latent=["U", "D", "Y"],

@@ -1,4 +1,5 @@
-"""The gymnasium view: registration, gymnasium's checker, and observations equal to the TorchRL view."""
+"""The gymnasium view: registration, gymnasium's checker, and observations equal to the TorchRL
+view."""
 
 from __future__ import annotations
 
@@ -76,7 +77,8 @@ def test_default_highway_has_no_causal_view():
 @pytest.mark.parametrize("env_id", sorted(FAST_KWARGS))
 @pytest.mark.parametrize("view", ["causal", "naive"])
 def test_observations_are_the_torchrl_view(env_id, view):
-    """The expert's episode through gymnasium equals TorchRL's rollout in the same view, bit for bit."""
+    """The expert's episode through gymnasium equals TorchRL's rollout in the same view, bit for
+    bit."""
     name, kwargs = GYM_IDS[env_id], FAST_KWARGS[env_id]
     env = gymnasium.make(env_id, view=view, info_keys=("expert_action", "latent"), **kwargs)
     obs, info = env.reset(seed=7)

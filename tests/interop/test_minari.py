@@ -164,8 +164,9 @@ def test_torchrl_minari_experience_replay_loads_the_layout(highway, tmp_path):
 
 @pytest.mark.xfail(
     strict=True,
-    reason="torchrl 0.14.1 MinariExperienceReplay fills the steps in memory, then returns td_data.memmap_like(...), "
-    "a contentless copy: every value reads 0 (any Minari dataset). Read the data with ExpertDataset.from_minari.",
+    reason="torchrl 0.14.1 MinariExperienceReplay fills the steps in memory, then returns "
+    "td_data.memmap_like(...), a contentless copy: every value reads 0 (any Minari "
+    "dataset). Read the data with ExpertDataset.from_minari.",
 )
 def test_torchrl_minari_experience_replay_values(highway, tmp_path):
     _, data = highway
@@ -203,7 +204,10 @@ def test_import_refuses_foreign_and_non_numeric_data(tmp_path):
             dataset_id, [buffer], observation_space=space, action_space=spaces.Discrete(2)
         )
         if metadata:
-            layout = '{"format": "cil_torchrl.minari/1", "metadata": {}, "observed": ["D"], "latent": ["U"], "view": false}'
+            layout = (
+                '{"format": "cil_torchrl.minari/1", "metadata": {}, "observed": ["D"], '
+                '"latent": ["U"], "view": false}'
+            )
             out.storage.update_metadata({"cil_torchrl": layout})
         return out
 
@@ -220,7 +224,8 @@ def test_import_refuses_foreign_and_non_numeric_data(tmp_path):
 
 
 def test_round_trip_image_nodes(mnist_root):
-    """MNIST's image node W (float32 [1, 28, 28]) is stored raw (no JPEG) and comes back bit-exact."""
+    """MNIST's image node W (float32 [1, 28, 28]) is stored raw (no JPEG) and comes back
+    bit-exact."""
     from cil_torchrl.envs import MNISTDigitsEnv
 
     env = MNISTDigitsEnv(mnist_root, batch_size=(6,), seed=2)

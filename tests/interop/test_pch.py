@@ -53,7 +53,7 @@ def test_do_applies_the_policy_to_the_learner_view():
     assert [s[2] for s in steps] == [{"action": 4}] * len(steps)
     np.testing.assert_array_equal([s[1] for s in steps], td["next", "reward"][:, 0].numpy())
     # the policy received the learner observation the previous call returned, nothing latent
-    for before, (after, _, _) in zip(received[1:], steps[:-1]):
+    for before, (after, _, _) in zip(received[1:], steps[:-1], strict=True):
         np.testing.assert_array_equal(before, after)
     assert all(obs.shape == pch.observation_space.shape for obs in received)
 

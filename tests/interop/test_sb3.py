@@ -1,4 +1,5 @@
-"""stable-baselines3 accepts the gymnasium view: PPO learns on it, and its policy fits expert demos (BC)."""
+"""stable-baselines3 accepts the gymnasium view: PPO learns on it, and its policy fits expert demos
+(BC)."""
 
 from __future__ import annotations
 
@@ -35,7 +36,8 @@ def test_ppo_learns_on_the_causal_view():
 
 
 def _expert_demos(episodes: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
-    """Expert steps in the causal view, collected batched through TorchRL (equal to the gym env's)."""
+    """Expert steps in the causal view, collected batched through TorchRL (equal to the gym
+    env's)."""
     env = HighwayEnv(batch_size=[episodes], seed=seed, **KWARGS)
     data = collect_episodes(env, env.expert_policy(), episodes, progress=False)
     view = make_view(env, "causal")
@@ -74,6 +76,7 @@ def test_sb3_policy_fits_expert_demos_by_behavioural_cloning():
         optimiser.step()
     with torch.no_grad():
         after = nll(test_obs, test_act).item()
-    # an untrained policy is ~uniform over the 5 actions; the fitted one explains held-out expert steps
+    # an untrained policy is ~uniform over the 5 actions; the fitted one explains held-out expert
+    # steps
     assert before == pytest.approx(np.log(5), abs=0.1)
     assert after < 0.6 * before

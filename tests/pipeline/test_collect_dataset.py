@@ -4,7 +4,7 @@ import pytest
 import torch
 
 from cil_torchrl.pipeline import DatasetError, ExpertDataset, collect_episodes, episode_returns
-from tests.pipeline._toy_env import CrashToyEnv
+from tests._toy_env import CrashToyEnv
 
 
 @pytest.fixture

@@ -1,4 +1,5 @@
-"""ExpertDataset.load on hostile or malformed folders: nothing is unpickled, every error is a DatasetError."""
+"""ExpertDataset.load on hostile or malformed folders: nothing is unpickled, every error is a
+DatasetError."""
 
 from __future__ import annotations
 

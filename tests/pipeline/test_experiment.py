@@ -8,7 +8,7 @@ import pytest
 
 from cil_torchrl.evaluation import load_results
 from cil_torchrl.pipeline import ExperimentConfig, run_experiment
-from tests.pipeline._toy_env import ColliderToyEnv
+from tests._toy_env import ColliderToyEnv
 
 
 @pytest.fixture(scope="module")
@@ -161,7 +161,8 @@ def test_continuous_actions_end_to_end(tmp_path):
 
 
 def test_experiments_repeat_bit_for_bit(tmp_path):
-    """Network initialisation and the imitators' action sampling are seeded from the training seed."""
+    """Network initialisation and the imitators' action sampling are seeded from the training
+    seed."""
 
     def once(out):
         config = ExperimentConfig(
@@ -187,8 +188,8 @@ def test_experiments_repeat_bit_for_bit(tmp_path):
 
 
 def test_sequence_imitator_end_to_end(tmp_path):
-    """--imitator gru: both views read step by step, the causal GRU matches the expert, the naive one
-    copies the collider (exact per-episode values: expert = causal = 1.0, naive ≈ 0.38)."""
+    """--imitator gru: both views read step by step, the causal GRU matches the expert, the naive
+    one copies the collider (exact per-episode values: expert = causal = 1.0, naive ≈ 0.38)."""
     config = ExperimentConfig(
         env="toy-collider",
         horizon=5,

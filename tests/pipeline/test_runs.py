@@ -19,8 +19,8 @@ from cil_torchrl.pipeline.runs import (
     RunFolder,
     config_hash,
 )
+from tests._toy_env import ColliderToyEnv
 from tests.evaluation.test_logging import _read_wandb_records
-from tests.pipeline._toy_env import ColliderToyEnv
 
 RESULTS = {
     "env": "toy",

@@ -73,7 +73,8 @@ def test_bad_grids_are_refused(bad, message):
         ),
         (
             ".toml",
-            'envs = ["highway", "racetrack"]\nstrengths = [0.0, 0.5]\nseeds = [0, 1, 2]\nepisodes = 16\n',
+            'envs = ["highway", "racetrack"]\nstrengths = [0.0, 0.5]\nseeds = [0, 1, 2]\nepisodes '
+            "= 16\n",
         ),
     ],
 )
@@ -115,7 +116,8 @@ def ray_cluster():
 
 @pytest.mark.slow  # ~50 s on two shared cores: Ray's start and two cells, twice
 def test_sweep_on_a_local_cluster_resumes_and_reports_failures(tmp_path, ray_cluster):
-    # the physical brake light makes highway not π-backdoor imitable: that cell fails, the other runs
+    # the physical brake light makes highway not π-backdoor imitable: that cell fails, the other
+    # runs
     grid = SweepGrid(
         envs=["highway", "racetrack"],
         strengths=[0.5],

@@ -32,7 +32,8 @@ def _env(name: str, horizon: int = 5):
 
 @pytest.mark.parametrize("name", ENVS)
 def test_every_default_view_is_valid(name):
-    """The causal view the CLI builds by default is a valid π-backdoor (own check and networkx reference)."""
+    """The causal view the CLI builds by default is a valid π-backdoor (own check and networkx
+    reference)."""
     env = _env(name)
     views = build_views(env, identify_env(env))
     causal, naive = views["causal"], views["naive"]

@@ -17,7 +17,8 @@ def steps(
     seed: int = 0,
     time_shift: bool = False,
 ) -> TensorDict:
-    """``n`` steps with one-hot ``z`` and ``x ~ table[z]`` (rows rotated by ``t`` if ``time_shift``)."""
+    """``n`` steps with one-hot ``z`` and ``x ~ table[z]`` (rows rotated by ``t`` if
+    ``time_shift``)."""
     g = torch.Generator().manual_seed(seed)
     k = table.shape[0]
     z = torch.randint(0, k, (n,), generator=g)

@@ -12,8 +12,8 @@ from torchrl.objectives import BCLoss
 from cil_torchrl.envs import Variable
 from cil_torchrl.policies import BehaviourCloningLoss, fit_bc, make_bc_actor
 from cil_torchrl.transforms import AdjustmentSetTransform
+from tests._toy_env import MockConfoundedEnv
 from tests.policies._data import TABLE, frequencies, queries, steps
-from tests.transforms._mock_env import MockConfoundedEnv, causal_z_sets, node_index
 
 X3 = Variable("X", "discrete", observed=True, n=3)
 STEER = Variable("A", "continuous", observed=True, low=-2.0, high=2.0)
@@ -116,7 +116,10 @@ class TestSequential:
     def test_acts_in_a_transformed_env(self):
         env = MockConfoundedEnv(horizon=4, batch_size=(5,), seed=0)
         transform = AdjustmentSetTransform(
-            causal_z_sets(4), node_index(4), (*env.variables, env.action), 4
+            MockConfoundedEnv.causal_z_sets(4),
+            MockConfoundedEnv.node_index(4),
+            (*env.variables, env.action),
+            4,
         )
         actor = make_bc_actor(transform.observation_size, env.action, horizon=4, hidden=(16,))
         rollout = TransformedEnv(env, transform).rollout(4, actor)
@@ -192,7 +195,7 @@ class TestFitting:
 
         (a1, r1), (a2, r2), (_, r3) = run(0), run(0), run(1)
         assert r1.history == r2.history and r1.history != r3.history
-        for p1, p2 in zip(a1.parameters(), a2.parameters()):
+        for p1, p2 in zip(a1.parameters(), a2.parameters(), strict=True):
             assert torch.equal(p1, p2)
 
     def test_early_stopping_keeps_the_best_epoch(self):

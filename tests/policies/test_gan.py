@@ -42,7 +42,8 @@ def assert_matches(actor, tol: float) -> None:
 
 @pytest.fixture(scope="module")
 def short_fit():
-    """A short fit (15 epochs, Adam 1e-3, batch 128; about 3 s): GANs are noisy, so tolerances are wide."""
+    """A short fit (15 epochs, Adam 1e-3, batch 128; about 3 s): GANs are noisy, so tolerances are
+    wide."""
     torch.manual_seed(0)
     untrained = error(make_gan_actor(2, X3))
     return untrained, fit(epochs=15, lr=1e-3, batch_size=128)
@@ -106,7 +107,7 @@ class TestFit:
             fit(epochs=2, seed=0, val_fraction=0.2),
         )
         assert r1.history == r2.history and r1.history != r3.history
-        assert all(torch.equal(p, q) for p, q in zip(a1.parameters(), a2.parameters()))
+        assert all(torch.equal(p, q) for p, q in zip(a1.parameters(), a2.parameters(), strict=True))
 
     def test_deterministic_mode_uses_zero_noise(self, short_fit):
         _, (actor, _) = short_fit

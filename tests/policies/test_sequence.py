@@ -1,4 +1,5 @@
-"""Sequence imitators: exact where an MLP is, long memory where a window is not, in collectors too."""
+"""Sequence imitators: exact where an MLP is, long memory where a window is not, in collectors
+too."""
 
 from __future__ import annotations
 
@@ -25,8 +26,8 @@ from cil_torchrl.transforms import (
     learner_episodes,
     learner_steps,
 )
+from tests._toy_env import MockConfoundedEnv
 from tests.policies._data import TABLE
-from tests.transforms._mock_env import MockConfoundedEnv, naive_z_sets, node_index
 
 C3 = Variable("C", "discrete", observed=True, n=3)
 X3 = Variable("X", "discrete", observed=True, n=3)
@@ -131,7 +132,8 @@ class TestShortHorizonToy:
 
 
 class TestLongMemory:
-    """X_t = C_0 (95 %), C_t iid bits, H = 21: at t = 20 the covariate that matters is 20 steps back."""
+    """X_t = C_0 (95 %), C_t iid bits, H = 21: at t = 20 the covariate that matters is 20 steps
+    back."""
 
     H = 21
 
@@ -231,7 +233,12 @@ def test_collector_steps_match_the_offline_recurrent_pass(cell):
     the actor's logits equal one recurrent pass over the collected rows."""
     H = 4
     env = MockConfoundedEnv(horizon=H, batch_size=(3,), seed=0, crash_prob=0.3)
-    view = StepSlotTransform(naive_z_sets(H), node_index(H), (*env.variables, env.action), H)
+    view = StepSlotTransform(
+        MockConfoundedEnv.naive_z_sets(H),
+        MockConfoundedEnv.node_index(H),
+        (*env.variables, env.action),
+        H,
+    )
     torch.manual_seed(0)
     actor = make_sequence_actor(
         view.observation_size, env.action, H, cell=cell, recurrent_size=8, hidden=(8,)
@@ -263,7 +270,12 @@ def test_collector_steps_match_the_offline_recurrent_pass(cell):
 def test_collect_episodes_with_a_sequence_actor():
     H = 4
     env = MockConfoundedEnv(horizon=H, batch_size=(4,), seed=0)
-    view = StepSlotTransform(naive_z_sets(H), node_index(H), (*env.variables, env.action), H)
+    view = StepSlotTransform(
+        MockConfoundedEnv.naive_z_sets(H),
+        MockConfoundedEnv.node_index(H),
+        (*env.variables, env.action),
+        H,
+    )
     actor = make_sequence_actor(view.observation_size, env.action, H, recurrent_size=8, hidden=())
     tenv = TransformedEnv(env, Compose(view, sequence_env_transforms(actor)))
     with set_exploration_type(ExplorationType.RANDOM):

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from itertools import pairwise
+
 import pytest
 import torch
 from torchrl.collectors import Collector
@@ -11,7 +13,7 @@ from torchrl.envs.utils import check_env_specs
 
 from cil_torchrl.envs import Variable
 from cil_torchrl.transforms import AdjustmentSetTransform, Slot
-from tests.transforms._mock_env import MockConfoundedEnv, causal_z_sets, naive_z_sets, node_index
+from tests._toy_env import MockConfoundedEnv
 
 T = 4
 VARIABLES = (*MockConfoundedEnv.variables, MockConfoundedEnv.action)
@@ -19,7 +21,9 @@ KEYS = {"U": ("latent", "U"), "Z": ("observed", "Z"), "W": ("observed", "W"), "X
 
 
 def make(z_sets, window=None, horizon=T, **kwargs) -> AdjustmentSetTransform:
-    return AdjustmentSetTransform(z_sets, node_index(horizon), VARIABLES, horizon, window, **kwargs)
+    return AdjustmentSetTransform(
+        z_sets, MockConfoundedEnv.node_index(horizon), VARIABLES, horizon, window, **kwargs
+    )
 
 
 def random_z_sets(seed: int, horizon: int = T) -> dict[str, set[str]]:
@@ -31,7 +35,7 @@ def random_z_sets(seed: int, horizon: int = T) -> dict[str, set[str]]:
             f"X{s}" for s in range(t)
         ]
         keep = torch.rand(len(candidates), generator=g) < 0.5
-        out[f"X{t}"] = {c for c, k in zip(candidates, keep.tolist()) if k}
+        out[f"X{t}"] = {c for c, k in zip(candidates, keep.tolist(), strict=True) if k}
     return out
 
 
@@ -48,7 +52,7 @@ def segments(rollout):
     for b in range(rollout.batch_size[0]):
         steps = rollout["step_count"][b, :, 0]
         starts = (steps == 0).nonzero().squeeze(-1).tolist() + [rollout.batch_size[1]]
-        out += [(b, s, e) for s, e in zip(starts[:-1], starts[1:])]
+        out += [(b, s, e) for s, e in pairwise(starts)]
     return out
 
 
@@ -67,7 +71,7 @@ def assert_online_equals_offline(transform, rollout):
 
 class TestLayout:
     def test_slots_grouped_by_variable_then_time(self):
-        t = make(causal_z_sets(T))
+        t = make(MockConfoundedEnv.causal_z_sets(T))
         assert t.slots == tuple(Slot("Z", s) for s in range(T)) + tuple(
             Slot("X", s) for s in range(T - 1)
         )
@@ -118,7 +122,7 @@ class TestExactlyZ:
         z_sets = random_z_sets(seed)
         t = make(z_sets, window)
         base = t(episodes.clone())["observation"]
-        for node, (var, s) in node_index(T).items():
+        for node, (var, s) in MockConfoundedEnv.node_index(T).items():
             perturbed = episodes.clone()
             value = perturbed.get(KEYS[var])
             if var == "W":
@@ -134,7 +138,7 @@ class TestExactlyZ:
             assert torch.equal(unchanged, ~expected), node
 
     def test_latents_are_never_read(self, episodes):
-        t = make(naive_z_sets(T))
+        t = make(MockConfoundedEnv.naive_z_sets(T))
         assert ("latent", "U") not in t.in_keys
         out = t(episodes.exclude("latent").clone())
         torch.testing.assert_close(out["observation"], t(episodes.clone())["observation"])
@@ -161,7 +165,7 @@ class TestOnline:
 
     def test_collector_batches_match_offline(self):
         env = MockConfoundedEnv(horizon=T, batch_size=(3,), seed=4, crash_prob=0.2)
-        transform = make(naive_z_sets(T))
+        transform = make(MockConfoundedEnv.naive_z_sets(T))
         tenv = TransformedEnv(env, transform)
         collector = Collector(
             tenv,
@@ -181,23 +185,23 @@ class TestOnline:
     @pytest.mark.parametrize("exclude_latent", [False, True])
     def test_check_env_specs(self, window, batch_size, exclude_latent):
         env = MockConfoundedEnv(horizon=T, batch_size=batch_size, seed=0)
-        transform = make(causal_z_sets(T), window, exclude_latent=exclude_latent)
+        transform = make(MockConfoundedEnv.causal_z_sets(T), window, exclude_latent=exclude_latent)
         tenv = TransformedEnv(env, transform)
         check_env_specs(tenv)
         spec = tenv.observation_spec
         assert spec["observation"].shape == (*batch_size, transform.observation_size)
         assert spec["observation_mask"].dtype == torch.bool
-        assert ("latent" in spec.keys()) != exclude_latent
+        assert ("latent" in spec.keys(True)) != exclude_latent
         rollout = tenv.rollout(T, tenv.expert_policy())
-        assert ("latent" in rollout.keys()) != exclude_latent
+        assert ("latent" in rollout) != exclude_latent
         assert ("observed", "Z") in rollout.keys(True)
 
     def test_history_holds_one_value_per_slot(self):
         env = MockConfoundedEnv(horizon=50, batch_size=(5,), seed=0)
-        transform = make(naive_z_sets(50), horizon=50)
+        transform = make(MockConfoundedEnv.naive_z_sets(50), horizon=50)
         TransformedEnv(env, transform).reset()
         assert sum(h.numel() for h in transform._history) == 5 * transform.observation_size
-        windowed = make(naive_z_sets(50), window=3, horizon=50)
+        windowed = make(MockConfoundedEnv.naive_z_sets(50), window=3, horizon=50)
         TransformedEnv(MockConfoundedEnv(horizon=50, batch_size=(5,), seed=0), windowed).reset()
         assert sum(h.numel() for h in windowed._history) == 5 * (
             3 * 3 + 3 * 2 + 3 * 2
@@ -205,7 +209,7 @@ class TestOnline:
 
     def test_step_before_reset_is_an_error(self):
         env = MockConfoundedEnv(horizon=T, batch_size=(2,), seed=0)
-        tenv = TransformedEnv(env, make(causal_z_sets(T)))
+        tenv = TransformedEnv(env, make(MockConfoundedEnv.causal_z_sets(T)))
         td = env.reset()
         td["action"] = td["expert_action"]
         with pytest.raises(RuntimeError, match="reset before"):
@@ -214,13 +218,13 @@ class TestOnline:
 
 class TestWindow:
     def test_slots_are_lags_and_old_nodes_are_dropped(self):
-        t = make(naive_z_sets(T), window=2)
+        t = make(MockConfoundedEnv.naive_z_sets(T), window=2)
         assert t.slots == (Slot("Z", 0), Slot("Z", 1), Slot("W", 0), Slot("W", 1), Slot("X", 1))
         assert t.dropped["X2"] == {"Z0", "W0", "X0"}
         assert "X1" not in t.dropped
 
     def test_lag_slots_read_the_value_lag_steps_back(self, episodes):
-        t = make(naive_z_sets(T), window=3)
+        t = make(MockConfoundedEnv.naive_z_sets(T), window=3)
         obs = t(episodes.clone())["observation"]
         z = torch.nn.functional.one_hot(episodes["observed", "Z"], 3).float()
         for step in range(T):
@@ -232,14 +236,17 @@ class TestWindow:
 class TestReplayBuffer:
     def test_one_storage_serves_every_learner(self, episodes):
         storage = LazyTensorStorage(8)
-        causal, naive = make(causal_z_sets(T)), make(naive_z_sets(T))
+        causal, naive = (
+            make(MockConfoundedEnv.causal_z_sets(T)),
+            make(MockConfoundedEnv.naive_z_sets(T)),
+        )
         buffers = [
             TensorDictReplayBuffer(storage=storage, transform=t, batch_size=5)
             for t in (causal, naive)
         ]
         buffers[0].extend(episodes)
-        assert "observation" not in storage[:8].keys()
-        for buffer, t in zip(buffers, (causal, naive)):
+        assert "observation" not in storage[:8]
+        for buffer, t in zip(buffers, (causal, naive), strict=True):
             sample = buffer.sample()
             assert sample["observation"].shape == (5, T, t.observation_size)
             expected = t(episodes[sample["index"][:, 0]].clone())
@@ -266,10 +273,12 @@ class TestBadInput:
 
     def test_action_outside_horizon(self):
         with pytest.raises(ValueError, match="outside 0..1"):
-            AdjustmentSetTransform({"X3": {"Z0"}}, node_index(4), VARIABLES, horizon=2)
+            AdjustmentSetTransform(
+                {"X3": {"Z0"}}, MockConfoundedEnv.node_index(4), VARIABLES, horizon=2
+            )
 
     def test_node_times_come_from_the_index(self):
-        index = node_index(T) | {"V0": ("Z", 9)}
+        index = MockConfoundedEnv.node_index(T) | {"V0": ("Z", 9)}
         with pytest.raises(ValueError, match="not before"):
             AdjustmentSetTransform({"X1": {"V0"}}, index, VARIABLES, T)
 
@@ -279,19 +288,24 @@ class TestBadInput:
     def test_bad_horizon_or_window(self, kwargs, message):
         with pytest.raises(ValueError, match=message):
             AdjustmentSetTransform(
-                causal_z_sets(T), node_index(T), VARIABLES, **{"horizon": T, **kwargs}
+                MockConfoundedEnv.causal_z_sets(T),
+                MockConfoundedEnv.node_index(T),
+                VARIABLES,
+                **{"horizon": T, **kwargs},
             )
 
     def test_bad_variables_or_index(self):
         with pytest.raises(ValueError, match="Variable"):
-            AdjustmentSetTransform(causal_z_sets(T), node_index(T), ("Z", "X"), T)
+            AdjustmentSetTransform(
+                MockConfoundedEnv.causal_z_sets(T), MockConfoundedEnv.node_index(T), ("Z", "X"), T
+            )
         with pytest.raises(ValueError, match="causal diagram"):
-            AdjustmentSetTransform(causal_z_sets(T), object(), VARIABLES, T)
+            AdjustmentSetTransform(MockConfoundedEnv.causal_z_sets(T), object(), VARIABLES, T)
         with pytest.raises(ValueError, match="must be \\(variable, time\\)"):
-            AdjustmentSetTransform(causal_z_sets(T), {"Z0": "Z"}, VARIABLES, T)
+            AdjustmentSetTransform(MockConfoundedEnv.causal_z_sets(T), {"Z0": "Z"}, VARIABLES, T)
 
     def test_forward_rejects_bad_episodes(self, episodes):
-        t = make(causal_z_sets(T))
+        t = make(MockConfoundedEnv.causal_z_sets(T))
         with pytest.raises(ValueError, match="exceed the horizon"):
             t(episodes.reshape(-1).clone())
         with pytest.raises(ValueError, match="start at step 0"):
@@ -309,26 +323,28 @@ class TestBadInput:
         nan = episodes.clone()
         nan["observed", "W"][0, 0, 0] = float("nan")
         with pytest.raises(ValueError, match="NaN"):
-            make(naive_z_sets(T))(nan)
+            make(MockConfoundedEnv.naive_z_sets(T))(nan)
 
 
 class TestFromEnv:
     def test_from_env_matches_the_node_index(self, episodes):
         env = MockConfoundedEnv(horizon=T, seed=0)
-        t = AdjustmentSetTransform.from_env(env, causal_z_sets(T), allow_invalid=True)
+        t = AdjustmentSetTransform.from_env(
+            env, MockConfoundedEnv.causal_z_sets(T), allow_invalid=True
+        )
         assert t.is_pi_backdoor is False  # Z is only a proxy of the confounder U
         torch.testing.assert_close(
             t(episodes.clone())["observation"],
-            make(causal_z_sets(T))(episodes.clone())["observation"],
+            make(MockConfoundedEnv.causal_z_sets(T))(episodes.clone())["observation"],
         )
 
     def test_naive_is_all_observed_before_each_action(self):
         env = MockConfoundedEnv(horizon=T, seed=0)
         t = AdjustmentSetTransform.naive(env)
-        assert t.z_sets == {a: frozenset(z) for a, z in naive_z_sets(T).items()}
+        assert t.z_sets == {a: frozenset(z) for a, z in MockConfoundedEnv.naive_z_sets(T).items()}
         assert (
             AdjustmentSetTransform.naive(env, window=2).slots
-            == make(naive_z_sets(T), window=2).slots
+            == make(MockConfoundedEnv.naive_z_sets(T), window=2).slots
         )
 
     def test_from_env_rejects_foreign_actions_and_diagram_latents(self):

@@ -1,4 +1,5 @@
-"""Guard rails of the views: non-imitable results, empty views, horizon mismatch, standard transforms."""
+"""Guard rails of the views: non-imitable results, empty views, horizon mismatch, standard
+transforms."""
 
 from __future__ import annotations
 

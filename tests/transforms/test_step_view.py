@@ -9,7 +9,7 @@ from torchrl.envs.utils import check_env_specs
 
 from cil_torchrl.envs import HighwayEnv
 from cil_torchrl.transforms import AdjustmentSetTransform, StepSlotTransform, learner_episodes
-from tests.transforms._mock_env import MockConfoundedEnv, causal_z_sets, naive_z_sets, node_index
+from tests._toy_env import MockConfoundedEnv
 from tests.transforms.test_adjustment import segments
 
 T = 5
@@ -27,7 +27,7 @@ def growing_z_sets(horizon: int = T) -> dict[str, set[str]]:
 
 
 def make(z_sets, horizon: int = T) -> StepSlotTransform:
-    return StepSlotTransform(z_sets, node_index(horizon), VARIABLES, horizon)
+    return StepSlotTransform(z_sets, MockConfoundedEnv.node_index(horizon), VARIABLES, horizon)
 
 
 @pytest.fixture(scope="module")
@@ -39,14 +39,16 @@ def episodes():
 def test_step_features_are_the_exact_views_slots_read_once(episodes):
     """Every slot (V, s) of the exact view at step t equals step entry(V_s)'s features of V."""
     z_sets = growing_z_sets()
-    exact = AdjustmentSetTransform(z_sets, node_index(T), VARIABLES, T)(episodes.clone())
+    exact = AdjustmentSetTransform(z_sets, MockConfoundedEnv.node_index(T), VARIABLES, T)(
+        episodes.clone()
+    )
     step = make(z_sets)(episodes.clone())
     widths = {"Z": 3, "W": 2, "X": 2}
     offsets = {"Z": 0, "W": 3, "X": 5}  # the step view's layout: Z_t, W_t, X_{t-1}
     assert make(z_sets).observation_size == 7
     checked = 0
     feature = 0
-    for slot in AdjustmentSetTransform(z_sets, node_index(T), VARIABLES, T).slots:
+    for slot in AdjustmentSetTransform(z_sets, MockConfoundedEnv.node_index(T), VARIABLES, T).slots:
         w = widths[slot.variable]
         entry = slot.position + (slot.variable == "X")
         for t in range(T):
@@ -76,7 +78,7 @@ def test_step_features_are_the_exact_views_slots_read_once(episodes):
 
 
 def test_size_does_not_grow_with_the_horizon():
-    sizes = {h: make(naive_z_sets(h), h).observation_size for h in (3, 30)}
+    sizes = {h: make(MockConfoundedEnv.naive_z_sets(h), h).observation_size for h in (3, 30)}
     assert sizes == {3: 7, 30: 7}
     env = HighwayEnv(horizon=40, backend="torch", seed=0)
     naive = AdjustmentSetTransform.naive(env)
@@ -107,30 +109,32 @@ def test_learner_episodes_keep_the_episode_layout():
 
     env = MockConfoundedEnv(horizon=T, batch_size=(4,), seed=0, crash_prob=0.2)
     episodes = collect_episodes(env, env.expert_policy(), 8, progress=False)
-    data = learner_episodes(make(naive_z_sets(T)), episodes)
+    data = learner_episodes(make(MockConfoundedEnv.naive_z_sets(T)), episodes)
     assert data.batch_size == (8, T) and data["observation"].shape == (8, T, 7)
     assert torch.equal(data["collector", "mask"], episodes["collector", "mask"])
     with pytest.raises(ValueError, match="collector"):
-        learner_episodes(make(naive_z_sets(T)), episodes.exclude("collector"))
+        learner_episodes(make(MockConfoundedEnv.naive_z_sets(T)), episodes.exclude("collector"))
 
 
 def test_sets_that_do_not_only_grow_are_refused():
     # the causal sets {Z_t, X_{t-1}} forget Z_{t-1}: a recurrent state cannot
     with pytest.raises(ValueError, match="Z0 is in the Z set of X0 but not in that of X1"):
-        make(causal_z_sets(T))
+        make(MockConfoundedEnv.causal_z_sets(T))
     # W1 joins only at X3: it would have to be read at step 1, where it is not in Z
-    late = {a: z - {"W1"} for a, z in naive_z_sets(T).items()}
+    late = {a: z - {"W1"} for a, z in MockConfoundedEnv.naive_z_sets(T).items()}
     late["X3"] |= {"W1"}
     late["X4"] |= {"W1"}
     with pytest.raises(ValueError, match="W1 is in the Z set of X3 but not in that of X1"):
         make(late)
-    window = AdjustmentSetTransform(naive_z_sets(T), node_index(T), VARIABLES, T, window=2)
+    window = AdjustmentSetTransform(
+        MockConfoundedEnv.naive_z_sets(T), MockConfoundedEnv.node_index(T), VARIABLES, T, window=2
+    )
     with pytest.raises(ValueError, match="exact-history view"):
         StepSlotTransform.from_view(window)
 
 
 def test_forward_rejects_bad_episodes(episodes):
-    transform = make(naive_z_sets(T))
+    transform = make(MockConfoundedEnv.naive_z_sets(T))
     with pytest.raises(ValueError, match="step_count"):
         transform(episodes.exclude("step_count").clone())
     with pytest.raises(ValueError, match="start at step 0"):

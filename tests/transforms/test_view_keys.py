@@ -1,4 +1,5 @@
-"""The learner-view keys live in one object: no module spells them out, a custom key flows through."""
+"""The learner-view keys live in one object: no module spells them out, a custom key flows
+through."""
 
 from __future__ import annotations
 
@@ -96,7 +97,7 @@ def test_a_custom_key_flows_through_bc_and_the_baselines():
     assert len(fit.history["train"]) == 2
     rollout = TransformedEnv(env, view.clone()).rollout(4, actor)
     assert rollout.get(keys.observation).shape[-1] == view.observation_size
-    assert "observation" not in rollout.keys()
+    assert "observation" not in rollout
     learner = TransformedEnv(env, view.clone())
     assert LearnerView.of(learner).keys == keys
     rollout = learner.rollout(4, make_actor(learner), break_when_any_done=False)

@@ -70,7 +70,10 @@ def counter_uniform(
         >>> u = counter_uniform(key, torch.zeros(2, dtype=torch.int64), 3)
         >>> torch.equal(u[1], counter_uniform(key[1:], torch.zeros(1, dtype=torch.int64), 3)[0])
         True
-        >>> torch.equal(u[:, 2:], counter_uniform(key, torch.zeros(2, dtype=torch.int64), torch.tensor([[2], [2]])))
+        >>> torch.equal(
+        ...     u[:, 2:],
+        ...     counter_uniform(key, torch.zeros(2, dtype=torch.int64), torch.tensor([[2], [2]])),
+        ... )
         True
     """
     if isinstance(slots, int):

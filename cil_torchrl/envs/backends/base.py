@@ -38,9 +38,12 @@ TRAFFIC_STATE_KEYS = {
     "front_exists": "bool [N]: there is a vehicle ahead of the ego in its lane",
     "front_gap": "float32 [N]: front.x - ego.x - vehicle length (m), inf if none",
     "front_speed": "float32 [N]: speed of the front vehicle (m/s), nan if none",
-    "front_accel": "float32 [N]: the front vehicle's current longitudinal acceleration (m/s^2), 0 if none",
-    "lane_front_gap": "float32 [N, lanes]: per lane, (x of nearest vehicle ahead of the ego) - ego.x - length, inf if none",
-    "lane_rear_gap": "float32 [N, lanes]: per lane, ego.x - (x of nearest vehicle behind) - length, inf if none",
+    "front_accel": "float32 [N]: the front vehicle's current longitudinal acceleration (m/s^2), 0 "
+    "if none",
+    "lane_front_gap": "float32 [N, lanes]: per lane, (x of nearest vehicle ahead of the ego) - "
+    "ego.x - length, inf if none",
+    "lane_rear_gap": "float32 [N, lanes]: per lane, ego.x - (x of nearest vehicle behind) - "
+    "length, inf if none",
 }
 
 
@@ -109,6 +112,16 @@ class TrafficBackend(abc.ABC):
     A backend owns its own randomness: every simulation ``i`` is re-seeded from
     ``seeds[i]`` at each :meth:`reset`, so an episode is a pure function of its seed and the
     actions taken.
+
+    Examples:
+        >>> import torch
+        >>> from cil_torchrl.envs.backends import TRAFFIC_STATE_KEYS, TrafficConfig, make_backend
+        >>> sim = make_backend("torch", 2, TrafficConfig(vehicles_count=5))
+        >>> sim.reset(torch.ones(2, dtype=torch.bool), torch.tensor([0, 1]))
+        >>> sim.step(torch.tensor([1, 1]))  # IDLE
+        >>> state = sim.state()
+        >>> state.batch_size, set(state.keys()) == set(TRAFFIC_STATE_KEYS)
+        (torch.Size([2]), True)
     """
 
     #: longest episode (simulated seconds) the backend can run faithfully (e.g. a finite road).
@@ -147,5 +160,5 @@ class TrafficBackend(abc.ABC):
         ``k``: the pixel position of lane ``k``'s centre line level with the ego (overlays use
         it to draw a lane reading and to size their marks). Must not touch any random stream."""
 
-    def close(self) -> None:
-        """Release simulator resources."""
+    def close(self) -> None:  # noqa: B027 (a hook: a backend without resources keeps the no-op)
+        """Release simulator resources (the default has none to release)."""

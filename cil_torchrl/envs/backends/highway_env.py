@@ -63,8 +63,8 @@ def highway_env_config(config: TrafficConfig) -> dict:
         value = getattr(config, name)
         if tuple(np.atleast_1d(value)) != tuple(np.atleast_1d(supported)):
             raise ValueError(
-                f"the highway-env backend cannot change TrafficConfig.{name} (highway-v0 hard-codes "
-                f"{supported!r}, got {value!r}); use backend='torch' for other values"
+                f"the highway-env backend cannot change TrafficConfig.{name} (highway-v0 "
+                f"hard-codes {supported!r}, got {value!r}); use backend='torch' for other values"
             )
     return {
         "lanes_count": config.lanes_count,
@@ -171,7 +171,8 @@ class HighwayEnvBackend(TrafficBackend):
             or ((action < 0) | (action >= len(META_ACTIONS))).any()
         ):
             raise ValueError(
-                f"action must be {self.batch_size} meta-action indices in 0..{len(META_ACTIONS) - 1}, got {action}"
+                f"action must be {self.batch_size} meta-action indices in "
+                f"0..{len(META_ACTIONS) - 1}, got {action}"
             )
         for i, sim in enumerate(self._sims):
             sim.step(int(action[i]))
@@ -195,7 +196,8 @@ class HighwayEnvBackend(TrafficBackend):
             from highway_env.envs.common.graphics import EnvViewer
 
             sim.viewer = EnvViewer(sim)
-            # highway-env disables drawing under SDL_VIDEODRIVER=dummy; offscreen drawing works headless.
+            # highway-env disables drawing under SDL_VIDEODRIVER=dummy; offscreen drawing works
+            # headless.
             sim.viewer.enabled = True
         frame = sim.render()
         # render() switches on highway-env's per-tick auto-rendering, which would slow stepping

@@ -146,7 +146,8 @@ class TorchTrafficBackend(TrafficBackend):
             )
         if config.lane_width <= 2 * _LANE_MARGIN:
             raise ValueError(
-                f"lane_width must exceed {2 * _LANE_MARGIN} m (twice the lane margin), got {config.lane_width}"
+                f"lane_width must exceed {2 * _LANE_MARGIN} m (twice the lane margin), got "
+                f"{config.lane_width}"
             )
         if len(config.target_speeds) < 1 or list(config.target_speeds) != sorted(
             config.target_speeds
@@ -669,6 +670,7 @@ class TorchTrafficBackend(TrafficBackend):
                 torch.sin(self.heading),
                 self.target_speed,
             ),
+            strict=True,
         ):
             row[:, :v] = column
         table[:, :, v] = 0.0
