@@ -22,8 +22,18 @@ os.environ.setdefault("RL_LOGGING_LEVEL", "WARNING")
 # two workers' thread pools fight over two cores).
 torch.set_num_threads(1)
 
-#: examples that take several seconds (an experiment, a training loop): marked slow, still run
-SLOW_DOCTESTS = frozenset()
+#: examples that run an experiment, a certificate or an on-policy training loop: marked slow
+#: (``-m "not slow"`` skips them; the default suite runs them)
+SLOW_DOCTESTS = frozenset(
+    {
+        "cil_torchrl.baselines.common.BaselineResult",
+        "cil_torchrl.baselines.gail.train_gail",
+        "cil_torchrl.baselines.ppo.train_ppo_reward",
+        "cil_torchrl.evaluation.certificate.certify",
+        "cil_torchrl.pipeline.experiment.run_experiment",
+        "cil_torchrl.pipeline.mnist.run_mnist_experiment",
+    }
+)
 
 #: the names of the examples this session collected (read by ``tests/test_doctests.py``)
 COLLECTED_DOCTESTS = pytest.StashKey[list]()

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import COLLECTED_DOCTESTS
+from conftest import COLLECTED_DOCTESTS, SLOW_DOCTESTS
 from tests.conftest import REPO_ROOT
 
 PACKAGE = REPO_ROOT / "cil_torchrl"
@@ -63,7 +63,12 @@ def test_the_default_suite_collects_the_package_examples(pytestconfig):
 def test_every_docstring_example_is_collected(pytestconfig):
     expected = docstrings_with_examples()
     assert len(expected) == len(set(expected)) > 100
+    whole = (pytestconfig.rootpath / arg.split("::")[0] for arg in pytestconfig.args)
+    if PACKAGE not in {path.resolve() for path in whole}:
+        pytest.skip("this session did not collect the whole package (the default suite does)")
     collected = [n for n in pytestconfig.stash[COLLECTED_DOCTESTS] if n.startswith("cil_torchrl")]
-    if not collected:
-        pytest.skip("this session did not collect the package (the default suite does)")
     assert sorted(collected) == sorted(expected)
+
+
+def test_the_slow_examples_exist():
+    assert SLOW_DOCTESTS.issubset(docstrings_with_examples())
