@@ -172,16 +172,32 @@ def build_results(
 
     Examples:
         >>> stats = lambda m: {"mean_return": m, "ci95": [m - 1, m + 1]}
-        >>> r = build_results(env="toy", horizon=1, episodes=10, eval_episodes=10, seeds=[0, 1],
-        ...                   eval_seeds=[100, 101], strength=1.0,
-        ...                   identification={"route": "surrogate", "surrogate": ["S"]},
-        ...                   methods={"expert": stats(1.0), "causal": stats(0.9), "naive": stats(0.5)},
-        ...                   gap={"mean": 0.4, "ci95": [0.1, 0.7]})
+        >>> r = build_results(
+        ...     env="toy",
+        ...     horizon=1,
+        ...     episodes=10,
+        ...     eval_episodes=10,
+        ...     seeds=[0, 1],
+        ...     eval_seeds=[100, 101],
+        ...     strength=1.0,
+        ...     identification={"route": "surrogate", "surrogate": ["S"]},
+        ...     methods={"expert": stats(1.0), "causal": stats(0.9), "naive": stats(0.5)},
+        ...     gap={"mean": 0.4, "ci95": [0.1, 0.7]},
+        ... )
         >>> r["identification"]["route"], [k for k in r if k in ("expert", "causal", "naive")]
         ('surrogate', ['expert', 'causal', 'naive'])
-        >>> build_results(env="toy", horizon=1, episodes=10, eval_episodes=10, seeds=[0],
-        ...               eval_seeds=[100], strength=1.0, identification={"route": "pi-backdoor"},
-        ...               methods={}, gap={"mean": 0.0, "ci95": [None, None]})
+        >>> build_results(
+        ...     env="toy",
+        ...     horizon=1,
+        ...     episodes=10,
+        ...     eval_episodes=10,
+        ...     seeds=[0],
+        ...     eval_seeds=[100],
+        ...     strength=1.0,
+        ...     identification={"route": "pi-backdoor"},
+        ...     methods={},
+        ...     gap={"mean": 0.0, "ci95": [None, None]},
+        ... )
         Traceback (most recent call last):
         ...
         ValueError: a pi-backdoor result needs its view record (z_sets, identified_z_sets, view)

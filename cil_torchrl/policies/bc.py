@@ -257,9 +257,12 @@ def probabilistic_actor(
         >>> import torch
         >>> from tensordict.nn import TensorDictModule
         >>> head = ActionHead(3, ["logits"], None, torch.distributions.Categorical, {}, False)
-        >>> actor = probabilistic_actor(TensorDictModule(torch.nn.Linear(2, 3), ["x"], ["logits"]),
-        ...                             Variable("X", "discrete", observed=True, n=3), head,
-        ...                             return_log_prob=True)
+        >>> actor = probabilistic_actor(
+        ...     TensorDictModule(torch.nn.Linear(2, 3), ["x"], ["logits"]),
+        ...     Variable("X", "discrete", observed=True, n=3),
+        ...     head,
+        ...     return_log_prob=True,
+        ... )
         >>> from tensordict import TensorDict
         >>> sorted(actor(TensorDict({"x": torch.zeros(4, 2)}, [4])).keys())
         ['action', 'action_log_prob', 'logits', 'x']

@@ -22,9 +22,7 @@ def test_workers_collect_the_same_episodes_bit_for_bit(backend):
     make_env = partial(_highway, backend=backend)
     policy = make_env(0).expert_policy()
     serial = collect_shards(make_env, [3, 8], policy, 5)  # one process, shard after shard
-    parallel = collect_shards(
-        make_env, [3, 8], policy, 5, workers=2
-    )  # a pool of 2 forked workers
+    parallel = collect_shards(make_env, [3, 8], policy, 5, workers=2)  # a pool of 2 forked workers
     assert serial.batch_size == parallel.batch_size == torch.Size([10, 4])
     assert set(serial.keys(True, True)) == set(parallel.keys(True, True))
     for key in serial.keys(True, True):
