@@ -48,7 +48,7 @@ from cil_torchrl.policies.bc import (
     action_head,
     probabilistic_actor,
 )
-from cil_torchrl.policies.networks import check_sizes, masked_input
+from cil_torchrl.policies.networks import ViewInput
 from cil_torchrl.transforms import VIEW_KEYS, ViewKeys
 from cil_torchrl.variables import Variable
 
@@ -57,7 +57,6 @@ __all__ = [
     "SEQUENCE_CELLS",
     "CausalTransformerModule",
     "SequenceHead",
-    "StepInput",
     "make_sequence_actor",
     "memory_keys",
     "sequence_env_transforms",
@@ -72,29 +71,6 @@ Cell = Literal["gru", "lstm", "transformer"]
 
 _INPUT_KEY = ("sequence", "input")
 _FEATURES_KEY = ("sequence", "features")
-
-
-class StepInput(nn.Module):
-    """``(observation [..., F], mask [..., F])`` -> ``concat(observation, mask)`` (checked sizes).
-
-    Examples:
-        >>> import torch
-        >>> StepInput(3)(torch.zeros(2, 3), torch.ones(2, 3, dtype=torch.bool)).shape
-        torch.Size([2, 6])
-    """
-
-    def __init__(self, observation_size: int) -> None:
-        super().__init__()
-        self.observation_size = observation_size
-
-    @property
-    def out_features(self) -> int:
-        """Width of the output."""
-        return 2 * self.observation_size if self.observation_size else 1
-
-    def forward(self, observation: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-        check_sizes(observation, mask, self.observation_size)
-        return masked_input(observation, mask)
 
 
 class SequenceHead(nn.Module):
@@ -400,7 +376,7 @@ def make_sequence_actor(
     ):
         raise ValueError(f"recurrent_size must be an integer >= 1, got {recurrent_size!r}")
     head = action_head(action, distribution)
-    step_input = StepInput(observation_size)
+    step_input = ViewInput(observation_size)
     if cell == "gru":
         rnn = GRUModule(
             input_size=step_input.out_features,
