@@ -75,7 +75,7 @@ class TrainContext:
         >>> context = TrainContext(
         ...     view, env.action, env.horizon, lambda: TransformedEnv(env, view.clone())
         ... )
-        >>> settings = {"epochs": 2, "progress": False}
+        >>> settings = TrainSettings(epochs=2, progress=False)
         >>> trained = get_method("naive-bc").train(
         ...     context, learner_steps(view, expert), settings, 0
         ... )
