@@ -338,10 +338,9 @@ class LunarLanderEnv(ConfoundedEnv):
         n["expert_action"] = self._expert()
 
     def _publish(self) -> dict[str, torch.Tensor]:
+        # no copy: every node is a new tensor at each reset and step, never written in place
         bs = self.batch_size
-        return {
-            k: v.reshape(torch.Size([*bs, *v.shape[1:]])).clone() for k, v in self._nodes.items()
-        }
+        return {k: v.reshape(torch.Size([*bs, *v.shape[1:]])) for k, v in self._nodes.items()}
 
     def _scm_reset(self, mask: torch.Tensor) -> dict[str, torch.Tensor]:
         mask = mask.reshape(-1)
@@ -356,11 +355,13 @@ class LunarLanderEnv(ConfoundedEnv):
                 # step's gust and a seeded reset would not reproduce the episode
                 self._sims[i].wind_power = self._sims[i].turbulence_power = 0.0
             obs = [self._sims[i].reset(seed=int(seeds[i]))[0] for i in rows]
-            self._nodes["O"][rows] = torch.as_tensor(
+            observation = self._nodes["O"].clone()  # a new tensor: the published one stays
+            observation[rows] = torch.as_tensor(
                 np.stack(obs), dtype=torch.float32, device=self.device
             )
+            self._nodes["O"] = observation
         self._finished = self._finished & ~mask
-        previous = {k: v.clone() for k, v in self._nodes.items() if k != "O"}
+        previous = {k: v for k, v in self._nodes.items() if k != "O"}  # replaced, not written
         self._draw_cues(self._gust.reset(mask))
         for k, old in previous.items():
             keep = mask.reshape(-1, *([1] * (old.ndim - 1)))
@@ -378,6 +379,8 @@ class LunarLanderEnv(ConfoundedEnv):
         action = action.reshape(len(self._sims), *self.action.shape)
         gust = self._nodes["U"].bool()
         commands, blowing = action.cpu().numpy(), gust.tolist()
+        if not self.continuous:
+            commands = commands.tolist()  # Python ints: what gymnasium's Discrete space checks
         obs, reward = (
             np.empty((len(self._sims), 8), np.float32),
             np.empty(len(self._sims), np.float64),
@@ -386,8 +389,7 @@ class LunarLanderEnv(ConfoundedEnv):
         for i, sim in enumerate(self._sims):
             sim.wind_power = self.wind_power if blowing[i] else 0.0
             sim.turbulence_power = self.turbulence_power if blowing[i] else 0.0
-            command = commands[i] if self.continuous else int(commands[i])
-            obs[i], reward[i], terminated[i], _, _ = sim.step(command)
+            obs[i], reward[i], terminated[i], _, _ = sim.step(commands[i])
         penalty = self.gust_cost * main_engine_power(action, self.continuous) * gust
         reward = torch.as_tensor(reward, dtype=torch.float32, device=self.device) - penalty
         terminated = torch.as_tensor(terminated, device=self.device)
