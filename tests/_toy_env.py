@@ -16,6 +16,8 @@ values of episodes that are not being reset, and unrolls one per-step diagram ov
 
 from __future__ import annotations
 
+import abc
+
 import torch
 
 from cil_torchrl.envs.common import ConfoundedEnv, Variable
@@ -93,13 +95,13 @@ class ToyEnv(ConfoundedEnv):
         order = [*index, y] if self.explicit_order else None
         return CausalDiagram(directed, latent=latent, time=time, variables=variables, order=order)
 
+    @abc.abstractmethod
     def _sample(self, prev_action: torch.Tensor) -> dict[str, torch.Tensor]:
         """Fresh values of every variable and ``"expert_action"`` for every episode."""
-        raise NotImplementedError
 
+    @abc.abstractmethod
     def _reward(self, action: torch.Tensor) -> torch.Tensor:
         """The step's reward from the current values (before the next draw)."""
-        raise NotImplementedError
 
     def _draw(self, mask: torch.Tensor, prev_action: torch.Tensor) -> dict[str, torch.Tensor]:
         new = self._sample(prev_action)

@@ -57,6 +57,7 @@ from cil_torchrl.evaluation.report import (
     NOT_PI_BACKDOOR,
     PI_BACKDOOR,
     REQUIRED_METHODS,
+    ROUTES,
     format_table,
     labelled,
     load_results,
@@ -67,7 +68,6 @@ from cil_torchrl.evaluation.report import (
     write_summary,
 )
 from cil_torchrl.evaluation.results import (
-    ROUTES,
     Identification,
     Interval,
     MethodResult,

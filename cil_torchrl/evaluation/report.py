@@ -44,6 +44,7 @@ import torch
 
 __all__ = [
     "REQUIRED_METHODS",
+    "ROUTES",
     "CERTIFICATE_ESTIMATES",
     "PI_BACKDOOR",
     "NOT_PI_BACKDOOR",
@@ -70,7 +71,7 @@ PI_BACKDOOR = "π-backdoor imitator"
 NOT_PI_BACKDOOR = "not a π-backdoor imitator"
 RESULTS_FILENAME = "results.json"
 #: the identification routes (``results["identification"]["route"]``)
-_ROUTES = ("pi-backdoor", "surrogate")
+ROUTES = ("pi-backdoor", "surrogate")
 SUMMARY_FILENAME = "summary.md"
 
 
@@ -194,9 +195,9 @@ def validate_results(results: Mapping[str, Any]) -> None:
         raise ValueError(f"results must be a mapping, got {type(results).__name__}")
     identification = results.get("identification")
     route = identification.get("route") if isinstance(identification, Mapping) else None
-    if identification is not None and "route" in identification and route not in _ROUTES:
+    if identification is not None and "route" in identification and route not in ROUTES:
         raise ValueError(
-            f"results['identification']['route'] must be one of {_ROUTES}, got {route!r}"
+            f"results['identification']['route'] must be one of {ROUTES}, got {route!r}"
         )
     # z_sets: what a π-backdoor learner receives (files written before routes were recorded are
     # π-backdoor ones); the surrogate route hands no adjustment set to a learner

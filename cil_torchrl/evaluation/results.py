@@ -21,10 +21,9 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from typing import Any, Literal, TypedDict
 
-from cil_torchrl.evaluation.report import _ROUTES, REQUIRED_METHODS, validate_results
+from cil_torchrl.evaluation.report import REQUIRED_METHODS, ROUTES, validate_results
 
 __all__ = [
-    "ROUTES",
     "Interval",
     "MethodResult",
     "ViewRecord",
@@ -32,9 +31,6 @@ __all__ = [
     "Results",
     "build_results",
 ]
-
-#: the identification routes a result can come from
-ROUTES = _ROUTES
 
 Route = Literal["pi-backdoor", "surrogate"]
 
