@@ -171,7 +171,7 @@ def make_actor(env: EnvBase, *, hidden: int = 64, depth: int = 2) -> Probabilist
         >>> base = HighwayEnv(horizon=4, batch_size=[2], backend="torch", seed=0)
         >>> env = TransformedEnv(base, AdjustmentSetTransform.naive(base))
         >>> from cil_torchrl.baselines import make_actor
-        >>> env.rollout(4, make_actor(env))["action"].shape
+        >>> env.rollout(4, make_actor(env), break_when_any_done=False)["action"].shape
         torch.Size([2, 4])
     """
     view = LearnerView.of(env)
