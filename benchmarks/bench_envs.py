@@ -327,14 +327,54 @@ def _raw_lander_run(n: int, continuous: bool, frames: int) -> Callable[[], int]:
     return run
 
 
+def _null_env_run(like, frames: int) -> Callable[[], int]:
+    """``EnvBase.rollout`` of a TorchRL env that simulates nothing but has the specs of ``like``
+    (same batch, same nested observed / latent keys, action, reward and done): the least time
+    per frame that TorchRL's stepping of these specs adds, whatever the simulator."""
+    from torchrl.envs import EnvBase
+
+    class NullEnv(EnvBase):
+        def __init__(self) -> None:
+            super().__init__(batch_size=like.batch_size)
+            self.full_observation_spec = like.full_observation_spec.clone()
+            self.full_action_spec = like.full_action_spec.clone()
+            self.full_reward_spec = like.full_reward_spec.clone()
+            self.full_done_spec = like.full_done_spec.clone()
+            self._obs = self.full_observation_spec.zero()
+            self._next = self._obs.update(self.full_reward_spec.zero()).update(
+                self.full_done_spec.zero()
+            )
+
+        def _reset(self, tensordict):
+            return self._obs.clone()
+
+        def _step(self, tensordict):
+            return self._next.clone()
+
+        def _set_seed(self, seed):
+            return seed
+
+    env = NullEnv()
+    steps = max(frames // max(env.batch_size.numel(), 1), 1)
+    action = like.full_action_spec.zero()
+    return lambda: env.rollout(
+        steps, lambda td: td.update(action), break_when_any_done=False
+    ).numel()
+
+
 def lander_rows(n: int, frames: int, repeats: int) -> list[dict]:
     """The lunar landers (``N = n`` simulators) next to ``n`` raw gymnasium landers, same run.
 
     ``overhead`` compares frames/s with the raw loop (interleaved rounds, best of each);
     ``overhead_in_run`` is the time outside gymnasium's ``reset`` / ``step`` over the time inside
-    them, within the env's own rollout (insensitive to the load of a shared machine)."""
+    them, within the env's own rollout (insensitive to the load of a shared machine). The
+    ``TorchRL floor`` row is an env with the lander's specs that simulates nothing
+    (:func:`_null_env_run`), in the same rounds; its ``floor_overhead`` (its time per frame over
+    the raw loop's) is the overhead that no env publishing these keys through TorchRL's
+    ``EnvBase`` can go below at this ``N``."""
     from cil_torchrl.envs import LunarLanderContinuousEnv, LunarLanderEnv
 
+    floor = f"TorchRL floor: a do-nothing EnvBase with LunarLanderEnv's specs N={n}"
     envs, runs = {}, {}
     for cls in (LunarLanderEnv, LunarLanderContinuousEnv):
         raw = f"LunarLander-v3 raw step + heuristic N={n}{' continuous' if cls.continuous else ''}"
@@ -342,6 +382,8 @@ def lander_rows(n: int, frames: int, repeats: int) -> list[dict]:
         envs[f"{cls.__name__} N={n}"] = (env, raw)
         runs[raw] = _raw_lander_run(n, cls.continuous, frames)
         runs[f"{cls.__name__} N={n}"] = _expert_run(env, frames)
+        if not cls.continuous:
+            runs[floor] = _null_env_run(env, frames)
     best = best_of_rounds(runs, repeats)
     rows = []
     for name, (env, raw) in envs.items():
@@ -357,6 +399,15 @@ def lander_rows(n: int, frames: int, repeats: int) -> list[dict]:
             }
         )
         env.close()
+    raw = next(r for r in rows if "continuous" not in r["name"] and "raw" in r["name"])
+    rows.append(
+        {
+            "name": floor,
+            "frames_per_s": best[floor],
+            "baseline": raw["name"],
+            "floor_overhead": raw["frames_per_s"] / best[floor],
+        }
+    )
     return rows
 
 
@@ -486,6 +537,8 @@ def main() -> None:
         )
         if "ratio" in r:
             extra = f"  {r['ratio']:8.1f}x {r['baseline']}"
+        if "floor_overhead" in r:
+            extra = f"  floor {100 * r['floor_overhead']:+.1f}% over {r['baseline']}"
         if "overhead_in_run" in r:
             extra += f" (in-run {100 * r['overhead_in_run']:+.1f}%)"
         print(f"{r['name']:<55} {r['frames_per_s']:8.2f} frames/s{extra}")
