@@ -8,13 +8,16 @@ long episodes are never under-represented the way "first ``k`` finished trajecto
 
 :func:`collect_shards` spreads a collection over worker processes (one env per seed, each
 collected by :func:`collect_episodes` in a forked worker) for slow simulators, with the same
-episodes as one process collecting the seeds one after another.
+episodes as one process collecting the seeds one after another; :func:`collect_expert_data` does
+the same for the expert's own policy and a list of ``(env seed, episodes)`` jobs (an
+experiment's training and evaluation collections).
 """
 
 from __future__ import annotations
 
 import math
 import multiprocessing
+import pickle
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from functools import partial
@@ -28,7 +31,13 @@ from tqdm.auto import tqdm
 
 from cil_torchrl.transforms import VIEW_KEYS
 
-__all__ = ["collect_episodes", "collect_shards", "episode_mask", "episode_returns"]
+__all__ = [
+    "collect_episodes",
+    "collect_expert_data",
+    "collect_shards",
+    "episode_mask",
+    "episode_returns",
+]
 
 
 def episode_mask(batch: TensorDictBase) -> torch.Tensor:
@@ -164,8 +173,6 @@ def collect_shards(
     seeds = list(seeds)
     if not seeds or len(set(seeds)) != len(seeds):
         raise ValueError(f"seeds must be distinct env seeds, one per shard, got {seeds!r}")
-    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
-        raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
     collect = partial(
         _collect_shard,
         make_env,
@@ -173,17 +180,85 @@ def collect_shards(
         episodes=episodes_per_shard,
         exploration_type=exploration_type,
     )
-    if workers == 1:
-        shards = [collect(seed) for seed in seeds]
-    else:
-        # forked workers: no interpreter start-up or imports to pay, and one transfer per shard
-        # (no per-step synchronisation); each worker runs exactly the serial code on its seeds
-        context = multiprocessing.get_context("fork")
-        with ProcessPoolExecutor(
-            min(workers, len(seeds)), mp_context=context, initializer=_one_thread
-        ) as pool:
-            shards = list(pool.map(collect, seeds))
-    return _renumber_trajectories(shards)
+    return _renumber_trajectories(_map_jobs(collect, seeds, workers))
+
+
+def collect_expert_data(
+    make_env: Callable[[int], EnvBase],
+    jobs: Sequence[tuple[int, int]],
+    *,
+    workers: int = 1,
+    progress: bool | str = False,
+) -> list[TensorDict]:
+    """The expert's episodes for each ``(env_seed, episodes)`` job, optionally by parallel workers.
+
+    Job ``(s, n)`` is ``collect_episodes(env, env.expert_policy(), n)`` on ``env = make_env(s)``
+    (closed afterwards): the same episodes bit for bit whichever process collects it and however
+    many workers there are, since each env draws only from its own seeded generator and the
+    expert draws nothing. With ``workers > 1`` the jobs run in a pool of forked processes, one
+    transfer per job (see :func:`collect_shards`), which is what makes the slow highway-env
+    backend scale with cores. This is how :func:`~cil_torchrl.pipeline.run_experiment` collects
+    its seeds' expert data with ``ExperimentConfig(workers=...)``.
+
+    Args:
+        make_env: ``seed -> batched env``; with ``workers > 1`` it must pickle (a
+            :func:`functools.partial` of an importable class, not a closure).
+        jobs: ``(env_seed, episodes)`` pairs, collected in this order.
+        workers: processes collecting jobs side by side (1: this process, one after another).
+        progress: a progress bar over finished jobs (a string is its label).
+
+    Returns:
+        One TensorDict ``[episodes, T]`` per job, in the order of ``jobs``.
+
+    Raises:
+        ValueError: ``workers`` is not an integer >= 1, or ``make_env`` does not pickle while
+            ``workers > 1``.
+
+    Examples:
+        >>> from functools import partial
+        >>> from cil_torchrl.envs import HighwayEnv
+        >>> make_env = partial(HighwayEnv, horizon=3, batch_size=[4], backend="torch")
+        >>> data = collect_expert_data(lambda s: make_env(seed=s), [(0, 4), (7, 2)])
+        >>> [d.batch_size for d in data]
+        [torch.Size([4, 3]), torch.Size([2, 3])]
+    """
+    work = partial(_collect_expert_job, make_env)
+    return _map_jobs(work, list(jobs), workers, progress=progress)
+
+
+def _collect_expert_job(make_env: Callable[[int], EnvBase], job: tuple[int, int]) -> TensorDict:
+    seed, episodes = job
+    env = make_env(seed)
+    try:
+        return collect_episodes(env, env.expert_policy(), episodes, progress=False)
+    finally:
+        env.close()
+
+
+def _map_jobs(
+    work: Callable, items: Sequence, workers: int, *, progress: bool | str = False
+) -> list[TensorDict]:
+    """``[work(i) for i in items]``, by a pool of ``workers`` forked processes when ``> 1``."""
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
+    label = progress if isinstance(progress, str) else "collection jobs"
+    bar = partial(tqdm, total=len(items), desc=label, disable=not progress)
+    if workers == 1 or len(items) < 2:
+        return list(bar(work(i) for i in items))
+    try:
+        pickle.dumps(work)
+    except (pickle.PicklingError, AttributeError, TypeError) as err:
+        raise ValueError(
+            "with workers > 1, make_env and the policy are sent to worker processes and must "
+            f"pickle (a functools.partial of an importable class, not a closure): {err}"
+        ) from None
+    # forked workers: no interpreter start-up or imports to pay, and one transfer per job (no
+    # per-step synchronisation); each worker runs exactly the serial code on its items
+    context = multiprocessing.get_context("fork")
+    with ProcessPoolExecutor(
+        min(workers, len(items)), mp_context=context, initializer=_one_thread
+    ) as pool:
+        return list(bar(pool.map(work, items)))
 
 
 def _renumber_trajectories(shards: list[TensorDict]) -> TensorDict:

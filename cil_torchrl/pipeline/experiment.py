@@ -78,7 +78,7 @@ from cil_torchrl.evaluation import (
     total_variation,
 )
 from cil_torchrl.identify import find_pi_backdoor, find_sequential_pi_backdoor
-from cil_torchrl.pipeline.collect import collect_episodes, episode_returns
+from cil_torchrl.pipeline.collect import collect_episodes, collect_expert_data, episode_returns
 from cil_torchrl.pipeline.dataset import ExpertDataset
 from cil_torchrl.pipeline.methods import TrainContext, TrainSettings, get_method
 from cil_torchrl.pipeline.runs import (
@@ -130,7 +130,7 @@ VIEW_KINDS = ("minimal", "identified")
 _CONTINUOUS_BINS = 20
 
 #: settings that change no output: left out of the run's config hash
-UNHASHED_SETTINGS = ("out", "progress")
+UNHASHED_SETTINGS = ("out", "progress", "workers")
 #: ... and those that change no training seed's numbers either (the per-seed cache key)
 _NOT_PER_SEED = (*UNHASHED_SETTINGS, "logger", "save_data", "seeds")
 #: ... nor the expert's episodes (the expert-data cache key; everything else counts, so a new
@@ -190,6 +190,10 @@ class ExperimentConfig:
         baseline_options: budget options of the TorchRL baselines (``{"frames": 20000}``; see
             :class:`~cil_torchrl.baselines.GAILConfig`, :class:`~cil_torchrl.baselines.PPOConfig`).
         certificate: also compute the env's bias certificate (envs with the certificate hooks).
+        workers: processes collecting the seeds' expert data side by side
+            (:func:`~cil_torchrl.pipeline.collect.collect_expert_data`; worth it for the slow
+            highway-env backend). The episodes, and so every result, are the same for any
+            number of workers, so it is not part of the config hash.
         progress: progress bars.
 
     Examples:
@@ -225,6 +229,7 @@ class ExperimentConfig:
     env_kwargs: Mapping[str, Any] = dataclasses.field(default_factory=dict)
     baseline_options: Mapping[str, Any] = dataclasses.field(default_factory=dict)
     certificate: bool = True
+    workers: int = 1
     progress: bool = True
 
     def __post_init__(self) -> None:
@@ -238,6 +243,7 @@ class ExperimentConfig:
             "batch_size",
             "patience",
             "sequence_batch_size",
+            "workers",
         ):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
@@ -501,6 +507,10 @@ def _rollout_record(episodes: TensorDictBase, split: str | None):
     return episode_returns(episodes), (episodes.get("action"), mask, w)
 
 
+def _expert_key(config: ExperimentConfig, env_seed: int, n: int) -> str:
+    return _settings_hash(config, _NOT_EXPERT_DATA, episodes=n, env_seed=env_seed)
+
+
 def _expert_episodes(
     config: ExperimentConfig,
     make_env: Callable[..., Any],
@@ -510,7 +520,6 @@ def _expert_episodes(
     label: str,
 ) -> TensorDictBase:
     """``n`` expert episodes on ``env_seed``, from the cache when this data was collected before."""
-    key = _settings_hash(config, _NOT_EXPERT_DATA, episodes=n, env_seed=env_seed)
 
     def collect() -> TensorDictBase:
         env = make_env(env_seed)
@@ -519,7 +528,31 @@ def _expert_episodes(
         finally:
             env.close()
 
-    return cache.expert_data(key, collect, {"env": config.env, "env_seed": env_seed})
+    metadata = {"env": config.env, "env_seed": env_seed}
+    return cache.expert_data(_expert_key(config, env_seed, n), collect, metadata)
+
+
+def _prefetch_expert_data(
+    config: ExperimentConfig, make_env: Callable[..., Any], cache: RunCache
+) -> None:
+    """Collects, by ``config.workers`` processes, the expert data of every training seed still to
+    run (its training and evaluation collections) into the cache, where :func:`_run_seed` finds
+    it: the same episodes as collecting them one seed at a time."""
+    jobs = [
+        (env_seed, n)
+        for seed in config.seeds
+        if not cache.has_seed_result(_settings_hash(config, _NOT_PER_SEED, seed=seed))
+        for env_seed, n in (
+            (seed, config.episodes),
+            (EVAL_SEED_OFFSET + seed, config.eval_episodes),
+        )
+        if not cache.has_expert_data(_expert_key(config, env_seed, n))
+    ]
+    label = config.progress and f"expert data ({config.workers} workers)"
+    data = collect_expert_data(make_env, jobs, workers=config.workers, progress=label)
+    for (env_seed, n), episodes in zip(jobs, data, strict=True):
+        metadata = {"env": config.env, "env_seed": env_seed}
+        cache.expert_data(_expert_key(config, env_seed, n), lambda e=episodes: e, metadata)
 
 
 def _save_dataset(dataset: ExpertDataset, path: Path) -> None:
@@ -742,6 +775,12 @@ def _plots(
     return plots
 
 
+def _registered_env(cls: type, num_envs: int, env_kwargs: Mapping[str, Any], seed: int):
+    """``cls(batch_size=[num_envs], seed=seed, **env_kwargs)``: the default ``make_env``, a
+    partial of this function so that it pickles to the collection workers."""
+    return cls(batch_size=[num_envs], seed=seed, **env_kwargs)
+
+
 def run_experiment(
     config: ExperimentConfig,
     make_env: Callable[[int], Any] | None = None,
@@ -801,9 +840,7 @@ def run_experiment(
     if make_env is None:
         env_kwargs = config.env_arguments()
         cls = getattr(envs, envs.ENVIRONMENTS[config.env])
-
-        def make_env(seed: int):
-            return cls(batch_size=[config.num_envs], seed=seed, **env_kwargs)
+        make_env = partial(_registered_env, cls, config.num_envs, env_kwargs)
 
     probe = make_env(0)
     result = identify_env(probe)
@@ -834,6 +871,8 @@ def run_experiment(
         else f"{config.env}-s{config.strength:g}"
     )
     with folder.dashboard(config.logger, name, group) as dash:
+        if config.workers > 1:
+            _prefetch_expert_data(config, make_env, cache)
         runs = []
         for seed in tqdm(config.seeds, desc="training seeds", disable=not config.progress):
             key = _settings_hash(config, _NOT_PER_SEED, seed=seed)

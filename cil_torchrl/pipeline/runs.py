@@ -395,10 +395,24 @@ class RunCache:
     def __init__(self, root: str | os.PathLike) -> None:
         self.root = Path(root)
 
+    def _seed_path(self, key: str) -> Path:
+        return self.root / "seeds" / f"{key}.pt"
+
+    def _expert_path(self, key: str) -> Path:
+        return self.root / "expert" / key
+
+    def has_seed_result(self, key: str) -> bool:
+        """Whether the per-seed result ``key`` is cached."""
+        return self._seed_path(key).is_file()
+
+    def has_expert_data(self, key: str) -> bool:
+        """Whether the expert episodes ``key`` are cached."""
+        return self._expert_path(key).is_dir()
+
     def seed_result(self, key: str, compute: Callable[[], Mapping[str, Any]]) -> dict[str, Any]:
         """The cached result ``key`` (tensors, lists, numbers, strings), else ``compute()``,
         stored."""
-        path = self.root / "seeds" / f"{key}.pt"
+        path = self._seed_path(key)
         if path.is_file():
             return torch.load(path, weights_only=True)
         value = dict(compute())
@@ -416,7 +430,7 @@ class RunCache:
         self, key: str, collect: Callable[[], TensorDictBase], metadata: Mapping[str, Any]
     ) -> TensorDictBase:
         """The cached expert episodes ``key`` (verified on load), else ``collect()``, stored."""
-        path = self.root / "expert" / key
+        path = self._expert_path(key)
         if path.is_dir():
             return ExpertDataset.load(path).episodes
         episodes = collect()
