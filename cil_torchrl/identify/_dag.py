@@ -13,11 +13,8 @@ graph surgery (cutting edges into / out of a set, re-wiring actions to their pol
 expressed through the ``parents`` / ``children`` callables the traversals take.
 
 References:
-    * R. D. Shachter. "Bayes-Ball: The Rational Pastime (for Determining Irrelevance and Requisite
-      Information in Belief Networks and Influence Diagrams)". Proceedings of the 14th Conference on
-      Uncertainty in Artificial Intelligence (UAI), 1998.
-    * T. Verma and J. Pearl. "Equivalence and Synthesis of Causal Models". Proceedings of the 6th
-      Conference on Uncertainty in Artificial Intelligence (UAI), 1990.
+    * Shachter 1998 (Bayes-ball) and Verma & Pearl 1990 (latent projection): see
+      :mod:`cil_torchrl.identify.diagram` for the full references.
 """
 
 from __future__ import annotations
@@ -102,6 +99,21 @@ class Dag:
     def is_root(self, v: int) -> bool:
         """Whether ``v`` is a confounder root."""
         return v >= self.n_nodes
+
+    def named_edges(self) -> tuple[list[tuple[str, str]], list[tuple[str, str]]]:
+        """The ADMG this structure stands for, by name: its directed edges (by source, then
+        target id) and, per confounder root, a bidirected edge for each pair of its children.
+        """
+        names = self.names
+        directed = [(names[a], names[b]) for a in range(self.n_nodes) for b in self.children[a]]
+        bidirected = [
+            (names[m[i]], names[m[j]])
+            for r in range(self.n_nodes, self.size)
+            for m in [self.children[r]]
+            for i in range(len(m))
+            for j in range(i + 1, len(m))
+        ]
+        return directed, bidirected
 
     def with_root(self, children: Iterable[int], name: str) -> Dag:
         """A copy with one extra confounder root (id ``size``) pointing into ``children``."""

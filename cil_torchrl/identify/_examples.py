@@ -7,11 +7,10 @@ diagram file (then ``actions``/``outcome`` are ``None``).
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
-from cil_torchrl.identify.diagram import CausalDiagram
+from cil_torchrl.identify.diagram import CausalDiagram, parse_json
 
 __all__ = ["Problem", "list_examples", "load_example", "load_problem", "EXAMPLES_DIR"]
 
@@ -72,11 +71,7 @@ def load_problem(path: str | Path) -> Problem:
         ValueError: malformed JSON or an invalid diagram.
     """
     path = Path(path)
-    text = path.read_text(encoding="utf-8")
-    try:
-        data = json.loads(text)
-    except json.JSONDecodeError as err:
-        raise ValueError(f"{path}: malformed JSON: {err}") from None
+    data = parse_json(path.read_text(encoding="utf-8"), f"{path}: malformed JSON")
     if not isinstance(data, dict):
         raise ValueError(f"{path}: expected a JSON object")
     if "diagram" not in data:

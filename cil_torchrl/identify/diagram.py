@@ -36,7 +36,7 @@ if TYPE_CHECKING:
     import networkx as nx
     from matplotlib.axes import Axes
 
-__all__ = ["CausalDiagram", "as_node_set"]
+__all__ = ["CausalDiagram", "as_node_set", "parse_json"]
 
 _JSON_KEYS = ("directed", "bidirected", "latent", "time", "order", "variables")
 
@@ -52,6 +52,14 @@ def as_node_set(nodes: str | Iterable[str], what: str) -> list[str]:
         if not isinstance(n, str):
             raise ValueError(f"{what} must contain node names (str), got {n!r}")
     return out
+
+
+def parse_json(text: str | bytes, malformed: str) -> Any:
+    """``json.loads(text)``, or a ``ValueError`` ``"{malformed}: {error}"`` for malformed JSON."""
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as err:
+        raise ValueError(f"{malformed}: {err}") from None
 
 
 def _pairs(edges: Any, what: str) -> list[tuple[str, str]]:
@@ -159,6 +167,12 @@ class CausalDiagram:
                     "edges plus the entries of `order`)"
                 )
 
+        def check_node_map(value: object, what: str, values: str) -> Mapping[str, object]:
+            if not isinstance(value, Mapping):
+                raise ValueError(f"{what} must map nodes to {values}, got {type(value).__name__}")
+            check_known(list(value), what)
+            return value
+
         bi_pairs = _pairs(bidirected, "bidirected")
         check_known([n for e in bi_pairs for n in e], "bidirected")
         latent_list = as_node_set(latent, "latent")
@@ -166,12 +180,7 @@ class CausalDiagram:
 
         time_map: dict[str, int] | None = None
         if time is not None:
-            if not isinstance(time, Mapping):
-                raise ValueError(
-                    f"time must map nodes to int time steps, got {type(time).__name__}"
-                )
-            check_known(list(time), "time")
-            for n, t in time.items():
+            for n, t in check_node_map(time, "time", "int time steps").items():
                 if isinstance(t, bool) or not isinstance(t, int):
                     raise ValueError(
                         f"time of {n!r} must be an int, got {t!r} ({type(t).__name__})"
@@ -191,12 +200,7 @@ class CausalDiagram:
 
         var_map: dict[str, str] | None = None
         if variables is not None:
-            if not isinstance(variables, Mapping):
-                raise ValueError(
-                    f"variables must map nodes to variable names, got {type(variables).__name__}"
-                )
-            check_known(list(variables), "variables")
-            for n, v in variables.items():
+            for n, v in check_node_map(variables, "variables", "variable names").items():
                 if not isinstance(v, str) or not v:
                     raise ValueError(f"variable name of {n!r} must be a non-empty str, got {v!r}")
             var_map = dict(variables)
@@ -478,16 +482,8 @@ class CausalDiagram:
         dag = self._dag
         region = bytearray([1]) * dag.size
         h, _ = project(dag, region, keep_ids)
-        names = h.names
-        directed = [(names[a], names[b]) for a in range(h.n_nodes) for b in h.children[a]]
-        bidirected = [
-            (names[m[i]], names[m[j]])
-            for r in range(h.n_nodes, h.size)
-            for m in [h.children[r]]
-            for i in range(len(m))
-            for j in range(i + 1, len(m))
-        ]
-        return self._derived([names[i] for i in range(h.n_nodes)], directed, bidirected)
+        directed, bidirected = h.named_edges()
+        return self._derived(h.names[: h.n_nodes], directed, bidirected)
 
     def mutilate(
         self, incoming: str | Iterable[str] = (), outgoing: str | Iterable[str] = ()
@@ -554,10 +550,7 @@ class CausalDiagram:
             ValueError: malformed JSON, unknown keys, or an invalid diagram.
         """
         if isinstance(data, (str, bytes)):
-            try:
-                data = json.loads(data)
-            except json.JSONDecodeError as err:
-                raise ValueError(f"malformed diagram JSON: {err}") from None
+            data = parse_json(data, "malformed diagram JSON")
         if not isinstance(data, Mapping):
             raise ValueError(f"diagram JSON must be an object, got {type(data).__name__}")
         unknown = sorted(set(data) - set(_JSON_KEYS))

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -77,34 +77,24 @@ def draw_diagram(
             )
         )
         ax.text(*layout[n], n, ha="center", va="center", fontsize=9, zorder=3)
-    for a, b in diagram.directed:
-        ax.add_patch(
-            FancyArrowPatch(
-                layout[a],
-                layout[b],
-                arrowstyle="-|>",
-                mutation_scale=12,
-                shrinkA=11,
-                shrinkB=11,
-                color="black",
-                zorder=1,
+    edge_styles: list[tuple[tuple[tuple[str, str], ...], dict[str, Any]]] = [
+        (diagram.directed, {"arrowstyle": "-|>", "mutation_scale": 12, "color": "black"}),
+        (
+            diagram.bidirected,
+            {
+                "arrowstyle": "<|-|>",
+                "mutation_scale": 10,
+                "connectionstyle": "arc3,rad=0.35",
+                "linestyle": "--",
+                "color": "tab:red",
+            },
+        ),
+    ]
+    for edges, style in edge_styles:
+        for a, b in edges:
+            ax.add_patch(
+                FancyArrowPatch(layout[a], layout[b], shrinkA=11, shrinkB=11, zorder=1, **style)
             )
-        )
-    for a, b in diagram.bidirected:
-        ax.add_patch(
-            FancyArrowPatch(
-                layout[a],
-                layout[b],
-                arrowstyle="<|-|>",
-                mutation_scale=10,
-                shrinkA=11,
-                shrinkB=11,
-                connectionstyle="arc3,rad=0.35",
-                linestyle="--",
-                color="tab:red",
-                zorder=1,
-            )
-        )
     xs = [p[0] for p in layout.values()]
     ys = [p[1] for p in layout.values()]
     ax.set_xlim(min(xs) - 0.6, max(xs) + 0.6)

@@ -34,11 +34,8 @@ the edges ``Z_j -> X_j`` of the later actions bundled through one directed wire 
 References:
     * D. Kumor, J. Zhang and E. Bareinboim. "Sequential Causal Imitation Learning with Unobserved
       Confounders". Advances in Neural Information Processing Systems 34 (NeurIPS), 2021.
-    * R. D. Shachter. "Bayes-Ball: The Rational Pastime (for Determining Irrelevance and Requisite
-      Information in Belief Networks and Influence Diagrams)". Proceedings of the 14th Conference on
-      Uncertainty in Artificial Intelligence (UAI), 1998.
-    * T. Verma and J. Pearl. "Equivalence and Synthesis of Causal Models". Proceedings of the 6th
-      Conference on Uncertainty in Artificial Intelligence (UAI), 1990.
+    * Shachter 1998 (Bayes-ball) and Verma & Pearl 1990 (latent projection): see
+      :mod:`cil_torchrl.identify.diagram` for the full references.
 """
 
 from __future__ import annotations
@@ -801,13 +798,8 @@ def check_z_sets(
         ValueError: unknown nodes, or keys that are not exactly the actions.
 
     Examples:
-        >>> from cil_torchrl.identify import CausalDiagram
-        >>> g = CausalDiagram(
-        ...     [("X1", "W"), ("W", "X2"), ("X2", "Y"), ("Z", "Y")],
-        ...     bidirected=[("Z", "X1")],
-        ...     latent=["Y"],
-        ...     order=["X1", "Z", "W", "X2", "Y"],
-        ... )
+        >>> from cil_torchrl.identify import load_example
+        >>> g = load_example("k21_fig2c").diagram  # X1 -> W -> X2 -> Y <- Z, X1 <-> Z
         >>> c = check_z_sets(g, ["X1", "X2"], "Y", {"X1": [], "X2": []})
         >>> c.valid, dict(c.holds)
         (False, {'X1': True, 'X2': False})
@@ -848,13 +840,8 @@ def check_sequential_pi_backdoor(
         ValueError: unknown nodes, or keys that are not exactly the actions.
 
     Examples:
-        >>> from cil_torchrl.identify import CausalDiagram
-        >>> g = CausalDiagram(
-        ...     [("X1", "W"), ("W", "X2"), ("X2", "Y"), ("Z", "Y")],
-        ...     bidirected=[("Z", "X1")],
-        ...     latent=["Y"],
-        ...     order=["X1", "Z", "W", "X2", "Y"],
-        ... )
+        >>> from cil_torchrl.identify import load_example
+        >>> g = load_example("k21_fig2c").diagram  # X1 -> W -> X2 -> Y <- Z, X1 <-> Z
         >>> check_sequential_pi_backdoor(g, ["X1", "X2"], "Y", {"X1": [], "X2": ["Z"]})
         True
         >>> check_sequential_pi_backdoor(g, ["X1", "X2"], "Y", {"X1": [], "X2": []})
@@ -1042,15 +1029,10 @@ def ancestral_graph(diagram: CausalDiagram, outcome: str | Iterable[str]) -> Cau
             for i, n in enumerate(names)
             if i != sink and n in diagram.variables
         }
+    directed, bidirected = h.named_edges()
     return CausalDiagram(
-        [(names[a], names[b]) for a in range(h.n_nodes) for b in h.children[a]],
-        bidirected=[
-            (names[m[i]], names[m[j]])
-            for r in range(h.n_nodes, h.size)
-            for m in [h.children[r]]
-            for i in range(len(m))
-            for j in range(i + 1, len(m))
-        ],
+        directed,
+        bidirected=bidirected,
         latent=[names[proj.target]],
         time=time,
         order=names,
@@ -1110,13 +1092,8 @@ def find_ox(
     Keys come in the diagram's order. Actions that are not ancestors of the outcome are ignored.
 
     Examples:
-        >>> from cil_torchrl.identify import CausalDiagram
-        >>> g = CausalDiagram(
-        ...     [("X1", "W"), ("W", "X2"), ("X2", "Y"), ("Z", "Y")],
-        ...     bidirected=[("Z", "X1")],
-        ...     latent=["Y"],
-        ...     order=["X1", "Z", "W", "X2", "Y"],
-        ... )
+        >>> from cil_torchrl.identify import load_example
+        >>> g = load_example("k21_fig2c").diagram  # X1 -> W -> X2 -> Y <- Z, X1 <-> Z
         >>> find_ox(g, ["X1", "X2"], "Y")
         {'X1': 'X2', 'W': 'X2', 'X2': 'X2'}
     """
@@ -1136,6 +1113,17 @@ def _given_ox(p: _Problem, ox: Mapping[str, str] | None) -> dict[int, int]:
     return {pos[k]: p.ids([v], "ox values")[0] for k, v in ox.items()}
 
 
+def _problem_construction(
+    diagram: CausalDiagram,
+    actions: str | Iterable[str],
+    outcome: str | Iterable[str],
+    ox: Mapping[str, str] | None,
+) -> tuple[_Problem, _Construction]:
+    """The problem and its construction from ``ox`` (default: FINDOX), as the public steps use."""
+    p = _Problem(diagram, actions, outcome)
+    return p, _construct(p, _given_ox(p, ox))
+
+
 def markov_boundary(
     diagram: CausalDiagram,
     actions: str | Iterable[str],
@@ -1149,18 +1137,13 @@ def markov_boundary(
         ox: an absorption map (default: :func:`find_ox`).
 
     Examples:
-        >>> from cil_torchrl.identify import CausalDiagram
-        >>> g = CausalDiagram(
-        ...     [("X1", "W"), ("W", "X2"), ("X2", "Y"), ("Z", "Y")],
-        ...     bidirected=[("Z", "X1")],
-        ...     latent=["Y"],
-        ...     order=["X1", "Z", "W", "X2", "Y"],
-        ... )
+        >>> from cil_torchrl.identify import load_example
+        >>> g = load_example("k21_fig2c").diagram  # X1 -> W -> X2 -> Y <- Z, X1 <-> Z
         >>> sorted(markov_boundary(g, ["X1", "X2"], "Y"))
         ['Z']
     """
-    p = _Problem(diagram, actions, outcome)
-    return p.names(_construct(p, _given_ox(p, ox)).markov_boundary)
+    p, c = _problem_construction(diagram, actions, outcome, ox)
+    return p.names(c.markov_boundary)
 
 
 def boundary_actions(
@@ -1173,18 +1156,14 @@ def boundary_actions(
     3.1).
 
     Examples:
-        >>> from cil_torchrl.identify import CausalDiagram
-        >>> g = CausalDiagram(
-        ...     [("X1", "W"), ("W", "X2"), ("X2", "Y"), ("Z", "Y")],
-        ...     bidirected=[("Z", "X1")],
-        ...     latent=["Y"],
-        ...     order=["X1", "Z", "W", "X2", "Y"],
-        ... )
-        >>> sorted(boundary_actions(g, ["X1", "X2"], "Y"))
+        >>> from cil_torchrl.identify import find_ox, load_example
+        >>> g = load_example("k21_fig2c").diagram  # X1 -> W -> X2 -> Y <- Z, X1 <-> Z
+        >>> ox = find_ox(g, ["X1", "X2"], "Y")  # computed once, reusable by the other steps
+        >>> sorted(boundary_actions(g, ["X1", "X2"], "Y", ox))
         ['X2']
     """
-    p = _Problem(diagram, actions, outcome)
-    return p.names(_construct(p, _given_ox(p, ox)).boundary_actions)
+    p, c = _problem_construction(diagram, actions, outcome, ox)
+    return p.names(c.boundary_actions)
 
 
 def construct_z_sets(
@@ -1199,19 +1178,13 @@ def construct_z_sets(
     Valid (Def. 2.3) whenever every action that is an ancestor of the outcome is in ``O^X``.
 
     Examples:
-        >>> from cil_torchrl.identify import CausalDiagram
-        >>> g = CausalDiagram(
-        ...     [("X1", "W"), ("W", "X2"), ("X2", "Y"), ("Z", "Y")],
-        ...     bidirected=[("Z", "X1")],
-        ...     latent=["Y"],
-        ...     order=["X1", "Z", "W", "X2", "Y"],
-        ... )
+        >>> from cil_torchrl.identify import load_example
+        >>> g = load_example("k21_fig2c").diagram  # X1 -> W -> X2 -> Y <- Z, X1 <-> Z
         >>> {a: sorted(z) for a, z in construct_z_sets(g, ["X1", "X2"], "Y").items()}
         {'X1': [], 'X2': ['Z']}
     """
-    p = _Problem(diagram, actions, outcome)
-    z = _prefix_sets(p, _construct(p, _given_ox(p, ox)))
-    return dict(z.items())
+    p, c = _problem_construction(diagram, actions, outcome, ox)
+    return dict(_prefix_sets(p, c).items())
 
 
 def _prefix_sets(p: _Problem, c: _Construction) -> PrefixZSets:
@@ -1248,13 +1221,8 @@ def find_sequential_pi_backdoor(
         ValueError: malformed input (see :func:`check_sequential_pi_backdoor`).
 
     Examples:
-        >>> from cil_torchrl.identify import CausalDiagram
-        >>> g = CausalDiagram(
-        ...     [("X1", "W"), ("W", "X2"), ("X2", "Y"), ("Z", "Y")],
-        ...     bidirected=[("Z", "X1")],
-        ...     latent=["Y"],
-        ...     order=["X1", "Z", "W", "X2", "Y"],
-        ... )
+        >>> from cil_torchrl.identify import CausalDiagram, load_example
+        >>> g = load_example("k21_fig2c").diagram  # X1 -> W -> X2 -> Y <- Z, X1 <-> Z
         >>> r = find_sequential_pi_backdoor(g, ["X1", "X2"], "Y")
         >>> {a: sorted(z) for a, z in r.z_sets.items()}, sorted(r.ox)
         ({'X1': [], 'X2': ['Z']}, ['W', 'X1', 'X2'])

@@ -14,17 +14,15 @@ Liśkiewicz's separator search in the augmented graph, restricted to observed no
 :class:`FrontDoorFormula` evaluate ``P(s | do(x))`` from a discrete joint distribution.
 
 References:
-    * J. Zhang, D. Kumor and E. Bareinboim. "Causal Imitation Learning with Unobserved Confounders".
-      Advances in Neural Information Processing Systems 33 (NeurIPS), 2020.
     * J. Pearl. "Causal Diagrams for Empirical Research". Biometrika 82(4), 1995.
-    * B. van der Zander and M. Liśkiewicz. "Finding Minimal d-separators in Linear Time and
-      Applications". Proceedings of the 35th Conference on Uncertainty in Artificial Intelligence
-      (UAI 2019), PMLR 115, 2020.
+    * Zhang, Kumor & Bareinboim 2020 (i-surrogates) and van der Zander & Liśkiewicz 2019 (minimal
+      separators): see :mod:`cil_torchrl.identify.single_step` for the full references.
 """
 
 from __future__ import annotations
 
 import math
+from abc import ABC, abstractmethod
 from collections import defaultdict
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
@@ -84,8 +82,39 @@ def _set(names: tuple[str, ...]) -> str:
     return ", ".join(names)
 
 
+class _Formula(ABC):
+    """``P(s | do(x))`` as a formula over the joint of :attr:`variables`: the treatment, the
+    variables the formula sums over (:attr:`_summed`), then the outcome."""
+
+    treatment: str
+    outcome: tuple[str, ...]
+
+    @property
+    @abstractmethod
+    def _summed(self) -> tuple[str, ...]:
+        """The variables between the treatment and the outcome in :attr:`variables`."""
+
+    @property
+    def variables(self) -> tuple[str, ...]:
+        """Order of the values in the keys of the joint ``evaluate`` expects."""
+        return (self.treatment, *self._summed, *self.outcome)
+
+    def evaluate(self, joint: Mapping[tuple, float]) -> dict[object, dict[object, float]]:
+        """``P(s | do(x))`` for every ``x`` and ``s`` in the support of ``joint``."""
+        k = len(self._summed)
+        pj = _checked(joint, len(self.variables))
+        return self._evaluate(pj, tuple(range(1, 1 + k)), tuple(range(1 + k, len(self.variables))))
+
+    @abstractmethod
+    def _evaluate(
+        self, pj: dict[tuple, float], mid_idx: tuple[int, ...], s_idx: tuple[int, ...]
+    ) -> dict[object, dict[object, float]]:
+        """The formula on the checked joint ``pj``; ``mid_idx`` / ``s_idx`` index the summed
+        variables and the outcome in its keys."""
+
+
 @dataclass(frozen=True)
-class BackDoorFormula:
+class BackDoorFormula(_Formula):
     """``P(s | do(x)) = Σ_z P(s | x, z) P(z)`` (back-door adjustment by ``adjustment``).
 
     ``evaluate`` takes a joint over :attr:`variables` (in that order) and returns
@@ -105,16 +134,12 @@ class BackDoorFormula:
     adjustment: tuple[str, ...]
 
     @property
-    def variables(self) -> tuple[str, ...]:
-        """Order of the values in the keys of the joint ``evaluate`` expects."""
-        return (self.treatment, *self.adjustment, *self.outcome)
+    def _summed(self) -> tuple[str, ...]:
+        return self.adjustment
 
-    def evaluate(self, joint: Mapping[tuple, float]) -> dict[object, dict[object, float]]:
-        """``P(s | do(x))`` for every ``x`` and ``s`` in the support of ``joint``."""
-        k = len(self.adjustment)
-        pj = _checked(joint, len(self.variables))
-        z_idx = tuple(range(1, 1 + k))
-        s_idx = tuple(range(1 + k, len(self.variables)))
+    def _evaluate(
+        self, pj: dict[tuple, float], z_idx: tuple[int, ...], s_idx: tuple[int, ...]
+    ) -> dict[object, dict[object, float]]:
         p_z = _marginal(pj, z_idx)
         p_xz = _marginal(pj, (0, *z_idx))
         p_xzs = _marginal(pj, (0, *z_idx, *s_idx))
@@ -144,7 +169,7 @@ class BackDoorFormula:
 
 
 @dataclass(frozen=True)
-class FrontDoorFormula:
+class FrontDoorFormula(_Formula):
     """``P(s | do(x)) = Σ_m P(m | x) Σ_x' P(s | m, x') P(x')`` (front-door through ``mediators``).
 
     ``evaluate`` takes a joint over :attr:`variables` (in that order) and returns
@@ -163,16 +188,12 @@ class FrontDoorFormula:
     outcome: tuple[str, ...]
 
     @property
-    def variables(self) -> tuple[str, ...]:
-        """Order of the values in the keys of the joint ``evaluate`` expects."""
-        return (self.treatment, *self.mediators, *self.outcome)
+    def _summed(self) -> tuple[str, ...]:
+        return self.mediators
 
-    def evaluate(self, joint: Mapping[tuple, float]) -> dict[object, dict[object, float]]:
-        """``P(s | do(x))`` for every ``x`` and ``s`` in the support of ``joint``."""
-        k = len(self.mediators)
-        pj = _checked(joint, len(self.variables))
-        m_idx = tuple(range(1, 1 + k))
-        s_idx = tuple(range(1 + k, len(self.variables)))
+    def _evaluate(
+        self, pj: dict[tuple, float], m_idx: tuple[int, ...], s_idx: tuple[int, ...]
+    ) -> dict[object, dict[object, float]]:
         p_x = _marginal(pj, (0,))
         p_xm = _marginal(pj, (0, *m_idx))
         p_xms = _marginal(pj, (0, *m_idx, *s_idx))
