@@ -12,6 +12,8 @@ import runpy
 import sys
 from pathlib import Path
 
+from cil_torchrl.cli._common import add_command
+
 __all__ = ["add_parser", "run", "find_benchmarks"]
 
 
@@ -57,15 +59,16 @@ def run(args: argparse.Namespace) -> int:
 
 
 def add_parser(subparsers) -> None:
-    parser = subparsers.add_parser(
+    parser = add_command(
+        subparsers,
         "bench",
-        help="run a benchmark or reproduction script of the checkout",
-        description="Run benchmarks/bench_NAME.py or benchmarks/run_NAME.py of the source "
-        "checkout (`cil-torchrl bench list` shows them); arguments after NAME go to "
-        "the script (`-- --help` for its options).",
+        run,
+        "run a benchmark or reproduction script of the checkout",
+        "Run benchmarks/bench_NAME.py or benchmarks/run_NAME.py of the source checkout "
+        "(`cil-torchrl bench list` shows them); arguments after NAME go to the script "
+        "(`-- --help` for its options).",
     )
     parser.add_argument(
         "name", nargs="?", default=None, metavar="NAME", help="benchmark name, or 'list'"
     )
     parser.add_argument("args", nargs=argparse.REMAINDER, help="arguments for the script")
-    parser.set_defaults(func=run)

@@ -6,6 +6,7 @@ import argparse
 import json
 from pathlib import Path
 
+from cil_torchrl.cli._common import add_command, add_env_argument, add_num_envs_argument
 from cil_torchrl.cli.experiment import add_env_arguments
 
 __all__ = ["add_parser", "run"]
@@ -80,25 +81,18 @@ def run(args: argparse.Namespace) -> int:
 
 
 def add_parser(subparsers) -> None:
-    from cil_torchrl.envs import ENVIRONMENTS
-
-    parser = subparsers.add_parser(
+    parser = add_command(
+        subparsers,
         "certify",
-        help="bias certificate: oracle causal vs naive imitators and the first-order gap, no "
-        "training",
-        description="Estimate, inside ENV where the latents are known, what a perfectly fitted "
-        "naive imitator loses against a perfectly fitted causal one: oracle "
-        "imitators rolled out on held-out seeds, and the first-order "
-        "(importance-weighted) gap from an expert collection with latents.",
-        epilog=_EPILOG,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+        run,
+        "bias certificate: oracle causal vs naive imitators and the first-order gap, no training",
+        "Estimate, inside ENV where the latents are known, what a perfectly fitted naive imitator "
+        "loses against a perfectly fitted causal one: oracle imitators rolled out on held-out "
+        "seeds, and the first-order (importance-weighted) gap from an expert collection with "
+        "latents.",
+        _EPILOG,
     )
-    parser.add_argument(
-        "env",
-        choices=sorted(ENVIRONMENTS),
-        metavar="ENV",
-        help=f"one of: {', '.join(ENVIRONMENTS)}",
-    )
+    add_env_argument(parser)
     parser.add_argument(
         "--horizon", type=int, default=None, help="decisions per episode (default: the env's)"
     )
@@ -117,10 +111,7 @@ def add_parser(subparsers) -> None:
         default=0,
         help="seed (the experiment's first training seed; default: 0)",
     )
-    parser.add_argument(
-        "--num-envs", type=int, default=64, help="envs stepped side by side (default: 64)"
-    )
+    add_num_envs_argument(parser)
     add_env_arguments(parser)
     parser.add_argument("--out", default=None, help="also write OUT/certificate.json")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
-    parser.set_defaults(func=run)

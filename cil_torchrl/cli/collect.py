@@ -9,6 +9,14 @@ import os
 from pathlib import Path
 from typing import Any
 
+from cil_torchrl.cli._common import (
+    add_command,
+    add_env_argument,
+    add_mnist_root_argument,
+    add_num_envs_argument,
+    add_simulator_arguments,
+)
+
 __all__ = ["add_parser", "env_arguments", "run"]
 
 
@@ -98,22 +106,17 @@ def run(args: argparse.Namespace) -> int:
 
 
 def add_parser(subparsers) -> None:
-    from cil_torchrl.envs import ENVIRONMENTS
-
-    parser = subparsers.add_parser(
+    parser = add_command(
+        subparsers,
         "collect",
-        help="collect expert episodes (an ExpertDataset folder and/or a Minari dataset)",
-        description="Collect expert (observational, `see`) episodes of ENV and write them as an "
-        "ExpertDataset folder (--out) and/or a Minari dataset under $MINARI_DATASETS_PATH "
-        "(--minari-id): observed nodes as observations, latents under infos['latent'], "
-        "optionally a learner view's features (--view).",
+        run,
+        "collect expert episodes (an ExpertDataset folder and/or a Minari dataset)",
+        "Collect expert (observational, `see`) episodes of ENV and write them as an ExpertDataset "
+        "folder (--out) and/or a Minari dataset under $MINARI_DATASETS_PATH (--minari-id): "
+        "observed nodes as observations, latents under infos['latent'], optionally a learner "
+        "view's features (--view).",
     )
-    parser.add_argument(
-        "env",
-        choices=sorted(ENVIRONMENTS),
-        metavar="ENV",
-        help=f"one of: {', '.join(ENVIRONMENTS)}",
-    )
+    add_env_argument(parser)
     parser.add_argument(
         "--episodes", type=int, default=200, help="episodes to collect (default: 200)"
     )
@@ -126,24 +129,16 @@ def add_parser(subparsers) -> None:
     parser.add_argument(
         "--strength", type=float, default=1.0, help="confounding_strength in [0, 1] (default: 1)"
     )
-    parser.add_argument(
-        "--backend",
-        choices=("torch", "highway-env"),
-        default="torch",
-        help="traffic simulator of the highway envs (default: torch)",
-    )
-    parser.add_argument(
-        "--brake-light",
-        choices=("exogenous", "physical"),
-        default="exogenous",
-        help="highway brake light (default: exogenous, where the π-backdoor sets exist)",
+    add_simulator_arguments(
+        parser,
+        brake_light="exogenous",
+        brake_light_help="highway brake light (default: exogenous, where the π-backdoor sets "
+        "exist)",
     )
     parser.add_argument(
         "--fog", choices=("per_step", "episode", "markov"), default=None, help="how fog is drawn"
     )
-    parser.add_argument(
-        "--num-envs", type=int, default=64, help="envs stepped side by side (default: 64)"
-    )
+    add_num_envs_argument(parser)
     parser.add_argument(
         "--out", default=None, help="write an ExpertDataset folder here (new or empty)"
     )
@@ -159,8 +154,5 @@ def add_parser(subparsers) -> None:
         help="also store this learner view's features as observations['view'] (Minari only)",
     )
     parser.add_argument("--author", default=None, help="Minari author field")
-    parser.add_argument(
-        "--mnist-root", default=None, help="folder of the MNIST IDX files (mnist only)"
-    )
+    add_mnist_root_argument(parser)
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
-    parser.set_defaults(func=run)

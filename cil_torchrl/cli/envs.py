@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import json
 
+from cil_torchrl.cli._common import add_command
+
 __all__ = ["add_parser", "run", "describe_environments"]
 
 
@@ -64,11 +66,12 @@ def run(args: argparse.Namespace) -> int:
 
 
 def add_parser(subparsers) -> None:
-    parser = subparsers.add_parser(
+    parser = add_command(
+        subparsers,
         "envs",
-        help="list the confounded environments",
-        description="List the confounded environments with their observed and latent SCM variables "
-        "and presets (--json: each preset's arguments).",
+        run,
+        "list the confounded environments",
+        "List the confounded environments with their observed and latent SCM variables and "
+        "presets (--json: each preset's arguments).",
     )
     parser.add_argument("--json", action="store_true", help="print machine-readable JSON")
-    parser.set_defaults(func=run)

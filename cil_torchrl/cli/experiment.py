@@ -7,6 +7,14 @@ import os
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from cil_torchrl.cli._common import (
+    add_command,
+    add_env_argument,
+    add_mnist_root_argument,
+    add_num_envs_argument,
+    add_simulator_arguments,
+)
+
 if TYPE_CHECKING:
     from cil_torchrl.pipeline.runs import RunFolder
 
@@ -44,12 +52,6 @@ settings into a used --out are refused unless --force.
 
 #: how fog is drawn (highway, racetrack)
 FOG_MODES = ("per_step", "episode", "markov")
-_BRAKE_LIGHT_HELP = (
-    "highway brake light (default: the preset's, 'exogenous' in 'confounded', 'physical' in "
-    "'paper'): 'exogenous' is the reference's effective one, where the π-backdoor sets exist; "
-    "'physical' follows the front car's real braking and its honest diagram is not π-backdoor "
-    "imitable (docs/environments.md)"
-)
 
 
 def parse_seeds(text: str) -> tuple[int, ...]:
@@ -243,18 +245,7 @@ def add_cell_options(parser: argparse.ArgumentParser, *, defaults: bool = True) 
         default=default(None),
         help="training seeds: a count or a comma list (default: ExperimentConfig's, 5 seeds)",
     )
-    parser.add_argument(
-        "--backend",
-        choices=("torch", "highway-env"),
-        default=default("torch"),
-        help="traffic simulator of the highway envs (default: torch, vectorised)",
-    )
-    parser.add_argument(
-        "--brake-light",
-        choices=("exogenous", "physical"),
-        default=default(None),
-        help=_BRAKE_LIGHT_HELP,
-    )
+    add_simulator_arguments(parser, default=default)
     parser.add_argument(
         "--methods",
         default=default(None),
@@ -268,9 +259,7 @@ def add_cell_options(parser: argparse.ArgumentParser, *, defaults: bool = True) 
         help="env frames for the on-policy baselines gail, causal-gail, ppo-reward (default: "
         "20000)",
     )
-    parser.add_argument(
-        "--num-envs", type=int, default=default(64), help="envs stepped side by side (default: 64)"
-    )
+    add_num_envs_argument(parser, default)
     parser.add_argument(
         "--epochs",
         type=int,
@@ -377,35 +366,25 @@ _CELL_OPTIONS = (
 
 
 def add_parser(subparsers) -> None:
-    from cil_torchrl.envs import ENVIRONMENTS
-
-    parser = subparsers.add_parser(
+    parser = add_command(
+        subparsers,
         "experiment",
-        help="run causal vs naive imitation on a confounded env",
-        description="Identify the π-backdoor sets of ENV, collect expert episodes, train causal "
-        "and naive imitators on the same data, evaluate them by interventional "
-        "rollouts on held-out seeds, and report.",
-        epilog=_EPILOG,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+        run,
+        "run causal vs naive imitation on a confounded env",
+        "Identify the π-backdoor sets of ENV, collect expert episodes, train causal and naive "
+        "imitators on the same data, evaluate them by interventional rollouts on held-out seeds, "
+        "and report.",
+        _EPILOG,
+        interrupted="no results.json was written; the same command resumes the run",
     )
-    parser.add_argument(
-        "env",
-        choices=sorted(ENVIRONMENTS),
-        metavar="ENV",
-        help=f"one of: {', '.join(ENVIRONMENTS)}",
-    )
+    add_env_argument(parser)
     add_env_arguments(parser, simulator=False)
     parser.add_argument(
         "--out", default="outputs/experiment", help="output folder (default: outputs/experiment)"
     )
-    parser.add_argument(
-        "--mnist-root", default=None, help="folder of the MNIST IDX files (mnist only)"
-    )
+    add_mnist_root_argument(parser)
     add_cell_options(parser)
     parser.add_argument("--no-certificate", action="store_true", help="skip the bias certificate")
-    parser.set_defaults(
-        func=run, interrupted="no results.json was written; the same command resumes the run"
-    )
 
 
 def add_env_arguments(parser: argparse.ArgumentParser, *, simulator: bool = True) -> None:
@@ -431,12 +410,4 @@ def add_env_arguments(parser: argparse.ArgumentParser, *, simulator: bool = True
         help="how fog is drawn (highway, racetrack; default: the preset's)",
     )
     if simulator:
-        parser.add_argument(
-            "--backend",
-            choices=("torch", "highway-env"),
-            default="torch",
-            help="traffic simulator of the highway envs (default: torch, vectorised)",
-        )
-        parser.add_argument(
-            "--brake-light", choices=("exogenous", "physical"), default=None, help=_BRAKE_LIGHT_HELP
-        )
+        add_simulator_arguments(parser)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 
+from cil_torchrl.cli._common import add_command
 from cil_torchrl.cli.experiment import FOG_MODES, add_cell_options, cell_settings
 
 __all__ = ["add_parser", "run"]
@@ -94,14 +95,16 @@ def run(args: argparse.Namespace) -> int:
 
 
 def add_parser(subparsers) -> None:
-    parser = subparsers.add_parser(
+    parser = add_command(
+        subparsers,
         "sweep",
-        help="run a grid of experiments on Ray (resumable)",
-        description="Run one experiment per cell of a grid (envs x presets x strengths x fog "
-        "modes x horizons) as Ray tasks, on a local embedded cluster or an existing "
-        "one; skip finished cells; merge the results.",
-        epilog=_EPILOG,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+        run,
+        "run a grid of experiments on Ray (resumable)",
+        "Run one experiment per cell of a grid (envs x presets x strengths x fog modes x horizons) "
+        "as Ray tasks, on a local embedded cluster or an existing one; skip finished cells; merge "
+        "the results.",
+        _EPILOG,
+        interrupted="the running cells were cancelled; the same command completes the missing ones",
     )
     parser.add_argument("--grid", default=None, help="a YAML or TOML grid file")
     parser.add_argument(
@@ -144,7 +147,3 @@ def add_parser(subparsers) -> None:
         help="at most this many cells at once (default: as many as the cluster's CPUs allow)",
     )
     add_cell_options(parser, defaults=False)
-    parser.set_defaults(
-        func=run,
-        interrupted="the running cells were cancelled; the same command completes the missing ones",
-    )
