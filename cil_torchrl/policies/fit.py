@@ -100,10 +100,65 @@ def _prepare(
     return data[order[n_val:]].contiguous(), data[order[:n_val]].contiguous() if n_val else None
 
 
+_Step = Callable[[TensorDictBase], dict[str, torch.Tensor]]
+_Evaluate = Callable[[TensorDictBase], float]
+
+
+def _check_schedule(epochs: int, batch_size: int, patience: int | None) -> None:
+    _positive_int("epochs", epochs)
+    _positive_int("batch_size", batch_size)
+    _positive_int("patience", patience, allow_none=True)
+
+
+def _fit(
+    modules: nn.Module,
+    data: TensorDictBase,
+    keys: Sequence[NestedKey],
+    build: Callable[[], tuple[_Step, _Evaluate]],
+    *,
+    seed: int,
+    val_fraction: float,
+    episodes: bool = False,
+    **schedule,
+) -> FitResult:
+    """Splits ``data`` and runs :func:`_train` with the ``(step, evaluate)`` pair ``build`` makes
+    (its optimisers), all under a forked global RNG seeded with ``seed``.
+
+    ``schedule`` holds :func:`_train`'s ``epochs``, ``batch_size``, ``patience``, ``desc`` and
+    ``progress``.
+    """
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        generator = torch.Generator().manual_seed(seed)
+        train, val = _prepare(data, keys, val_fraction, generator, episodes=episodes)
+        step, evaluate = build()
+        return _train(modules, step, evaluate, train, val, generator=generator, **schedule)
+
+
+def _adam_on(
+    loss_of: Callable[[TensorDictBase], torch.Tensor], parameters, lr: float
+) -> tuple[_Step, _Evaluate]:
+    """One Adam optimiser minimising ``loss_of`` (reported as ``"train"``), which also scores a
+    split."""
+    optimiser = torch.optim.Adam(parameters, lr=lr)
+
+    def step(batch: TensorDictBase) -> dict[str, torch.Tensor]:
+        loss = loss_of(batch)
+        optimiser.zero_grad()
+        loss.backward()
+        optimiser.step()
+        return {"train": loss.detach()}
+
+    def evaluate(split: TensorDictBase) -> float:
+        return float(loss_of(split))
+
+    return step, evaluate
+
+
 def _train(
     modules: nn.Module,
-    step: Callable[[TensorDictBase], dict[str, torch.Tensor]],
-    evaluate: Callable[[TensorDictBase], float],
+    step: _Step,
+    evaluate: _Evaluate,
     train: TensorDictBase,
     val: TensorDictBase | None,
     *,
@@ -204,40 +259,22 @@ def fit_bc(
         >>> result.best_val < 0.1
         True
     """
-    _positive_int("epochs", epochs)
-    _positive_int("batch_size", batch_size)
-    _positive_int("patience", patience, allow_none=True)
+    _check_schedule(epochs, batch_size, patience)
     loss_module = BehaviourCloningLoss(actor, loss_function=loss_function)
     loss_module.set_keys(action=keys.action)
-    with torch.random.fork_rng(devices=[]):
-        torch.manual_seed(seed)
-        generator = torch.Generator().manual_seed(seed)
-        train, val = _prepare(data, loss_module.in_keys, val_fraction, generator)
-        optimiser = torch.optim.Adam(loss_module.parameters(), lr=lr)
-
-        def step(batch: TensorDictBase) -> dict[str, torch.Tensor]:
-            loss = loss_module(batch)["loss_bc"]
-            optimiser.zero_grad()
-            loss.backward()
-            optimiser.step()
-            return {"train": loss.detach()}
-
-        def evaluate(split: TensorDictBase) -> float:
-            return float(loss_module(split)["loss_bc"])
-
-        return _train(
-            actor,
-            step,
-            evaluate,
-            train,
-            val,
-            epochs=epochs,
-            batch_size=batch_size,
-            patience=patience,
-            generator=generator,
-            desc="fit_bc",
-            progress=progress,
-        )
+    return _fit(
+        actor,
+        data,
+        loss_module.in_keys,
+        lambda: _adam_on(lambda b: loss_module(b)["loss_bc"], loss_module.parameters(), lr),
+        seed=seed,
+        val_fraction=val_fraction,
+        epochs=epochs,
+        batch_size=batch_size,
+        patience=patience,
+        desc="fit_bc",
+        progress=progress,
+    )
 
 
 def fit_sequence_bc(
@@ -295,49 +332,33 @@ def fit_sequence_bc(
         >>> result.best_val < 0.1
         True
     """
-    _positive_int("epochs", epochs)
-    _positive_int("batch_size", batch_size)
-    _positive_int("patience", patience, allow_none=True)
+    _check_schedule(epochs, batch_size, patience)
     loss_module = BehaviourCloningLoss(actor, reduction="none")
     loss_module.set_keys(action=keys.action)
     # recurrent states (contexts) start empty at each episode start: never read from the data
     states = memory_keys(actor)
     needed = sorted({*loss_module.in_keys, keys.is_init, keys.episode_mask} - states, key=str)
-    with torch.random.fork_rng(devices=[]):
-        torch.manual_seed(seed)
-        generator = torch.Generator().manual_seed(seed)
-        train, val = _prepare(episodes, needed, val_fraction, generator, episodes=True)
-        optimiser = torch.optim.Adam(loss_module.parameters(), lr=lr)
 
-        def masked_loss(batch: TensorDictBase) -> torch.Tensor:
-            with set_recurrent_mode(True):
-                loss = loss_module(batch)["loss_bc"]
-            mask = batch.get(keys.episode_mask).to(loss.dtype)
-            return (loss * mask).sum() / mask.sum().clamp_min(1.0)
+    def masked_loss(batch: TensorDictBase) -> torch.Tensor:
+        with set_recurrent_mode(True):
+            loss = loss_module(batch)["loss_bc"]
+        mask = batch.get(keys.episode_mask).to(loss.dtype)
+        return (loss * mask).sum() / mask.sum().clamp_min(1.0)
 
-        def step(batch: TensorDictBase) -> dict[str, torch.Tensor]:
-            loss = masked_loss(batch)
-            optimiser.zero_grad()
-            loss.backward()
-            optimiser.step()
-            return {"train": loss.detach()}
-
-        def evaluate(split: TensorDictBase) -> float:
-            return float(masked_loss(split))
-
-        return _train(
-            actor,
-            step,
-            evaluate,
-            train,
-            val,
-            epochs=epochs,
-            batch_size=batch_size,
-            patience=patience,
-            generator=generator,
-            desc="fit_sequence_bc",
-            progress=progress,
-        )
+    return _fit(
+        actor,
+        episodes,
+        needed,
+        lambda: _adam_on(masked_loss, loss_module.parameters(), lr),
+        seed=seed,
+        val_fraction=val_fraction,
+        episodes=True,
+        epochs=epochs,
+        batch_size=batch_size,
+        patience=patience,
+        desc="fit_sequence_bc",
+        progress=progress,
+    )
 
 
 def fit_gan(
@@ -399,18 +420,14 @@ def fit_gan(
         >>> sorted(result.history)
         ['loss_discriminator', 'loss_generator', 'train', 'val']
     """
-    _positive_int("epochs", epochs)
-    _positive_int("batch_size", batch_size)
-    _positive_int("patience", patience, allow_none=True)
+    _check_schedule(epochs, batch_size, patience)
     _positive_int("val_samples", val_samples)
     loss_module = ConditionalGANLoss(
         actor, discriminator, tau=tau, straight_through=straight_through
     )
     loss_module.set_keys(action=keys.action)
-    with torch.random.fork_rng(devices=[]):
-        torch.manual_seed(seed)
-        generator = torch.Generator().manual_seed(seed)
-        train, val = _prepare(data, loss_module.in_keys, val_fraction, generator)
+
+    def build() -> tuple[_Step, _Evaluate]:
         opt_g = torch.optim.Adam(
             loss_module.generator_actor_params.values(True, True), lr=lr, betas=betas
         )
@@ -432,16 +449,18 @@ def fit_gan(
             picked = probs.gather(-1, split.get(keys.action).long().unsqueeze(-1)).squeeze(-1)
             return float(-picked.clamp_min(1e-8).log().mean())
 
-        return _train(
-            nn.ModuleList([actor, discriminator]),
-            step,
-            evaluate,
-            train,
-            val,
-            epochs=epochs,
-            batch_size=batch_size,
-            patience=patience,
-            generator=generator,
-            desc="fit_gan",
-            progress=progress,
-        )
+        return step, evaluate
+
+    return _fit(
+        nn.ModuleList([actor, discriminator]),
+        data,
+        loss_module.in_keys,
+        build,
+        seed=seed,
+        val_fraction=val_fraction,
+        epochs=epochs,
+        batch_size=batch_size,
+        patience=patience,
+        desc="fit_gan",
+        progress=progress,
+    )
