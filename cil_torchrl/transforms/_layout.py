@@ -19,12 +19,16 @@ from collections.abc import Callable, Iterable, Mapping, Sequence
 from typing import Any
 
 import torch
+from tensordict import TensorDictBase
 from tensordict.utils import NestedKey
+from torchrl.data import Binary, Composite, Unbounded
 
-from cil_torchrl.transforms.keys import VIEW_KEYS
+from cil_torchrl.transforms.keys import VIEW_KEYS, ViewKeys
 from cil_torchrl.variables import Variable
 
 __all__ = [
+    "episode_length",
+    "set_view_specs",
     "NodeIndex",
     "Slot",
     "Block",
@@ -91,6 +95,35 @@ def _width(var: Variable) -> int:
     for d in var.shape:
         numel *= d
     return numel * (var.n if var.kind == "discrete" else 1)
+
+
+def episode_length(tensordict: TensorDictBase, horizon: int, hint: str = "") -> int:
+    """``T`` of episodes ``[..., T]`` (time the last batch dim), refused beyond ``horizon``.
+
+    Raises:
+        ValueError: an unbatched TensorDict, or more steps than ``horizon`` (the message ends
+            with ``hint``).
+    """
+    if tensordict.batch_dims < 1:
+        raise ValueError(
+            "forward expects episodes with time as the last batch dim, got an unbatched TensorDict"
+        )
+    T = tensordict.batch_size[-1]
+    if horizon < T:
+        raise ValueError(
+            f"episodes of {T} steps exceed the horizon {horizon}; time must be the last batch "
+            f"dim{hint}"
+        )
+    return T
+
+
+def set_view_specs(observation_spec: Composite, keys: ViewKeys, size: int) -> None:
+    """Declares a view's outputs in ``observation_spec``: the float features and their bool mask,
+    ``size`` wide."""
+    shape = (*observation_spec.shape, size)
+    device = observation_spec.device
+    observation_spec[keys.observation] = Unbounded(shape=shape, dtype=torch.float32, device=device)
+    observation_spec[keys.mask] = Binary(n=size, shape=shape, dtype=torch.bool, device=device)
 
 
 def encode(var: Variable, value: torch.Tensor, batch_ndim: int) -> torch.Tensor:

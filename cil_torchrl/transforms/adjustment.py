@@ -29,11 +29,19 @@ from typing import Any
 import torch
 from tensordict import TensorDictBase
 from tensordict.utils import NestedKey
-from torchrl.data import Binary, Composite, Unbounded
+from torchrl.data import Composite
 from torchrl.envs.transforms import Transform
 from torchrl.envs.transforms.utils import _get_reset
 
-from cil_torchrl.transforms._layout import Slot, SlotLayout, encode, normalise_z_sets, resolve_nodes
+from cil_torchrl.transforms._layout import (
+    Slot,
+    SlotLayout,
+    encode,
+    episode_length,
+    normalise_z_sets,
+    resolve_nodes,
+    set_view_specs,
+)
 from cil_torchrl.transforms.keys import VIEW_KEYS, ViewKeys
 from cil_torchrl.variables import Variable
 
@@ -349,17 +357,7 @@ class AdjustmentSetTransform(Transform):
         Time is the last batch dim and starts at step 0 (``T <= horizon``); padded steps are
         allowed (their entries are never read for the real steps before them).
         """
-        if tensordict.batch_dims < 1:
-            raise ValueError(
-                "forward expects episodes with time as the last batch dim, got an unbatched "
-                "TensorDict"
-            )
-        T = tensordict.batch_size[-1]
-        if self.horizon < T:
-            raise ValueError(
-                f"episodes of {T} steps exceed the horizon {self.horizon}; time must be the last "
-                "batch dim (unsqueeze(-1) single-step data)"
-            )
+        T = episode_length(tensordict, self.horizon, " (unsqueeze(-1) single-step data)")
         if self.keys.step in tensordict and (tensordict.get(self.keys.step)[..., 0, :] != 0).any():
             raise ValueError(
                 "episodes must start at step 0 (step_count of the first step is not 0)"
@@ -491,14 +489,7 @@ class AdjustmentSetTransform(Transform):
                     f"{int(high.max())} steps per episode; build the view from this env "
                     "(AdjustmentSetTransform.from_env(env, ...))"
                 )
-        shape = (*observation_spec.shape, self.observation_size)
-        device = observation_spec.device
-        observation_spec[self.keys.observation] = Unbounded(
-            shape=shape, dtype=torch.float32, device=device
-        )
-        observation_spec[self.keys.mask] = Binary(
-            n=self.observation_size, shape=shape, dtype=torch.bool, device=device
-        )
+        set_view_specs(observation_spec, self.keys, self.observation_size)
         if self.exclude_latent and "latent" in observation_spec.keys(True):
             del observation_spec["latent"]
         return observation_spec

@@ -28,10 +28,16 @@ from typing import Any
 import torch
 from tensordict import TensorDictBase
 from tensordict.utils import NestedKey
-from torchrl.data import Binary, Composite, Unbounded
+from torchrl.data import Composite
 from torchrl.envs.transforms import Transform
 
-from cil_torchrl.transforms._layout import SlotLayout, _width, encode
+from cil_torchrl.transforms._layout import (
+    SlotLayout,
+    _width,
+    encode,
+    episode_length,
+    set_view_specs,
+)
 from cil_torchrl.transforms.keys import VIEW_KEYS, ViewKeys
 from cil_torchrl.variables import Variable
 
@@ -168,17 +174,7 @@ class StepSlotTransform(Transform):
         :class:`~torchrl.envs.transforms.InitTracker` does online, so recurrent imitators
         restart their state at every episode start.
         """
-        if tensordict.batch_dims < 1:
-            raise ValueError(
-                "forward expects episodes with time as the last batch dim, got an unbatched "
-                "TensorDict"
-            )
-        T = tensordict.batch_size[-1]
-        if self.horizon < T:
-            raise ValueError(
-                f"episodes of {T} steps exceed the horizon {self.horizon}; time must be the last "
-                "batch dim"
-            )
+        episode_length(tensordict, self.horizon)
         step_count = tensordict.get(self.keys.step, None)
         if step_count is None:
             raise ValueError(
@@ -243,14 +239,7 @@ class StepSlotTransform(Transform):
         return tensordict
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
-        shape = (*observation_spec.shape, self.observation_size)
-        device = observation_spec.device
-        observation_spec[self.keys.observation] = Unbounded(
-            shape=shape, dtype=torch.float32, device=device
-        )
-        observation_spec[self.keys.mask] = Binary(
-            n=self.observation_size, shape=shape, dtype=torch.bool, device=device
-        )
+        set_view_specs(observation_spec, self.keys, self.observation_size)
         return observation_spec
 
 
