@@ -17,7 +17,8 @@ from collections.abc import Mapping, Sequence
 
 import torch
 
-from cil_torchrl.envs.backends import TrafficBackend, TrafficConfig, make_backend
+from cil_torchrl.envs.backends import META_ACTIONS, TrafficBackend, TrafficConfig, make_backend
+from cil_torchrl.variables import Variable
 
 __all__ = [
     "DANGER_DISTANCE",
@@ -34,10 +35,14 @@ __all__ = [
     "LANE_RIGHT",
     "FASTER",
     "SLOWER",
+    "META_ACTION",
+    "ROAD_SENSOR_EDGES",
+    "ROAD_DYNAMICS_EDGES",
     "check_probability",
     "check_distribution",
     "check_choice",
     "resolve_traffic_config",
+    "env_traffic_config",
     "build_backend",
     "bernoulli",
     "FogProcess",
@@ -70,6 +75,18 @@ FOG_FASTER_REWARDS = ("half_speed", "reckless")
 #: the reward of a reckless FASTER (tailgating; in the "reckless" regime, any FASTER in fog)
 RECKLESS_PENALTY = {"clear": -10.0, "fog": -20.0}
 LANE_LEFT, IDLE, LANE_RIGHT, FASTER, SLOWER = range(5)
+#: the action ``X`` of every highway-env task: highway-env's ``DiscreteMetaAction`` index
+META_ACTION = Variable(
+    "X", "discrete", observed=True, n=5, description="meta-action: " + ", ".join(META_ACTIONS)
+)
+#: step-template edges of the traffic state ``S`` shared by the highway SCMs: ``S`` causes the
+#: sensors ``D, L, A, B``, and the open lanes ``A, B`` are read at the lane ``L`` ...
+ROAD_SENSOR_EDGES = (
+    ("S", "D", 0), ("S", "L", 0), ("S", "A", 0), ("S", "B", 0),
+    ("L", "A", 0), ("L", "B", 0),
+)  # fmt: skip
+#: ... and ``S`` evolves as ``S_{t-1}, X_{t-1} → S_t`` (the simulator)
+ROAD_DYNAMICS_EDGES = (("S", "S", 1), ("X", "S", 1))
 
 
 # ---------------------------------------------------------------------- validation
@@ -121,6 +138,19 @@ def resolve_traffic_config(traffic_config: TrafficConfig | Mapping | None) -> Tr
         "traffic_config must be a TrafficConfig, a dict or None, got "
         f"{type(traffic_config).__name__}"
     )
+
+
+def env_traffic_config(
+    backend: str | TrafficBackend, traffic_config: TrafficConfig | Mapping | None
+) -> TrafficConfig:
+    """The :class:`TrafficConfig` of a highway env: ``traffic_config``, else the config of a
+    given backend instance, else the defaults (see :func:`resolve_traffic_config`)."""
+    given = (
+        backend.config
+        if isinstance(backend, TrafficBackend) and traffic_config is None
+        else traffic_config
+    )
+    return resolve_traffic_config(given)
 
 
 def build_backend(

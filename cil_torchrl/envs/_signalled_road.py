@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import abc
 from collections.abc import Mapping, Sequence
+from types import MappingProxyType
 from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
@@ -39,7 +40,7 @@ import torch
 
 from cil_torchrl.envs import _highway_scm as scm
 from cil_torchrl.envs import _highway_sims as sims
-from cil_torchrl.envs.common import ConfoundedEnv, Variable
+from cil_torchrl.envs.common import ConfoundedEnv, Variable, binary
 
 if TYPE_CHECKING:
     from tensordict import TensorDictBase
@@ -57,6 +58,7 @@ __all__ = [
     "META_ACTION",
     "SignalledRoadEnv",
     "front_gap",
+    "road_presets",
     "road_variables",
 ]
 
@@ -73,13 +75,7 @@ MARK = 14
 SIGNAL_COLOUR = (255, 100, 0)
 LAMP_COLOUR = (255, 200, 0)
 
-META_ACTION = Variable(
-    "X",
-    "discrete",
-    observed=True,
-    n=5,
-    description="meta-action: LANE_LEFT, IDLE, LANE_RIGHT, FASTER, SLOWER",
-)
+META_ACTION = scm.META_ACTION
 
 
 def road_variables(
@@ -91,10 +87,35 @@ def road_variables(
             "O", "continuous", observed=True, shape=(len(features),), low=-FEATURE_BOUND,
             high=FEATURE_BOUND, description="features: " + ", ".join(features),
         ),
-        Variable("W", "discrete", observed=True, n=2, description=lamp),
-        Variable("R", "discrete", observed=False, n=2, description=signal + " (expert only)"),
-        Variable("U", "discrete", observed=False, n=2, description=weather),
+        binary("W", observed=True, description=lamp),
+        binary("R", observed=False, description=signal + " (expert only)"),
+        binary("U", observed=False, description=weather),
     )  # fmt: skip
+
+
+def road_presets(w_probs: Sequence[float]) -> Mapping[str, Mapping[str, object]]:
+    """The presets of a signalled road whose lamp lights with ``w_probs`` (``P(W=1)`` for
+    ``(R, U) = (1, 1), (1, 0), (0, 1), (0, 0)``).
+
+    ``"confounded"``: the regime where the naive imitator's use of the lamp costs return;
+    ``"highway-env"``: the underlying task (no weather, no signal, no weather cost — the
+    expert's base rule on plain highway-env).
+
+    Examples:
+        >>> road_presets((0.95, 0.95, 0.95, 0.05))["highway-env"]["signal_prob"]
+        0.0
+    """
+    lamp = {"w_probs": w_probs, "weather": "per_step", "weather_persistence": 0.9}
+    return MappingProxyType(
+        {
+            "confounded": MappingProxyType(
+                {"u_prob": 0.3, "signal_prob": 0.35, **lamp, "weather_cost": 1.0}
+            ),
+            "highway-env": MappingProxyType(
+                {"u_prob": 0.0, "signal_prob": 0.0, **lamp, "weather_cost": 0.0}
+            ),
+        }
+    )
 
 
 def front_gap(road, vehicle, lane_index=None) -> tuple[float, float]:
@@ -192,15 +213,8 @@ class SignalledRoadEnv(ConfoundedEnv):
         if sim_config is not None and not isinstance(sim_config, Mapping):
             raise ValueError(f"sim_config must be a mapping, got {type(sim_config).__name__}")
         self.sim_config = dict(sim_config or {})
-        super().__init__(
-            horizon=self.default_horizon if horizon is None else horizon,
-            batch_size=batch_size,
-            seed=seed,
-            device=device,
-            confounding_strength=confounding_strength,
-            preset=preset,
-        )
-        n = max(self.batch_size.numel(), 1)
+        horizon = self.default_horizon if horizon is None else horizon
+        n = self._init_env(horizon, batch_size, seed, device, confounding_strength, preset)
         self._sims = sims.build_simulators(self.task, self.sim_config, n)
         self._tracked: list = [None] * n
         self._scales = np.asarray(self.feature_scales, np.float64)

@@ -109,6 +109,16 @@ def check_device(device: torch.device | str | None) -> torch.device | None:
     return device
 
 
+def binary(name: str, *, observed: bool, description: str) -> Variable:
+    """A two-valued discrete :class:`Variable` (a light, a flag, a coin), the commonest node.
+
+    Examples:
+        >>> binary("W", observed=True, description="warning light").n
+        2
+    """
+    return Variable(name, "discrete", observed=observed, n=2, description=description)
+
+
 class ConfoundedEnv(EnvBase):
     """Base class of the confounded SCM environments (batched, exactly seeded).
 
@@ -215,6 +225,33 @@ class ConfoundedEnv(EnvBase):
         if seed is None:
             seed = int(torch.randint(0, 2**62, (), dtype=torch.int64).item())
         self.set_seed(seed)
+
+    def _init_env(
+        self,
+        horizon: int,
+        batch_size: Sequence[int] | torch.Size,
+        seed: int | None,
+        device: torch.device | str | None,
+        confounding_strength: float,
+        preset: str,
+    ) -> int:
+        """Run :class:`ConfoundedEnv`'s constructor for a subclass that has resolved its own
+        arguments (the shared step of every env's ``__init__``).
+
+        Returns:
+            the flat number of environments ``max(N, 1)`` (``1`` for ``batch_size=()``): how
+            many simulators a subclass builds.
+        """
+        ConfoundedEnv.__init__(
+            self,
+            horizon=horizon,
+            batch_size=batch_size,
+            seed=seed,
+            device=device,
+            confounding_strength=confounding_strength,
+            preset=preset,
+        )
+        return max(self.batch_size.numel(), 1)
 
     # ------------------------------------------------------------------ presets
     @classmethod

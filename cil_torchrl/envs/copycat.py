@@ -41,7 +41,7 @@ import torch
 
 from cil_torchrl.envs import _highway_scm as scm
 from cil_torchrl.envs.backends import TrafficBackend, TrafficConfig
-from cil_torchrl.envs.common import ConfoundedEnv, Variable
+from cil_torchrl.envs.common import ConfoundedEnv, Variable, binary
 from cil_torchrl.envs.rendering import caption, draw_traffic_overlays, fill_rect, pixels_per_metre
 
 if TYPE_CHECKING:
@@ -71,21 +71,13 @@ ABS_COLOUR = (255, 0, 255)
 def copycat_variables(lanes: int) -> tuple[Variable, ...]:
     """The per-step variables of the copycat highway on a road of ``lanes`` lanes."""
     return (
-        Variable(
-            "D", "discrete", observed=True, n=2, description="tailgating: front gap below 20 m"
-        ),
+        binary("D", observed=True, description="tailgating: front gap below 20 m"),
         Variable("L", "discrete", observed=True, n=lanes, description="lane of the ego"),
-        Variable("A", "discrete", observed=True, n=2, description="left lane open"),
-        Variable("B", "discrete", observed=True, n=2, description="right lane open"),
-        Variable(
-            "K", "discrete", observed=True, n=2, description="ABS light: lit after the ego's SLOWER"
-        ),
-        Variable(
-            "I",
-            "discrete",
-            observed=False,
-            n=2,
-            description="front car's brake light (persistent, expert only)",
+        binary("A", observed=True, description="left lane open"),
+        binary("B", observed=True, description="right lane open"),
+        binary("K", observed=True, description="ABS light: lit after the ego's SLOWER"),
+        binary(
+            "I", observed=False, description="front car's brake light (persistent, expert only)"
         ),
         Variable("speed", "continuous", observed=False, description="ego speed in m/s (part of S)"),
     )
@@ -182,13 +174,7 @@ class CopycatHighwayEnv(ConfoundedEnv):
     presets = COPYCAT_PRESETS
     experiment_preset = "copycat"
     variables = copycat_variables(4)
-    action = Variable(
-        "X",
-        "discrete",
-        observed=True,
-        n=5,
-        description="meta-action: LANE_LEFT, IDLE, LANE_RIGHT, FASTER, SLOWER",
-    )
+    action = scm.META_ACTION
     action_names = ("left", "idle", "right", "faster", "slower")
 
     def __init__(
@@ -207,12 +193,7 @@ class CopycatHighwayEnv(ConfoundedEnv):
         k_on: float | None = None,
         k_off: float | None = None,
     ) -> None:
-        given = (
-            backend.config
-            if isinstance(backend, TrafficBackend) and traffic_config is None
-            else traffic_config
-        )
-        self.traffic_config = scm.resolve_traffic_config(given)
+        self.traffic_config = scm.env_traffic_config(backend, traffic_config)
         p = self.preset_arguments(
             preset,
             brake_prob=brake_prob,
@@ -225,15 +206,7 @@ class CopycatHighwayEnv(ConfoundedEnv):
         self.k_on = scm.check_probability("k_on", p["k_on"])
         self.k_off = scm.check_probability("k_off", p["k_off"])
         self.variables = copycat_variables(self.traffic_config.lanes_count)
-        super().__init__(
-            horizon=horizon,
-            batch_size=batch_size,
-            seed=seed,
-            device=device,
-            confounding_strength=confounding_strength,
-            preset=preset,
-        )
-        n = max(self.batch_size.numel(), 1)
+        n = self._init_env(horizon, batch_size, seed, device, confounding_strength, preset)
         self.backend = scm.build_backend(backend, n, traffic_config, self.device, horizon)
         s = self.confounding_strength
         #: ``P(K = 1 | X_{t-1} = SLOWER)``, ``P(K = 1)`` otherwise
@@ -322,20 +295,10 @@ class CopycatHighwayEnv(ConfoundedEnv):
         from cil_torchrl.identify import StepTemplate
 
         edges = [
-            ("S", "D", 0),
-            ("S", "L", 0),
-            ("S", "A", 0),
-            ("S", "B", 0),
-            ("L", "A", 0),
-            ("L", "B", 0),
-            ("I", "I", 1),
-            ("D", "X", 0),
-            ("I", "X", 0),
-            ("A", "X", 0),
-            ("B", "X", 0),
-            ("S", "S", 1),
-            ("X", "S", 1),
-        ]
+            *scm.ROAD_SENSOR_EDGES, ("I", "I", 1),
+            ("D", "X", 0), ("I", "X", 0), ("A", "X", 0), ("B", "X", 0),
+            *scm.ROAD_DYNAMICS_EDGES,
+        ]  # fmt: skip
         if self.confounding_strength > 0:
             edges.append(("X", "K", 1))
         return StepTemplate(

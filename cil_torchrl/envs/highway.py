@@ -43,7 +43,7 @@ import torch
 
 from cil_torchrl.envs import _highway_scm as scm
 from cil_torchrl.envs.backends import TrafficBackend, TrafficConfig
-from cil_torchrl.envs.common import ConfoundedEnv, Variable
+from cil_torchrl.envs.common import ConfoundedEnv, Variable, binary
 from cil_torchrl.envs.rendering import draw_traffic_overlays
 
 if TYPE_CHECKING:
@@ -68,41 +68,19 @@ HIGHWAY_PRESETS = MappingProxyType({
     }),
 })  # fmt: skip
 
-_ACTION = Variable(
-    "X",
-    "discrete",
-    observed=True,
-    n=5,
-    description="meta-action: LANE_LEFT, IDLE, LANE_RIGHT, FASTER, SLOWER",
-)
-
 
 def highway_variables(lanes: int) -> tuple[Variable, ...]:
     """The per-step variables of the sequential highway SCM on a road of ``lanes`` lanes."""
     return (
-        Variable(
-            "D", "discrete", observed=True, n=2, description="tailgating: front gap below 20 m"
-        ),
+        binary("D", observed=True, description="tailgating: front gap below 20 m"),
         Variable(
             "L", "discrete", observed=True, n=lanes, description="lane reading (noisy in fog)"
         ),
-        Variable(
-            "A", "discrete", observed=True, n=2, description="left lane (of the reading) open"
-        ),
-        Variable(
-            "B", "discrete", observed=True, n=2, description="right lane (of the reading) open"
-        ),
-        Variable(
-            "W", "discrete", observed=True, n=2, description="dashboard warning light (red herring)"
-        ),
-        Variable(
-            "I",
-            "discrete",
-            observed=False,
-            n=2,
-            description="front car's brake light (expert only)",
-        ),
-        Variable("U", "discrete", observed=False, n=2, description="fog"),
+        binary("A", observed=True, description="left lane (of the reading) open"),
+        binary("B", observed=True, description="right lane (of the reading) open"),
+        binary("W", observed=True, description="dashboard warning light (red herring)"),
+        binary("I", observed=False, description="front car's brake light (expert only)"),
+        binary("U", observed=False, description="fog"),
         Variable(
             "lane",
             "discrete",
@@ -110,13 +88,7 @@ def highway_variables(lanes: int) -> tuple[Variable, ...]:
             n=lanes,
             description="true lane of the ego (part of S)",
         ),
-        Variable(
-            "brake",
-            "discrete",
-            observed=False,
-            n=2,
-            description="front car really braking (part of S)",
-        ),
+        binary("brake", observed=False, description="front car really braking (part of S)"),
         Variable("speed", "continuous", observed=False, description="ego speed in m/s (part of S)"),
     )
 
@@ -160,7 +132,7 @@ class HighwayEnv(ConfoundedEnv):
     """
 
     variables = highway_variables(4)
-    action = _ACTION
+    action = scm.META_ACTION
     presets = HIGHWAY_PRESETS
     experiment_preset = "confounded"
     cue = "I"
@@ -191,12 +163,7 @@ class HighwayEnv(ConfoundedEnv):
             fog_persistence=fog_persistence, brake_light=brake_light, brake_response=brake_response,
             fog_faster=fog_faster,
         )  # fmt: skip
-        given = (
-            backend.config
-            if isinstance(backend, TrafficBackend) and traffic_config is None
-            else traffic_config
-        )
-        self.traffic_config = scm.resolve_traffic_config(given)
+        self.traffic_config = scm.env_traffic_config(backend, traffic_config)
         self.u_prob = scm.check_probability("u_prob", p["u_prob"])
         self.l_dist = scm.check_distribution("l_dist", p["l_dist"], 3, normalised=True)
         self.i_prob = scm.check_probability("i_prob", p["i_prob"])
@@ -209,15 +176,7 @@ class HighwayEnv(ConfoundedEnv):
         )
         self.fog_faster = scm.check_choice("fog_faster", p["fog_faster"], scm.FOG_FASTER_REWARDS)
         self.variables = highway_variables(self.traffic_config.lanes_count)
-        super().__init__(
-            horizon=horizon,
-            batch_size=batch_size,
-            seed=seed,
-            device=device,
-            confounding_strength=confounding_strength,
-            preset=preset,
-        )
-        n = max(self.batch_size.numel(), 1)
+        n = self._init_env(horizon, batch_size, seed, device, confounding_strength, preset)
         self.backend = scm.build_backend(backend, n, traffic_config, self.device, horizon)
         self._warning = scm.warning_table(self.w_probs, self.u_prob, self.confounding_strength)
         self._fog = scm.FogProcess(self.fog, self.u_prob, self.fog_persistence, n, self.generator)
@@ -365,11 +324,10 @@ class HighwayEnv(ConfoundedEnv):
         from cil_torchrl.identify import Confounder, StepTemplate
 
         edges = [
-            ("S", "D", 0), ("S", "L", 0), ("S", "A", 0), ("S", "B", 0),
-            ("L", "A", 0), ("L", "B", 0), ("I", "W", 0),
+            *scm.ROAD_SENSOR_EDGES, ("I", "W", 0),
             ("D", "X", 0), ("L", "X", 0), ("I", "X", 0), ("A", "X", 0), ("B", "X", 0),
             ("X", "X", 1), ("L", "X", 1),
-            ("S", "S", 1), ("X", "S", 1),
+            *scm.ROAD_DYNAMICS_EDGES,
         ]  # fmt: skip
         if self.brake_light == "physical":
             edges.append(("S", "I", 0))

@@ -42,7 +42,7 @@ import numpy as np
 import torch
 
 from cil_torchrl.envs import _highway_scm as scm
-from cil_torchrl.envs.common import ConfoundedEnv, Variable
+from cil_torchrl.envs.common import ConfoundedEnv, Variable, binary
 
 if TYPE_CHECKING:
     from tensordict import TensorDictBase
@@ -96,17 +96,9 @@ _OBSERVATION = Variable(
 )  # fmt: skip
 _VARIABLES = (
     _OBSERVATION,
-    Variable(
-        "W",
-        "discrete",
-        observed=True,
-        n=2,
-        description="comm light (lit by calls; a gust's static lights it)",
-    ),
-    Variable("R", "discrete", observed=False, n=2, description="tower's hold call (expert only)"),
-    Variable(
-        "U", "discrete", observed=False, n=2, description="gust: gymnasium's wind and turbulence on"
-    ),
+    binary("W", observed=True, description="comm light (lit by calls; a gust's static lights it)"),
+    binary("R", observed=False, description="tower's hold call (expert only)"),
+    binary("U", observed=False, description="gust: gymnasium's wind and turbulence on"),
 )
 
 
@@ -286,15 +278,7 @@ class LunarLanderEnv(ConfoundedEnv):
             float(p["turbulence_power"]),
         )
         self.gust_cost = float(p["gust_cost"])
-        super().__init__(
-            horizon=horizon,
-            batch_size=batch_size,
-            seed=seed,
-            device=device,
-            confounding_strength=confounding_strength,
-            preset=preset,
-        )
-        n = max(self.batch_size.numel(), 1)
+        n = self._init_env(horizon, batch_size, seed, device, confounding_strength, preset)
         self._sims = [
             lunar_lander.LunarLander(
                 continuous=self.continuous, enable_wind=True, wind_power=0.0, turbulence_power=0.0

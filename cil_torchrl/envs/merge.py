@@ -42,6 +42,7 @@ from cil_torchrl.envs._signalled_road import (
     SLOWER,
     SignalledRoadEnv,
     front_gap,
+    road_presets,
     road_variables,
 )
 
@@ -60,16 +61,7 @@ _RAMP = (("j", "k", 0), ("k", "b", 0), ("b", "c", 2))
 #: preset name -> SCM arguments: ``"confounded"`` (the default: the regime where the naive
 #: imitator's use of the lamp costs return), ``"highway-env"`` (the underlying task: no glare, no
 #: signal, no glare cost — the expert's base rule on plain ``merge-v0``)
-MERGE_PRESETS = MappingProxyType({
-    "confounded": MappingProxyType({
-        "u_prob": 0.3, "signal_prob": 0.35, "w_probs": (0.95, 0.95, 0.95, 0.05),
-        "weather": "per_step", "weather_persistence": 0.9, "weather_cost": 1.0,
-    }),
-    "highway-env": MappingProxyType({
-        "u_prob": 0.0, "signal_prob": 0.0, "w_probs": (0.95, 0.95, 0.95, 0.05),
-        "weather": "per_step", "weather_persistence": 0.9, "weather_cost": 0.0,
-    }),
-})  # fmt: skip
+MERGE_PRESETS = road_presets((0.95, 0.95, 0.95, 0.05))
 
 
 def _side_room(road, ego, lane: int) -> float:

@@ -47,7 +47,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import torch
 
-from cil_torchrl.envs.common import ConfoundedEnv, Variable
+from cil_torchrl.envs.common import ConfoundedEnv, Variable, binary
 from cil_torchrl.envs.mnist_data import MNIST_SPLITS, load_mnist, mnist_files
 
 if TYPE_CHECKING:  # envs import identify lazily, when a diagram is asked for
@@ -111,10 +111,8 @@ class MNISTDigitsEnv(ConfoundedEnv):
     """
 
     variables = (
-        Variable("U", "discrete", observed=False, n=2, description="confounder of X and S"),
-        Variable(
-            "D", "discrete", observed=False, n=2, description="digit shown in W (X -> D -> W)"
-        ),
+        binary("U", observed=False, description="confounder of X and S"),
+        binary("D", observed=False, description="digit shown in W (X -> D -> W)"),
         Variable(
             "W",
             "continuous",
@@ -124,11 +122,9 @@ class MNISTDigitsEnv(ConfoundedEnv):
             high=1.0,
             description="MNIST image of digit D",
         ),
-        Variable(
-            "S", "discrete", observed=True, n=2, description="surrogate of the reward, Y = 1 - S"
-        ),
+        binary("S", observed=True, description="surrogate of the reward, Y = 1 - S"),
     )
-    action = Variable("X", "discrete", observed=True, n=2, description="the expert's label")
+    action = binary("X", observed=True, description="the expert's label")
 
     def __init__(
         self,
@@ -158,14 +154,7 @@ class MNISTDigitsEnv(ConfoundedEnv):
         self.expert_accuracy = float(expert_accuracy)
         self.digit_accuracy = float(digit_accuracy)
         self.surrogate_noise = float(surrogate_noise)
-        super().__init__(
-            horizon=1,
-            batch_size=batch_size,
-            seed=seed,
-            device=device,
-            confounding_strength=confounding_strength,
-            preset=preset,
-        )
+        self._init_env(1, batch_size, seed, device, confounding_strength, preset)
         images, labels, table = _digit_images(str(self.root), self.split)
         self._images = images.to(self.device)
         self._labels = labels.to(self.device)

@@ -88,7 +88,7 @@ from cil_torchrl.envs._highway_sims import (
     render_simulator,
     reset_simulators,
 )
-from cil_torchrl.envs.common import ConfoundedEnv, Variable
+from cil_torchrl.envs.common import ConfoundedEnv, Variable, binary
 
 if TYPE_CHECKING:  # envs import identify lazily, when a diagram is asked for
     from tensordict import TensorDictBase
@@ -238,15 +238,13 @@ class RacetrackEnv(ConfoundedEnv):
     """
 
     variables = (
-        Variable(
+        binary(
             "D",
-            "discrete",
             observed=False,
-            n=2,
             description="driver impaired (drunk for the episode, or a lapse at this step)",
         ),
-        Variable("U", "discrete", observed=False, n=2, description="fog"),
-        Variable("W", "discrete", observed=True, n=2, description="dashboard warning light"),
+        binary("U", observed=False, description="fog"),
+        binary("W", observed=True, description="dashboard warning light"),
         Variable("P", "continuous", observed=False, shape=(3,), description="pose (x, y, heading)"),
         Variable(
             "C",
@@ -332,14 +330,7 @@ class RacetrackEnv(ConfoundedEnv):
         clear, fog_weights = _check_weights(p["reward_weights"])
         self.reward_weights = MappingProxyType({"clear": clear, "fog": fog_weights})
         self.sim_config = {**dict(sim_config or {}), **SIM_CONFIG}
-        super().__init__(
-            horizon=horizon,
-            batch_size=batch_size,
-            seed=seed,
-            device=device,
-            confounding_strength=confounding_strength,
-            preset=preset,
-        )
+        self._init_env(horizon, batch_size, seed, device, confounding_strength, preset)
         n = self.batch_size.numel()
         self._sims = build_simulators("RacetrackEnv", self.sim_config, n)
         self._w_table = self.warning_probabilities().to(self.device)

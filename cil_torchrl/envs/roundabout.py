@@ -40,6 +40,7 @@ from cil_torchrl.envs._signalled_road import (
     SLOWER,
     SignalledRoadEnv,
     front_gap,
+    road_presets,
     road_variables,
 )
 
@@ -60,16 +61,7 @@ _RING = ("se", "ex", "ee", "nx", "ne", "wx", "we", "sx")
 #: preset name -> SCM arguments: ``"confounded"`` (the default: the regime where the naive
 #: imitator's use of the lamp costs return), ``"highway-env"`` (the underlying task: no rain, no
 #: indicator, no rain cost — the expert's base rule on plain ``roundabout-v0``)
-ROUNDABOUT_PRESETS = MappingProxyType({
-    "confounded": MappingProxyType({
-        "u_prob": 0.3, "signal_prob": 0.35, "w_probs": (0.05, 0.95, 0.05, 0.05),
-        "weather": "per_step", "weather_persistence": 0.9, "weather_cost": 1.0,
-    }),
-    "highway-env": MappingProxyType({
-        "u_prob": 0.0, "signal_prob": 0.0, "w_probs": (0.05, 0.95, 0.05, 0.05),
-        "weather": "per_step", "weather_persistence": 0.9, "weather_cost": 0.0,
-    }),
-})  # fmt: skip
+ROUNDABOUT_PRESETS = road_presets((0.05, 0.95, 0.05, 0.05))
 
 
 class RoundaboutEnv(SignalledRoadEnv):

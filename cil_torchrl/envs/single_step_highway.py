@@ -49,7 +49,7 @@ from tensordict import TensorDictBase
 
 from cil_torchrl.envs import _highway_scm as scm
 from cil_torchrl.envs.backends import TrafficBackend, TrafficConfig
-from cil_torchrl.envs.common import ConfoundedEnv, Variable
+from cil_torchrl.envs.common import ConfoundedEnv, Variable, binary
 from cil_torchrl.envs.rendering import draw_traffic_overlays
 
 __all__ = ["SingleStepHighwayEnv", "FRONT_RANGE", "CLOSING_MARGIN", "WITNESS_MODES", "EXPERT_RULES"]
@@ -103,15 +103,9 @@ class SingleStepHighwayEnv(ConfoundedEnv):
             high=40.0,
             description="front-car speed reading (m/s)",
         ),
-        Variable("W", "discrete", observed=True, n=2, description="left car braking light"),
-        Variable(
-            "L",
-            "discrete",
-            observed=False,
-            n=2,
-            description="front car's tail light (really braking)",
-        ),
-        Variable("U", "discrete", observed=False, n=2, description="weather"),
+        binary("W", observed=True, description="left car braking light"),
+        binary("L", observed=False, description="front car's tail light (really braking)"),
+        binary("U", observed=False, description="weather"),
         Variable(
             "speed",
             "continuous",
@@ -148,24 +142,11 @@ class SingleStepHighwayEnv(ConfoundedEnv):
         expert_rule: str | None = None,
     ) -> None:
         p = self.preset_arguments(preset, u_prob=u_prob, witness=witness, expert_rule=expert_rule)
-        given = (
-            backend.config
-            if isinstance(backend, TrafficBackend) and traffic_config is None
-            else traffic_config
-        )
-        self.traffic_config = scm.resolve_traffic_config(given)
+        self.traffic_config = scm.env_traffic_config(backend, traffic_config)
         self.u_prob = scm.check_probability("u_prob", p["u_prob"])
         self.witness = scm.check_choice("witness", p["witness"], WITNESS_MODES)
         self.expert_rule = scm.check_choice("expert_rule", p["expert_rule"], EXPERT_RULES)
-        super().__init__(
-            horizon=1,
-            batch_size=batch_size,
-            seed=seed,
-            device=device,
-            confounding_strength=confounding_strength,
-            preset=preset,
-        )
-        n = max(self.batch_size.numel(), 1)
+        n = self._init_env(1, batch_size, seed, device, confounding_strength, preset)
         self.backend = scm.build_backend(backend, n, traffic_config, self.device, 1)
         zeros = torch.zeros(n, device=self.device)
         self._nodes = {
