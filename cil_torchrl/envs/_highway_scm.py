@@ -53,6 +53,7 @@ __all__ = [
     "lanes_open",
     "warning_table",
     "warning_light",
+    "signal_cells",
     "fog_evidence",
     "expert_action",
     "step_reward",
@@ -299,6 +300,17 @@ def warning_light(
     """The dashboard warning ``W ~ Bern(table[I, U])`` (one uniform draw per env)."""
     p = table.to(brake.device)[brake.long(), fog.long()]
     return bernoulli(p, brake.shape, generator)
+
+
+def signal_cells(lamp: torch.Tensor, confounder: torch.Tensor) -> dict[str, torch.Tensor]:
+    """The certificate's cells for a signal ``R_t`` drawn independently of the past and relayed
+    by the lamp ``W_t ~ P(W | R_t, U_t)``: causal one cell, naive ``W_t``, behaviour ``(W_t,
+    U_t)`` (see the envs' ``cue_cells`` for when the naive cell is exact)."""
+    return {
+        "causal": torch.zeros_like(lamp),
+        "naive": lamp.clone(),
+        "behaviour": 2 * lamp + confounder,
+    }
 
 
 def fog_evidence(

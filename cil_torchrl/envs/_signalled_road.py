@@ -40,6 +40,7 @@ import torch
 
 from cil_torchrl.envs import _highway_scm as scm
 from cil_torchrl.envs import _highway_sims as sims
+from cil_torchrl.envs import rendering
 from cil_torchrl.envs.common import ConfoundedEnv, Variable, binary
 
 if TYPE_CHECKING:
@@ -71,9 +72,9 @@ FEATURE_BOUND = 1.0
 #: the longest gap (m) a feature reports; farther or absent vehicles read as this far
 GAP_CAP = 100.0
 #: an overlay marker's side (pixels) and colours
-MARK = 14
-SIGNAL_COLOUR = (255, 100, 0)
-LAMP_COLOUR = (255, 200, 0)
+MARK = rendering.MARK
+SIGNAL_COLOUR = rendering.BRAKE_COLOUR
+LAMP_COLOUR = rendering.WARNING_COLOUR
 
 META_ACTION = scm.META_ACTION
 
@@ -290,9 +291,7 @@ class SignalledRoadEnv(ConfoundedEnv):
 
     def _scm_reset(self, mask: torch.Tensor) -> dict[str, torch.Tensor]:
         mask = mask.reshape(-1)
-        seeds = torch.randint(
-            0, 2**31 - 1, mask.shape, generator=self.generator, device=self.device
-        )
+        seeds = self._simulator_seeds(mask)
         rows = sims.reset_simulators(self._sims, mask, seeds)
         for i in rows:
             self._tracked[i] = self._track(self._sims[i])
@@ -307,11 +306,7 @@ class SignalledRoadEnv(ConfoundedEnv):
     def _scm_step(
         self, action: torch.Tensor
     ) -> tuple[dict[str, torch.Tensor], torch.Tensor, torch.Tensor]:
-        if self._finished.any():
-            raise RuntimeError(
-                f"{type(self).__name__}: envs {torch.nonzero(self._finished).reshape(-1).tolist()} "
-                "ended; reset them (a '_reset' mask) before stepping again"
-            )
+        self._check_running(self._finished)
         action = action.reshape(-1)
         n = len(self._sims)
         reward, terminated = np.empty(n, np.float64), np.empty(n, bool)
@@ -345,12 +340,7 @@ class SignalledRoadEnv(ConfoundedEnv):
             >>> bool((cells["naive"] == td["observed", "W"]).all()), cells["causal"].tolist()
             (True, [0, 0, 0])
         """
-        n = self._nodes
-        cells = {
-            "causal": torch.zeros_like(n["W"]),
-            "naive": n["W"].clone(),
-            "behaviour": 2 * n["W"] + n["U"],
-        }
+        cells = scm.signal_cells(self._nodes["W"], self._nodes["U"])
         return {k: v.reshape(self.batch_size) for k, v in cells.items()}
 
     def expert_action_given_cue(self, tensordict: TensorDictBase | None = None) -> torch.Tensor:
@@ -416,28 +406,13 @@ class SignalledRoadEnv(ConfoundedEnv):
         (``U = 1``) tints the frame. Rendering reads the state only: neither the SCM stream nor
         the simulators' random streams are touched.
         """
-        from cil_torchrl.envs import rendering
-
-        if view not in rendering.VIEWS:
-            raise ValueError(f"unknown view {view!r}; choose one of {list(rendering.VIEWS)}")
-        n = len(self._sims)
-        if isinstance(index, bool) or not isinstance(index, int) or not 0 <= index < n:
-            raise ValueError(f"index must be an integer in [0, {n}), got {index!r}")
+        rendering.check_frame_request(view, index, len(self._sims))
         frame = sims.render_simulator(self._sims[index]).copy()
         nodes = {k: int(self._nodes[k][index]) for k in ("W", "R", "U")}
         if nodes["U"] and view == "truth":
             frame = rendering.fog_haze(frame, colour=self.weather_colour)
-        row = 2.5 * MARK
-        if nodes["W"]:
-            rendering.fill_rect(frame, (1.5 * MARK, row), (MARK, MARK), LAMP_COLOUR)
-        if nodes["R"] and view != "imitator":
-            rendering.fill_rect(frame, (3.0 * MARK, row), (MARK, MARK), SIGNAL_COLOUR)
-        text = f"t={int(self._step_count.reshape(-1)[index])} W={nodes['W']}"
-        if view != "imitator":
-            text += f" R={nodes['R']}"
-        if view == "truth":
-            text += f" {self.weather_name}={nodes['U']}"
-        return rendering.caption(frame, text)
+        step = int(self._step_count.reshape(-1)[index])
+        return rendering.cue_marks(frame, nodes, step=step, view=view, confounder=self.weather_name)
 
     def close(self, *, raise_if_closed: bool = True) -> None:
         for sim in self._sims:

@@ -413,6 +413,24 @@ class ConfoundedEnv(EnvBase):
         ``(*batch_size,)`` float; ``terminated`` shaped ``(*batch_size,)`` bool (a crash).
         """
 
+    def _simulator_seeds(self, mask: torch.Tensor) -> torch.Tensor:
+        """One seed in ``[0, 2**31 - 1)`` per entry of the flat ``mask``, for the simulators
+        reset there, drawn from the SCM stream for every entry (reset or not) so the stream
+        advances alike whatever the mask."""
+        return torch.randint(0, 2**31 - 1, mask.shape, generator=self.generator, device=self.device)
+
+    def _check_running(self, finished: torch.Tensor) -> None:
+        """Refuse to step while a simulator's episode has ended (flat ``finished``) unreset.
+
+        Raises:
+            RuntimeError: naming the ended envs.
+        """
+        if finished.any():
+            raise RuntimeError(
+                f"{type(self).__name__}: envs {torch.nonzero(finished).reshape(-1).tolist()} "
+                "ended; reset them (a '_reset' mask) before stepping again"
+            )
+
     # ------------------------------------------------------------------ EnvBase
     def _set_seed(self, seed: int | None) -> None:
         if seed is None:

@@ -255,9 +255,7 @@ class CopycatHighwayEnv(ConfoundedEnv):
 
     def _scm_reset(self, mask: torch.Tensor) -> dict[str, torch.Tensor]:
         mask = mask.reshape(-1)
-        seeds = torch.randint(
-            0, 2**31 - 1, mask.shape, generator=self.generator, device=self.device
-        )
+        seeds = self._simulator_seeds(mask)
         self.backend.reset(mask, seeds)
         self._braked = self._braked & ~mask
         fresh = self._sample_nodes(self.backend.state(), self._brake.reset(mask))

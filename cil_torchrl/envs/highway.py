@@ -232,9 +232,7 @@ class HighwayEnv(ConfoundedEnv):
 
     def _scm_reset(self, mask: torch.Tensor) -> dict[str, torch.Tensor]:
         mask = mask.reshape(-1)
-        seeds = torch.randint(
-            0, 2**31 - 1, mask.shape, generator=self.generator, device=self.device
-        )
+        seeds = self._simulator_seeds(mask)
         self.backend.reset(mask, seeds)
         fresh = self._sample_nodes(self.backend.state(), self._fog.reset(mask))
         for name, value in fresh.items():

@@ -42,6 +42,7 @@ import numpy as np
 import torch
 
 from cil_torchrl.envs import _highway_scm as scm
+from cil_torchrl.envs import rendering
 from cil_torchrl.envs.common import ConfoundedEnv, Variable, binary
 
 if TYPE_CHECKING:
@@ -71,9 +72,9 @@ NOOP, LEFT_ENGINE, MAIN_ENGINE, RIGHT_ENGINE = range(4)
 #: gymnasium's observation bounds (all within this range), used for the spec and the encoding
 OBS_BOUND = 10.0
 #: an overlay marker's side (pixels) and colours
-MARK = 14
-CALL_COLOUR = (255, 100, 0)
-LIGHT_COLOUR = (255, 200, 0)
+MARK = rendering.MARK
+CALL_COLOUR = rendering.BRAKE_COLOUR
+LIGHT_COLOUR = rendering.WARNING_COLOUR
 GUST_COLOUR = (120, 200, 255)
 
 #: preset name -> SCM arguments: ``"confounded"`` (the default: the regime where the naive
@@ -337,9 +338,7 @@ class LunarLanderEnv(ConfoundedEnv):
 
     def _scm_reset(self, mask: torch.Tensor) -> dict[str, torch.Tensor]:
         mask = mask.reshape(-1)
-        seeds = torch.randint(
-            0, 2**31 - 1, mask.shape, generator=self.generator, device=self.device
-        )
+        seeds = self._simulator_seeds(mask)
         rows = torch.nonzero(mask).reshape(-1).tolist()
         if rows:
             for i in rows:
@@ -364,12 +363,7 @@ class LunarLanderEnv(ConfoundedEnv):
     def _scm_step(
         self, action: torch.Tensor
     ) -> tuple[dict[str, torch.Tensor], torch.Tensor, torch.Tensor]:
-        if self._finished.any():
-            raise RuntimeError(
-                f"{type(self).__name__}: envs "
-                f"{torch.nonzero(self._finished).reshape(-1).tolist()} ended; reset them (a "
-                "'_reset' mask) before stepping again"
-            )
+        self._check_running(self._finished)
         action = action.reshape(len(self._sims), *self.action.shape)
         gust = self._nodes["U"].bool()
         commands, blowing = action.cpu().numpy(), gust.tolist()
@@ -406,12 +400,7 @@ class LunarLanderEnv(ConfoundedEnv):
         Markov gusts the lander's drift in ``O_t`` carries some information about ``U_t`` that
         the cell ``W_t`` ignores — an approximation. Reads the env's current step.
         """
-        n = self._nodes
-        cells = {
-            "causal": torch.zeros_like(n["W"]),
-            "naive": n["W"].clone(),
-            "behaviour": 2 * n["W"] + n["U"],
-        }
+        cells = scm.signal_cells(self._nodes["W"], self._nodes["U"])
         return {k: v.reshape(self.batch_size) for k, v in cells.items()}
 
     def expert_action_given_cue(self, tensordict: TensorDictBase | None = None) -> torch.Tensor:
@@ -474,13 +463,7 @@ class LunarLanderEnv(ConfoundedEnv):
         without gymnasium's render mode, so the engines' flame particles (decoration only) are
         not drawn.
         """
-        from cil_torchrl.envs import rendering
-
-        if view not in rendering.VIEWS:
-            raise ValueError(f"unknown view {view!r}; choose one of {list(rendering.VIEWS)}")
-        n = len(self._sims)
-        if isinstance(index, bool) or not isinstance(index, int) or not 0 <= index < n:
-            raise ValueError(f"index must be an integer in [0, {n}), got {index!r}")
+        rendering.check_frame_request(view, index, len(self._sims))
         sim = self._sims[index]
         sim.render_mode = (
             "rgb_array"  # only while drawing: with a render mode gymnasium adds flame particles
@@ -490,19 +473,10 @@ class LunarLanderEnv(ConfoundedEnv):
         finally:
             sim.render_mode = None
         nodes = {k: int(self._nodes[k][index]) for k in ("W", "R", "U")}
-        row = 2.5 * MARK
-        if nodes["W"]:
-            rendering.fill_rect(frame, (1.5 * MARK, row), (MARK, MARK), LIGHT_COLOUR)
-        if nodes["R"] and view != "imitator":
-            rendering.fill_rect(frame, (3.0 * MARK, row), (MARK, MARK), CALL_COLOUR)
         if nodes["U"] and view == "truth":
-            rendering.fill_rect(frame, (6.0 * MARK, row), (3 * MARK, MARK // 2), GUST_COLOUR)
-        text = f"t={int(self._step_count.reshape(-1)[index])} W={nodes['W']}"
-        if view != "imitator":
-            text += f" R={nodes['R']}"
-        if view == "truth":
-            text += f" U={nodes['U']}"
-        return rendering.caption(frame, text)
+            rendering.fill_rect(frame, (6.0 * MARK, 2.5 * MARK), (3 * MARK, MARK // 2), GUST_COLOUR)
+        step = int(self._step_count.reshape(-1)[index])
+        return rendering.cue_marks(frame, nodes, step=step, view=view, confounder="U")
 
     def close(self, *, raise_if_closed: bool = True) -> None:
         for sim in self._sims:

@@ -520,7 +520,7 @@ class RacetrackEnv(ConfoundedEnv):
 
     def _scm_reset(self, mask: torch.Tensor) -> dict[str, torch.Tensor]:
         mask = mask.reshape(-1)
-        seeds = torch.randint(2**31 - 1, mask.shape, generator=self.generator, device=self.device)
+        seeds = self._simulator_seeds(mask)
         st = self._state
         if self.impairment == "episode":
             drunk = (self._rand() < self.d_prob).long()

@@ -18,6 +18,9 @@ __all__ = [
     "WARNING_COLOUR",
     "GHOST_COLOUR",
     "VIEWS",
+    "MARK",
+    "check_frame_request",
+    "cue_marks",
     "fog_haze",
     "fill_rect",
     "caption",
@@ -32,8 +35,52 @@ GHOST_COLOUR = (0, 255, 0)
 #: what each viewer sees: the truth (fog drawn), the expert (no haze), the imitator (no haze, no
 #: brake light: the drone above the road cannot see it)
 VIEWS = ("truth", "expert", "imitator")
+#: the side (pixels) of a cue's mark in a frame's top-left corner (:func:`cue_marks`)
+MARK = 14
 #: highway-env's default zoom, used when a one-lane road gives no lane spacing to measure
 _DEFAULT_SCALE = 5.5
+
+
+def check_frame_request(view: str, index: int, n: int) -> None:
+    """Refuse a frame of an unknown ``view`` or of a simulator ``index`` outside ``[0, n)``.
+
+    Raises:
+        ValueError: naming the views, or the valid range of indices.
+    """
+    if view not in VIEWS:
+        raise ValueError(f"unknown view {view!r}; choose one of {list(VIEWS)}")
+    if isinstance(index, bool) or not isinstance(index, int) or not 0 <= index < n:
+        raise ValueError(f"index must be an integer in [0, {n}), got {index!r}")
+
+
+def cue_marks(
+    frame: np.ndarray, nodes: Mapping[str, int], *, step: int, view: str, confounder: str
+) -> np.ndarray:
+    """``frame`` with the marks and caption of an env with a hidden signal and a lamp.
+
+    Marks in the top-left corner, in place: the lamp ``W`` (:data:`WARNING_COLOUR`, every view)
+    and the signal ``R`` (:data:`BRAKE_COLOUR`, not in the ``"imitator"`` view); the caption
+    reads ``t``, ``W``, ``R`` (not for the imitator) and, in the ``"truth"`` view, the confounder
+    ``U`` under the name ``confounder``.
+
+    Args:
+        frame: the ``H x W x 3`` uint8 frame, drawn on in place.
+        nodes: the current ``{"W", "R", "U"}`` values of the env shown.
+        step: the env's step count.
+        view: one of :data:`VIEWS`.
+        confounder: the confounder's name in the caption.
+    """
+    row = 2.5 * MARK
+    if nodes["W"]:
+        fill_rect(frame, (1.5 * MARK, row), (MARK, MARK), WARNING_COLOUR)
+    if nodes["R"] and view != "imitator":
+        fill_rect(frame, (3.0 * MARK, row), (MARK, MARK), BRAKE_COLOUR)
+    text = f"t={step} W={nodes['W']}"
+    if view != "imitator":
+        text += f" R={nodes['R']}"
+    if view == "truth":
+        text += f" {confounder}={nodes['U']}"
+    return caption(frame, text)
 
 
 def fog_haze(frame: np.ndarray, opacity: float = 0.45, colour=FOG_COLOUR) -> np.ndarray:

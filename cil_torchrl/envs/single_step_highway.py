@@ -168,7 +168,7 @@ class SingleStepHighwayEnv(ConfoundedEnv):
     # ------------------------------------------------------------------ SCM
     def _scm_reset(self, mask: torch.Tensor) -> dict[str, torch.Tensor]:
         mask, g = mask.reshape(-1), self.generator
-        seeds = torch.randint(0, 2**31 - 1, mask.shape, generator=g, device=self.device)
+        seeds = self._simulator_seeds(mask)
         self.backend.reset(mask, seeds)
         state = self.backend.state()
         visible = state["front_exists"] & (
