@@ -6,8 +6,7 @@ highway-env (and pygame) until an environment is actually used.
 
 from __future__ import annotations
 
-import importlib
-
+from cil_torchrl._lazy import lazy_getattr
 from cil_torchrl.envs.common import ConfoundedEnv, Variable, check_device
 from cil_torchrl.envs.expert import ExpertPolicy, SwitchPolicy
 
@@ -59,10 +58,7 @@ ENVIRONMENTS = {
 }
 
 
-def __getattr__(name: str):
-    if name in _LAZY:
-        return getattr(importlib.import_module(_LAZY[name]), name)
-    raise AttributeError(f"module 'cil_torchrl.envs' has no attribute {name!r}")
+__getattr__ = lazy_getattr(__name__, _LAZY)
 
 
 def __dir__() -> list[str]:

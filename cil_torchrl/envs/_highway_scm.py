@@ -14,11 +14,15 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
+from typing import TYPE_CHECKING
 
 import torch
 
 from cil_torchrl.envs.backends import META_ACTIONS, TrafficBackend, TrafficConfig, make_backend
 from cil_torchrl.variables import Variable
+
+if TYPE_CHECKING:
+    from cil_torchrl.identify import StepTemplate
 
 __all__ = [
     "DANGER_DISTANCE",
@@ -54,6 +58,8 @@ __all__ = [
     "warning_table",
     "warning_light",
     "signal_cells",
+    "signal_nodes",
+    "signal_template",
     "fog_evidence",
     "expert_action",
     "step_reward",
@@ -311,6 +317,33 @@ def signal_cells(lamp: torch.Tensor, confounder: torch.Tensor) -> dict[str, torc
         "naive": lamp.clone(),
         "behaviour": 2 * lamp + confounder,
     }
+
+
+def signal_nodes(batch: int, features: int, device) -> dict[str, torch.Tensor]:
+    """The zeroed nodes of a signal env before its first reset: the observation ``O``
+    (``[batch, features]``), the lamp ``W``, the signal ``R`` and the confounder ``U``."""
+    zeros = torch.zeros(batch, dtype=torch.int64, device=device)
+    return {
+        "O": torch.zeros(batch, features, device=device),
+        "W": zeros,
+        "R": zeros.clone(),
+        "U": zeros.clone(),
+    }
+
+
+def signal_template(edges: list, outcome: str, chained: bool) -> StepTemplate:
+    """The step template of a signal env: nodes ``U, S, O, R, W, X`` with ``U, S, R`` latent,
+    the outcome read from ``S, X, U``, the given ``edges`` plus ``U_{t-1} → U_t`` when the
+    confounder is ``chained`` (not drawn afresh per step)."""
+    from cil_torchrl.identify import StepTemplate
+
+    return StepTemplate(
+        variables=["U", "S", "O", "R", "W", "X"],
+        edges=[*edges, ("U", "U", 1)] if chained else edges,
+        latent=["U", "S", "R"],
+        outcome=outcome,
+        outcome_parents=["S", "X", "U"],
+    )
 
 
 def fog_evidence(

@@ -227,14 +227,8 @@ class SignalledRoadEnv(ConfoundedEnv):
         self._weather = scm.FogProcess(
             self.weather, self.u_prob, self.weather_persistence, n, self.generator
         )
-        zeros = torch.zeros(n, dtype=torch.int64, device=self.device)
-        self._nodes = {
-            "O": torch.zeros(n, len(self.feature_scales), device=self.device),
-            "W": zeros,
-            "R": zeros.clone(),
-            "U": zeros.clone(),
-            "expert_action": zeros.clone(),
-        }
+        self._nodes = scm.signal_nodes(n, len(self.feature_scales), self.device)
+        self._nodes["expert_action"] = torch.zeros(n, dtype=torch.int64, device=self.device)
         self._finished = torch.zeros(n, dtype=torch.bool, device=self.device)
 
     @property
@@ -358,7 +352,6 @@ class SignalledRoadEnv(ConfoundedEnv):
         (``U_t -> Y``) and, when the lamp's table depends on it (``confounding_strength > 0``
         and ``w_probs`` not flat in ``U``), the lamp (``U_t -> W_t``).
         """
-        from cil_torchrl.identify import StepTemplate
 
         edges = [
             ("S", "O", 0), ("O", "X", 0), ("R", "X", 0),
@@ -368,15 +361,7 @@ class SignalledRoadEnv(ConfoundedEnv):
             edges.append(("R", "W", 0))
         if bool((self._lamp_table()[:, 0] != self._lamp_table()[:, 1]).any()):
             edges.append(("U", "W", 0))
-        if self.weather != "per_step":
-            edges.append(("U", "U", 1))
-        return StepTemplate(
-            variables=["U", "S", "O", "R", "W", "X"],
-            edges=edges,
-            latent=["U", "S", "R"],
-            outcome=self.outcome,
-            outcome_parents=["S", "X", "U"],
-        )
+        return scm.signal_template(edges, self.outcome, chained=self.weather != "per_step")
 
     def _lamp_table(self) -> torch.Tensor:
         return scm.warning_table(self.w_probs, self.u_prob, self.confounding_strength)

@@ -293,13 +293,7 @@ class LunarLanderEnv(ConfoundedEnv):
         self._gust = scm.FogProcess(
             self.gust, self.u_prob, self.gust_persistence, n, self.generator
         )
-        zeros = torch.zeros(n, dtype=torch.int64, device=self.device)
-        self._nodes = {
-            "O": torch.zeros(n, 8, device=self.device),
-            "W": zeros,
-            "R": zeros.clone(),
-            "U": zeros.clone(),
-        }
+        self._nodes = scm.signal_nodes(n, 8, self.device)
         self._nodes["expert_action"] = self._expert()
         self._finished = torch.zeros(n, dtype=torch.bool, device=self.device)
 
@@ -418,7 +412,6 @@ class LunarLanderEnv(ConfoundedEnv):
         acts on the next state: ``U_t → S_{t+1}``; it costs the main engine (``U_t → Y``) and,
         when ``confounding_strength > 0``, lights the comm light (``U_t → W_t``).
         """
-        from cil_torchrl.identify import StepTemplate
 
         edges = [
             ("S", "O", 0), ("O", "X", 0), ("R", "X", 0), ("R", "W", 0),
@@ -426,15 +419,7 @@ class LunarLanderEnv(ConfoundedEnv):
         ]  # fmt: skip
         if self.confounding_strength > 0:
             edges.append(("U", "W", 0))
-        if self.gust != "per_step":
-            edges.append(("U", "U", 1))
-        return StepTemplate(
-            variables=["U", "S", "O", "R", "W", "X"],
-            edges=edges,
-            latent=["U", "S", "R"],
-            outcome=self.outcome,
-            outcome_parents=["S", "X", "U"],
-        )
+        return scm.signal_template(edges, self.outcome, chained=self.gust != "per_step")
 
     def causal_diagram(self, horizon: int | None = None) -> CausalDiagram:
         """The time-unrolled diagram of :meth:`step_template` over ``horizon`` steps.

@@ -13,8 +13,7 @@ The classes are imported lazily, so ``import cil_torchrl.interop`` stays cheap.
 
 from __future__ import annotations
 
-import importlib
-
+from cil_torchrl._lazy import lazy_getattr
 from cil_torchrl.interop.registration import GYM_IDS, gym_id, register_gym_envs
 
 __all__ = [
@@ -41,10 +40,7 @@ _LAZY = {
 }
 
 
-def __getattr__(name: str):
-    if name in _LAZY:
-        return getattr(importlib.import_module(_LAZY[name]), name)
-    raise AttributeError(f"module 'cil_torchrl.interop' has no attribute {name!r}")
+__getattr__ = lazy_getattr(__name__, _LAZY)
 
 
 def __dir__() -> list[str]:
