@@ -14,10 +14,15 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
+from typing import TYPE_CHECKING
 
 import torch
 
-from cil_torchrl.envs.backends import TrafficBackend, TrafficConfig, make_backend
+from cil_torchrl.envs.backends import META_ACTIONS, TrafficBackend, TrafficConfig, make_backend
+from cil_torchrl.variables import Variable
+
+if TYPE_CHECKING:
+    from cil_torchrl.identify import StepTemplate
 
 __all__ = [
     "DANGER_DISTANCE",
@@ -34,10 +39,14 @@ __all__ = [
     "LANE_RIGHT",
     "FASTER",
     "SLOWER",
+    "META_ACTION",
+    "ROAD_SENSOR_EDGES",
+    "ROAD_DYNAMICS_EDGES",
     "check_probability",
     "check_distribution",
     "check_choice",
     "resolve_traffic_config",
+    "env_traffic_config",
     "build_backend",
     "bernoulli",
     "FogProcess",
@@ -48,6 +57,9 @@ __all__ = [
     "lanes_open",
     "warning_table",
     "warning_light",
+    "signal_cells",
+    "signal_nodes",
+    "signal_template",
     "fog_evidence",
     "expert_action",
     "step_reward",
@@ -70,6 +82,18 @@ FOG_FASTER_REWARDS = ("half_speed", "reckless")
 #: the reward of a reckless FASTER (tailgating; in the "reckless" regime, any FASTER in fog)
 RECKLESS_PENALTY = {"clear": -10.0, "fog": -20.0}
 LANE_LEFT, IDLE, LANE_RIGHT, FASTER, SLOWER = range(5)
+#: the action ``X`` of every highway-env task: highway-env's ``DiscreteMetaAction`` index
+META_ACTION = Variable(
+    "X", "discrete", observed=True, n=5, description="meta-action: " + ", ".join(META_ACTIONS)
+)
+#: step-template edges of the traffic state ``S`` shared by the highway SCMs: ``S`` causes the
+#: sensors ``D, L, A, B``, and the open lanes ``A, B`` are read at the lane ``L`` ...
+ROAD_SENSOR_EDGES = (
+    ("S", "D", 0), ("S", "L", 0), ("S", "A", 0), ("S", "B", 0),
+    ("L", "A", 0), ("L", "B", 0),
+)  # fmt: skip
+#: ... and ``S`` evolves as ``S_{t-1}, X_{t-1} → S_t`` (the simulator)
+ROAD_DYNAMICS_EDGES = (("S", "S", 1), ("X", "S", 1))
 
 
 # ---------------------------------------------------------------------- validation
@@ -121,6 +145,19 @@ def resolve_traffic_config(traffic_config: TrafficConfig | Mapping | None) -> Tr
         "traffic_config must be a TrafficConfig, a dict or None, got "
         f"{type(traffic_config).__name__}"
     )
+
+
+def env_traffic_config(
+    backend: str | TrafficBackend, traffic_config: TrafficConfig | Mapping | None
+) -> TrafficConfig:
+    """The :class:`TrafficConfig` of a highway env: ``traffic_config``, else the config of a
+    given backend instance, else the defaults (see :func:`resolve_traffic_config`)."""
+    given = (
+        backend.config
+        if isinstance(backend, TrafficBackend) and traffic_config is None
+        else traffic_config
+    )
+    return resolve_traffic_config(given)
 
 
 def build_backend(
@@ -269,6 +306,44 @@ def warning_light(
     """The dashboard warning ``W ~ Bern(table[I, U])`` (one uniform draw per env)."""
     p = table.to(brake.device)[brake.long(), fog.long()]
     return bernoulli(p, brake.shape, generator)
+
+
+def signal_cells(lamp: torch.Tensor, confounder: torch.Tensor) -> dict[str, torch.Tensor]:
+    """The certificate's cells for a signal ``R_t`` drawn independently of the past and relayed
+    by the lamp ``W_t ~ P(W | R_t, U_t)``: causal one cell, naive ``W_t``, behaviour ``(W_t,
+    U_t)`` (see the envs' ``cue_cells`` for when the naive cell is exact)."""
+    return {
+        "causal": torch.zeros_like(lamp),
+        "naive": lamp.clone(),
+        "behaviour": 2 * lamp + confounder,
+    }
+
+
+def signal_nodes(batch: int, features: int, device) -> dict[str, torch.Tensor]:
+    """The zeroed nodes of a signal env before its first reset: the observation ``O``
+    (``[batch, features]``), the lamp ``W``, the signal ``R`` and the confounder ``U``."""
+    zeros = torch.zeros(batch, dtype=torch.int64, device=device)
+    return {
+        "O": torch.zeros(batch, features, device=device),
+        "W": zeros,
+        "R": zeros.clone(),
+        "U": zeros.clone(),
+    }
+
+
+def signal_template(edges: list, outcome: str, chained: bool) -> StepTemplate:
+    """The step template of a signal env: nodes ``U, S, O, R, W, X`` with ``U, S, R`` latent,
+    the outcome read from ``S, X, U``, the given ``edges`` plus ``U_{t-1} → U_t`` when the
+    confounder is ``chained`` (not drawn afresh per step)."""
+    from cil_torchrl.identify import StepTemplate
+
+    return StepTemplate(
+        variables=["U", "S", "O", "R", "W", "X"],
+        edges=[*edges, ("U", "U", 1)] if chained else edges,
+        latent=["U", "S", "R"],
+        outcome=outcome,
+        outcome_parents=["S", "X", "U"],
+    )
 
 
 def fog_evidence(

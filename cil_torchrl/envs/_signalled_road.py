@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import abc
 from collections.abc import Mapping, Sequence
+from types import MappingProxyType
 from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
@@ -39,7 +40,8 @@ import torch
 
 from cil_torchrl.envs import _highway_scm as scm
 from cil_torchrl.envs import _highway_sims as sims
-from cil_torchrl.envs.common import ConfoundedEnv, Variable
+from cil_torchrl.envs import rendering
+from cil_torchrl.envs.common import ConfoundedEnv, Variable, binary
 
 if TYPE_CHECKING:
     from tensordict import TensorDictBase
@@ -57,6 +59,7 @@ __all__ = [
     "META_ACTION",
     "SignalledRoadEnv",
     "front_gap",
+    "road_presets",
     "road_variables",
 ]
 
@@ -69,17 +72,11 @@ FEATURE_BOUND = 1.0
 #: the longest gap (m) a feature reports; farther or absent vehicles read as this far
 GAP_CAP = 100.0
 #: an overlay marker's side (pixels) and colours
-MARK = 14
-SIGNAL_COLOUR = (255, 100, 0)
-LAMP_COLOUR = (255, 200, 0)
+MARK = rendering.MARK
+SIGNAL_COLOUR = rendering.BRAKE_COLOUR
+LAMP_COLOUR = rendering.WARNING_COLOUR
 
-META_ACTION = Variable(
-    "X",
-    "discrete",
-    observed=True,
-    n=5,
-    description="meta-action: LANE_LEFT, IDLE, LANE_RIGHT, FASTER, SLOWER",
-)
+META_ACTION = scm.META_ACTION
 
 
 def road_variables(
@@ -91,10 +88,35 @@ def road_variables(
             "O", "continuous", observed=True, shape=(len(features),), low=-FEATURE_BOUND,
             high=FEATURE_BOUND, description="features: " + ", ".join(features),
         ),
-        Variable("W", "discrete", observed=True, n=2, description=lamp),
-        Variable("R", "discrete", observed=False, n=2, description=signal + " (expert only)"),
-        Variable("U", "discrete", observed=False, n=2, description=weather),
+        binary("W", observed=True, description=lamp),
+        binary("R", observed=False, description=signal + " (expert only)"),
+        binary("U", observed=False, description=weather),
     )  # fmt: skip
+
+
+def road_presets(w_probs: Sequence[float]) -> Mapping[str, Mapping[str, object]]:
+    """The presets of a signalled road whose lamp lights with ``w_probs`` (``P(W=1)`` for
+    ``(R, U) = (1, 1), (1, 0), (0, 1), (0, 0)``).
+
+    ``"confounded"``: the regime where the naive imitator's use of the lamp costs return;
+    ``"highway-env"``: the underlying task (no weather, no signal, no weather cost — the
+    expert's base rule on plain highway-env).
+
+    Examples:
+        >>> road_presets((0.95, 0.95, 0.95, 0.05))["highway-env"]["signal_prob"]
+        0.0
+    """
+    lamp = {"w_probs": w_probs, "weather": "per_step", "weather_persistence": 0.9}
+    return MappingProxyType(
+        {
+            "confounded": MappingProxyType(
+                {"u_prob": 0.3, "signal_prob": 0.35, **lamp, "weather_cost": 1.0}
+            ),
+            "highway-env": MappingProxyType(
+                {"u_prob": 0.0, "signal_prob": 0.0, **lamp, "weather_cost": 0.0}
+            ),
+        }
+    )
 
 
 def front_gap(road, vehicle, lane_index=None) -> tuple[float, float]:
@@ -192,15 +214,8 @@ class SignalledRoadEnv(ConfoundedEnv):
         if sim_config is not None and not isinstance(sim_config, Mapping):
             raise ValueError(f"sim_config must be a mapping, got {type(sim_config).__name__}")
         self.sim_config = dict(sim_config or {})
-        super().__init__(
-            horizon=self.default_horizon if horizon is None else horizon,
-            batch_size=batch_size,
-            seed=seed,
-            device=device,
-            confounding_strength=confounding_strength,
-            preset=preset,
-        )
-        n = max(self.batch_size.numel(), 1)
+        horizon = self.default_horizon if horizon is None else horizon
+        n = self._init_env(horizon, batch_size, seed, device, confounding_strength, preset)
         self._sims = sims.build_simulators(self.task, self.sim_config, n)
         self._tracked: list = [None] * n
         self._scales = np.asarray(self.feature_scales, np.float64)
@@ -212,14 +227,8 @@ class SignalledRoadEnv(ConfoundedEnv):
         self._weather = scm.FogProcess(
             self.weather, self.u_prob, self.weather_persistence, n, self.generator
         )
-        zeros = torch.zeros(n, dtype=torch.int64, device=self.device)
-        self._nodes = {
-            "O": torch.zeros(n, len(self.feature_scales), device=self.device),
-            "W": zeros,
-            "R": zeros.clone(),
-            "U": zeros.clone(),
-            "expert_action": zeros.clone(),
-        }
+        self._nodes = scm.signal_nodes(n, len(self.feature_scales), self.device)
+        self._nodes["expert_action"] = torch.zeros(n, dtype=torch.int64, device=self.device)
         self._finished = torch.zeros(n, dtype=torch.bool, device=self.device)
 
     @property
@@ -276,9 +285,7 @@ class SignalledRoadEnv(ConfoundedEnv):
 
     def _scm_reset(self, mask: torch.Tensor) -> dict[str, torch.Tensor]:
         mask = mask.reshape(-1)
-        seeds = torch.randint(
-            0, 2**31 - 1, mask.shape, generator=self.generator, device=self.device
-        )
+        seeds = self._simulator_seeds(mask)
         rows = sims.reset_simulators(self._sims, mask, seeds)
         for i in rows:
             self._tracked[i] = self._track(self._sims[i])
@@ -293,11 +300,7 @@ class SignalledRoadEnv(ConfoundedEnv):
     def _scm_step(
         self, action: torch.Tensor
     ) -> tuple[dict[str, torch.Tensor], torch.Tensor, torch.Tensor]:
-        if self._finished.any():
-            raise RuntimeError(
-                f"{type(self).__name__}: envs {torch.nonzero(self._finished).reshape(-1).tolist()} "
-                "ended; reset them (a '_reset' mask) before stepping again"
-            )
+        self._check_running(self._finished)
         action = action.reshape(-1)
         n = len(self._sims)
         reward, terminated = np.empty(n, np.float64), np.empty(n, bool)
@@ -331,12 +334,7 @@ class SignalledRoadEnv(ConfoundedEnv):
             >>> bool((cells["naive"] == td["observed", "W"]).all()), cells["causal"].tolist()
             (True, [0, 0, 0])
         """
-        n = self._nodes
-        cells = {
-            "causal": torch.zeros_like(n["W"]),
-            "naive": n["W"].clone(),
-            "behaviour": 2 * n["W"] + n["U"],
-        }
+        cells = scm.signal_cells(self._nodes["W"], self._nodes["U"])
         return {k: v.reshape(self.batch_size) for k, v in cells.items()}
 
     def expert_action_given_cue(self, tensordict: TensorDictBase | None = None) -> torch.Tensor:
@@ -354,7 +352,6 @@ class SignalledRoadEnv(ConfoundedEnv):
         (``U_t -> Y``) and, when the lamp's table depends on it (``confounding_strength > 0``
         and ``w_probs`` not flat in ``U``), the lamp (``U_t -> W_t``).
         """
-        from cil_torchrl.identify import StepTemplate
 
         edges = [
             ("S", "O", 0), ("O", "X", 0), ("R", "X", 0),
@@ -364,15 +361,7 @@ class SignalledRoadEnv(ConfoundedEnv):
             edges.append(("R", "W", 0))
         if bool((self._lamp_table()[:, 0] != self._lamp_table()[:, 1]).any()):
             edges.append(("U", "W", 0))
-        if self.weather != "per_step":
-            edges.append(("U", "U", 1))
-        return StepTemplate(
-            variables=["U", "S", "O", "R", "W", "X"],
-            edges=edges,
-            latent=["U", "S", "R"],
-            outcome=self.outcome,
-            outcome_parents=["S", "X", "U"],
-        )
+        return scm.signal_template(edges, self.outcome, chained=self.weather != "per_step")
 
     def _lamp_table(self) -> torch.Tensor:
         return scm.warning_table(self.w_probs, self.u_prob, self.confounding_strength)
@@ -402,28 +391,13 @@ class SignalledRoadEnv(ConfoundedEnv):
         (``U = 1``) tints the frame. Rendering reads the state only: neither the SCM stream nor
         the simulators' random streams are touched.
         """
-        from cil_torchrl.envs import rendering
-
-        if view not in rendering.VIEWS:
-            raise ValueError(f"unknown view {view!r}; choose one of {list(rendering.VIEWS)}")
-        n = len(self._sims)
-        if isinstance(index, bool) or not isinstance(index, int) or not 0 <= index < n:
-            raise ValueError(f"index must be an integer in [0, {n}), got {index!r}")
+        rendering.check_frame_request(view, index, len(self._sims))
         frame = sims.render_simulator(self._sims[index]).copy()
         nodes = {k: int(self._nodes[k][index]) for k in ("W", "R", "U")}
         if nodes["U"] and view == "truth":
             frame = rendering.fog_haze(frame, colour=self.weather_colour)
-        row = 2.5 * MARK
-        if nodes["W"]:
-            rendering.fill_rect(frame, (1.5 * MARK, row), (MARK, MARK), LAMP_COLOUR)
-        if nodes["R"] and view != "imitator":
-            rendering.fill_rect(frame, (3.0 * MARK, row), (MARK, MARK), SIGNAL_COLOUR)
-        text = f"t={int(self._step_count.reshape(-1)[index])} W={nodes['W']}"
-        if view != "imitator":
-            text += f" R={nodes['R']}"
-        if view == "truth":
-            text += f" {self.weather_name}={nodes['U']}"
-        return rendering.caption(frame, text)
+        step = int(self._step_count.reshape(-1)[index])
+        return rendering.cue_marks(frame, nodes, step=step, view=view, confounder=self.weather_name)
 
     def close(self, *, raise_if_closed: bool = True) -> None:
         for sim in self._sims:

@@ -109,6 +109,16 @@ def check_device(device: torch.device | str | None) -> torch.device | None:
     return device
 
 
+def binary(name: str, *, observed: bool, description: str) -> Variable:
+    """A two-valued discrete :class:`Variable` (a light, a flag, a coin), the commonest node.
+
+    Examples:
+        >>> binary("W", observed=True, description="warning light").n
+        2
+    """
+    return Variable(name, "discrete", observed=observed, n=2, description=description)
+
+
 class ConfoundedEnv(EnvBase):
     """Base class of the confounded SCM environments (batched, exactly seeded).
 
@@ -215,6 +225,33 @@ class ConfoundedEnv(EnvBase):
         if seed is None:
             seed = int(torch.randint(0, 2**62, (), dtype=torch.int64).item())
         self.set_seed(seed)
+
+    def _init_env(
+        self,
+        horizon: int,
+        batch_size: Sequence[int] | torch.Size,
+        seed: int | None,
+        device: torch.device | str | None,
+        confounding_strength: float,
+        preset: str,
+    ) -> int:
+        """Run :class:`ConfoundedEnv`'s constructor for a subclass that has resolved its own
+        arguments (the shared step of every env's ``__init__``).
+
+        Returns:
+            the flat number of environments ``max(N, 1)`` (``1`` for ``batch_size=()``): how
+            many simulators a subclass builds.
+        """
+        ConfoundedEnv.__init__(
+            self,
+            horizon=horizon,
+            batch_size=batch_size,
+            seed=seed,
+            device=device,
+            confounding_strength=confounding_strength,
+            preset=preset,
+        )
+        return max(self.batch_size.numel(), 1)
 
     # ------------------------------------------------------------------ presets
     @classmethod
@@ -375,6 +412,24 @@ class ConfoundedEnv(EnvBase):
         ``values`` as in :meth:`_scm_reset`, for the next step; ``reward`` shaped
         ``(*batch_size,)`` float; ``terminated`` shaped ``(*batch_size,)`` bool (a crash).
         """
+
+    def _simulator_seeds(self, mask: torch.Tensor) -> torch.Tensor:
+        """One seed in ``[0, 2**31 - 1)`` per entry of the flat ``mask``, for the simulators
+        reset there, drawn from the SCM stream for every entry (reset or not) so the stream
+        advances alike whatever the mask."""
+        return torch.randint(0, 2**31 - 1, mask.shape, generator=self.generator, device=self.device)
+
+    def _check_running(self, finished: torch.Tensor) -> None:
+        """Refuse to step while a simulator's episode has ended (flat ``finished``) unreset.
+
+        Raises:
+            RuntimeError: naming the ended envs.
+        """
+        if finished.any():
+            raise RuntimeError(
+                f"{type(self).__name__}: envs {torch.nonzero(finished).reshape(-1).tolist()} "
+                "ended; reset them (a '_reset' mask) before stepping again"
+            )
 
     # ------------------------------------------------------------------ EnvBase
     def _set_seed(self, seed: int | None) -> None:

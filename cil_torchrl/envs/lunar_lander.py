@@ -42,7 +42,8 @@ import numpy as np
 import torch
 
 from cil_torchrl.envs import _highway_scm as scm
-from cil_torchrl.envs.common import ConfoundedEnv, Variable
+from cil_torchrl.envs import rendering
+from cil_torchrl.envs.common import ConfoundedEnv, Variable, binary
 
 if TYPE_CHECKING:
     from tensordict import TensorDictBase
@@ -71,9 +72,9 @@ NOOP, LEFT_ENGINE, MAIN_ENGINE, RIGHT_ENGINE = range(4)
 #: gymnasium's observation bounds (all within this range), used for the spec and the encoding
 OBS_BOUND = 10.0
 #: an overlay marker's side (pixels) and colours
-MARK = 14
-CALL_COLOUR = (255, 100, 0)
-LIGHT_COLOUR = (255, 200, 0)
+MARK = rendering.MARK
+CALL_COLOUR = rendering.BRAKE_COLOUR
+LIGHT_COLOUR = rendering.WARNING_COLOUR
 GUST_COLOUR = (120, 200, 255)
 
 #: preset name -> SCM arguments: ``"confounded"`` (the default: the regime where the naive
@@ -96,17 +97,9 @@ _OBSERVATION = Variable(
 )  # fmt: skip
 _VARIABLES = (
     _OBSERVATION,
-    Variable(
-        "W",
-        "discrete",
-        observed=True,
-        n=2,
-        description="comm light (lit by calls; a gust's static lights it)",
-    ),
-    Variable("R", "discrete", observed=False, n=2, description="tower's hold call (expert only)"),
-    Variable(
-        "U", "discrete", observed=False, n=2, description="gust: gymnasium's wind and turbulence on"
-    ),
+    binary("W", observed=True, description="comm light (lit by calls; a gust's static lights it)"),
+    binary("R", observed=False, description="tower's hold call (expert only)"),
+    binary("U", observed=False, description="gust: gymnasium's wind and turbulence on"),
 )
 
 
@@ -286,15 +279,7 @@ class LunarLanderEnv(ConfoundedEnv):
             float(p["turbulence_power"]),
         )
         self.gust_cost = float(p["gust_cost"])
-        super().__init__(
-            horizon=horizon,
-            batch_size=batch_size,
-            seed=seed,
-            device=device,
-            confounding_strength=confounding_strength,
-            preset=preset,
-        )
-        n = max(self.batch_size.numel(), 1)
+        n = self._init_env(horizon, batch_size, seed, device, confounding_strength, preset)
         self._sims = [
             lunar_lander.LunarLander(
                 continuous=self.continuous, enable_wind=True, wind_power=0.0, turbulence_power=0.0
@@ -308,13 +293,7 @@ class LunarLanderEnv(ConfoundedEnv):
         self._gust = scm.FogProcess(
             self.gust, self.u_prob, self.gust_persistence, n, self.generator
         )
-        zeros = torch.zeros(n, dtype=torch.int64, device=self.device)
-        self._nodes = {
-            "O": torch.zeros(n, 8, device=self.device),
-            "W": zeros,
-            "R": zeros.clone(),
-            "U": zeros.clone(),
-        }
+        self._nodes = scm.signal_nodes(n, 8, self.device)
         self._nodes["expert_action"] = self._expert()
         self._finished = torch.zeros(n, dtype=torch.bool, device=self.device)
 
@@ -353,9 +332,7 @@ class LunarLanderEnv(ConfoundedEnv):
 
     def _scm_reset(self, mask: torch.Tensor) -> dict[str, torch.Tensor]:
         mask = mask.reshape(-1)
-        seeds = torch.randint(
-            0, 2**31 - 1, mask.shape, generator=self.generator, device=self.device
-        )
+        seeds = self._simulator_seeds(mask)
         rows = torch.nonzero(mask).reshape(-1).tolist()
         if rows:
             for i in rows:
@@ -380,12 +357,7 @@ class LunarLanderEnv(ConfoundedEnv):
     def _scm_step(
         self, action: torch.Tensor
     ) -> tuple[dict[str, torch.Tensor], torch.Tensor, torch.Tensor]:
-        if self._finished.any():
-            raise RuntimeError(
-                f"{type(self).__name__}: envs "
-                f"{torch.nonzero(self._finished).reshape(-1).tolist()} ended; reset them (a "
-                "'_reset' mask) before stepping again"
-            )
+        self._check_running(self._finished)
         action = action.reshape(len(self._sims), *self.action.shape)
         gust = self._nodes["U"].bool()
         commands, blowing = action.cpu().numpy(), gust.tolist()
@@ -422,12 +394,7 @@ class LunarLanderEnv(ConfoundedEnv):
         Markov gusts the lander's drift in ``O_t`` carries some information about ``U_t`` that
         the cell ``W_t`` ignores — an approximation. Reads the env's current step.
         """
-        n = self._nodes
-        cells = {
-            "causal": torch.zeros_like(n["W"]),
-            "naive": n["W"].clone(),
-            "behaviour": 2 * n["W"] + n["U"],
-        }
+        cells = scm.signal_cells(self._nodes["W"], self._nodes["U"])
         return {k: v.reshape(self.batch_size) for k, v in cells.items()}
 
     def expert_action_given_cue(self, tensordict: TensorDictBase | None = None) -> torch.Tensor:
@@ -445,7 +412,6 @@ class LunarLanderEnv(ConfoundedEnv):
         acts on the next state: ``U_t → S_{t+1}``; it costs the main engine (``U_t → Y``) and,
         when ``confounding_strength > 0``, lights the comm light (``U_t → W_t``).
         """
-        from cil_torchrl.identify import StepTemplate
 
         edges = [
             ("S", "O", 0), ("O", "X", 0), ("R", "X", 0), ("R", "W", 0),
@@ -453,15 +419,7 @@ class LunarLanderEnv(ConfoundedEnv):
         ]  # fmt: skip
         if self.confounding_strength > 0:
             edges.append(("U", "W", 0))
-        if self.gust != "per_step":
-            edges.append(("U", "U", 1))
-        return StepTemplate(
-            variables=["U", "S", "O", "R", "W", "X"],
-            edges=edges,
-            latent=["U", "S", "R"],
-            outcome=self.outcome,
-            outcome_parents=["S", "X", "U"],
-        )
+        return scm.signal_template(edges, self.outcome, chained=self.gust != "per_step")
 
     def causal_diagram(self, horizon: int | None = None) -> CausalDiagram:
         """The time-unrolled diagram of :meth:`step_template` over ``horizon`` steps.
@@ -490,13 +448,7 @@ class LunarLanderEnv(ConfoundedEnv):
         without gymnasium's render mode, so the engines' flame particles (decoration only) are
         not drawn.
         """
-        from cil_torchrl.envs import rendering
-
-        if view not in rendering.VIEWS:
-            raise ValueError(f"unknown view {view!r}; choose one of {list(rendering.VIEWS)}")
-        n = len(self._sims)
-        if isinstance(index, bool) or not isinstance(index, int) or not 0 <= index < n:
-            raise ValueError(f"index must be an integer in [0, {n}), got {index!r}")
+        rendering.check_frame_request(view, index, len(self._sims))
         sim = self._sims[index]
         sim.render_mode = (
             "rgb_array"  # only while drawing: with a render mode gymnasium adds flame particles
@@ -506,19 +458,10 @@ class LunarLanderEnv(ConfoundedEnv):
         finally:
             sim.render_mode = None
         nodes = {k: int(self._nodes[k][index]) for k in ("W", "R", "U")}
-        row = 2.5 * MARK
-        if nodes["W"]:
-            rendering.fill_rect(frame, (1.5 * MARK, row), (MARK, MARK), LIGHT_COLOUR)
-        if nodes["R"] and view != "imitator":
-            rendering.fill_rect(frame, (3.0 * MARK, row), (MARK, MARK), CALL_COLOUR)
         if nodes["U"] and view == "truth":
-            rendering.fill_rect(frame, (6.0 * MARK, row), (3 * MARK, MARK // 2), GUST_COLOUR)
-        text = f"t={int(self._step_count.reshape(-1)[index])} W={nodes['W']}"
-        if view != "imitator":
-            text += f" R={nodes['R']}"
-        if view == "truth":
-            text += f" U={nodes['U']}"
-        return rendering.caption(frame, text)
+            rendering.fill_rect(frame, (6.0 * MARK, 2.5 * MARK), (3 * MARK, MARK // 2), GUST_COLOUR)
+        step = int(self._step_count.reshape(-1)[index])
+        return rendering.cue_marks(frame, nodes, step=step, view=view, confounder="U")
 
     def close(self, *, raise_if_closed: bool = True) -> None:
         for sim in self._sims:
