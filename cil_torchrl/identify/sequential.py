@@ -149,12 +149,15 @@ class _Problem:
         self.is_action = bytearray(graph.size)
         for a in self.actions:
             self.is_action[a] = 1
-        self.comp = self._districts()
+        #: c-component id per id of the region (latent nodes joined to their children; the
+        #: id is the component's smallest member); ids outside the region are their own
+        self.district = self._districts()
+        #: c-component id per kept node (``-1`` elsewhere)
+        self.comp = [c if kept[v] else -1 for v, c in enumerate(self.district)]
 
     def _districts(self) -> list[int]:
-        """c-component id per kept node (``-1`` elsewhere): latent nodes joined to their
-        children."""
-        h, kept = self.h, self.kept
+        """c-component id per id: latent nodes of the region joined to their children."""
+        h = self.h
         parent = list(range(h.size))
 
         def find(a: int) -> int:
@@ -171,7 +174,7 @@ class _Problem:
                     if rc < rv:
                         rv, rc = rc, rv
                     parent[rc] = rv
-        return [find(v) if kept[v] else -1 for v in range(h.size)]
+        return [find(v) for v in range(h.size)]
 
     def effective_children_all(self, starts: Iterable[int]) -> set[int]:
         """Kept nodes reached from ``starts`` (their children) through latent nodes only."""
@@ -225,16 +228,28 @@ class _Problem:
 # ============================================================================ FINDOX with HVC*
 class _FindOX:
     """FINDOX (Kumor et al. 2021, Alg. 1) with the clarified HASVALIDCONDITIONING of
-    ``docs/pi-backdoor.md`` §5.2."""
+    ``docs/pi-backdoor.md`` §5.2.
+
+    The c-components of ``H`` are found once (:attr:`_Problem.district`). A test reads its
+    c-factor from them whenever no later action of ``O^X`` lies in the tested node's component
+    (the cut (c) then changes nothing), so it costs only the Bayes-ball, which stops at the first
+    late node it reaches; otherwise the cut component is rebuilt for that test.
+    """
 
     def __init__(self, p: _Problem) -> None:
         self.p = p
         self.ox: dict[int, int] = {}
         self.last_failure: dict[int, int] = {}
-        # per c-component of H: its members not yet in O^X, ascending (popped from the end)
-        self.pending: dict[int, list[int]] = {}
+        #: per c-component of H: its kept members, ascending
+        self.members: dict[int, list[int]] = {}
         for v in p.keep:
-            self.pending.setdefault(p.comp[v], []).append(v)
+            self.members.setdefault(p.comp[v], []).append(v)
+        # per c-component of H: its members not yet in O^X, ascending (popped from the end)
+        self.pending = {c: list(m) for c, m in self.members.items()}
+        #: per c-component of H: its latest action in O^X (the cut (c) matters only before it)
+        self.latest_action: dict[int, int] = {}
+        # per c-component of H: pa(C) \ C, built on the first explanation
+        self._outer: dict[int, set[int]] | None = None
 
     def run(self) -> dict[int, int]:
         """Passes in reverse order until no key is added; ``ch⁺`` is aggregated per latent node.
@@ -244,8 +259,8 @@ class _FindOX:
         node, whether all of those are in ``O^X``, their earliest absorbing action) is then what
         each kept parent would read from its effective children.
         """
-        p, ox = self.p, self.ox
-        kept, children, is_action = p.kept, p.children, p.is_action
+        p, ox, latest = self.p, self.ox, self.latest_action
+        kept, children, is_action, comp = p.kept, p.children, p.is_action, p.comp
         order = sorted([*p.keep, *(v for v in p.hidden if v < p.h.n_nodes)], reverse=True)
         none = p.h.size  # larger than every action id
         while True:
@@ -283,9 +298,11 @@ class _FindOX:
                     continue
                 if ox.get(v) == xi:
                     continue
-                if self.valid(v, xi):
+                if self.c_factor_test(v, xi)[0]:
                     added |= v not in ox
                     ox[v] = xi
+                    if is_action[v] and v > latest.get(comp[v], -1):
+                        latest[comp[v]] = v
                 else:
                     self.last_failure[v] = xi
             if not added:
@@ -307,54 +324,67 @@ class _FindOX:
             top = lst[-1] if lst else -1
         return top > xi
 
-    def valid(self, v: int, xi: int) -> bool:
-        """HVC*(H, O^X, v, X_i); cheap exact accept when the uncut c-component has nothing late."""
-        return not self._late_pending(v, xi) or self.c_factor_test(v, xi)[0]
-
-    def c_factor_test(self, v: int, xi: int) -> tuple[bool, str]:
-        """The full HVC* test; returns ``(passed, witness)`` with an open path when it fails.
-
-        The c-component ``C`` of ``v`` (with the edges into the later actions of ``O^X`` cut)
-        is found through the latent nodes joined to their children; the c-factor keeps those
-        latent intermediates, ``C``, and the kept parents of both (``pa(C)``, without incoming
-        edges); its projection is the c-factor of ``H``, so the separation is the same.
-        """
+    def _cut_factor(self, v: int, xi: int) -> set[int]:
+        """``C`` and its latent intermediates, the edges into the later actions of ``O^X`` cut:
+        the latent nodes joined to their children, from ``v``."""
         p, ox = self.p, self.ox
-        h, kept, children_of = p.h, p.kept, p.children
-        parents_of = h.parents
-        is_action = p.is_action
-
-        def cut(u: int) -> bool:  # (c): later actions already in O^X lose their incoming edges
-            return u > xi and is_action[u] and u in ox
-
-        comp = [v]
-        in_g = {v}  # C and its latent intermediates
+        kept, children_of, parents_of, is_action = p.kept, p.children, p.h.parents, p.is_action
+        in_g = {v}
         stack = [v]
         while stack:
             u = stack.pop()
-            if kept[u]:
-                ups = [q for q in parents_of[u] if not kept[q]]
-                downs = []
-            else:
-                ups = [q for q in parents_of[u] if not kept[q]]
-                downs = children_of[u]
-            for q in ups:
-                if q not in in_g:
+            for q in parents_of[u]:
+                if not kept[q] and q not in in_g:
                     in_g.add(q)
                     stack.append(q)
-            for c in downs:
-                if c not in in_g and not (kept[c] and cut(c)):
+            if kept[u]:
+                continue
+            for c in children_of[u]:
+                # (c): later actions already in O^X lose their incoming edges
+                if c not in in_g and not (kept[c] and c > xi and is_action[c] and c in ox):
                     in_g.add(c)
                     stack.append(c)
-                    if kept[c]:
-                        comp.append(c)
-        rest = [u for u in comp if u not in ox and u != v]
-        late = {u for u in rest if u > xi}
-        if not late:
+        return in_g
+
+    def _outer_parents(self, c: int) -> set[int]:
+        """``pa(C) \\ C`` of the uncut c-component ``c``: kept parents of its nodes outside it."""
+        if self._outer is None:
+            p = self.p
+            kept, district, region, parents_of = p.kept, p.district, p.region, p.h.parents
+            self._outer = {}
+            for u in range(p.h.size):
+                if region[u]:
+                    d = district[u]
+                    for q in parents_of[u]:
+                        if kept[q] and district[q] != d:
+                            self._outer.setdefault(d, set()).add(q)
+        return self._outer.get(c, set())
+
+    def c_factor_test(self, v: int, xi: int, *, explain: bool = False) -> tuple[bool, str]:
+        """HVC*(H, O^X, v, X_i); returns ``(passed, witness)``, the witness (with ``explain``) an
+        open path when it fails.
+
+        The c-component ``C`` of ``v`` (with the edges into the later actions of ``O^X`` cut)
+        and its latent intermediates are those of ``H`` when no such action lies in it, and are
+        otherwise found by :meth:`_cut_factor`; the c-factor keeps them and the kept parents of
+        both (``pa(C)``, without incoming edges); its projection is the c-factor of ``H``, so
+        the separation is the same. The conditioning set and the late nodes are read on the fly,
+        for the nodes the Bayes-ball reaches (``C`` and ``pa(C)``).
+        """
+        if not self._late_pending(v, xi):  # exact accept: the cut C is a part of the uncut one
             return True, ""
-        in_c = set(comp)
-        outer = {q for u in in_g for q in parents_of[u] if kept[q] and q not in in_c}
-        cond = {u for u in rest if u < xi} | {q for q in outer if q < xi and q not in ox}
+        p, ox = self.p, self.ox
+        kept, children_of, parents_of = p.kept, p.children, p.h.parents
+        c = p.comp[v]
+        cut = self.latest_action.get(c, -1) > xi
+        if cut:
+            in_g: Container[int] = self._cut_factor(v, xi)
+            comp = sorted(u for u in in_g if kept[u])
+            if not any(u > xi and u not in ox and u != v for u in comp):
+                return True, ""
+        else:
+            in_g = _Component(p.district, c)
+            comp = self.members[c]
         own = v == xi  # (a): the tested action's own outgoing edges are causal, not back-door
 
         def parents(u: int) -> tuple[int, ...]:
@@ -368,11 +398,64 @@ class _FindOX:
                 return []
             return [c for c in children_of[u] if c in in_g]
 
-        hit, pred = bayes_ball([v], cond, parents, children, late)
+        hit, pred = bayes_ball(
+            [v], _Given(kept, ox, v, xi), parents, children, _Late(kept, ox, v, xi, in_g)
+        )
         if hit is None:
             return True, ""
-        path = format_trail(h, trail_to(pred, hit), children)
+        if not explain:
+            return False, ""
+        in_c = set(comp)
+        outer = (
+            {q for u in in_g for q in parents_of[u] if kept[q] and q not in in_c}
+            if cut
+            else self._outer_parents(c)
+        )
+        # (b): the earlier members and parents of C outside O^X
+        cond = {u for u in comp if u < xi and u not in ox and u != v}
+        cond |= {q for q in outer if q < xi and q not in ox}
+        path = format_trail(p.h, trail_to(pred, hit), children)
         return False, f"{path} is open given {p.fmt(cond)} in the c-factor of {p.fmt(comp)}"
+
+
+class _Component(Container[int]):
+    """Membership in one c-component of ``H`` with its latent intermediates."""
+
+    __slots__ = ("district", "c")
+
+    def __init__(self, district: list[int], c: int) -> None:
+        self.district, self.c = district, c
+
+    def __contains__(self, u: object) -> bool:
+        return self.district[u] == self.c
+
+
+class _Given(Container[int]):
+    """HVC*'s conditioning set among ``C ∪ pa(C)``: kept nodes before ``X_i`` outside
+    ``O^X ∪ {v}`` (the earlier members of ``C \\ O^X`` and, (b), of ``pa(C) \\ (C ∪ O^X)``)."""
+
+    __slots__ = ("kept", "ox", "v", "xi")
+
+    def __init__(self, kept: bytearray, ox: Container[int], v: int, xi: int) -> None:
+        self.kept, self.ox, self.v, self.xi = kept, ox, v, xi
+
+    def __contains__(self, u: object) -> bool:
+        return u < self.xi and self.kept[u] and u != self.v and u not in self.ox
+
+
+class _Late(Container[int]):
+    """HVC*'s ``T``: members of ``C`` after ``X_i`` outside ``O^X ∪ {v}`` (``C``: the kept
+    nodes of ``in_g``)."""
+
+    __slots__ = ("kept", "ox", "v", "xi", "in_g")
+
+    def __init__(
+        self, kept: bytearray, ox: Container[int], v: int, xi: int, in_g: Container[int]
+    ) -> None:
+        self.kept, self.ox, self.v, self.xi, self.in_g = kept, ox, v, xi, in_g
+
+    def __contains__(self, u: object) -> bool:
+        return u > self.xi and self.kept[u] and u != self.v and u not in self.ox and u in self.in_g
 
 
 # =================================================================== construction (Kumor et al. §3)
@@ -1282,7 +1365,7 @@ def find_sequential_pi_backdoor(
         lines = []
         for a in missing:
             xi = search.last_failure[a]
-            _, why = search.c_factor_test(a, xi)
+            _, why = search.c_factor_test(a, xi, explain=True)
             lines.append(f"{p.name(a)} cannot enter O^X: {why}")
         return ImitationResult(
             imitable=False,
