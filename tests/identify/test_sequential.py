@@ -28,6 +28,7 @@ from cil_torchrl.identify import (
     find_sequential_pi_backdoor,
     markov_boundary,
     pa_plus,
+    sequential,
     shrink_z_sets,
     temporal_order,
     unroll,
@@ -115,6 +116,46 @@ def test_checker_agrees_with_networkx_reference(seed):
         assert check_sequential_pi_backdoor(g, actions, y, z) == nx_check_sequential(
             g, actions, y, z
         )
+
+
+class _Everywhere(dict):
+    """A latest-action map that puts a later action of O^X in every c-component."""
+
+    def get(self, key, default=None):
+        return sys.maxsize
+
+
+class _RebuiltFindOX(sequential._FindOX):
+    """FINDOX that rebuilds the c-factor of every HVC* test (the generic path)."""
+
+    def __init__(self, p):
+        super().__init__(p)
+        self.latest_action = _Everywhere()
+
+
+@settings(max_examples=300, deadline=None, derandomize=True)
+@given(st.integers(0, 10**9))
+def test_findox_shared_c_components_match_rebuilt_ones(seed):
+    """HVC* reads its c-factor from the c-components found once unless the cut (c) matters:
+    the same O^X, failures and witnesses as rebuilding it for every test."""
+    rng = random.Random(seed)
+    g, actions, y = random_diagram(
+        rng,
+        n_observed=(5, 10),
+        n_latent=(0, 3),
+        n_actions=(3, 6),
+        p_bi=(0.3, 0.6),
+        max_bidirected=10,
+    )
+    p = sequential._Problem(g, actions, y)
+    fast, rebuilt = sequential._FindOX(p), _RebuiltFindOX(p)
+    ox = fast.run()
+    assert rebuilt.run() == ox and rebuilt.last_failure == fast.last_failure
+    for a in p.actions:
+        if a not in ox:
+            xi = fast.last_failure[a]
+            why = fast.c_factor_test(a, xi, explain=True)
+            assert not why[0] and why == rebuilt.c_factor_test(a, xi, explain=True)
 
 
 def test_results_do_not_depend_on_input_order():
