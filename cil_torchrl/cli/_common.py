@@ -14,6 +14,7 @@ __all__ = [
     "add_mnist_root_argument",
     "add_num_envs_argument",
     "add_simulator_arguments",
+    "comma_values",
 ]
 
 #: highway brake light help where the default is the preset's
@@ -27,6 +28,31 @@ BRAKE_LIGHT_HELP = (
 
 def _same(value: Any) -> Any:
     return value
+
+
+def comma_values(text: str, kind: Callable[[str], Any], invalid: str, empty: str) -> list[Any]:
+    """The comma-separated items of ``text`` read by ``kind``, blank items skipped.
+
+    Args:
+        text: the option's value.
+        kind: reads one item (``int``, ``float``, ``str``, ...).
+        invalid: the error when ``kind`` refuses an item.
+        empty: the error when no item is left.
+
+    Raises:
+        argparse.ArgumentTypeError: with ``invalid`` or ``empty``.
+
+    Examples:
+        >>> comma_values("4, 7,", int, "not integers", "no integers")
+        [4, 7]
+    """
+    try:
+        values = [kind(v.strip()) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(invalid) from None
+    if not values:
+        raise argparse.ArgumentTypeError(empty)
+    return values
 
 
 def add_command(

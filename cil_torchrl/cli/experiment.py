@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import os
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -13,6 +14,7 @@ from cil_torchrl.cli._common import (
     add_mnist_root_argument,
     add_num_envs_argument,
     add_simulator_arguments,
+    comma_values,
 )
 
 if TYPE_CHECKING:
@@ -61,23 +63,21 @@ def parse_seeds(text: str) -> tuple[int, ...]:
         >>> parse_seeds("3"), parse_seeds("4,7"), parse_seeds("0,")
         ((0, 1, 2), (4, 7), (0,))
     """
-    try:
-        if "," in text:
-            seeds = tuple(int(s) for s in text.split(",") if s.strip())
-        else:
+    invalid = f"--seeds takes a count (3) or a comma list (0,4,7), got {text!r}"
+    if "," in text:
+        empty = f"--seeds needs at least one seed, got {text!r}"
+        seeds = tuple(comma_values(text, int, invalid, empty))
+    else:
+        try:
             count = int(text)
-            if count < 1:
-                raise argparse.ArgumentTypeError(
-                    f"--seeds {text}: a single number is a count of seeds (3 means 0,1,2) and "
-                    "must be >= 1; for seed 0 alone write --seeds 0,"
-                )
-            seeds = tuple(range(count))
-    except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"--seeds takes a count (3) or a comma list (0,4,7), got {text!r}"
-        ) from None
-    if not seeds:
-        raise argparse.ArgumentTypeError(f"--seeds needs at least one seed, got {text!r}")
+        except ValueError:
+            raise argparse.ArgumentTypeError(invalid) from None
+        if count < 1:
+            raise argparse.ArgumentTypeError(
+                f"--seeds {text}: a single number is a count of seeds (3 means 0,1,2) and "
+                "must be >= 1; for seed 0 alone write --seeds 0,"
+            )
+        seeds = tuple(range(count))
     if any(s < 0 for s in seeds):
         raise argparse.ArgumentTypeError(f"--seeds: seeds must be non-negative, got {text!r}")
     return seeds
@@ -221,29 +221,18 @@ def add_cell_options(parser: argparse.ArgumentParser, *, defaults: bool = True) 
     def default(value: Any) -> Any:
         return value if defaults else argparse.SUPPRESS
 
-    parser.add_argument(
-        "--horizon",
-        type=int,
-        default=default(None),
-        help="decisions per episode (default: the env's, 100 for highway)",
-    )
-    parser.add_argument(
-        "--episodes",
-        type=int,
-        default=default(200),
-        help="expert episodes per training seed (default: 200)",
-    )
-    parser.add_argument(
-        "--eval-episodes",
-        type=int,
-        default=default(200),
-        help="evaluation episodes per method and seed (default: 200)",
-    )
-    parser.add_argument(
+    def typed(flag: str, kind: Callable[[str], Any], value: Any, text: str) -> None:
+        """``flag`` read by ``kind``, with the cell default ``value`` (suppressed by a sweep)."""
+        parser.add_argument(flag, type=kind, default=default(value), help=text)
+
+    typed("--horizon", int, None, "decisions per episode (default: the env's, 100 for highway)")
+    typed("--episodes", int, 200, "expert episodes per training seed (default: 200)")
+    typed("--eval-episodes", int, 200, "evaluation episodes per method and seed (default: 200)")
+    typed(
         "--seeds",
-        type=parse_seeds,
-        default=default(None),
-        help="training seeds: a count or a comma list (default: ExperimentConfig's, 5 seeds)",
+        parse_seeds,
+        None,
+        "training seeds: a count or a comma list (default: ExperimentConfig's, 5 seeds)",
     )
     add_simulator_arguments(parser, default=default)
     parser.add_argument(
@@ -252,29 +241,17 @@ def add_cell_options(parser: argparse.ArgumentParser, *, defaults: bool = True) 
         help="comma list of causal-bc, naive-bc, causal-gan, naive-gan, causal-gail, gail, "
         "ppo-reward (default: causal-bc,naive-bc; the GANs for single-step-highway)",
     )
-    parser.add_argument(
+    typed(
         "--frames",
-        type=int,
-        default=default(None),
-        help="env frames for the on-policy baselines gail, causal-gail, ppo-reward (default: "
-        "20000)",
+        int,
+        None,
+        "env frames for the on-policy baselines gail, causal-gail, ppo-reward (default: 20000)",
     )
     add_num_envs_argument(parser, default)
-    parser.add_argument(
-        "--epochs",
-        type=int,
-        default=default(100),
-        help="max BC epochs, early stopping on validation (default: 100)",
-    )
-    parser.add_argument(
-        "--batch-size", type=int, default=default(256), help="BC minibatch size (default: 256)"
-    )
-    parser.add_argument(
-        "--lr", type=float, default=default(1e-3), help="learning rate (default: 1e-3)"
-    )
-    parser.add_argument(
-        "--hidden", type=_int_list, default=default((128, 128)), help="hidden widths, e.g. 128,128"
-    )
+    typed("--epochs", int, 100, "max BC epochs, early stopping on validation (default: 100)")
+    typed("--batch-size", int, 256, "BC minibatch size (default: 256)")
+    typed("--lr", float, 1e-3, "learning rate (default: 1e-3)")
+    typed("--hidden", _int_list, (128, 128), "hidden widths, e.g. 128,128")
     parser.add_argument(
         "--view",
         choices=("minimal", "identified"),
@@ -282,11 +259,11 @@ def add_cell_options(parser: argparse.ArgumentParser, *, defaults: bool = True) 
         help="the causal learner's sets: minimal valid ones (default) or the identification "
         "result's own",
     )
-    parser.add_argument(
+    typed(
         "--window",
-        type=int,
-        default=default(None),
-        help="keep only the last K steps of each set (refused unless still a valid π-backdoor; "
+        int,
+        None,
+        "keep only the last K steps of each set (refused unless still a valid π-backdoor; "
         "default: exact, over the shortest window holding the minimal sets); the naive "
         "learner gets the same",
     )
@@ -305,11 +282,11 @@ def add_cell_options(parser: argparse.ArgumentParser, *, defaults: bool = True) 
         "'lstm', or 'transformer': causal attention over the episode so far) reading each step's "
         f"own slots once, for exact histories of any length (default: {ExperimentConfig.imitator})",
     )
-    parser.add_argument(
+    typed(
         "--sequence-batch-size",
-        type=int,
-        default=default(ExperimentConfig.sequence_batch_size),
-        help="episodes per minibatch of a sequence imitator (default: "
+        int,
+        ExperimentConfig.sequence_batch_size,
+        "episodes per minibatch of a sequence imitator (default: "
         f"{ExperimentConfig.sequence_batch_size})",
     )
     parser.add_argument(

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from cil_torchrl.cli._common import add_command
+from cil_torchrl.cli._common import add_command, comma_values
 from cil_torchrl.cli.experiment import FOG_MODES, add_cell_options, cell_settings
 
 __all__ = ["add_parser", "run"]
@@ -32,15 +32,12 @@ _AXIS_TYPES = {"envs": str, "presets": str, "strengths": float, "fogs": str, "ho
 
 def _comma_list(kind):
     def parse(text: str):
-        try:
-            values = [kind(v.strip()) for v in text.split(",") if v.strip()]
-        except ValueError:
-            raise argparse.ArgumentTypeError(
-                f"expected a comma list of {kind.__name__} values, got {text!r}"
-            ) from None
-        if not values:
-            raise argparse.ArgumentTypeError(f"expected at least one value, got {text!r}")
-        return values
+        return comma_values(
+            text,
+            kind,
+            f"expected a comma list of {kind.__name__} values, got {text!r}",
+            f"expected at least one value, got {text!r}",
+        )
 
     return parse
 
