@@ -121,6 +121,23 @@ def _bar_offsets(n_groups: int) -> tuple[np.ndarray, float]:
     return (np.arange(n_groups) - (n_groups - 1) / 2) * width, width
 
 
+def _tick_labels(
+    given: Sequence[str] | None,
+    n: int,
+    mismatch: str = "action_names has {got} names for {n} actions",
+) -> list[str]:
+    """``given`` as ``n`` tick labels (default ``"0".."n-1"``).
+
+    Raises:
+        ValueError: ``mismatch`` (a template of ``{got}`` and ``{n}``) when ``given`` has
+            another length.
+    """
+    labels = list(given) if given is not None else [str(i) for i in range(n)]
+    if len(labels) != n:
+        raise ValueError(mismatch.format(got=len(labels), n=n))
+    return labels
+
+
 @matplotlib.rc_context(_STYLE)
 def plot_returns(
     stats: Mapping[str, Mapping[str, Any]],
@@ -207,9 +224,7 @@ def plot_confusion_matrices(
         raise ValueError(
             f"all confusion matrices must be {n} x {n}, got {[a.shape for a in arrays]}"
         )
-    labels = list(action_names) if action_names is not None else [str(i) for i in range(n)]
-    if len(labels) != n:
-        raise ValueError(f"action_names has {len(labels)} names for {n} actions")
+    labels = _tick_labels(action_names, n)
     vmax = 1.0 if normalized else max(float(np.nanmax(a)) for a in arrays) or 1.0
     fig, axes = _figure(len(names), width=max(3.6, 0.7 * n + 1.4), height=max(3.4, 0.7 * n + 1.2))
     for ax, name, array in zip(axes, names, arrays, strict=True):
@@ -267,9 +282,7 @@ def plot_action_variation(
         raise ValueError(
             f"every variation must be a list of {n} values, got sizes {[r.size for r in rows]}"
         )
-    labels = list(action_names) if action_names is not None else [str(i) for i in range(n)]
-    if len(labels) != n:
-        raise ValueError(f"action_names has {len(labels)} names for {n} actions")
+    labels = _tick_labels(action_names, n)
     offsets, width = _bar_offsets(len(names))
     fig, (ax,) = _figure(width=max(4.5, 0.9 * n * max(1, len(names) / 2) + 1.5))
     for offset, name, row, color in zip(offsets, names, rows, _colors(names), strict=True):
@@ -318,9 +331,7 @@ def plot_histograms(
     k = rows[0].size
     if any(r.ndim != 1 or r.size != k for r in rows):
         raise ValueError(f"every histogram must have {k} bins, got {[r.size for r in rows]}")
-    labels = list(bin_labels) if bin_labels is not None else [str(i) for i in range(k)]
-    if len(labels) != k:
-        raise ValueError(f"bin_labels has {len(labels)} labels for {k} bins")
+    labels = _tick_labels(bin_labels, k, "bin_labels has {got} labels for {n} bins")
     measure = l1_distance if distance == "l1" else total_variation
     offsets, width = _bar_offsets(len(names))
     fig, (ax,) = _figure(width=max(4.5, 0.8 * k * max(1, len(names) / 2) + 1.5))
