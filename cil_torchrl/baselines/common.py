@@ -210,11 +210,10 @@ def make_critic(env: EnvBase, *, hidden: int = 64, depth: int = 2) -> TensorDict
     """The state-value network V(view_t) (``"state_value"``) the PPO baselines train.
 
     Examples:
-        >>> from torchrl.envs import TransformedEnv
         >>> from cil_torchrl.envs import HighwayEnv
         >>> from cil_torchrl.transforms import AdjustmentSetTransform
-        >>> base = HighwayEnv(horizon=4, batch_size=[2], backend="torch", seed=0)
-        >>> env = TransformedEnv(base, AdjustmentSetTransform.naive(base))
+        >>> env = HighwayEnv(horizon=4, batch_size=[2], backend="torch", seed=0)
+        >>> env = env.append_transform(AdjustmentSetTransform.naive(env))  # a TransformedEnv
         >>> from cil_torchrl.baselines import make_critic
         >>> make_critic(env)(env.reset())["state_value"].shape
         torch.Size([2, 1])

@@ -227,16 +227,10 @@ def gan_action_probs(
         >>> from tensordict import TensorDict
         >>> from cil_torchrl.variables import Variable
         >>> actor = make_gan_actor(4, Variable("X", "discrete", observed=True, n=3))
-        >>> td = TensorDict(
-        ...     {
-        ...         "observation": torch.zeros(5, 4),
-        ...         "observation_mask": torch.ones(5, 4, dtype=torch.bool),
-        ...     },
-        ...     [5],
-        ... )
-        >>> probs = gan_action_probs(actor, td)
-        >>> probs.shape, bool(torch.allclose(probs.sum(-1), torch.ones(5)))
-        (torch.Size([5, 3]), True)
+        >>> view = TensorDict(observation=torch.zeros(4), observation_mask=torch.ones(4).bool())
+        >>> probs = gan_action_probs(actor, view)  # one view (no batch): P(x | view), [3]
+        >>> probs.shape, bool(torch.isclose(probs.sum(), torch.tensor(1.0)))
+        (torch.Size([3]), True)
     """
     if isinstance(samples, bool) or not isinstance(samples, int) or samples < 1:
         raise ValueError(f"samples must be an integer >= 1, got {samples!r}")
