@@ -317,8 +317,8 @@ def make_sequence_actor(
 
     Args:
         observation_size: ``F_step`` of the :class:`~cil_torchrl.transforms.StepSlotTransform`.
-        action: the env's action variable (discrete: categorical; continuous: Gaussian).
-        horizon: decisions per episode.
+        action, horizon: as in :func:`~cil_torchrl.policies.make_bc_actor` (the action
+            variable; decisions per episode).
         cell: ``"gru"`` (:class:`~torchrl.modules.GRUModule`), ``"lstm"``
             (:class:`~torchrl.modules.LSTMModule`) or ``"transformer"``
             (:class:`CausalTransformerModule`).
