@@ -248,6 +248,13 @@ def add_cell_options(parser: argparse.ArgumentParser, *, defaults: bool = True) 
         "env frames for the on-policy baselines gail, causal-gail, ppo-reward (default: 20000)",
     )
     add_num_envs_argument(parser, default)
+    typed(
+        "--workers",
+        int,
+        1,
+        "processes collecting the seeds' expert data side by side (default: 1); worth it on the "
+        "slow highway-env backend; the data and results are the same for any number",
+    )
     typed("--epochs", int, 100, "max BC epochs, early stopping on validation (default: 100)")
     typed("--batch-size", int, 256, "BC minibatch size (default: 256)")
     typed("--lr", float, 1e-3, "learning rate (default: 1e-3)")
@@ -327,6 +334,7 @@ _CELL_OPTIONS = (
     "methods",
     "frames",
     "num_envs",
+    "workers",
     "epochs",
     "batch_size",
     "lr",

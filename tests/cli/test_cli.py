@@ -354,3 +354,13 @@ def test_python_dash_m_runs_the_cli():
         check=False,
     )
     assert done.returncode == 0 and done.stdout.startswith("cil-torchrl ")
+
+
+def test_workers_option_reaches_the_config(tmp_path, capsys):
+    args = build_parser().parse_args(["experiment", "highway", "--workers", "3"])
+    assert args.workers == 3
+    assert build_parser().parse_args(["experiment", "highway"]).workers == 1
+    code = main(["experiment", "highway", "--workers", "0", "--out", str(tmp_path / "x")])
+    assert code == 2
+    assert "workers must be an integer >= 1" in capsys.readouterr().err
+    assert not (tmp_path / "x").exists()
