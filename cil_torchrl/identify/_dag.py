@@ -29,6 +29,7 @@ __all__ = [
     "bayes_ball",
     "trail_to",
     "format_trail",
+    "format_set",
     "districts",
     "project",
     "minimal_separator",
@@ -349,6 +350,28 @@ def format_trail(dag: Dag, path: Sequence[int], children: Neighbours | None = No
         out.append(f"{arrow} {dag.names[v]}")
         i += 1
     return " ".join(out)
+
+
+#: sets with more members than this are written as their first and last few members
+SET_SHOWN = 12
+#: members written at each end of a long set
+_SET_ENDS = 4
+
+
+def format_set(names: Sequence[str], noun: str = "nodes") -> str:
+    """Renders ``names`` (already ordered) as ``"{A, B}"``; one with more than :data:`SET_SHOWN`
+    members as its first and last few, ``…`` and its size, so that a reason stays readable.
+
+    Examples:
+        >>> format_set(["A", "B"])
+        '{A, B}'
+        >>> format_set([f"V{i}" for i in range(20)], "actions")
+        '{V0, V1, V2, V3, …, V16, V17, V18, V19} (20 actions)'
+    """
+    if len(names) <= SET_SHOWN:
+        return "{" + ", ".join(names) + "}"
+    shown = [*names[:_SET_ENDS], "…", *names[-_SET_ENDS:]]
+    return "{" + ", ".join(shown) + "}" + f" ({len(names)} {noun})"
 
 
 def districts(dag: Dag) -> list[int]:

@@ -48,6 +48,7 @@ from cil_torchrl.identify._dag import (
     Dag,
     ancestors_mask,
     bayes_ball,
+    format_set,
     format_trail,
     project,
     prune_separator,
@@ -210,7 +211,7 @@ class _Problem:
         return frozenset(self.h.names[i] for i in ids)
 
     def fmt(self, ids: Iterable[int]) -> str:
-        return "{" + ", ".join(self.h.names[i] for i in sorted(ids)) + "}"
+        return format_set([self.h.names[i] for i in sorted(ids)])
 
     def ids(self, nodes: Iterable[str], what: str) -> list[int]:
         """Ids of nodes named by the caller; they must be observed ancestors of the outcome."""
@@ -805,7 +806,7 @@ class _Checker:
             return ""
         path, children = found
         names = self.dag.names
-        given = "{" + ", ".join(names[v] for v in sorted(cond)) + "}"
+        given = format_set([names[v] for v in sorted(cond)])
         later = " and the later actions fed their own sets" if i + 1 < len(self.actions) else ""
         return (
             f"{names[self.actions[i]]}: {format_trail(self.dag, path, children)} is open given "
@@ -1278,6 +1279,10 @@ def _prefix_sets(p: _Problem, c: _Construction) -> PrefixZSets:
 
 
 # ============================================================================ the search
+#: a non-imitable result explains its first failing actions (one Bayes-ball each), lists the rest
+_EXPLAINED = 8
+
+
 def find_sequential_pi_backdoor(
     diagram: CausalDiagram,
     actions: str | Iterable[str],
@@ -1298,7 +1303,8 @@ def find_sequential_pi_backdoor(
         An :class:`ImitationResult`. ``z_sets`` is a :class:`PrefixZSets` (linear memory)
         unless ``shrink``; ``ox``, ``markov_boundary`` and ``boundary_actions`` hold the
         intermediate sets; when not imitable, ``failed_actions`` lists the actions outside
-        ``O^X`` and ``reason`` gives, for each, a path its test could not block.
+        ``O^X`` and ``reason`` gives, for each of the first eight, a path its test could not
+        block (a set of more than 12 nodes is written as its first and last four and its size).
 
     Raises:
         ValueError: malformed input (see :func:`check_sequential_pi_backdoor`).
@@ -1331,10 +1337,16 @@ def find_sequential_pi_backdoor(
     missing = [a for a in p.actions if a not in ox]
     if missing:
         lines = []
-        for a in missing:
+        for a in missing[:_EXPLAINED]:
             xi = search.last_failure[a]
             _, why = search.c_factor_test(a, xi, explain=True)
             lines.append(f"{p.name(a)} cannot enter O^X: {why}")
+        rest = [p.name(a) for a in missing[_EXPLAINED:]]
+        if rest:
+            lines.append(
+                f"and {len(rest)} more cannot enter O^X either (see failed_actions): "
+                + format_set(rest, "actions")
+            )
         return ImitationResult(
             imitable=False,
             z_sets={},
