@@ -505,12 +505,25 @@ class _Rewiring:
     :meth:`from_prefix` (prefixes ``base[:cuts[r]]`` of one list, never materialised).
     """
 
-    __slots__ = ("actions", "offset", "sets", "where", "cuts", "own", "up", "down", "chain", "fed")
+    __slots__ = (
+        "actions",
+        "offset",
+        "sets",
+        "base",
+        "where",
+        "cuts",
+        "own",
+        "up",
+        "down",
+        "chain",
+        "fed",
+    )
 
     def __init__(self, actions: list[int], offset: int) -> None:
         self.actions, self.offset = actions, offset
         self.sets: list[set[int]] | None = None  # explicit sets, or:
-        self.where: dict[int, int] = {}  # prefix sets: position in base,
+        self.base: list[int] = []  # prefix sets: the ordered list,
+        self.where: dict[int, int] = {}  # the position in it,
         self.cuts: list[int] = []  # and the prefix length per rank
         self.own: list[tuple[int, ...]] = [() for _ in actions]  # nodes feeding each wire
         self.up: list[tuple[int, ...]] = [() for _ in actions]  # parents of each wire
@@ -532,6 +545,7 @@ class _Rewiring:
         cls, actions: list[int], offset: int, base: list[int], cuts: list[int]
     ) -> _Rewiring:
         w = cls(actions, offset)
+        w.base = list(base)
         w.where = {v: k for k, v in enumerate(base)}
         w.cuts = list(cuts)
         prev = 0
@@ -814,10 +828,121 @@ class _Checker:
         )
 
     def first_failure(self, z: _Rewiring) -> int | None:
-        """Rank of the first action whose test fails, or ``None``."""
+        """Rank of the first action whose test fails, or ``None`` (prefix sets: :meth:`_grown`)."""
+        if z.sets is None:
+            return self._grown(z)
         for i in range(len(self.actions)):
             if not self.holds(i, z.member(i), z):
                 return i
+        return None
+
+    def _grown(self, z: _Rewiring) -> int | None:
+        """:meth:`first_failure` for prefix sets: one Bayes-ball grown from action to action.
+
+        The ball of :meth:`_ball` is a search over states (node, arrived from a child or not)
+        whose moves depend on ``i``. ``seen`` holds a set of states closed under the moves of
+        ``G'_i`` (cond ``Z_i``) that contains ``X_i``'s start and no outcome node: then
+        ``X_i ⊥ Y | Z_i`` there, and action ``i`` holds. From ``i - 1`` to ``i`` the moves change
+        only at ``X_{i-1}`` and ``X_i``, at the nodes entering or leaving the set, at the
+        children of ``X_{i-1}`` (``X_{i-1}`` is no longer cut, a move up into it appears) and at
+        the parents of ``X_i`` (a move down into it appears); the other moves lost are dropped
+        safely. So the states kept stay closed once those nodes are re-expanded and the new
+        moves followed: the step costs those nodes' degrees and the states first seen, and all
+        steps together are linear in the graph when the cuts grow. The kept states may include
+        some no longer reachable; when the outcome is reached the action's ball is re-run from
+        empty, which is then exactly :meth:`holds`, so the verdict is that of the per-action
+        loop, and the first failure the same.
+        """
+        rank, last_kid, wires = self.rank, self.last_action_kid, self.wires
+        plain, action_kids = self.plain_kids, self.action_kids
+        dag_parents, dag_children = self.dag.parents, self.dag.children
+        up, down, chain, fed = z.up, z.down, z.chain, z.fed.get
+        targets, actions, base, cuts, where = self.targets, self.actions, z.base, z.cuts, z.where
+        seen = bytearray(2 * (wires + len(actions)))
+        added: list[int] = []  # the states in seen, to clear them
+        stack: list[int] = []
+
+        def visit(s: int) -> bool:
+            """Adds state ``s``; ``True`` if it is at an outcome node (the ball stops)."""
+            if seen[s]:
+                return False
+            if s >> 1 in targets:
+                return True
+            seen[s] = 1
+            added.append(s)
+            stack.append(s)
+            return False
+
+        def run(i: int, cut: int) -> bool:
+            """Expands the stacked states with the moves of ``G'_i``; ``True``: outcome reached."""
+            x = actions[i]
+            while stack:
+                state = stack.pop()
+                v = state >> 1
+                ups = downs = extra = ()
+                if v >= wires:
+                    r = v - wires
+                    if state & 1:
+                        ups = up[r]
+                    else:
+                        downs = down[r] if r > i else chain[r]
+                elif where.get(v, cut) < cut:  # in Z_i
+                    if state & 1:
+                        continue
+                    r = rank[v]
+                    ups = (wires + r,) if r > i else dag_parents[v]
+                else:
+                    if state & 1:
+                        r = rank[v]
+                        ups = (wires + r,) if r > i else dag_parents[v]
+                    if v != x:
+                        if last_kid[v] > i:
+                            downs = [*plain[v], *(c for c in action_kids[v] if rank[c] <= i)]
+                        else:
+                            downs = dag_children[v]
+                        extra = fed(v) or ()
+                for q in ups:
+                    if q != x and visit(2 * q + 1):
+                        return True
+                for c in (*downs, *extra) if extra else downs:
+                    if visit(2 * c):
+                        return True
+            return False
+
+        def reset() -> None:
+            for s in added:
+                seen[s] = 0
+            added.clear()
+            stack.clear()
+
+        for i, x in enumerate(actions):
+            cut = cuts[i]
+            if i:
+                prev, prev_cut = actions[i - 1], cuts[i - 1]
+                lo, hi = sorted((prev_cut, cut))
+                for v in (prev, x, *base[lo:hi]):  # moves changed: expand the kept states again
+                    for s in (2 * v, 2 * v + 1):
+                        if seen[s]:
+                            stack.append(s)
+                # a move up from a child of X_{i-1} into it (children with their own parents)
+                for c in (*(c for c in dag_children[prev] if rank[c] <= i), *(fed(prev) or ())):
+                    moving_up = 2 * c + int(c >= wires or where.get(c, cut) >= cut)
+                    if seen[moving_up]:
+                        visit(2 * prev + 1)  # an action: never an outcome node
+                        break
+                # a move down from an unconditioned parent of X_i into it
+                for q in dag_parents[x]:
+                    if where.get(q, cut) >= cut and (seen[2 * q] or seen[2 * q + 1]):
+                        visit(2 * x)  # an action: not an outcome node
+                        break
+            visit(2 * x + 1)
+            if not run(i, cut):
+                continue
+            reset()  # the kept states may reach further than the ball of X_i: run it alone
+            visit(2 * x + 1)
+            if run(i, cut) and self._reaches_outcome(i, z):
+                return i
+            reset()
         return None
 
 

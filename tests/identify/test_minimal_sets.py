@@ -16,6 +16,7 @@ from cil_torchrl.identify import (
     find_sequential_pi_backdoor,
     shrink_z_sets,
 )
+from cil_torchrl.identify._inputs import resolve_problem
 from tests.identify._oracle import (
     BinaryScm,
     admissible,
@@ -75,6 +76,40 @@ def test_check_z_sets_matches_networkx_action_by_action(seed):
                 check.reason.startswith(f"{failing[0]}: {failing[0]} ")
                 and "is open given" in check.reason
             )
+
+
+def _first_failure_of_prefix(g, actions, y, base, cuts):
+    """The grown check's first failing action on the sets ``base[:cuts[r]]``."""
+    act, ys = resolve_problem(g, actions, y)
+    checker = sequential._Checker(g._dag, act, set(ys))
+    failure = checker.first_failure(checker.prefix(sorted(g.ids(base)), cuts))
+    return None if failure is None else g.nodes[act[failure]]
+
+
+@settings(max_examples=300, deadline=None, derandomize=True)
+@given(st.integers(0, 10**9))
+def test_grown_check_of_prefix_sets_matches_networkx(seed):
+    """One ball grown across the actions gives the first failure of the per-action tests, for
+    prefix sets valid or not: cuts growing, random, or reset to empty for some actions."""
+    rng = random.Random(seed)
+    g, actions, y = random_diagram(rng)
+    actions = sorted(actions, key=g.index)
+    observed = [v for v in g.order if v not in g.latent and v != y]
+    r = find_sequential_pi_backdoor(g, actions, y)
+    trials = [list(r.z_sets.base)] if r.imitable else []
+    trials += [[v for v in observed if rng.random() < p] for p in (0.3, 0.6, 0.9)]
+    for base in trials:
+        reach = [sum(g.index(v) < g.index(a) for v in base) for a in actions]
+        for cuts in (
+            reach,
+            [rng.randint(0, c) for c in reach],
+            [c if rng.random() < 0.7 else 0 for c in reach],
+        ):
+            z = {a: set(base[:c]) for a, c in zip(actions, cuts, strict=True)}
+            expected = nx_sequential_holds(g, actions, y, z)
+            failing = [a for a in actions if not expected[a]]
+            got = _first_failure_of_prefix(g, actions, y, base, cuts)
+            assert got == (failing[0] if failing else None), (seed, base, cuts)
 
 
 def test_check_z_sets_names_inadmissible_nodes():
