@@ -17,8 +17,8 @@
 
 Every time is the best of several rounds (the machine is shared; the load average at the start
 and end of the run is recorded). Writes ``benchmarks/results/identify.json`` and prints a table.
-Run: ``python benchmarks/bench_identify.py [--quick]`` (``--quick``: T <= 1000, racetrack <= 200,
-the other envs T <= 300).
+Run: ``python benchmarks/bench_identify.py [--quick] [--out PATH]`` (``--quick``: T <= 1000,
+racetrack <= 200, the other envs T <= 300; ``--out``: where the JSON goes, e.g. a scratch file).
 """
 
 from __future__ import annotations
@@ -174,6 +174,12 @@ def main() -> None:
         action="store_true",
         help="highway T <= 1000, racetrack T <= 200, fewer single-step cases",
     )
+    parser.add_argument(
+        "--out",
+        type=Path,
+        default=RESULTS,
+        help=f"the JSON written (default: {RESULTS.relative_to(RESULTS.parents[2])})",
+    )
     args = parser.parse_args()
     load_start = os.getloadavg()
     plan = [("highway", t) for t in ([10, 100, 300, 1000] + ([] if args.quick else [3000, 10000]))]
@@ -230,8 +236,8 @@ def main() -> None:
         "targets_met": targets,
         "targets_met_by_cpu_time": targets_cpu,
     }
-    RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    RESULTS.write_text(json.dumps(doc, indent=2) + "\n")
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(doc, indent=2) + "\n")
 
     print(
         f"{'diagram':24s} {'T':>6s} {'nodes':>7s} {'diagram':>9s} {'solve':>9s} {'shrink':>9s} "
@@ -258,7 +264,7 @@ def main() -> None:
         )
     for name, ok in targets.items():
         print(f"{'PASS' if ok else 'FAIL'}  {name} (wall; by CPU time: {targets_cpu[name]})")
-    print(f"wrote {RESULTS}")
+    print(f"wrote {args.out}")
 
 
 if __name__ == "__main__":
