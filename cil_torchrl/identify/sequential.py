@@ -24,12 +24,23 @@ aggregated per latent node); each HVC* first answers from the uncut c-component 
 ``O(1)`` (no node of it after ``X_i`` is outside ``O^X``) and otherwise runs one Bayes-ball on
 the c-factor, ``O(N)``; FINDOX makes at most ``n + 1`` passes (in practice 2-3); the
 construction ``O(N)``. The sets ``Z_i`` are prefixes of one ordered list, kept as such
-(:class:`PrefixZSets`), so memory stays linear in the horizon.
+(:class:`PrefixZSets`), so memory stays linear in the horizon. A non-imitable result explains
+only its first eight failing actions (one Bayes-ball on the c-factor each, ``O(N)``) and lists
+the others, a set of more than 12 nodes abbreviated, so its reason has a bounded length.
 
 The Def. 2.3 tests (the safety net, :func:`check_z_sets`, SHRINK) run on the full diagram with
 the edges ``Z_j -> X_j`` of the later actions bundled through one directed wire per action
 (:class:`_Rewiring`); nested sets (histories that grow) share their wires, so a test costs
-``O(N + |∪ Z_j|)`` rather than ``O(N + Σ |Z_j|)``, which is quadratic in the horizon.
+``O(N + |∪ Z_j|)`` rather than ``O(N + Σ |Z_j|)``, which is quadratic in the horizon. A test
+is one Bayes-ball, which may visit the whole history (a latent chain into the actions, an
+episode-long confounder), so testing explicit sets action by action (:func:`check_z_sets`,
+:func:`check_sequential_pi_backdoor`) costs ``O(n N)``. Prefix sets (the safety net, and
+:func:`shrink_z_sets` given a :class:`PrefixZSets`) are verified by one ball grown from action
+to action (:meth:`_Checker._grown`): a step re-expands only the states of the nodes whose moves
+change (the two actions, the nodes entering the set, the children of the earlier action and the
+parents of the later), so all actions together cost ``O(N + Σ_i deg(X_i))`` when no step has to
+re-run its ball from empty (one test each time the kept states reach the outcome; none does on
+the envs' diagrams). SHRINK costs one test per covariate tried.
 
 References:
     * D. Kumor, J. Zhang and E. Bareinboim. "Sequential Causal Imitation Learning with Unobserved
