@@ -303,6 +303,25 @@ def test_not_imitable_reason_names_actions_and_paths():
     assert r.z_sets == {} and r.verify()
 
 
+def test_long_not_imitable_reason_is_bounded():
+    """highway-mdp: every action fails; the first eight are explained, long sets abbreviated."""
+    from cil_torchrl.envs import make_env
+
+    env = make_env("highway-mdp", horizon=40, backend="torch")
+    g, actions, y = env.causal_diagram(), env.action_nodes(), env.outcome_node()
+    r = find_sequential_pi_backdoor(g, actions, y)
+    assert not r and r.failed_actions == tuple(actions)
+    assert r.reason.count("cannot enter O^X: ") == 8 and len(r.reason) < 2000
+    assert "X0 cannot enter O^X: X0 <- I0 <- S0 -> Y0 -> Y40 is open given {D0, L0, A0, B0} " in (
+        r.reason
+    )
+    assert "is open given {D0, L0, A0, B0, …, D2, L2, A2, B2} (14 nodes)" in r.reason
+    assert r.reason.endswith(
+        "; and 32 more cannot enter O^X either (see failed_actions): "
+        "{X8, X9, X10, X11, …, X36, X37, X38, X39} (32 actions)"
+    )
+
+
 def test_input_errors():
     g = fig2c()
     for call, message in [
