@@ -100,6 +100,12 @@ def main() -> None:
         default=None,
         help="expert and evaluation episodes per seed (default: the scale's)",
     )
+    parser.add_argument(
+        "--workers",
+        type=int,
+        default=1,
+        help="processes collecting the expert data side by side (same data for any number)",
+    )
     args = parser.parse_args()
     names = [s for s in args.settings.split(",") if s]
     unknown = sorted(set(names) - set(SETTINGS))
@@ -135,6 +141,7 @@ def main() -> None:
             env_kwargs=env_kwargs,
             logger="none",
             out=out,
+            workers=args.workers,
             progress=args.progress,
         )
         results, seconds = run_fresh(config)
