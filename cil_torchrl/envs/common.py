@@ -221,7 +221,13 @@ class ConfoundedEnv(EnvBase):
         self.preset = preset
         self.generator = torch.Generator(device=self.device)
         self._make_specs()
+        self._action_shape = self.action_spec.shape  # the spec's lookup costs more than a check
+        self._node_names = frozenset(v.name for v in self.variables)
+        self._observed_names = tuple(v.name for v in self.variables if v.observed)
+        self._latent_names = tuple(v.name for v in self.variables if not v.observed)
         self._step_count = torch.zeros((*self.batch_size, 1), dtype=torch.int64, device=self.device)
+        # the largest step count (every env steps at once): most steps need no horizon check
+        self._oldest = 0
         if seed is None:
             seed = int(torch.randint(0, 2**62, (), dtype=torch.int64).item())
         self.set_seed(seed)
@@ -437,23 +443,49 @@ class ConfoundedEnv(EnvBase):
             seed = int(torch.randint(0, 2**62, (), dtype=torch.int64).item())
         self.generator.manual_seed(int(seed))
 
-    def _pack(self, values: Mapping[str, torch.Tensor]) -> TensorDict:
-        missing = {v.name for v in self.variables} - set(values)
+    def _pack(
+        self, values: Mapping[str, torch.Tensor], flags: Mapping[str, torch.Tensor]
+    ) -> TensorDict:
+        """The TensorDict of a step: the SCM hook's ``values``, ``step_count`` and ``flags``
+        (reward and done keys)."""
+        missing = self._node_names - values.keys()
         if missing or "expert_action" not in values:
             raise RuntimeError(
                 f"{type(self).__name__} SCM hook did not return "
                 f"{sorted(missing) or ['expert_action']}"
             )
+        groups = {
+            group: {name: values[name] for name in names}
+            for group, names in (("observed", self._observed_names), ("latent", self._latent_names))
+            if names  # as with nested keys: no group without a value under it
+        }
+        bs, dims = self.batch_size, len(self.batch_size)
+        if all(
+            type(v) is torch.Tensor and v.device == self.device and v.shape[:dims] == bs
+            for v in (*values.values(), *flags.values())
+        ):
+            # what TensorDict's validation would take unchanged: skip it (most of its cost)
+            return TensorDict._new_unsafe(
+                {
+                    **groups,
+                    "expert_action": values["expert_action"],
+                    "step_count": self._step_count.clone(),
+                    **flags,
+                },
+                batch_size=bs,
+                device=self.device,
+            )
+        # anything else (another device, a wrong shape, not a tensor) is cast or refused there
         out = TensorDict(
             {
-                **{("observed", v.name): values[v.name] for v in self.variables if v.observed},
-                **{("latent", v.name): values[v.name] for v in self.variables if not v.observed},
+                **{(g, name): v for g, group in groups.items() for name, v in group.items()},
                 "expert_action": values["expert_action"],
                 "step_count": self._step_count.clone(),
             },
-            batch_size=self.batch_size,
+            batch_size=bs,
             device=self.device,
         )
+        out.update(flags)
         return out
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
@@ -463,49 +495,58 @@ class ConfoundedEnv(EnvBase):
         else:
             mask = mask.reshape(self.batch_size)
         self._step_count[mask] = 0
-        out = self._pack(self._scm_reset(mask))
+        self._oldest = int(self._step_count.max()) if self._step_count.numel() else 0
+        values = self._scm_reset(mask)
         false = torch.zeros((*self.batch_size, 1), dtype=torch.bool, device=self.device)
-        out.update({"done": false, "terminated": false.clone(), "truncated": false.clone()})
-        return out
+        return self._pack(
+            values, {"done": false, "terminated": false.clone(), "truncated": false.clone()}
+        )
 
     def _validate_action(self, action: torch.Tensor) -> torch.Tensor:
-        expected = self.action_spec.shape
+        expected = self._action_shape
         if action.shape != expected:
             raise ValueError(
                 f"{type(self).__name__}: action must have shape {tuple(expected)}, got "
                 f"{tuple(action.shape)}"
             )
+        # one reduction (min and max) instead of elementwise masks, which only the error message
+        # builds; aminmax refuses an empty tensor (a batch of no envs)
         if self.action.kind == "discrete":
             if action.is_floating_point() or action.dtype == torch.bool:
                 raise ValueError(
                     f"{type(self).__name__}: a discrete action must be an integer tensor, got "
                     f"{action.dtype}"
                 )
-            bad = (action < 0) | (action >= self.action.n)
-            if bad.any():
-                raise ValueError(
-                    f"{type(self).__name__}: actions must lie in 0..{self.action.n - 1}, got "
-                    f"{action[bad].tolist()}"
-                )
+            if action.numel():
+                least, most = action.aminmax()
+                if least.item() < 0 or most.item() >= self.action.n:
+                    bad = (action < 0) | (action >= self.action.n)
+                    raise ValueError(
+                        f"{type(self).__name__}: actions must lie in 0..{self.action.n - 1}, got "
+                        f"{action[bad].tolist()}"
+                    )
             return action.to(torch.int64)
         if not action.is_floating_point():
             raise ValueError(
                 f"{type(self).__name__}: a continuous action must be a float tensor, got "
                 f"{action.dtype}"
             )
-        if torch.isnan(action).any():
-            raise ValueError(f"{type(self).__name__}: action contains NaN")
-        low, high = self.action.low, self.action.high
-        if low is not None and high is not None and ((action < low) | (action > high)).any():
-            raise ValueError(
-                f"{type(self).__name__}: actions must lie in [{low}, {high}], got "
-                f"{action.flatten().tolist()[:8]}"
-            )
+        if action.numel():
+            least, most = action.aminmax()  # NaN anywhere makes both NaN
+            if least.isnan():
+                raise ValueError(f"{type(self).__name__}: action contains NaN")
+            low, high = self.action.low, self.action.high
+            # compared as tensors: the bounds are cast to the action's dtype, as elementwise
+            if low is not None and high is not None and (least < low or most > high):
+                raise ValueError(
+                    f"{type(self).__name__}: actions must lie in [{low}, {high}], got "
+                    f"{action.flatten().tolist()[:8]}"
+                )
         return action.to(torch.float32)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        over = self._step_count >= self.horizon
-        if over.any():
+        if self._oldest >= self.horizon:
+            over = self._step_count >= self.horizon
             envs = over.reshape(-1).nonzero().reshape(-1).tolist()
             raise RuntimeError(
                 f"{type(self).__name__}: stepping past the horizon ({self.horizon} steps) "
@@ -516,15 +557,18 @@ class ConfoundedEnv(EnvBase):
         action = self._validate_action(tensordict.get("action"))
         values, reward, terminated = self._scm_step(action)
         self._step_count += 1
-        out = self._pack(values)
+        self._oldest += 1
         terminated = terminated.reshape(*self.batch_size, 1).to(torch.bool)
-        truncated = (self._step_count >= self.horizon) & ~terminated
-        out.update(
+        if self._oldest >= self.horizon:
+            truncated = (self._step_count >= self.horizon) & ~terminated
+        else:
+            truncated = torch.zeros_like(terminated)
+        return self._pack(
+            values,
             {
                 "reward": reward.reshape(*self.batch_size, 1).to(torch.float32),
                 "terminated": terminated,
                 "truncated": truncated,
                 "done": terminated | truncated,
-            }
+            },
         )
-        return out
