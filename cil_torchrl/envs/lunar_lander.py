@@ -123,7 +123,7 @@ def require_box2d():
 
 def _heuristic_todo(obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """gymnasium ``heuristic``'s ``(angle_todo, hover_todo)`` for a batch ``[..., 8]``."""
-    x, y, vx, vy, angle, spin, leg0, leg1 = np.moveaxis(obs, -1, 0)
+    x, y, vx, vy, angle, spin, leg0, leg1 = (obs[..., i] for i in range(8))
     angle_targ = np.clip(0.5 * x + vx, -0.4, 0.4)
     hover_targ = 0.55 * np.abs(x)
     contact = (leg0 != 0) | (leg1 != 0)
@@ -183,19 +183,26 @@ def hold_action(obs: np.ndarray, base: np.ndarray, continuous: bool) -> np.ndarr
     return np.where(arrest, MAIN_ENGINE, base).astype(np.int64)
 
 
-def main_engine_power(action: torch.Tensor, continuous: bool) -> torch.Tensor:
+def main_engine_power(
+    action: np.ndarray | torch.Tensor, continuous: bool
+) -> np.ndarray | torch.Tensor:
     """gymnasium's ``m_power`` of an action: 1 for the discrete main engine; for a continuous
     main command ``m > 0`` it is ``(clip(m, 0, 1) + 1) / 2`` (0.5..1), else 0.
+
+    Computed in numpy (the env's simulators are); a tensor gives a tensor on its device.
 
     Examples:
         >>> import torch
         >>> main_engine_power(torch.tensor([[0.5, 0.0], [-0.2, 1.0]]), continuous=True)
         tensor([0.7500, 0.0000])
     """
+    if isinstance(action, torch.Tensor):
+        power = main_engine_power(action.cpu().numpy(), continuous)
+        return torch.as_tensor(power, device=action.device)  # a 0-d action gives a numpy scalar
     if continuous:
         main = action[..., 0]
-        return torch.where(main > 0, (main.clamp(0.0, 1.0) + 1.0) * 0.5, torch.zeros_like(main))
-    return (action == MAIN_ENGINE).to(torch.float32)
+        return np.where(main > 0, (np.clip(main, 0.0, 1.0) + 1.0) * 0.5, 0.0)
+    return (action == MAIN_ENGINE).astype(np.float32)
 
 
 class LunarLanderEnv(ConfoundedEnv):
@@ -287,15 +294,19 @@ class LunarLanderEnv(ConfoundedEnv):
             for _ in range(n)
         ]
         # ``warning_table`` indexes [cue, confounder]: here [R, U]
-        self._light = scm.warning_table(self.w_probs, self.u_prob, self.confounding_strength).to(
-            self.device
-        )
+        self._light = scm.warning_table(
+            self.w_probs, self.u_prob, self.confounding_strength
+        ).numpy()
         self._gust = scm.FogProcess(
             self.gust, self.u_prob, self.gust_persistence, n, self.generator
         )
-        self._nodes = scm.signal_nodes(n, 8, self.device)
+        # the nodes of the current step, flat [n, ...] numpy arrays (the simulators' own kind: on
+        # a handful of envs torch's per-op overhead would dominate); replaced at every reset and
+        # step, never written in place, as the published tensors share their memory
+        zeros = np.zeros(n, np.int64)
+        self._nodes = {"O": np.zeros((n, 8), np.float32), "W": zeros, "R": zeros, "U": zeros}
         self._nodes["expert_action"] = self._expert()
-        self._finished = torch.zeros(n, dtype=torch.bool, device=self.device)
+        self._finished = np.zeros(n, bool)
 
     @property
     def simulators(self) -> tuple:
@@ -306,79 +317,93 @@ class LunarLanderEnv(ConfoundedEnv):
     # ------------------------------------------------------------------ SCM
     def _expert_given_call(self) -> tuple[np.ndarray, np.ndarray]:
         """The expert's action now without and with a hold call (flat batch)."""
-        obs = self._nodes["O"].cpu().numpy()
+        obs = self._nodes["O"]
         base = heuristic_action(obs, self.continuous)
         return base, hold_action(obs, base, self.continuous)
 
-    def _expert(self) -> torch.Tensor:
+    def _expert(self) -> np.ndarray:
         base, held = self._expert_given_call()
-        call = self._nodes["R"].cpu().numpy().astype(bool)
-        return torch.as_tensor(
-            np.where(call[:, None] if self.continuous else call, held, base), device=self.device
+        call = self._nodes["R"].astype(bool)
+        return np.where(call[:, None] if self.continuous else call, held, base)
+
+    def _uniforms(self, k: int) -> np.ndarray:
+        """``[k, n]``: ``k`` successive draws of ``torch.rand(n)`` from the SCM stream."""
+        n, g = len(self._sims), self.generator
+        if g.device.type == "cpu":
+            # the CPU generator fills a tensor element by element: one [k, n] draw is k draws of n
+            return torch.rand((k, n), generator=g).numpy()
+        return (
+            torch.stack([torch.rand(n, generator=g, device=g.device) for _ in range(k)])
+            .cpu()
+            .numpy()
         )
 
-    def _draw_cues(self, gust: torch.Tensor) -> None:
-        """The call ``R_t``, the comm light ``W_t`` and the expert's ``X_t`` of the current step."""
-        n = self._nodes
-        n["U"] = gust.long()
-        n["R"] = scm.bernoulli(self.call_prob, gust.shape, self.generator).long()
-        n["W"] = scm.warning_light(n["R"].bool(), gust, self._light, self.generator).long()
-        n["expert_action"] = self._expert()
+    def _draw_cues(self, gust: torch.Tensor) -> dict[str, np.ndarray]:
+        """The cues of the current step: the gust ``U_t`` (given), the call ``R_t`` and the comm
+        light ``W_t`` (drawn)."""
+        u = gust.cpu().numpy()
+        call_draw, light_draw = self._uniforms(2)
+        # compared in float32, as torch compares a float32 tensor with a Python float
+        r = call_draw < np.float32(self.call_prob)
+        w = light_draw < self._light[r.astype(np.int64), u.astype(np.int64)]
+        return {"U": u.astype(np.int64), "R": r.astype(np.int64), "W": w.astype(np.int64)}
 
     def _publish(self) -> dict[str, torch.Tensor]:
-        # no copy: every node is a new tensor at each reset and step, never written in place
         bs = self.batch_size
-        return {k: v.reshape(torch.Size([*bs, *v.shape[1:]])) for k, v in self._nodes.items()}
+        return {
+            k: torch.from_numpy(v.reshape((*bs, *v.shape[1:]))).to(self.device)
+            for k, v in self._nodes.items()
+        }
 
     def _scm_reset(self, mask: torch.Tensor) -> dict[str, torch.Tensor]:
         mask = mask.reshape(-1)
-        seeds = self._simulator_seeds(mask)
-        rows = torch.nonzero(mask).reshape(-1).tolist()
+        seeds = self._simulator_seeds(mask).tolist()
+        starts = mask.cpu().numpy()
+        rows = np.flatnonzero(starts).tolist()
         if rows:
             for i in rows:
                 # gymnasium's reset ends with one no-op step, wind included: it must blow calm
                 # (as in a fresh simulator), or the initial state would depend on the last
                 # step's gust and a seeded reset would not reproduce the episode
                 self._sims[i].wind_power = self._sims[i].turbulence_power = 0.0
-            obs = [self._sims[i].reset(seed=int(seeds[i]))[0] for i in rows]
-            observation = self._nodes["O"].clone()  # a new tensor: the published one stays
-            observation[rows] = torch.as_tensor(
-                np.stack(obs), dtype=torch.float32, device=self.device
-            )
+            observation = self._nodes["O"].copy()
+            observation[rows] = np.stack([self._sims[i].reset(seed=seeds[i])[0] for i in rows])
             self._nodes["O"] = observation
-        self._finished = self._finished & ~mask
-        previous = {k: v for k, v in self._nodes.items() if k != "O"}  # replaced, not written
-        self._draw_cues(self._gust.reset(mask))
-        for k, old in previous.items():
-            keep = mask.reshape(-1, *([1] * (old.ndim - 1)))
-            self._nodes[k] = torch.where(keep, self._nodes[k], old)
+        self._finished = self._finished & ~starts
+        for k, new in self._draw_cues(self._gust.reset(mask)).items():
+            self._nodes[k] = np.where(starts, new, self._nodes[k])
+        # the expert is a rule of (O, R): unchanged where no episode starts
+        self._nodes["expert_action"] = self._expert()
         return self._publish()
 
     def _scm_step(
         self, action: torch.Tensor
     ) -> tuple[dict[str, torch.Tensor], torch.Tensor, torch.Tensor]:
-        self._check_running(self._finished)
-        action = action.reshape(len(self._sims), *self.action.shape)
-        gust = self._nodes["U"].bool()
-        commands, blowing = action.cpu().numpy(), gust.tolist()
-        if not self.continuous:
-            commands = commands.tolist()  # Python ints: what gymnasium's Discrete space checks
-        obs, reward = (
-            np.empty((len(self._sims), 8), np.float32),
-            np.empty(len(self._sims), np.float64),
-        )
-        terminated = np.empty(len(self._sims), bool)
+        self._check_running(torch.from_numpy(self._finished))
+        n = len(self._sims)
+        commands = action.cpu().numpy().reshape(n, *self.action.shape)
+        gust = self._nodes["U"].astype(bool)
+        blowing = gust.tolist()
+        # Python ints: what gymnasium's Discrete space checks
+        orders = commands if self.continuous else commands.tolist()
+        obs, reward = np.empty((n, 8), np.float32), np.empty(n, np.float64)
+        terminated = np.empty(n, bool)
         for i, sim in enumerate(self._sims):
             sim.wind_power = self.wind_power if blowing[i] else 0.0
             sim.turbulence_power = self.turbulence_power if blowing[i] else 0.0
-            obs[i], reward[i], terminated[i], _, _ = sim.step(commands[i])
-        penalty = self.gust_cost * main_engine_power(action, self.continuous) * gust
-        reward = torch.as_tensor(reward, dtype=torch.float32, device=self.device) - penalty
-        terminated = torch.as_tensor(terminated, device=self.device)
-        self._finished = terminated.clone()
-        self._nodes["O"] = torch.as_tensor(obs, device=self.device)
-        self._draw_cues(self._gust.step())
-        return self._publish(), reward.reshape(self.batch_size), terminated.reshape(self.batch_size)
+            obs[i], reward[i], terminated[i], _, _ = sim.step(orders[i])
+        penalty = self.gust_cost * main_engine_power(commands, self.continuous) * gust
+        reward = reward.astype(np.float32) - penalty
+        self._finished = terminated.copy()  # the published flags are TorchRL's to rewrite
+        self._nodes["O"] = obs
+        self._nodes.update(self._draw_cues(self._gust.step()))
+        self._nodes["expert_action"] = self._expert()
+        bs = self.batch_size
+        return (
+            self._publish(),
+            torch.from_numpy(reward.reshape(bs)).to(self.device),
+            torch.from_numpy(terminated.reshape(bs)).to(self.device),
+        )
 
     # ------------------------------------------------------------------ certificate hooks
     #: the hidden cue the expert obeys (:mod:`cil_torchrl.evaluation.certificate`)
@@ -394,8 +419,8 @@ class LunarLanderEnv(ConfoundedEnv):
         Markov gusts the lander's drift in ``O_t`` carries some information about ``U_t`` that
         the cell ``W_t`` ignores — an approximation. Reads the env's current step.
         """
-        cells = scm.signal_cells(self._nodes["W"], self._nodes["U"])
-        return {k: v.reshape(self.batch_size) for k, v in cells.items()}
+        w, u = (torch.from_numpy(self._nodes[k]).to(self.device) for k in ("W", "U"))
+        return {k: v.reshape(self.batch_size) for k, v in scm.signal_cells(w, u).items()}
 
     def expert_action_given_cue(self, tensordict: TensorDictBase | None = None) -> torch.Tensor:
         """``[*batch_size, 2, *action_shape]``: the expert's action now without and with a call."""
