@@ -60,5 +60,7 @@ def test_every_cited_run_record_names_its_command():
     for path in records:
         record = json.loads(path.read_text())
         assert record["command"].startswith("python benchmarks/run_"), path
-        assert record["scale"] in ("default", "full"), path
+        # "custom": a scale whose sizes were overridden on the command line (recorded in settings)
+        assert record["scale"] in ("default", "full", "custom"), path
+        assert record["scale"] != "custom" or record["settings"], path
         assert record["wall_time_s"] > 0, path
