@@ -157,7 +157,10 @@ def main() -> None:
         )
         total += seconds
         for key, stats in summary.items():
-            print(f"{name:10s} {key:7s} {stats['mean']:8.2f}  95% CI {stats['ci95']}")
+            if "mean" in stats:  # the certificate is a dict of estimates, printed below
+                print(f"{name:10s} {key:7s} {stats['mean']:8.2f}  95% CI {stats['ci95']}")
+        for key, stats in summary.get("certificate", {}).items():
+            print(f"{name:10s} certificate {key:13s} {stats['mean']:8.2f}  95% CI {stats['ci95']}")
         print(
             f"{name}: views valid { ({k: v['valid'] for k, v in validity.items()}) }, "
             f"{seconds:.0f} s"
