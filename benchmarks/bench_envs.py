@@ -327,6 +327,26 @@ def _raw_lander_run(n: int, continuous: bool, frames: int) -> Callable[[], int]:
     return run
 
 
+def _overhead_rows(envs: dict, runs: dict, best: dict) -> list[dict]:
+    """Each env's row next to its raw simulator's: ``overhead`` from the best frames/s of the
+    interleaved rounds, ``overhead_in_run`` from one more timed rollout (the envs are closed)."""
+    rows = []
+    for name, (env, raw) in envs.items():
+        total, inside = _time_inside_simulator(env.simulators, runs[name])
+        rows.append({"name": raw, "frames_per_s": best[raw]})
+        rows.append(
+            {
+                "name": name,
+                "frames_per_s": best[name],
+                "baseline": raw,
+                "overhead": best[raw] / best[name] - 1.0,
+                "overhead_in_run": total / inside - 1.0,
+            }
+        )
+        env.close()
+    return rows
+
+
 def _null_env_run(like, frames: int) -> Callable[[], int]:
     """``EnvBase.rollout`` of a TorchRL env that simulates nothing but has the specs of ``like``
     (same batch, same nested observed / latent keys, action, reward and done): the least time
@@ -383,29 +403,15 @@ def lander_rows(n: int, frames: int, repeats: int) -> list[dict]:
         runs[raw] = _raw_lander_run(n, cls.continuous, frames)
         runs[f"{cls.__name__} N={n}"] = _expert_run(env, frames)
         if not cls.continuous:
-            runs[floor] = _null_env_run(env, frames)
+            runs[floor], floor_baseline = _null_env_run(env, frames), raw
     best = best_of_rounds(runs, repeats)
-    rows = []
-    for name, (env, raw) in envs.items():
-        total, inside = _time_inside_simulator(env.simulators, runs[name])
-        rows.append({"name": raw, "frames_per_s": best[raw]})
-        rows.append(
-            {
-                "name": name,
-                "frames_per_s": best[name],
-                "baseline": raw,
-                "overhead": best[raw] / best[name] - 1.0,
-                "overhead_in_run": total / inside - 1.0,
-            }
-        )
-        env.close()
-    raw = next(r for r in rows if "continuous" not in r["name"] and "raw" in r["name"])
+    rows = _overhead_rows(envs, runs, best)
     rows.append(
         {
             "name": floor,
             "frames_per_s": best[floor],
-            "baseline": raw["name"],
-            "floor_overhead": raw["frames_per_s"] / best[floor],
+            "baseline": floor_baseline,
+            "floor_overhead": best[floor_baseline] / best[floor],
         }
     )
     return rows
@@ -448,21 +454,7 @@ def road_rows(n: int, frames: int, repeats: int) -> list[dict]:
         runs[raw] = _raw_road_run(cls.task, n, frames)
         runs[f"{cls.__name__} N={n}"] = _expert_run(env, frames)
     best = best_of_rounds(runs, repeats)
-    rows = []
-    for name, (env, raw) in envs.items():
-        total, inside = _time_inside_simulator(env.simulators, runs[name])
-        rows.append({"name": raw, "frames_per_s": best[raw]})
-        rows.append(
-            {
-                "name": name,
-                "frames_per_s": best[name],
-                "baseline": raw,
-                "overhead": best[raw] / best[name] - 1.0,
-                "overhead_in_run": total / inside - 1.0,
-            }
-        )
-        env.close()
-    return rows
+    return _overhead_rows(envs, runs, best)
 
 
 def mnist_rows(root: str, episodes: int, repeats: int) -> list[dict]:
