@@ -382,6 +382,29 @@ def _null_env_run(like, frames: int) -> Callable[[], int]:
     ).numel()
 
 
+def _minimal_specs(batch_size: torch.Size):
+    """The specs of the smallest lander-like env: one 8-float ``observation``, a 4-way action,
+    reward and done (gymnasium's own ``LunarLander-v3`` interface, nothing more)."""
+    from types import SimpleNamespace
+
+    from torchrl.data import Categorical, Composite, Unbounded
+
+    shape = tuple(batch_size)
+    done = Composite(
+        done=Categorical(2, (*shape, 1), dtype=torch.bool),
+        terminated=Categorical(2, (*shape, 1), dtype=torch.bool),
+        truncated=Categorical(2, (*shape, 1), dtype=torch.bool),
+        shape=shape,
+    )
+    return SimpleNamespace(
+        batch_size=batch_size,
+        full_observation_spec=Composite(observation=Unbounded((*shape, 8)), shape=shape),
+        full_action_spec=Composite(action=Categorical(4, shape), shape=shape),
+        full_reward_spec=Composite(reward=Unbounded((*shape, 1)), shape=shape),
+        full_done_spec=done,
+    )
+
+
 def lander_rows(n: int, frames: int, repeats: int) -> list[dict]:
     """The lunar landers (``N = n`` simulators) next to ``n`` raw gymnasium landers, same run.
 
@@ -391,10 +414,13 @@ def lander_rows(n: int, frames: int, repeats: int) -> list[dict]:
     ``TorchRL floor`` row is an env with the lander's specs that simulates nothing
     (:func:`_null_env_run`), in the same rounds; its ``floor_overhead`` (its time per frame over
     the raw loop's) is the overhead that no env publishing these keys through TorchRL's
-    ``EnvBase`` can go below at this ``N``."""
+    ``EnvBase`` can go below at this ``N``. The ``minimal`` floor row does the same with
+    gymnasium's own interface (one observation tensor, :func:`_minimal_specs`): the least any
+    TorchRL env of ``n`` landers adds, whatever keys it publishes."""
     from cil_torchrl.envs import LunarLanderContinuousEnv, LunarLanderEnv
 
     floor = f"TorchRL floor: a do-nothing EnvBase with LunarLanderEnv's specs N={n}"
+    minimal = f"TorchRL floor, minimal: a do-nothing EnvBase with one observation tensor N={n}"
     envs, runs = {}, {}
     for cls in (LunarLanderEnv, LunarLanderContinuousEnv):
         raw = f"LunarLander-v3 raw step + heuristic N={n}{' continuous' if cls.continuous else ''}"
@@ -404,16 +430,18 @@ def lander_rows(n: int, frames: int, repeats: int) -> list[dict]:
         runs[f"{cls.__name__} N={n}"] = _expert_run(env, frames)
         if not cls.continuous:
             runs[floor], floor_baseline = _null_env_run(env, frames), raw
+            runs[minimal] = _null_env_run(_minimal_specs(env.batch_size), frames)
     best = best_of_rounds(runs, repeats)
     rows = _overhead_rows(envs, runs, best)
-    rows.append(
+    rows += [
         {
-            "name": floor,
-            "frames_per_s": best[floor],
+            "name": name,
+            "frames_per_s": best[name],
             "baseline": floor_baseline,
-            "floor_overhead": best[floor_baseline] / best[floor],
+            "floor_overhead": best[floor_baseline] / best[name],
         }
-    )
+        for name in (floor, minimal)
+    ]
     return rows
 
 
