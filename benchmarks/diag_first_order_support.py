@@ -52,10 +52,10 @@ def diagnose(strength: float, episodes: int, pair: int) -> dict[str, float]:
     from cil_torchrl.envs.common import CUE_VIEWS
     from cil_torchrl.evaluation import estimate_cue_tables, first_order_gap
     from cil_torchrl.evaluation.certificate import _ACTIONS_KEY, _CELL_KEY, _CUE_KEY
-    from cil_torchrl.pipeline.collect import MASK_KEY
+    from cil_torchrl.transforms import VIEW_KEYS
 
     fit, ev = _collect(2 * pair, strength, episodes), _collect(2 * pair + 1, strength, episodes)
-    mask = fit.get(MASK_KEY)
+    mask = fit.get(VIEW_KEYS.episode_mask)
     cue, cells = fit.get(_CUE_KEY)[mask], {v: fit.get((_CELL_KEY, v))[mask] for v in CUE_VIEWS}
     smoothed = estimate_cue_tables(cue, cells, 2, prior=1.0)
     raw = estimate_cue_tables(cue, cells, 2)

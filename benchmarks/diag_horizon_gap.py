@@ -1,0 +1,118 @@
+"""Where in the episode the naive imitator loses: the oracle gap per step, by decade of ``t``.
+
+On sequential highway's confounded preset the naive imitator's whole loss comes from one
+mechanism: in fog the warning light is off whatever the brake light, so on a free road it plays
+FASTER (−20 in fog) where the expert slows. So the gap per step should follow the share of steps
+where the expert's free-road rule applies (its FASTER rate, away from the fog detector) — and
+that share falls as the ego closes up on traffic. This script measures it: the certificate's two
+oracle imitators (tables from one expert collection, rollouts on held-out seeds, paired) and the
+expert, with each block of ``t`` reporting the causal − naive reward per step (mean and 95 %
+interval over episodes), each policy's reward and FASTER rate, and the shares of tailgating
+(``D``) and fog (``U``) steps. Writes
+``benchmarks/results/highway_full_confounded/horizon_gap/results.json`` (and ``run.json``).
+
+Usage::
+
+    python benchmarks/diag_horizon_gap.py                  # H = 100, 512 episodes, 10 blocks
+    python benchmarks/diag_horizon_gap.py --horizon 20 --blocks 4
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from _common import RESULTS, setup, timed, write_json, write_run_record
+
+FASTER = 3  # META_ACTION index of FASTER
+
+
+def _oracle_episodes(horizon: int, episodes: int, num_envs: int) -> dict:
+    """The expert's and both oracles' episodes, the certificate's seeds and tables."""
+    from cil_torchrl.envs import HighwayEnv
+    from cil_torchrl.envs.common import CUE_VIEWS
+    from cil_torchrl.evaluation import OracleImitator, estimate_cue_tables
+    from cil_torchrl.evaluation.certificate import _CELL_KEY, _CUE_KEY, _RecordingExpert
+    from cil_torchrl.pipeline.collect import collect_episodes
+    from cil_torchrl.transforms import VIEW_KEYS
+
+    def make_env(seed: int) -> HighwayEnv:
+        return HighwayEnv(
+            horizon=horizon,
+            batch_size=[num_envs],
+            backend="torch",
+            seed=seed,
+            preset="confounded",
+        )
+
+    env = make_env(0)
+    fit = collect_episodes(env, _RecordingExpert(env), episodes, progress=False)
+    mask = fit.get(VIEW_KEYS.episode_mask)
+    cells = {v: fit.get((_CELL_KEY, v))[mask] for v in CUE_VIEWS}
+    tables = estimate_cue_tables(fit.get(_CUE_KEY)[mask], cells, env.variable(env.cue).n)
+    env.close()
+    out = {}
+    for view in ("expert", "causal", "naive"):
+        env = make_env(1_000_003)
+        policy = (
+            env.expert_policy()
+            if view == "expert"
+            else OracleImitator(env, view, tables, seed=1_000_003)
+        )
+        out[view] = collect_episodes(env, policy, episodes, progress=False)
+        env.close()
+    return out
+
+
+def diagnose(horizon: int, episodes: int, num_envs: int, blocks: int) -> list[dict]:
+    """One row per block of ``horizon / blocks`` consecutive steps."""
+    from cil_torchrl.evaluation.metrics import mean_ci95
+
+    data = _oracle_episodes(horizon, episodes, num_envs)
+    reward = {v: td.get(("next", "reward"))[..., 0].double() for v, td in data.items()}
+    width = max(horizon // blocks, 1)
+    rows = []
+    for start in range(0, horizon, width):
+        steps = slice(start, min(start + width, horizon))
+        gap = mean_ci95((reward["causal"] - reward["naive"])[:, steps].mean(1))
+        row = {
+            "t": [start, steps.stop - 1],
+            "gap_per_step": {"mean": gap["mean"], "ci95": gap["ci95"]},
+        }
+        for view, td in data.items():
+            row[view] = {
+                "reward_per_step": float(reward[view][:, steps].mean()),
+                "faster_rate": float((td.get("action")[:, steps] == FASTER).double().mean()),
+            }
+        expert = data["expert"]
+        row["tailgating_share"] = float(expert.get(("observed", "D"))[:, steps].double().mean())
+        row["fog_share"] = float(expert.get(("latent", "U"))[:, steps].double().mean())
+        rows.append(row)
+    return rows
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--horizon", type=int, default=100)
+    parser.add_argument("--episodes", type=int, default=512)
+    parser.add_argument("--num-envs", type=int, default=256)
+    parser.add_argument("--blocks", type=int, default=10)
+    parser.add_argument("--threads", type=int, default=1)
+    args = parser.parse_args()
+    setup(args.threads)
+    rows, seconds = timed(lambda: diagnose(args.horizon, args.episodes, args.num_envs, args.blocks))
+    for row in rows:
+        gap = row["gap_per_step"]
+        print(
+            f"t {row['t'][0]:3d}-{row['t'][1]:3d}: gap/step {gap['mean']:+.2f} "
+            f"[{gap['ci95'][0]:+.2f}, {gap['ci95'][1]:+.2f}]  expert FASTER "
+            f"{row['expert']['faster_rate']:.2f}  tailgating {row['tailgating_share']:.2f}  "
+            f"fog {row['fog_share']:.2f}"
+        )
+    out = RESULTS / "highway_full_confounded" / "horizon_gap"
+    write_json(out / "results.json", {"settings": vars(args), "rows": rows})
+    write_run_record(out, "default", seconds, vars(args) | {"preset": "confounded"})
+    print(f"wall time {seconds:.0f} s")
+
+
+if __name__ == "__main__":
+    main()
