@@ -7,8 +7,9 @@ where the expert's free-road rule applies (its FASTER rate, away from the fog de
 that share falls as the ego closes up on traffic. This script measures it: the certificate's two
 oracle imitators (tables from one expert collection, rollouts on held-out seeds, paired) and the
 expert, with each block of ``t`` reporting the causal − naive reward per step (mean and 95 %
-interval over episodes), each policy's reward and FASTER rate, and the shares of tailgating
-(``D``) and fog (``U``) steps. Writes
+interval over episodes; a crashed episode earns nothing after its end, so the blocks add up to
+the return), each policy's reward per step, FASTER rate and share of episodes still running, and
+the shares of tailgating (``D``) and fog (``U``) among the expert's live steps. Writes
 ``benchmarks/results/highway_full_confounded/horizon_gap/results.json`` (and ``run.json``).
 
 Usage::
@@ -63,29 +64,41 @@ def _oracle_episodes(horizon: int, episodes: int, num_envs: int) -> dict:
     return out
 
 
+def _rate(event, alive) -> float:
+    """The share of the live steps on which ``event`` holds."""
+    event = event.reshape(alive.shape)
+    return float((event & alive).sum() / alive.sum().clamp(min=1))
+
+
 def diagnose(horizon: int, episodes: int, num_envs: int, blocks: int) -> list[dict]:
     """One row per block of ``horizon / blocks`` consecutive steps."""
     from cil_torchrl.evaluation.metrics import mean_ci95
+    from cil_torchrl.transforms import VIEW_KEYS
 
     data = _oracle_episodes(horizon, episodes, num_envs)
-    reward = {v: td.get(("next", "reward"))[..., 0].double() for v, td in data.items()}
+    alive = {v: td.get(VIEW_KEYS.episode_mask) for v, td in data.items()}
+    # padded steps after an episode's end (a crash) earn nothing: the blocks sum to the return
+    reward = {v: td.get(("next", "reward"))[..., 0].double() * alive[v] for v, td in data.items()}
     width = max(horizon // blocks, 1)
     rows = []
     for start in range(0, horizon, width):
         steps = slice(start, min(start + width, horizon))
-        gap = mean_ci95((reward["causal"] - reward["naive"])[:, steps].mean(1))
+        length = steps.stop - start
+        gap = mean_ci95((reward["causal"] - reward["naive"])[:, steps].sum(1) / length)
         row = {
             "t": [start, steps.stop - 1],
             "gap_per_step": {"mean": gap["mean"], "ci95": gap["ci95"]},
         }
         for view, td in data.items():
+            live = alive[view][:, steps]
             row[view] = {
-                "reward_per_step": float(reward[view][:, steps].mean()),
-                "faster_rate": float((td.get("action")[:, steps] == FASTER).double().mean()),
+                "reward_per_step": float(reward[view][:, steps].sum(1).mean() / length),
+                "faster_rate": _rate(td.get("action")[:, steps] == FASTER, live),
+                "alive_share": float(live.double().mean()),
             }
-        expert = data["expert"]
-        row["tailgating_share"] = float(expert.get(("observed", "D"))[:, steps].double().mean())
-        row["fog_share"] = float(expert.get(("latent", "U"))[:, steps].double().mean())
+        expert, live = data["expert"], alive["expert"][:, steps]
+        row["tailgating_share"] = _rate(expert.get(("observed", "D"))[:, steps] == 1, live)
+        row["fog_share"] = _rate(expert.get(("latent", "U"))[:, steps] == 1, live)
         rows.append(row)
     return rows
 
@@ -106,7 +119,8 @@ def main() -> None:
             f"t {row['t'][0]:3d}-{row['t'][1]:3d}: gap/step {gap['mean']:+.2f} "
             f"[{gap['ci95'][0]:+.2f}, {gap['ci95'][1]:+.2f}]  expert FASTER "
             f"{row['expert']['faster_rate']:.2f}  tailgating {row['tailgating_share']:.2f}  "
-            f"fog {row['fog_share']:.2f}"
+            f"fog {row['fog_share']:.2f}  running (expert / causal / naive) "
+            + " / ".join(f"{row[v]['alive_share']:.2f}" for v in ("expert", "causal", "naive"))
         )
     out = RESULTS / "highway_full_confounded" / "horizon_gap"
     write_json(out / "results.json", {"settings": vars(args), "rows": rows})
