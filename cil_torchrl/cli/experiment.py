@@ -216,7 +216,7 @@ def add_cell_options(parser: argparse.ArgumentParser, *, defaults: bool = True) 
     """
 
     from cil_torchrl.pipeline.experiment import ExperimentConfig
-    from cil_torchrl.policies import IMITATORS
+    from cil_torchrl.policies import DISTRIBUTIONS, IMITATORS, MIXTURE_COMPONENTS
 
     def default(value: Any) -> Any:
         return value if defaults else argparse.SUPPRESS
@@ -289,6 +289,15 @@ def add_cell_options(parser: argparse.ArgumentParser, *, defaults: bool = True) 
         "'lstm', or 'transformer': causal attention over the episode so far) reading each step's "
         f"own slots once, for exact histories of any length (default: {ExperimentConfig.imitator})",
     )
+    parser.add_argument(
+        "--distribution",
+        choices=[d for d in DISTRIBUTIONS if d != "categorical"],
+        default=default(None),
+        help="action distribution of the BC methods for a continuous action: 'normal' (the "
+        "default), 'tanh_normal', or 'mixture' (a mixture of "
+        f"{MIXTURE_COMPONENTS} Gaussians, for an expert whose action given the view is "
+        "multimodal, as the causal imitator's is when the expert reacts to a hidden cue)",
+    )
     typed(
         "--sequence-batch-size",
         int,
@@ -343,6 +352,7 @@ _CELL_OPTIONS = (
     "window",
     "allow_invalid_view",
     "imitator",
+    "distribution",
     "sequence_batch_size",
     "logger",
     "save_data",

@@ -88,7 +88,8 @@ from cil_torchrl.pipeline.runs import (
     field_defaults,
     temporary_sibling,
 )
-from cil_torchrl.policies import IMITATORS, sequence_env_transforms
+from cil_torchrl.policies import DISTRIBUTIONS, IMITATORS, sequence_env_transforms
+from cil_torchrl.policies.bc import action_head
 from cil_torchrl.transforms import (
     VIEW_KEYS,
     AdjustmentSetTransform,
@@ -148,6 +149,7 @@ _NOT_EXPERT_DATA = (
     "window",
     "baseline_options",
     "imitator",
+    "distribution",
 )
 
 
@@ -175,6 +177,12 @@ class ExperimentConfig:
             with the horizon; its recurrent width (the transformer's ``d_model``) is
             ``hidden[0]``, its head's ``hidden[1:]``.
         sequence_batch_size: episodes per minibatch of a sequence imitator.
+        distribution: the BC methods' action distribution (``None``: categorical for discrete
+            actions, Gaussian for continuous ones; ``"normal"``, ``"tanh_normal"`` or
+            ``"mixture"`` for continuous ones, see :func:`~cil_torchrl.policies.make_bc_actor`):
+            ``"mixture"`` can represent a multimodal ``P(x | Z)``, as the causal imitator's is
+            when the expert reacts to a hidden cue with distinct actions. Checked against the
+            env's action before any data is collected.
         view: the causal learner's sets: ``"minimal"`` (the identified sets reduced to minimal
             valid ones, the default) or ``"identified"`` (the identification result's own sets).
         window: ``None``: exact, i.e. the shortest window holding every set for ``"minimal"``
@@ -220,6 +228,7 @@ class ExperimentConfig:
     patience: int = TrainSettings.patience
     imitator: str = TrainSettings.imitator
     sequence_batch_size: int = TrainSettings.sequence_batch_size
+    distribution: str | None = TrainSettings.distribution
     view: str = "minimal"
     window: int | None = None
     allow_invalid_view: bool = False
@@ -293,6 +302,22 @@ class ExperimentConfig:
                 raise ValueError(
                     f"imitator={self.imitator!r} applies to the BC methods only, not to {others}"
                 )
+        if self.distribution is not None:
+            if self.distribution not in DISTRIBUTIONS:
+                raise ValueError(
+                    f"unknown distribution {self.distribution!r}; choose one of "
+                    f"{', '.join(DISTRIBUTIONS)}"
+                )
+            others = [
+                name
+                for name in self.methods
+                if self.distribution not in get_method(name).distributions
+            ]
+            if others:
+                raise ValueError(
+                    f"distribution={self.distribution!r} applies to the BC methods only, not to "
+                    f"{others}"
+                )
         if self.env in envs.ENVIRONMENTS:
             cls = getattr(envs, envs.ENVIRONMENTS[self.env])
             self.preset = cls.check_preset(
@@ -335,6 +360,7 @@ class ExperimentConfig:
             shared=self.shared,
             patience=self.patience,
             imitator=self.imitator,
+            distribution=self.distribution,
             sequence_batch_size=self.sequence_batch_size,
             baseline=dict(self.baseline_options),
             progress=self.progress,
@@ -843,6 +869,14 @@ def run_experiment(
         make_env = partial(_registered_env, cls, config.num_envs, env_kwargs)
 
     probe = make_env(0)
+    try:  # a distribution the action cannot take fails before any data is collected
+        action_head(probe.action, config.distribution)
+    except ValueError as error:
+        probe.close()
+        raise ValueError(
+            f"distribution={config.distribution!r} does not fit {config.env}'s "
+            f"{probe.action.kind} action {probe.action.name!r}: {error}"
+        ) from error
     result = identify_env(probe)
     if not result.imitable:
         raise ValueError(

@@ -17,6 +17,7 @@ from tensordict import TensorDictBase
 from torchrl.envs import EnvBase
 
 from cil_torchrl.policies import (
+    DISTRIBUTIONS,
     IMITATORS,
     fit_bc,
     fit_gan,
@@ -101,6 +102,9 @@ class TrainSettings:
         hidden: BC hidden widths (a sequence imitator: ``hidden[0]`` is the recurrent width).
         shared: one BC network with a step embedding (``True``) or one head per step.
         imitator: the BC network (:data:`~cil_torchrl.policies.IMITATORS`).
+        distribution: the BC actors' action distribution (``None``: categorical for discrete
+            actions, Gaussian for continuous ones; ``"mixture"``: a mixture of Gaussians, see
+            :func:`~cil_torchrl.policies.make_bc_actor`).
         sequence_batch_size: episodes per minibatch of a sequence imitator.
         gan_hidden, gan_epochs, gan_batch_size: the conditional GAN's (reference values).
         baseline: budget options of the TorchRL baselines (``{"frames": 20000}``).
@@ -118,6 +122,7 @@ class TrainSettings:
     shared: bool = True
     patience: int = 10
     imitator: str = "mlp"
+    distribution: str | None = None
     sequence_batch_size: int = 16
     gan_hidden: int = 32
     gan_epochs: int = 60
@@ -145,6 +150,8 @@ class Method:
         single_step_only: only meaningful for one-decision envs (the conditional GAN).
         imitators: the networks it can fit (``settings["imitator"]``;
             :data:`~cil_torchrl.policies.IMITATORS` for BC, the MLP only otherwise).
+        distributions: the action distributions its actor can take (``settings.distribution``
+            other than ``None``; none: the method's own).
 
     Examples:
         >>> method = get_method("causal-bc")
@@ -158,6 +165,7 @@ class Method:
     description: str
     single_step_only: bool = False
     imitators: tuple[str, ...] = ("mlp",)
+    distributions: tuple[str, ...] = ()
 
 
 def _train_bc(context: TrainContext, steps, settings: TrainSettings, seed) -> TrainedPolicy:
@@ -169,6 +177,7 @@ def _train_bc(context: TrainContext, steps, settings: TrainSettings, seed) -> Tr
         context.horizon,
         shared=settings.shared,
         hidden=settings.hidden,
+        distribution=settings.distribution,
         keys=context.view.keys,
         # the views come from a verified imitable result: empty sets are valid ones
         allow_empty_view=True,
@@ -181,7 +190,9 @@ def _train_bc(context: TrainContext, steps, settings: TrainSettings, seed) -> Tr
         **_fit_options(settings, settings.batch_size),
     )
     return TrainedPolicy(
-        actor, fit.history, {"epochs": fit.epochs, "best_epoch": fit.best_epoch, "imitator": "mlp"}
+        actor,
+        fit.history,
+        {"epochs": fit.epochs, "best_epoch": fit.best_epoch, "imitator": "mlp"},
     )
 
 
@@ -209,6 +220,7 @@ def _train_sequence_bc(
         cell=cell,
         recurrent_size=hidden[0],
         hidden=hidden[1:],
+        distribution=settings.distribution,
         keys=context.view.keys,
     )
     fit = fit_sequence_bc(
@@ -270,6 +282,7 @@ def _registry() -> dict[str, Method]:
             _train_bc,
             "behavioural cloning of P(x_t | z_t) on the π-backdoor sets",
             imitators=IMITATORS,
+            distributions=DISTRIBUTIONS,
         ),
         Method(
             "naive-bc",
@@ -277,6 +290,7 @@ def _registry() -> dict[str, Method]:
             _train_bc,
             "behavioural cloning on every observed node",
             imitators=IMITATORS,
+            distributions=DISTRIBUTIONS,
         ),
         Method(
             "causal-gan", "causal", _train_gan, "conditional GAN for P(x | z) (paper §3.1)", True

@@ -8,7 +8,14 @@ step's own slots, remembered in a recurrent state), writes ``"action"``, and sam
 fitted conditional by default.
 """
 
-from cil_torchrl.policies.bc import GaussianHead, make_bc_actor
+from cil_torchrl.policies.bc import (
+    DISTRIBUTIONS,
+    MIXTURE_COMPONENTS,
+    GaussianHead,
+    GaussianMixture,
+    MixtureHead,
+    make_bc_actor,
+)
 from cil_torchrl.policies.fit import FitResult, fit_bc, fit_gan, fit_sequence_bc
 from cil_torchrl.policies.gan import (
     ConditionalGenerator,
@@ -31,6 +38,10 @@ from cil_torchrl.policies.sequence import (
 __all__ = [
     "ImitatorNetwork",
     "GaussianHead",
+    "MixtureHead",
+    "GaussianMixture",
+    "MIXTURE_COMPONENTS",
+    "DISTRIBUTIONS",
     "make_bc_actor",
     "IMITATORS",
     "SEQUENCE_CELLS",

@@ -5,6 +5,11 @@ holds for the conditional distribution, not for its argmax. ``deterministic=True
 actor take the mode (argmax for categorical actions, the location for Gaussians) when no
 exploration context is set; an explicit ``set_exploration_type(...)`` context (collectors set
 one) takes precedence, as everywhere in TorchRL.
+
+Continuous actions get a Gaussian by default. When the expert's action given the view is
+multimodal — the causal imitator's ``P(x | Z)`` averages the expert's rule over a hidden cue, a
+mixture by construction — ``distribution="mixture"`` fits a mixture of Gaussians instead
+(:class:`GaussianMixture`), so that sampling from the fit is sampling from that conditional.
 """
 
 from __future__ import annotations
@@ -12,7 +17,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Sequence
-from typing import Literal
+from typing import Literal, get_args
 
 import torch
 from tensordict.nn import InteractionType, TensorDictModule
@@ -25,14 +30,23 @@ from cil_torchrl.transforms import VIEW_KEYS, ViewKeys
 from cil_torchrl.variables import Variable
 
 __all__ = [
+    "DISTRIBUTIONS",
     "make_bc_actor",
     "GaussianHead",
+    "MixtureHead",
+    "GaussianMixture",
+    "MIXTURE_COMPONENTS",
     "ActionHead",
     "action_head",
     "probabilistic_actor",
 ]
 
-Distribution = Literal["categorical", "normal", "tanh_normal"]
+Distribution = Literal["categorical", "normal", "tanh_normal", "mixture"]
+#: the names :func:`action_head` takes
+DISTRIBUTIONS: tuple[str, ...] = get_args(Distribution)
+
+#: components of ``distribution="mixture"`` unless asked otherwise
+MIXTURE_COMPONENTS = 5
 
 
 class GaussianHead(nn.Module):
@@ -60,6 +74,96 @@ class GaussianHead(nn.Module):
         return loc.reshape(shape), scale.reshape(shape)
 
 
+class MixtureHead(nn.Module):
+    """Wraps a network emitting ``[..., K (1 + 2 d)]`` into a ``K``-component mixture's
+    ``(mix_logits, loc, scale)``: ``[..., K]``, ``[..., K, *event_shape]`` twice.
+
+    Scales as in :class:`GaussianHead`.
+
+    Examples:
+        >>> import torch
+        >>> head = MixtureHead(torch.nn.Linear(3, 3 * (1 + 2)), event_shape=(), components=3)
+        >>> logits, loc, scale = head(torch.zeros(4, 3))
+        >>> logits.shape, loc.shape, bool((scale > 0).all())
+        (torch.Size([4, 3]), torch.Size([4, 3]), True)
+    """
+
+    def __init__(
+        self,
+        net: nn.Module,
+        event_shape: Sequence[int],
+        components: int,
+        min_scale: float = 1e-4,
+    ) -> None:
+        super().__init__()
+        if isinstance(components, bool) or not isinstance(components, int) or components < 1:
+            raise ValueError(f"components must be an integer >= 1, got {components!r}")
+        self.net, self.event_shape, self.components = net, tuple(event_shape), components
+        self.min_scale, self._bias = min_scale, math.log(math.expm1(1.0))
+
+    def forward(self, *inputs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        out = self.net(*inputs)
+        k = self.components
+        logits, rest = out[..., :k], out[..., k:].unflatten(-1, (k, -1))
+        loc, raw = rest.chunk(2, -1)
+        scale = nn.functional.softplus(raw + self._bias) + self.min_scale
+        shape = (*loc.shape[:-1], *self.event_shape)
+        return logits, loc.reshape(shape), scale.reshape(shape)
+
+
+class GaussianMixture(torch.distributions.MixtureSameFamily):
+    """A mixture of diagonal Gaussians with ``mix_logits [..., K]`` and ``loc``, ``scale``
+    ``[..., K, *event]``: the ``distribution="mixture"`` head of a continuous BC actor.
+
+    ``deterministic_sample`` (TorchRL's deterministic action) is the mean of the most probable
+    component: a mode of a well-separated mixture, where the mixture's mean can fall between
+    its modes on an action no mode would take.
+
+    Args:
+        mix_logits: unnormalised log-weights of the components.
+        loc, scale: each component's mean and standard deviation.
+        event_dim: the action's dimensions (0: a scalar action).
+
+    Examples:
+        >>> import torch
+        >>> dist = GaussianMixture(
+        ...     torch.tensor([0.0, 2.0]), torch.tensor([-1.0, 1.0]), torch.tensor([0.1, 0.1])
+        ... )
+        >>> dist.deterministic_sample
+        tensor(1.)
+        >>> round(float(dist.mean), 3)
+        0.762
+    """
+
+    def __init__(
+        self,
+        mix_logits: torch.Tensor,
+        loc: torch.Tensor,
+        scale: torch.Tensor,
+        event_dim: int = 0,
+    ) -> None:
+        component = torch.distributions.Independent(
+            torch.distributions.Normal(loc, scale, validate_args=False), event_dim
+        )
+        super().__init__(
+            torch.distributions.Categorical(logits=mix_logits, validate_args=False),
+            component,
+            validate_args=False,
+        )
+
+    @property
+    def deterministic_sample(self) -> torch.Tensor:
+        best = self.mixture_distribution.logits.argmax(-1)
+        loc = self.component_distribution.mean  # [..., K, *event]
+        event = self.event_shape
+        index = best.reshape(*best.shape, 1, *([1] * len(event))).expand(*best.shape, 1, *event)
+        return loc.gather(best.dim(), index).squeeze(best.dim())
+
+    @property
+    def mode(self) -> torch.Tensor:
+        return self.deterministic_sample
+
+
 def make_bc_actor(
     observation_size: int,
     action: Variable,
@@ -69,6 +173,7 @@ def make_bc_actor(
     hidden: Sequence[int] = (128, 128),
     time_embedding: int = 16,
     distribution: Distribution | None = None,
+    components: int = MIXTURE_COMPONENTS,
     deterministic: bool = False,
     keys: ViewKeys = VIEW_KEYS,
     allow_empty_view: bool = False,
@@ -84,7 +189,10 @@ def make_bc_actor(
         time_embedding: width of the shared network's step embedding (0: stationary).
         distribution: ``"categorical"`` (discrete actions, the default for them),
             ``"normal"`` (continuous default; samples are clipped to the action bounds) or
-            ``"tanh_normal"`` (continuous with bounds; squashed into them, exact likelihood).
+            ``"tanh_normal"`` (continuous with bounds; squashed into them, exact likelihood) or
+            ``"mixture"`` (continuous: a mixture of ``components`` Gaussians, for a multimodal
+            expert; samples are clipped to the action bounds).
+        components: the mixture's components (``distribution="mixture"`` only).
         deterministic: take the mode instead of sampling when no exploration context is set.
         keys: the view's keys (``transform.keys``): the actor reads
             ``keys.network_inputs`` and writes ``keys.action``.
@@ -93,7 +201,8 @@ def make_bc_actor(
             valid (an imitable result whose every ``Z`` set is empty).
 
     Returns:
-        A ``ProbabilisticActor`` writing ``"action"`` (and ``"logits"`` or ``"loc"``/``"scale"``).
+        A ``ProbabilisticActor`` writing ``"action"`` and its distribution's parameters
+        (``"logits"``; ``"loc"``, ``"scale"``; or ``"mix_logits"``, ``"loc"``, ``"scale"``).
 
     Raises:
         ValueError: unsupported action shape or distribution, or bad sizes; in particular
@@ -136,7 +245,7 @@ def make_bc_actor(
             "the empty sets are valid (an imitable result whose every Z set is empty), pass "
             "allow_empty_view=True"
         )
-    head = action_head(action, distribution)
+    head = action_head(action, distribution, components)
     net = ImitatorNetwork(
         observation_size,
         head.out_features,
@@ -145,10 +254,10 @@ def make_bc_actor(
         hidden=hidden,
         time_embedding=time_embedding,
     )
-    if head.event_shape is not None:
-        net = GaussianHead(net, head.event_shape)
     return probabilistic_actor(
-        TensorDictModule(net, in_keys=list(keys.network_inputs), out_keys=head.dist_keys),
+        TensorDictModule(
+            head.wrap(net), in_keys=list(keys.network_inputs), out_keys=head.dist_keys
+        ),
         action,
         head,
         deterministic,
@@ -167,6 +276,7 @@ class ActionHead:
             :class:`GaussianHead`).
         dist_class, dist_kwargs: the distribution of :class:`~torchrl.modules.ProbabilisticActor`.
         safe: project samples onto the action spec (clipping a ``"normal"`` to its bounds).
+        components: mixture components (``0``: not a mixture).
 
     Examples:
         >>> head = action_head(Variable("X", "discrete", observed=True, n=3))
@@ -180,10 +290,24 @@ class ActionHead:
     dist_class: type
     dist_kwargs: dict
     safe: bool
+    components: int = 0
+
+    def wrap(self, net: nn.Module) -> nn.Module:
+        """``net`` (emitting ``out_features``) emitting this head's ``dist_keys`` instead."""
+        if self.event_shape is None:
+            return net
+        if self.components:
+            return MixtureHead(net, self.event_shape, self.components)
+        return GaussianHead(net, self.event_shape)
 
 
-def action_head(action: Variable, distribution: Distribution | None = None) -> ActionHead:
-    """The output head of a BC actor for ``action``: categorical, normal or tanh-normal.
+def action_head(
+    action: Variable,
+    distribution: Distribution | None = None,
+    components: int = MIXTURE_COMPONENTS,
+) -> ActionHead:
+    """The output head of a BC actor for ``action``: categorical, normal, tanh-normal or a
+    mixture of ``components`` Gaussians (``"mixture"``; its samples are clipped to the bounds).
 
     Raises:
         ValueError: unsupported action shape or distribution.
@@ -194,6 +318,8 @@ def action_head(action: Variable, distribution: Distribution | None = None) -> A
         5
         >>> action_head(Variable("A", "continuous", observed=True, low=-1.0, high=1.0)).dist_keys
         ['loc', 'scale']
+        >>> action_head(Variable("A", "continuous", observed=True), "mixture", 3).out_features
+        9
     """
     if not isinstance(action, Variable):
         raise ValueError(f"action must be a Variable, got {type(action).__name__}")
@@ -223,8 +349,21 @@ def action_head(action: Variable, distribution: Distribution | None = None) -> A
             )
         kwargs = {"low": action.low, "high": action.high, "event_dims": len(shape)}
         return ActionHead(2 * width, keys, shape, TanhNormal, kwargs, False)
+    if distribution == "mixture":
+        if isinstance(components, bool) or not isinstance(components, int) or components < 1:
+            raise ValueError(f"components must be an integer >= 1, got {components!r}")
+        return ActionHead(
+            components * (1 + 2 * width),
+            ["mix_logits", *keys],
+            shape,
+            GaussianMixture,
+            {"event_dim": len(shape)},
+            bounded,
+            components,
+        )
     raise ValueError(
-        f"a continuous action needs distribution 'normal' or 'tanh_normal', got {distribution!r}"
+        "a continuous action needs distribution 'normal', 'tanh_normal' or 'mixture', got "
+        f"{distribution!r}"
     )
 
 

@@ -43,8 +43,8 @@ from torchrl.modules import MLP, GRUModule, LSTMModule, ProbabilisticActor, recu
 from torchrl.modules.utils import get_primers_from_module
 
 from cil_torchrl.policies.bc import (
+    MIXTURE_COMPONENTS,
     Distribution,
-    GaussianHead,
     action_head,
     probabilistic_actor,
 )
@@ -310,6 +310,7 @@ def make_sequence_actor(
     layers: int = 2,
     heads: int = 4,
     distribution: Distribution | None = None,
+    components: int = MIXTURE_COMPONENTS,
     deterministic: bool = False,
     keys: ViewKeys = VIEW_KEYS,
 ) -> ProbabilisticActor:
@@ -326,7 +327,8 @@ def make_sequence_actor(
         hidden: hidden widths of the head on top of the recurrent output.
         time_embedding: width of the head's learned step embedding (0: none).
         layers, heads: the transformer's encoder layers and attention heads (ignored by RNNs).
-        distribution, deterministic: as in :func:`~cil_torchrl.policies.make_bc_actor`.
+        distribution, components, deterministic: as in
+            :func:`~cil_torchrl.policies.make_bc_actor`.
         keys: the step view's keys (``transform.keys``): the actor reads
             ``keys.network_inputs`` and ``keys.is_init`` and writes ``keys.action``.
 
@@ -375,7 +377,7 @@ def make_sequence_actor(
         or recurrent_size < 1
     ):
         raise ValueError(f"recurrent_size must be an integer >= 1, got {recurrent_size!r}")
-    head = action_head(action, distribution)
+    head = action_head(action, distribution, components)
     step_input = ViewInput(observation_size)
     if cell == "gru":
         rnn = GRUModule(
@@ -404,12 +406,12 @@ def make_sequence_actor(
     net: nn.Module = SequenceHead(
         recurrent_size, head.out_features, horizon, hidden=hidden, time_embedding=time_embedding
     )
-    if head.event_shape is not None:
-        net = GaussianHead(net, head.event_shape)
     module = TensorDictSequential(
         TensorDictModule(step_input, in_keys=[keys.observation, keys.mask], out_keys=[_INPUT_KEY]),
         rnn,
-        TensorDictModule(net, in_keys=[_FEATURES_KEY, keys.step], out_keys=head.dist_keys),
+        TensorDictModule(
+            head.wrap(net), in_keys=[_FEATURES_KEY, keys.step], out_keys=head.dist_keys
+        ),
     )
     return probabilistic_actor(module, action, head, deterministic, keys.action)
 

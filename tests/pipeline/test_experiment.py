@@ -137,7 +137,8 @@ def test_mnist_surrogate_route(mnist_root, tmp_path):
     assert json.loads((tmp_path / "results.json").read_text())["env"] == "mnist"
 
 
-def test_continuous_actions_end_to_end(tmp_path):
+@pytest.mark.parametrize("distribution", [None, "mixture"])
+def test_continuous_actions_end_to_end(tmp_path, distribution):
     """Racetrack (continuous steering): histograms on bins, W-variation of the mean action."""
     config = ExperimentConfig(
         env="racetrack",
@@ -150,8 +151,10 @@ def test_continuous_actions_end_to_end(tmp_path):
         logger="none",
         out=tmp_path,
         progress=False,
+        distribution=distribution,
     )
     results = run_experiment(config)
+    assert results["config"]["distribution"] == distribution
     for key in ("expert", "causal", "naive"):
         hist = results[key]["action_histogram"]
         assert len(hist) == 20 and abs(sum(hist) - 1) < 1e-9
@@ -226,3 +229,29 @@ def test_config_rejects_bad_imitators():
         ExperimentConfig(env="highway", imitator="lstm", methods=("causal-bc", "gail"))
     with pytest.raises(ValueError, match="sequence_batch_size"):
         ExperimentConfig(env="highway", sequence_batch_size=0)
+
+
+def test_config_rejects_bad_distributions(tmp_path):
+    with pytest.raises(ValueError, match="unknown distribution 'beta'; choose one of categorical"):
+        ExperimentConfig(env="racetrack", distribution="beta")
+    with pytest.raises(ValueError, match=r"BC methods only, not to \['naive-gan'\]"):
+        ExperimentConfig(
+            env="racetrack", distribution="mixture", methods=("causal-bc", "naive-gan")
+        )
+    # a distribution the env's action cannot take fails before anything is collected or written
+    out = tmp_path / "run"
+    config = ExperimentConfig(
+        env="highway",
+        horizon=2,
+        episodes=2,
+        eval_episodes=2,
+        seeds=(0,),
+        num_envs=2,
+        logger="none",
+        out=out,
+        progress=False,
+        distribution="mixture",
+    )
+    with pytest.raises(ValueError, match="does not fit highway's discrete action 'X'"):
+        run_experiment(config)
+    assert not out.exists()

@@ -176,6 +176,61 @@ class TestContinuous:
             actions = actor(steps(500))["action"]
         assert actions.abs().max() <= 0.1 and (actions.abs() == 0.1).any()
 
+    @staticmethod
+    def bimodal_steps(n: int, seed: int = 0) -> TensorDict:
+        """A cue-averaged expert: ``x = ±0.8`` (noise 0.05) with ``P(+) = 0.3, 0.7`` for
+        ``z = 0, 1`` — the shape of a causal imitator's ``P(x | Z)`` over a hidden cue."""
+        g = torch.Generator().manual_seed(seed)
+        z = torch.randint(0, 2, (n,), generator=g)
+        plus = torch.rand(n, generator=g) < torch.tensor([0.3, 0.7])[z]
+        x = torch.where(plus, 0.8, -0.8) + 0.05 * torch.randn(n, generator=g)
+        return TensorDict(
+            {
+                "observation": torch.nn.functional.one_hot(z, 2).float(),
+                "observation_mask": torch.ones(n, 2, dtype=torch.bool),
+                "step_count": torch.zeros(n, 1, dtype=torch.int64),
+                "action": x.clamp(-1, 1),
+            },
+            [n],
+        )
+
+    def test_mixture_samples_the_bimodal_conditional_a_gaussian_cannot(self):
+        data = self.bimodal_steps(4000)
+        share = {}
+        for distribution in ("normal", "mixture"):
+            torch.manual_seed(0)
+            actor = make_bc_actor(2, STEER, horizon=1, hidden=(32,), distribution=distribution)
+            fit_bc(actor, data, epochs=100, lr=3e-3, patience=10, progress=False)
+            torch.manual_seed(1)
+            with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
+                actions = actor(queries(2, reps=4000))["action"]  # [reps, z]
+            share[distribution] = (actions > 0).float().mean(0), (actions.abs() < 0.5).float()
+        plus, between = share["mixture"]
+        # the mixture puts each mode at its weight and nothing between the modes ...
+        torch.testing.assert_close(plus, torch.tensor([0.3, 0.7]), atol=0.04, rtol=0)
+        assert between.mean() < 0.01
+        # ... where a Gaussian with the right mean and spread sends a fifth of its samples
+        assert share["normal"][1].mean() > 0.15
+
+    def test_mixture_deterministic_action_is_the_heaviest_mode(self):
+        torch.manual_seed(0)
+        actor = make_bc_actor(2, STEER, horizon=1, hidden=(32,), distribution="mixture")
+        fit_bc(actor, self.bimodal_steps(4000), epochs=100, lr=3e-3, patience=10, progress=False)
+        with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+            mode = actor(queries(2))["action"][0]
+        torch.testing.assert_close(mode, torch.tensor([-0.8, 0.8]), atol=0.05, rtol=0)
+
+    def test_mixture_vector_actions_and_clipping(self):
+        action = Variable("A", "continuous", observed=True, shape=(2,), low=-0.1, high=0.1)
+        actor = make_bc_actor(
+            3, action, horizon=2, hidden=(8,), distribution="mixture", components=2
+        )
+        data = steps(64, horizon=2).set("action", torch.zeros(64, 2))
+        out = actor(data.clone())
+        assert out["mix_logits"].shape == (64, 2) and out["loc"].shape == (64, 2, 2)
+        assert out["action"].shape == (64, 2) and out["action"].abs().max() <= 0.1
+        assert BehaviourCloningLoss(actor)(data)["loss_bc"].shape == ()
+
     def test_vector_actions(self):
         action = Variable("A", "continuous", observed=True, shape=(2,), low=-1.0, high=1.0)
         actor = make_bc_actor(3, action, horizon=2, hidden=(8,))
@@ -244,8 +299,12 @@ class TestBadInput:
             make_bc_actor(
                 3, Variable("A", "continuous", observed=True), horizon=1, distribution="tanh_normal"
             )
-        with pytest.raises(ValueError, match="'normal' or 'tanh_normal'"):
+        with pytest.raises(ValueError, match="'normal', 'tanh_normal' or 'mixture'"):
             make_bc_actor(3, STEER, horizon=1, distribution="categorical")
+        with pytest.raises(ValueError, match="components must be an integer >= 1, got 0"):
+            make_bc_actor(3, STEER, horizon=1, distribution="mixture", components=0)
+        with pytest.raises(ValueError, match="categorical"):
+            make_bc_actor(3, X3, horizon=1, distribution="mixture")
         with pytest.raises(ValueError, match="must be a Variable"):
             make_bc_actor(3, "X", horizon=1)
         with pytest.raises(ValueError, match="horizon"):

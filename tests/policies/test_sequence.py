@@ -14,6 +14,7 @@ from torchrl.modules import set_recurrent_mode
 from cil_torchrl.envs import Variable
 from cil_torchrl.pipeline import collect_episodes
 from cil_torchrl.policies import (
+    MIXTURE_COMPONENTS,
     fit_bc,
     fit_sequence_bc,
     make_bc_actor,
@@ -225,6 +226,21 @@ class TestContinuous:
         target = 0.5 * (test["observed", "C"][:, :1].float() - 1.0)
         assert (dist.mean - target).abs().mean() < 0.05  # the three means lie 0.5 apart
         assert (dist.stddev - 0.2).abs().mean() < 0.05
+
+    def test_mixture_head(self):
+        """``distribution="mixture"`` puts the same mixture head on the recurrent features."""
+        H = 3
+        steer = Variable("X", "continuous", observed=True, low=-1.0, high=1.0)
+        data = episodes(8, H, lambda c0, ct, g: torch.zeros(c0.shape), seed=0)
+        view = StepSlotTransform(full_history(H, actions=False), index(H), (C3, steer), H)
+        actor = make_sequence_actor(
+            view.observation_size, steer, H, cell="gru", recurrent_size=8, distribution="mixture"
+        )
+        with torch.no_grad(), set_recurrent_mode(True):
+            dist = actor.get_dist(learner_episodes(view, data).exclude("action"))
+        assert type(dist).__name__ == "GaussianMixture"
+        assert dist.mixture_distribution.logits.shape == (8, H, MIXTURE_COMPONENTS)
+        assert dist.sample().shape == (8, H)
 
 
 @pytest.mark.parametrize("cell", ["gru", "lstm", "transformer"])
