@@ -20,6 +20,7 @@ Usage::
     python benchmarks/run_racetrack.py                       # both presets, default scale
     python benchmarks/run_racetrack.py --settings confounded # one preset
     python benchmarks/run_racetrack.py --settings paper --episodes 20
+    python benchmarks/run_racetrack.py --settings confounded --episodes 150 --distribution mixture
 """
 
 from __future__ import annotations
@@ -106,6 +107,18 @@ def main() -> None:
         default=1,
         help="processes collecting the expert data side by side (same data for any number)",
     )
+    parser.add_argument(
+        "--distribution",
+        choices=("normal", "mixture"),
+        default="normal",
+        help="the BC actors' steering distribution: a Gaussian, or a mixture of Gaussians that "
+        "can represent the lapse's spike-and-slab P(x | C, H)",
+    )
+    parser.add_argument(
+        "--no-certificate",
+        action="store_true",
+        help="skip the bias certificate (it does not depend on the imitators)",
+    )
     args = parser.parse_args()
     names = [s for s in args.settings.split(",") if s]
     unknown = sorted(set(names) - set(SETTINGS))
@@ -138,6 +151,8 @@ def main() -> None:
             num_envs=scale["num_envs"],
             window=window,
             imitator=imitator,
+            distribution=args.distribution,
+            certificate=not args.no_certificate,
             env_kwargs=env_kwargs,
             logger="none",
             out=out,
@@ -152,7 +167,14 @@ def main() -> None:
             out,
             args.scale,
             seconds,
-            {**scale, "env_kwargs": env_kwargs, "window": window, "imitator": imitator},
+            {
+                **scale,
+                "env_kwargs": env_kwargs,
+                "window": window,
+                "imitator": imitator,
+                "distribution": args.distribution,
+                "certificate": not args.no_certificate,
+            },
             {"headline": summary, "views": validity},
         )
         total += seconds
