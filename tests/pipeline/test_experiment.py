@@ -92,10 +92,9 @@ def test_config_rejects_bad_settings():
         ExperimentConfig(env="mnist")
 
 
-def test_non_imitable_env_is_refused(tmp_path):
-    from cil_torchrl.envs import HighwayEnv
-
-    config = ExperimentConfig(
+def _tiny_highway(out, **settings) -> ExperimentConfig:
+    """A two-step, two-episode highway run: for the checks that stop before any training."""
+    return ExperimentConfig(
         env="highway",
         horizon=2,
         episodes=2,
@@ -103,9 +102,16 @@ def test_non_imitable_env_is_refused(tmp_path):
         seeds=(0,),
         num_envs=2,
         logger="none",
-        out=tmp_path,
+        out=out,
         progress=False,
+        **settings,
     )
+
+
+def test_non_imitable_env_is_refused(tmp_path):
+    from cil_torchrl.envs import HighwayEnv
+
+    config = _tiny_highway(tmp_path)
     with pytest.raises(ValueError, match="not imitable.*X0"):
         run_experiment(
             config,
@@ -240,18 +246,6 @@ def test_config_rejects_bad_distributions(tmp_path):
         )
     # a distribution the env's action cannot take fails before anything is collected or written
     out = tmp_path / "run"
-    config = ExperimentConfig(
-        env="highway",
-        horizon=2,
-        episodes=2,
-        eval_episodes=2,
-        seeds=(0,),
-        num_envs=2,
-        logger="none",
-        out=out,
-        progress=False,
-        distribution="mixture",
-    )
     with pytest.raises(ValueError, match="does not fit highway's discrete action 'X'"):
-        run_experiment(config)
+        run_experiment(_tiny_highway(out, distribution="mixture"))
     assert not out.exists()

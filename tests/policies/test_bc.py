@@ -128,19 +128,25 @@ class TestSequential:
 
 class TestContinuous:
     @staticmethod
-    def gaussian_steps(n: int, seed: int = 0) -> TensorDict:
-        g = torch.Generator().manual_seed(seed)
-        z = torch.randint(0, 2, (n,), generator=g)
-        x = torch.tensor([-0.5, 0.5])[z] + torch.tensor([0.1, 0.3])[z] * torch.randn(n, generator=g)
+    def binary_z_steps(z: torch.Tensor, x: torch.Tensor) -> TensorDict:
+        """Steps of a one-hot binary ``z`` at step 0 with continuous actions ``x``."""
+        n = z.numel()
         return TensorDict(
             {
                 "observation": torch.nn.functional.one_hot(z, 2).float(),
                 "observation_mask": torch.ones(n, 2, dtype=torch.bool),
                 "step_count": torch.zeros(n, 1, dtype=torch.int64),
-                "action": x.clamp(-2, 2),
+                "action": x,
             },
             [n],
         )
+
+    @classmethod
+    def gaussian_steps(cls, n: int, seed: int = 0) -> TensorDict:
+        g = torch.Generator().manual_seed(seed)
+        z = torch.randint(0, 2, (n,), generator=g)
+        x = torch.tensor([-0.5, 0.5])[z] + torch.tensor([0.1, 0.3])[z] * torch.randn(n, generator=g)
+        return cls.binary_z_steps(z, x.clamp(-2, 2))
 
     @pytest.mark.parametrize("distribution", ["normal", "tanh_normal"])
     def test_gaussian_fits_mean_and_std(self, distribution):
@@ -176,23 +182,15 @@ class TestContinuous:
             actions = actor(steps(500))["action"]
         assert actions.abs().max() <= 0.1 and (actions.abs() == 0.1).any()
 
-    @staticmethod
-    def bimodal_steps(n: int, seed: int = 0) -> TensorDict:
+    @classmethod
+    def bimodal_steps(cls, n: int, seed: int = 0) -> TensorDict:
         """A cue-averaged expert: ``x = ±0.8`` (noise 0.05) with ``P(+) = 0.3, 0.7`` for
         ``z = 0, 1`` — the shape of a causal imitator's ``P(x | Z)`` over a hidden cue."""
         g = torch.Generator().manual_seed(seed)
         z = torch.randint(0, 2, (n,), generator=g)
         plus = torch.rand(n, generator=g) < torch.tensor([0.3, 0.7])[z]
         x = torch.where(plus, 0.8, -0.8) + 0.05 * torch.randn(n, generator=g)
-        return TensorDict(
-            {
-                "observation": torch.nn.functional.one_hot(z, 2).float(),
-                "observation_mask": torch.ones(n, 2, dtype=torch.bool),
-                "step_count": torch.zeros(n, 1, dtype=torch.int64),
-                "action": x.clamp(-1, 1),
-            },
-            [n],
-        )
+        return cls.binary_z_steps(z, x.clamp(-1, 1))
 
     def test_mixture_samples_the_bimodal_conditional_a_gaussian_cannot(self):
         data = self.bimodal_steps(4000)
