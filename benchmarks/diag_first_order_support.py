@@ -29,8 +29,7 @@ from _common import RESULTS, setup, timed, write_json, write_run_record
 
 def _collect(seed: int, strength: float, episodes: int):
     from cil_torchrl.envs import SingleStepHighwayEnv
-    from cil_torchrl.evaluation.certificate import _RecordingExpert
-    from cil_torchrl.pipeline.collect import collect_episodes
+    from cil_torchrl.evaluation import collect_cue_data
 
     env = SingleStepHighwayEnv(
         batch_size=[1024],
@@ -40,7 +39,7 @@ def _collect(seed: int, strength: float, episodes: int):
         confounding_strength=strength,
     )
     try:
-        return collect_episodes(env, _RecordingExpert(env), episodes)
+        return collect_cue_data(env, episodes, progress=True)
     finally:
         env.close()
 
@@ -49,16 +48,12 @@ def diagnose(strength: float, episodes: int, pair: int) -> dict[str, float]:
     """The three estimates of one pair of collections (seeds ``2 pair``, ``2 pair + 1``)."""
     import torch
 
-    from cil_torchrl.envs.common import CUE_VIEWS
-    from cil_torchrl.evaluation import estimate_cue_tables, first_order_gap
-    from cil_torchrl.evaluation.certificate import _ACTIONS_KEY, _CELL_KEY, _CUE_KEY
-    from cil_torchrl.transforms import VIEW_KEYS
+    from cil_torchrl.evaluation import CueTables, first_order_gap
+    from cil_torchrl.evaluation.certificate import _ACTIONS_KEY, _CELL_KEY
 
     fit, ev = _collect(2 * pair, strength, episodes), _collect(2 * pair + 1, strength, episodes)
-    mask = fit.get(VIEW_KEYS.episode_mask)
-    cue, cells = fit.get(_CUE_KEY)[mask], {v: fit.get((_CELL_KEY, v))[mask] for v in CUE_VIEWS}
-    smoothed = estimate_cue_tables(cue, cells, 2, prior=1.0)
-    raw = estimate_cue_tables(cue, cells, 2)
+    smoothed = CueTables.from_episodes(fit, 2, prior=1.0)
+    raw = CueTables.from_episodes(fit, 2)
     certificate = first_order_gap(ev, smoothed)
     # one decision per episode: index step 0
     actions = ev.get(_ACTIONS_KEY)[:, 0]  # [E, 2]: the action with the light off / on

@@ -30,11 +30,8 @@ FASTER = 3  # META_ACTION index of FASTER
 def _oracle_episodes(horizon: int, episodes: int, num_envs: int) -> dict:
     """The expert's and both oracles' episodes, the certificate's seeds and tables."""
     from cil_torchrl.envs import HighwayEnv
-    from cil_torchrl.envs.common import CUE_VIEWS
-    from cil_torchrl.evaluation import OracleImitator, estimate_cue_tables
-    from cil_torchrl.evaluation.certificate import _CELL_KEY, _CUE_KEY, _RecordingExpert
+    from cil_torchrl.evaluation import CueTables, OracleImitator, collect_cue_data
     from cil_torchrl.pipeline.collect import collect_episodes
-    from cil_torchrl.transforms import VIEW_KEYS
 
     def make_env(seed: int) -> HighwayEnv:
         return HighwayEnv(
@@ -46,10 +43,7 @@ def _oracle_episodes(horizon: int, episodes: int, num_envs: int) -> dict:
         )
 
     env = make_env(0)
-    fit = collect_episodes(env, _RecordingExpert(env), episodes, progress=False)
-    mask = fit.get(VIEW_KEYS.episode_mask)
-    cells = {v: fit.get((_CELL_KEY, v))[mask] for v in CUE_VIEWS}
-    tables = estimate_cue_tables(fit.get(_CUE_KEY)[mask], cells, env.variable(env.cue).n)
+    tables = CueTables.from_episodes(collect_cue_data(env, episodes), env.variable(env.cue).n)
     env.close()
     out = {}
     for view in ("expert", "causal", "naive"):

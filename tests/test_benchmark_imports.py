@@ -45,7 +45,7 @@ def test_every_package_import_of_a_benchmark_resolves(path: Path):
 
 def test_the_check_sees_lazy_imports_and_catches_a_removed_name(tmp_path):
     imports = _package_imports(BENCHMARKS / "diag_horizon_gap.py")
-    assert ("cil_torchrl.evaluation.certificate", "_RecordingExpert") in {
+    assert ("cil_torchrl.evaluation", "collect_cue_data") in {
         (module, name) for _, module, name in imports
     }
     # the regression this guards against: a key constant renamed under a lazy import

@@ -23,6 +23,7 @@ from cil_torchrl.evaluation.certificate import (
     Estimate,
     OracleImitator,
     certify,
+    collect_cue_data,
     estimate_cue_tables,
     first_order_gap,
 )
@@ -130,6 +131,7 @@ __all__ = [
     "Estimate",
     "Certificate",
     "CueTables",
+    "collect_cue_data",
     "OracleImitator",
     "estimate_cue_tables",
     "first_order_gap",

@@ -48,6 +48,7 @@ from cil_torchrl.transforms import VIEW_KEYS
 __all__ = [
     "Certificate",
     "CueTables",
+    "collect_cue_data",
     "Estimate",
     "OracleImitator",
     "certify",
@@ -96,12 +97,48 @@ class CueTables:
     tables: Mapping[str, torch.Tensor]
     marginal: torch.Tensor
 
+    @classmethod
+    def from_episodes(
+        cls, episodes: TensorDictBase, n_cue: int, *, prior: float = 0.0
+    ) -> CueTables:
+        """The tables counted over the real steps of a :func:`collect_cue_data` collection
+        (``prior`` as in :func:`estimate_cue_tables`)."""
+        mask = episodes.get(VIEW_KEYS.episode_mask)
+        cells = {v: episodes.get((_CELL_KEY, v))[mask] for v in CUE_VIEWS}
+        return estimate_cue_tables(episodes.get(_CUE_KEY)[mask], cells, n_cue, prior=prior)
+
     def probabilities(self, view: str, cells: torch.Tensor) -> torch.Tensor:
         """``[*cells.shape, n_cue]``: ``P(cue | cell)`` of ``view`` for every cell."""
         table = self.tables[view]
         inside = cells < table.shape[0]
         probs = table[cells.clamp(max=table.shape[0] - 1)]
         return torch.where(inside.unsqueeze(-1), probs, self.marginal.expand_as(probs))
+
+
+def collect_cue_data(
+    env: ConfoundedEnv, episodes: int, *, progress: bool | str = False
+) -> TensorDictBase:
+    """``episodes`` expert episodes of ``env`` that also record, at every step, the hidden cue,
+    its cells per view and the expert's action under each cue value (the certificate's data;
+    :meth:`CueTables.from_episodes` counts them).
+
+    Raises:
+        NotImplementedError: ``env`` declares no cue (it has no certificate hooks).
+
+    Examples:
+        >>> from cil_torchrl.envs import HighwayEnv
+        >>> env = HighwayEnv(horizon=3, batch_size=[8], backend="torch", preset="confounded")
+        >>> data = collect_cue_data(env, 8)
+        >>> CueTables.from_episodes(data, env.variable(env.cue).n).marginal.shape
+        torch.Size([2])
+    """
+    from cil_torchrl.pipeline.collect import collect_episodes  # the pipeline imports us
+
+    if env.cue is None:
+        raise NotImplementedError(
+            f"{type(env).__name__} declares no cue; it has no certificate hooks"
+        )
+    return collect_episodes(env, _RecordingExpert(env), episodes, progress=progress)
 
 
 def estimate_cue_tables(
@@ -349,27 +386,16 @@ def certify(
     def expert_data(seed: int) -> tuple[TensorDictBase, str, int]:
         env = make_env(seed)
         try:
-            if env.cue is None:
-                raise NotImplementedError(
-                    f"{type(env).__name__} declares no cue; it has no certificate hooks"
-                )
-            data = collect_episodes(
-                env,
-                _RecordingExpert(env),
-                episodes,
-                progress=progress and "certificate: expert data",
-            )
+            data = collect_cue_data(env, episodes, progress=progress and "certificate: expert data")
             return data, env.cue, env.variable(env.cue).n
         finally:
             env.close()
 
     fit, cue_name, n_cue = expert_data(data_seed)
-    mask = fit.get(VIEW_KEYS.episode_mask)
-    cue, cells = fit.get(_CUE_KEY)[mask], {v: fit.get((_CELL_KEY, v))[mask] for v in CUE_VIEWS}
-    tables = estimate_cue_tables(cue, cells, n_cue)
+    tables = CueTables.from_episodes(fit, n_cue)
     # the second collection's steps are weighed by the first's tables: one pseudo-observation per
     # cell keeps a cue value unseen in a cell of the first collection from dividing by zero
-    smoothed = estimate_cue_tables(cue, cells, n_cue, prior=1.0)
+    smoothed = CueTables.from_episodes(fit, n_cue, prior=1.0)
     first_order = first_order_gap(expert_data(data_seed + 1)[0], smoothed)
 
     def rollout(view: str) -> torch.Tensor:

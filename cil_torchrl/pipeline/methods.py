@@ -190,9 +190,7 @@ def _train_bc(context: TrainContext, steps, settings: TrainSettings, seed) -> Tr
         **_fit_options(settings, settings.batch_size),
     )
     return TrainedPolicy(
-        actor,
-        fit.history,
-        {"epochs": fit.epochs, "best_epoch": fit.best_epoch, "imitator": "mlp"},
+        actor, fit.history, {"epochs": fit.epochs, "best_epoch": fit.best_epoch, "imitator": "mlp"}
     )
 
 

@@ -48,6 +48,18 @@ DISTRIBUTIONS: tuple[str, ...] = get_args(Distribution)
 #: components of ``distribution="mixture"`` unless asked otherwise
 MIXTURE_COMPONENTS = 5
 
+_SCALE_BIAS = math.log(math.expm1(1.0))
+
+
+def _positive_scale(raw: torch.Tensor, min_scale: float) -> torch.Tensor:
+    """``softplus(raw + b) + min_scale``, with ``b`` such that a zero ``raw`` gives about 1."""
+    return nn.functional.softplus(raw + _SCALE_BIAS) + min_scale
+
+
+def _check_components(components: int) -> None:
+    if isinstance(components, bool) or not isinstance(components, int) or components < 1:
+        raise ValueError(f"components must be an integer >= 1, got {components!r}")
+
 
 class GaussianHead(nn.Module):
     """Wraps a network emitting ``[..., 2 d]`` into ``(loc, scale)`` shaped ``[..., *event_shape]``.
@@ -65,11 +77,10 @@ class GaussianHead(nn.Module):
     def __init__(self, net: nn.Module, event_shape: Sequence[int], min_scale: float = 1e-4) -> None:
         super().__init__()
         self.net, self.event_shape, self.min_scale = net, tuple(event_shape), min_scale
-        self._bias = math.log(math.expm1(1.0))
 
     def forward(self, *inputs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         loc, raw = self.net(*inputs).chunk(2, -1)
-        scale = nn.functional.softplus(raw + self._bias) + self.min_scale
+        scale = _positive_scale(raw, self.min_scale)
         shape = (*loc.shape[:-1], *self.event_shape)
         return loc.reshape(shape), scale.reshape(shape)
 
@@ -96,17 +107,16 @@ class MixtureHead(nn.Module):
         min_scale: float = 1e-4,
     ) -> None:
         super().__init__()
-        if isinstance(components, bool) or not isinstance(components, int) or components < 1:
-            raise ValueError(f"components must be an integer >= 1, got {components!r}")
+        _check_components(components)
         self.net, self.event_shape, self.components = net, tuple(event_shape), components
-        self.min_scale, self._bias = min_scale, math.log(math.expm1(1.0))
+        self.min_scale = min_scale
 
     def forward(self, *inputs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         out = self.net(*inputs)
         k = self.components
         logits, rest = out[..., :k], out[..., k:].unflatten(-1, (k, -1))
         loc, raw = rest.chunk(2, -1)
-        scale = nn.functional.softplus(raw + self._bias) + self.min_scale
+        scale = _positive_scale(raw, self.min_scale)
         shape = (*loc.shape[:-1], *self.event_shape)
         return logits, loc.reshape(shape), scale.reshape(shape)
 
@@ -350,8 +360,7 @@ def action_head(
         kwargs = {"low": action.low, "high": action.high, "event_dims": len(shape)}
         return ActionHead(2 * width, keys, shape, TanhNormal, kwargs, False)
     if distribution == "mixture":
-        if isinstance(components, bool) or not isinstance(components, int) or components < 1:
-            raise ValueError(f"components must be an integer >= 1, got {components!r}")
+        _check_components(components)
         return ActionHead(
             components * (1 + 2 * width),
             ["mix_logits", *keys],
