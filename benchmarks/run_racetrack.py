@@ -21,6 +21,7 @@ Usage::
     python benchmarks/run_racetrack.py --settings confounded # one preset
     python benchmarks/run_racetrack.py --settings paper --episodes 20
     python benchmarks/run_racetrack.py --settings confounded --episodes 150 --distribution mixture
+    python benchmarks/run_racetrack.py --settings confounded --seeds 5 6 7 8 9 # more seeds, to pool
 """
 
 from __future__ import annotations
@@ -115,6 +116,15 @@ def main() -> None:
         "can represent the lapse's spike-and-slab P(x | C, H)",
     )
     parser.add_argument(
+        "--seeds",
+        type=int,
+        nargs="+",
+        default=None,
+        help="training seeds (default: the scale's 0-4); a seed's data, imitators and evaluation "
+        "depend on that seed only, so runs over disjoint seeds can be pooled "
+        "(benchmarks/pool_seeds.py)",
+    )
+    parser.add_argument(
         "--no-certificate",
         action="store_true",
         help="skip the bias certificate (it does not depend on the imitators)",
@@ -132,6 +142,10 @@ def main() -> None:
         if args.episodes < 1:
             parser.error(f"--episodes must be >= 1, got {args.episodes}")
         scale.update(episodes=args.episodes, eval_episodes=args.episodes, num_envs=args.episodes)
+    if args.seeds is not None:
+        if len(set(args.seeds)) != len(args.seeds) or min(args.seeds) < 0:
+            parser.error(f"--seeds must be distinct non-negative integers, got {args.seeds}")
+        scale.update(seeds=tuple(args.seeds))
     total = 0.0
     for name in names:
         env_kwargs, window, imitator = SETTINGS[name]

@@ -11,6 +11,8 @@ entries or dicts, so the pipeline composes it after its interventional rollouts.
 * :mod:`~cil_torchrl.evaluation.results` — the typed results schema and its one builder;
 * :mod:`~cil_torchrl.evaluation.report` — ``results.json`` (validated), ``summary.md`` and a
   terminal table;
+* :mod:`~cil_torchrl.evaluation.pooling` — runs of one protocol over disjoint seeds pooled into
+  the statistics of one run over all of them;
 * :mod:`~cil_torchrl.evaluation.certificate` — the bias certificate: oracle (perfectly fitted)
   imitators and the first-order causal − naive gap, computed inside an env before any training.
 """
@@ -53,6 +55,7 @@ from cil_torchrl.evaluation.plots import (
     plot_returns,
     plot_strength_sweep,
 )
+from cil_torchrl.evaluation.pooling import POOL_FREE_SETTINGS, pool_seeds
 from cil_torchrl.evaluation.report import (
     CERTIFICATE_ESTIMATES,
     NOT_PI_BACKDOOR,
@@ -127,6 +130,9 @@ __all__ = [
     "load_results",
     "format_table",
     "write_summary",
+    # pooling
+    "POOL_FREE_SETTINGS",
+    "pool_seeds",
     # certificate
     "Estimate",
     "Certificate",
