@@ -54,7 +54,8 @@ ROLES = {
     "transforms": "the learner's view (AdjustmentSetTransform, StepSlotTransform) and ViewKeys",
     "policies": "imitators (BC, sequence BC, conditional GAN), their losses and fitting",
     "baselines": "TorchRL GAIL / PPO in a learner's view",
-    "evaluation": "metrics, plots, loggers, the results schema and reports, the certificate",
+    "evaluation": "metrics, plots, loggers, the results schema and reports, pooling runs over "
+    "disjoint seeds, the certificate",
     "pipeline": "identify -> collect -> train -> evaluate -> report; runs, sweeps on Ray",
     "interop": "gymnasium views, CausalGym's PCH interface, Minari datasets",
     "cli": "one module per cil-torchrl subcommand",
