@@ -10,25 +10,29 @@ expert, with each block of ``t`` reporting the causal − naive reward per step 
 interval over episodes; a crashed episode earns nothing after its end, so the blocks add up to
 the return), each policy's reward per step, FASTER rate and share of episodes still running, and
 the shares of tailgating (``D``) and fog (``U``) among the expert's live steps. Writes
-``benchmarks/results/highway_full_confounded/horizon_gap/results.json`` (and ``run.json``).
+``benchmarks/results/highway_full_confounded/horizon_gap/results.json`` (and ``run.json``; ``--out``
+elsewhere), with the episode totals.
 
 Usage::
 
     python benchmarks/diag_horizon_gap.py                  # H = 100, 512 episodes, 10 blocks
     python benchmarks/diag_horizon_gap.py --horizon 20 --blocks 4
+    python benchmarks/diag_horizon_gap.py --w-probs 0 1 0 0 --out /tmp/ceiling  # another warning
 """
 
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 from _common import RESULTS, setup, timed, write_json, write_run_record
 
 FASTER = 3  # META_ACTION index of FASTER
 
 
-def _oracle_episodes(horizon: int, episodes: int, num_envs: int) -> dict:
-    """The expert's and both oracles' episodes, the certificate's seeds and tables."""
+def _oracle_episodes(horizon: int, episodes: int, num_envs: int, w_probs=None) -> dict:
+    """The expert's and both oracles' episodes, the certificate's seeds and tables (``w_probs``:
+    the warning's table, default the preset's)."""
     from cil_torchrl.envs import HighwayEnv
     from cil_torchrl.evaluation import CueTables, OracleImitator, collect_cue_data
     from cil_torchrl.pipeline.collect import collect_episodes
@@ -40,6 +44,7 @@ def _oracle_episodes(horizon: int, episodes: int, num_envs: int) -> dict:
             backend="torch",
             seed=seed,
             preset="confounded",
+            w_probs=w_probs,
         )
 
     env = make_env(0)
@@ -64,12 +69,14 @@ def _rate(event, alive) -> float:
     return float((event & alive).sum() / alive.sum().clamp(min=1))
 
 
-def diagnose(horizon: int, episodes: int, num_envs: int, blocks: int) -> list[dict]:
-    """One row per block of ``horizon / blocks`` consecutive steps."""
+def diagnose(
+    horizon: int, episodes: int, num_envs: int, blocks: int, w_probs=None
+) -> tuple[list[dict], dict]:
+    """One row per block of ``horizon / blocks`` consecutive steps, and the episode totals."""
     from cil_torchrl.evaluation.metrics import mean_ci95
     from cil_torchrl.transforms import VIEW_KEYS
 
-    data = _oracle_episodes(horizon, episodes, num_envs)
+    data = _oracle_episodes(horizon, episodes, num_envs, w_probs)
     alive = {v: td.get(VIEW_KEYS.episode_mask) for v, td in data.items()}
     # padded steps after an episode's end (a crash) earn nothing: the blocks sum to the return
     reward = {v: td.get(("next", "reward"))[..., 0].double() * alive[v] for v, td in data.items()}
@@ -94,7 +101,11 @@ def diagnose(horizon: int, episodes: int, num_envs: int, blocks: int) -> list[di
         row["tailgating_share"] = _rate(expert.get(("observed", "D"))[:, steps] == 1, live)
         row["fog_share"] = _rate(expert.get(("latent", "U"))[:, steps] == 1, live)
         rows.append(row)
-    return rows
+    returns = {v: r.sum(1) for v, r in reward.items()}
+    total = {v: mean_ci95(r) for v, r in returns.items()}
+    total["gap"] = mean_ci95(returns["causal"] - returns["naive"])
+    total["naive_share_of_expert"] = total["naive"]["mean"] / total["expert"]["mean"]
+    return rows, total
 
 
 def main() -> None:
@@ -104,9 +115,21 @@ def main() -> None:
     parser.add_argument("--num-envs", type=int, default=256)
     parser.add_argument("--blocks", type=int, default=10)
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument(
+        "--w-probs",
+        type=float,
+        nargs=4,
+        default=None,
+        help="the warning's P(W=1) for (I,U) = 11, 10, 01, 00 (default: the preset's)",
+    )
+    parser.add_argument(
+        "--out", type=Path, default=RESULTS / "highway_full_confounded" / "horizon_gap"
+    )
     args = parser.parse_args()
     setup(args.threads)
-    rows, seconds = timed(lambda: diagnose(args.horizon, args.episodes, args.num_envs, args.blocks))
+    (rows, total), seconds = timed(
+        lambda: diagnose(args.horizon, args.episodes, args.num_envs, args.blocks, args.w_probs)
+    )
     for row in rows:
         gap = row["gap_per_step"]
         print(
@@ -116,9 +139,16 @@ def main() -> None:
             f"fog {row['fog_share']:.2f}  running (expert / causal / naive) "
             + " / ".join(f"{row[v]['alive_share']:.2f}" for v in ("expert", "causal", "naive"))
         )
-    out = RESULTS / "highway_full_confounded" / "horizon_gap"
-    write_json(out / "results.json", {"settings": vars(args), "rows": rows})
-    write_run_record(out, "default", seconds, vars(args) | {"preset": "confounded"})
+    gap = total["gap"]
+    print(
+        "return: "
+        + ", ".join(f"{v} {total[v]['mean']:.1f}" for v in ("expert", "causal", "naive"))
+        + f"; gap {gap['mean']:+.1f} [{gap['ci95'][0]:+.1f}, {gap['ci95'][1]:+.1f}]; naive "
+        f"{100 * total['naive_share_of_expert']:.1f} % of the expert"
+    )
+    settings = {k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items()}
+    write_json(args.out / "results.json", {"settings": settings, "rows": rows, "total": total})
+    write_run_record(args.out, "default", seconds, settings | {"preset": "confounded"})
     print(f"wall time {seconds:.0f} s")
 
 
