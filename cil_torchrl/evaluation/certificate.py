@@ -115,6 +115,13 @@ class CueTables:
         return torch.where(inside.unsqueeze(-1), probs, self.marginal.expand_as(probs))
 
 
+def _require_cue(env: ConfoundedEnv) -> None:
+    if env.cue is None:
+        raise NotImplementedError(
+            f"{type(env).__name__} declares no cue; it has no certificate hooks"
+        )
+
+
 def collect_cue_data(
     env: ConfoundedEnv, episodes: int, *, progress: bool | str = False
 ) -> TensorDictBase:
@@ -134,10 +141,7 @@ def collect_cue_data(
     """
     from cil_torchrl.pipeline.collect import collect_episodes  # the pipeline imports us
 
-    if env.cue is None:
-        raise NotImplementedError(
-            f"{type(env).__name__} declares no cue; it has no certificate hooks"
-        )
+    _require_cue(env)
     return collect_episodes(env, _RecordingExpert(env), episodes, progress=progress)
 
 
@@ -212,10 +216,7 @@ class OracleImitator(TensorDictModuleBase):
         self, env: ConfoundedEnv, view: str, tables: CueTables | None = None, *, seed: int = 0
     ) -> None:
         super().__init__()
-        if env.cue is None:
-            raise NotImplementedError(
-                f"{type(env).__name__} declares no cue; it has no certificate hooks"
-            )
+        _require_cue(env)
         if view not in ("causal", "naive", "expert"):
             raise ValueError(
                 f"unknown oracle view {view!r}; choose one of ['causal', 'naive', 'expert']"

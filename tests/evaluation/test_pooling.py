@@ -25,7 +25,7 @@ def _run(seeds: list[int], **config) -> dict:
         name: aggregate_returns(r, over="episodes" if name == "expert" else "seeds")
         for name, r in rows.items()
     }
-    gap = paired_gap([r.mean().item() for r in rows["causal"]], [r.mean() for r in rows["naive"]])
+    gap = paired_gap(*([r.mean().item() for r in rows[v]] for v in ("causal", "naive")))
     base = {"env": "racetrack", "episodes": 40, "seeds": seeds, "out": f"/runs/{seeds[0]}"}
     return {"seeds": seeds, "config": {**base, **config}, "gap": gap, **out}
 
