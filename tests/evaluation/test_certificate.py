@@ -128,3 +128,15 @@ def test_certificate_is_zero_at_s0_and_grows_with_s():
     gaps = [certs[s].oracle_gap["mean"] for s in (0.0, 0.5, 1.0)]
     assert gaps[0] < gaps[1] < gaps[2], gaps
     assert certs[1.0].oracle_gap["ci95"][0] > 0  # the biting preset bites
+
+
+def test_an_env_without_a_cue_is_refused_by_collection_and_oracle():
+    from cil_torchrl.evaluation import collect_cue_data
+    from tests._toy_env import MockConfoundedEnv
+
+    env = MockConfoundedEnv(horizon=2, batch_size=[2], seed=0)
+    assert env.cue is None
+    with pytest.raises(NotImplementedError, match="MockConfoundedEnv declares no cue"):
+        collect_cue_data(env, 2)
+    with pytest.raises(NotImplementedError, match="MockConfoundedEnv declares no cue"):
+        OracleImitator(env, "causal", None)
