@@ -14,7 +14,7 @@ import os
 import shutil
 import sys
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -139,10 +139,12 @@ def write_run_record(
     return write_json(out / "run.json", record)
 
 
-def prune_outputs(out: Path) -> None:
+def prune_outputs(out: Path, keep: Sequence[str] = ()) -> None:
     """Removes from a run_experiment folder everything but its small JSON, Markdown and PNG
-    files."""
+    files and the folders named in ``keep``."""
     for path in list(out.iterdir()):
+        if path.is_dir() and path.name in keep:
+            continue
         if path.is_dir():
             shutil.rmtree(path)
         elif path.suffix not in _KEPT_SUFFIXES:

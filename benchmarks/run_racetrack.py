@@ -22,6 +22,7 @@ Usage::
     python benchmarks/run_racetrack.py --settings paper --episodes 20
     python benchmarks/run_racetrack.py --settings confounded --episodes 150 --distribution mixture
     python benchmarks/run_racetrack.py --settings confounded --seeds 5 6 7 8 9 # more seeds, to pool
+    python benchmarks/run_racetrack.py --settings confounded --save-policies # for the diagnostic
 """
 
 from __future__ import annotations
@@ -125,6 +126,12 @@ def main() -> None:
         "(benchmarks/pool_seeds.py)",
     )
     parser.add_argument(
+        "--save-policies",
+        action="store_true",
+        help="keep the trained policies in OUT/SETTING/policies (git ignores them), for "
+        "benchmarks/diag_racetrack_lapse.py",
+    )
+    parser.add_argument(
         "--no-certificate",
         action="store_true",
         help="skip the bias certificate (it does not depend on the imitators)",
@@ -167,6 +174,7 @@ def main() -> None:
             imitator=imitator,
             distribution=args.distribution,
             certificate=not args.no_certificate,
+            save_policies=args.save_policies,
             env_kwargs=env_kwargs,
             logger="none",
             out=out,
@@ -174,7 +182,7 @@ def main() -> None:
             progress=args.progress,
         )
         results, seconds = run_fresh(config)
-        prune_outputs(out)
+        prune_outputs(out, keep=("policies",))
         write_json(out / "views.json", validity)
         summary = headline(results)
         write_run_record(

@@ -323,6 +323,12 @@ def add_cell_options(parser: argparse.ArgumentParser, *, defaults: bool = True) 
         help="also save the expert datasets under OUT/data",
     )
     parser.add_argument(
+        "--save-policies",
+        action="store_true",
+        default=default(False),
+        help="also save the trained policies as OUT/policies/seedS/METHOD.pt (whole modules)",
+    )
+    parser.add_argument(
         "--threads",
         type=int,
         default=1,
@@ -356,6 +362,7 @@ _CELL_OPTIONS = (
     "sequence_batch_size",
     "logger",
     "save_data",
+    "save_policies",
     "no_progress",
 )
 

@@ -22,11 +22,11 @@ from cil_torchrl.evaluation.metrics import t_critical_value
 __all__ = ["POOL_FREE_SETTINGS", "pool_seeds"]
 
 #: ``config`` entries that may differ between pooled runs: which seeds, how a run was executed
-#: (output folder, worker processes, progress bars, logger, saved datasets) and whether it ran
-#: the bias certificate (on its first seed's seeds, apart from the imitators) — none of which
-#: changes a seed's numbers
+#: (output folder, worker processes, progress bars, logger, saved datasets and policies) and
+#: whether it ran the bias certificate (on its first seed's seeds, apart from the imitators) —
+#: none of which changes a seed's numbers
 POOL_FREE_SETTINGS = frozenset(
-    {"seeds", "out", "workers", "progress", "logger", "save_data", "certificate"}
+    {"seeds", "out", "workers", "progress", "logger", "save_data", "save_policies", "certificate"}
 )
 
 

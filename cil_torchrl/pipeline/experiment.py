@@ -133,7 +133,7 @@ _CONTINUOUS_BINS = 20
 #: settings that change no output: left out of the run's config hash
 UNHASHED_SETTINGS = ("out", "progress", "workers")
 #: ... and those that change no training seed's numbers either (the per-seed cache key)
-_NOT_PER_SEED = (*UNHASHED_SETTINGS, "logger", "save_data", "seeds")
+_NOT_PER_SEED = (*UNHASHED_SETTINGS, "logger", "save_data", "save_policies", "seeds")
 #: ... nor the expert's episodes (the expert-data cache key; everything else counts, so a new
 #: setting can only cause a cache miss, never a wrong hit)
 _NOT_EXPERT_DATA = (
@@ -194,6 +194,9 @@ class ExperimentConfig:
         logger: ``"wandb"`` (offline), ``"csv"``, ``"tensorboard"`` or ``"none"``.
         out: output folder.
         save_data: also save each seed's expert dataset under ``out/data``.
+        save_policies: also save each seed's trained policies, whole modules, as
+            ``out/policies/seed{seed}/{method}.pt`` (``torch.load(path, weights_only=False)``;
+            written when the seed trains, so a seed found in a shared ``cache_dir`` saves none).
         env_kwargs: extra env constructor arguments (e.g. ``{"fog": "markov"}``).
         baseline_options: budget options of the TorchRL baselines (``{"frames": 20000}``; see
             :class:`~cil_torchrl.baselines.GAILConfig`, :class:`~cil_torchrl.baselines.PPOConfig`).
@@ -235,6 +238,7 @@ class ExperimentConfig:
     logger: str = "wandb"
     out: str | Path = "outputs/experiment"
     save_data: bool = False
+    save_policies: bool = False
     env_kwargs: Mapping[str, Any] = dataclasses.field(default_factory=dict)
     baseline_options: Mapping[str, Any] = dataclasses.field(default_factory=dict)
     certificate: bool = True
@@ -591,6 +595,14 @@ def _save_dataset(dataset: ExpertDataset, path: Path) -> None:
     tmp.rename(path)
 
 
+def _save_policy(policy: torch.nn.Module, path: Path) -> None:
+    """``--save-policies``: one trained policy, written whole and renamed into place."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = temporary_sibling(path)
+    torch.save(policy, tmp)
+    tmp.rename(path)
+
+
 def _run_seed(
     config: ExperimentConfig, seed: int, make_env: Callable[..., Any], views, cache: RunCache, env
 ) -> _SeedRun:
@@ -634,6 +646,10 @@ def _run_seed(
             )
             trained = method.train(context, steps, settings, seed)
         run.history[name], run.budget[name] = trained.history, trained.budget
+        if config.save_policies:
+            _save_policy(
+                trained.policy, Path(config.out) / "policies" / f"seed{seed}" / f"{name}.pt"
+            )
         eval_env = make_view_env(eval_seed)
         if config.imitator != "mlp":  # episode starts and the recurrent state, carried step to step
             eval_env.append_transform(sequence_env_transforms(trained.policy))

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 import pytest
+import torch
 
 from cil_torchrl.evaluation import load_results
 from cil_torchrl.pipeline import ExperimentConfig, run_experiment
@@ -194,6 +195,56 @@ def test_experiments_repeat_bit_for_bit(tmp_path):
     for key in ("expert", "causal", "naive"):
         assert first[key]["per_seed"] == second[key]["per_seed"]
     assert first["causal"]["confusion"]["counts"] == second["causal"]["confusion"]["counts"]
+
+
+def test_saved_policies_replay_the_evaluation(tmp_path):
+    """``save_policies`` changes no number, and each saved policy, rolled out again on its
+    seed's evaluation envs with the same torch seed, earns its recorded return.
+
+    Like ``save_data`` it is part of the folder's config hash: a finished run without policies
+    is not taken for one with them."""
+    from torchrl.envs import TransformedEnv
+
+    from cil_torchrl.pipeline import collect_episodes, episode_returns
+    from cil_torchrl.pipeline.experiment import EVAL_SEED_OFFSET, build_views, identify_env
+
+    def make_env(seed):
+        return ColliderToyEnv(horizon=3, batch_size=[32], seed=seed)
+
+    def once(out, save):
+        config = ExperimentConfig(
+            env="toy-collider",
+            horizon=3,
+            episodes=32,
+            eval_episodes=32,
+            seeds=(0, 1),
+            num_envs=32,
+            epochs=3,
+            logger="none",
+            out=out,
+            progress=False,
+            save_policies=save,
+        )
+        return run_experiment(config, make_env=make_env)
+
+    plain, saved = once(tmp_path / "plain", False), once(tmp_path / "saved", True)
+    assert plain["config_hash"] != saved["config_hash"]
+    for key in ("expert", "causal", "naive"):
+        assert plain[key]["per_seed"] == saved[key]["per_seed"]
+    assert not (tmp_path / "plain" / "policies").exists()
+    env = make_env(0)
+    views = build_views(env, identify_env(env), view="minimal", window=None)
+    for seed in (0, 1):
+        for method, view in (("causal-bc", "causal"), ("naive-bc", "naive")):
+            path = tmp_path / "saved" / "policies" / f"seed{seed}" / f"{method}.pt"
+            policy = torch.load(path, weights_only=False)
+            eval_env = TransformedEnv(make_env(EVAL_SEED_OFFSET + seed), views[view].clone())
+            with torch.random.fork_rng(devices=[]):
+                torch.manual_seed(EVAL_SEED_OFFSET + seed)
+                episodes = collect_episodes(eval_env, policy, 32, progress=False)
+            replayed = episode_returns(episodes).mean().item()
+            assert replayed == pytest.approx(saved[view]["per_seed"][seed], abs=1e-6)
+    assert not list((tmp_path / "saved" / "policies").rglob("*.tmp"))
 
 
 def test_sequence_imitator_end_to_end(tmp_path):
