@@ -126,6 +126,12 @@ def main() -> None:
         "(benchmarks/pool_seeds.py)",
     )
     parser.add_argument(
+        "--patience",
+        type=int,
+        default=None,
+        help="epochs without a better held-out loss before BC stops (default: TrainSettings')",
+    )
+    parser.add_argument(
         "--save-policies",
         action="store_true",
         help="keep the trained policies in OUT/SETTING/policies (git ignores them), for "
@@ -153,6 +159,9 @@ def main() -> None:
         if len(set(args.seeds)) != len(args.seeds) or min(args.seeds) < 0:
             parser.error(f"--seeds must be distinct non-negative integers, got {args.seeds}")
         scale.update(seeds=tuple(args.seeds))
+    if args.patience is not None and args.patience < 1:
+        parser.error(f"--patience must be >= 1, got {args.patience}")
+    scale.update(patience=ExperimentConfig.patience if args.patience is None else args.patience)
     total = 0.0
     for name in names:
         env_kwargs, window, imitator = SETTINGS[name]
@@ -169,6 +178,7 @@ def main() -> None:
             eval_episodes=scale["eval_episodes"],
             seeds=scale["seeds"],
             epochs=scale["epochs"],
+            patience=scale["patience"],
             num_envs=scale["num_envs"],
             window=window,
             imitator=imitator,
