@@ -133,10 +133,31 @@ def write_run_record(
         "scale": scale,
         "wall_time_s": wall_time_s,
         "settings": dict(settings),
-        "machine": {"cpus": os.cpu_count(), "torch_threads": torch.get_num_threads()},
+        "machine": {
+            "cpus": os.cpu_count(),
+            "cpu": cpu_model(),
+            "torch": torch.__version__,
+            "torch_threads": torch.get_num_threads(),
+        },
         **(dict(extra) if extra else {}),
     }
     return write_json(out / "run.json", record)
+
+
+def cpu_model() -> str:
+    """The CPU's model and family (Linux ``/proc/cpuinfo``; else ``platform.processor()``):
+    runs repeat bit for bit on one machine, so a record says which one."""
+    import platform
+
+    try:
+        lines = Path("/proc/cpuinfo").read_text().splitlines()
+    except OSError:
+        return platform.processor() or "unknown"
+    fields = dict(line.split(":", 1) for line in lines if ":" in line)
+    fields = {k.strip(): v.strip() for k, v in fields.items()}
+    model = fields.get("model name", platform.processor() or "unknown")
+    family = fields.get("cpu family")
+    return f"{model} (family {family}, model {fields.get('model')})" if family else model
 
 
 def prune_outputs(out: Path, keep: Sequence[str] = ()) -> None:

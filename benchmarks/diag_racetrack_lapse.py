@@ -17,7 +17,8 @@ For each training seed of a ``run_racetrack.py --save-policies`` folder:
   the lapse rate ``P(|a − sober| > ε)``, the mean square deviation ``E[(a − sober)²]`` and
   ``E[a²]`` (what the slide penalty charges);
 * each policy's return split into the reward's terms (centring, steering, heading, slide), per
-  weather; the terms add up to the return;
+  weather (the terms add up to the return), and the causal − naive gap so split, of the oracles
+  and of the trained imitators;
 * on the expert's own held-out states (the same states for both imitators): each trained
   policy's lapse rate and mean square deviation from ``--samples`` draws of its action
   distribution per state, next to the oracle's exact value, ``P(D = 1 | cell)`` times the
@@ -287,6 +288,20 @@ def summarise(result: dict) -> dict:
             }
             for cell in CELLS
         }
+    terms = out["terms"]
+    out["gap_by_term"] = {  # causal − naive, seed means: the oracles' gap and the trained one
+        pair: {
+            **{
+                weather: {t: terms[causal][weather][t] - terms[naive][weather][t] for t in TERMS}
+                for weather in ("clear", "fog")
+            },
+            "return": terms[causal]["return"] - terms[naive]["return"],
+        }
+        for pair, (causal, naive) in {
+            "oracle": ("oracle_causal", "oracle_naive"),
+            "trained": ("causal", "naive"),
+        }.items()
+    }
     lapse = {k: _mean_over_seeds(per_seed, ("expert_lapse", k)) for k in ("lapse_rate",
              "mean_square_deviation")}  # fmt: skip
     out["oracle_at_expert_states"] = {
@@ -321,6 +336,13 @@ def _print(summary: dict) -> None:
             for weather in ("clear", "fog")
         )
         print(f"  {name:13s} return {terms['return']:7.2f}  {parts}")
+    print("causal − naive by reward term (seed means)")
+    for pair, gap in summary["gap_by_term"].items():
+        parts = "  ".join(
+            f"{weather} " + " ".join(f"{t[:4]} {gap[weather][t]:+6.2f}" for t in TERMS)
+            for weather in ("clear", "fog")
+        )
+        print(f"  {pair:8s} gap {gap['return']:+6.2f}  {parts}")
 
 
 def main() -> None:

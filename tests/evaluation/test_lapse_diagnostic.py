@@ -68,6 +68,12 @@ def test_the_diagnostic_decomposes_every_policy(tiny_run, tmp_path):
         assert 0 < seed_out["oracle_p_lapse"]["causal"]["clear_dark"] < 1
         # at s = 1 the lamp is lit in every foggy step
         assert seed_out["cells"]["expert"]["fog_dark"] == {"share": 0.0}
+    gap = report["summary"]["gap_by_term"]["trained"]
+    recorded = sum(results["causal"]["per_seed"]) - sum(results["naive"]["per_seed"])
+    assert gap["return"] == pytest.approx(recorded / 2, abs=1e-4)
+    assert sum(gap[w][t] for w in ("clear", "fog") for t in gap[w]) == pytest.approx(
+        gap["return"], abs=1e-6
+    )
     assert json.loads((tmp_path / "diag" / "run.json").read_text())["command"].startswith(
         "python benchmarks/diag_racetrack_lapse.py"
     )
