@@ -170,28 +170,32 @@ def test_continuous_actions_end_to_end(tmp_path, distribution):
     assert (tmp_path / "returns.png").exists()
 
 
+def _toy_collider(seed: int) -> ColliderToyEnv:
+    return ColliderToyEnv(horizon=3, batch_size=[32], seed=seed)
+
+
+def _small_collider_run(out, **settings) -> dict:
+    """Two training seeds of three-step collider episodes, three epochs each."""
+    config = ExperimentConfig(
+        env="toy-collider",
+        horizon=3,
+        episodes=32,
+        eval_episodes=32,
+        seeds=(0, 1),
+        num_envs=32,
+        epochs=3,
+        logger="none",
+        out=out,
+        progress=False,
+        **settings,
+    )
+    return run_experiment(config, make_env=_toy_collider)
+
+
 def test_experiments_repeat_bit_for_bit(tmp_path):
     """Network initialisation and the imitators' action sampling are seeded from the training
     seed."""
-
-    def once(out):
-        config = ExperimentConfig(
-            env="toy-collider",
-            horizon=3,
-            episodes=32,
-            eval_episodes=32,
-            seeds=(0, 1),
-            num_envs=32,
-            epochs=3,
-            logger="none",
-            out=out,
-            progress=False,
-        )
-        return run_experiment(
-            config, make_env=lambda seed: ColliderToyEnv(horizon=3, batch_size=[32], seed=seed)
-        )
-
-    first, second = once(tmp_path / "a"), once(tmp_path / "b")
+    first, second = _small_collider_run(tmp_path / "a"), _small_collider_run(tmp_path / "b")
     for key in ("expert", "causal", "naive"):
         assert first[key]["per_seed"] == second[key]["per_seed"]
     assert first["causal"]["confusion"]["counts"] == second["causal"]["confusion"]["counts"]
@@ -208,37 +212,19 @@ def test_saved_policies_replay_the_evaluation(tmp_path):
     from cil_torchrl.pipeline import collect_episodes, episode_returns
     from cil_torchrl.pipeline.experiment import EVAL_SEED_OFFSET, build_views, identify_env
 
-    def make_env(seed):
-        return ColliderToyEnv(horizon=3, batch_size=[32], seed=seed)
-
-    def once(out, save):
-        config = ExperimentConfig(
-            env="toy-collider",
-            horizon=3,
-            episodes=32,
-            eval_episodes=32,
-            seeds=(0, 1),
-            num_envs=32,
-            epochs=3,
-            logger="none",
-            out=out,
-            progress=False,
-            save_policies=save,
-        )
-        return run_experiment(config, make_env=make_env)
-
-    plain, saved = once(tmp_path / "plain", False), once(tmp_path / "saved", True)
+    plain = _small_collider_run(tmp_path / "plain")
+    saved = _small_collider_run(tmp_path / "saved", save_policies=True)
     assert plain["config_hash"] != saved["config_hash"]
     for key in ("expert", "causal", "naive"):
         assert plain[key]["per_seed"] == saved[key]["per_seed"]
     assert not (tmp_path / "plain" / "policies").exists()
-    env = make_env(0)
+    env = _toy_collider(0)
     views = build_views(env, identify_env(env), view="minimal", window=None)
     for seed in (0, 1):
         for method, view in (("causal-bc", "causal"), ("naive-bc", "naive")):
             path = tmp_path / "saved" / "policies" / f"seed{seed}" / f"{method}.pt"
             policy = torch.load(path, weights_only=False)
-            eval_env = TransformedEnv(make_env(EVAL_SEED_OFFSET + seed), views[view].clone())
+            eval_env = TransformedEnv(_toy_collider(EVAL_SEED_OFFSET + seed), views[view].clone())
             with torch.random.fork_rng(devices=[]):
                 torch.manual_seed(EVAL_SEED_OFFSET + seed)
                 episodes = collect_episodes(eval_env, policy, 32, progress=False)
