@@ -256,6 +256,13 @@ def add_cell_options(parser: argparse.ArgumentParser, *, defaults: bool = True) 
         "slow highway-env backend; the data and results are the same for any number",
     )
     typed("--epochs", int, 100, "max BC epochs, early stopping on validation (default: 100)")
+    typed(
+        "--patience",
+        int,
+        10,
+        "BC epochs without a better validation loss before stopping (default: 10; a mixture "
+        "head on racetrack needs the whole budget, e.g. --epochs 200 --patience 200)",
+    )
     typed("--batch-size", int, 256, "BC minibatch size (default: 256)")
     typed("--lr", float, 1e-3, "learning rate (default: 1e-3)")
     typed("--hidden", _int_list, (128, 128), "hidden widths, e.g. 128,128")
@@ -351,6 +358,7 @@ _CELL_OPTIONS = (
     "num_envs",
     "workers",
     "epochs",
+    "patience",
     "batch_size",
     "lr",
     "hidden",

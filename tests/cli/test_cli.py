@@ -364,3 +364,19 @@ def test_workers_option_reaches_the_config(tmp_path, capsys):
     assert code == 2
     assert "workers must be an integer >= 1" in capsys.readouterr().err
     assert not (tmp_path / "x").exists()
+
+
+def test_patience_and_save_policies_reach_the_config(tmp_path, capsys):
+    from cil_torchrl.cli.experiment import cell_settings
+    from cil_torchrl.pipeline import ExperimentConfig
+
+    parser = build_parser()
+    args = parser.parse_args(["experiment", "racetrack"])
+    assert (args.patience, args.save_policies) == (ExperimentConfig.patience, False)
+    args = parser.parse_args(["experiment", "racetrack", "--patience", "200", "--save-policies"])
+    settings = cell_settings(args)
+    assert (settings["patience"], settings["save_policies"]) == (200, True)
+    code = main(["experiment", "racetrack", "--patience", "0", "--out", str(tmp_path / "x")])
+    assert code == 2
+    assert "patience must be an integer >= 1" in capsys.readouterr().err
+    assert not (tmp_path / "x").exists()
