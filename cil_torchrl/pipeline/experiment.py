@@ -193,7 +193,8 @@ class ExperimentConfig:
             π-backdoor; every output then labels it "not a π-backdoor imitator".
         logger: ``"wandb"`` (offline), ``"csv"``, ``"tensorboard"`` or ``"none"``.
         out: output folder.
-        save_data: also save each seed's expert dataset under ``out/data``.
+        save_data: also save each seed's expert dataset under ``out/data`` (when the seed
+            trains, as for ``save_policies``).
         save_policies: also save each seed's trained policies, whole modules, as
             ``out/policies/seed{seed}/{method}.pt`` (``torch.load(path, weights_only=False)``;
             written when the seed trains, so a seed found in a shared ``cache_dir`` saves none).
