@@ -129,7 +129,8 @@ def main() -> None:
         "--patience",
         type=int,
         default=None,
-        help="epochs without a better held-out loss before BC stops (default: TrainSettings')",
+        help="epochs without a better held-out loss before BC stops (default: ExperimentConfig's, "
+        "10; 200 = never within the 200 epochs)",
     )
     parser.add_argument(
         "--save-policies",
