@@ -23,6 +23,7 @@ Usage::
     python benchmarks/run_racetrack.py --settings confounded --episodes 150 --distribution mixture
     python benchmarks/run_racetrack.py --settings confounded --seeds 5 6 7 8 9 # more seeds, to pool
     python benchmarks/run_racetrack.py --settings confounded --save-policies # for the diagnostic
+    python benchmarks/run_racetrack.py --settings confounded --strength 0    # the s = 0 control
 """
 
 from __future__ import annotations
@@ -65,14 +66,17 @@ SETTINGS = {
 }
 
 
-def view_validity(env_kwargs: dict, window: int | None, horizon: int) -> dict:
-    """Whether the sets each learner receives (the identified sets, cut to ``window``) are valid."""
+def view_validity(
+    env_kwargs: dict, window: int | None, horizon: int, strength: float = 1.0
+) -> dict:
+    """Whether the sets each learner receives (the identified sets, cut to ``window``) are valid
+    (in the diagram at confounding strength ``strength``)."""
     from cil_torchrl.envs import RacetrackEnv
     from cil_torchrl.identify import check_sequential_pi_backdoor
     from cil_torchrl.pipeline.experiment import identify_env
     from cil_torchrl.transforms import AdjustmentSetTransform
 
-    env = RacetrackEnv(horizon=horizon, seed=0, **env_kwargs)
+    env = RacetrackEnv(horizon=horizon, seed=0, confounding_strength=strength, **env_kwargs)
     result = identify_env(env)
     views = {
         "causal": AdjustmentSetTransform.from_env(env, result.z_sets, window=window),
@@ -126,6 +130,13 @@ def main() -> None:
         "(benchmarks/pool_seeds.py)",
     )
     parser.add_argument(
+        "--strength",
+        type=float,
+        default=1.0,
+        help="confounding strength s in [0, 1] (default 1; s = 0 is the control: the lamp then "
+        "carries nothing about the lapse or the fog)",
+    )
+    parser.add_argument(
         "--patience",
         type=int,
         default=None,
@@ -160,6 +171,8 @@ def main() -> None:
         if len(set(args.seeds)) != len(args.seeds) or min(args.seeds) < 0:
             parser.error(f"--seeds must be distinct non-negative integers, got {args.seeds}")
         scale.update(seeds=tuple(args.seeds))
+    if not 0.0 <= args.strength <= 1.0:
+        parser.error(f"--strength must lie in [0, 1], got {args.strength}")
     if args.patience is not None and args.patience < 1:
         parser.error(f"--patience must be >= 1, got {args.patience}")
     scale.update(patience=ExperimentConfig.patience if args.patience is None else args.patience)
@@ -167,7 +180,7 @@ def main() -> None:
     for name in names:
         env_kwargs, window, imitator = SETTINGS[name]
         out = args.out / name
-        validity = view_validity(env_kwargs, window, scale["horizon"])
+        validity = view_validity(env_kwargs, window, scale["horizon"], args.strength)
         if not validity["causal"]["valid"]:
             raise SystemExit(
                 f"{name}: the causal view is not a valid π-backdoor set; refusing to run"
@@ -180,6 +193,7 @@ def main() -> None:
             seeds=scale["seeds"],
             epochs=scale["epochs"],
             patience=scale["patience"],
+            strength=args.strength,
             num_envs=scale["num_envs"],
             window=window,
             imitator=imitator,
@@ -206,6 +220,7 @@ def main() -> None:
                 "window": window,
                 "imitator": imitator,
                 "distribution": args.distribution,
+                "strength": args.strength,
                 "certificate": not args.no_certificate,
             },
             {"headline": summary, "views": validity},
