@@ -42,14 +42,9 @@ from _common import RESULTS, setup, timed, write_json, write_run_record
 
 #: ``|a − sober| > EPSILON`` counts as a lapse (a lapse's N(0, 0.3²) exceeds it 87 % of the time)
 EPSILON = 0.05
-#: the policies compared, and which view each acts in (``None``: the env itself)
-POLICIES = {
-    "expert": None,
-    "oracle_causal": None,
-    "oracle_naive": None,
-    "causal": "causal",
-    "naive": "naive",
-}
+#: the policies compared: the expert, the certificate's oracles and the trained imitators (each
+#: in its own view)
+POLICIES = ("expert", "oracle_causal", "oracle_naive", "causal", "naive")
 CELLS = {"clear_dark": (0, 0), "clear_lit": (0, 1), "fog_dark": (1, 0), "fog_lit": (1, 1)}
 TERMS = ("centring", "steering", "heading", "slide")
 
@@ -87,7 +82,8 @@ def _sober(c, h):
 
 
 def _steps(episodes) -> dict:
-    """The real steps of ``episodes``, flat: ``C``, ``H``, ``U``, ``W``, ``D``, action, reward."""
+    """The real steps of ``episodes``, flat: ``C``, ``H``, ``U``, ``W``, ``D``, action, reward,
+    and the action's deviation from the sober rule."""
     from cil_torchrl.transforms import VIEW_KEYS
 
     mask = episodes.get(VIEW_KEYS.episode_mask)
@@ -101,77 +97,72 @@ def _steps(episodes) -> dict:
         "reward": ("next", "reward"),
     }
     steps = {k: episodes.get(key)[mask].reshape(-1).double() for k, key in get.items()}
-    steps["episode"] = mask.nonzero()[:, 0]
+    steps["deviation"] = steps["action"] - _sober(steps["C"], steps["H"])
     return steps
 
 
-def _cell_stats(steps: dict, deviation) -> dict:
+def _cells(steps: dict) -> dict:
+    """``{cell: mask}`` of the (weather, lamp) cells that hold steps."""
+    masks = {name: (steps["U"] == u) & (steps["W"] == w) for name, (u, w) in CELLS.items()}
+    return {name: inside for name, inside in masks.items() if bool(inside.any())}
+
+
+def _deviation_stats(deviation) -> dict:
+    """The lapse rate ``P(|dev| > ε)`` and the mean square deviation of ``deviation``."""
+    return {
+        "lapse_rate": float((deviation.abs() > EPSILON).double().mean()),
+        "mean_square_deviation": float(deviation.square().mean()),
+    }
+
+
+def _cell_stats(steps: dict) -> dict:
     """Share, lapse rate, mean square deviation and ``E[a²]`` per (weather, lamp) cell."""
-    out = {}
-    for name, (u, w) in CELLS.items():
-        inside = (steps["U"] == u) & (steps["W"] == w)
-        n = int(inside.sum())
-        if n == 0:
-            out[name] = {"share": 0.0}
-            continue
-        dev = deviation[inside]
+    cells = _cells(steps)
+    out = {name: {"share": 0.0} for name in CELLS if name not in cells}
+    for name, inside in cells.items():
         out[name] = {
-            "share": n / inside.numel(),
-            "lapse_rate": float((dev.abs() > EPSILON).double().mean()),
-            "mean_square_deviation": float(dev.square().mean()),
+            "share": int(inside.sum()) / inside.numel(),
+            **_deviation_stats(steps["deviation"][inside]),
             "mean_square_action": float(steps["action"][inside].square().mean()),
         }
-    return out
+    return {name: out[name] for name in CELLS}
 
 
-def _terms(steps: dict, weights: dict, episodes: int) -> dict:
+def _terms(steps: dict, weights, episodes: int) -> dict:
     """The return per episode split into the reward's terms, per weather (they add up)."""
     import torch
 
-    table = torch.tensor([weights["clear"], weights["fog"]], dtype=torch.float64)
-    w = table[steps["U"].long()]
-    parts = {
-        "centring": w[:, 0] * steps["C"].abs(),
-        "steering": -w[:, 1] * steps["action"].abs(),
-        "heading": -w[:, 2] * steps["H"].abs(),
-        "slide": -w[:, 3] * steps["action"].square(),
-    }
-    total = sum(parts.values())
-    if not torch.allclose(total, steps["reward"], atol=1e-4):
+    from cil_torchrl.envs.racetrack import reward_terms
+
+    fog = steps["U"].long()
+    parts = reward_terms(weights, fog, steps["C"], steps["H"], steps["action"])
+    if not torch.allclose(sum(parts.values()), steps["reward"], atol=1e-4):
         raise SystemExit("the reward's terms do not add up to the env's reward")
-    out = {}
-    for weather, u in (("clear", 0), ("fog", 1)):
-        inside = steps["U"] == u
-        out[weather] = {k: float(v[inside].sum() / episodes) for k, v in parts.items()}
+    out = {
+        weather: {k: float(v[fog == u].sum() / episodes) for k, v in parts.items()}
+        for weather, u in (("clear", 0), ("fog", 1))
+    }
     out["return"] = float(steps["reward"].sum() / episodes)
     return out
 
 
-def _distribution_stats(policy, view, expert_episodes, samples: int, generator_seed: int) -> dict:
+def _distribution_stats(policy, view, expert_episodes, expert_steps, samples: int, seed: int):
     """Lapse rate and mean square deviation of ``policy``'s action distribution at the expert's
     own states, per cell, from ``samples`` draws per state (clipped to the steering bounds)."""
     import torch
 
     from cil_torchrl.pipeline import learner_steps
 
-    steps = _steps(expert_episodes)
     data = learner_steps(view, expert_episodes)
-    with torch.no_grad():
+    with torch.no_grad(), torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
         dist = policy.get_dist(data.exclude("action").clone())
-        torch.manual_seed(generator_seed)
         draws = dist.sample((samples,)).reshape(samples, -1).double().clamp(-1.0, 1.0)
-    sober = _sober(steps["C"], steps["H"])
-    dev = draws - sober
-    out = {}
-    for name, (u, w) in CELLS.items():
-        inside = (steps["U"] == u) & (steps["W"] == w)
-        if not bool(inside.any()):
-            continue
-        out[name] = {
-            "lapse_rate": float((dev[:, inside].abs() > EPSILON).double().mean()),
-            "mean_square_deviation": float(dev[:, inside].square().mean()),
-        }
-    return out
+    deviation = draws - _sober(expert_steps["C"], expert_steps["H"])
+    return {
+        name: _deviation_stats(deviation[:, inside])
+        for name, inside in _cells(expert_steps).items()
+    }
 
 
 def diagnose(run: Path, samples: int) -> dict:
@@ -191,26 +182,28 @@ def diagnose(run: Path, samples: int) -> dict:
         tables = CueTables.from_episodes(
             collect_cue_data(env, config.episodes), env.variable(env.cue).n
         )
-        weights = dict(env.reward_weights)
+        weights = torch.tensor(
+            [env.reward_weights["clear"], env.reward_weights["fog"]], dtype=torch.float64
+        )
         env.close()
-        rollouts = {}
-        for name, view in POLICIES.items():
+        trained = {
+            view: torch.load(run / "policies" / f"seed{seed}" / f"{view}-bc.pt", weights_only=False)
+            for view in ("causal", "naive")
+        }
+        steps = {}
+        for name in POLICIES:
             env = make_env(eval_seed)
-            if name in ("causal", "naive"):
-                method = f"{name}-bc"
-                policy = torch.load(
-                    run / "policies" / f"seed{seed}" / f"{method}.pt", weights_only=False
-                )
-                env = TransformedEnv(env, views[view].clone())
+            if name in trained:
+                policy, env = trained[name], TransformedEnv(env, views[name].clone())
             elif name == "expert":
                 policy = env.expert_policy()
             else:
-                policy = OracleImitator(env, name.split("_")[1], tables, seed=eval_seed)
+                policy = OracleImitator(env, name.removeprefix("oracle_"), tables, seed=eval_seed)
             with torch.random.fork_rng(devices=[]):
                 torch.manual_seed(eval_seed)
                 episodes = collect_episodes(env, policy, config.eval_episodes, progress=False)
             env.close()
-            if name in ("causal", "naive"):
+            if name in trained:
                 replayed = float(episode_returns(episodes).mean())
                 recorded = results[name]["per_seed"][i]
                 if abs(replayed - recorded) > 1e-4 * max(1.0, abs(recorded)):
@@ -218,35 +211,28 @@ def diagnose(run: Path, samples: int) -> dict:
                         f"seed {seed}: the saved {name} policy earns {replayed:.4f}, the run "
                         f"recorded {recorded:.4f}; these are not the run's policies"
                     )
-                rollouts[name] = (episodes, policy)
-            else:
-                rollouts[name] = (episodes, None)
-        seed_out = {"cells": {}, "terms": {}, "fit_at_expert_states": {}}
-        for name, (episodes, _) in rollouts.items():
-            steps = _steps(episodes)
-            deviation = steps["action"] - _sober(steps["C"], steps["H"])
-            seed_out["cells"][name] = _cell_stats(steps, deviation)
-            seed_out["terms"][name] = _terms(steps, weights, config.eval_episodes)
-        expert_episodes = rollouts["expert"][0]
-        for name in ("causal", "naive"):
-            seed_out["fit_at_expert_states"][name] = _distribution_stats(
-                rollouts[name][1], views[name], expert_episodes, samples, eval_seed
-            )
-        lapses = _steps(expert_episodes)
-        lapse_dev = (lapses["action"] - _sober(lapses["C"], lapses["H"]))[lapses["D"] == 1]
-        per_lapse = {
-            "lapse_rate": float((lapse_dev.abs() > EPSILON).double().mean()),
-            "mean_square_deviation": float(lapse_dev.square().mean()),
+            elif name == "expert":
+                expert_episodes = episodes
+            steps[name] = _steps(episodes)
+        expert = steps["expert"]
+        per_seed[seed] = {
+            "cells": {name: _cell_stats(s) for name, s in steps.items()},
+            "terms": {name: _terms(s, weights, config.eval_episodes) for name, s in steps.items()},
+            "fit_at_expert_states": {
+                view: _distribution_stats(
+                    policy, views[view], expert_episodes, expert, samples, eval_seed
+                )
+                for view, policy in trained.items()
+            },
+            "expert_lapse": _deviation_stats(expert["deviation"][expert["D"] == 1]),
+            "oracle_p_lapse": {
+                view: {
+                    name: float(tables.probabilities(view, torch.tensor([w]))[0, 1])
+                    for name, (_, w) in CELLS.items()
+                }
+                for view in ("causal", "naive")
+            },
         }
-        seed_out["expert_lapse"] = per_lapse
-        seed_out["oracle_p_lapse"] = {
-            view: {
-                name: float(tables.probabilities(view, torch.tensor([w]))[0, 1])
-                for name, (_, w) in CELLS.items()
-            }
-            for view in ("causal", "naive")
-        }
-        per_seed[seed] = seed_out
     return {"run": str(run), "epsilon": EPSILON, "samples": samples, "per_seed": per_seed}
 
 
@@ -302,8 +288,10 @@ def summarise(result: dict) -> dict:
             "trained": ("causal", "naive"),
         }.items()
     }
-    lapse = {k: _mean_over_seeds(per_seed, ("expert_lapse", k)) for k in ("lapse_rate",
-             "mean_square_deviation")}  # fmt: skip
+    lapse = {
+        k: _mean_over_seeds(per_seed, ("expert_lapse", k))
+        for k in ("lapse_rate", "mean_square_deviation")
+    }
     out["oracle_at_expert_states"] = {
         view: {
             cell: {

@@ -95,7 +95,14 @@ if TYPE_CHECKING:  # envs import identify lazily, when a diagram is asked for
 
     from cil_torchrl.identify import CausalDiagram
 
-__all__ = ["FOG_MODES", "IMPAIRMENT_MODES", "RACETRACK_PRESETS", "RacetrackEnv", "expert_steering"]
+__all__ = [
+    "FOG_MODES",
+    "IMPAIRMENT_MODES",
+    "RACETRACK_PRESETS",
+    "RacetrackEnv",
+    "expert_steering",
+    "reward_terms",
+]
 
 #: how the fog ``U`` evolves: i.i.d. per step, once per episode, or a Markov chain
 FOG_MODES = ("per_step", "episode", "markov")
@@ -173,6 +180,41 @@ def expert_steering(
     steer = steer + torch.where(drunk, noise_std * noise, torch.zeros_like(noise))
     clip = torch.where(drunk, impaired_clip, SOBER_CLIP).to(steer.dtype)
     return torch.clamp(steer, -clip, clip)
+
+
+def reward_terms(
+    weights: torch.Tensor, fog: torch.Tensor, c: torch.Tensor, h: torch.Tensor, steer: torch.Tensor
+) -> dict[str, torch.Tensor]:
+    """The step reward's four terms; they add up (in this order) to the env's reward.
+
+    Args:
+        weights: ``(2, 4)`` ``(centre, steering, heading, slide)`` weights, clear weather then fog.
+        fog: ``U_t`` (0/1 integers), any shape.
+        c, h, steer: centring score, heading error and steering, the same shape.
+
+    Returns:
+        ``{"centring", "steering", "heading", "slide"}``, each shaped like ``fog``; the penalties
+        are negative.
+
+    Examples:
+        >>> import torch
+        >>> terms = reward_terms(
+        ...     torch.tensor([[1.0, 0.5, 0.25, 0.0], [1.0, 0.5, 0.25, 10.0]]),  # clear, fog
+        ...     torch.tensor([0, 1]),
+        ...     torch.tensor([1.0, 1.0]),
+        ...     torch.tensor([0.0, 0.0]),
+        ...     torch.tensor([0.5, 0.5]),
+        ... )
+        >>> sorted(terms), sum(terms.values()).tolist()  # fog's slide costs 10 * 0.5²
+        (['centring', 'heading', 'slide', 'steering'], [0.75, -1.75])
+    """
+    centre, steering, heading, slide = weights[fog].unbind(-1)
+    return {
+        "centring": centre * c.abs(),
+        "steering": -(steering * steer.abs()),
+        "heading": -(heading * h.abs()),
+        "slide": -(slide * steer.square()),
+    }
 
 
 def _check_weights(
@@ -540,13 +582,8 @@ class RacetrackEnv(ConfoundedEnv):
     ) -> tuple[dict[str, torch.Tensor], torch.Tensor, torch.Tensor]:
         st = self._state
         steer = action.reshape(-1)
-        centre, steering, heading, slide = self._weights[st["U"]].unbind(-1)
-        reward = (
-            centre * st["C"].abs()
-            - steering * steer.abs()
-            - heading * st["H"].abs()
-            - slide * steer.square()
-        )
+        terms = reward_terms(self._weights, st["U"], st["C"], st["H"], steer)
+        reward = terms["centring"] + terms["steering"] + terms["heading"] + terms["slide"]
         first = self._step_count.reshape(-1) == 0
         sober = expert_steering(st["C"], st["H"], torch.zeros_like(st["D"]), st["noise"])
         st["revealed"] = torch.where(first, (steer != sober).long(), st["revealed"])
