@@ -4,7 +4,7 @@
 (``--write``) or checks it (the default, and ``tests/test_architecture.py``). Every import
 statement counts, module-level or inside a function (a deferred import is still a dependency).
 The layers are ordered bottom to top in :data:`LAYERS`; an import from a lower layer into a
-higher one is an *upward* import, refused unless listed in :data:`ALLOWED_UPWARD` with its reason.
+higher one is an *upward* import, and refused: there are no exemptions.
 
     python scripts/architecture.py           # exit 1 and a diff if the document is stale
     python scripts/architecture.py --write   # rewrite the diagram in docs/architecture.md
@@ -24,10 +24,12 @@ BEGIN, END = "<!-- layers:begin (scripts/architecture.py) -->", "<!-- layers:end
 
 #: bottom to top: a layer may import any layer listed before it
 LAYERS = (
+    "_io",
     "variables",
     "identify",
     "envs",
     "transforms",
+    "data",
     "policies",
     "baselines",
     "evaluation",
@@ -35,23 +37,15 @@ LAYERS = (
     "interop",
     "cli",
 )
-#: (importer, imported) -> why this upward import is there
-ALLOWED_UPWARD = {
-    ("evaluation", "pipeline"): (
-        "the bias certificate (evaluation.certificate) collects expert episodes with "
-        "pipeline.collect, imported inside certify()"
-    ),
-    ("pipeline", "interop"): (
-        "ExpertDataset.to_minari / from_minari delegate to interop.minari, imported inside them "
-        "(the Minari conversion lives with the other interfaces)"
-    ),
-}
 #: what each layer is for, one line
 ROLES = {
+    "_io": "atomic file primitives (temporary_sibling, atomic_write_text; standard library only)",
     "variables": "Variable: the descriptor of one SCM node (torch specs only)",
     "identify": "causal diagrams -> π-backdoor / surrogate identification (no torch)",
     "envs": "confounded SCM environments as TorchRL EnvBases",
     "transforms": "the learner's view (AdjustmentSetTransform, StepSlotTransform) and ViewKeys",
+    "data": "episode collection (collect_episodes, collect_shards, the worker map) and the "
+    "ExpertDataset",
     "policies": "imitators (BC, sequence BC, conditional GAN), their losses and fitting",
     "baselines": "TorchRL GAIL / PPO in a learner's view",
     "evaluation": "metrics, plots, loggers, the results schema and reports, pooling runs over "
@@ -106,11 +100,13 @@ def diagram(found: dict[tuple[str, str], list[str]]) -> str:
     for layer in reversed(LAYERS):
         targets = sorted((t for s, t in found if s == layer), key=LAYERS.index)
         lines.append(f"| `{layer}` | {ROLES[layer]} | {', '.join(targets) or '—'} |")
-    lines += ["", "Upward imports (each one allowed, with its reason):", ""]
-    for (source, target), files in sorted(upward(found).items()):
-        reason = ALLOWED_UPWARD.get((source, target), "NOT ALLOWED")
-        lines.append(f"- `{source}` -> `{target}` ({', '.join(files)}): {reason}")
-    return "\n".join([*lines, "", END])
+    refused = upward(found)
+    lines += ["", "Upward imports: " + ("none." if not refused else "NOT ALLOWED:"), ""]
+    for (source, target), files in sorted(refused.items()):
+        lines.append(f"- `{source}` -> `{target}` ({', '.join(files)})")
+    if refused:
+        lines.append("")
+    return "\n".join([*lines, END])
 
 
 def render(text: str, found: dict[tuple[str, str], list[str]]) -> str:
@@ -127,7 +123,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--write", action="store_true", help="rewrite docs/architecture.md")
     args = parser.parse_args(argv)
     found = imports()
-    refused = {e: f for e, f in upward(found).items() if e not in ALLOWED_UPWARD}
+    refused = upward(found)
     if refused:
         for (source, target), files in refused.items():
             print(f"upward import {source} -> {target} in {', '.join(files)}", file=sys.stderr)

@@ -1,5 +1,5 @@
 """docs/architecture.md's layer table is the code's import graph, and no import runs upward
-without a stated reason (scripts/architecture.py)."""
+(scripts/architecture.py; there are no exemptions)."""
 
 from __future__ import annotations
 
@@ -19,14 +19,8 @@ def test_the_document_is_current():
     )
 
 
-def test_only_stated_upward_imports():
-    found = architecture.upward(architecture.imports())
-    assert set(found) <= set(architecture.ALLOWED_UPWARD), sorted(found)
-
-
-def test_every_allowed_upward_import_still_exists():
-    """A reason for an import that is gone is stale documentation."""
-    assert set(architecture.ALLOWED_UPWARD) <= set(architecture.upward(architecture.imports()))
+def test_no_upward_imports():
+    assert architecture.upward(architecture.imports()) == {}
 
 
 def test_the_check_catches_an_upward_import():

@@ -343,7 +343,7 @@ def expert_steps_from_episodes(
     """Flattens expert episodes ``[E, T]`` into the valid steps the baselines train on.
 
     Args:
-        episodes: episodes as returned by :func:`~cil_torchrl.pipeline.collect.collect_episodes`
+        episodes: episodes as returned by :func:`~cil_torchrl.data.collect_episodes`
             (with ``("collector", "mask")``), already holding ``"observation"`` /
             ``"observation_mask"`` (collected through the learner's view) unless ``transform``
             is given.
@@ -359,7 +359,7 @@ def expert_steps_from_episodes(
     Examples:
         >>> from cil_torchrl.envs import HighwayEnv
         >>> from cil_torchrl.baselines import expert_steps_from_episodes
-        >>> from cil_torchrl.pipeline import collect_episodes
+        >>> from cil_torchrl.data import collect_episodes
         >>> from cil_torchrl.transforms import AdjustmentSetTransform
         >>> env = HighwayEnv(horizon=4, batch_size=[2], backend="torch", seed=0)
         >>> episodes = collect_episodes(env, env.expert_policy(), 2, progress=False)

@@ -376,7 +376,7 @@ def train_gail(
         >>> from torchrl.envs import TransformedEnv
         >>> from cil_torchrl.envs import HighwayEnv
         >>> from cil_torchrl.baselines import expert_steps_from_episodes, train_gail
-        >>> from cil_torchrl.pipeline import collect_episodes
+        >>> from cil_torchrl.data import collect_episodes
         >>> from cil_torchrl.transforms import AdjustmentSetTransform
         >>> base = HighwayEnv(horizon=4, batch_size=[4], backend="torch", seed=0)
         >>> view = AdjustmentSetTransform.naive(base)

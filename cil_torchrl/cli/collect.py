@@ -71,6 +71,7 @@ def run(args: argparse.Namespace) -> int:
     torch.set_num_threads(1)
     _check_destinations(args)
     from cil_torchrl.envs import make_env
+    from cil_torchrl.interop.minari import to_minari
     from cil_torchrl.pipeline import ExpertDataset, collect_episodes
 
     kwargs = env_arguments(args)
@@ -95,7 +96,7 @@ def run(args: argparse.Namespace) -> int:
                 f"{data.save(args.out)}"
             )
         if args.minari_id is not None:
-            exported = data.to_minari(args.minari_id, env=env, view=args.view, author=args.author)
+            exported = to_minari(data, args.minari_id, env=env, view=args.view, author=args.author)
             print(
                 f"wrote Minari dataset {args.minari_id}: {exported.total_episodes} episodes, "
                 f"{exported.total_steps} steps"

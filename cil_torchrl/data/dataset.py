@@ -86,7 +86,7 @@ class ExpertDataset:
 
     Args:
         episodes: TensorDict ``[E, T]`` as returned by
-            :func:`~cil_torchrl.pipeline.collect.collect_episodes`.
+            :func:`~cil_torchrl.data.collect_episodes`.
         metadata: JSON-serialisable facts about the data (env name, horizon, seeds, ...).
         scratch_dir: if given, episodes live in a :class:`~torchrl.data.LazyMemmapStorage`
             there (for datasets larger than memory) instead of a
@@ -95,7 +95,7 @@ class ExpertDataset:
     Examples:
         >>> import tempfile
         >>> from cil_torchrl.envs import HighwayEnv
-        >>> from cil_torchrl.pipeline import ExpertDataset, collect_episodes
+        >>> from cil_torchrl.data import ExpertDataset, collect_episodes
         >>> env = HighwayEnv(horizon=4, batch_size=[4], backend="torch", seed=0)
         >>> data = ExpertDataset(collect_episodes(env, env.expert_policy(), 4, progress=False))
         >>> path = data.save(tempfile.mkdtemp())
@@ -186,20 +186,6 @@ class ExpertDataset:
         _check_tensor_layout(path / "episodes", path)
         episodes = TensorDict.load_memmap(path / "episodes", allow_pickle=False).clone()
         return cls(episodes, metadata, scratch_dir=scratch_dir)
-
-    def to_minari(self, dataset_id: str, **kwargs: Any):
-        """Writes the episodes as a Minari dataset: :func:`cil_torchrl.interop.minari.to_minari`."""
-        from cil_torchrl.interop.minari import to_minari
-
-        return to_minari(self, dataset_id, **kwargs)
-
-    @classmethod
-    def from_minari(cls, dataset: Any, *, scratch_dir: str | Path | None = None) -> ExpertDataset:
-        """Reads a Minari dataset written by :meth:`to_minari` (numbers only, nothing unpickled):
-        :func:`cil_torchrl.interop.minari.from_minari`."""
-        from cil_torchrl.interop.minari import from_minari
-
-        return from_minari(dataset, scratch_dir=scratch_dir)
 
 
 # ---------------------------------------------------------------------------- validation on load

@@ -61,7 +61,7 @@ from torchrl.envs import EnvBase
 from cil_torchrl.variables import Variable
 
 if TYPE_CHECKING:  # identify never imports torch, envs may import identify
-    from cil_torchrl.identify import CausalDiagram
+    from cil_torchrl.identify import CausalDiagram, ImitationResult
 
 __all__ = ["Variable", "ConfoundedEnv", "CUE_VIEWS", "check_device"]
 
@@ -363,6 +363,25 @@ class ConfoundedEnv(EnvBase):
     def is_single_step(self) -> bool:
         """Whether the env makes one decision per episode (nodes carry no time suffix)."""
         return False
+
+    def identify(self) -> ImitationResult:
+        """The π-backdoor identification of this env's own diagram: the single-step criterion
+        (:func:`~cil_torchrl.identify.find_pi_backdoor`) for a one-decision env, the sequential
+        one (:func:`~cil_torchrl.identify.find_sequential_pi_backdoor`) otherwise.
+
+        Examples:
+            >>> from cil_torchrl.envs import HighwayEnv
+            >>> env = HighwayEnv(horizon=2, backend="torch", brake_light="exogenous", seed=0)
+            >>> result = env.identify()
+            >>> result.imitable, sorted(result.z_sets["X0"])
+            (True, ['A0', 'B0', 'D0', 'L0'])
+        """
+        from cil_torchrl.identify import find_pi_backdoor, find_sequential_pi_backdoor
+
+        diagram, actions = self.causal_diagram(), self.action_nodes()
+        if self.is_single_step:
+            return find_pi_backdoor(diagram, actions[0], self.outcome_node())
+        return find_sequential_pi_backdoor(diagram, actions, self.outcome_node())
 
     def _check_horizon(self, horizon: int | None) -> int:
         horizon = self.horizon if horizon is None else horizon

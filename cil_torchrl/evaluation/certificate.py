@@ -41,6 +41,7 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
+from cil_torchrl.data.collect import collect_episodes, episode_returns
 from cil_torchrl.envs.common import CUE_VIEWS, ConfoundedEnv
 from cil_torchrl.evaluation.metrics import mean_ci95
 from cil_torchrl.transforms import VIEW_KEYS
@@ -139,8 +140,6 @@ def collect_cue_data(
         >>> CueTables.from_episodes(data, env.variable(env.cue).n).marginal.shape
         torch.Size([2])
     """
-    from cil_torchrl.pipeline.collect import collect_episodes  # the pipeline imports us
-
     _require_cue(env)
     return collect_episodes(env, _RecordingExpert(env), episodes, progress=progress)
 
@@ -379,10 +378,6 @@ def certify(
         >>> sorted(cert.to_dict())[:4]
         ['cue', 'episodes', 'eval_episodes', 'expert']
     """
-    from cil_torchrl.pipeline.collect import (  # the pipeline imports us
-        collect_episodes,
-        episode_returns,
-    )
 
     def expert_data(seed: int) -> tuple[TensorDictBase, str, int]:
         env = make_env(seed)

@@ -34,13 +34,17 @@ import dataclasses
 import json
 import math
 import os
-import secrets
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
+
+from cil_torchrl._io import (  # re-exported: their documented home before cil_torchrl._io
+    atomic_write_text,
+    temporary_sibling,
+)
 
 __all__ = [
     "REQUIRED_METHODS",
@@ -257,50 +261,6 @@ def validate_results(results: Mapping[str, Any]) -> None:
             if not isinstance(certificate.get(key), Mapping):
                 raise ValueError(f"results['certificate'] is missing the estimate {key!r}")
             _check_interval(f"results['certificate'][{key!r}]", certificate[key], "mean")
-
-
-# ---------------------------------------------------------------------------- files
-def temporary_sibling(path: str | os.PathLike) -> Path:
-    """A fresh hidden name next to ``path`` for a file or folder to be renamed onto it.
-
-    Created with plain :func:`open` (``"x"`` mode) or :func:`os.mkdir`, it gets the ordinary
-    ``0o666`` / ``0o777`` minus umask, unlike :func:`tempfile.mkstemp`'s ``0600``.
-    """
-    path = Path(path)
-    return path.parent / f".{path.name}.{os.getpid()}-{secrets.token_hex(4)}.tmp"
-
-
-def _fsync_dir(path: Path) -> None:
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
-def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
-    """Writes ``text`` to ``path`` through a temporary file renamed into place (never half a file).
-
-    Examples:
-        >>> import tempfile, pathlib
-        >>> path = atomic_write_text(pathlib.Path(tempfile.mkdtemp()) / "a.txt", "hello")
-        >>> path.read_text()
-        'hello'
-    """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = temporary_sibling(path)
-    try:
-        with tmp.open("x", encoding="utf-8") as handle:
-            handle.write(text)
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    _fsync_dir(path.parent)  # the rename itself survives a crash (and every rename before it)
-    return path
 
 
 def write_results(out_dir: str | os.PathLike, results: Mapping[str, Any]) -> Path:

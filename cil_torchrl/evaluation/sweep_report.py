@@ -33,8 +33,9 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+from cil_torchrl._io import atomic_write_text, temporary_sibling
 from cil_torchrl.evaluation.plots import plot_strength_sweep
-from cil_torchrl.evaluation.report import atomic_write_text, temporary_sibling, to_jsonable
+from cil_torchrl.evaluation.report import to_jsonable
 
 __all__ = ["SWEEP_FILENAME", "sweep_series", "format_sweep_table", "write_sweep_outputs"]
 

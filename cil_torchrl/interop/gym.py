@@ -88,9 +88,7 @@ def make_view(
         return AdjustmentSetTransform.naive(env, window=window)
     if view != "causal":
         raise ValueError(f"a learner view is 'causal' or 'naive', got {view!r}")
-    from cil_torchrl.pipeline.experiment import identify_env
-
-    result = identify_env(env)
+    result = env.identify()
     if not result.imitable:
         hint = ""
         if getattr(env, "brake_light", None) == "physical":

@@ -47,7 +47,7 @@ import torch
 from gymnasium import spaces
 from tensordict import TensorDict, TensorDictBase
 
-from cil_torchrl.pipeline.dataset import DatasetError, ExpertDataset
+from cil_torchrl.data.dataset import DatasetError, ExpertDataset
 from cil_torchrl.transforms import VIEW_KEYS
 
 if TYPE_CHECKING:

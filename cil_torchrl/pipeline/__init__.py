@@ -9,8 +9,13 @@ It composes the library's layers and owns no math of its own:
 * :func:`run_mnist_experiment` — the surrogate route where no π-backdoor set exists.
 """
 
-from cil_torchrl.pipeline.collect import collect_episodes, episode_mask, episode_returns
-from cil_torchrl.pipeline.dataset import DatasetError, ExpertDataset
+from cil_torchrl.data import (  # re-exported: the data floor's, documented here too
+    DatasetError,
+    ExpertDataset,
+    collect_episodes,
+    episode_mask,
+    episode_returns,
+)
 from cil_torchrl.pipeline.experiment import (
     EVAL_SEED_OFFSET,
     VIEW_KINDS,

@@ -49,6 +49,7 @@ from torchrl.modules import set_recurrent_mode
 from tqdm.auto import tqdm
 
 import cil_torchrl.envs as envs
+from cil_torchrl.data import ExpertDataset, collect_episodes, collect_expert_data, episode_returns
 from cil_torchrl.evaluation import (
     NOT_PI_BACKDOOR,
     PI_BACKDOOR,
@@ -77,9 +78,6 @@ from cil_torchrl.evaluation import (
     plot_returns,
     total_variation,
 )
-from cil_torchrl.identify import find_pi_backdoor, find_sequential_pi_backdoor
-from cil_torchrl.pipeline.collect import collect_episodes, collect_expert_data, episode_returns
-from cil_torchrl.pipeline.dataset import ExpertDataset
 from cil_torchrl.pipeline.methods import TrainContext, TrainSettings, get_method
 from cil_torchrl.pipeline.runs import (
     RunCache,
@@ -203,7 +201,7 @@ class ExperimentConfig:
             :class:`~cil_torchrl.baselines.GAILConfig`, :class:`~cil_torchrl.baselines.PPOConfig`).
         certificate: also compute the env's bias certificate (envs with the certificate hooks).
         workers: processes collecting the seeds' expert data side by side
-            (:func:`~cil_torchrl.pipeline.collect.collect_expert_data`; worth it for the slow
+            (:func:`~cil_torchrl.data.collect_expert_data`; worth it for the slow
             highway-env backend). The episodes, and so every result, are the same for any
             number of workers, so it is not part of the config hash.
         progress: progress bars.
@@ -401,12 +399,9 @@ def run_folder(config: ExperimentConfig) -> RunFolder:
 
 
 def identify_env(env) -> Any:
-    """The π-backdoor result for ``env``'s diagram (single-step or sequential criterion)."""
-    diagram = env.causal_diagram()
-    actions = env.action_nodes()
-    if env.is_single_step:
-        return find_pi_backdoor(diagram, actions[0], env.outcome_node())
-    return find_sequential_pi_backdoor(diagram, actions, env.outcome_node())
+    """``env.identify()``: :meth:`~cil_torchrl.envs.common.ConfoundedEnv.identify` (kept for
+    the pipeline's documented name)."""
+    return env.identify()
 
 
 def identification_record(env, result) -> Identification:

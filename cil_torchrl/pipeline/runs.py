@@ -42,17 +42,16 @@ from typing import Any, Literal
 import torch
 from tensordict import TensorDictBase
 
+from cil_torchrl._io import atomic_write_text, temporary_sibling
+from cil_torchrl.data.dataset import ExpertDataset
 from cil_torchrl.evaluation.logging import Dashboard
 from cil_torchrl.evaluation.report import (
     RESULTS_FILENAME,
-    atomic_write_text,
     load_results,
-    temporary_sibling,
     to_jsonable,
     write_results,
     write_summary,
 )
-from cil_torchrl.pipeline.dataset import ExpertDataset
 
 __all__ = [
     "CLAIM_FILENAME",

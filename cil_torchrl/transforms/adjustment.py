@@ -502,13 +502,8 @@ def _empty_view_error(env, what: str, reason: str | None = None) -> str | None:
     ``None`` is returned when its own π-backdoor sets are all empty too (an empty view is valid).
     """
     if reason is None:
-        from cil_torchrl.identify import find_pi_backdoor, find_sequential_pi_backdoor
-
-        diagram, actions = env.causal_diagram(), env.action_nodes()
-        if env.is_single_step:
-            result = find_pi_backdoor(diagram, actions[0], env.outcome_node())
-        else:
-            result = find_sequential_pi_backdoor(diagram, actions, env.outcome_node())
+        actions = env.action_nodes()
+        result = env.identify()
         if result.imitable:
             if not any(result.z_sets.get(a) for a in actions):
                 return None
@@ -569,7 +564,7 @@ def learner_steps(
 
     Returns ``"observation"``, ``"observation_mask"``, ``"step_count"`` and ``"action"`` of every
     step marked by ``("collector", "mask")`` (as
-    :func:`~cil_torchrl.pipeline.collect.collect_episodes` returns them) — the data imitators fit
+    :func:`~cil_torchrl.data.collect_episodes` returns them) — the data imitators fit
     on. Episodes are transformed ``chunk`` at a time, so per-step views (``F`` features each) are
     never materialised for more than ``chunk`` padded episodes at once.
 

@@ -287,7 +287,7 @@ def learner_episodes(view: StepSlotTransform, episodes: TensorDictBase) -> Tenso
 
     Returns ``"observation"`` / ``"observation_mask"`` ``[E, T, F_step]``, ``"step_count"``,
     ``"is_init"``, ``"action"`` and ``("collector", "mask")`` (the steps of each row's episode,
-    as :func:`~cil_torchrl.pipeline.collect.collect_episodes` marks them). Unlike
+    as :func:`~cil_torchrl.data.collect_episodes` marks them). Unlike
     :func:`~cil_torchrl.transforms.learner_steps` nothing grows with the history: ``F_step`` is
     one step's own slots.
 

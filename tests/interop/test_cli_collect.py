@@ -6,6 +6,7 @@ import pytest
 import torch
 
 from cil_torchrl.cli import main
+from cil_torchrl.interop.minari import from_minari
 from cil_torchrl.pipeline import ExpertDataset
 
 minari = pytest.importorskip("minari")
@@ -43,7 +44,7 @@ def test_collect_writes_both_and_they_agree(tmp_path, capsys):
     )
     loaded = minari.load_dataset("cil_torchrl/cli-v0")
     assert set(loaded.observation_space.keys()) == {"observed", "view"}
-    back = ExpertDataset.from_minari(loaded)
+    back = from_minari(loaded)
     mask = saved.episodes["collector", "mask"]
     for key in [
         ("observed", "L"),

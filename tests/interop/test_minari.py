@@ -12,6 +12,7 @@ import torch
 from cil_torchrl.envs import HighwayEnv, RacetrackEnv
 from cil_torchrl.interop import make_view
 from cil_torchrl.interop.gym import view_features
+from cil_torchrl.interop.minari import from_minari, to_minari
 from cil_torchrl.pipeline import DatasetError, ExpertDataset, collect_episodes
 
 minari = pytest.importorskip("minari")
@@ -48,8 +49,8 @@ def _assert_same_steps(a, b):
 
 def test_round_trip_is_bit_exact(highway):
     env, data = highway
-    data.to_minari("cil_torchrl/highway-expert-v0", env=env, view="causal", author="tests")
-    back = ExpertDataset.from_minari("cil_torchrl/highway-expert-v0")
+    to_minari(data, "cil_torchrl/highway-expert-v0", env=env, view="causal", author="tests")
+    back = from_minari("cil_torchrl/highway-expert-v0")
     assert back.metadata == data.metadata and back.num_steps == data.num_steps
     _assert_same_steps(data.episodes, back.episodes)
     ids = back.episodes["collector", "traj_ids"]
@@ -59,17 +60,17 @@ def test_round_trip_is_bit_exact(highway):
 def test_round_trip_continuous_actions():
     env = RacetrackEnv(horizon=3, batch_size=[2], seed=1)
     data = ExpertDataset(collect_episodes(env, env.expert_policy(), 2, progress=False))
-    exported = data.to_minari("cil_torchrl/racetrack-expert-v0", env=env)
+    exported = to_minari(data, "cil_torchrl/racetrack-expert-v0", env=env)
     assert (
         exported.action_space.shape == (1,)
         and exported.observation_space["observed"]["C"].high == 1.0
     )
-    _assert_same_steps(data.episodes, ExpertDataset.from_minari(exported).episodes)
+    _assert_same_steps(data.episodes, from_minari(exported).episodes)
 
 
 def test_minari_load_dataset_layout(highway):
     env, data = highway
-    data.to_minari("cil_torchrl/highway-expert-v0", env=env, view="causal")
+    to_minari(data, "cil_torchrl/highway-expert-v0", env=env, view="causal")
     loaded = minari.load_dataset("cil_torchrl/highway-expert-v0")
     assert loaded.total_episodes == 12 and loaded.total_steps == data.num_steps
     assert set(loaded.observation_space.keys()) == {
@@ -109,7 +110,7 @@ def test_final_view_matches_the_live_env():
     episode = env.rollout(KWARGS["horizon"], env.expert_policy(), break_when_any_done=False)
     episode.set(("collector", "mask"), torch.ones(1, KWARGS["horizon"], dtype=torch.bool))
     data = ExpertDataset(episode)
-    exported = data.to_minari("cil_torchrl/one-v0", env=env, view="naive")
+    exported = to_minari(data, "cil_torchrl/one-v0", env=env, view="naive")
     assert exported.total_steps == 4 and not next(exported.iterate_episodes()).terminations.any()
     episode = next(exported.iterate_episodes())
     live = gymnasium.make("cil_torchrl/Highway-v0", view="naive", **KWARGS)
@@ -125,7 +126,7 @@ def _torchrl_replay(highway, root):
     from torchrl.data.datasets import MinariExperienceReplay
 
     env, data = highway
-    data.to_minari("cil_torchrl/highway-expert-v0", env=env, view="causal")
+    to_minari(data, "cil_torchrl/highway-expert-v0", env=env, view="causal")
     return MinariExperienceReplay(
         "cil_torchrl/highway-expert-v0", batch_size=5, root=root, load_from_local_minari=True
     )
@@ -166,7 +167,7 @@ def test_torchrl_minari_experience_replay_loads_the_layout(highway, tmp_path):
     strict=True,
     reason="torchrl 0.14.1 MinariExperienceReplay fills the steps in memory, then returns "
     "td_data.memmap_like(...), a contentless copy: every value reads 0 (any Minari "
-    "dataset). Read the data with ExpertDataset.from_minari.",
+    "dataset). Read the data with from_minari.",
 )
 def test_torchrl_minari_experience_replay_values(highway, tmp_path):
     _, data = highway
@@ -212,14 +213,12 @@ def test_import_refuses_foreign_and_non_numeric_data(tmp_path):
         return out
 
     with pytest.raises(DatasetError, match="not written by cil_torchrl"):
-        ExpertDataset.from_minari(
-            write("other/plain-v0", np.zeros(2, dtype=np.int64), metadata=False)
-        )
+        from_minari(write("other/plain-v0", np.zeros(2, dtype=np.int64), metadata=False))
     payload = np.array([pickle.dumps(Payload())] * 2)  # bytes: a pickle that would create `marker`
     with pytest.raises(DatasetError, match="not a numeric array"):
-        ExpertDataset.from_minari(write("other/payload-v0", payload))
+        from_minari(write("other/payload-v0", payload))
     assert not marker.exists()
-    ok = ExpertDataset.from_minari(write("other/ok-v0", np.ones(2, dtype=np.int64)))
+    ok = from_minari(write("other/ok-v0", np.ones(2, dtype=np.int64)))
     assert ok.episodes["next", "latent", "U"].tolist() == [[1]]
 
 
@@ -230,8 +229,8 @@ def test_round_trip_image_nodes(mnist_root):
 
     env = MNISTDigitsEnv(mnist_root, batch_size=(6,), seed=2)
     data = ExpertDataset(collect_episodes(env, env.expert_policy(), 6, progress=False))
-    exported = data.to_minari("cil_torchrl/mnist-expert-v0", env=env)
+    exported = to_minari(data, "cil_torchrl/mnist-expert-v0", env=env)
     assert exported.observation_space["observed"]["W"].shape == (1, 28, 28)
-    back = ExpertDataset.from_minari("cil_torchrl/mnist-expert-v0")
+    back = from_minari("cil_torchrl/mnist-expert-v0")
     _assert_same_steps(data.episodes, back.episodes)
     assert back.episodes["next", "observed", "W"].abs().sum() > 0  # real images, not zeros
