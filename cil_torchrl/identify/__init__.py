@@ -13,20 +13,18 @@ Pure Python: every algorithm runs on the diagram's own integer adjacency lists (
 """
 
 from cil_torchrl.identify._examples import Problem, list_examples, load_example, load_problem
+from cil_torchrl.identify.check import check_sequential_pi_backdoor, check_z_sets, shrink_z_sets
 from cil_torchrl.identify.diagram import CausalDiagram
 from cil_torchrl.identify.result import ImitationResult, PrefixZSets, SetCheck
 from cil_torchrl.identify.sequential import (
     ancestral_graph,
     boundary_actions,
     ch_plus,
-    check_sequential_pi_backdoor,
-    check_z_sets,
     construct_z_sets,
     find_ox,
     find_sequential_pi_backdoor,
     markov_boundary,
     pa_plus,
-    shrink_z_sets,
     temporal_order,
 )
 from cil_torchrl.identify.single_step import find_pi_backdoor

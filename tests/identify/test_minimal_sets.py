@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-import cil_torchrl.identify.sequential as sequential
+import cil_torchrl.identify.check as check
 from cil_torchrl.identify import (
     CausalDiagram,
     check_z_sets,
@@ -36,7 +36,7 @@ def _assert_minimal(g, actions, y, z, seed):
         assert BinaryScm(g, np.random.default_rng(seed + s)).imitation_gap(z, y) < 1e-9
 
 
-@pytest.mark.parametrize("large", [sequential._LARGE_SET, 0], ids=["tests", "minimal-separator"])
+@pytest.mark.parametrize("large", [check._LARGE_SET, 0], ids=["tests", "minimal-separator"])
 @settings(max_examples=250, deadline=None, derandomize=True)
 @given(st.integers(0, 10**9))
 def test_shrunk_sets_are_minimal(large, seed):
@@ -47,7 +47,7 @@ def test_shrunk_sets_are_minimal(large, seed):
     if not r.imitable:
         return
     with pytest.MonkeyPatch.context() as patch:
-        patch.setattr(sequential, "_LARGE_SET", large)
+        patch.setattr(check, "_LARGE_SET", large)
         from_prefix = shrink_z_sets(
             g, actions, y, r.z_sets
         )  # the result's PrefixZSets, never materialised
@@ -81,7 +81,7 @@ def test_check_z_sets_matches_networkx_action_by_action(seed):
 def _first_failure_of_prefix(g, actions, y, base, cuts):
     """The grown check's first failing action on the sets ``base[:cuts[r]]``."""
     act, ys = resolve_problem(g, actions, y)
-    checker = sequential._Checker(g._dag, act, set(ys))
+    checker = check._Checker(g._dag, act, set(ys))
     failure = checker.first_failure(checker.prefix(sorted(g.ids(base)), cuts))
     return None if failure is None else g.nodes[act[failure]]
 
@@ -167,7 +167,7 @@ def test_nested_later_sets_share_their_wires(seed):
     rng = random.Random(seed)
     g, actions, y = random_diagram(rng, n_observed=(7, 10), n_actions=(3, 4))
     act = sorted(g.ids(actions))
-    checker = sequential._Checker(g._dag, act, {g.index(y)})
+    checker = check._Checker(g._dag, act, {g.index(y)})
     observed = [v for v in range(len(g)) if g.nodes[v] not in g.latent]
     sets = [{v for v in observed if v < a and rng.random() < 0.8} for a in act]
     for r in range(1, len(act)):  # nested: every set holds the previous one
