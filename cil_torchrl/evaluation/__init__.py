@@ -8,6 +8,8 @@ entries or dicts, so the pipeline composes it after its interventional rollouts.
 * :mod:`~cil_torchrl.evaluation.plots` — the paper's figures (Fig. 8-11, 13) as PNG files;
 * :mod:`~cil_torchrl.evaluation.logging` — TorchRL loggers (wandb offline by default, CSV,
   TensorBoard) and a :class:`Dashboard` for tables, histograms, images and config;
+* :mod:`~cil_torchrl.evaluation.aggregate` — per-seed runs to the methods' results, the one
+  aggregation route of every experiment; :mod:`~cil_torchrl.evaluation.figures` — its figures;
 * :mod:`~cil_torchrl.evaluation.results` — the typed results schema and its one builder;
 * :mod:`~cil_torchrl.evaluation.report` — ``results.json`` (validated), ``summary.md`` and a
   terminal table;
@@ -19,6 +21,15 @@ entries or dicts, so the pipeline composes it after its interventional rollouts.
 
 from __future__ import annotations
 
+from cil_torchrl.evaluation.aggregate import (
+    ActionRecord,
+    PooledActions,
+    SeedRun,
+    action_frequencies,
+    action_statistics,
+    aggregate_methods,
+    result_keys,
+)
 from cil_torchrl.evaluation.certificate import (
     Certificate,
     CueTables,
@@ -29,6 +40,7 @@ from cil_torchrl.evaluation.certificate import (
     estimate_cue_tables,
     first_order_gap,
 )
+from cil_torchrl.evaluation.figures import experiment_figures, mnist_figures
 from cil_torchrl.evaluation.logging import LOGGER_KINDS, Dashboard, evaluation_scalars, make_logger
 from cil_torchrl.evaluation.metrics import (
     MeanCI,
@@ -95,6 +107,16 @@ __all__ = [
     "action_variation",
     "continuous_action_variation",
     # plots
+    # aggregation
+    "ActionRecord",
+    "PooledActions",
+    "SeedRun",
+    "result_keys",
+    "action_frequencies",
+    "aggregate_methods",
+    "action_statistics",
+    "experiment_figures",
+    "mnist_figures",
     "METHOD_COLORS",
     "method_color",
     "plot_returns",

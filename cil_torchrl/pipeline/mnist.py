@@ -33,23 +33,15 @@ from typing import Any
 import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
-from tqdm.auto import tqdm
 
 from cil_torchrl.envs import MNISTDigitsEnv
 from cil_torchrl.envs.mnist_data import load_mnist
-from cil_torchrl.evaluation import (
-    MethodResult,
-    Results,
-    aggregate_returns,
-    build_results,
-    l1_distance,
-    load_results,
-    paired_gap,
-    plot_histograms,
-    plot_returns,
-)
+from cil_torchrl.evaluation import Results, build_results, l1_distance, load_results
+from cil_torchrl.evaluation.aggregate import aggregate_methods
+from cil_torchrl.evaluation.figures import mnist_figures
 from cil_torchrl.identify import FrontDoorFormula, find_imitation_surrogate
-from cil_torchrl.pipeline.experiment import EVAL_SEED_OFFSET
+from cil_torchrl.pipeline.config import EVAL_SEED_OFFSET
+from cil_torchrl.pipeline.experiment import cached_seed_results
 from cil_torchrl.pipeline.runs import RunCache, RunFolder, config_hash
 
 __all__ = [
@@ -319,23 +311,23 @@ def run_mnist_experiment(
     store = RunCache(Path(out) / "cache" if cache_dir is None else cache_dir)
     classifier = cache(partial(fit_digit_classifier, root, split))  # only if needed
     with folder.dashboard(logger, f"mnist-s{strength:g}", group) as dash:
-        runs = {"expert": [], "causal": [], "naive": []}
-        estimates = []
-        for seed in tqdm(seeds, desc="training seeds", disable=not progress):
-            key = config_hash({**folder.config, "seed": seed}, _NOT_PER_SEED, folder.defaults)
-            run = store.seed_result(
-                key,
-                lambda seed=seed: _run_seed(
-                    root, classifier, surrogate, seed, episodes, eval_episodes, split, strength
-                ),
-            )
-            estimates.append(run["estimate"])
-            for name in runs:
-                runs[name].append(run[name])
+        seed_runs = cached_seed_results(
+            store,
+            seeds,
+            lambda seed: config_hash(
+                {**folder.config, "seed": seed}, _NOT_PER_SEED, folder.defaults
+            ),
+            lambda seed: _run_seed(
+                root, classifier, surrogate, seed, episodes, eval_episodes, split, strength
+            ),
+            progress=progress,
+        )
+        estimates = [run["estimate"] for run in seed_runs]
+        runs = {name: [run[name] for run in seed_runs] for name in ("expert", "causal", "naive")}
         elapsed = time.perf_counter() - start
         results = _aggregate(settings, surrogate, exact, estimates, runs, elapsed)
         results["config_hash"] = folder.hash
-        folder.publish(dash, results, partial(_plots, results=results))
+        folder.publish(dash, results, partial(mnist_figures, results=results))
     return results
 
 
@@ -408,13 +400,16 @@ def _aggregate(
     runs: Mapping[str, list[torch.Tensor]],
     elapsed: float,
 ) -> Results:
+    """The results through the experiments' one aggregation route
+    (:func:`~cil_torchrl.evaluation.aggregate.aggregate_methods`), with the MNIST statistics: each
+    method's ``P(Y)``, and each imitator's fitted ``π(X=1)`` and outcome distance to the expert
+    (estimated and under the true SCM)."""
     seeds = list(settings["seeds"])
     expert_y = torch.cat(runs["expert"]).mean()
-    methods: dict[str, MethodResult] = {}
+    extra: dict[str, dict[str, Any]] = {}
     for name in runs:
-        stats = aggregate_returns(runs[name], over="episodes" if name == "expert" else "seeds")
         p_y1 = torch.cat(runs[name]).mean()
-        stats["y_histogram"] = [1 - float(p_y1), float(p_y1)]
+        stats: dict[str, Any] = {"y_histogram": [1 - float(p_y1), float(p_y1)]}
         if name != "expert":
             stats["l1"] = l1_distance([1 - float(expert_y), float(expert_y)], stats["y_histogram"])
             key = "pi_x1" if name == "causal" else "bc_pi_x1"
@@ -423,7 +418,8 @@ def _aggregate(
             fitted = stats["pi_x1"]
             exact_s1 = (1 - fitted) * exact["p_s1_do_x"][0] + fitted * exact["p_s1_do_x"][1]
             stats["exact_l1_y"] = 2 * abs(exact_s1 - exact["p_s1"])
-        methods[name] = stats
+        extra[name] = stats
+    methods, gap = aggregate_methods(runs, extra)
     formula = surrogate.formula
     return build_results(
         env="mnist",
@@ -442,28 +438,7 @@ def _aggregate(
             "reason": surrogate.reason,
         },
         methods=methods,
-        gap=paired_gap(
-            torch.stack([r.mean() for r in runs["causal"]]),
-            torch.stack([r.mean() for r in runs["naive"]]),
-        ),
+        gap=gap,
         wall_time_s=elapsed,
         extra={"exact": dict(exact), "estimates": estimates},
     )
-
-
-def _plots(stage: Path, results: Mapping[str, Any]) -> dict[str, Path]:
-    methods = ("expert", "causal", "naive")
-    return {
-        "E[Y] (95% CI over training seeds)": plot_returns(
-            {k: results[k] for k in methods},
-            stage / "returns.png",
-            title="MNIST digits: E[Y]",
-            ylabel="E[Y]",
-        ),
-        "P(Y)": plot_histograms(
-            {k: results[k]["y_histogram"] for k in methods},
-            stage / "outcome.png",
-            bin_labels=["Y=0", "Y=1"],
-            xlabel="Y",
-        ),
-    }

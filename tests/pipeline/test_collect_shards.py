@@ -71,7 +71,7 @@ def test_experiment_with_workers_computes_the_same_results(tmp_path, monkeypatch
     """``workers`` changes who collects the expert data, not the data: same results, same
     hash, and the prefetch collects each seed's two collections once."""
     from cil_torchrl.pipeline import ExperimentConfig, run_experiment
-    from cil_torchrl.pipeline import experiment as experiment_module
+    from cil_torchrl.pipeline import seed_run as seed_module
 
     def config(out, workers):
         return ExperimentConfig(
@@ -90,13 +90,13 @@ def test_experiment_with_workers_computes_the_same_results(tmp_path, monkeypatch
         )
 
     jobs = []
-    real = experiment_module.collect_expert_data
+    real = seed_module.collect_expert_data
 
     def counting(make_env, todo, **kwargs):
         jobs.extend(todo)
         return real(make_env, todo, **kwargs)
 
-    monkeypatch.setattr(experiment_module, "collect_expert_data", counting)
+    monkeypatch.setattr(seed_module, "collect_expert_data", counting)
     serial = run_experiment(config(tmp_path / "serial", 1))
     assert jobs == []  # one worker: collected seed by seed, as before
     parallel = run_experiment(config(tmp_path / "parallel", 2))

@@ -57,13 +57,13 @@ def _make_env(seed):
 def seed_calls(monkeypatch):
     """The training seeds actually computed (not read from the cache), in order."""
     calls = []
-    real = experiment_module._run_seed
+    real = experiment_module.run_seed
 
     def counting(config, seed, *args):
         calls.append(seed)
         return real(config, seed, *args)
 
-    monkeypatch.setattr(experiment_module, "_run_seed", counting)
+    monkeypatch.setattr(experiment_module, "run_seed", counting)
     return calls
 
 
