@@ -25,11 +25,11 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from statistics import NormalDist
 from typing import Any, Literal, TypedDict
 
 import numpy as np
 import torch
+from scipy import stats
 
 __all__ = [
     "ArrayLike",
@@ -52,9 +52,6 @@ ArrayLike = torch.Tensor | np.ndarray | Sequence[Any] | float | int
 
 #: tolerance on a probability vector's sum
 _PROB_ATOL = 1e-6
-#: above this many degrees of freedom the t quantile comes from the Cornish-Fisher expansion
-_CORNISH_FISHER_DF = 1000
-_BISECTION_STEPS = 200
 
 
 class MeanCI(TypedDict):
@@ -146,42 +143,10 @@ def _to_python(tensor: torch.Tensor) -> float | list:
 
 
 # ---------------------------------------------------------------------------- intervals
-def _t_two_sided_mass(theta: np.ndarray, df: int) -> np.ndarray:
-    """``P(|T| <= sqrt(df) tan(theta))`` for Student's t with integer ``df``.
-
-    Closed form of Abramowitz & Stegun 26.7.3-4: a finite series in ``cos^2(theta)``.
-    """
-    cos2 = np.cos(theta) ** 2
-    sin = np.sin(theta)
-    if df % 2 == 0:  # sin(theta) * (1 + 1/2 c + 1*3/(2*4) c^2 + ...), (df - 2)/2 terms after 1
-        k = np.arange(1, df // 2)
-        ratios = (2 * k - 1) / (2 * k)
-        terms = np.cumprod(ratios[None, :] * cos2[:, None], axis=1)
-        return sin * (1.0 + terms.sum(axis=1))
-    if df == 1:
-        return 2.0 * theta / math.pi
-    k = np.arange(1, (df - 1) // 2)  # (df - 3)/2 terms after 1
-    ratios = (2 * k) / (2 * k + 1)
-    terms = np.cumprod(ratios[None, :] * cos2[:, None], axis=1)
-    return (2.0 / math.pi) * (theta + sin * np.cos(theta) * (1.0 + terms.sum(axis=1)))
-
-
-def _cornish_fisher_t(z: float, df: int) -> float:
-    """Student-t quantile from the normal quantile ``z`` (error O(df^-4))."""
-    return (
-        z
-        + (z**3 + z) / (4 * df)
-        + (5 * z**5 + 16 * z**3 + 3 * z) / (96 * df**2)
-        + (3 * z**7 + 19 * z**5 + 17 * z**3 - 15 * z) / (384 * df**3)
-    )
-
-
 def t_critical_value(df: int, confidence: float = 0.95) -> float:
     """The two-sided Student-t critical value ``t*`` with ``P(|T_df| <= t*) = confidence``.
 
-    Exact for ``df <= 1000`` (bisection on the closed-form CDF of Abramowitz & Stegun
-    26.7.3-4, to machine precision); above, the Cornish-Fisher expansion (error below 1e-9).
-    No scipy needed.
+    :data:`scipy.stats.t`'s quantile function (``ppf``) at ``(1 + confidence) / 2``.
 
     Args:
         df: degrees of freedom, a positive int (``n - 1`` for a mean of ``n`` values).
@@ -197,19 +162,7 @@ def t_critical_value(df: int, confidence: float = 0.95) -> float:
         raise ValueError(f"df must be a positive int, got {df!r}")
     if not 0.0 < confidence < 1.0:
         raise ValueError(f"confidence must lie in (0, 1), got {confidence!r}")
-    if df > _CORNISH_FISHER_DF:
-        z = NormalDist().inv_cdf(0.5 + confidence / 2)
-        return _cornish_fisher_t(z, df)
-    low, high = 0.0, math.pi / 2
-    for _ in range(_BISECTION_STEPS):
-        mid = 0.5 * (low + high)
-        if mid in (low, high):
-            break
-        if _t_two_sided_mass(np.array([mid]), df)[0] < confidence:
-            low = mid
-        else:
-            high = mid
-    return math.sqrt(df) * math.tan(0.5 * (low + high))
+    return float(stats.t.ppf(0.5 + confidence / 2, df))
 
 
 def mean_ci95(values: ArrayLike, dim: int = 0) -> MeanCI:

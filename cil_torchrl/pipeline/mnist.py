@@ -30,7 +30,9 @@ from functools import cache, partial
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
+from scipy import optimize
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
@@ -121,10 +123,12 @@ def fit_digit_classifier(
     return torch.nn.Sequential(torch.nn.Flatten(-3), model, torch.nn.Sigmoid())
 
 
-def solve_surrogate_policy(
-    p_s_do_x: torch.Tensor, p_s: torch.Tensor, *, iters: int = 2000
-) -> tuple[torch.Tensor, float]:
+def solve_surrogate_policy(p_s_do_x: torch.Tensor, p_s: torch.Tensor) -> tuple[torch.Tensor, float]:
     """``π`` on the simplex minimising ``‖Σ_x π(x) P(s | do(x)) − P(s)‖²``.
+
+    Two actions: the closed form on the segment (the projection of the unconstrained optimum
+    onto ``[0, 1]``, exact). More: :func:`scipy.optimize.minimize` (SLSQP) under
+    ``π >= 0, Σ π = 1``, a convex quadratic programme.
 
     Args:
         p_s_do_x: ``[n_x, n_s]`` with rows ``P(s | do(x))``.
@@ -133,6 +137,15 @@ def solve_surrogate_policy(
     Returns:
         ``(π, residual)``: the policy and the L1 norm of the remaining mismatch (0 when the
         linear system has a solution on the simplex).
+
+    Examples:
+        >>> do = torch.tensor([[0.8, 0.2], [0.3, 0.7], [0.5, 0.5]], dtype=torch.float64)
+        >>> pi, residual = solve_surrogate_policy(do, torch.tensor([0.55, 0.45]))
+        >>> round(float(pi.sum()), 6), residual < 1e-6
+        (1.0, True)
+        >>> pi, residual = solve_surrogate_policy(do[:2], torch.tensor([0.9, 0.1]))  # infeasible
+        >>> pi.tolist(), round(residual, 6)
+        ([1.0, 0.0], 0.2)
     """
     a = p_s_do_x.double().T  # [n_s, n_x]
     b = p_s.double()
@@ -141,20 +154,27 @@ def solve_surrogate_policy(
         d = a[:, 1] - a[:, 0]
         q = float(((b - a[:, 0]) @ d) / (d @ d)) if float(d @ d) > 0 else 0.5
         pi = torch.tensor([1 - min(max(q, 0.0), 1.0), min(max(q, 0.0), 1.0)], dtype=torch.float64)
-    else:  # projected gradient on the simplex
-        pi = torch.full((n,), 1.0 / n, dtype=torch.float64)
-        step = 1.0 / max(float(torch.linalg.matrix_norm(a, 2)) ** 2, 1e-12)
-        for _ in range(iters):
-            pi = _project_simplex(pi - step * (a.T @ (a @ pi - b)))
+    else:
+        pi = torch.from_numpy(_simplex_least_squares(a.numpy(), b.numpy()))
     return pi, float((a @ pi - b).abs().sum())
 
 
-def _project_simplex(v: torch.Tensor) -> torch.Tensor:
-    u, _ = torch.sort(v, descending=True)
-    css = u.cumsum(0) - 1
-    idx = torch.arange(1, v.numel() + 1, dtype=v.dtype)
-    rho = int((u - css / idx > 0).nonzero().max())
-    return (v - css[rho] / (rho + 1)).clamp_min(0)
+def _simplex_least_squares(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``argmin ‖a π − b‖²`` over the probability simplex, by SLSQP (convex: the optimum)."""
+    n = a.shape[1]
+    solution = optimize.minimize(
+        lambda pi: float(np.sum((a @ pi - b) ** 2)),
+        np.full(n, 1.0 / n),
+        jac=lambda pi: 2.0 * a.T @ (a @ pi - b),
+        method="SLSQP",
+        bounds=[(0.0, 1.0)] * n,
+        constraints=[
+            {"type": "eq", "fun": lambda pi: np.sum(pi) - 1.0, "jac": lambda pi: np.ones(n)}
+        ],
+        options={"ftol": 1e-15, "maxiter": 1000},
+    )
+    pi = np.clip(solution.x, 0.0, None)  # SLSQP may leave -1e-17 on an active bound
+    return pi / pi.sum()
 
 
 def exact_mnist_values(env: MNISTDigitsEnv) -> dict[str, Any]:
