@@ -21,7 +21,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from typing import Any, Literal, TypedDict
 
-from cil_torchrl.evaluation.report import REQUIRED_METHODS, ROUTES, validate_results
+from cil_torchrl.evaluation.schema import REQUIRED_METHODS, ROUTES, validate_results
 
 __all__ = [
     "Interval",
