@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 from collections.abc import Callable
 from pathlib import Path
@@ -215,8 +216,16 @@ def add_cell_options(parser: argparse.ArgumentParser, *, defaults: bool = True) 
     an option not given is absent from the parsed namespace, so a grid file's value can apply.
     """
 
-    from cil_torchrl.pipeline.experiment import ExperimentConfig
+    from cil_torchrl.evaluation import LOGGER_KINDS
+    from cil_torchrl.pipeline.config import VIEW_KINDS, ExperimentConfig
     from cil_torchrl.policies import DISTRIBUTIONS, IMITATORS, MIXTURE_COMPONENTS
+
+    # each option's default is its ExperimentConfig field's, written once there
+    field_defaults = {
+        f.name: f.default
+        for f in dataclasses.fields(ExperimentConfig)
+        if f.default is not dataclasses.MISSING
+    }
 
     def default(value: Any) -> Any:
         return value if defaults else argparse.SUPPRESS
@@ -225,9 +234,16 @@ def add_cell_options(parser: argparse.ArgumentParser, *, defaults: bool = True) 
         """``flag`` read by ``kind``, with the cell default ``value`` (suppressed by a sweep)."""
         parser.add_argument(flag, type=kind, default=default(value), help=text)
 
+    def field(flag: str, kind: Callable[[str], Any], text: str, note: str = "") -> None:
+        """``flag`` for the ExperimentConfig field of its name, defaulting to the field's
+        default (named in the help, before ``note``)."""
+        value = field_defaults[flag[2:].replace("-", "_")]
+        shown = ",".join(map(str, value)) if isinstance(value, tuple) else f"{value:g}"
+        typed(flag, kind, value, f"{text} (default: {shown}{note})")
+
     typed("--horizon", int, None, "decisions per episode (default: the env's, 100 for highway)")
-    typed("--episodes", int, 200, "expert episodes per training seed (default: 200)")
-    typed("--eval-episodes", int, 200, "evaluation episodes per method and seed (default: 200)")
+    field("--episodes", int, "expert episodes per training seed")
+    field("--eval-episodes", int, "evaluation episodes per method and seed")
     typed(
         "--seeds",
         parse_seeds,
@@ -248,28 +264,27 @@ def add_cell_options(parser: argparse.ArgumentParser, *, defaults: bool = True) 
         "env frames for the on-policy baselines gail, causal-gail, ppo-reward (default: 20000)",
     )
     add_num_envs_argument(parser, default)
-    typed(
+    field(
         "--workers",
         int,
-        1,
-        "processes collecting the seeds' expert data side by side (default: 1); worth it on the "
-        "slow highway-env backend; the data and results are the same for any number",
+        "processes collecting the seeds' expert data side by side",
+        "; worth it on the slow highway-env backend; the data and results are the same for any "
+        "number",
     )
-    typed("--epochs", int, 100, "max BC epochs, early stopping on validation (default: 100)")
-    typed(
+    field("--epochs", int, "max BC epochs, early stopping on validation")
+    field(
         "--patience",
         int,
-        10,
-        "BC epochs without a better validation loss before stopping (default: 10; a mixture "
-        "head on racetrack needs the whole budget, e.g. --epochs 200 --patience 200)",
+        "BC epochs without a better validation loss before stopping",
+        "; a mixture head on racetrack needs the whole budget, e.g. --epochs 200 --patience 200",
     )
-    typed("--batch-size", int, 256, "BC minibatch size (default: 256)")
-    typed("--lr", float, 1e-3, "learning rate (default: 1e-3)")
-    typed("--hidden", _int_list, (128, 128), "hidden widths, e.g. 128,128")
+    field("--batch-size", int, "BC minibatch size")
+    field("--lr", float, "learning rate")
+    field("--hidden", _int_list, "hidden widths")
     parser.add_argument(
         "--view",
-        choices=("minimal", "identified"),
-        default=default("minimal"),
+        choices=VIEW_KINDS,
+        default=default(field_defaults["view"]),
         help="the causal learner's sets: minimal valid ones (default) or the identification "
         "result's own",
     )
@@ -284,38 +299,33 @@ def add_cell_options(parser: argparse.ArgumentParser, *, defaults: bool = True) 
     parser.add_argument(
         "--allow-invalid-view",
         action="store_true",
-        default=default(False),
+        default=default(field_defaults["allow_invalid_view"]),
         help="train the causal learner even on sets that are not a valid π-backdoor; every "
         "output then labels it 'not a π-backdoor imitator'",
     )
     parser.add_argument(
         "--imitator",
         choices=IMITATORS,
-        default=default(ExperimentConfig.imitator),
+        default=default(field_defaults["imitator"]),
         help="network of the BC methods: 'mlp' over the whole Z_t, or a sequence imitator ('gru', "
         "'lstm', or 'transformer': causal attention over the episode so far) reading each step's "
-        f"own slots once, for exact histories of any length (default: {ExperimentConfig.imitator})",
+        "own slots once, for exact histories of any length (default: "
+        f"{field_defaults['imitator']})",
     )
     parser.add_argument(
         "--distribution",
         choices=[d for d in DISTRIBUTIONS if d != "categorical"],
-        default=default(None),
+        default=default(field_defaults["distribution"]),
         help="action distribution of the BC methods for a continuous action: 'normal' (the "
         "default), 'tanh_normal', or 'mixture' (a mixture of "
         f"{MIXTURE_COMPONENTS} Gaussians, for an expert whose action given the view is "
         "multimodal, as the causal imitator's is when the expert reacts to a hidden cue)",
     )
-    typed(
-        "--sequence-batch-size",
-        int,
-        ExperimentConfig.sequence_batch_size,
-        "episodes per minibatch of a sequence imitator (default: "
-        f"{ExperimentConfig.sequence_batch_size})",
-    )
+    field("--sequence-batch-size", int, "episodes per minibatch of a sequence imitator")
     parser.add_argument(
         "--logger",
-        choices=("wandb", "csv", "tensorboard", "none"),
-        default=default("wandb"),
+        choices=LOGGER_KINDS,
+        default=default(field_defaults["logger"]),
         help="dashboard backend (default: wandb, offline)",
     )
     parser.add_argument(
@@ -326,13 +336,13 @@ def add_cell_options(parser: argparse.ArgumentParser, *, defaults: bool = True) 
     parser.add_argument(
         "--save-data",
         action="store_true",
-        default=default(False),
+        default=default(field_defaults["save_data"]),
         help="also save the expert datasets under OUT/data",
     )
     parser.add_argument(
         "--save-policies",
         action="store_true",
-        default=default(False),
+        default=default(field_defaults["save_policies"]),
         help="also save the trained policies as OUT/policies/seedS/METHOD.pt (whole modules)",
     )
     parser.add_argument(
