@@ -1,7 +1,7 @@
 """Experiment reports: ``summary.md`` and a terminal table, rendered from validated results.
 
 The results themselves (their schema, validation, JSON form and files) are
-:mod:`cil_torchrl.evaluation.schema`, whose names this module re-exports where they were
+:mod:`cil_torchrl.evaluation.results_io`, whose names this module re-exports where they were
 documented before.
 """
 
@@ -17,17 +17,19 @@ from cil_torchrl._io import (  # re-exported: their documented home before cil_t
     atomic_write_text,
     temporary_sibling,
 )
-from cil_torchrl.evaluation.schema import (  # re-exported: their documented home
+from cil_torchrl.evaluation.results import (  # re-exported: their documented home
     CERTIFICATE_ESTIMATES,
     NOT_PI_BACKDOOR,
     PI_BACKDOOR,
     REQUIRED_METHODS,
-    RESULTS_FILENAME,
     ROUTES,
-    load_results,
     method_names,
-    to_jsonable,
     validate_results,
+)
+from cil_torchrl.evaluation.results_io import (  # re-exported: their documented home
+    RESULTS_FILENAME,
+    load_results,
+    to_jsonable,
     write_results,
 )
 

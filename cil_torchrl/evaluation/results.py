@@ -1,53 +1,159 @@
-"""The results schema, typed, and its one builder.
+"""The results schema: one typed definition, the validation read from it, and its one builder.
 
 Every experiment route writes ``results.json`` through :func:`build_results`: the π-backdoor
 route (:func:`~cil_torchrl.pipeline.run_experiment`, which also runs the TorchRL baselines) and
 the surrogate route (:func:`~cil_torchrl.pipeline.run_mnist_experiment`). The builder takes
 typed parts, assembles them in one fixed layout and validates the whole once
-(:func:`~cil_torchrl.evaluation.validate_results`), so a route cannot forget a required entry
-or write a placeholder for one it does not have.
+(:func:`validate_results`), so a route cannot forget a required entry or write a placeholder
+for one it does not have.
 
-The layout (``TypedDict`` s, so the files stay plain JSON):
+The layout (``TypedDict`` s, so the files stay plain JSON) is the schema, and the only one:
+:func:`validate_results` walks these types (:func:`check_typed`), and the constraints a type
+cannot say (an interval that contains its mean, distinct seeds, a distance in ``[0, 2]``) are
+checks attached to the fields with ``Annotated``:
 
 * :class:`Results` — the settings (``env``, ``horizon``, ``episodes``, ``seeds``, ...), the
   :class:`Identification` (which route identified what), for the π-backdoor route the sets the
   causal learner receives (``z_sets``, ``identified_z_sets``, :class:`ViewRecord`), one
-  :class:`MethodResult` per method (``expert``, ``causal``, ``naive`` and any others), the
-  paired ``gap`` (:class:`Interval`) and, where the env supports it, the bias ``certificate``.
+  :class:`MethodResult` per method (``expert``, ``causal``, ``naive`` and any others: a method
+  is any top-level entry holding a ``"mean_return"``), the paired ``gap`` (:class:`Interval`)
+  and, where the env supports it, the bias ``certificate``. Other entries are allowed.
+
+A value of an ``int`` field is an int (not a bool), of a ``float`` field any real number (NaN
+included: :func:`~cil_torchrl.evaluation.to_jsonable` writes it as ``null``), of a ``list`` any
+sequence or set (the builder's parts may hold tuples and frozensets before they are written).
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
-from typing import Any, Literal, TypedDict
-
-from cil_torchrl.evaluation.schema import REQUIRED_METHODS, ROUTES, validate_results
+import math
+import types
+import typing
+from collections.abc import Callable, Mapping, Sequence
+from typing import Annotated, Any, Literal, NotRequired, Required, TypedDict
 
 __all__ = [
+    "REQUIRED_METHODS",
+    "ROUTES",
+    "CERTIFICATE_ESTIMATES",
+    "PI_BACKDOOR",
+    "NOT_PI_BACKDOOR",
     "Interval",
     "MethodResult",
     "ViewRecord",
     "Identification",
     "Results",
+    "check_typed",
+    "method_names",
+    "validate_results",
     "build_results",
 ]
 
+#: the methods every experiment reports, in display order
+REQUIRED_METHODS = ("expert", "causal", "naive")
+#: the estimates a ``results["certificate"]`` holds (each ``{"mean", "ci95"}``)
+CERTIFICATE_ESTIMATES = ("first_order", "oracle_causal", "oracle_naive", "oracle_gap")
+#: labels of a causal-view learner whose received sets are (not) a valid π-backdoor
+PI_BACKDOOR = "π-backdoor imitator"
+NOT_PI_BACKDOOR = "not a π-backdoor imitator"
+#: the identification routes (``results["identification"]["route"]``)
+ROUTES = ("pi-backdoor", "surrogate")
 Route = Literal["pi-backdoor", "surrogate"]
 
+#: a check attached to a field: ``(value, where)``, raising ``ValueError`` naming ``where``
+Check = Callable[[Any, str], None]
 
-class Interval(TypedDict):
-    """A mean and its 95 % interval (``[null, null]`` when not estimable, e.g. one seed)."""
 
+# ---------------------------------------------------------------------------- field checks
+def _is_number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def _at_least(minimum: int) -> Check:
+    def check(value: Any, where: str) -> None:
+        if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+            raise ValueError(f"{where} must be an int >= {minimum}, got {value!r}")
+
+    return check
+
+
+def _non_empty(value: Any, where: str) -> None:
+    if not isinstance(value, str) or not value:
+        raise ValueError(f"{where} must be a non-empty string, got {value!r}")
+
+
+def _training_seeds(value: Any, where: str) -> None:
+    if (
+        not _is_collection(value)
+        or not value
+        or not all(isinstance(s, int) and not isinstance(s, bool) for s in value)
+    ):
+        raise ValueError(f"{where} must be a non-empty list of int training seeds, got {value!r}")
+    if len(set(value)) != len(value):
+        raise ValueError(f"{where} has repeated seeds: {list(value)!r}")
+
+
+def _sets_of_nodes(value: Any, where: str) -> None:
+    if not isinstance(value, Mapping):
+        raise ValueError(
+            f"{where} must map action nodes to sets of nodes, got {type(value).__name__}"
+        )
+
+
+def _node_names(value: Any, where: str) -> None:
+    if not _is_collection(value) or not all(isinstance(v, str) for v in value):
+        raise ValueError(f"{where} must be a collection of node names, got {value!r}")
+
+
+def _within(upper: float) -> Check:
+    def check(value: Any, where: str) -> None:
+        if value is not None and (not _is_number(value) or not 0.0 <= value <= upper + 1e-9):
+            raise ValueError(f"{where} must lie in [0, {upper:g}], got {value!r}")
+
+    return check
+
+
+def _interval(centre_key: str) -> Check:
+    """The entry's ``centre_key`` is finite and its ``ci95`` a pair containing it (or nulls)."""
+
+    def check(entry: Any, where: str) -> None:
+        centre = entry.get(centre_key)
+        if not _is_number(centre) or not math.isfinite(centre):
+            raise ValueError(f"{where}[{centre_key!r}] must be a finite number, got {centre!r}")
+        ci = entry.get("ci95")
+        if not isinstance(ci, Sequence) or isinstance(ci, str) or len(ci) != 2:
+            raise ValueError(f"{where}['ci95'] must be a pair [lo, hi], got {ci!r}")
+        lo, hi = (math.nan if v is None else v for v in ci)
+        if not (_is_number(lo) and _is_number(hi)):
+            raise ValueError(
+                f"{where}['ci95'] must hold numbers (or null when not estimable), got {ci!r}"
+            )
+        if math.isnan(lo) != math.isnan(hi):
+            raise ValueError(f"{where}['ci95'] has one end missing: {ci!r}")
+        if not math.isnan(lo) and not lo <= centre <= hi:
+            raise ValueError(f"{where}['ci95'] = {ci!r} does not contain {centre_key} = {centre!r}")
+
+    return check
+
+
+def _estimates(certificate: Any, where: str) -> None:
+    for key in CERTIFICATE_ESTIMATES:
+        if not isinstance(certificate.get(key), Mapping):
+            raise ValueError(f"{where} is missing the estimate {key!r}")
+        _interval("mean")(certificate[key], f"{where}[{key!r}]")
+
+
+# ---------------------------------------------------------------------------- the layout
+class _IntervalFields(TypedDict):
     mean: float
     ci95: list[float | None]
 
 
-class _MethodRequired(TypedDict):
-    mean_return: float
-    ci95: list[float | None]
+#: a mean and its 95 % interval (``[null, null]`` when not estimable, e.g. one seed)
+Interval = Annotated[_IntervalFields, _interval("mean")]
 
 
-class MethodResult(_MethodRequired, total=False):
+class _MethodFields(TypedDict, total=False):
     """One method's evaluation (``aggregate_returns`` plus what the route measures).
 
     ``mean_return`` and ``ci95`` are required; the π-backdoor route adds action histograms,
@@ -55,6 +161,8 @@ class MethodResult(_MethodRequired, total=False):
     the outcome histogram and the fitted policy (``y_histogram``, ``pi_x1``).
     """
 
+    mean_return: Required[float]
+    ci95: Required[list[float | None]]
     std: float
     n_episodes: int
     n_seeds: int
@@ -62,18 +170,22 @@ class MethodResult(_MethodRequired, total=False):
     method: str
     view: str
     label: str
-    l1: float
-    tv: float
+    l1: Annotated[float | None, _within(2.0)]
+    tv: Annotated[float | None, _within(1.0)]
     budget: list[dict[str, Any]]
     action_histogram: list[float]
-    confusion: list[list[float]]
+    confusion: dict[str, Any]
     w_variation: Any
     y_histogram: list[float]
     pi_x1: float
     exact_l1_y: float
 
 
-class ViewRecord(TypedDict):
+#: one method's evaluation: its fields, its return's interval containing its mean
+MethodResult = Annotated[_MethodFields, _interval("mean_return")]
+
+
+class ViewRecord(TypedDict, total=False):
     """The causal learner's view: its kind, window and the Def. 2.3 verdict per action."""
 
     kind: str
@@ -93,7 +205,7 @@ class Identification(TypedDict, total=False):
     identification formula of ``P(s | do(x))`` (back-door or front-door) and its kind.
     """
 
-    route: Route
+    route: Required[Route]
     criterion: str
     imitable: bool
     reason: str
@@ -103,25 +215,195 @@ class Identification(TypedDict, total=False):
 
 
 class Results(TypedDict, total=False):
-    """``results.json`` (see the module docstring); methods are top-level entries."""
+    """``results.json`` (see the module docstring); methods are top-level entries.
 
-    env: str
-    horizon: int
-    episodes: int
+    ``z_sets`` is required on the π-backdoor route (files written before routes were recorded
+    are π-backdoor ones); the surrogate route hands no adjustment set to a learner.
+    """
+
+    env: Required[Annotated[str, _non_empty]]
+    horizon: Required[Annotated[int, _at_least(1)]]
+    episodes: Required[Annotated[int, _at_least(1)]]
     eval_episodes: int
-    seeds: list[int]
+    seeds: Required[Annotated[list[int], _training_seeds]]
     eval_seeds: list[int]
     confounding_strength: float
     preset: str | None
     identification: Identification
-    z_sets: dict[str, list[str]]
+    z_sets: NotRequired[Annotated[dict[str, Annotated[list[str], _node_names]], _sets_of_nodes]]
     identified_z_sets: dict[str, list[str]]
     view: ViewRecord
     config: dict[str, Any]
     config_hash: str
     wall_time_s: float
     gap: Interval
-    certificate: dict[str, Any]
+    certificate: Annotated[dict[str, Any], _estimates]
+
+
+# ---------------------------------------------------------------------------- the walk
+def _is_collection(value: Any) -> bool:
+    return isinstance(value, (Sequence, set, frozenset)) and not isinstance(value, (str, bytes))
+
+
+def _is_typed_dict(hint: Any) -> bool:
+    return isinstance(hint, type) and issubclass(hint, dict) and hasattr(hint, "__total__")
+
+
+_SCALARS: dict[Any, tuple[Callable[[Any], bool], str]] = {
+    int: (lambda v: isinstance(v, int) and not isinstance(v, bool), "an int"),
+    float: (_is_number, "a number"),
+    str: (lambda v: isinstance(v, str), "a string"),
+    bool: (lambda v: isinstance(v, bool), "a bool"),
+    type(None): (lambda v: v is None, "null"),
+}
+
+
+def _required_keys(typed_dict: type) -> list[str]:
+    """The keys ``typed_dict`` requires, in declaration order (read from the hints themselves:
+    under postponed annotations the class's own ``__required_keys__`` misses ``Required[...]``)."""
+    required = []
+    for key, hint in typing.get_type_hints(typed_dict, include_extras=True).items():
+        origin = typing.get_origin(hint)
+        if origin is Required or (typed_dict.__total__ and origin is not NotRequired):
+            required.append(key)
+    return required
+
+
+def _matches(value: Any, hint: Any, where: str) -> bool:
+    try:
+        check_typed(value, hint, where)
+    except ValueError:
+        return False
+    return True
+
+
+def check_typed(value: Any, hint: Any, where: str = "results") -> None:
+    """Checks ``value`` against the type ``hint``: a ``TypedDict`` (its required keys, and each
+    key it declares), ``list[X]``, ``dict[str, X]``, ``X | Y``, a ``Literal``, a scalar, ``Any``,
+    and the checks of an ``Annotated[X, check, ...]`` (each ``check(value, where)``; for a
+    mapping type they run once the value is known to be a mapping, before its keys).
+
+    Raises:
+        ValueError: naming the first entry (``where`` and its keys) that does not fit.
+
+    Examples:
+        >>> check_typed({"mean": 1.0, "ci95": [0.5, 1.5]}, Interval, "gap")
+        >>> check_typed({"mean": 1.0, "ci95": [1.5, 2.5]}, Interval, "gap")
+        Traceback (most recent call last):
+        ...
+        ValueError: gap['ci95'] = [1.5, 2.5] does not contain mean = 1.0
+        >>> check_typed({"route": "other"}, Identification, "identification")
+        Traceback (most recent call last):
+        ...
+        ValueError: identification['route'] must be one of ('pi-backdoor', 'surrogate'), got 'other'
+    """
+    origin = typing.get_origin(hint)
+    if origin is Annotated:
+        base, *checks = typing.get_args(hint)
+        if (_is_typed_dict(base) or typing.get_origin(base) is dict) and not isinstance(
+            value, Mapping
+        ):
+            raise ValueError(f"{where} must be a mapping, got {type(value).__name__}")
+        for check in checks:
+            check(value, where)
+        check_typed(value, base, where)
+    elif origin in (Required, NotRequired):
+        check_typed(value, typing.get_args(hint)[0], where)
+    elif hint is Any:
+        return
+    elif _is_typed_dict(hint):
+        if not isinstance(value, Mapping):
+            raise ValueError(f"{where} must be a mapping, got {type(value).__name__}")
+        fields = typing.get_type_hints(hint, include_extras=True)
+        missing = [key for key in _required_keys(hint) if key not in value]
+        if missing:
+            raise ValueError(f"{where} is missing {', '.join(map(repr, missing))}")
+        for key, field in fields.items():
+            if key in value:
+                check_typed(value[key], field, f"{where}[{key!r}]")
+    elif origin is Literal:
+        if value not in typing.get_args(hint):
+            raise ValueError(f"{where} must be one of {typing.get_args(hint)}, got {value!r}")
+    elif origin in (typing.Union, types.UnionType):
+        options = typing.get_args(hint)
+        if not any(_matches(value, option, where) for option in options):
+            for option in options:  # the error of the first non-null alternative
+                if option is not type(None):
+                    check_typed(value, option, where)
+    elif origin is list:
+        if not _is_collection(value):
+            raise ValueError(f"{where} must be a list, got {type(value).__name__}")
+        (item,) = typing.get_args(hint)
+        for i, v in enumerate(value):
+            check_typed(v, item, f"{where}[{i}]")
+    elif origin is dict:
+        if not isinstance(value, Mapping):
+            raise ValueError(f"{where} must be a mapping, got {type(value).__name__}")
+        _, item = typing.get_args(hint)
+        for key, v in value.items():
+            check_typed(v, item, f"{where}[{key!r}]")
+    elif hint in _SCALARS:
+        test, name = _SCALARS[hint]
+        if not test(value):
+            raise ValueError(f"{where} must be {name}, got {value!r}")
+    else:
+        raise TypeError(f"the schema has a type check_typed cannot read: {hint!r}")
+
+
+def method_names(results: Mapping[str, Any]) -> list[str]:
+    """The methods of ``results``: the required ones first, then extra ones in insertion order.
+
+    Examples:
+        >>> method_names(
+        ...     {
+        ...         "naive": {"mean_return": 1},
+        ...         "gan": {"mean_return": 2},
+        ...         "expert": {"mean_return": 3},
+        ...         "causal": {"mean_return": 2},
+        ...     }
+        ... )
+        ['expert', 'causal', 'naive', 'gan']
+    """
+    extra = [
+        key
+        for key, value in results.items()
+        if key not in REQUIRED_METHODS and isinstance(value, Mapping) and "mean_return" in value
+    ]
+    return [m for m in REQUIRED_METHODS if m in results] + extra
+
+
+def validate_results(results: Mapping[str, Any]) -> None:
+    """Checks ``results`` against the schema (:class:`Results`, each method a
+    :class:`MethodResult`; see the module docstring).
+
+    Raises:
+        ValueError: naming the first missing or malformed entry.
+
+    Examples:
+        >>> validate_results({"env": "toy"})
+        Traceback (most recent call last):
+        ...
+        ValueError: results is missing 'horizon', 'episodes', 'seeds', 'z_sets', ...
+    """
+    if not isinstance(results, Mapping):
+        raise ValueError(f"results must be a mapping, got {type(results).__name__}")
+    identification = results.get("identification")
+    if isinstance(identification, Mapping) and "route" in identification:
+        check_typed(
+            identification["route"], Route, "results['identification']['route']"
+        )  # first: the route decides what else is required
+        route = identification["route"]
+    else:
+        route = None
+    fields = typing.get_type_hints(Results)
+    sets = () if route == "surrogate" else ("z_sets",)
+    required = [k for k in fields if k in _required_keys(Results) or k in sets]
+    missing = [key for key in (*required, *REQUIRED_METHODS) if key not in results]
+    if missing:
+        raise ValueError(f"results is missing {', '.join(map(repr, missing))}")
+    check_typed(results, Results)
+    for method in method_names(results):
+        check_typed(results[method], MethodResult, f"results[{method!r}]")
 
 
 def build_results(
