@@ -30,26 +30,20 @@ from functools import cache, partial
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
+from scipy import optimize
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
-from tqdm.auto import tqdm
 
 from cil_torchrl.envs import MNISTDigitsEnv
 from cil_torchrl.envs.mnist_data import load_mnist
-from cil_torchrl.evaluation import (
-    MethodResult,
-    Results,
-    aggregate_returns,
-    build_results,
-    l1_distance,
-    load_results,
-    paired_gap,
-    plot_histograms,
-    plot_returns,
-)
+from cil_torchrl.evaluation import Results, build_results, l1_distance, load_results
+from cil_torchrl.evaluation.aggregate import aggregate_methods
+from cil_torchrl.evaluation.figures import mnist_figures
 from cil_torchrl.identify import FrontDoorFormula, find_imitation_surrogate
-from cil_torchrl.pipeline.experiment import EVAL_SEED_OFFSET
+from cil_torchrl.pipeline.config import EVAL_SEED_OFFSET
+from cil_torchrl.pipeline.experiment import cached_seed_results
 from cil_torchrl.pipeline.runs import RunCache, RunFolder, config_hash
 
 __all__ = [
@@ -129,10 +123,12 @@ def fit_digit_classifier(
     return torch.nn.Sequential(torch.nn.Flatten(-3), model, torch.nn.Sigmoid())
 
 
-def solve_surrogate_policy(
-    p_s_do_x: torch.Tensor, p_s: torch.Tensor, *, iters: int = 2000
-) -> tuple[torch.Tensor, float]:
+def solve_surrogate_policy(p_s_do_x: torch.Tensor, p_s: torch.Tensor) -> tuple[torch.Tensor, float]:
     """``π`` on the simplex minimising ``‖Σ_x π(x) P(s | do(x)) − P(s)‖²``.
+
+    Two actions: the closed form on the segment (the projection of the unconstrained optimum
+    onto ``[0, 1]``, exact). More: :func:`scipy.optimize.minimize` (SLSQP) under
+    ``π >= 0, Σ π = 1``, a convex quadratic programme.
 
     Args:
         p_s_do_x: ``[n_x, n_s]`` with rows ``P(s | do(x))``.
@@ -141,6 +137,15 @@ def solve_surrogate_policy(
     Returns:
         ``(π, residual)``: the policy and the L1 norm of the remaining mismatch (0 when the
         linear system has a solution on the simplex).
+
+    Examples:
+        >>> do = torch.tensor([[0.8, 0.2], [0.3, 0.7], [0.5, 0.5]], dtype=torch.float64)
+        >>> pi, residual = solve_surrogate_policy(do, torch.tensor([0.55, 0.45]))
+        >>> round(float(pi.sum()), 6), residual < 1e-6
+        (1.0, True)
+        >>> pi, residual = solve_surrogate_policy(do[:2], torch.tensor([0.9, 0.1]))  # infeasible
+        >>> pi.tolist(), round(residual, 6)
+        ([1.0, 0.0], 0.2)
     """
     a = p_s_do_x.double().T  # [n_s, n_x]
     b = p_s.double()
@@ -149,20 +154,27 @@ def solve_surrogate_policy(
         d = a[:, 1] - a[:, 0]
         q = float(((b - a[:, 0]) @ d) / (d @ d)) if float(d @ d) > 0 else 0.5
         pi = torch.tensor([1 - min(max(q, 0.0), 1.0), min(max(q, 0.0), 1.0)], dtype=torch.float64)
-    else:  # projected gradient on the simplex
-        pi = torch.full((n,), 1.0 / n, dtype=torch.float64)
-        step = 1.0 / max(float(torch.linalg.matrix_norm(a, 2)) ** 2, 1e-12)
-        for _ in range(iters):
-            pi = _project_simplex(pi - step * (a.T @ (a @ pi - b)))
+    else:
+        pi = torch.from_numpy(_simplex_least_squares(a.numpy(), b.numpy()))
     return pi, float((a @ pi - b).abs().sum())
 
 
-def _project_simplex(v: torch.Tensor) -> torch.Tensor:
-    u, _ = torch.sort(v, descending=True)
-    css = u.cumsum(0) - 1
-    idx = torch.arange(1, v.numel() + 1, dtype=v.dtype)
-    rho = int((u - css / idx > 0).nonzero().max())
-    return (v - css[rho] / (rho + 1)).clamp_min(0)
+def _simplex_least_squares(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``argmin ‖a π − b‖²`` over the probability simplex, by SLSQP (convex: the optimum)."""
+    n = a.shape[1]
+    solution = optimize.minimize(
+        lambda pi: float(np.sum((a @ pi - b) ** 2)),
+        np.full(n, 1.0 / n),
+        jac=lambda pi: 2.0 * a.T @ (a @ pi - b),
+        method="SLSQP",
+        bounds=[(0.0, 1.0)] * n,
+        constraints=[
+            {"type": "eq", "fun": lambda pi: np.sum(pi) - 1.0, "jac": lambda pi: np.ones(n)}
+        ],
+        options={"ftol": 1e-15, "maxiter": 1000},
+    )
+    pi = np.clip(solution.x, 0.0, None)  # SLSQP may leave -1e-17 on an active bound
+    return pi / pi.sum()
 
 
 def exact_mnist_values(env: MNISTDigitsEnv) -> dict[str, Any]:
@@ -319,23 +331,23 @@ def run_mnist_experiment(
     store = RunCache(Path(out) / "cache" if cache_dir is None else cache_dir)
     classifier = cache(partial(fit_digit_classifier, root, split))  # only if needed
     with folder.dashboard(logger, f"mnist-s{strength:g}", group) as dash:
-        runs = {"expert": [], "causal": [], "naive": []}
-        estimates = []
-        for seed in tqdm(seeds, desc="training seeds", disable=not progress):
-            key = config_hash({**folder.config, "seed": seed}, _NOT_PER_SEED, folder.defaults)
-            run = store.seed_result(
-                key,
-                lambda seed=seed: _run_seed(
-                    root, classifier, surrogate, seed, episodes, eval_episodes, split, strength
-                ),
-            )
-            estimates.append(run["estimate"])
-            for name in runs:
-                runs[name].append(run[name])
+        seed_runs = cached_seed_results(
+            store,
+            seeds,
+            lambda seed: config_hash(
+                {**folder.config, "seed": seed}, _NOT_PER_SEED, folder.defaults
+            ),
+            lambda seed: _run_seed(
+                root, classifier, surrogate, seed, episodes, eval_episodes, split, strength
+            ),
+            progress=progress,
+        )
+        estimates = [run["estimate"] for run in seed_runs]
+        runs = {name: [run[name] for run in seed_runs] for name in ("expert", "causal", "naive")}
         elapsed = time.perf_counter() - start
         results = _aggregate(settings, surrogate, exact, estimates, runs, elapsed)
         results["config_hash"] = folder.hash
-        folder.publish(dash, results, partial(_plots, results=results))
+        folder.publish(dash, results, partial(mnist_figures, results=results))
     return results
 
 
@@ -408,13 +420,16 @@ def _aggregate(
     runs: Mapping[str, list[torch.Tensor]],
     elapsed: float,
 ) -> Results:
+    """The results through the experiments' one aggregation route
+    (:func:`~cil_torchrl.evaluation.aggregate.aggregate_methods`), with the MNIST statistics: each
+    method's ``P(Y)``, and each imitator's fitted ``π(X=1)`` and outcome distance to the expert
+    (estimated and under the true SCM)."""
     seeds = list(settings["seeds"])
     expert_y = torch.cat(runs["expert"]).mean()
-    methods: dict[str, MethodResult] = {}
+    extra: dict[str, dict[str, Any]] = {}
     for name in runs:
-        stats = aggregate_returns(runs[name], over="episodes" if name == "expert" else "seeds")
         p_y1 = torch.cat(runs[name]).mean()
-        stats["y_histogram"] = [1 - float(p_y1), float(p_y1)]
+        stats: dict[str, Any] = {"y_histogram": [1 - float(p_y1), float(p_y1)]}
         if name != "expert":
             stats["l1"] = l1_distance([1 - float(expert_y), float(expert_y)], stats["y_histogram"])
             key = "pi_x1" if name == "causal" else "bc_pi_x1"
@@ -423,7 +438,8 @@ def _aggregate(
             fitted = stats["pi_x1"]
             exact_s1 = (1 - fitted) * exact["p_s1_do_x"][0] + fitted * exact["p_s1_do_x"][1]
             stats["exact_l1_y"] = 2 * abs(exact_s1 - exact["p_s1"])
-        methods[name] = stats
+        extra[name] = stats
+    methods, gap = aggregate_methods(runs, extra)
     formula = surrogate.formula
     return build_results(
         env="mnist",
@@ -442,28 +458,7 @@ def _aggregate(
             "reason": surrogate.reason,
         },
         methods=methods,
-        gap=paired_gap(
-            torch.stack([r.mean() for r in runs["causal"]]),
-            torch.stack([r.mean() for r in runs["naive"]]),
-        ),
+        gap=gap,
         wall_time_s=elapsed,
         extra={"exact": dict(exact), "estimates": estimates},
     )
-
-
-def _plots(stage: Path, results: Mapping[str, Any]) -> dict[str, Path]:
-    methods = ("expert", "causal", "naive")
-    return {
-        "E[Y] (95% CI over training seeds)": plot_returns(
-            {k: results[k] for k in methods},
-            stage / "returns.png",
-            title="MNIST digits: E[Y]",
-            ylabel="E[Y]",
-        ),
-        "P(Y)": plot_histograms(
-            {k: results[k]["y_histogram"] for k in methods},
-            stage / "outcome.png",
-            bin_labels=["Y=0", "Y=1"],
-            xlabel="Y",
-        ),
-    }
