@@ -17,12 +17,15 @@ view             observation
 In the two learner views the ``Box`` is ``[observation, observation_mask]`` (the mask as 0/1
 floats, ``2 F`` features), or only ``observation`` with ``include_mask=False``: the mask tells an
 absent slot from a present zero, which matters for continuous nodes. Discrete features lie in
-``[0, 1]`` (one-hot), bounded continuous ones in ``[-1, 1]``.
+``[0, 1]`` (one-hot), bounded continuous ones in ``[-1, 1]``. The learner views are compact by
+default (:func:`make_view`, ``window="fit"``): a view valid on a window of ``w`` steps has at
+most ``w × F`` features whatever the horizon; ``window=None`` pads to the horizon instead.
 
-The reward is the env's per-step reward as a float. ``info`` holds nothing latent unless asked
-for with ``info_keys``: ``"expert_action"`` (what the expert would do at the returned
-observation) and ``"latent"`` (the latent nodes of the returned step). Every mechanism is the
-TorchRL env's: the gymnasium class only converts between numpy and TensorDicts.
+The reward is the env's per-step reward as a float. The ``info`` policy: a learner view's
+``info`` is empty by default, so nothing the learner is denied reaches code that reads ``info``;
+``info_keys`` switches entries on for analysis: ``"expert_action"`` (what the expert would do at
+the returned observation) and ``"latent"`` (the latent nodes of the returned step). Every
+mechanism is the TorchRL env's: the gymnasium class only converts between numpy and TensorDicts.
 """
 
 from __future__ import annotations
@@ -42,9 +45,11 @@ from cil_torchrl.envs import ConfoundedEnv, Variable, make_env
 from cil_torchrl.transforms import AdjustmentSetTransform
 
 __all__ = [
+    "FIT",
     "VIEWS",
     "ConfoundedGymEnv",
     "make_view",
+    "no_view_message",
     "variable_space",
     "view_features",
     "view_space",
@@ -60,47 +65,91 @@ INFO_KEYS = ("expert_action", "latent")
 _RENDER_VIEW = {"causal": "imitator", "naive": "imitator", "expert": "expert"}
 
 
+#: ``window`` of a learner view: the shortest window holding the minimal valid sets
+FIT = "fit"
+
+
 def make_view(
-    env: ConfoundedEnv, view: str, *, window: int | None = None
+    env: ConfoundedEnv, view: str, *, window: int | str | None = FIT
 ) -> AdjustmentSetTransform:
     """The :class:`~cil_torchrl.transforms.AdjustmentSetTransform` of a learner view of ``env``.
+
+    By default (``window="fit"``) the view is compact and exact, as ``cil-torchrl experiment``
+    builds it: the causal view holds the identified sets reduced to minimal valid ones, laid out
+    by lag over the shortest window ``w`` that holds them, so it has at most ``w × F`` features
+    whatever the horizon; the naive view has every observed node over the same ``w`` steps (the
+    whole history where the env has no causal view). ``window=None`` is the exact layout by
+    absolute time, padded to the horizon (the identification result's own sets): the TorchRL
+    layout where one network serves every step. An int ``k`` keeps the last ``k`` steps (refused
+    for the causal view unless still a valid π-backdoor).
 
     Args:
         env: the confounded env.
         view: ``"causal"`` (the π-backdoor sets of ``env.causal_diagram()``) or ``"naive"``
             (every observed node before each action).
-        window: ``None`` for the exact history, or a window length (an approximation).
+        window: ``"fit"`` (default), ``None`` or an int ``k >= 1`` (see above).
 
     Raises:
         ValueError: an unknown view, or ``"causal"`` on an env with no π-backdoor set (the
-            message names the open path and the alternatives).
+            first line gives the reason and the fix; the open path follows).
 
     Examples:
         >>> from cil_torchrl.envs import HighwayEnv
-        >>> env = HighwayEnv(horizon=2, backend="torch", seed=0, brake_light="exogenous")
+        >>> env = HighwayEnv(horizon=20, backend="torch", seed=0, brake_light="exogenous")
         >>> causal, naive = make_view(env, "causal"), make_view(env, "naive")
-        >>> causal.observation_size, naive.observation_size
-        (25, 29)
+        >>> causal.window, causal.observation_size, naive.observation_size
+        (2, 18, 24)
         >>> sorted({s.variable for s in naive.slots} - {s.variable for s in causal.slots})
         ['W']
+        >>> make_view(env, "causal", window=None).observation_size  # padded to the horizon
+        295
     """
-    if view == "naive":
-        return AdjustmentSetTransform.naive(env, window=window)
-    if view != "causal":
-        raise ValueError(f"a learner view is 'causal' or 'naive', got {view!r}")
-    from cil_torchrl.pipeline.experiment import identify_env
+    from cil_torchrl.pipeline.experiment import build_views, identify_env
 
+    if view not in ("causal", "naive"):
+        raise ValueError(f"a learner view is 'causal' or 'naive', got {view!r}")
+    if view == "naive" and window != FIT:
+        return AdjustmentSetTransform.naive(env, window=window)
     result = identify_env(env)
     if not result.imitable:
-        hint = ""
-        if getattr(env, "brake_light", None) == "physical":
-            hint = " (the highway envs are π-backdoor imitable with brake_light='exogenous')"
-        raise ValueError(
-            f"{type(env).__name__} has no π-backdoor view: {result.reason}. Use view='naive' "
-            "(biased), view='expert', or the surrogate route "
-            f"(cil_torchrl.identify.find_imitation_surrogate){hint}"
-        )
+        if view == "naive":
+            return AdjustmentSetTransform.naive(env)
+        raise ValueError(no_view_message(env, result.reason))
+    if window == FIT:
+        return build_views(env, result)[view]
     return AdjustmentSetTransform.from_env(env, result.z_sets, window=window)
+
+
+def no_view_message(env: ConfoundedEnv, reason: str) -> str:
+    """The error of a causal view asked of an env without a π-backdoor set: a first line under
+    200 characters with the reason and the fix, then ``reason`` (the open path) and the other
+    routes.
+
+    Examples:
+        >>> from cil_torchrl.envs import HighwayEnv
+        >>> env = HighwayEnv(horizon=2, backend="torch", seed=0)
+        >>> first = no_view_message(env, "X0: an open path").splitlines()[0]
+        >>> len(first) < 200, "brake_light='exogenous'" in first, "bounds highway" in first
+        (True, True, True)
+    """
+    from cil_torchrl.envs import ENVIRONMENTS
+
+    cls = type(env).__name__
+    name = next((n for n, c in ENVIRONMENTS.items() if c == cls), "<env>")
+    bounds = f"see `cil-torchrl bounds {name}` for bounds and a robust imitator"
+    if getattr(env, "brake_light", None) == "physical":
+        from cil_torchrl.interop.registration import gym_id
+
+        first = (
+            f"{cls} has no π-backdoor set with brake_light='physical': use "
+            f"brake_light='exogenous' ({gym_id(name)}) or {bounds}"
+        )
+    else:
+        first = f"{cls} has no π-backdoor set: {bounds}"
+    return (
+        f"{first}\nwhy: {reason}\nother routes: view='naive' (biased), view='expert', or the "
+        "surrogate route (cil_torchrl.identify.find_imitation_surrogate)"
+    )
 
 
 def view_features(
@@ -192,7 +241,9 @@ class ConfoundedGymEnv(gymnasium.Env):
             :class:`~cil_torchrl.transforms.AdjustmentSetTransform` of your own.
         include_mask: learner views: append the 0/1 mask to the observation.
         info_keys: extra ``info`` entries, a subset of ``("expert_action", "latent")``.
-        window: learner views: ``None`` (exact history) or a window length.
+        window: learner views: ``"fit"`` (default: compact, the shortest window holding the
+            minimal valid sets, independent of the horizon), ``None`` (exact, padded to the
+            horizon) or a window length (see :func:`make_view`).
         render_mode: ``None`` or ``"rgb_array"`` (the env's own frame with the SCM overlays; the
             learner views hide the brake light).
         **env_kwargs: constructor arguments of the env (``horizon``, ``backend``, ``seed``, ...).
@@ -229,7 +280,7 @@ class ConfoundedGymEnv(gymnasium.Env):
         *,
         include_mask: bool = True,
         info_keys: Sequence[str] = (),
-        window: int | None = None,
+        window: int | str | None = FIT,
         render_mode: str | None = None,
         **env_kwargs: Any,
     ) -> None:
