@@ -98,7 +98,7 @@ def make_view(
         >>> env = HighwayEnv(horizon=20, backend="torch", seed=0, brake_light="exogenous")
         >>> causal, naive = make_view(env, "causal"), make_view(env, "naive")
         >>> causal.window, causal.observation_size, naive.observation_size
-        (2, 18, 24)
+        (2, 19, 29)
         >>> sorted({s.variable for s in naive.slots} - {s.variable for s in causal.slots})
         ['W']
         >>> make_view(env, "causal", window=None).observation_size  # padded to the horizon
@@ -232,7 +232,8 @@ def view_space(view: AdjustmentSetTransform, *, include_mask: bool = True) -> sp
 class ConfoundedGymEnv(gymnasium.Env):
     """One confounded env in one view, with gymnasium's API (see the module docstring).
 
-    Usually built by ``gymnasium.make("cil_torchrl/<Name>-v0", view=..., **env_kwargs)``.
+    Usually built by ``gymnasium.make("cil_torchrl/<Name>-v0", view=..., **env_kwargs)``, which
+    passes the id's regime (``gymnasium.spec(id).kwargs``) as ``env_kwargs``.
 
     Args:
         env: a command-line env name (``cil_torchrl.envs.ENVIRONMENTS``) or an unbatched
@@ -256,16 +257,10 @@ class ConfoundedGymEnv(gymnasium.Env):
 
     Examples:
         >>> import gymnasium, cil_torchrl
-        >>> env = gymnasium.make(
-        ...     "cil_torchrl/Highway-v0",
-        ...     view="causal",
-        ...     horizon=3,
-        ...     backend="torch",
-        ...     brake_light="exogenous",
-        ... )
+        >>> env = gymnasium.make("cil_torchrl/Highway-v0", view="causal", horizon=3)
         >>> obs, info = env.reset(seed=0)
-        >>> obs.shape, obs.dtype, info
-        ((80,), dtype('float32'), {})
+        >>> obs.shape, obs.dtype, info  # a 2-step window, whatever the horizon
+        ((38,), dtype('float32'), {})
         >>> obs, reward, terminated, truncated, info = env.step(3)
         >>> type(reward), obs in env.observation_space
         (<class 'float'>, True)

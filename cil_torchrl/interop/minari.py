@@ -6,11 +6,14 @@ A Minari dataset written by :func:`to_minari` holds, per episode of ``T`` steps:
 Minari field                    content
 ==============================  ============================================================
 ``observations["observed"]``    the observed SCM nodes, ``T + 1`` entries (the last one after
-                                the last action), a ``Dict`` of ``Discrete`` / ``Box`` spaces
+                                the last action), a ``Dict`` of ``Discrete`` / ``Box`` spaces;
+                                in a view's export only the nodes that view reads (a causal
+                                export holds no ``W``: nothing the causal learner is denied)
 ``observations["view"]``        optional: a learner view's features (``[observation, mask]``
                                 as :class:`~cil_torchrl.interop.gym.ConfoundedGymEnv` returns
-                                them); after the episode's last decision it is all-absent at
-                                the horizon, the view of that step after a crash
+                                them, compact by default); after the episode's last decision
+                                it is all-absent at the horizon, the view of that step after a
+                                crash
 ``actions``                     the actions taken (the expert's, in expert data)
 ``rewards``                     the per-step (latent) reward
 ``terminations``                a crash; ``truncations``: the horizon
@@ -29,6 +32,9 @@ the same files into its layout (``observation`` / ``info`` sub-TensorDicts, ``("
 the step after) — but torchrl 0.14.1 hands back a contentless memory map (every value 0, for any
 Minari dataset; ``docs/interop.md`` §3), so read the values with :func:`from_minari`.
 
+Dataset ids are checked before anything is collected or written (:func:`check_dataset_id`): a
+Minari id ``(namespace/)name-vN``, which cannot name a folder outside ``MINARI_DATASETS_PATH``.
+
 Minari's HDF5 storage needs ``h5py`` (``pip install "minari[hdf5]"``). No gymnasium ``env_spec``
 is stored (Minari would warn about it otherwise): the ExpertDataset's metadata travels instead
 (``cil-torchrl collect`` records the env and its settings there), and
@@ -38,8 +44,10 @@ is stored (Minari would warn about it otherwise): the ExpertDataset's metadata t
 from __future__ import annotations
 
 import json
+import os
 import warnings
 from collections.abc import Mapping
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -54,7 +62,7 @@ if TYPE_CHECKING:
     from cil_torchrl.envs import ConfoundedEnv
     from cil_torchrl.transforms import AdjustmentSetTransform
 
-__all__ = ["METADATA_KEY", "from_minari", "to_minari"]
+__all__ = ["METADATA_KEY", "check_dataset_id", "from_minari", "to_minari"]
 
 TRAJ_KEY = ("collector", "traj_ids")
 
@@ -72,6 +80,41 @@ def _import_minari():
             'Minari export needs the minari extra: pip install "cil-torchrl[minari]"'
         ) from err
     return minari
+
+
+def check_dataset_id(dataset_id: Any) -> str:
+    """``dataset_id`` if it is a Minari id ``(namespace/)name-vN`` naming a folder inside
+    ``MINARI_DATASETS_PATH``; a ``ValueError`` saying what is wrong otherwise.
+
+    Minari's own parser (``parse_dataset_id``) runs only after a dataset's folder is created;
+    this check runs first, so a bad id creates and collects nothing.
+
+    Examples:
+        >>> check_dataset_id("cil_torchrl/highway-expert-v0")
+        'cil_torchrl/highway-expert-v0'
+        >>> check_dataset_id("../../x-v0")
+        Traceback (most recent call last):
+        ...
+        ValueError: Minari dataset id '../../x-v0' is not of the form (namespace/)name-vN \
+(letters, digits, '_' and '-'; no '.', no leading '/')
+    """
+    _import_minari()
+    from minari.dataset.minari_dataset import parse_dataset_id
+
+    form = "(namespace/)name-vN (letters, digits, '_' and '-'; no '.', no leading '/')"
+    if not isinstance(dataset_id, str):
+        raise ValueError(f"a Minari dataset id is a string {form}, got {dataset_id!r}")
+    try:
+        namespace, _, _ = parse_dataset_id(dataset_id)  # TypeError: no version
+    except (ValueError, TypeError):
+        raise ValueError(f"Minari dataset id {dataset_id!r} is not of the form {form}") from None
+    if namespace is not None and "" in namespace.split("/"):
+        raise ValueError(f"Minari dataset id {dataset_id!r} is not of the form {form}")
+    default = Path("~", ".minari", "datasets").expanduser()  # minari's, without creating it
+    root = Path(os.environ.get("MINARI_DATASETS_PATH", default)).resolve()
+    if not (root / dataset_id).resolve().is_relative_to(root):  # pragma: no cover - the form
+        raise ValueError(f"Minari dataset id {dataset_id!r} leaves {root}")
+    return dataset_id
 
 
 # ---------------------------------------------------------------------------- spaces
@@ -110,18 +153,19 @@ def _view_of_states(
 
 
 def _env_spaces(
-    env: ConfoundedEnv | None, episodes: TensorDictBase
+    env: ConfoundedEnv | None, episodes: TensorDictBase, keys: list[str]
 ) -> tuple[spaces.Dict, spaces.Space]:
-    """The observed nodes' and the action's spaces: exact from ``env``, else unbounded boxes."""
+    """The spaces of the observed nodes ``keys`` and of the action: exact from ``env``, else
+    unbounded boxes."""
     from cil_torchrl.interop.gym import variable_space
 
     observed = episodes.get("observed")
     if env is None:
-        nodes = {k: _leaf_space(observed.get(k), 2) for k in sorted(observed.keys())}
+        nodes = {k: _leaf_space(observed.get(k), 2) for k in keys}
         return spaces.Dict(nodes), _leaf_space(episodes.get("action"), 2)
-    return spaces.Dict(
-        {k: variable_space(env.variable(k)) for k in sorted(observed.keys())}
-    ), variable_space(env.action)
+    return spaces.Dict({k: variable_space(env.variable(k)) for k in keys}), variable_space(
+        env.action
+    )
 
 
 def to_minari(
@@ -130,6 +174,7 @@ def to_minari(
     *,
     env: ConfoundedEnv | None = None,
     view: str | AdjustmentSetTransform | None = None,
+    window: int | str | None = "fit",
     author: str | None = None,
     author_email: str | None = None,
     code_permalink: str | None = None,
@@ -143,9 +188,12 @@ def to_minari(
         dataset_id: Minari id, ``"namespace/name-v0"`` style (must not exist yet).
         env: the env the data comes from, for exact spaces (``Discrete(n)``, bounded ``Box``);
             without it the spaces are unbounded boxes of the stored dtypes.
-        view: also store a learner view's features as ``observations["view"]``: an
+        view: export one learner view: its features as ``observations["view"]`` and, as
+            ``observations["observed"]``, only the observed nodes it reads (a causal export
+            holds nothing its learner is denied, ``W`` included); an
             :class:`~cil_torchrl.transforms.AdjustmentSetTransform`, or ``"causal"`` /
-            ``"naive"`` built from ``env``.
+            ``"naive"`` built from ``env`` (:func:`~cil_torchrl.interop.gym.make_view`).
+        window: the ``window`` of a view built from its name (default ``"fit"``: compact).
         author, author_email, code_permalink: Minari's provenance fields.
         description: Minari's description (default: the dataset's metadata as JSON).
         algorithm_name: Minari's algorithm field.
@@ -154,14 +202,17 @@ def to_minari(
         The ``minari.MinariDataset``.
 
     Raises:
-        ValueError: a view name without ``env``, or a view shorter than the episodes.
+        ValueError: a malformed ``dataset_id`` (:func:`check_dataset_id`), a view name
+            without ``env``, or a view shorter than the episodes.
 
     Examples:
         >>> import os, tempfile
         >>> os.environ["MINARI_DATASETS_PATH"] = tempfile.mkdtemp()
         >>> from cil_torchrl.envs import HighwayEnv
         >>> from cil_torchrl.pipeline import ExpertDataset, collect_episodes
-        >>> env = HighwayEnv(horizon=3, batch_size=[4], backend="torch", seed=0)
+        >>> env = HighwayEnv(
+        ...     horizon=3, batch_size=[4], backend="torch", seed=0, preset="confounded"
+        ... )
         >>> data = ExpertDataset(collect_episodes(env, env.expert_policy(), 4, progress=False))
         >>> m = to_minari(data, "cil_torchrl/highway-expert-v0", env=env, view="naive")
         >>> (
@@ -169,14 +220,18 @@ def to_minari(
         ...     m.observation_space["observed"]["L"],
         ...     m.observation_space["view"].shape,
         ... )
-        (4, Discrete(4), (92,))
+        (4, Discrete(4), (58,))
         >>> episode = next(m.iterate_episodes())
         >>> episode.observations["observed"]["L"].shape, sorted(episode.infos["latent"])
         ((4,), ['I', 'U', 'brake', 'lane', 'speed'])
+        >>> causal = to_minari(data, "cil_torchrl/highway-causal-v0", env=env, view="causal")
+        >>> sorted(causal.observation_space["observed"])  # no W
+        ['A', 'B', 'D', 'L']
     """
     minari = _import_minari()
     from minari.data_collector import EpisodeBuffer
 
+    check_dataset_id(dataset_id)
     episodes = dataset.episodes
     lengths = episodes.get(VIEW_KEYS.episode_mask).sum(-1)
     E = episodes.batch_size[0]
@@ -185,7 +240,7 @@ def to_minari(
             raise ValueError(f"view={view!r} needs the env it is built from (env=...)")
         from cil_torchrl.interop.gym import make_view
 
-        view = make_view(env, view)
+        view = make_view(env, view, window=window)
     if view is not None and view.horizon < int(lengths.max()):
         raise ValueError(
             f"the view's horizon {view.horizon} is shorter than the episodes "
@@ -203,7 +258,11 @@ def to_minari(
         out[rows, lengths] = after
         return out
 
-    observed = {k: states(("observed", k)) for k in episodes.get("observed").keys()}  # noqa: SIM118 (a TensorDict iterates its batch)
+    kept = sorted(episodes.get("observed").keys())  # a TensorDict iterates its batch: keys()
+    if view is not None:  # only the nodes the view reads
+        read = {slot.variable for slot in view.slots}
+        kept = [k for k in kept if k in read]
+    observed = {k: states(("observed", k)) for k in kept}
     latent = {k: states(("latent", k)) for k in episodes.get("latent").keys()}  # noqa: SIM118
     expert_action, step_count = states("expert_action"), states("step_count")[..., 0]
     buffers = []
@@ -227,7 +286,7 @@ def to_minari(
                 },
             )
         )
-    node_space, action_space = _env_spaces(env, episodes)
+    node_space, action_space = _env_spaces(env, episodes, kept)
     observation_space = {"observed": node_space}
     if view is not None:
         from cil_torchrl.interop.gym import view_space
@@ -239,6 +298,7 @@ def to_minari(
         "observed": sorted(observed),
         "latent": sorted(latent),
         "view": view is not None,
+        "view_window": None if view is None else view.window,
     }
     with (
         warnings.catch_warnings()
@@ -297,11 +357,13 @@ def from_minari(dataset: Any, *, scratch_dir=None) -> ExpertDataset:
         The padded ``[E, T]`` episodes in TorchRL's layout (root, ``"next"``,
         ``("collector", "mask")``, ``("collector", "traj_ids")`` = the episode's index, ``-1``
         on padding) with the original metadata. The optional ``"view"``
-        features are not read back: every learner recomputes its view from the nodes.
+        features are not read back: every learner recomputes its view from the nodes (a view's
+        export holds only that view's observed nodes, so only that view can be recomputed).
 
     Raises:
         DatasetError: not a cil_torchrl export, a missing or extra node, a non-numeric field,
             or fields of inconsistent lengths.
+        ValueError: a malformed dataset id (:func:`check_dataset_id`), e.g. a path.
 
     Examples:
         >>> import os, tempfile
@@ -320,7 +382,7 @@ def from_minari(dataset: Any, *, scratch_dir=None) -> ExpertDataset:
     minari = _import_minari()
 
     if isinstance(dataset, str):
-        dataset = minari.load_dataset(dataset)
+        dataset = minari.load_dataset(check_dataset_id(dataset))
     raw = dataset.storage.metadata.get(METADATA_KEY)
     try:
         layout = json.loads(raw) if isinstance(raw, str) else None

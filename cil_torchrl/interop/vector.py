@@ -31,7 +31,14 @@ from tensordict import TensorDictBase
 from torchrl.envs import TransformedEnv
 
 from cil_torchrl.envs import make_env
-from cil_torchrl.interop.gym import FIT, INFO_KEYS, make_view, variable_space, view_features, view_space
+from cil_torchrl.interop.gym import (
+    FIT,
+    INFO_KEYS,
+    make_view,
+    variable_space,
+    view_features,
+    view_space,
+)
 
 __all__ = ["ConfoundedVectorEnv"]
 
@@ -85,7 +92,7 @@ class ConfoundedVectorEnv(VectorEnv):
         if "batch_size" in env_kwargs:
             raise ValueError("the batch size of a vector env is num_envs, not batch_size")
         if view not in ("causal", "naive"):
-            raise ValueError(f"a vector env shows a learner view, 'causal' or 'naive'; got {view!r}")
+            raise ValueError(f"a vector env shows 'causal' or 'naive', got {view!r}")
         unknown = sorted(set(info_keys) - set(INFO_KEYS))
         if unknown:
             raise ValueError(f"unknown info_keys {unknown}; choose from {INFO_KEYS}")
