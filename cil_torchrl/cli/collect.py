@@ -84,11 +84,9 @@ def _check_destinations(args: argparse.Namespace) -> None:
         if out.exists() and (not out.is_dir() or any(out.iterdir())):
             raise ValueError(f"--out {out} must be an empty or new folder")
     if args.minari_id is not None:
-        import minari
+        from cil_torchrl.interop.minari import check_dataset_id, datasets_root
 
-        from cil_torchrl.interop.minari import check_dataset_id
-
-        if check_dataset_id(args.minari_id) in minari.list_local_datasets():
+        if (datasets_root() / check_dataset_id(args.minari_id)).exists():
             raise ValueError(
                 f"Minari dataset {args.minari_id} already exists under MINARI_DATASETS_PATH"
             )

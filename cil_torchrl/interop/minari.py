@@ -62,7 +62,7 @@ if TYPE_CHECKING:
     from cil_torchrl.envs import ConfoundedEnv
     from cil_torchrl.transforms import AdjustmentSetTransform
 
-__all__ = ["METADATA_KEY", "check_dataset_id", "from_minari", "to_minari"]
+__all__ = ["METADATA_KEY", "check_dataset_id", "datasets_root", "from_minari", "to_minari"]
 
 TRAJ_KEY = ("collector", "traj_ids")
 
@@ -110,11 +110,17 @@ def check_dataset_id(dataset_id: Any) -> str:
         raise ValueError(f"Minari dataset id {dataset_id!r} is not of the form {form}") from None
     if namespace is not None and "" in namespace.split("/"):
         raise ValueError(f"Minari dataset id {dataset_id!r} is not of the form {form}")
-    default = Path("~", ".minari", "datasets").expanduser()  # minari's, without creating it
-    root = Path(os.environ.get("MINARI_DATASETS_PATH", default)).resolve()
+    root = datasets_root()
     if not (root / dataset_id).resolve().is_relative_to(root):  # pragma: no cover - the form
         raise ValueError(f"Minari dataset id {dataset_id!r} leaves {root}")
     return dataset_id
+
+
+def datasets_root() -> Path:
+    """Minari's datasets folder (``MINARI_DATASETS_PATH``, else ``~/.minari/datasets``), found
+    without creating it (Minari's own ``get_dataset_path`` creates it)."""
+    default = Path("~", ".minari", "datasets").expanduser()
+    return Path(os.environ.get("MINARI_DATASETS_PATH", default)).resolve()
 
 
 # ---------------------------------------------------------------------------- spaces
@@ -364,6 +370,7 @@ def from_minari(dataset: Any, *, scratch_dir=None) -> ExpertDataset:
         DatasetError: not a cil_torchrl export, a missing or extra node, a non-numeric field,
             or fields of inconsistent lengths.
         ValueError: a malformed dataset id (:func:`check_dataset_id`), e.g. a path.
+        TypeError: ``dataset`` is neither an id nor a ``minari.MinariDataset``.
 
     Examples:
         >>> import os, tempfile
@@ -383,6 +390,8 @@ def from_minari(dataset: Any, *, scratch_dir=None) -> ExpertDataset:
 
     if isinstance(dataset, str):
         dataset = minari.load_dataset(check_dataset_id(dataset))
+    elif not isinstance(dataset, minari.MinariDataset):
+        raise TypeError(f"expected a Minari dataset or its id, got {type(dataset).__name__}")
     raw = dataset.storage.metadata.get(METADATA_KEY)
     try:
         layout = json.loads(raw) if isinstance(raw, str) else None

@@ -37,12 +37,16 @@ def test_collect_writes_both_and_they_agree(tmp_path, capsys):
     )
     assert "wrote Minari dataset cil_torchrl/cli-v0: 3 episodes" in capsys.readouterr().out
     saved = ExpertDataset.load(out)
-    assert (
-        saved.metadata["env"] == "highway"
-        and saved.metadata["env_kwargs"]["brake_light"] == "exogenous"
-    )
+    assert saved.metadata["env"] == "highway" and saved.metadata["env_kwargs"] == {
+        "confounding_strength": 1.0,
+        "preset": "confounded",  # the experiment's regime, recorded
+        "horizon": 3,
+        "backend": "torch",
+    }
+    assert saved.metadata["view"] == {"name": "causal", "window": 2}
     loaded = minari.load_dataset("cil_torchrl/cli-v0")
     assert set(loaded.observation_space.keys()) == {"observed", "view"}
+    assert "W" not in loaded.observation_space["observed"]  # nothing the causal learner is denied
     back = ExpertDataset.from_minari(loaded)
     mask = saved.episodes["collector", "mask"]
     for key in [
@@ -61,6 +65,24 @@ def test_collect_writes_both_and_they_agree(tmp_path, capsys):
         ([], "nothing to write"),
         (["--out", "FILE"], "must be an empty or new folder"),
         (["--out", "DIR", "--view", "naive"], "needs --minari-id"),
+        (["--minari-id", "../../../x-v0"], "is not of the form"),
+        (["--minari-id", "/abs/x-v0"], "is not of the form"),
+        (["--minari-id", "cil_torchrl/w-v0", "--window", "2"], "needs --view"),
+        (["--minari-id", "cil_torchrl/w-v0", "--view", "causal", "--window", "0"], "--window is"),
+        (["--out", "DIR", "--preset", "sunny"], "unknown preset 'sunny'"),
+        (
+            [
+                "--out",
+                "DIR",
+                "--preset",
+                "paper",
+                "--minari-id",
+                "cil_torchrl/p-v0",
+                "--view",
+                "causal",
+            ],
+            "no π-backdoor set with brake_light='physical'",
+        ),
     ],
 )
 def test_collect_refuses_bad_destinations_before_collecting(tmp_path, capsys, extra, message):
@@ -71,7 +93,26 @@ def test_collect_refuses_bad_destinations_before_collecting(tmp_path, capsys, ex
     ]
     assert main([*ARGS, *extra]) == 2
     assert message in capsys.readouterr().err
-    assert not (tmp_path / "new").exists()
+    assert not (tmp_path / "new").exists() and not (tmp_path / "minari").exists()
+
+
+def test_collect_takes_the_experiment_env_options(tmp_path):
+    out = tmp_path / "data"
+    extra = ["--preset", "paper", "--brake-light", "exogenous", "--fog", "markov"]
+    extra += ["--strength", "0.5", "--minari-id", "cil_torchrl/paper-v0", "--view", "naive"]
+    assert main([*ARGS, *extra, "--window", "full", "--out", str(out)]) == 0
+    meta = ExpertDataset.load(out).metadata
+    assert meta["env_kwargs"] == {
+        "confounding_strength": 0.5,
+        "preset": "paper",
+        "horizon": 3,
+        "backend": "torch",
+        "brake_light": "exogenous",
+        "fog": "markov",
+    }
+    assert meta["view"] == {"name": "naive", "window": None}
+    loaded = minari.load_dataset("cil_torchrl/paper-v0")
+    assert loaded.observation_space["view"].shape == (92,)  # padded: the whole 3-step history
 
 
 def test_collect_refuses_an_existing_minari_id(capsys):

@@ -3,6 +3,7 @@ view."""
 
 from __future__ import annotations
 
+import inspect
 import os
 import subprocess
 import sys
@@ -18,21 +19,57 @@ from torchrl.envs import TransformedEnv
 import cil_torchrl  # noqa: F401  (registers the ids)
 from cil_torchrl.envs import ENVIRONMENTS, make_env
 from cil_torchrl.interop import GYM_IDS, ConfoundedGymEnv, gym_id, make_view
-from cil_torchrl.interop.registration import _ENTRY_POINT
+from cil_torchrl.interop.registration import (
+    _ENTRY_POINT,
+    _VECTOR_ENTRY_POINT,
+    GYM_REGIMES,
+    regime_arguments,
+)
+from cil_torchrl.interop.vector import ConfoundedVectorEnv
+from cil_torchrl.pipeline import ExperimentConfig
 
-from .conftest import FAST_KWARGS
+from .conftest import FAST_KWARGS, NOT_IMITABLE
 
 ALL_IDS = sorted(GYM_IDS)
 
 
 def test_every_environment_has_a_registered_id():
-    assert sorted(GYM_IDS.values()) == sorted(ENVIRONMENTS)
+    assert set(GYM_IDS.values()) == set(ENVIRONMENTS)
     for env_id, name in GYM_IDS.items():
         spec = gymnasium.spec(env_id)
-        assert spec.entry_point == _ENTRY_POINT and spec.kwargs == {"env": name}
-        assert gym_id(name) == env_id
-    with pytest.raises(ValueError, match="no gymnasium id"):
+        assert spec.entry_point == _ENTRY_POINT and spec.vector_entry_point == _VECTOR_ENTRY_POINT
+        assert spec.kwargs == {"env": name, **regime_arguments(env_id)}
+        regime = "paper" if env_id.endswith("-paper-v0") else "benchmark"
+        assert gym_id(name, regime) == env_id
+    with pytest.raises(ValueError, match="no benchmark gymnasium id"):
         gym_id("cartpole")
+    with pytest.raises(ValueError, match="no paper gymnasium id"):
+        gym_id("merge", "paper")
+
+
+@pytest.mark.parametrize("name", sorted(ENVIRONMENTS))
+def test_one_default_regime_at_every_door(name):
+    """The -v0 id is what ExperimentConfig and `cil-torchrl collect` build; a -paper-v0 id exists
+    exactly where the class defaults differ from it, and is those defaults."""
+    from cil_torchrl import envs
+    from cil_torchrl.cli import build_parser
+    from cil_torchrl.cli.collect import env_arguments
+
+    cls = getattr(envs, ENVIRONMENTS[name])
+    params = inspect.signature(cls.__init__).parameters
+    benchmark = regime_arguments(gym_id(name))
+    assert benchmark["preset"] == cls.experiment_preset
+    assert benchmark.get("backend") == ("torch" if "backend" in params else None)
+    collected = env_arguments(build_parser().parse_args(["collect", name, "--out", "x"]))
+    assert {k: collected[k] for k in benchmark} == benchmark
+    if name != "mnist":  # the MNIST experiment has its own entry point
+        config = ExperimentConfig(env=name).env_arguments()
+        assert {k: config[k] for k in benchmark} == benchmark
+    defaults = {k: params[k].default for k in benchmark}
+    if defaults == benchmark:
+        assert name not in GYM_REGIMES["paper"]
+    else:
+        assert regime_arguments(gym_id(name, "paper")) == defaults
 
 
 def test_import_registers_without_torch(tmp_path):
@@ -54,8 +91,8 @@ def _check(env) -> list[str]:
 @pytest.mark.parametrize("env_id", ALL_IDS)
 @pytest.mark.parametrize("view", ["causal", "naive", "expert"])
 def test_check_env(env_id, view, env_kwargs):
-    if env_id == "cil_torchrl/MNISTDigits-v0" and view == "causal":
-        with pytest.raises(ValueError, match="no π-backdoor view.*surrogate"):
+    if env_id in NOT_IMITABLE and view == "causal":
+        with pytest.raises(ValueError, match="no π-backdoor set.*cil-torchrl bounds"):
             gymnasium.make(env_id, view=view, **env_kwargs[env_id])
         return
     env = gymnasium.make(env_id, view=view, **env_kwargs[env_id])
@@ -69,9 +106,34 @@ def test_check_env(env_id, view, env_kwargs):
     env.close()
 
 
-def test_default_highway_has_no_causal_view():
-    with pytest.raises(ValueError, match="brake_light='exogenous'"):
-        gymnasium.make("cil_torchrl/Highway-v0", view="causal", horizon=2, backend="torch")
+@pytest.mark.parametrize("env_id", NOT_IMITABLE)
+def test_a_non_imitable_id_says_why_and_the_fix_first(env_id, env_kwargs):
+    with pytest.raises(ValueError) as caught:
+        gymnasium.make(env_id, view="causal", **env_kwargs[env_id])
+    first, *rest = str(caught.value).splitlines()
+    name = GYM_IDS[env_id]
+    assert len(first) < 200 and f"`cil-torchrl bounds {name}`" in first, first
+    if "Highway" in env_id:  # the fix is one argument, and the benchmark id has it
+        assert "brake_light='exogenous'" in first and gym_id(name) in first
+    assert rest[0].startswith("why: ") and len(rest[0]) > 20  # the open path after the first line
+    assert "view='naive'" in rest[1]
+
+
+def test_views_are_compact_whatever_the_horizon():
+    """A view valid on a window of w steps has at most w x (one step's features) features."""
+    sizes = {}
+    for horizon in (4, 40):
+        env = gymnasium.make("cil_torchrl/LunarLander-v0", view="causal", horizon=horizon)
+        padded = make_view(env.unwrapped.base_env, "causal", window=None)
+        sizes[horizon] = env.observation_space.shape[0], padded.observation_size
+        one_step = make_view(env.unwrapped.base_env, "naive", window=1).observation_size
+    (compact, padded_4), (compact_40, padded_40) = sizes[4], sizes[40]
+    assert compact == compact_40 and compact <= 2 * one_step
+    assert padded_40 > 9 * padded_4  # window=None pads to the horizon: the TorchRL layout
+    highway = gymnasium.make("cil_torchrl/Highway-v0", view="causal", horizon=100).unwrapped
+    assert highway.view.window == 2 and highway.observation_space.shape == (38,)
+    naive = gymnasium.make("cil_torchrl/Highway-v0", view="naive", horizon=100).unwrapped
+    assert naive.view.window == 2  # the fair naive view: the causal one's history length
 
 
 @pytest.mark.parametrize("env_id", sorted(FAST_KWARGS))
@@ -79,7 +141,9 @@ def test_default_highway_has_no_causal_view():
 def test_observations_are_the_torchrl_view(env_id, view):
     """The expert's episode through gymnasium equals TorchRL's rollout in the same view, bit for
     bit."""
-    name, kwargs = GYM_IDS[env_id], FAST_KWARGS[env_id]
+    if env_id in NOT_IMITABLE and view == "causal":
+        pytest.skip("no causal view")
+    name, kwargs = GYM_IDS[env_id], {**regime_arguments(env_id), **FAST_KWARGS[env_id]}
     env = gymnasium.make(env_id, view=view, info_keys=("expert_action", "latent"), **kwargs)
     obs, info = env.reset(seed=7)
     gym_obs, gym_rewards, latents = [obs], [], [info["latent"]]
@@ -175,20 +239,74 @@ def test_continuous_actions_round_trip():
         env.step(np.zeros(2, dtype=np.float32))
 
 
-def test_make_vec_steps_batches_and_autoresets():
+def test_sync_make_vec_steps_single_envs():
     kwargs = FAST_KWARGS["cil_torchrl/Highway-v0"]
-    venv = gymnasium.make_vec("cil_torchrl/Highway-v0", num_envs=3, view="causal", **kwargs)
+    venv = gymnasium.make_vec(
+        "cil_torchrl/Highway-v0", num_envs=3, vectorization_mode="sync", view="causal", **kwargs
+    )
     single = gymnasium.make("cil_torchrl/Highway-v0", view="causal", **kwargs)
     obs, _ = venv.reset(seed=10)
     assert obs.shape == (3, *single.observation_space.shape)
-    ends = 0
-    for _ in range(2 * kwargs["horizon"] + 1):  # two full episodes plus the autoreset steps
-        obs, reward, terminated, truncated, _ = venv.step(np.full(3, 1))
-        assert reward.dtype == np.float64 and obs in venv.observation_space
-        ends += int((terminated | truncated).sum())
-    assert ends >= 3
     # sub-env i is seeded 10 + i: it repeats the single env reset with that seed
     first, _ = single.reset(seed=11)
-    obs, _ = venv.reset(seed=10)
     np.testing.assert_array_equal(obs[1], first)
+    venv.close()
+
+
+def test_vector_entry_is_the_batched_torchrl_env():
+    """make_vec's default is one batched TorchRL env: its episodes are the batched rollout's."""
+    kwargs = {**regime_arguments("cil_torchrl/Highway-v0"), "horizon": 4}
+    venv = gymnasium.make_vec(
+        "cil_torchrl/Highway-v0", num_envs=6, view="causal", info_keys=("expert_action",), **kwargs
+    )
+    assert isinstance(venv.unwrapped, ConfoundedVectorEnv)
+    assert (
+        venv.single_observation_space
+        == gymnasium.make("cil_torchrl/Highway-v0", view="causal", **kwargs).observation_space
+    )
+    obs, info = venv.reset(seed=3)
+    gym_obs, rewards, final = [obs], [], None
+    for t in range(4):
+        obs, reward, terminated, truncated, info = venv.step(info["expert_action"])
+        assert obs in venv.observation_space and reward.shape == (6,)
+        rewards.append(reward)
+        if t < 3:
+            gym_obs.append(obs)
+        else:  # every sub-env ends at the horizon and starts over in the same step
+            assert truncated.all() and info["_final_obs"].all()
+            final = info["final_obs"]
+    base = make_env("highway", batch_size=[6], seed=3, **kwargs)
+    view = make_view(base, "causal")
+    td = TransformedEnv(base, view).rollout(4, base.expert_policy(), break_when_any_done=False)
+    expected = torch.cat([td["observation"], td["observation_mask"].float()], -1)
+    crashed = td["next", "terminated"][..., 0].any(1)
+    keep = ~crashed  # a crashed sub-env restarts early in the vector env, not in the rollout
+    assert keep.sum() >= 3
+    np.testing.assert_array_equal(np.stack(gym_obs, 1)[keep.numpy()], expected[keep].numpy())
+    np.testing.assert_allclose(
+        np.stack(rewards, 1)[keep.numpy()], td["next", "reward"][keep][..., 0].numpy(), rtol=1e-6
+    )
+    next_expected = torch.cat(
+        [td["next", "observation"][:, -1], td["next", "observation_mask"][:, -1].float()], -1
+    )
+    np.testing.assert_array_equal(final[keep.numpy()], next_expected[keep].numpy())
+    venv.close()
+
+
+def test_vector_entry_errors():
+    kwargs = {**regime_arguments("cil_torchrl/Highway-v0"), "horizon": 3}
+    with pytest.raises(ValueError, match="num_envs"):
+        ConfoundedVectorEnv("highway", 0, **kwargs)
+    with pytest.raises(ValueError, match="'causal' or 'naive'"):
+        ConfoundedVectorEnv("highway", 2, view="expert", **kwargs)
+    with pytest.raises(ValueError, match="num_envs, not batch_size"):
+        ConfoundedVectorEnv("highway", 2, batch_size=[2], **kwargs)
+    venv = ConfoundedVectorEnv("highway", 2, **kwargs)
+    with pytest.raises(RuntimeError, match="reset"):
+        venv.step(np.zeros(2, dtype=np.int64))
+    venv.reset(seed=0)
+    with pytest.raises(ValueError, match="2 integers"):
+        venv.step(np.zeros(3, dtype=np.int64))
+    with pytest.raises(ValueError, match="0..4"):
+        venv.step(np.array([0, 5]))
     venv.close()

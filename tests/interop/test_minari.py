@@ -12,12 +12,13 @@ import torch
 from cil_torchrl.envs import HighwayEnv, RacetrackEnv
 from cil_torchrl.interop import make_view
 from cil_torchrl.interop.gym import view_features
+from cil_torchrl.interop.minari import from_minari
 from cil_torchrl.pipeline import DatasetError, ExpertDataset, collect_episodes
 
 minari = pytest.importorskip("minari")
 pytest.importorskip("h5py", reason="Minari's HDF5 storage needs h5py (the minari[hdf5] extra)")
 
-KWARGS = {"horizon": 4, "backend": "torch", "brake_light": "exogenous"}
+KWARGS = {"horizon": 4, "backend": "torch", "preset": "confounded"}  # the benchmark regime
 
 
 @pytest.fixture(autouse=True)
@@ -48,12 +49,52 @@ def _assert_same_steps(a, b):
 
 def test_round_trip_is_bit_exact(highway):
     env, data = highway
-    data.to_minari("cil_torchrl/highway-expert-v0", env=env, view="causal", author="tests")
+    data.to_minari("cil_torchrl/highway-expert-v0", env=env, author="tests")
     back = ExpertDataset.from_minari("cil_torchrl/highway-expert-v0")
     assert back.metadata == data.metadata and back.num_steps == data.num_steps
     _assert_same_steps(data.episodes, back.episodes)
     ids = back.episodes["collector", "traj_ids"]
     assert torch.equal(ids[back.episodes["collector", "mask"]].unique(), torch.arange(12))
+
+
+def _hdf5_paths(root) -> set[str]:
+    """Every group and dataset name in the HDF5 files under ``root`` (episode prefix dropped)."""
+    import h5py
+
+    names: list[str] = []
+    for path in root.rglob("*.hdf5"):
+        with h5py.File(path) as f:
+            f.visit(names.append)
+    return {n.split("/", 1)[1] for n in names if "/" in n}
+
+
+def test_a_causal_export_holds_only_the_causal_nodes(highway, minari_root):
+    """No W anywhere: a learner that flattens the observations gets the causal view's inputs."""
+    env, data = highway
+    exported = data.to_minari("cil_torchrl/highway-causal-v0", env=env, view="causal")
+    assert sorted(exported.observation_space["observed"]) == ["A", "B", "D", "L"]
+    paths = _hdf5_paths(minari_root / "cil_torchrl" / "highway-causal-v0")
+    assert "observations/observed/L" in paths and not any(p.endswith("/W") for p in paths)
+    assert exported.observation_space["view"].shape == (38,)  # compact: a 2-step window
+    back = ExpertDataset.from_minari("cil_torchrl/highway-causal-v0")
+    assert sorted(back.episodes["observed"].keys()) == ["A", "B", "D", "L"]
+    mask = data.episodes["collector", "mask"]
+    for key in [("observed", "L"), ("next", "observed", "D"), "action", ("latent", "U")]:
+        assert torch.equal(back.episodes[key][mask], data.episodes[key][mask]), key
+    naive = data.to_minari("cil_torchrl/highway-naive-v0", env=env, view="naive")
+    assert sorted(naive.observation_space["observed"]) == ["A", "B", "D", "L", "W"]
+
+
+@pytest.mark.parametrize(
+    "dataset_id", ["../../../x-v0", "/abs/x-v0", "a//b-v0", "ns/x", "ns/.x-v0", "", 3]
+)
+def test_bad_ids_are_refused_before_anything_is_written(highway, minari_root, dataset_id):
+    env, data = highway
+    with pytest.raises(ValueError, match="Minari dataset id"):
+        data.to_minari(dataset_id, env=env)
+    with pytest.raises((ValueError, TypeError), match="Minari dataset"):
+        from_minari(dataset_id)
+    assert not minari_root.exists()  # nothing created, not even the datasets folder
 
 
 def test_round_trip_continuous_actions():
