@@ -4,6 +4,8 @@
   when ``cil_torchrl`` is imported (no torch import);
 * :mod:`cil_torchrl.interop.gym` — :class:`ConfoundedGymEnv`, one env in one learner's view
   (``"causal"``, ``"naive"`` or ``"expert"``) with numpy observations;
+* :mod:`cil_torchrl.interop.vector` — :class:`ConfoundedVectorEnv`, ``N`` envs in one view as a
+  gymnasium ``VectorEnv`` stepped by one batched TorchRL env (``gymnasium.make_vec``);
 * :mod:`cil_torchrl.interop.pch` — :class:`PCH`, CausalGym's ``see`` / ``do`` / ``ctf_do`` on top of
   the gymnasium view;
 * :mod:`cil_torchrl.interop.minari` — expert datasets to and from Minari.
@@ -22,6 +24,7 @@ __all__ = [
     "PCH",
     "VIEWS",
     "ConfoundedGymEnv",
+    "ConfoundedVectorEnv",
     "from_minari",
     "gym_id",
     "make_view",
@@ -33,6 +36,7 @@ _LAZY = {
     "VIEWS": "cil_torchrl.interop.gym",
     "ConfoundedGymEnv": "cil_torchrl.interop.gym",
     "make_view": "cil_torchrl.interop.gym",
+    "ConfoundedVectorEnv": "cil_torchrl.interop.vector",
     "PCH": "cil_torchrl.interop.pch",
     "LEARNING_REGIMES": "cil_torchrl.interop.pch",
     "to_minari": "cil_torchrl.interop.minari",

@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+import warnings
+
 import gymnasium
 import numpy as np
 import pytest
@@ -14,25 +16,37 @@ from cil_torchrl.interop import make_view
 from cil_torchrl.interop.gym import view_features
 from cil_torchrl.pipeline import collect_episodes
 
+from .conftest import FAST_KWARGS, NOT_IMITABLE
+
 sb3 = pytest.importorskip("stable_baselines3")
 
 #: a light highway (5 cars, 5 physics ticks per decision) so each gymnasium step is cheap
 KWARGS = {
     "horizon": 3,
     "backend": "torch",
+    "preset": "paper",
     "brake_light": "exogenous",
     "traffic_config": {"vehicles_count": 5, "simulation_frequency": 5},
 }
 
 
-def test_ppo_learns_on_the_causal_view():
-    env = gymnasium.make("cil_torchrl/Highway-v0", view="causal", **KWARGS)
+@pytest.mark.parametrize("env_id", sorted(set(FAST_KWARGS) - set(NOT_IMITABLE)))
+def test_sb3_check_env_and_ppo_on_every_causal_view(env_id):
+    """SB3's own checker accepts the causal view of every id that has one, and PPO runs on it."""
+    from stable_baselines3.common.env_checker import check_env
+
+    env = gymnasium.make(env_id, view="causal", **FAST_KWARGS[env_id])
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        check_env(env.unwrapped, warn=True)
+    assert [str(w.message) for w in caught] == []
     model = sb3.PPO("MlpPolicy", env, n_steps=16, batch_size=16, n_epochs=1, seed=0, device="cpu")
     model.learn(total_timesteps=32)
     assert model.num_timesteps == 32
     obs, _ = env.reset(seed=1)
     action, _ = model.predict(obs, deterministic=True)
-    assert env.action_space.contains(int(action))
+    assert action in env.action_space
+    env.close()
 
 
 def _expert_demos(episodes: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
