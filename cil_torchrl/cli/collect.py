@@ -75,6 +75,8 @@ def _check_destinations(args: argparse.Namespace) -> None:
         raise ValueError("--episodes and --num-envs must be >= 1")
     if args.view is not None and args.minari_id is None:
         raise ValueError("--view is stored in the Minari dataset: it needs --minari-id")
+    if args.no_latent and args.minari_id is None:
+        raise ValueError("--no-latent shapes the Minari dataset: it needs --minari-id")
     if args.window is not None:
         parse_window(args.window)
         if args.view is None:
@@ -128,7 +130,14 @@ def run(args: argparse.Namespace) -> int:
                 f"{data.save(args.out)}"
             )
         if args.minari_id is not None:
-            exported = to_minari(data, args.minari_id, env=env, view=view, author=args.author)
+            exported = to_minari(
+                data,
+                args.minari_id,
+                env=env,
+                view=view,
+                latent=not args.no_latent,
+                author=args.author,
+            )
             print(
                 f"wrote Minari dataset {args.minari_id}: {exported.total_episodes} episodes, "
                 f"{exported.total_steps} steps"
@@ -184,6 +193,12 @@ def add_parser(subparsers) -> None:
         help="the exported view's window: 'fit' (default: the shortest window holding the "
         "minimal valid sets, compact), 'full' (padded to the horizon) or K (the last K steps; "
         "refused for --view causal unless still a valid π-backdoor)",
+    )
+    parser.add_argument(
+        "--no-latent",
+        action="store_true",
+        help="leave the latent nodes out of the Minari dataset (by default they are stored under "
+        "infos['latent'] for analysis, never among the observations)",
     )
     parser.add_argument("--author", default=None, help="Minari author field")
     add_mnist_root_argument(parser)

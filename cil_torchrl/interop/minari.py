@@ -181,6 +181,7 @@ def to_minari(
     env: ConfoundedEnv | None = None,
     view: str | AdjustmentSetTransform | None = None,
     window: int | str | None = "fit",
+    latent: bool = True,
     author: str | None = None,
     author_email: str | None = None,
     code_permalink: str | None = None,
@@ -200,6 +201,10 @@ def to_minari(
             :class:`~cil_torchrl.transforms.AdjustmentSetTransform`, or ``"causal"`` /
             ``"naive"`` built from ``env`` (:func:`~cil_torchrl.interop.gym.make_view`).
         window: the ``window`` of a view built from its name (default ``"fit"``: compact).
+        latent: store the latent nodes as ``infos["latent"]`` (default: for analysis, e.g. the
+            bias certificate; never among the observations). ``False`` leaves them out, so the
+            dataset holds only the observed nodes (the view's, with ``view``) and the expert's
+            decisions.
         author, author_email, code_permalink: Minari's provenance fields.
         description: Minari's description (default: the dataset's metadata as JSON).
         algorithm_name: Minari's algorithm field.
@@ -269,7 +274,12 @@ def to_minari(
         read = {slot.variable for slot in view.slots}
         kept = [k for k in kept if k in read]
     observed = {k: states(("observed", k)) for k in kept}
-    latent = {k: states(("latent", k)) for k in episodes.get("latent").keys()}  # noqa: SIM118
+    stored_latent = bool(latent)
+    latents = (
+        {k: states(("latent", k)) for k in episodes.get("latent").keys()}  # noqa: SIM118
+        if stored_latent
+        else {}
+    )
     expert_action, step_count = states("expert_action"), states("step_count")[..., 0]
     buffers = []
     for e in range(E):
@@ -286,7 +296,11 @@ def to_minari(
                 terminations=nxt.get("terminated")[e, :n, 0].numpy(),
                 truncations=nxt.get("truncated")[e, :n, 0].numpy(),
                 infos={
-                    "latent": {k: v[e, : n + 1].numpy() for k, v in latent.items()},
+                    **(
+                        {"latent": {k: v[e, : n + 1].numpy() for k, v in latents.items()}}
+                        if stored_latent
+                        else {}
+                    ),
                     "expert_action": expert_action[e, : n + 1].numpy(),
                     "step_count": step_count[e, : n + 1].numpy(),
                 },
@@ -302,9 +316,10 @@ def to_minari(
         "format": _FORMAT,
         "metadata": dataset.metadata,
         "observed": sorted(observed),
-        "latent": sorted(latent),
+        "latent": sorted(latents),
         "view": view is not None,
         "view_window": None if view is None else view.window,
+        "latent_stored": stored_latent,
     }
     with (
         warnings.catch_warnings()
@@ -402,6 +417,7 @@ def from_minari(dataset: Any, *, scratch_dir=None) -> ExpertDataset:
             f"Minari dataset {dataset.spec.dataset_id} was not written by cil_torchrl's to_minari"
         )
     observed_keys, latent_keys = list(layout["observed"]), list(layout["latent"])
+    info_fields = _INFO_FIELDS - {"latent"}
     episodes = []
     for episode in dataset.iterate_episodes():
         name = f"episode {episode.id}"
@@ -409,13 +425,18 @@ def from_minari(dataset: Any, *, scratch_dir=None) -> ExpertDataset:
         if not isinstance(obs, Mapping) or not isinstance(infos, Mapping):
             raise DatasetError(f"{name}: observations and infos must be dictionaries")
         expected = {"observed", "view"} if layout.get("view") else {"observed"}
-        if set(obs) != expected or set(infos) != _INFO_FIELDS:
+        fields = _INFO_FIELDS if layout.get("latent_stored", True) else info_fields
+        if set(obs) != expected or set(infos) != fields:
             raise DatasetError(
                 f"{name}: expected observations {sorted(expected)} and infos "
-                f"{sorted(_INFO_FIELDS)}, found {sorted(obs)} and {sorted(infos)}"
+                f"{sorted(fields)}, found {sorted(obs)} and {sorted(infos)}"
             )
         observed = _nodes(f"{name} observations['observed']", obs.get("observed"), observed_keys)
-        latent = _nodes(f"{name} infos['latent']", infos.get("latent"), latent_keys)
+        latent = (
+            _nodes(f"{name} infos['latent']", infos.get("latent"), latent_keys)
+            if "latent" in fields
+            else {}
+        )
         expert_action = _numeric(f"{name} infos['expert_action']", infos.get("expert_action"))
         step_count = _numeric(f"{name} infos['step_count']", infos.get("step_count")).to(
             torch.int64

@@ -68,6 +68,7 @@ def test_collect_writes_both_and_they_agree(tmp_path, capsys):
         (["--minari-id", "../../../x-v0"], "is not of the form"),
         (["--minari-id", "/abs/x-v0"], "is not of the form"),
         (["--minari-id", "cil_torchrl/w-v0", "--window", "2"], "needs --view"),
+        (["--out", "DIR", "--no-latent"], "needs --minari-id"),
         (["--minari-id", "cil_torchrl/w-v0", "--view", "causal", "--window", "0"], "--window is"),
         (["--out", "DIR", "--preset", "sunny"], "unknown preset 'sunny'"),
         (

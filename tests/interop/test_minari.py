@@ -85,6 +85,17 @@ def test_a_causal_export_holds_only_the_causal_nodes(highway, minari_root):
     assert sorted(naive.observation_space["observed"]) == ["A", "B", "D", "L", "W"]
 
 
+def test_latents_can_be_left_out(highway, minari_root):
+    env, data = highway
+    data.to_minari("cil_torchrl/highway-bare-v0", env=env, view="causal", latent=False)
+    paths = _hdf5_paths(minari_root / "cil_torchrl" / "highway-bare-v0")
+    assert "infos/expert_action" in paths and not any("latent" in p for p in paths)
+    back = ExpertDataset.from_minari("cil_torchrl/highway-bare-v0")
+    assert list(back.episodes["latent"].keys()) == [] and back.num_steps == data.num_steps
+    mask = data.episodes["collector", "mask"]
+    assert torch.equal(back.episodes["action"][mask], data.episodes["action"][mask])
+
+
 @pytest.mark.parametrize(
     "dataset_id", ["../../../x-v0", "/abs/x-v0", "a//b-v0", "ns/x", "ns/.x-v0", "", 3]
 )
