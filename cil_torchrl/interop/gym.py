@@ -46,6 +46,7 @@ from cil_torchrl.transforms import AdjustmentSetTransform
 
 __all__ = [
     "FIT",
+    "INFO_KEYS",
     "VIEWS",
     "ConfoundedGymEnv",
     "make_view",

@@ -18,7 +18,8 @@ Minari field                    content
 ``rewards``                     the per-step (latent) reward
 ``terminations``                a crash; ``truncations``: the horizon
 ``infos["latent"]``             the latent nodes (confounders, privileged cues): never in the
-                                observations, so an offline-RL learner sees none of them
+                                observations, so an offline-RL learner sees none of them;
+                                left out with ``latent=False``
 ``infos["expert_action"]``      the expert's decision at each of the ``T + 1`` states
 ``infos["step_count"]``         the step of each state
 ==============================  ============================================================
