@@ -50,11 +50,11 @@ def _d3rlpy_dataset(dataset_id: str):
     )
 
 
-def _d3rlpy_return(dataset_id: str, view: str) -> float:
+def _d3rlpy_return(dataset_id: str, view: str, seed: int) -> float:
     """Mean return of d3rlpy's DiscreteBC (beta = 0), acting by sampling its softmax policy."""
     import gymnasium
 
-    d3rlpy.seed(0)
+    d3rlpy.seed(seed)
     bc = d3rlpy.algos.DiscreteBCConfig(beta=0.0, batch_size=256).create(device="cpu:0")
     bc.fit(
         _d3rlpy_dataset(dataset_id),
@@ -65,8 +65,8 @@ def _d3rlpy_return(dataset_id: str, view: str) -> float:
         logger_adapter=d3rlpy.logging.NoopAdapterFactory(),
     )
     venv = gymnasium.make_vec(ENV_ID, num_envs=EVAL_ENVS, view=view, **KWARGS)
-    obs, _ = venv.reset(seed=1000)
-    generator = torch.Generator().manual_seed(0)
+    obs, _ = venv.reset(seed=1000 + seed)
+    generator = torch.Generator().manual_seed(seed)
     total, alive = np.zeros(EVAL_ENVS), np.ones(EVAL_ENVS, dtype=bool)
     for _ in range(KWARGS["horizon"]):
         with torch.no_grad():  # d3rlpy's predict / sample_action are the argmax for BC
@@ -79,30 +79,40 @@ def _d3rlpy_return(dataset_id: str, view: str) -> float:
     return float(total.mean())
 
 
-def _library_return(env, data: ExpertDataset, view) -> float:
+def _library_return(env, data: ExpertDataset, view, seed: int) -> float:
     """Mean return of the library's own BC on the same data and view (the README's route)."""
     actor = make_bc_actor(view.observation_size, env.action, env.horizon)
-    fit_bc(actor, learner_steps(view, data.episodes), progress=False)
+    fit_bc(actor, learner_steps(view, data.episodes), progress=False, seed=seed)
     imitator_env = TransformedEnv(
-        make_env("highway", batch_size=[EVAL_ENVS], seed=1000, **KWARGS), view.clone()
+        make_env("highway", batch_size=[EVAL_ENVS], seed=1000 + seed, **KWARGS), view.clone()
     )
     rollouts = collect_episodes(imitator_env, actor, EVAL_ENVS, progress=False)
     rewards = rollouts["next", "reward"][..., 0] * rollouts["collector", "mask"]
     return float(rewards.sum(-1).mean())
 
 
-@pytest.mark.slow
-def test_d3rlpy_bc_on_each_export_orders_causal_above_naive(tmp_path, monkeypatch):
-    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path))
-    torch.manual_seed(0)
-    env = make_env("highway", batch_size=[64], seed=0, **KWARGS)
+def returns(seed: int) -> tuple[dict[str, float], dict[str, float]]:
+    """``(d3rlpy, library)`` mean returns per view for training seed ``seed`` (expert data,
+    training and evaluation seeded by it); ``MINARI_DATASETS_PATH`` must be set. Also run by
+    ``benchmarks/run_d3rlpy.py`` over five seeds."""
+    torch.manual_seed(seed)
+    env = make_env("highway", batch_size=[64], seed=seed, **KWARGS)
     data = ExpertDataset(collect_episodes(env, env.expert_policy(), EPISODES, progress=False))
     d3, library = {}, {}
     for view in ("causal", "naive"):
-        to_minari(data, f"cil_torchrl/d3rlpy-{view}-v0", env=env, view=view)
-        d3[view] = _d3rlpy_return(f"cil_torchrl/d3rlpy-{view}-v0", view)
-        library[view] = _library_return(env, data, make_view(env, view))
-    # one training seed each: the ordering, not a significance claim (docs/interop.md has the
-    # 5-seed gap)
+        dataset_id = f"cil_torchrl/d3rlpy-{view}-s{seed}-v0"
+        to_minari(data, dataset_id, env=env, view=view)
+        d3[view] = _d3rlpy_return(dataset_id, view, seed)
+        library[view] = _library_return(env, data, make_view(env, view), seed)
+    env.close()
+    return d3, library
+
+
+@pytest.mark.slow
+def test_d3rlpy_bc_on_each_export_orders_causal_above_naive(tmp_path, monkeypatch):
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path))
+    d3, library = returns(0)
+    # one training seed: the ordering, not a significance claim (benchmarks/run_d3rlpy.py
+    # measures the gap over five seeds)
     assert library["causal"] > library["naive"], library
     assert d3["causal"] > d3["naive"], d3
