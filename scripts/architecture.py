@@ -29,6 +29,7 @@ LAYERS = (
     "envs",
     "transforms",
     "policies",
+    "bounds",
     "baselines",
     "evaluation",
     "pipeline",
@@ -53,6 +54,8 @@ ROLES = {
     "envs": "confounded SCM environments as TorchRL EnvBases",
     "transforms": "the learner's view (AdjustmentSetTransform, StepSlotTransform) and ViewKeys",
     "policies": "imitators (BC, sequence BC, conditional GAN), their losses and fitting",
+    "bounds": "partial identification without a π-backdoor set: tabular estimates, natural and "
+    "Γ-sensitivity bounds, the worst-case DP, the robust imitator and its certificate",
     "baselines": "TorchRL GAIL / PPO in a learner's view",
     "evaluation": "metrics, plots, loggers, the results schema and reports, pooling runs over "
     "disjoint seeds, the certificate",
