@@ -6,7 +6,8 @@ Pure computation on tabular estimates of the expert's data in the learner's disc
 * :func:`trajectory_bounds` — natural bounds valid for any SCM (no Markov assumption);
 * :func:`dp_bounds` — the Γ-sensitivity bounds by the worst-case dynamic program (Γ = 1 the
   plug-in, Γ = ∞ the natural box);
-* :func:`robust_policy` and :func:`certify` — the robust imitator and its certificate;
+* :func:`robust_policy`, :func:`fit_robust` and :func:`certify` — the robust imitator and its
+  certificate;
 * :class:`TabularSCM` — small SCMs with known latent tables, the brute-force ground truth;
 * :class:`StateSpace` / :class:`TabularPolicy` — the state of an env and a policy acting on it.
 """
@@ -20,6 +21,8 @@ from cil_torchrl.bounds.dp import (
     dp_bounds,
     robust_policy,
 )
+from cil_torchrl.bounds.rewards import HIGHWAY_REWARD_RANGE, known_reward_range
+from cil_torchrl.bounds.robust import RobustImitator, fit_robust
 from cil_torchrl.bounds.scm import TabularSCM, true_gamma
 from cil_torchrl.bounds.tabular import Episodes, TabularModel, fit_tabular, state_index
 from cil_torchrl.bounds.trajectory import agreement_weights, trajectory_bounds, trajectory_terms
@@ -39,8 +42,12 @@ __all__ = [
     "agreement_weights",
     "trajectory_bounds",
     "trajectory_terms",
+    "RobustImitator",
+    "fit_robust",
     "RobustCertificate",
     "certify",
+    "HIGHWAY_REWARD_RANGE",
+    "known_reward_range",
     "TabularSCM",
     "true_gamma",
     "StateSpace",

@@ -56,7 +56,12 @@ class StateSpace:
         Raises:
             ValueError: an unknown, latent or non-discrete node.
         """
-        observed = {v.name: v for v in env.variables if v.observed}
+        return cls.from_variables(env.variables, nodes)
+
+    @classmethod
+    def from_variables(cls, variables, nodes: Sequence[str] | None = None) -> StateSpace:
+        """As :meth:`from_env`, from the per-step variables (a view's ``layout.variables``)."""
+        observed = {v.name: v for v in variables if v.observed}
         names = tuple(observed) if nodes is None else tuple(nodes)
         for name in names:
             var = observed.get(name)

@@ -49,6 +49,7 @@ from torchrl.modules import set_recurrent_mode
 from tqdm.auto import tqdm
 
 import cil_torchrl.envs as envs
+from cil_torchrl.bounds import known_reward_range
 from cil_torchrl.evaluation import (
     NOT_PI_BACKDOOR,
     PI_BACKDOOR,
@@ -644,6 +645,8 @@ def _run_seed(
                 env.action,
                 env.horizon,
                 partial(make_view_env, INTERACTION_SEED_OFFSET + seed),
+                episodes=dataset.episodes,
+                reward_range=known_reward_range(env),
             )
             trained = method.train(context, steps, settings, seed)
         run.history[name], run.budget[name] = trained.history, trained.budget

@@ -9,6 +9,7 @@ trained on the same expert buffer and evaluated by the same interventional rollo
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Callable, Mapping
 from typing import Any, Literal
 
@@ -64,6 +65,8 @@ class TrainContext:
         horizon: decisions per episode.
         make_env: builds a fresh ``TransformedEnv`` in the view (on-policy methods only; the
             offline ones never pay for building simulators).
+        episodes: the expert's raw episodes, rewards included (``robust-bc`` needs them).
+        reward_range: every step reward's known range (``robust-bc``'s assumption R).
 
     Examples:
         >>> from torchrl.envs import TransformedEnv
@@ -88,6 +91,8 @@ class TrainContext:
     action: Any
     horizon: int
     make_env: Callable[[], EnvBase]
+    episodes: TensorDictBase | None = None
+    reward_range: tuple[float, float] | None = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -108,6 +113,7 @@ class TrainSettings:
         sequence_batch_size: episodes per minibatch of a sequence imitator.
         gan_hidden, gan_epochs, gan_batch_size: the conditional GAN's (reference values).
         baseline: budget options of the TorchRL baselines (``{"frames": 20000}``).
+        robust_gamma: the sensitivity Γ ``robust-bc`` guards against (``inf``: natural bounds).
         progress: progress bars.
 
     Examples:
@@ -128,6 +134,7 @@ class TrainSettings:
     gan_epochs: int = 60
     gan_batch_size: int = 64
     baseline: Mapping[str, Any] = dataclasses.field(default_factory=dict)
+    robust_gamma: float = math.inf
     progress: bool = True
 
     def __post_init__(self) -> None:
@@ -272,6 +279,7 @@ def _baseline_trainer(baseline) -> Trainer:
 
 def _registry() -> dict[str, Method]:
     from cil_torchrl.baselines import BASELINE_METHODS
+    from cil_torchrl.pipeline.robust import train_robust
 
     methods = [
         Method(
@@ -294,6 +302,13 @@ def _registry() -> dict[str, Method]:
             "causal-gan", "causal", _train_gan, "conditional GAN for P(x | z) (paper §3.1)", True
         ),
         Method("naive-gan", "naive", _train_gan, "conditional GAN on every observed node", True),
+        Method(
+            "robust-bc",
+            "naive",
+            train_robust,
+            "the tabular policy with the best worst case over what the data allow, with its "
+            "certificate (docs/bounds.md)",
+        ),
         *(
             Method(b.name, b.view, _baseline_trainer(b), b.description)
             for b in BASELINE_METHODS.values()
