@@ -1,0 +1,458 @@
+"""``cil-torchrl bounds ENV``: what the bounds say of each imitator, against the simulator's truth.
+
+Per training seed: collect the expert's episodes, fit the tables of the learner's discrete state
+(the current step's observed nodes), and for the expert, naive BC (the tabular ``P̂(x | s)``),
+the robust imitator and a uniformly random policy compute the assumption-free trajectory bounds
+and the DP bounds on a Γ grid (``docs/bounds.md``); then roll every policy out on held-out seeds
+(the same seeds for every policy: paired) for its true value. The XOR bandit has no simulator to
+roll out: its truth is exact. Causal BC exists only where a π-backdoor set does; its
+identification verdict is recorded, and an imitable env is referred to ``cil-torchrl experiment``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import torch
+from torchrl.envs import TransformedEnv
+
+from cil_torchrl.bounds import (
+    Episodes,
+    StateSpace,
+    TabularPolicy,
+    TabularSCM,
+    check_gamma,
+    dp_bounds,
+    fit_robust,
+    known_reward_range,
+    trajectory_terms,
+    true_gamma,
+)
+from cil_torchrl.envs import make_env
+from cil_torchrl.evaluation import mean_ci95, paired_gap, to_jsonable
+from cil_torchrl.pipeline.collect import collect_episodes, episode_returns
+from cil_torchrl.pipeline.experiment import EVAL_SEED_OFFSET, identify_env
+from cil_torchrl.transforms import AdjustmentSetTransform
+
+__all__ = [
+    "BOUNDS_ENVS",
+    "DEFAULT_GAMMAS",
+    "POLICIES",
+    "BoundsConfig",
+    "run_bounds",
+    "summarise_bounds",
+]
+
+#: the envs ``cil-torchrl bounds`` knows a reward range for (the XOR bandit is tabular)
+BOUNDS_ENVS = ("highway", "highway-mdp", "xor-bandit")
+DEFAULT_GAMMAS = (1.0, 1.25, 1.5, 2.0, 3.0, 5.0, 10.0, 100.0, math.inf)
+#: the policies bounded, in display order
+POLICIES = ("expert", "naive-bc", "robust-bc", "random")
+_XOR_RANGE = (0.0, 1.0)
+
+
+@dataclasses.dataclass(frozen=True)
+class BoundsConfig:
+    """One ``cil-torchrl bounds`` run.
+
+    Attributes:
+        env: one of :data:`BOUNDS_ENVS`.
+        horizon: decisions per episode (the XOR bandit: 1).
+        episodes: expert episodes per training seed.
+        eval_episodes: rollout episodes per policy and seed (the truth).
+        seeds: training seeds (claims need >= 5).
+        gammas: the Γ grid of the DP bounds (``inf`` = natural).
+        robust_gamma: the Γ the robust imitator guards against.
+        env_kwargs: env arguments (default: the physical brake light, which has no π-backdoor set).
+        num_envs: envs stepped side by side.
+
+    Raises:
+        ValueError: an unknown env, a bad count, Γ or seed list.
+
+    Examples:
+        >>> BoundsConfig(env="xor-bandit").horizon
+        1
+        >>> BoundsConfig(env="highway", horizon=20).env_kwargs["brake_light"]
+        'physical'
+    """
+
+    env: str = "highway"
+    horizon: int | None = None
+    episodes: int = 1000
+    eval_episodes: int = 200
+    seeds: tuple[int, ...] = (0, 1, 2, 3, 4)
+    gammas: tuple[float, ...] = DEFAULT_GAMMAS
+    robust_gamma: float = math.inf
+    env_kwargs: Mapping[str, Any] = dataclasses.field(default_factory=dict)
+    num_envs: int = 100
+    backend: str = "torch"
+    progress: bool = False
+
+    def __post_init__(self) -> None:
+        if self.env not in BOUNDS_ENVS:
+            raise ValueError(f"unknown bounds env {self.env!r}; choose one of {list(BOUNDS_ENVS)}")
+        horizon = 1 if self.env == "xor-bandit" and self.horizon is None else self.horizon
+        horizon = 20 if horizon is None else horizon
+        if self.env == "xor-bandit" and horizon != 1:
+            raise ValueError(f"the XOR bandit has one decision, got horizon {horizon}")
+        for name, value in (
+            ("horizon", horizon),
+            ("episodes", self.episodes),
+            ("eval_episodes", self.eval_episodes),
+            ("num_envs", self.num_envs),
+        ):
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+        seeds = tuple(self.seeds)
+        if not seeds or len(set(seeds)) != len(seeds) or any(s < 0 for s in seeds):
+            raise ValueError(f"seeds must be distinct non-negative integers, got {self.seeds!r}")
+        gammas = tuple(sorted(check_gamma(g) for g in self.gammas))
+        if not gammas or gammas[-1] != math.inf:
+            gammas = (*gammas, math.inf)  # the natural bounds are always reported
+        object.__setattr__(self, "horizon", horizon)
+        object.__setattr__(self, "seeds", seeds)
+        object.__setattr__(self, "gammas", gammas)
+        object.__setattr__(self, "robust_gamma", check_gamma(self.robust_gamma))
+        kwargs = dict(self.env_kwargs)
+        if self.env != "xor-bandit":
+            kwargs.setdefault("brake_light", "physical")
+        object.__setattr__(self, "env_kwargs", kwargs)
+
+
+def _gamma_key(gamma: float) -> str:
+    return "inf" if math.isinf(gamma) else f"{gamma:g}"
+
+
+def _policy_tables(model, robust, n_states: int, n_actions: int) -> dict[str, torch.Tensor]:
+    """``[H, S, X]`` or ``[S, X]`` tables of the learner's policies (unseen states: uniform)."""
+    uniform = torch.full((n_states, n_actions), 1.0 / n_actions, dtype=torch.float64)
+    seen = model.counts.sum(1, keepdim=True) > 0
+    return {
+        "naive-bc": torch.where(seen, model.propensity, uniform),
+        "robust-bc": robust.policy,
+        "random": uniform,
+    }
+
+
+def _bounds_of(episodes: Episodes, model, table, reward_range, config) -> dict[str, Any]:
+    lower, upper = trajectory_terms(episodes, table, reward_range)
+    n = lower.numel()
+    return {
+        "trajectory": [float(lower.mean()), float(upper.mean())],
+        "trajectory_se": [float(lower.std() / n**0.5), float(upper.std() / n**0.5)]
+        if n > 1
+        else [None, None],
+        "dp": {
+            _gamma_key(g): list(dp_bounds(model, table, config.horizon, reward_range, g))
+            for g in config.gammas
+        },
+    }
+
+
+def _data_gamma(rollouts, space: StateSpace, n_actions: int) -> float:
+    """Γ* estimated from the expert's data with the latents ``(I, U)`` read from the simulator."""
+    mask = rollouts.get(("collector", "mask"))
+    s = space.encode(rollouts.select("observed"))[mask]
+    u = (2 * rollouts.get(("latent", "I")) + rollouts.get(("latent", "U")))[mask]
+    x = rollouts.get("action")[mask]
+    counts = torch.zeros(space.n_states, 4, n_actions, dtype=torch.float64)
+    counts.index_put_((s, u, x), torch.ones_like(s, dtype=torch.float64), accumulate=True)
+    su = counts.sum(-1)
+    latent = su / su.sum(1, keepdim=True).clamp(min=1)
+    expert = counts / su[..., None].clamp(min=1)
+    return true_gamma(latent, expert)
+
+
+def _seed_highway(config: BoundsConfig, seed: int) -> dict[str, Any]:
+    def build(env_seed: int):
+        return make_env(
+            config.env,
+            horizon=config.horizon,
+            batch_size=[min(config.num_envs, config.episodes, config.eval_episodes)],
+            seed=env_seed,
+            backend=config.backend,
+            **config.env_kwargs,
+        )
+
+    env = build(seed)
+    reward_range = known_reward_range(env)
+    space = StateSpace.from_env(env)
+    n_actions = env.action.n
+    rollouts = collect_episodes(env, env.expert_policy(), config.episodes, progress=False)
+    env.close()
+    started = time.perf_counter()
+    episodes = space.episodes(rollouts)
+    robust = fit_robust(episodes, space.n_states, n_actions, reward_range, config.robust_gamma)
+    tables = _policy_tables(robust.model, robust, space.n_states, n_actions)
+    record: dict[str, Any] = {
+        name: _bounds_of(episodes, robust.model, t, reward_range, config)
+        for name, t in tables.items()
+    }
+    elapsed = time.perf_counter() - started
+    returns = episodes.returns()
+    record["expert"] = {"identified": float(returns.mean())}
+    eval_seed = EVAL_SEED_OFFSET + seed
+    view = None
+    for name in POLICIES:
+        eval_env = build(eval_seed)
+        if name == "expert":
+            truth = collect_episodes(
+                eval_env, eval_env.expert_policy(), config.eval_episodes, progress=False
+            )
+        else:
+            view = view or AdjustmentSetTransform.naive(eval_env)
+            policy = TabularPolicy(tables[name], space, view)
+            with torch.random.fork_rng(devices=[]):  # the policy samples from torch's RNG
+                torch.manual_seed(eval_seed)
+                truth = collect_episodes(
+                    TransformedEnv(eval_env, view.clone()),
+                    policy,
+                    config.eval_episodes,
+                    progress=False,
+                )
+        eval_env.close()
+        values = episode_returns(truth).double()
+        record[name]["truth"] = float(values.mean())
+        record[name]["truth_se"] = float(values.std() / values.numel() ** 0.5)
+    return {
+        "seed": seed,
+        "eval_seed": eval_seed,
+        "reward_range": list(reward_range),
+        "expert_value": float(returns.mean()),
+        "true_gamma": _data_gamma(rollouts, space, n_actions),
+        "states_seen": int((robust.model.counts.sum(1) > 0).sum()),
+        "bounds_time_s": elapsed,
+        "certificate": robust.certificate.to_dict(),
+        "policies": record,
+    }
+
+
+def _seed_xor(config: BoundsConfig, seed: int) -> dict[str, Any]:
+    scm = TabularSCM.xor_bandit()
+    episodes = scm.sample(config.episodes, 1, torch.Generator().manual_seed(seed))
+    started = time.perf_counter()
+    robust = fit_robust(episodes, 1, 2, _XOR_RANGE, config.robust_gamma)
+    tables = _policy_tables(robust.model, robust, 1, 2)
+    record = {
+        name: _bounds_of(episodes, robust.model, t, _XOR_RANGE, config)
+        for name, t in tables.items()
+    }
+    elapsed = time.perf_counter() - started
+    for name, table in tables.items():
+        record[name] |= {"truth": scm.value(table, 1), "truth_se": 0.0}
+    expert = scm.expert_value(1)
+    record["expert"] = {
+        "identified": float(episodes.returns().mean()),
+        "truth": expert,
+        "truth_se": 0.0,
+    }
+    return {
+        "seed": seed,
+        "eval_seed": None,
+        "reward_range": list(_XOR_RANGE),
+        "expert_value": float(episodes.returns().mean()),
+        "true_gamma": scm.true_gamma(),
+        "states_seen": 1,
+        "bounds_time_s": elapsed,
+        "certificate": robust.certificate.to_dict(),
+        "policies": record,
+    }
+
+
+def _covered(interval: Sequence[float], truth: float, slack: float = 0.0) -> bool:
+    return interval[0] - slack <= truth <= interval[1] + slack
+
+
+def _aggregate(config: BoundsConfig, runs: list[dict[str, Any]]) -> dict[str, Any]:
+    """Per policy over seeds: the truth, the mean bounds, coverage counts and widths."""
+    out: dict[str, Any] = {}
+    gamma_star = max(r["true_gamma"] for r in runs)
+    for name in POLICIES:
+        truths = torch.tensor([r["policies"][name]["truth"] for r in runs], dtype=torch.float64)
+        entry: dict[str, Any] = {"truth": mean_ci95(truths) if len(runs) > 1 else truths.item()}
+        if name == "expert":
+            ident = [r["policies"]["expert"]["identified"] for r in runs]
+            entry["identified"] = sum(ident) / len(ident)
+            out[name] = entry
+            continue
+        per = [r["policies"][name] for r in runs]
+        traj = [p["trajectory"] for p in per]
+        entry["trajectory"] = [sum(t[i] for t in traj) / len(traj) for i in (0, 1)]
+        entry["trajectory_covered"] = sum(_covered(p["trajectory"], p["truth"]) for p in per)
+        # within two standard errors of the bound's estimate and of the rollout truth
+        entry["trajectory_covered_2se"] = sum(
+            _covered(p["trajectory"], p["truth"], 2 * (max(p["trajectory_se"]) + p["truth_se"]))
+            for p in per
+        )
+        entry["trajectory_width"] = sum(t[1] - t[0] for t in traj) / len(traj)
+        entry["dp"], entry["dp_covered"] = {}, {}
+        for g in config.gammas:
+            key = _gamma_key(g)
+            ends = [p["dp"][key] for p in per]
+            entry["dp"][key] = [sum(e[i] for e in ends) / len(ends) for i in (0, 1)]
+            entry["dp_covered"][key] = sum(_covered(p["dp"][key], p["truth"]) for p in per)
+        # at the true Γ: the natural bounds wherever Γ* is infinite
+        entry["dp_covered_at_true_gamma"] = (
+            entry["dp_covered"]["inf"]
+            if math.isinf(gamma_star)
+            else sum(_covered(_dp_at(p, gamma_star, config), p["truth"]) for p in per)
+        )
+        out[name] = entry
+    robust = [r["policies"]["robust-bc"]["truth"] for r in runs]
+    out["gaps"] = (
+        {
+            f"robust-bc - {other}": paired_gap(
+                robust, [r["policies"][other]["truth"] for r in runs]
+            )
+            for other in ("expert", "naive-bc", "random")
+        }
+        if len(runs) > 1
+        else {}
+    )
+    out["true_gamma"] = gamma_star
+    return out
+
+
+def _dp_at(per_policy: Mapping[str, Any], gamma: float, config: BoundsConfig) -> list[float]:
+    """A seed's DP bounds at the grid's first Γ at or above ``gamma`` (wider: still valid)."""
+    above = [g for g in config.gammas if g >= gamma]
+    return per_policy["dp"][_gamma_key(above[0])]
+
+
+def run_bounds(config: BoundsConfig, *, log=print) -> dict[str, Any]:
+    """Run ``config`` and return the ``bounds.json`` record (nothing is written here).
+
+    Examples:
+        >>> record = run_bounds(BoundsConfig(env="xor-bandit", episodes=400), log=None)
+        >>> record["summary"]["robust-bc"]["truth"]["mean"], record["summary"]["true_gamma"]
+        (0.5, inf)
+        >>> sorted({r["certificate"]["verdict"] for r in record["runs"]})
+        ['cannot guarantee']
+    """
+    started = time.perf_counter()
+    runs = []
+    identification: dict[str, Any]
+    if config.env == "xor-bandit":
+        identification = {
+            "route": "pi-backdoor",
+            "imitable": False,
+            "reason": "U is a common parent of X and Y",
+        }
+    else:
+        probe = make_env(
+            config.env, horizon=config.horizon, backend="torch", seed=0, **config.env_kwargs
+        )
+        result = identify_env(probe)
+        probe.close()
+        identification = {
+            "route": "pi-backdoor",
+            "imitable": bool(result.imitable),
+            "reason": result.reason,
+        }
+    for seed in config.seeds:
+        runs.append(
+            _seed_xor(config, seed) if config.env == "xor-bandit" else _seed_highway(config, seed)
+        )
+        if log is not None:
+            cert = runs[-1]["certificate"]["verdict"]
+            log(f"seed {seed}: done ({cert})")
+    record = {
+        "env": config.env,
+        "horizon": config.horizon,
+        "episodes": config.episodes,
+        "eval_episodes": config.eval_episodes,
+        "seeds": list(config.seeds),
+        "eval_seeds": [r["eval_seed"] for r in runs],
+        "identification": identification,
+        "causal-bc": (
+            "imitable: compare causal BC with cil-torchrl experiment"
+            if identification["imitable"]
+            else "does not exist: no π-backdoor set"
+        ),
+        "config": to_jsonable(dataclasses.asdict(config)),
+        "gammas": [_gamma_key(g) for g in config.gammas],
+        "summary": _aggregate(config, runs),
+        "runs": runs,
+        "wall_time_s": time.perf_counter() - started,
+    }
+    return record
+
+
+def _shorten(text: str, width: int = 160) -> str:
+    return text if len(text) <= width else text[: width - 1] + "…"
+
+
+def summarise_bounds(record: Mapping[str, Any]) -> str:
+    """The Markdown summary of a ``bounds.json`` record."""
+    s = record["summary"]
+    n = len(record["runs"])
+    lines = [
+        f"# Bounds: {record['env']}, H = {record['horizon']}",
+        "",
+        f"{record['episodes']} expert episodes per seed, {n} seeds, truth from "
+        f"{record['eval_episodes']} held-out rollouts per policy and seed. Identification: "
+        f"{'imitable' if record['identification']['imitable'] else 'not imitable'} "
+        f"({_shorten(record['identification']['reason'])}). Causal BC: {record['causal-bc']}.",
+        f"True Γ (from the latent tables): {_gamma_key(s['true_gamma'])}.",
+        "",
+        "| policy | truth | trajectory bounds (natural) | covered (within 2 SE) | DP natural | "
+        "covered | DP Γ = 1 (plug-in) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+
+    def fmt(t):
+        if isinstance(t, Mapping):
+            lo, hi = t["ci95"]
+            return f"{t['mean']:.2f} [{lo:.2f}, {hi:.2f}]" if lo is not None else f"{t['mean']:.2f}"
+        return f"{t:.2f}"
+
+    for name in POLICIES:
+        e = s[name]
+        if name == "expert":
+            lines.append(
+                f"| expert | {fmt(e['truth'])} | identified: {e['identified']:.2f} | | | | |"
+            )
+            continue
+        tr, dn, d1 = e["trajectory"], e["dp"]["inf"], e["dp"].get("1")
+        lines.append(
+            f"| {name} | {fmt(e['truth'])} | [{tr[0]:.2f}, {tr[1]:.2f}] | "
+            f"{e['trajectory_covered']}/{n} ({e['trajectory_covered_2se']}/{n}) | "
+            f"[{dn[0]:.2f}, {dn[1]:.2f}] | "
+            f"{e['dp_covered']['inf']}/{n} | " + (f"{d1[0]:.2f} |" if d1 is not None else "n/a |")
+        )
+    lines += ["", "Robust imitator's certificate per seed:", ""]
+    lines += [f"- seed {r['seed']}: {r['certificate']['message']}" for r in record["runs"]]
+    if s["gaps"]:
+        lines += ["", "Paired gaps of the true returns (95 % intervals over seeds):", ""]
+        for k, g in s["gaps"].items():
+            lo, hi = g["ci95"]
+            sig = "significant" if lo > 0 or hi < 0 else "not significant"
+            lines.append(f"- {k}: {g['mean']:+.2f} [{lo:+.2f}, {hi:+.2f}] ({sig})")
+    if n < 5:
+        lines += ["", f"Only {n} seed(s): no claim (claims need at least 5)."]
+    times = [r["bounds_time_s"] for r in record["runs"]]
+    lines += ["", f"Bounds computed in {max(times):.2f} s per seed at most (shared machine)."]
+    return "\n".join(lines) + "\n"
+
+
+def write_bounds(record: Mapping[str, Any], out: str | Path) -> dict[str, Path]:
+    """Write ``bounds.json``, ``summary.md`` and ``bounds.png`` into ``out``."""
+    import json
+
+    from cil_torchrl.evaluation.bounds_plot import plot_bounds
+    from cil_torchrl.evaluation.report import atomic_write_text
+
+    out = Path(out)
+    paths = {
+        "bounds": atomic_write_text(
+            out / "bounds.json", json.dumps(to_jsonable(record), indent=2) + "\n"
+        ),
+        "summary": atomic_write_text(out / "summary.md", summarise_bounds(record)),
+    }
+    paths["plot"] = plot_bounds(record, out / "bounds.png")
+    return paths
