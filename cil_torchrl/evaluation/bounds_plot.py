@@ -53,7 +53,8 @@ def plot_bounds(record: Mapping[str, Any], path: str | os.PathLike) -> Path:
         ax.axhline(expert, color="black", linestyle=":", linewidth=1.0, label="expert")
         ax.set_xscale("log")
         ticks = [*finite, right]
-        ax.set_xticks(ticks, [f"{g:g}" for g in finite] + ["∞"], fontsize=7)
+        labels = [f"{g:g}" if g in (1, 2, 5) or g >= 10 else "" for g in finite]
+        ax.set_xticks(ticks, [*labels, "∞"], fontsize=7)
         ax.set_xlim(1.0, right * 1.05 if not math.isclose(right, 1.0) else 2.0)
         ax.set_title(name)
         ax.set_xlabel("Γ")

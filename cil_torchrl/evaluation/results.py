@@ -29,6 +29,8 @@ __all__ = [
     "ViewRecord",
     "Identification",
     "Results",
+    "PolicyBounds",
+    "BoundsResults",
     "build_results",
 ]
 
@@ -100,6 +102,47 @@ class Identification(TypedDict, total=False):
     surrogate: list[str]
     formula: str
     formula_kind: str
+
+
+class PolicyBounds(TypedDict, total=False):
+    """One policy's entry of ``bounds.json``'s ``summary`` (means over seeds).
+
+    ``truth`` is the rollout value (``{"mean", "ci95"}`` over seeds); ``trajectory`` the
+    assumption-free natural bounds ``[lo, hi]``; ``dp`` the worst-case DP bounds per Γ (keys
+    ``"1"``, ..., ``"inf"``); the ``*_covered`` counts say on how many seeds the truth was inside.
+    The expert's entry has ``truth`` and ``identified`` (its mean return in the data) only.
+    """
+
+    truth: Any
+    identified: float
+    trajectory: list[float]
+    trajectory_covered: int
+    trajectory_covered_2se: int
+    trajectory_width: float
+    dp: dict[str, list[float]]
+    dp_covered: dict[str, int]
+    dp_covered_at_true_gamma: int
+
+
+class BoundsResults(TypedDict, total=False):
+    """``bounds.json`` of ``cil-torchrl bounds`` (``docs/bounds.md``): the results' run fields
+    (``env``, ``horizon``, ``episodes``, ``eval_episodes``, ``seeds``, ``eval_seeds``,
+    ``identification``, ``config``, ``wall_time_s``) plus the Γ grid, per-seed ``runs`` (each with
+    its robust imitator's ``certificate``) and the ``summary`` (a :class:`PolicyBounds` per policy,
+    the paired ``gaps`` of the robust imitator's true return and the ``true_gamma``)."""
+
+    env: str
+    horizon: int
+    episodes: int
+    eval_episodes: int
+    seeds: list[int]
+    eval_seeds: list[int | None]
+    identification: Identification
+    config: dict[str, Any]
+    gammas: list[str]
+    runs: list[dict[str, Any]]
+    summary: dict[str, Any]
+    wall_time_s: float
 
 
 class Results(TypedDict, total=False):

@@ -14,6 +14,7 @@ Pure Python: every algorithm runs on the diagram's own integer adjacency lists (
 
 from cil_torchrl.identify._examples import Problem, list_examples, load_example, load_problem
 from cil_torchrl.identify.diagram import CausalDiagram
+from cil_torchrl.identify.hints import BOUNDS_COMMAND, not_imitable_hint
 from cil_torchrl.identify.result import ImitationResult, PrefixZSets, SetCheck
 from cil_torchrl.identify.sequential import (
     ancestral_graph,
@@ -39,6 +40,8 @@ from cil_torchrl.identify.surrogate import (
 from cil_torchrl.identify.unroll import Confounder, StepTemplate, unroll
 
 __all__ = [
+    "BOUNDS_COMMAND",
+    "not_imitable_hint",
     "CausalDiagram",
     "ImitationResult",
     "PrefixZSets",

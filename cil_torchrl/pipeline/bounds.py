@@ -224,7 +224,7 @@ def _seed_highway(config: BoundsConfig, seed: int) -> dict[str, Any]:
         "eval_seed": eval_seed,
         "reward_range": list(reward_range),
         "expert_value": float(returns.mean()),
-        "true_gamma": _data_gamma(rollouts, space, n_actions),
+        "true_gamma": _gamma_key(_data_gamma(rollouts, space, n_actions)),
         "states_seen": int((robust.model.counts.sum(1) > 0).sum()),
         "bounds_time_s": elapsed,
         "certificate": robust.certificate.to_dict(),
@@ -256,7 +256,7 @@ def _seed_xor(config: BoundsConfig, seed: int) -> dict[str, Any]:
         "eval_seed": None,
         "reward_range": list(_XOR_RANGE),
         "expert_value": float(episodes.returns().mean()),
-        "true_gamma": scm.true_gamma(),
+        "true_gamma": _gamma_key(scm.true_gamma()),
         "states_seen": 1,
         "bounds_time_s": elapsed,
         "certificate": robust.certificate.to_dict(),
@@ -271,7 +271,7 @@ def _covered(interval: Sequence[float], truth: float, slack: float = 0.0) -> boo
 def _aggregate(config: BoundsConfig, runs: list[dict[str, Any]]) -> dict[str, Any]:
     """Per policy over seeds: the truth, the mean bounds, coverage counts and widths."""
     out: dict[str, Any] = {}
-    gamma_star = max(r["true_gamma"] for r in runs)
+    gamma_star = max(float(r["true_gamma"]) for r in runs)
     for name in POLICIES:
         truths = torch.tensor([r["policies"][name]["truth"] for r in runs], dtype=torch.float64)
         entry: dict[str, Any] = {"truth": mean_ci95(truths) if len(runs) > 1 else truths.item()}
@@ -314,7 +314,7 @@ def _aggregate(config: BoundsConfig, runs: list[dict[str, Any]]) -> dict[str, An
         if len(runs) > 1
         else {}
     )
-    out["true_gamma"] = gamma_star
+    out["true_gamma"] = _gamma_key(gamma_star)
     return out
 
 
@@ -330,7 +330,7 @@ def run_bounds(config: BoundsConfig, *, log=print) -> dict[str, Any]:
     Examples:
         >>> record = run_bounds(BoundsConfig(env="xor-bandit", episodes=400), log=None)
         >>> record["summary"]["robust-bc"]["truth"]["mean"], record["summary"]["true_gamma"]
-        (0.5, inf)
+        (0.5, 'inf')
         >>> sorted({r["certificate"]["verdict"] for r in record["runs"]})
         ['cannot guarantee']
     """
@@ -374,7 +374,13 @@ def run_bounds(config: BoundsConfig, *, log=print) -> dict[str, Any]:
             if identification["imitable"]
             else "does not exist: no π-backdoor set"
         ),
-        "config": to_jsonable(dataclasses.asdict(config)),
+        "config": to_jsonable(
+            dataclasses.asdict(config)
+            | {
+                "gammas": [_gamma_key(g) for g in config.gammas],
+                "robust_gamma": _gamma_key(config.robust_gamma),
+            }
+        ),
         "gammas": [_gamma_key(g) for g in config.gammas],
         "summary": _aggregate(config, runs),
         "runs": runs,
@@ -398,7 +404,7 @@ def summarise_bounds(record: Mapping[str, Any]) -> str:
         f"{record['eval_episodes']} held-out rollouts per policy and seed. Identification: "
         f"{'imitable' if record['identification']['imitable'] else 'not imitable'} "
         f"({_shorten(record['identification']['reason'])}). Causal BC: {record['causal-bc']}.",
-        f"True Γ (from the latent tables): {_gamma_key(s['true_gamma'])}.",
+        f"True Γ (from the latent tables): {s['true_gamma']}.",
         "",
         "| policy | truth | trajectory bounds (natural) | covered (within 2 SE) | DP natural | "
         "covered | DP Γ = 1 (plug-in) |",
