@@ -44,8 +44,10 @@ __all__ = [
     "DEFAULT_GAMMAS",
     "POLICIES",
     "BoundsConfig",
+    "bound_policies",
     "run_bounds",
     "summarise_bounds",
+    "write_bounds",
 ]
 
 #: the envs ``cil-torchrl bounds`` knows a reward range for (the XOR bandit is tabular)
@@ -154,6 +156,29 @@ def _bounds_of(episodes: Episodes, model, table, reward_range, config) -> dict[s
     }
 
 
+def bound_policies(
+    episodes: Episodes,
+    n_states: int,
+    n_actions: int,
+    reward_range: tuple[float, float],
+    config: BoundsConfig,
+) -> tuple[dict[str, Any], Any, dict[str, torch.Tensor], float]:
+    """Everything computed from the expert's data alone: the robust imitator, the learner's
+    policy tables and each one's trajectory and DP bounds.
+
+    Returns:
+        ``(bounds per policy, the robust imitator, the tables, seconds it took)``.
+    """
+    started = time.perf_counter()
+    robust = fit_robust(episodes, n_states, n_actions, reward_range, config.robust_gamma)
+    tables = _policy_tables(robust.model, robust, n_states, n_actions)
+    record = {
+        name: _bounds_of(episodes, robust.model, t, reward_range, config)
+        for name, t in tables.items()
+    }
+    return record, robust, tables, time.perf_counter() - started
+
+
 def _data_gamma(rollouts, space: StateSpace, n_actions: int) -> float:
     """Γ* estimated from the expert's data with the latents ``(I, U)`` read from the simulator."""
     mask = rollouts.get(("collector", "mask"))
@@ -185,15 +210,10 @@ def _seed_highway(config: BoundsConfig, seed: int) -> dict[str, Any]:
     n_actions = env.action.n
     rollouts = collect_episodes(env, env.expert_policy(), config.episodes, progress=False)
     env.close()
-    started = time.perf_counter()
     episodes = space.episodes(rollouts)
-    robust = fit_robust(episodes, space.n_states, n_actions, reward_range, config.robust_gamma)
-    tables = _policy_tables(robust.model, robust, space.n_states, n_actions)
-    record: dict[str, Any] = {
-        name: _bounds_of(episodes, robust.model, t, reward_range, config)
-        for name, t in tables.items()
-    }
-    elapsed = time.perf_counter() - started
+    record, robust, tables, elapsed = bound_policies(
+        episodes, space.n_states, n_actions, reward_range, config
+    )
     returns = episodes.returns()
     record["expert"] = {"identified": float(returns.mean())}
     eval_seed = EVAL_SEED_OFFSET + seed
@@ -235,14 +255,7 @@ def _seed_highway(config: BoundsConfig, seed: int) -> dict[str, Any]:
 def _seed_xor(config: BoundsConfig, seed: int) -> dict[str, Any]:
     scm = TabularSCM.xor_bandit()
     episodes = scm.sample(config.episodes, 1, torch.Generator().manual_seed(seed))
-    started = time.perf_counter()
-    robust = fit_robust(episodes, 1, 2, _XOR_RANGE, config.robust_gamma)
-    tables = _policy_tables(robust.model, robust, 1, 2)
-    record = {
-        name: _bounds_of(episodes, robust.model, t, _XOR_RANGE, config)
-        for name, t in tables.items()
-    }
-    elapsed = time.perf_counter() - started
+    record, robust, tables, elapsed = bound_policies(episodes, 1, 2, _XOR_RANGE, config)
     for name, table in tables.items():
         record[name] |= {"truth": scm.value(table, 1), "truth_se": 0.0}
     expert = scm.expert_value(1)
