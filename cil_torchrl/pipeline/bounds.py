@@ -37,7 +37,7 @@ from cil_torchrl.envs import make_env
 from cil_torchrl.evaluation import mean_ci95, paired_gap, to_jsonable
 from cil_torchrl.pipeline.collect import collect_episodes, episode_returns
 from cil_torchrl.pipeline.experiment import EVAL_SEED_OFFSET, identify_env
-from cil_torchrl.transforms import AdjustmentSetTransform
+from cil_torchrl.transforms import VIEW_KEYS, AdjustmentSetTransform
 
 __all__ = [
     "BOUNDS_ENVS",
@@ -181,7 +181,7 @@ def bound_policies(
 
 def _data_gamma(rollouts, space: StateSpace, n_actions: int) -> float:
     """Γ* estimated from the expert's data with the latents ``(I, U)`` read from the simulator."""
-    mask = rollouts.get(("collector", "mask"))
+    mask = rollouts.get(VIEW_KEYS.episode_mask)
     s = space.encode(rollouts.select("observed"))[mask]
     u = (2 * rollouts.get(("latent", "I")) + rollouts.get(("latent", "U")))[mask]
     x = rollouts.get("action")[mask]
