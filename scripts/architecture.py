@@ -31,6 +31,7 @@ LAYERS = (
     "transforms",
     "data",
     "policies",
+    "bounds",
     "baselines",
     "evaluation",
     "pipeline",
@@ -47,6 +48,8 @@ ROLES = {
     "data": "episode collection (collect_episodes, collect_shards, the worker map) and the "
     "ExpertDataset",
     "policies": "imitators (BC, sequence BC, conditional GAN), their losses and fitting",
+    "bounds": "partial identification without a π-backdoor set: tabular estimates, natural and "
+    "Γ-sensitivity bounds, the worst-case DP, the robust imitator and its certificate",
     "baselines": "TorchRL GAIL / PPO in a learner's view",
     "evaluation": "metrics, plots, loggers, the results schema and reports, pooling runs over "
     "disjoint seeds, the certificate",

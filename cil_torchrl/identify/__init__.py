@@ -15,6 +15,7 @@ Pure Python: every algorithm runs on the diagram's own integer adjacency lists (
 from cil_torchrl.identify._examples import Problem, list_examples, load_example, load_problem
 from cil_torchrl.identify.check import check_sequential_pi_backdoor, check_z_sets, shrink_z_sets
 from cil_torchrl.identify.diagram import CausalDiagram
+from cil_torchrl.identify.hints import BOUNDS_COMMAND, not_imitable_hint
 from cil_torchrl.identify.result import ImitationResult, PrefixZSets, SetCheck
 from cil_torchrl.identify.sequential import (
     ancestral_graph,
@@ -37,6 +38,8 @@ from cil_torchrl.identify.surrogate import (
 from cil_torchrl.identify.unroll import Confounder, StepTemplate, unroll
 
 __all__ = [
+    "BOUNDS_COMMAND",
+    "not_imitable_hint",
     "CausalDiagram",
     "ImitationResult",
     "PrefixZSets",

@@ -19,6 +19,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.modules import set_recurrent_mode
 
 from cil_torchrl._io import temporary_sibling
+from cil_torchrl.bounds import known_reward_range
 from cil_torchrl.data import ExpertDataset, collect_episodes, collect_expert_data, episode_returns
 from cil_torchrl.evaluation.aggregate import ActionRecord, SeedRun
 from cil_torchrl.pipeline.config import (
@@ -181,6 +182,8 @@ def run_seed(
                 env.action,
                 env.horizon,
                 partial(make_view_env, INTERACTION_SEED_OFFSET + seed),
+                episodes=dataset.episodes,
+                reward_range=known_reward_range(env),
             )
             trained = method.train(context, steps, settings, seed)
         run.history[name], run.budget[name] = trained.history, trained.budget
