@@ -1,11 +1,13 @@
-"""TorchRL baselines to compare causal imitation against: GAIL, causal GAIL, PPO on the reward.
+"""TorchRL baselines to compare causal imitation against: GAIL, causal GAIL, PPO on the reward,
+DAgger in the causal and the naive view.
 
 All of them train in a learner's view (a ``TransformedEnv`` holding an
 :class:`~cil_torchrl.transforms.AdjustmentSetTransform`) with TorchRL's own pieces: a
 :class:`~torchrl.collectors.Collector` for on-policy rollouts,
 :class:`~torchrl.objectives.ClipPPOLoss` with :class:`~torchrl.objectives.value.GAE`, and
-:class:`~torchrl.objectives.GAILLoss` for the discriminator. :data:`BASELINE_METHODS` is the
-registry the experiment runner uses.
+:class:`~torchrl.objectives.GAILLoss` for the discriminator; DAgger rolls the BC imitator in with
+the same collector and labels its states with the env's ``"expert_action"``.
+:data:`BASELINE_METHODS` is the registry the experiment runner uses.
 """
 
 from cil_torchrl.baselines.common import (
@@ -16,6 +18,12 @@ from cil_torchrl.baselines.common import (
     make_actor,
     make_critic,
     validate_expert_steps,
+)
+from cil_torchrl.baselines.dagger import (
+    EXPERT_ACTION_KEY,
+    BetaMixture,
+    DAggerConfig,
+    train_dagger,
 )
 from cil_torchrl.baselines.gail import (
     DISCRIMINATOR_ACTION_KEY,
@@ -39,7 +47,10 @@ __all__ = [
     "LearnerView",
     "PPOConfig",
     "GAILConfig",
+    "DAggerConfig",
+    "BetaMixture",
     "train_gail",
+    "train_dagger",
     "train_ppo_reward",
     "run_ppo",
     "make_actor",
@@ -55,4 +66,5 @@ __all__ = [
     "DISCRIMINATOR_ACTION_KEY",
     "DISCRIMINATOR_PROB_KEY",
     "DISCRIMINATOR_LOGIT_KEY",
+    "EXPERT_ACTION_KEY",
 ]

@@ -4,13 +4,15 @@ Each :class:`BaselineMethod` names the learner's view it trains in and the funct
 trains it. ``"causal"`` is the :class:`~cil_torchrl.transforms.AdjustmentSetTransform` of the
 π-backdoor ``Z`` sets; ``"naive"`` is :meth:`AdjustmentSetTransform.naive` (every observed node).
 
-=================  =======  ==============================================================
-name               view     what it is
-=================  =======  ==============================================================
-``"causal-gail"``  causal   GAIL whose policy, critic and discriminator see only ``Z_t``
-``"gail"``         naive    GAIL on every observed node (the confounded baseline)
-``"ppo-reward"``   naive    PPO on the env's latent reward, with the imitator's inputs
-=================  =======  ==============================================================
+===================  =======  ==============================================================
+name                 view     what it is
+===================  =======  ==============================================================
+``"causal-gail"``    causal   GAIL whose policy, critic and discriminator see only ``Z_t``
+``"gail"``           naive    GAIL on every observed node (the confounded baseline)
+``"ppo-reward"``     naive    PPO on the env's latent reward, with the imitator's inputs
+``"causal-dagger"``  causal   DAgger: BC on ``Z_t``, refit on its own expert-labelled states
+``"naive-dagger"``   naive    DAgger on every observed node (interaction vs confounding)
+===================  =======  ==============================================================
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ from tensordict import TensorDictBase
 from torchrl.envs import EnvBase
 
 from cil_torchrl.baselines.common import BaselineResult
+from cil_torchrl.baselines.dagger import train_dagger
 from cil_torchrl.baselines.gail import train_gail
 from cil_torchrl.baselines.ppo import train_ppo_reward
 from cil_torchrl.transforms import AdjustmentSetTransform
@@ -38,8 +41,9 @@ class BaselineMethod:
         name: registry key, recorded in the result.
         view: ``"causal"`` (π-backdoor ``Z`` sets) or ``"naive"`` (all observed nodes).
         uses_expert: whether training needs expert steps (imitation) or only the env's reward.
-        train: the training function (:func:`~cil_torchrl.baselines.train_gail` or
-            :func:`~cil_torchrl.baselines.train_ppo_reward`).
+        train: the training function (:func:`~cil_torchrl.baselines.train_gail`,
+            :func:`~cil_torchrl.baselines.train_ppo_reward` or
+            :func:`~cil_torchrl.baselines.train_dagger`).
         description: one line for reports.
 
     Examples:
@@ -112,6 +116,20 @@ BASELINE_METHODS: dict[str, BaselineMethod] = {
             False,
             train_ppo_reward,
             "PPO on the latent reward, imitator's inputs",
+        ),
+        BaselineMethod(
+            "causal-dagger",
+            "causal",
+            True,
+            train_dagger,
+            "DAgger on the π-backdoor view: BC refit on its own expert-labelled states",
+        ),
+        BaselineMethod(
+            "naive-dagger",
+            "naive",
+            True,
+            train_dagger,
+            "DAgger on every observed node: BC refit on its own expert-labelled states",
         ),
     )
 }
