@@ -89,7 +89,7 @@ class DAggerConfig:
     Args:
         frames: learner env steps collected over all iterations after the first.
         frames_per_batch: env steps per iteration (rounded up to a multiple of the env's batch
-            size by the collector).
+            size by the collector); GAIL's default, so one ``--frames`` suits both.
         beta_decay: ``p`` of ``β_i = p^(i-1)``; ``0`` (default) is ``β_1 = 1``, then ``0``.
         epochs, batch_size, lr, patience: each refit's :func:`~cil_torchrl.policies.fit_bc`
             options.
@@ -105,8 +105,8 @@ class DAggerConfig:
         (4, (0.5, 0.25, 0.125, 0.0625))
     """
 
-    frames: int = 10_000
-    frames_per_batch: int = 2_000
+    frames: int = 5_000
+    frames_per_batch: int = 1_000
     beta_decay: float = 0.0
     epochs: int = 100
     batch_size: int = 256
@@ -259,8 +259,8 @@ def train_dagger(
     Returns:
         A :class:`~cil_torchrl.baselines.BaselineResult` whose policy is the last iterate (a BC
         ``ProbabilisticActor``) and whose history ``[iterations + 1]`` (row 0: the BC fit on
-        the expert's steps) holds ``frames`` (learner steps so far), ``beta``, ``steps`` (the
-        aggregate's size), ``fit_epochs``, ``val`` (the fit's best validation loss),
+        the expert's steps) holds ``frames`` (learner steps so far), ``beta`` (1 in row 0),
+        ``steps`` (the aggregate's size), ``fit_epochs``, ``val`` (the fit's best validation loss),
         ``agreement`` (discrete actions: share of the iteration's visited steps whose executed
         action equals the expert's label; NaN in row 0 and for continuous actions) and
         ``episode_return`` (mean latent return of the roll-in episodes completed in the
@@ -320,7 +320,7 @@ def train_dagger(
             allow_empty_view=True,  # as the BC methods: an empty valid set is a valid view
         )
         fit = fit_bc(actor, data, seed=settings.seed, **fit_options)
-        history = [_record(0, 0.0, data, fit, math.nan, math.nan)]
+        history = [_record(0, 1.0, data, fit, math.nan, math.nan)]  # β_1 = 1
         mixture = BetaMixture(actor, torch.Generator().manual_seed(settings.seed + 1))
         history += _aggregate(
             env, view, actor, mixture, data, settings, fit_options, progress, name

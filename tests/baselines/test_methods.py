@@ -13,6 +13,7 @@ from cil_torchrl.baselines import (
     BASELINE_METHODS,
     BaselineResult,
     make_actor,
+    train_dagger,
     train_gail,
     train_ppo_reward,
 )
@@ -32,12 +33,22 @@ def _act(result: BaselineResult, env) -> torch.Tensor:
 
 
 def test_registry_names_views_and_functions():
-    assert list(BASELINE_METHODS) == ["causal-gail", "gail", "ppo-reward"]
+    assert list(BASELINE_METHODS) == [
+        "causal-gail",
+        "gail",
+        "ppo-reward",
+        "causal-dagger",
+        "naive-dagger",
+    ]
     assert {n: m.view for n, m in BASELINE_METHODS.items()} == {
         "causal-gail": "causal",
         "gail": "naive",
         "ppo-reward": "naive",
+        "causal-dagger": "causal",
+        "naive-dagger": "naive",
     }
+    assert BASELINE_METHODS["causal-dagger"].train is train_dagger
+    assert BASELINE_METHODS["naive-dagger"].train is train_dagger
     assert BASELINE_METHODS["causal-gail"].train is train_gail is BASELINE_METHODS["gail"].train
     assert BASELINE_METHODS["ppo-reward"].train is train_ppo_reward
     base = ProxyToyEnv(horizon=HORIZON, batch_size=[2], seed=0)
