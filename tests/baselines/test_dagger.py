@@ -4,6 +4,7 @@ matches causal BC in the causal view (the derivations are in docs/dagger.md)."""
 from __future__ import annotations
 
 import dataclasses
+import json
 
 import pytest
 import torch
@@ -16,6 +17,7 @@ from cil_torchrl.baselines import (
     expert_steps_from_episodes,
     train_dagger,
 )
+from cil_torchrl.cli import main
 from cil_torchrl.envs.common import Variable
 from cil_torchrl.pipeline.collect import collect_episodes
 from cil_torchrl.pipeline.methods import TrainSettings
@@ -196,3 +198,22 @@ def test_dagger_is_seeded_and_records_its_budget():
         "expert_steps": steps.shape[0],
         "aggregate_steps": steps.shape[0] + 64,
     }
+
+
+@pytest.mark.slow  # about 50 s on a shared 2-core machine: the CLI cannot shrink DAgger's fits
+def test_dagger_runs_through_the_experiment_command_and_records_its_budget(tmp_path, capsys):
+    out = tmp_path / "run"
+    methods = ["causal-bc", "naive-bc", "causal-dagger", "naive-dagger"]
+    argv = ["experiment", "highway", "--horizon", "2", "--episodes", "8", "--eval-episodes", "8"]
+    argv += ["--seeds", "1", "--num-envs", "8", "--epochs", "2", "--frames", "1000"]
+    argv += ["--methods", ",".join(methods), "--logger", "none", "--out", str(out)]
+    assert main([*argv, "--no-progress"]) == 0
+    assert "naive-dagger" in capsys.readouterr().out
+    results = json.loads((out / "results.json").read_text())
+    assert results["config"]["methods"] == methods
+    for name in ("causal-dagger", "naive-dagger"):
+        (budget,) = results[name]["budget"]
+        assert budget["frames"] == 1000 and budget["iterations"] == 1
+        assert budget["aggregate_steps"] == budget["expert_steps"] + 1000 == 16 + 1000
+        assert results[name]["view"] == name.split("-")[0]
+        assert results[name]["n_seeds"] == 1
