@@ -70,6 +70,7 @@ nav:
       - Migrating from CausalGym: migrating_from_causalgym.md
       - Sweeps on Ray: sweeps.md
       - Results: results.md
+      - DAgger, interaction vs confounding: dagger.md
       - Architecture: architecture.md
   - Reference notes:
       - Reference environments: reference-environments.md

@@ -53,7 +53,7 @@ ROLES = {
     "envs": "confounded SCM environments as TorchRL EnvBases",
     "transforms": "the learner's view (AdjustmentSetTransform, StepSlotTransform) and ViewKeys",
     "policies": "imitators (BC, sequence BC, conditional GAN), their losses and fitting",
-    "baselines": "TorchRL GAIL / PPO in a learner's view",
+    "baselines": "TorchRL GAIL / PPO / DAgger in a learner's view",
     "evaluation": "metrics, plots, loggers, the results schema and reports, pooling runs over "
     "disjoint seeds, the certificate",
     "pipeline": "identify -> collect -> train -> evaluate -> report; runs, sweeps on Ray",

@@ -10,14 +10,18 @@ Every baseline sees the environment through a learner's view: a ``TransformedEnv
 from __future__ import annotations
 
 import dataclasses
+import math
+from collections.abc import Mapping
 from typing import Any
 
 import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModule, TensorDictSequential
 from torch import nn
+from torchrl.collectors import Collector
 from torchrl.data import Bounded, Categorical
 from torchrl.envs import EnvBase
+from torchrl.envs.utils import ExplorationType
 from torchrl.modules import MLP, NormalParamExtractor, ProbabilisticActor, TanhNormal, ValueOperator
 
 from cil_torchrl.policies.bc import ActionHead, probabilistic_actor
@@ -32,6 +36,7 @@ __all__ = [
     "expert_steps_from_episodes",
     "validate_expert_steps",
     "completed_episode_returns",
+    "TrainingBudget",
 ]
 
 #: the key the policy and critic networks read (observation ⊕ mask ⊕ normalised step)
@@ -269,6 +274,65 @@ class BaselineResult:
     history: TensorDict
     budget: dict[str, Any]
     modules: dict[str, nn.Module]
+
+
+class TrainingBudget:
+    """Mixin of the baselines' frozen config dataclasses: an env-step budget split in batches.
+
+    A subclass is a dataclass with ``frames``, ``frames_per_batch`` and ``seed`` fields; it
+    calls :meth:`_check_budget` from ``__post_init__`` with the names of its positive-integer
+    fields.
+
+    Examples:
+        >>> from cil_torchrl.baselines import PPOConfig
+        >>> PPOConfig.from_options({"frames": 300, "frames_per_batch": 100}).iterations
+        3
+    """
+
+    frames: int
+    frames_per_batch: int
+    seed: int
+
+    def _check_budget(self, positive: tuple[str, ...]) -> None:
+        """Positive integers where named, ``frames >= frames_per_batch``, an integer seed."""
+        for name in positive:
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+        if self.frames < self.frames_per_batch:
+            raise ValueError(
+                f"frames ({self.frames}) must be >= frames_per_batch ({self.frames_per_batch})"
+            )
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int):
+            raise ValueError(f"seed must be an integer, got {self.seed!r}")
+
+    @classmethod
+    def from_options(cls, options: Mapping[str, object]):
+        """Builds the config from keyword options, naming any option that is not a field."""
+        fields = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(options) - fields)
+        if unknown:
+            raise ValueError(f"unknown training options {unknown}; choose from {sorted(fields)}")
+        return cls(**options)
+
+    @property
+    def iterations(self) -> int:
+        """Number of collector batches (the last one may overshoot ``frames``)."""
+        return math.ceil(self.frames / self.frames_per_batch)
+
+    def collector(self, env: EnvBase, policy: nn.Module) -> Collector:
+        """Seeds ``env`` with :attr:`seed` and returns a TorchRL collector of ``iterations``
+        batches of ``policy``'s samples; shut it down with ``close_env=False`` (the env is the
+        caller's)."""
+        env.set_seed(self.seed)
+        return Collector(
+            env,
+            policy,
+            frames_per_batch=self.frames_per_batch,
+            total_frames=self.iterations * self.frames_per_batch,
+            exploration_type=ExplorationType.RANDOM,
+            auto_register_policy_transforms=False,
+        )
 
 
 def validate_expert_steps(steps: TensorDictBase, view: LearnerView) -> None:

@@ -53,20 +53,18 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Mapping
 
 import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
-from torchrl.collectors import Collector
 from torchrl.envs import EnvBase
-from torchrl.envs.utils import ExplorationType
 from torchrl.modules import ProbabilisticActor
 from tqdm.auto import tqdm
 
 from cil_torchrl.baselines.common import (
     BaselineResult,
     LearnerView,
+    TrainingBudget,
     completed_episode_returns,
     validate_expert_steps,
 )
@@ -80,7 +78,7 @@ EXPERT_ACTION_KEY = "expert_action"
 
 
 @dataclasses.dataclass(frozen=True)
-class DAggerConfig:
+class DAggerConfig(TrainingBudget):
     """The budget and hyper-parameters of a DAgger run (all recorded in the result).
 
     The BC fields default to :class:`~cil_torchrl.pipeline.TrainSettings`' (causal-bc's and
@@ -119,16 +117,8 @@ class DAggerConfig:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "hidden", tuple(self.hidden))
-        for name in ("frames", "frames_per_batch", "epochs", "batch_size", "patience"):
-            value = getattr(self, name)
-            if name == "patience" and value is None:
-                continue
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
-        if self.frames < self.frames_per_batch:
-            raise ValueError(
-                f"frames ({self.frames}) must be >= frames_per_batch ({self.frames_per_batch})"
-            )
+        positive = ("frames", "frames_per_batch", "epochs", "batch_size")
+        self._check_budget(positive if self.patience is None else (*positive, "patience"))
         if not 0.0 <= self.beta_decay <= 1.0:  # `not` also catches NaN
             raise ValueError(f"beta_decay must lie in [0, 1], got {self.beta_decay!r}")
         if not self.lr > 0:
@@ -137,27 +127,11 @@ class DAggerConfig:
             isinstance(h, bool) or not isinstance(h, int) or h < 1 for h in self.hidden
         ):
             raise ValueError(f"hidden must be integers >= 1, got {self.hidden!r}")
-        if isinstance(self.seed, bool) or not isinstance(self.seed, int):
-            raise ValueError(f"seed must be an integer, got {self.seed!r}")
-
-    @classmethod
-    def from_options(cls, options: Mapping[str, object]) -> DAggerConfig:
-        """Builds the config from keyword options, naming any option that is not a field."""
-        fields = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(options) - fields)
-        if unknown:
-            raise ValueError(f"unknown DAgger options {unknown}; choose from {sorted(fields)}")
-        return cls(**options)
-
-    @property
-    def iterations(self) -> int:
-        """Learner roll-in iterations after the expert's (the last one may overshoot
-        ``frames``)."""
-        return math.ceil(self.frames / self.frames_per_batch)
 
     @property
     def betas(self) -> tuple[float, ...]:
-        """``β_i`` of the roll-in iterations ``i = 2, ..., iterations + 1``."""
+        """``β_i`` of the roll-in iterations ``i = 2, ..., iterations + 1`` (:attr:`iterations`
+        counts the roll-ins after the expert's data)."""
         return tuple(self.beta_decay ** (i - 1) for i in range(2, self.iterations + 2))
 
 
@@ -278,18 +252,11 @@ def train_dagger(
         >>> from cil_torchrl.pipeline import collect_episodes
         >>> from cil_torchrl.transforms import AdjustmentSetTransform
         >>> base = HighwayEnv(horizon=4, batch_size=[4], backend="torch", seed=0)
-        >>> view = AdjustmentSetTransform.naive(base)
-        >>> steps = expert_steps_from_episodes(
-        ...     collect_episodes(base, base.expert_policy(), 8, progress=False), view
-        ... )
+        >>> env = TransformedEnv(base, AdjustmentSetTransform.naive(base))
+        >>> expert = collect_episodes(env, base.expert_policy(), 8, progress=False)
+        >>> options = dict(frames=32, frames_per_batch=16, epochs=2, hidden=(16,))
         >>> result = train_dagger(
-        ...     TransformedEnv(base, view.clone()),
-        ...     steps,
-        ...     frames=32,
-        ...     frames_per_batch=16,
-        ...     epochs=2,
-        ...     hidden=(16,),
-        ...     progress=False,
+        ...     env, expert_steps_from_episodes(expert), progress=False, **options
         ... )
         >>> result.history["frames"].tolist(), result.budget["aggregate_steps"]
         ([0.0, 16.0, 32.0], 64)
@@ -364,15 +331,7 @@ def _aggregate(
 ) -> list[TensorDict]:
     """The roll-in iterations: collect with the mixture, label, aggregate, refit (in place)."""
     betas = settings.betas
-    env.set_seed(settings.seed)
-    collector = Collector(
-        env,
-        mixture,
-        frames_per_batch=settings.frames_per_batch,
-        total_frames=settings.iterations * settings.frames_per_batch,
-        exploration_type=ExplorationType.RANDOM,
-        auto_register_policy_transforms=False,
-    )
+    collector = settings.collector(env, mixture)
     mixture.beta = betas[0]
     carry = torch.zeros(env.batch_size, device=env.device)
     history, frames = [], 0

@@ -25,14 +25,11 @@ References:
 from __future__ import annotations
 
 import dataclasses
-import math
 from collections.abc import Callable, Mapping
 
 import torch
 from tensordict import TensorDict, TensorDictBase
-from torchrl.collectors import Collector
 from torchrl.envs import EnvBase
-from torchrl.envs.utils import ExplorationType
 from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 from tqdm.auto import tqdm
@@ -40,6 +37,7 @@ from tqdm.auto import tqdm
 from cil_torchrl.baselines.common import (
     BaselineResult,
     LearnerView,
+    TrainingBudget,
     completed_episode_returns,
     make_actor,
     make_critic,
@@ -52,7 +50,7 @@ RewardHook = Callable[[TensorDictBase], Mapping[str, torch.Tensor]]
 
 
 @dataclasses.dataclass(frozen=True)
-class PPOConfig:
+class PPOConfig(TrainingBudget):
     """The budget and hyper-parameters of a PPO run (all recorded in the result).
 
     Args:
@@ -90,16 +88,7 @@ class PPOConfig:
     seed: int = 0
 
     def __post_init__(self) -> None:
-        for name in ("frames", "frames_per_batch", "ppo_epochs", "minibatch", "hidden"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
-        if self.frames < self.frames_per_batch:
-            raise ValueError(
-                f"frames ({self.frames}) must be >= frames_per_batch ({self.frames_per_batch})"
-            )
-        if isinstance(self.seed, bool) or not isinstance(self.seed, int):
-            raise ValueError(f"seed must be an integer, got {self.seed!r}")
+        self._check_budget(("frames", "frames_per_batch", "ppo_epochs", "minibatch", "hidden"))
         checks = {
             "lr": self.lr > 0,
             "gamma": 0 < self.gamma <= 1,
@@ -111,20 +100,6 @@ class PPOConfig:
         for name, ok in checks.items():  # `not ok` also catches NaN
             if not ok:
                 raise ValueError(f"{name} is out of range: {getattr(self, name)!r}")
-
-    @classmethod
-    def from_options(cls, options: Mapping[str, object]) -> PPOConfig:
-        """Builds the config from keyword options, naming any option that is not a field."""
-        fields = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(options) - fields)
-        if unknown:
-            raise ValueError(f"unknown training options {unknown}; choose from {sorted(fields)}")
-        return cls(**options)
-
-    @property
-    def iterations(self) -> int:
-        """Number of collector batches (the last one may overshoot ``frames``)."""
-        return math.ceil(self.frames / self.frames_per_batch)
 
 
 def run_ppo(
@@ -171,15 +146,7 @@ def run_ppo(
     loss_module.set_keys(terminated="done")
     optimizer = torch.optim.Adam(loss_module.parameters(), lr=config.lr)
     order = torch.Generator().manual_seed(config.seed)
-    env.set_seed(config.seed)
-    collector = Collector(
-        env,
-        actor,
-        frames_per_batch=config.frames_per_batch,
-        total_frames=config.iterations * config.frames_per_batch,
-        exploration_type=ExplorationType.RANDOM,
-        auto_register_policy_transforms=False,
-    )
+    collector = config.collector(env, actor)
     carry = torch.zeros(env.batch_size, device=env.device)
     history, frames = [], 0
     label = progress if isinstance(progress, str) else "ppo"

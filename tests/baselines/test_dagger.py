@@ -90,7 +90,7 @@ def test_config_defaults_are_the_bc_methods_and_bad_values_are_refused():
         ({"beta_decay": float("nan")}, "beta_decay"),
         ({"patience": 0}, "patience"),
         ({"hidden": ()}, "hidden"),
-        ({"ppo_epochs": 2}, "unknown DAgger options"),
+        ({"ppo_epochs": 2}, "unknown training options"),
     ]:
         with pytest.raises(ValueError, match=match):
             DAggerConfig.from_options(options)
