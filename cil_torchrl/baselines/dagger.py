@@ -143,6 +143,7 @@ class BetaMixture(TensorDictModuleBase):
         actor: the learner, writing ``"action"``.
         generator: the coins' random stream.
         beta: the expert's share (set :attr:`beta` between collections).
+        action_key: where the learner writes its action (the view's ``keys.action``).
 
     Examples:
         >>> import torch
@@ -165,12 +166,18 @@ class BetaMixture(TensorDictModuleBase):
     """
 
     def __init__(
-        self, actor: TensorDictModuleBase, generator: torch.Generator, beta: float = 0.0
+        self,
+        actor: TensorDictModuleBase,
+        generator: torch.Generator,
+        beta: float = 0.0,
+        *,
+        action_key: str = "action",
     ) -> None:
         super().__init__()
         self.actor = actor
         self.generator = generator
         self.beta = beta
+        self.action_key = action_key
         self.in_keys = [*actor.in_keys, EXPERT_ACTION_KEY]
         self.out_keys = list(actor.out_keys)
 
@@ -178,10 +185,11 @@ class BetaMixture(TensorDictModuleBase):
         tensordict = self.actor(tensordict)
         if self.beta <= 0:
             return tensordict
-        learner = tensordict.get("action")
+        learner = tensordict.get(self.action_key)
         coin = torch.rand(tensordict.batch_size, generator=self.generator) < self.beta
         coin = coin.to(learner.device).reshape(*coin.shape, *[1] * (learner.ndim - coin.ndim))
-        tensordict.set("action", torch.where(coin, tensordict.get(EXPERT_ACTION_KEY), learner))
+        expert = tensordict.get(EXPERT_ACTION_KEY)
+        tensordict.set(self.action_key, torch.where(coin, expert, learner))
         return tensordict
 
 
@@ -288,7 +296,8 @@ def train_dagger(
         )
         fit = fit_bc(actor, data, seed=settings.seed, **fit_options)
         history = [_record(0, 1.0, data, fit, math.nan, math.nan)]  # β_1 = 1
-        mixture = BetaMixture(actor, torch.Generator().manual_seed(settings.seed + 1))
+        coins = torch.Generator().manual_seed(settings.seed + 1)
+        mixture = BetaMixture(actor, coins, action_key=view.keys.action)
         history += _aggregate(
             env, view, actor, mixture, data, settings, fit_options, progress, name
         )
@@ -344,7 +353,7 @@ def _aggregate(
                 frames += batch.numel()
                 labelled = _labelled(batch, view)
                 agreement = (
-                    (batch.get("action") == batch.get(EXPERT_ACTION_KEY)).float().mean()
+                    (batch.get(view.keys.action) == batch.get(EXPERT_ACTION_KEY)).float().mean()
                     if view.discrete
                     else math.nan
                 )

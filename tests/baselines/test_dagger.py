@@ -217,3 +217,20 @@ def test_dagger_runs_through_the_experiment_command_and_records_its_budget(tmp_p
         assert budget["aggregate_steps"] == budget["expert_steps"] + 1000 == 16 + 1000
         assert results[name]["view"] == name.split("-")[0]
         assert results[name]["n_seeds"] == 1
+
+
+def test_beta_one_rolls_in_the_expert_alone_and_beta_decays():
+    """With ``beta_decay = 1`` every roll-in step is the expert's (agreement 1); with 0.5 the
+    expert's share of the first roll-in is about 0.5 plus the learner's own agreement."""
+    env = make_view(ProxyToyEnv, "naive")
+    steps = expert_steps(env, 16)
+    options = dict(frames=512, frames_per_batch=256, epochs=2, **SMALL)
+    expert = train_dagger(make_view(ProxyToyEnv, "naive"), steps, beta_decay=1.0, **options)
+    assert expert.history["beta"].tolist() == [1.0, 1.0, 1.0]
+    assert expert.history["agreement"][1:].tolist() == [1.0, 1.0]
+    learner = train_dagger(make_view(ProxyToyEnv, "naive"), steps, beta_decay=0.0, **options)
+    mixed = train_dagger(make_view(ProxyToyEnv, "naive"), steps, beta_decay=0.5, **options)
+    assert mixed.history["beta"].tolist() == [1.0, 0.5, 0.25]
+    own, share = float(learner.history["agreement"][1]), float(mixed.history["agreement"][1])
+    assert own < 0.9  # two epochs: the learner still errs, so the expert's share shows
+    assert share == pytest.approx(0.5 + 0.5 * own, abs=0.1)
