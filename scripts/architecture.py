@@ -50,7 +50,7 @@ ROLES = {
     "policies": "imitators (BC, sequence BC, conditional GAN), their losses and fitting",
     "bounds": "partial identification without a π-backdoor set: tabular estimates, natural and "
     "Γ-sensitivity bounds, the worst-case DP, the robust imitator and its certificate",
-    "baselines": "TorchRL GAIL / PPO in a learner's view",
+    "baselines": "TorchRL GAIL / PPO / DAgger in a learner's view",
     "evaluation": "metrics, plots, loggers, the results schema and reports, pooling runs over "
     "disjoint seeds, the certificate",
     "pipeline": "identify -> collect -> train -> evaluate -> report; runs, sweeps on Ray",

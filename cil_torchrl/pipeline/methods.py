@@ -258,12 +258,21 @@ def _train_gan(context: TrainContext, steps, settings: TrainSettings, seed) -> T
     return TrainedPolicy(actor, fit.history, {"epochs": fit.epochs, "best_epoch": fit.best_epoch})
 
 
+#: the :class:`TrainSettings` a BC-fitting baseline takes (``BaselineMethod.bc_settings``)
+_BC_SETTINGS = ("epochs", "batch_size", "lr", "patience", "hidden", "shared", "distribution")
+
+
 def _baseline_trainer(baseline) -> Trainer:
     """Adapts a :class:`~cil_torchrl.baselines.BaselineMethod` (on-policy, in the view env)."""
 
     def train(context: TrainContext, steps, settings: TrainSettings, seed) -> TrainedPolicy:
         env = context.make_env()
-        options = {"seed": seed, **settings.baseline}
+        options: dict[str, Any] = {"seed": seed}
+        if baseline.bc_settings:  # DAgger fits BC: the same settings as the BC methods
+            options.update(
+                {name: getattr(settings, name) for name in _BC_SETTINGS},
+            )
+        options.update(settings.baseline)
         result = baseline.fit(
             env,
             steps if baseline.uses_expert else None,
