@@ -32,6 +32,7 @@ LAYERS = (
     "baselines",
     "evaluation",
     "pipeline",
+    "benchmark",
     "interop",
     "cli",
 )
@@ -57,6 +58,7 @@ ROLES = {
     "evaluation": "metrics, plots, loggers, the results schema and reports, pooling runs over "
     "disjoint seeds, the certificate",
     "pipeline": "identify -> collect -> train -> evaluate -> report; runs, sweeps on Ray",
+    "benchmark": "frozen, versioned tasks and suites; the leaderboard",
     "interop": "gymnasium views, CausalGym's PCH interface, Minari datasets",
     "cli": "one module per cil-torchrl subcommand",
 }

@@ -11,7 +11,7 @@ __all__ = ["main", "build_parser"]
 
 #: subcommand modules under ``cil_torchrl.cli``; each defines ``add_parser(subparsers)``
 #: which registers its parser with ``set_defaults(func=...)``.
-_COMMANDS = ("identify", "envs", "experiment", "certify", "sweep", "collect", "bench")
+_COMMANDS = ("identify", "envs", "experiment", "certify", "sweep", "benchmark", "collect", "bench")
 
 
 def build_parser() -> argparse.ArgumentParser:

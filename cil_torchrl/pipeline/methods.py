@@ -19,6 +19,7 @@ from torchrl.envs import EnvBase
 from cil_torchrl.policies import (
     DISTRIBUTIONS,
     IMITATORS,
+    UniformRandomPolicy,
     fit_bc,
     fit_gan,
     fit_sequence_bc,
@@ -251,6 +252,11 @@ def _train_gan(context: TrainContext, steps, settings: TrainSettings, seed) -> T
     return TrainedPolicy(actor, fit.history, {"epochs": fit.epochs, "best_epoch": fit.best_epoch})
 
 
+def _train_random(context: TrainContext, steps, settings: TrainSettings, seed) -> TrainedPolicy:
+    """No training: the uniformly random policy (the normalised score's floor)."""
+    return TrainedPolicy(UniformRandomPolicy(context.action), {}, {"epochs": 0})
+
+
 def _baseline_trainer(baseline) -> Trainer:
     """Adapts a :class:`~cil_torchrl.baselines.BaselineMethod` (on-policy, in the view env)."""
 
@@ -294,6 +300,12 @@ def _registry() -> dict[str, Method]:
             "causal-gan", "causal", _train_gan, "conditional GAN for P(x | z) (paper §3.1)", True
         ),
         Method("naive-gan", "naive", _train_gan, "conditional GAN on every observed node", True),
+        Method(
+            "random",
+            "naive",  # it reads nothing: the view only decides which env it is evaluated in
+            _train_random,
+            "uniformly random actions, the floor of the benchmark's normalised score",
+        ),
         *(
             Method(b.name, b.view, _baseline_trainer(b), b.description)
             for b in BASELINE_METHODS.values()

@@ -26,7 +26,7 @@ import json
 import os
 import secrets
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -37,7 +37,7 @@ from cil_torchrl.evaluation.report import load_results, to_jsonable
 from cil_torchrl.pipeline.experiment import ExperimentConfig, run_experiment, run_folder
 from cil_torchrl.pipeline.runs import RunConflictError, atomic_write_text
 
-__all__ = ["AXES", "RAY_HINT", "SWEEP_CLAIM", "SweepCell", "SweepGrid", "run_sweep"]
+__all__ = ["AXES", "RAY_HINT", "SWEEP_CLAIM", "SweepCell", "SweepGrid", "run_cells", "run_sweep"]
 
 #: the grid's axes (plural: the file keys and command-line options ``--envs`` ...)
 AXES = ("envs", "presets", "strengths", "fogs", "horizons")
@@ -300,6 +300,9 @@ def run_sweep(
 ) -> dict[str, Any]:
     """Runs every cell of ``grid`` as a Ray task; writes the merged outputs under ``out``.
 
+    The engine is :func:`run_cells`, with the grid recorded and the sweep's own outputs
+    (:func:`~cil_torchrl.evaluation.sweep_report.write_sweep_outputs`).
+
     Args:
         grid: the cells.
         out: the sweep folder (``cells/``, ``cache/``, ``sweep.json``, ``summary.md``, plots).
@@ -322,13 +325,63 @@ def run_sweep(
     """
     from cil_torchrl.evaluation.sweep_report import write_sweep_outputs
 
+    return run_cells(
+        grid.cells(out),
+        out,
+        describe={"grid": grid.to_dict()},
+        write_outputs=write_sweep_outputs,
+        address=address,
+        cpus_per_cell=cpus_per_cell,
+        max_concurrent=max_concurrent,
+        threads=threads,
+        force=force,
+        progress=progress,
+    )
+
+
+def run_cells(
+    cells: Sequence[SweepCell],
+    out: str | os.PathLike,
+    *,
+    describe: Mapping[str, Any],
+    write_outputs: Callable[[Path, Mapping[str, Any]], Any],
+    address: str | None = None,
+    cpus_per_cell: float = 1,
+    max_concurrent: int | None = None,
+    threads: int = 1,
+    force: bool = False,
+    progress: bool = True,
+    unit: str = "cell",
+) -> dict[str, Any]:
+    """Runs experiment cells as Ray tasks, resumably; the engine of sweeps and benchmarks.
+
+    A cell whose folder is already complete for its configuration is skipped (its results read
+    back); the others run at most ``max_concurrent`` at a time, and one cell's failure is
+    reported while the others go on. The record ``{"sweep_id", **describe, "engine", "cells"}``
+    is handed to ``write_outputs(out, record)`` however the run ends (also after Ctrl-C).
+
+    Args:
+        cells: the experiments, each with its own folder (``cell.config.out``).
+        out: the run's folder, claimed for it (``cache/`` holds the shared expert data).
+        describe: what the record says the cells are (a sweep's grid, a benchmark's tasks).
+        write_outputs: writes the run's merged outputs from the record.
+        address, cpus_per_cell, max_concurrent, threads, force, progress: see
+            :func:`run_sweep`.
+        unit: what the progress bar counts.
+
+    Returns:
+        The record.
+
+    Raises:
+        ImportError: Ray is not installed (the message says how to install it).
+        KeyboardInterrupt: after cancelling the running cells and writing the record so far.
+    """
     ray = _import_ray()
     if max_concurrent is not None and max_concurrent < 1:
         raise ValueError(f"max_concurrent must be >= 1, got {max_concurrent}")
     if cpus_per_cell <= 0:
         raise ValueError(f"cpus_per_cell must be > 0, got {cpus_per_cell}")
     out = Path(out)
-    cells = grid.cells(out)
     sweep_id = _claim(out)
     records: dict[str, dict[str, Any]] = {}
     pending = []
@@ -366,14 +419,14 @@ def run_sweep(
     task = ray.remote(num_cpus=cpus_per_cell, max_retries=0)(_run_cell)
     limit = max_concurrent or max(1, int(engine["cluster_cpus"] // cpus_per_cell))
     cache_dir = str(out / "cache")
-    group = sweep_id if grid.options.get("logger", "wandb") == "wandb" else None
+    group = sweep_id if any(cell.config.logger == "wandb" for cell in cells) else None
     queue = list(pending)
     running: dict[Any, SweepCell] = {}
     bar = tqdm(
         total=len(cells),
         initial=len(cells) - len(pending),
-        desc="sweep cells",
-        unit="cell",
+        desc=f"{unit}s",
+        unit=unit,
         disable=not progress,
     )
     try:
@@ -404,11 +457,11 @@ def run_sweep(
         bar.close()
         record = {
             "sweep_id": sweep_id,
-            "grid": grid.to_dict(),
+            **describe,
             "engine": engine,
             "cells": [records[cell.name] for cell in cells],
         }
-        write_sweep_outputs(out, record)
+        write_outputs(out, record)
         if started_here:
             ray.shutdown()
     return record

@@ -26,6 +26,7 @@ from cil_torchrl.policies.gan import (
 )
 from cil_torchrl.policies.losses import BehaviourCloningLoss, ConditionalGANLoss
 from cil_torchrl.policies.networks import ImitatorNetwork
+from cil_torchrl.policies.random import UniformRandomPolicy
 from cil_torchrl.policies.sequence import (
     IMITATORS,
     SEQUENCE_CELLS,
@@ -60,4 +61,5 @@ __all__ = [
     "fit_bc",
     "fit_gan",
     "fit_sequence_bc",
+    "UniformRandomPolicy",
 ]

@@ -1,0 +1,407 @@
+"""The leaderboard: one typed row per task, its markdown and its figure.
+
+Each row holds, over the task's training seeds:
+
+* every method's mean return and its **normalised score**, as Atari and D4RL report it,
+  ``100 · (R − R_random) / (R_expert − R_random)``, computed per seed (each seed's method,
+  expert and random policy run on the same evaluation seeds) and then averaged with a 95 %
+  Student-t interval, so 0 is the random policy and 100 the expert;
+* the paired causal − naive gap with its interval and seed count, and the bias certificate's
+  oracle gap (the gap of perfectly fitted imitators, computed before any training);
+* two checks, reported as measured and never tuned: an ``s = 1`` task's trained gap agrees in
+  sign with its oracle gap (where both are significant), and an ``s = 0`` control's gap
+  interval contains 0.
+
+:func:`build_leaderboard` makes the rows from each task's ``results.json``;
+:func:`render_markdown` and :func:`render_compact` write the tables (the README's is the compact
+one), :func:`plot_leaderboard` the figure.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any, TypedDict
+
+from cil_torchrl.benchmark.tasks import Task
+from cil_torchrl.evaluation import mean_ci95
+
+__all__ = [
+    "LEADERBOARD_VERSION",
+    "Interval",
+    "MethodScore",
+    "Row",
+    "Leaderboard",
+    "normalised_scores",
+    "build_row",
+    "build_leaderboard",
+    "validate_leaderboard",
+    "render_markdown",
+    "render_compact",
+    "plot_leaderboard",
+]
+
+#: the layout version of ``leaderboard.json``
+LEADERBOARD_VERSION = 1
+
+
+class Interval(TypedDict):
+    """A mean over training seeds, its 95 % interval (``None`` bounds: one seed) and ``n``."""
+
+    mean: float
+    ci95: list[float | None]
+    n: int
+
+
+class MethodScore(TypedDict):
+    """One method on one task: its return and normalised score."""
+
+    method: str
+    view: str
+    label: str
+    mean_return: Interval
+    score: Interval | None
+
+
+class Row(TypedDict):
+    """One task of the leaderboard."""
+
+    task: str
+    spec_hash: str
+    env: str
+    strength: float
+    control_of: str | None
+    route: str
+    seeds: int
+    expert: Interval
+    random: Interval | None
+    methods: list[MethodScore]
+    gap: Interval
+    oracle_gap: Interval | None
+    winner: str
+    check: str
+
+
+class Leaderboard(TypedDict):
+    """``leaderboard.json``."""
+
+    version: int
+    rows: list[Row]
+
+
+def normalised_scores(
+    returns: Sequence[float], random: Sequence[float], expert: Sequence[float]
+) -> list[float]:
+    """Per-seed ``100 · (R − R_random) / (R_expert − R_random)``.
+
+    Raises:
+        ValueError: for lists of different lengths, or a seed where the expert does not beat
+            the random policy (the score is then undefined).
+
+    Examples:
+        >>> normalised_scores([5.0, 8.0], random=[0.0, 2.0], expert=[10.0, 8.0])
+        [50.0, 100.0]
+    """
+    if not len(returns) == len(random) == len(expert):
+        raise ValueError(
+            f"one return per seed each: {len(returns)}, {len(random)} and {len(expert)}"
+        )
+    scores = []
+    for r, lo, hi in zip(returns, random, expert, strict=True):
+        if not hi > lo:
+            raise ValueError(f"the expert ({hi}) does not beat the random policy ({lo})")
+        scores.append(100.0 * (r - lo) / (hi - lo))
+    return scores
+
+
+def _interval(values: Sequence[float]) -> Interval:
+    ci = mean_ci95(list(values))
+    return {"mean": float(ci["mean"]), "ci95": list(ci["ci95"]), "n": len(values)}
+
+
+def _from_results(entry: Mapping[str, Any]) -> Interval:
+    """A results.json interval (``{"mean", "ci95", "n"}`` or a method's ``mean_return``)."""
+    mean = entry["mean"] if "mean" in entry else entry["mean_return"]
+    n = entry.get("n", entry.get("n_seeds", len(entry.get("per_seed", ()))))
+    return {"mean": float(mean), "ci95": list(entry["ci95"]), "n": int(n)}
+
+
+def _excludes_zero(interval: Interval | None) -> bool | None:
+    if interval is None or None in interval["ci95"]:
+        return None
+    lo, hi = interval["ci95"]
+    return lo > 0 or hi < 0
+
+
+def _check(task: Task, gap: Interval, oracle: Interval | None) -> str:
+    """The row's check in words (an ``s = 0`` control, or an ``s = 1`` task's sign)."""
+    significant = _excludes_zero(gap)
+    if task.strength == 0:
+        if significant is None:
+            return "control: interval not estimable"
+        return "control: gap contains 0" if not significant else "control: GAP EXCLUDES 0"
+    if oracle is None:
+        return "no certificate for this env"
+    if not significant:
+        return "trained gap not significant"
+    if not _excludes_zero(oracle):
+        return "oracle gap not significant"
+    agree = (gap["mean"] > 0) == (oracle["mean"] > 0)
+    return "sign agrees with the oracle gap" if agree else "SIGN DISAGREES with the oracle gap"
+
+
+def build_row(task: Task, results: Mapping[str, Any]) -> Row:
+    """The leaderboard row of ``task`` from its ``results.json``.
+
+    Every method entry of the results (``causal``, ``naive`` and the others by name) becomes a
+    :class:`MethodScore`; the random policy is the normaliser (scores are ``None`` without it,
+    as on the surrogate route).
+
+    Raises:
+        ValueError: results of another task (their config does not match the task's spec).
+    """
+    if results.get("seeds") is not None and list(results["seeds"]) != list(task.seeds):
+        raise ValueError(f"these results ran seeds {results['seeds']}, {task.id} runs {task.seeds}")
+    expert = results["expert"]["per_seed"]
+    methods = {
+        key: entry
+        for key, entry in results.items()
+        if isinstance(entry, Mapping) and "mean_return" in entry and key != "expert"
+    }
+    random = next((e for e in methods.values() if e.get("method") == "random"), None)
+    random_seeds = random["per_seed"] if random is not None else None
+    scores: list[MethodScore] = []
+    for key, entry in methods.items():
+        name = entry.get("method", key)
+        if name == "random":
+            continue
+        score = None
+        if random_seeds is not None:
+            score = _interval(normalised_scores(entry["per_seed"], random_seeds, expert))
+        scores.append(
+            {
+                "method": name,
+                "view": entry.get("view", key),
+                "label": entry.get("label", ""),
+                "mean_return": _from_results(entry),
+                "score": score,
+            }
+        )
+    gap = _from_results(results["gap"])
+    certificate = results.get("certificate") or {}
+    oracle = certificate.get("oracle_gap")
+    oracle_gap = None
+    if oracle is not None:
+        oracle_gap = {
+            "mean": float(oracle["mean"]),
+            "ci95": list(oracle["ci95"]),
+            "n": int(oracle.get("n", len(task.seeds))),
+        }
+    best = max(scores, key=lambda s: s["mean_return"]["mean"])
+    return {
+        "task": task.id,
+        "spec_hash": task.spec_hash(),
+        "env": task.env,
+        "strength": task.strength,
+        "control_of": task.control_of,
+        "route": task.route,
+        "seeds": len(task.seeds),
+        "expert": _interval(expert),
+        "random": _interval(random_seeds) if random_seeds is not None else None,
+        "methods": scores,
+        "gap": gap,
+        "oracle_gap": oracle_gap,
+        "winner": best["method"],
+        "check": _check(task, gap, oracle_gap),
+    }
+
+
+def build_leaderboard(rows: Sequence[Row]) -> Leaderboard:
+    """The validated leaderboard of ``rows`` (in the order given)."""
+    board: Leaderboard = {"version": LEADERBOARD_VERSION, "rows": list(rows)}
+    validate_leaderboard(board)
+    return board
+
+
+def validate_leaderboard(board: Any) -> Leaderboard:
+    """Checks ``board`` against :class:`Leaderboard` (pydantic's ``TypeAdapter`` over the
+    TypedDicts above: the one definition of the layout) and that task ids are unique.
+
+    Raises:
+        ValueError: naming the first entry that does not fit.
+    """
+    import pydantic
+
+    try:
+        pydantic.TypeAdapter(Leaderboard).validate_python(board, strict=False)
+    except pydantic.ValidationError as err:
+        raise ValueError(f"not a leaderboard: {err}") from None
+    ids = [row["task"] for row in board["rows"]]
+    if len(set(ids)) != len(ids):
+        raise ValueError(f"a task appears twice on the leaderboard: {ids}")
+    return board
+
+
+def _fmt(interval: Interval | None, digits: int = 1) -> str:
+    if interval is None:
+        return "—"
+    mean, (lo, hi) = interval["mean"], interval["ci95"]
+    if lo is None or hi is None:
+        return f"{mean:.{digits}f}"
+    return f"{mean:.{digits}f} [{lo:.{digits}f}, {hi:.{digits}f}]"
+
+
+def _digits(row: Row) -> int:
+    scale = abs(row["expert"]["mean"]) or 1.0
+    return max(1, min(4, 2 - math.floor(math.log10(scale)))) if scale < 10 else 1
+
+
+def _score(row: Row, method: str) -> str:
+    entry = next((m for m in row["methods"] if m["method"] == method), None)
+    if entry is None:
+        return "—"
+    if entry["score"] is None:
+        return _fmt(entry["mean_return"], _digits(row))
+    return f"{entry['score']['mean']:.1f}"
+
+
+def _methods(board: Leaderboard) -> list[str]:
+    names: list[str] = []
+    for row in board["rows"]:
+        for entry in row["methods"]:
+            if entry["method"] not in names:
+                names.append(entry["method"])
+    return names
+
+
+def render_markdown(board: Leaderboard, command: str = "cil-torchrl benchmark run") -> str:
+    """The full leaderboard: every task, every method's normalised score, the gaps, the check.
+
+    Scores are ``100 · (R − R_random) / (R_expert − R_random)`` (mean over seeds); where a
+    route has no random policy (MNIST) the method's mean return is shown instead.
+    """
+    methods = _methods(board)
+    head = ["task", "s", "seeds", "expert return", *methods, "causal − naive gap", "oracle gap"]
+    lines = [
+        "| " + " | ".join(head) + " | check |",
+        "|" + "---|" * (len(head) + 1),
+    ]
+    for row in board["rows"]:
+        digits = _digits(row)
+        cells = [
+            f"`{row['task']}`",
+            f"{row['strength']:g}",
+            str(row["seeds"]),
+            _fmt(row["expert"], digits),
+            *(_score(row, m) for m in methods),
+            _fmt(row["gap"], digits),
+            _fmt(row["oracle_gap"], digits),
+            row["check"],
+        ]
+        lines.append("| " + " | ".join(cells) + " |")
+    notes = [
+        "",
+        "Scores: `100 · (R − R_random) / (R_expert − R_random)`, mean over training seeds "
+        "(0 = uniformly random actions, 100 = the expert); returns where no random policy runs. "
+        "Gaps: paired causal − naive returns with 95 % intervals over seeds; the oracle gap is "
+        "the bias certificate's (perfectly fitted imitators).",
+        f"Re-run a row: `{command} --tasks TASK_ID`.",
+    ]
+    return "\n".join([*lines, *notes]) + "\n"
+
+
+def render_compact(board: Leaderboard) -> str:
+    """The README's table: the ``s = 1`` rows only, with the causal and naive scores, the gap
+    and the winner (at most one row per task; the controls are on the full leaderboard)."""
+    lines = [
+        "| task | causal | naive | causal − naive gap | oracle gap | best |",
+        "|---|---|---|---|---|---|",
+    ]
+    for row in board["rows"]:
+        if row["strength"] == 0:
+            continue
+        causal = next((m for m in row["methods"] if m["view"] == "causal"), None)
+        naive = next((m for m in row["methods"] if m["view"] == "naive"), None)
+        digits = _digits(row)
+        lines.append(
+            "| "
+            + " | ".join(
+                [
+                    f"`{row['task']}`",
+                    _score(row, causal["method"]) if causal else "—",
+                    _score(row, naive["method"]) if naive else "—",
+                    _fmt(row["gap"], digits),
+                    _fmt(row["oracle_gap"], digits),
+                    row["winner"],
+                ]
+            )
+            + " |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def plot_leaderboard(board: Leaderboard, path: str | Path) -> Path:
+    """One figure: normalised score per task with intervals, methods side by side; the gap
+    panel marks the certificate's oracle gap, in score units (``100 · gap / (R_expert −
+    R_random)``)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from cil_torchrl.evaluation import method_color
+
+    rows = [row for row in board["rows"] if row["random"] is not None]
+    methods = _methods({"version": LEADERBOARD_VERSION, "rows": rows})
+    fig, (left, right) = plt.subplots(
+        1, 2, figsize=(12, 0.45 * max(len(rows), 4) + 1.5), sharey=True, width_ratios=(3, 2)
+    )
+    width = 0.8 / max(len(methods), 1)
+    for j, method in enumerate(methods):
+        ys, xs, errs = [], [], []
+        for i, row in enumerate(rows):
+            entry = next((m for m in row["methods"] if m["method"] == method), None)
+            if entry is None or entry["score"] is None:
+                continue
+            lo, hi = entry["score"]["ci95"]
+            mean = entry["score"]["mean"]
+            ys.append(i + (j - (len(methods) - 1) / 2) * width)
+            xs.append(mean)
+            errs.append([mean - lo if lo is not None else 0, hi - mean if hi is not None else 0])
+        if xs:
+            err = list(zip(*errs, strict=True))
+            left.errorbar(xs, ys, xerr=err, fmt="o", label=method, color=method_color(method))
+    for x, style in ((0, ":"), (100, "--")):
+        left.axvline(x, color="grey", linestyle=style, linewidth=1)
+    left.set_xlabel("normalised score (0 = random, 100 = expert)")
+    left.set_yticks(range(len(rows)), [row["task"] for row in rows])
+    left.invert_yaxis()
+    left.legend(loc="lower left", fontsize="small")
+    for i, row in enumerate(rows):
+        span = row["expert"]["mean"] - row["random"]["mean"]
+        for interval, marker, label in (
+            (row["gap"], "o", "trained"),
+            (row["oracle_gap"], "x", "oracle"),
+        ):
+            if interval is None or span <= 0:
+                continue
+            mean = 100 * interval["mean"] / span
+            lo, hi = (100 * b / span if b is not None else mean for b in interval["ci95"])
+            offset = -0.15 if label == "trained" else 0.15
+            right.errorbar(
+                [mean],
+                [i + offset],
+                xerr=[[mean - lo], [hi - mean]],
+                fmt=marker,
+                color="black" if label == "trained" else "tab:red",
+                label=label if i == 0 else None,
+            )
+    right.axvline(0, color="grey", linewidth=1)
+    right.set_xlabel("causal − naive gap (score points); × = certificate's oracle gap")
+    right.legend(loc="lower right", fontsize="small")
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
