@@ -3,9 +3,10 @@
 Each row holds, over the task's training seeds:
 
 * every method's mean return and its **normalised score**, as Atari and D4RL report it,
-  ``100 · (R − R_random) / (R_expert − R_random)``, computed per seed (each seed's method,
-  expert and random policy run on the same evaluation seeds) and then averaged with a 95 %
-  Student-t interval, so 0 is the random policy and 100 the expert;
+  ``100 · (R − R_random) / (R_expert − R_random)``, with the task's mean random and expert
+  returns as references (measured on the same evaluation seeds as every method) and each seed's
+  return normalised, then averaged with a 95 % Student-t interval: 0 is the random policy and
+  100 the expert (no score where the expert does not beat random);
 * the paired causal − naive gap with its interval and seed count, and the bias certificate's
   oracle gap (the gap of perfectly fitted imitators, computed before any training);
 * two checks, reported as measured and never tuned: an ``s = 1`` task's trained gap agrees in
@@ -22,7 +23,10 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any, TypedDict
+from typing import Any
+
+# pydantic validates only typing_extensions' TypedDict on Python < 3.12
+from typing_extensions import TypedDict
 
 from cil_torchrl.benchmark.tasks import Task
 from cil_torchrl.evaluation import mean_ci95
@@ -90,29 +94,23 @@ class Leaderboard(TypedDict):
     rows: list[Row]
 
 
-def normalised_scores(
-    returns: Sequence[float], random: Sequence[float], expert: Sequence[float]
-) -> list[float]:
-    """Per-seed ``100 · (R − R_random) / (R_expert − R_random)``.
+def normalised_scores(returns: Sequence[float], random: float, expert: float) -> list[float]:
+    """``100 · (R − R_random) / (R_expert − R_random)`` of each seed's return ``R``.
+
+    As in D4RL, the references are the task's mean random and expert returns (over its seeds,
+    on its evaluation seeds), constants of the task; the interval of the scores is then the
+    method's own variation over seeds.
 
     Raises:
-        ValueError: for lists of different lengths, or a seed where the expert does not beat
-            the random policy (the score is then undefined).
+        ValueError: where the expert does not beat the random policy (no score is defined).
 
     Examples:
-        >>> normalised_scores([5.0, 8.0], random=[0.0, 2.0], expert=[10.0, 8.0])
-        [50.0, 100.0]
+        >>> normalised_scores([5.0, 8.0], random=0.0, expert=10.0)
+        [50.0, 80.0]
     """
-    if not len(returns) == len(random) == len(expert):
-        raise ValueError(
-            f"one return per seed each: {len(returns)}, {len(random)} and {len(expert)}"
-        )
-    scores = []
-    for r, lo, hi in zip(returns, random, expert, strict=True):
-        if not hi > lo:
-            raise ValueError(f"the expert ({hi}) does not beat the random policy ({lo})")
-        scores.append(100.0 * (r - lo) / (hi - lo))
-    return scores
+    if not expert > random:
+        raise ValueError(f"the expert ({expert}) does not beat the random policy ({random})")
+    return [100.0 * (r - random) / (expert - random) for r in returns]
 
 
 def _interval(values: Sequence[float]) -> Interval:
@@ -171,14 +169,17 @@ def build_row(task: Task, results: Mapping[str, Any]) -> Row:
     }
     random = next((e for e in methods.values() if e.get("method") == "random"), None)
     random_seeds = random["per_seed"] if random is not None else None
+    expert_mean = sum(expert) / len(expert)
+    random_mean = sum(random_seeds) / len(random_seeds) if random_seeds is not None else None
+    scorable = random_mean is not None and expert_mean > random_mean
     scores: list[MethodScore] = []
     for key, entry in methods.items():
         name = entry.get("method", key)
         if name == "random":
             continue
         score = None
-        if random_seeds is not None:
-            score = _interval(normalised_scores(entry["per_seed"], random_seeds, expert))
+        if scorable:
+            score = _interval(normalised_scores(entry["per_seed"], random_mean, expert_mean))
         scores.append(
             {
                 "method": name,
@@ -213,7 +214,10 @@ def build_row(task: Task, results: Mapping[str, Any]) -> Row:
         "gap": gap,
         "oracle_gap": oracle_gap,
         "winner": best["method"],
-        "check": _check(task, gap, oracle_gap),
+        "check": _check(task, gap, oracle_gap)
+        + (
+            "" if scorable or random_mean is None else "; the expert does not beat random: no score"
+        ),
     }
 
 

@@ -191,7 +191,7 @@ class Task:
             options["backend"] = self.backend
         return ExperimentConfig(
             env=self.env,
-            horizon=self.horizon,
+            horizon=self.horizon if self.horizon > 1 else None,  # one-decision envs take none
             episodes=self.episodes,
             eval_episodes=self.eval_episodes,
             seeds=self.seeds,

@@ -305,6 +305,9 @@ def _registry() -> dict[str, Method]:
             "naive",  # it reads nothing: the view only decides which env it is evaluated in
             _train_random,
             "uniformly random actions, the floor of the benchmark's normalised score",
+            # it fits nothing, so the BC network settings of a run apply to it trivially
+            imitators=IMITATORS,
+            distributions=DISTRIBUTIONS,
         ),
         *(
             Method(b.name, b.view, _baseline_trainer(b), b.description)

@@ -1,0 +1,109 @@
+"""Leaderboard rows, scores and rendering, on results of known numbers."""
+
+from __future__ import annotations
+
+import pytest
+
+from cil_torchrl.benchmark import get_task
+from cil_torchrl.benchmark.leaderboard import (
+    build_leaderboard,
+    build_row,
+    normalised_scores,
+    render_compact,
+    render_markdown,
+    validate_leaderboard,
+)
+
+
+def _method(per_seed, method, view):
+    mean = sum(per_seed) / len(per_seed)
+    return {
+        "mean_return": mean,
+        "ci95": [mean - 1, mean + 1],
+        "n_seeds": len(per_seed),
+        "per_seed": per_seed,
+        "method": method,
+        "view": view,
+    }
+
+
+def _results(task, causal, naive, oracle=(5.0, [1.0, 9.0])):
+    gaps = [c - n for c, n in zip(causal, naive, strict=True)]
+    mean = sum(gaps) / len(gaps)
+    return {
+        "seeds": list(task.seeds),
+        "expert": {"mean_return": 100.0, "ci95": [99, 101], "per_seed": [100.0] * 5},
+        "causal": _method(causal, "causal-bc", "causal"),
+        "naive": _method(naive, "naive-bc", "naive"),
+        "random": _method([0.0, 0.0, 0.0, 0.0, 0.0], "random", "naive"),
+        "gap": {"mean": mean, "ci95": [mean - 2, mean + 2], "n": 5, "per_seed": gaps},
+        "certificate": {"oracle_gap": {"mean": oracle[0], "ci95": oracle[1]}},
+    }
+
+
+def test_the_score_is_zero_for_random_and_100_for_the_expert():
+    assert normalised_scores([0.0, 10.0, 5.0], random=0.0, expert=10.0) == [0.0, 100.0, 50.0]
+    with pytest.raises(ValueError, match="does not beat the random policy"):
+        normalised_scores([1.0], random=2.0, expert=2.0)
+
+
+def test_a_row_scores_each_seed_against_the_tasks_expert_and_random_returns():
+    task = get_task("highway/confounded-h20-v1")
+    row = build_row(task, _results(task, [90.0, 92, 94, 96, 98], [80.0, 80, 80, 80, 80]))
+    scores = {m["method"]: m["score"]["mean"] for m in row["methods"]}
+    assert scores == {"causal-bc": pytest.approx(94.0), "naive-bc": pytest.approx(80.0)}
+    assert row["winner"] == "causal-bc" and row["spec_hash"] == task.spec_hash()
+    assert row["gap"]["mean"] == pytest.approx(14.0) and row["seeds"] == 5
+    assert row["check"] == "sign agrees with the oracle gap"
+    assert row["random"]["mean"] == 0.0
+
+
+def test_checks_are_reported_as_measured():
+    task = get_task("highway/confounded-h20-v1")
+    disagrees = build_row(task, _results(task, [80.0] * 5, [90.0] * 5))
+    assert disagrees["check"] == "SIGN DISAGREES with the oracle gap"
+    control = get_task("highway/confounded-h20-s0-v1")
+    flat = build_row(control, _results(control, [80.0] * 5, [80.0] * 5))
+    assert flat["check"] == "control: gap contains 0"
+    biased = build_row(control, _results(control, [90.0] * 5, [80.0] * 5))
+    assert biased["check"] == "control: GAP EXCLUDES 0"
+
+
+def test_rendering_is_a_function_of_the_json_and_the_compact_table_skips_controls():
+    task, control = get_task("highway/confounded-h20-v1"), get_task("highway/confounded-h20-s0-v1")
+    board = build_leaderboard(
+        [
+            build_row(task, _results(task, [90.0, 92, 94, 96, 98], [80.0] * 5)),
+            build_row(control, _results(control, [80.0] * 5, [80.0] * 5)),
+        ]
+    )
+    assert render_markdown(board) == render_markdown(validate_leaderboard(dict(board)))
+    compact = render_compact(board)
+    assert compact.count("\n") == 3 and "`highway/confounded-h20-v1` | 94.0 | 80.0 |" in compact
+    full = render_markdown(board)
+    assert "`highway/confounded-h20-s0-v1`" in full and "--tasks TASK_ID" in full
+
+
+def test_a_malformed_board_or_a_repeated_task_is_refused():
+    with pytest.raises(ValueError, match="not a leaderboard"):
+        validate_leaderboard({"version": 1, "rows": [{"task": 3}]})
+    task = get_task("highway/confounded-h20-v1")
+    row = build_row(task, _results(task, [90.0] * 5, [80.0] * 5))
+    with pytest.raises(ValueError, match="appears twice"):
+        build_leaderboard([row, row])
+
+
+def test_results_of_other_seeds_are_refused():
+    task = get_task("highway/confounded-h20-v1")
+    results = {**_results(task, [90.0] * 5, [80.0] * 5), "seeds": [5, 6, 7, 8, 9]}
+    with pytest.raises(ValueError, match="ran seeds"):
+        build_row(task, results)
+
+
+def test_no_score_where_the_expert_does_not_beat_random():
+    task = get_task("highway/confounded-h20-v1")
+    results = _results(task, [90.0] * 5, [80.0] * 5)
+    results["random"] = _method([120.0] * 5, "random", "naive")
+    row = build_row(task, results)
+    assert all(m["score"] is None for m in row["methods"])
+    assert row["check"].endswith("the expert does not beat random: no score")

@@ -1,0 +1,97 @@
+"""``benchmark run`` / ``report`` end to end on two tiny tasks, on a local Ray cluster."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import pytest
+
+from cil_torchrl.benchmark import Protocol, Task
+from cil_torchrl.benchmark.run import report_folder, run_benchmark
+from cil_torchrl.pipeline.runs import RunConflictError
+
+SEEDS = (0, 1, 2, 3, 4)
+TINY = dict(episodes=8, eval_episodes=8, seeds=SEEDS, protocol=Protocol(epochs=1), num_envs=8)
+HIGHWAY = Task(
+    id="highway/tiny-h3-v1",
+    env="highway",
+    description="",
+    strength=1.0,
+    preset="confounded",
+    horizon=3,
+    backend="torch",
+    env_kwargs={"brake_light": "exogenous"},
+    methods=("causal-bc", "naive-bc", "random"),
+    **TINY,
+)
+RACETRACK = Task(
+    id="racetrack/tiny-h3-v1",
+    env="racetrack",
+    description="",
+    strength=0.0,
+    preset="confounded",
+    horizon=3,
+    methods=("causal-bc", "naive-bc", "random"),
+    **TINY,
+)
+
+
+@pytest.fixture(scope="module")
+def ray_cluster():
+    ray = pytest.importorskip("ray")
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, configure_logging=False)
+    yield ray
+    ray.shutdown()
+
+
+@pytest.mark.slow  # Ray's start and two tiny tasks, three times
+def test_run_resumes_to_the_same_leaderboard_and_refuses_other_settings(tmp_path, ray_cluster):
+    out = tmp_path / "bench"
+    record = run_benchmark([HIGHWAY, RACETRACK], out, progress=False)
+    assert [c["status"] for c in record["cells"]] == ["done", "done"]
+    board = json.loads((out / "leaderboard.json").read_text())
+    assert [row["task"] for row in board["rows"]] == [HIGHWAY.id, RACETRACK.id]
+    assert board["rows"][0]["spec_hash"] == HIGHWAY.spec_hash()
+    assert {m["method"] for m in board["rows"][0]["methods"]} == {"causal-bc", "naive-bc"}
+    assert board["rows"][0]["random"] is not None and board["rows"][0]["seeds"] == 5
+    assert (out / "leaderboard.png").stat().st_size > 5_000
+    markdown = (out / "leaderboard.md").read_text()
+
+    # an interrupted task: its results.json never landed; the same command completes only it
+    (out / "tasks" / RACETRACK.folder_name() / "results.json").unlink()
+    stamp = (out / "tasks" / HIGHWAY.folder_name() / "results.json").stat().st_mtime_ns
+    again = run_benchmark([HIGHWAY, RACETRACK], out, progress=False)
+    assert [c["status"] for c in again["cells"]] == ["skipped", "done"]
+    assert (out / "tasks" / HIGHWAY.folder_name() / "results.json").stat().st_mtime_ns == stamp
+    assert json.loads((out / "leaderboard.json").read_text()) == board
+    assert (out / "leaderboard.md").read_text() == markdown
+
+    # another spec under the same id: refused without force, never silently overwritten
+    changed = dataclasses.replace(HIGHWAY, episodes=9)
+    refused = run_benchmark([changed], out, progress=False)
+    assert refused["cells"][0]["status"] == "failed"
+    assert "force" in refused["cells"][0]["error"]
+    forced = run_benchmark([changed], out, force=True, progress=False)
+    assert forced["cells"][0]["status"] == "done"
+
+
+def test_a_folder_the_benchmark_did_not_write_is_refused(tmp_path):
+    pytest.importorskip("ray")
+    (tmp_path / "thesis.tex").write_text("mine")
+    with pytest.raises(RunConflictError, match="not empty"):
+        run_benchmark([HIGHWAY], tmp_path, progress=False)
+    assert (tmp_path / "thesis.tex").read_text() == "mine"
+
+
+def test_bad_methods_are_refused_before_anything_is_written(tmp_path):
+    with pytest.raises(ValueError, match="unknown method 'causal-bcc'"):
+        run_benchmark([HIGHWAY], tmp_path / "b", methods=["causal-bcc", "naive-bc"])
+    with pytest.raises(ValueError, match="named twice"):
+        run_benchmark([HIGHWAY], tmp_path / "b", methods=["causal-bc", "causal-bc"])
+    assert not (tmp_path / "b").exists()
+
+
+def test_report_needs_a_benchmark_folder(tmp_path):
+    with pytest.raises(ValueError, match="holds no benchmark.json"):
+        report_folder(tmp_path)
