@@ -35,6 +35,7 @@ LAYERS = (
     "baselines",
     "evaluation",
     "pipeline",
+    "benchmark",
     "interop",
     "cli",
 )
@@ -54,6 +55,7 @@ ROLES = {
     "evaluation": "metrics, plots, loggers, the results schema and reports, pooling runs over "
     "disjoint seeds, the certificate",
     "pipeline": "identify -> collect -> train -> evaluate -> report; runs, sweeps on Ray",
+    "benchmark": "frozen, versioned tasks and suites; the leaderboard",
     "interop": "gymnasium views, CausalGym's PCH interface, Minari datasets",
     "cli": "one module per cil-torchrl subcommand",
 }

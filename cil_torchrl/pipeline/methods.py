@@ -20,6 +20,7 @@ from torchrl.envs import EnvBase
 from cil_torchrl.policies import (
     DISTRIBUTIONS,
     IMITATORS,
+    UniformRandomPolicy,
     fit_bc,
     fit_gan,
     fit_sequence_bc,
@@ -258,6 +259,11 @@ def _train_gan(context: TrainContext, steps, settings: TrainSettings, seed) -> T
     return TrainedPolicy(actor, fit.history, {"epochs": fit.epochs, "best_epoch": fit.best_epoch})
 
 
+def _train_random(context: TrainContext, steps, settings: TrainSettings, seed) -> TrainedPolicy:
+    """No training: the uniformly random policy (the normalised score's floor)."""
+    return TrainedPolicy(UniformRandomPolicy(context.action), {}, {"epochs": 0})
+
+
 #: the :class:`TrainSettings` a BC-fitting baseline takes (``BaselineMethod.bc_settings``)
 _BC_SETTINGS = ("epochs", "batch_size", "lr", "patience", "hidden", "shared", "distribution")
 
@@ -317,6 +323,15 @@ def _registry() -> dict[str, Method]:
             train_robust,
             "the tabular policy with the best worst case over what the data allow, with its "
             "certificate (docs/bounds.md)",
+        ),
+        Method(
+            "random",
+            "naive",  # it reads nothing: the view only decides which env it is evaluated in
+            _train_random,
+            "uniformly random actions, the floor of the benchmark's normalised score",
+            # it fits nothing, so the BC network settings of a run apply to it trivially
+            imitators=IMITATORS,
+            distributions=DISTRIBUTIONS,
         ),
         *(
             Method(b.name, b.view, _baseline_trainer(b), b.description)
