@@ -8,7 +8,10 @@
 * :func:`mobil_gain` — the MOBIL incentive and safety criteria of ``IDMVehicle.mobil``;
 * :func:`steering_control` — ``ControlledVehicle.steering_control``: lateral position
   → lateral speed → heading → heading rate → steering angle, proportional gains;
-* :func:`bicycle_step` — ``Vehicle.step``: the kinematic bicycle model, Euler-integrated.
+* :func:`bicycle_step` — ``Vehicle.step``: the kinematic bicycle model, Euler-integrated;
+* :func:`advance` — a physics tick's elementwise tail (steering, ``clip_actions``, the bicycle
+  step, pending impacts, the lane-change timer, the closest lane): one pure function of
+  ``[N, V]`` tensors, so that ``torch.compile`` can fuse it into one loop.
 
 All functions are elementwise over arbitrary batch shapes; none allocates state.
 """
@@ -29,6 +32,7 @@ __all__ = [
     "mobil_gain",
     "steering_control",
     "bicycle_step",
+    "advance",
 ]
 
 #: highway-env's ``utils.not_zero`` threshold.
@@ -239,3 +243,83 @@ def bicycle_step(
     heading = heading + speed * torch.sin(beta) / (length / 2) * dt
     speed = speed + acceleration * dt
     return x, y, heading, speed
+
+
+def advance(
+    p: DriverParams,
+    x: torch.Tensor,
+    y: torch.Tensor,
+    heading: torch.Tensor,
+    speed: torch.Tensor,
+    acceleration: torch.Tensor,
+    target_lane: torch.Tensor,
+    crashed: torch.Tensor,
+    impact_x: torch.Tensor,
+    impact_y: torch.Tensor,
+    impact_pending: torch.Tensor,
+    timer: torch.Tensor,
+    *,
+    dt: float,
+    length: float,
+    lane_width: float,
+    lanes: int,
+) -> tuple[torch.Tensor, ...]:
+    """A physics tick's elementwise tail, from the commands to the moved vehicles.
+
+    :func:`steering_control` towards the centre of ``target_lane``,
+    ``Vehicle.clip_actions`` (a crashed vehicle steers 0; the speed stays within
+    ``±max_speed``), :func:`bicycle_step`, then the pending impacts (added to the position,
+    the vehicle marked crashed), the lane-change timer advanced by ``dt`` and the lane with
+    the nearest centre (ties to the lower index, like ``argmin``).
+
+    Args:
+        p: driver constants.
+        x, y, heading, speed: float32 vehicle states.
+        acceleration: the longitudinal command (already ``-v`` for crashed vehicles).
+        target_lane: int64 target lane index.
+        crashed, impact_pending: bool; impact_x, impact_y: the pending impact (0 elsewhere).
+        timer: float64 lane-change timer.
+        dt, length: tick (s) and vehicle length (m).
+        lane_width, lanes: the road.
+
+    Returns:
+        The new ``(x, y, heading, speed, crashed, timer, lane)``.
+
+    Examples:
+        >>> import torch
+        >>> z, f = torch.zeros(1), torch.zeros(1, dtype=torch.bool)
+        >>> lane = torch.zeros(1, dtype=torch.int64)
+        >>> out = advance(
+        ...     DriverParams(),
+        ...     z,
+        ...     z,
+        ...     z,
+        ...     torch.full((1,), 10.0),
+        ...     z,
+        ...     lane,
+        ...     f,
+        ...     z,
+        ...     z,
+        ...     f,
+        ...     z.double(),
+        ...     dt=0.1,
+        ...     length=5.0,
+        ...     lane_width=4.0,
+        ...     lanes=3,
+        ... )
+        >>> float(out[0]), out[4].item(), float(out[5]), int(out[6])
+        (1.0, False, 0.1, 0)
+    """
+    lateral = y - target_lane.to(y.dtype) * lane_width
+    steering = steering_control(p, lateral, heading, speed, length)
+    steering = steering.masked_fill(crashed, 0.0)
+    acceleration = torch.where(
+        speed > p.max_speed, torch.minimum(acceleration, p.max_speed - speed), acceleration
+    )
+    acceleration = torch.where(
+        speed < -p.max_speed, torch.maximum(acceleration, -p.max_speed - speed), acceleration
+    )
+    x, y, heading, speed = bicycle_step(x, y, heading, speed, steering, acceleration, dt, length)
+    y = y + impact_y  # impacts are 0 but where pending
+    lane = torch.ceil(y / lane_width - 0.5).clamp(0, lanes - 1).to(torch.int64)
+    return x + impact_x, y, heading, speed, crashed | impact_pending, timer + dt, lane

@@ -47,6 +47,7 @@ Deviations from highway-env, all deliberate:
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import NamedTuple
 
@@ -56,12 +57,11 @@ from tensordict import TensorDict
 
 from cil_torchrl.envs.backends._torch_idm import (
     DriverParams,
-    bicycle_step,
+    advance,
     desired_gap,
     idm_free_acceleration,
     idm_interaction,
     mobil_gain,
-    steering_control,
 )
 from cil_torchrl.envs.backends._torch_rng import counter_uniform, seed_key
 from cil_torchrl.envs.backends._torch_road import MAX_VEHICLES, LaneIndex, collisions, compact, take
@@ -80,6 +80,12 @@ _SCREEN_W, _SCREEN_H, _SCALING, _CENTERING = 600, 150, 5.5, (0.3, 0.5)
 _GRASS, _ROAD, _LINE = (100, 100, 100), (150, 150, 150), (255, 255, 255)
 _EGO, _OTHER, _CRASHED = (50, 200, 0), (100, 200, 255), (255, 100, 100)
 _STRIPE_LENGTH, _STRIPE_SPACING = 3.0, 5.0
+
+
+@functools.cache
+def _compiled_advance():
+    """:func:`._torch_idm.advance` compiled once per process (one graph per ``[N, V]``)."""
+    return torch.compile(advance, dynamic=False, fullgraph=True)
 
 
 class _Kinematics(NamedTuple):
@@ -110,6 +116,10 @@ class TorchTrafficBackend(TrafficBackend):
         recycle_ahead: distance ahead of the ego beyond which a vehicle re-enters behind the
             rearmost vehicle (m); ``None``: the expected length of the spawned traffic plus
             ``recycle_behind``.
+        fused: run each tick's elementwise tail (:func:`._torch_idm.advance`) as one
+            kernel compiled by ``torch.compile`` (inductor) instead of eager operations. The first
+            step of a new ``N`` in a process compiles it (cached on disk for later processes);
+            episodes agree with the eager path to float32 rounding (``docs/torch_backend.md``).
 
     The state tensors (``[N, V]``, ``V = vehicles_count + 1``, ego in column 0) are public
     attributes: ``x``, ``y``, ``speed``, ``heading``, ``lane``, ``target_lane``,
@@ -137,6 +147,7 @@ class TorchTrafficBackend(TrafficBackend):
         driver: DriverParams | None = None,
         recycle_behind: float = 200.0,
         recycle_ahead: float | None = None,
+        fused: bool = False,
     ) -> None:
         super().__init__(batch_size, config, device)
         if config.vehicles_count + 1 > MAX_VEHICLES:
@@ -158,6 +169,7 @@ class TorchTrafficBackend(TrafficBackend):
         if recycle_behind <= 0:
             raise ValueError(f"recycle_behind must be positive, got {recycle_behind}")
         self.driver = driver or DriverParams()
+        self._advance = _compiled_advance() if fused else advance
         self.dt = 1.0 / config.simulation_frequency
         self.ticks_per_step = config.simulation_frequency // config.policy_frequency
         self.n_vehicles = config.vehicles_count + 1
@@ -353,31 +365,26 @@ class TorchTrafficBackend(TrafficBackend):
         table = self._kinematics()
         idm = ~self._is_ego & ~self.crashed
         self._lane_change_policy(table, idm)
-        steering = steering_control(
-            p,
-            self.y - self.target_lane.to(torch.float32) * cfg.lane_width,
-            self.heading,
-            self.speed,
-            cfg.vehicle_length,
+        self.x, self.y, self.heading, self.speed, self.crashed, self.timer, self.lane = (
+            self._advance(
+                p,
+                self.x,
+                self.y,
+                self.heading,
+                self.speed,
+                self._accelerations(table),
+                self.target_lane,
+                self.crashed,
+                self.impact_x,
+                self.impact_y,
+                self.impact_pending,
+                self.timer,
+                dt=self.dt,
+                length=cfg.vehicle_length,
+                lane_width=cfg.lane_width,
+                lanes=cfg.lanes_count,
+            )
         )
-        accel = self._accelerations(table)
-        # ``Vehicle.clip_actions``: a crashed vehicle brakes to a stop without steering.
-        steering = steering.masked_fill(self.crashed, 0.0)
-        accel = torch.where(
-            self.speed > p.max_speed, torch.minimum(accel, p.max_speed - self.speed), accel
-        )
-        accel = torch.where(
-            self.speed < -p.max_speed, torch.maximum(accel, -p.max_speed - self.speed), accel
-        )
-        x, y, heading, speed = bicycle_step(
-            self.x, self.y, self.heading, self.speed, steering, accel, self.dt, cfg.vehicle_length
-        )
-        self.x = x + self.impact_x  # impacts are 0 but where pending
-        self.y = y + self.impact_y
-        self.crashed = self.crashed | self.impact_pending
-        self.heading, self.speed = heading, speed
-        self.timer = self.timer + self.dt
-        self.lane = self._closest_lane(self.y)
         self._index_road()
         hit, will, impact_x, impact_y = collisions(
             self._road,
@@ -634,14 +641,6 @@ class TorchTrafficBackend(TrafficBackend):
         span = float(self.config.target_speeds[-1] - self.config.target_speeds[0])
         index = torch.round((speed - ts[0]) / span * (ts.numel() - 1))
         return index.clamp(0, ts.numel() - 1).to(torch.int64)
-
-    def _closest_lane(self, y: torch.Tensor) -> torch.Tensor:
-        """The lane with the nearest centre (ties to the lower index, like ``argmin``)."""
-        return (
-            torch.ceil(y / self.config.lane_width - 0.5)
-            .clamp(0, self.config.lanes_count - 1)
-            .to(torch.int64)
-        )
 
     def _index_road(self) -> None:
         """Re-sorts the vehicles and rebuilds the lane index after positions changed."""
