@@ -83,9 +83,9 @@ _STRIPE_LENGTH, _STRIPE_SPACING = 3.0, 5.0
 
 
 @functools.cache
-def _compiled_advance():
-    """:func:`._torch_idm.advance` compiled once per process (one graph per ``[N, V]``)."""
-    return torch.compile(advance, dynamic=False, fullgraph=True)
+def _compiled(function):
+    """``function`` compiled once per process by inductor (one graph per input shape)."""
+    return torch.compile(function, dynamic=False, fullgraph=True)
 
 
 class _Kinematics(NamedTuple):
@@ -116,8 +116,9 @@ class TorchTrafficBackend(TrafficBackend):
         recycle_ahead: distance ahead of the ego beyond which a vehicle re-enters behind the
             rearmost vehicle (m); ``None``: the expected length of the spawned traffic plus
             ``recycle_behind``.
-        fused: run each tick's elementwise tail (:func:`._torch_idm.advance`) as one
-            kernel compiled by ``torch.compile`` (inductor) instead of eager operations. The first
+        fused: run a tick's two whole-batch elementwise chains (:func:`._torch_idm.advance`
+            and the IDM free-road term) as kernels compiled by ``torch.compile`` (inductor)
+            instead of eager operations. The first
             step of a new ``N`` in a process compiles it (cached on disk for later processes);
             episodes agree with the eager path to float32 rounding (``docs/torch_backend.md``).
 
@@ -169,7 +170,12 @@ class TorchTrafficBackend(TrafficBackend):
         if recycle_behind <= 0:
             raise ValueError(f"recycle_behind must be positive, got {recycle_behind}")
         self.driver = driver or DriverParams()
-        self._advance = _compiled_advance() if fused else advance
+        # the two whole-batch elementwise chains of a tick; the rest gathers data-dependent sets
+        self._advance, self._free_acceleration = (
+            (_compiled(advance), _compiled(idm_free_acceleration))
+            if fused
+            else (advance, idm_free_acceleration)
+        )
         self.dt = 1.0 / config.simulation_frequency
         self.ticks_per_step = config.simulation_frequency // config.policy_frequency
         self.n_vehicles = config.vehicles_count + 1
@@ -511,7 +517,7 @@ class TorchTrafficBackend(TrafficBackend):
         ``-v`` for crashed vehicles."""
         p, v, road = self.driver, self.n_vehicles, self._road
         me = _Kinematics.of(table.view(len(_Kinematics._fields), self.batch_size, v + 1)[..., :v])
-        free = idm_free_acceleration(
+        free = self._free_acceleration(
             p, self.speed, self.target_speed, self.delta, self.config.speed_limit
         )
         braking = self._braking(
