@@ -22,6 +22,8 @@ __all__ = [
     "RESULTS",
     "REPO",
     "make_parser",
+    "add_device_argument",
+    "device_of",
     "setup",
     "headline",
     "write_json",
@@ -58,6 +60,28 @@ def make_parser(description: str, experiment: str) -> argparse.ArgumentParser:
     )
     parser.add_argument("--progress", action="store_true", help="progress bars")
     return parser
+
+
+def add_device_argument(parser: argparse.ArgumentParser, what: str) -> None:
+    """``--device`` (default ``cpu``): the torch device ``what`` runs on."""
+    parser.add_argument("--device", default="cpu", help=f"torch device of {what}")
+
+
+def device_of(parser: argparse.ArgumentParser, name: str, *, cpu_only: str | None = None):
+    """The ``torch.device`` named by ``--device``, refused through ``parser.error`` before any
+    work when it does not parse, is a CUDA device without CUDA, or is not the CPU where
+    ``cpu_only`` (the reason) says the benchmark cannot leave it."""
+    import torch
+
+    try:
+        device = torch.device(name)
+    except RuntimeError as error:
+        parser.error(f"--device {name!r}: {error}")
+    if cpu_only is not None and device.type != "cpu":
+        parser.error(f"--device {name}: {cpu_only}; only 'cpu' is accepted")
+    if device.type == "cuda" and not torch.cuda.is_available():
+        parser.error(f"--device {name}: CUDA is not available on this machine")
+    return device
 
 
 def setup(threads: int) -> None:

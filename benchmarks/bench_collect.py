@@ -27,7 +27,7 @@ import time
 from functools import partial
 from pathlib import Path
 
-from _common import RESULTS, setup, write_json, write_run_record
+from _common import RESULTS, add_device_argument, device_of, setup, write_json, write_run_record
 
 
 def main() -> None:
@@ -43,7 +43,14 @@ def main() -> None:
     parser.add_argument(
         "--out", type=Path, default=RESULTS / "collect_workers", help="output folder"
     )
+    add_device_argument(parser, "the collected tensors")
     args = parser.parse_args()
+    device_of(
+        parser,
+        args.device,
+        cpu_only="the highway-env backend simulates in Python on the CPU, in forked workers "
+        "(CUDA does not survive a fork)",
+    )
     setup(1)
     import torch
 

@@ -30,6 +30,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import torch
+from _common import add_device_argument, device_of
 
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 
@@ -208,27 +209,40 @@ def highway_rows(vehicles: int, frames: int, repeats: int) -> list[dict]:
 
 
 def torch_rows(
-    vehicles: int, sizes: list[int], threads: list[int], frames: int, repeats: int
+    vehicles: int,
+    sizes: list[int],
+    threads: list[int],
+    frames: int,
+    repeats: int,
+    device: torch.device | str = "cpu",
 ) -> list[dict]:
     """``HighwayEnv`` on the torch backend (each ``N`` in ``sizes``, each torch thread count in
     ``threads``) next to ``HighwayEnv`` on the highway-env backend, expert rollouts, interleaved
     round by round (best round kept, as in :func:`highway_rows`).
 
     ``frames`` is the highway-env row's frame count; a torch run of ``N`` simulations steps
-    ``max(3, min(40, 8192 // N))`` times (several resets of crashed simulations included)."""
+    ``max(3, min(40, 8192 // N))`` times (several resets of crashed simulations included).
+    The torch rows' simulations live on ``device`` (named in the row unless it is the CPU)."""
     from cil_torchrl.envs import HighwayEnv
     from cil_torchrl.envs.backends import TrafficConfig
 
     config = TrafficConfig(vehicles_count=vehicles)
+    device = torch.device(device)
     tag = f"vehicles={vehicles}"
+    torch_tag = tag + ("" if device.type == "cpu" else f", device={device}")
     baseline = f"HighwayEnv highway-env N=1 ({tag}, torch comparison)"
     envs = {baseline: (HighwayEnv(horizon=100, traffic_config=config, seed=0), 1)}
     for n in sizes:
         for t in threads:
             env = HighwayEnv(
-                horizon=100, batch_size=[n], traffic_config=config, backend="torch", seed=0
+                horizon=100,
+                batch_size=[n],
+                traffic_config=config,
+                backend="torch",
+                seed=0,
+                device=device,
             )
-            envs[f"HighwayEnv torch N={n} threads={t} ({tag})"] = (env, t)
+            envs[f"HighwayEnv torch N={n} threads={t} ({torch_tag})"] = (env, t)
     runs = {}
     for name, (env, t) in envs.items():
         torch.set_num_threads(t)
@@ -531,12 +545,19 @@ def main() -> None:
     parser.add_argument("--vehicles", type=int, default=50)
     parser.add_argument("--frames", type=int, default=30)
     parser.add_argument("--repeats", type=int, default=2)
+    add_device_argument(parser, "the --torch rows' simulations (the other rows run on the CPU)")
     args = parser.parse_args()
+    device = device_of(parser, args.device)
+    others = ("highway", "racetrack", "lander", "roads", "mnist")
+    if device.type != "cpu" and any(getattr(args, name) for name in others):
+        parser.error(f"--device {args.device} applies to the --torch rows only")
     rows: list[dict] = []
     if args.highway:
         rows += highway_rows(args.vehicles, args.frames, args.repeats)
     if args.torch:
-        rows += torch_rows(args.vehicles, args.sizes, args.threads, args.frames, args.repeats)
+        rows += torch_rows(
+            args.vehicles, args.sizes, args.threads, args.frames, args.repeats, device
+        )
     if args.racetrack:
         rows += racetrack_rows(max(args.frames, 200), args.repeats)
     if args.lander:

@@ -34,6 +34,7 @@ import time
 from pathlib import Path
 
 import networkx as nx
+from _common import add_device_argument, device_of
 
 from cil_torchrl.envs import HighwayEnv, RacetrackEnv, make_env
 from cil_torchrl.identify import (
@@ -180,7 +181,9 @@ def main() -> None:
         default=RESULTS,
         help=f"the JSON written (default: {RESULTS.relative_to(RESULTS.parents[2])})",
     )
+    add_device_argument(parser, "identification (graphs only: no tensors)")
     args = parser.parse_args()
+    device_of(parser, args.device, cpu_only="identification works on graphs and uses no tensors")
     load_start = os.getloadavg()
     plan = [("highway", t) for t in ([10, 100, 300, 1000] + ([] if args.quick else [3000, 10000]))]
     plan += [("racetrack", t) for t in ([50, 100, 200] + ([] if args.quick else [400]))]

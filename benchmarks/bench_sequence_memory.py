@@ -16,9 +16,12 @@ variables, random values) is fitted for one epoch at each horizon ``T``, by
 Each (imitator, T) runs in a fresh process. After the raw episodes are built the peak resident
 set is reset (``/proc/self/clear_refs``, Linux) and the peak of *view + one epoch of fitting*
 above the resident set at that moment is read from ``VmHWM``: the extra memory offline fitting
-needs, the raw episodes (identical for both) excluded. Writes
+needs, the raw episodes (identical for both) excluded. With ``--device cuda`` the episodes and
+the imitators live on the GPU and the extra peak is the CUDA allocator's
+(``torch.cuda.max_memory_allocated`` above its value before the view). Writes
 ``benchmarks/results/sequence_memory.json`` and prints a table. Run:
-``python benchmarks/bench_sequence_memory.py [--steps 10000] [--horizons 25,50,100,200]``.
+``python benchmarks/bench_sequence_memory.py [--steps 10000] [--horizons 25,50,100,200]
+[--device cpu]``.
 """
 
 from __future__ import annotations
@@ -28,6 +31,8 @@ import json
 import subprocess
 import sys
 from pathlib import Path
+
+from _common import add_device_argument, device_of
 
 from cil_torchrl.policies import IMITATORS
 
@@ -42,7 +47,7 @@ def _status_kb(field: str) -> int:
     raise RuntimeError(f"/proc/self/status has no {field}")
 
 
-def measure(imitator: str, horizon: int, steps: int) -> dict:
+def measure(imitator: str, horizon: int, steps: int, device: str = "cpu") -> dict:
     """One measurement, in this process: the extra peak memory of view + one fitting epoch."""
     import gc
 
@@ -76,15 +81,19 @@ def measure(imitator: str, horizon: int, steps: int) -> dict:
         ] = value
     data["step_count"] = torch.arange(horizon).expand(n, horizon).unsqueeze(-1).clone()
     data[("collector", "mask")] = torch.ones(n, horizon, dtype=torch.bool)
-    episodes = TensorDict(data, [n, horizon])
+    episodes = TensorDict(data, [n, horizon]).to(device)
+    cuda = episodes.device.type == "cuda"
     raw_mb = sum(t.numel() * t.element_size() for t in episodes.values(True, True)) / 2**20
     gc.collect()
     Path("/proc/self/clear_refs").write_text("5")  # reset the peak resident set (VmHWM)
     before = _status_kb("VmRSS")
+    if cuda:
+        torch.cuda.reset_peak_memory_stats(episodes.device)
+        before = torch.cuda.memory_allocated(episodes.device) / 1024
     if imitator == "mlp":
         inputs = learner_steps(view, episodes)
         size = view.observation_size
-        actor = make_bc_actor(size, env.action, horizon, hidden=(128, 128))
+        actor = make_bc_actor(size, env.action, horizon, hidden=(128, 128)).to(device)
         fit_bc(actor, inputs, epochs=1, batch_size=256, val_fraction=0.0, progress=False)
     else:
         step_view = StepSlotTransform.from_view(view)
@@ -92,7 +101,7 @@ def measure(imitator: str, horizon: int, steps: int) -> dict:
         size = step_view.observation_size
         actor = make_sequence_actor(
             size, env.action, horizon, cell=imitator, recurrent_size=128, hidden=(128,)
-        )
+        ).to(device)
         fit_sequence_bc(
             actor,
             inputs,
@@ -101,13 +110,14 @@ def measure(imitator: str, horizon: int, steps: int) -> dict:
             val_fraction=0.0,
             progress=False,
         )
-    peak = _status_kb("VmHWM")
+    peak = torch.cuda.max_memory_allocated(episodes.device) / 1024 if cuda else _status_kb("VmHWM")
     return {
         "imitator": imitator,
         "horizon": horizon,
         "steps": n * horizon,
         "episodes": n,
         "features": size,
+        "device": str(episodes.device),
         "raw_episodes_mb": raw_mb,
         "extra_peak_mb": (peak - before) / 1024,
     }
@@ -118,9 +128,11 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=10_000, help="expert steps at every horizon")
     parser.add_argument("--horizons", default="25,50,100,200", help="comma list of horizons")
     parser.add_argument("--one", nargs=2, metavar=("IMITATOR", "T"), help=argparse.SUPPRESS)
+    add_device_argument(parser, "the episodes and the imitators")
     args = parser.parse_args()
+    device_of(parser, args.device)
     if args.one:
-        print(json.dumps(measure(args.one[0], int(args.one[1]), args.steps)))
+        print(json.dumps(measure(args.one[0], int(args.one[1]), args.steps, args.device)))
         return
     rows = []
     for horizon in (int(h) for h in args.horizons.split(",")):
@@ -130,6 +142,8 @@ def main() -> None:
                 __file__,
                 "--steps",
                 str(args.steps),
+                "--device",
+                args.device,
                 "--one",
                 imitator,
                 str(horizon),

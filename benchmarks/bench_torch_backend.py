@@ -34,6 +34,7 @@ import time
 from pathlib import Path
 
 import torch
+from _common import add_device_argument, device_of
 
 from cil_torchrl.envs.backends import TrafficConfig
 from cil_torchrl.envs.backends.torch_traffic import TorchTrafficBackend
@@ -122,15 +123,13 @@ def main() -> None:
     parser.add_argument(
         "--paths", nargs="+", choices=("eager", "fused"), default=["eager", "fused"]
     )
-    parser.add_argument("--device", default="cpu", help="torch device of the simulations")
+    add_device_argument(parser, "the simulations")
     parser.add_argument(
         "--highway-steps", type=int, default=30, help="highway-env decisions (0: skip it)"
     )
     parser.add_argument("--repeats", type=int, default=3)
     args = parser.parse_args()
-    device = torch.device(args.device)
-    if device.type == "cuda" and not torch.cuda.is_available():
-        parser.error(f"--device {args.device}: CUDA is not available")
+    device = device_of(parser, args.device)
 
     torch.set_num_threads(1)
     baseline = highway_env_steps_per_s(args.highway_steps) if args.highway_steps > 0 else None
