@@ -15,13 +15,14 @@ which the fused path has paid back its extra first-step time.
 
 This is the simulator alone; ``bench_envs.py --torch`` measures whole environments stepping
 the expert. Every torch figure is also reported as a ratio to the highway-env figure of the
-same run (``--highway-steps 0`` skips it). Results go to
-``benchmarks/results/bench_torch_backend.json``.
+same run (``--highway-steps 0`` skips it). Results go to ``--out``
+(``benchmarks/results/bench_torch_backend.json``): each row's ``steps_per_s`` is the eager
+path's, ``paths`` holds every path's figures.
 
 Usage::
 
     python benchmarks/bench_torch_backend.py [--sizes 1 64 1024 4096] [--threads 1 2]
-        [--paths eager fused] [--device cpu]
+        [--paths eager fused] [--device cpu] [--out FILE]
 """
 
 from __future__ import annotations
@@ -128,6 +129,7 @@ def main() -> None:
         "--highway-steps", type=int, default=30, help="highway-env decisions (0: skip it)"
     )
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--out", type=Path, default=RESULTS, help="the JSON written")
     args = parser.parse_args()
     device = device_of(parser, args.device)
 
@@ -140,14 +142,24 @@ def main() -> None:
         torch.set_num_threads(threads)
         for n in args.sizes:
             runs = torch_rates(n, max(2, min(20, 4096 // n)), args.repeats, device, args.paths)
-            row = {"N": n, "torch_threads": threads}
-            for path, run in runs.items():
-                row[path] = {
+            paths = {
+                path: {
                     "steps_per_s": run.best,
                     "steps_per_cpu_s": run.best_cpu,
                     "first_step_s": run.first_step_s,
                     "ratio_vs_highway_env": None if baseline is None else run.best / baseline,
                 }
+                for path, run in runs.items()
+            }
+            reference = paths["eager" if "eager" in paths else args.paths[0]]
+            row = {
+                "N": n,
+                "torch_threads": threads,
+                "path": "eager" if "eager" in paths else args.paths[0],
+                "steps_per_s": reference["steps_per_s"],
+                "ratio_vs_highway_env": reference["ratio_vs_highway_env"],
+                "paths": paths,
+            }
             line = f"torch N={n:5d} threads={threads}: " + "  ".join(
                 f"{path} {run.best:9.1f}/s ({run.best_cpu:9.1f}/cpu-s; first step "
                 f"{run.first_step_s:.1f} s)"
@@ -171,9 +183,9 @@ def main() -> None:
         "machine": f"{platform.machine()}, {os.cpu_count()} CPUs, load average "
         f"{os.getloadavg()[0]:.1f}",
     }
-    RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    RESULTS.write_text(json.dumps(result, indent=2) + "\n")
-    print(f"wrote {RESULTS}")
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(result, indent=2) + "\n")
+    print(f"wrote {args.out}")
 
 
 if __name__ == "__main__":
