@@ -139,7 +139,13 @@ def _adam_on(
     loss_of: Callable[[TensorDictBase], torch.Tensor], parameters, lr: float
 ) -> tuple[_Step, _Evaluate]:
     """One Adam optimiser minimising ``loss_of`` (reported as ``"train"``), which also scores a
-    split."""
+    split.
+
+    Adam keeps torch's default implementation (the for-loop one on the CPU; CUDA picks
+    ``foreach`` itself): ``benchmarks/bench_fit.py`` found ``foreach=True`` bit-identical but
+    not reliably faster on the CPU, and ``fused=True`` 2.4x faster per optimiser step but not
+    bit-identical (1e-7 after two epochs), for ~10 % of an epoch's time.
+    """
     optimiser = torch.optim.Adam(parameters, lr=lr)
 
     def step(batch: TensorDictBase) -> dict[str, torch.Tensor]:
