@@ -23,13 +23,11 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
-
-# pydantic validates only typing_extensions' TypedDict on Python < 3.12
-from typing_extensions import TypedDict
+from typing import Any, TypedDict
 
 from cil_torchrl.benchmark.tasks import Task
 from cil_torchrl.evaluation import mean_ci95
+from cil_torchrl.evaluation.results import check_typed
 
 __all__ = [
     "LEADERBOARD_VERSION",
@@ -229,18 +227,14 @@ def build_leaderboard(rows: Sequence[Row]) -> Leaderboard:
 
 
 def validate_leaderboard(board: Any) -> Leaderboard:
-    """Checks ``board`` against :class:`Leaderboard` (pydantic's ``TypeAdapter`` over the
-    TypedDicts above: the one definition of the layout) and that task ids are unique.
+    """Checks ``board`` against :class:`Leaderboard` (the results schema's own validator,
+    :func:`~cil_torchrl.evaluation.results.check_typed`, over the TypedDicts above: the one
+    definition of the layout) and that task ids are unique.
 
     Raises:
         ValueError: naming the first entry that does not fit.
     """
-    import pydantic
-
-    try:
-        pydantic.TypeAdapter(Leaderboard).validate_python(board, strict=False)
-    except pydantic.ValidationError as err:
-        raise ValueError(f"not a leaderboard: {err}") from None
+    check_typed(board, Leaderboard, "leaderboard")
     ids = [row["task"] for row in board["rows"]]
     if len(set(ids)) != len(ids):
         raise ValueError(f"a task appears twice on the leaderboard: {ids}")

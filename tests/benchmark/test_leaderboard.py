@@ -85,7 +85,7 @@ def test_rendering_is_a_function_of_the_json_and_the_compact_table_skips_control
 
 
 def test_a_malformed_board_or_a_repeated_task_is_refused():
-    with pytest.raises(ValueError, match="not a leaderboard"):
+    with pytest.raises(ValueError, match=r"leaderboard\[.rows.\]\[0\] is missing .spec_hash."):
         validate_leaderboard({"version": 1, "rows": [{"task": 3}]})
     task = get_task("highway/confounded-h20-v1")
     row = build_row(task, _results(task, [90.0] * 5, [80.0] * 5))
