@@ -69,8 +69,10 @@ nav:
       - Gymnasium, SB3, Minari: interop.md
       - Migrating from CausalGym: migrating_from_causalgym.md
       - Sweeps on Ray: sweeps.md
-      - Results: results.md
+      - The benchmark and its leaderboard: benchmark.md
+      - Bounds when nothing is imitable: bounds.md
       - DAgger, interaction vs confounding: dagger.md
+      - Results: results.md
       - Architecture: architecture.md
   - Reference notes:
       - Reference environments: reference-environments.md
@@ -79,8 +81,11 @@ nav:
       - cil_torchrl.identify: api/identify.md
       - cil_torchrl.envs: api/envs.md
       - cil_torchrl.transforms: api/transforms.md
+      - cil_torchrl.data: api/data.md
       - cil_torchrl.policies: api/policies.md
+      - cil_torchrl.bounds: api/bounds.md
       - cil_torchrl.baselines: api/baselines.md
       - cil_torchrl.evaluation: api/evaluation.md
       - cil_torchrl.pipeline: api/pipeline.md
+      - cil_torchrl.benchmark: api/benchmark.md
       - cil_torchrl.interop: api/interop.md
