@@ -61,6 +61,7 @@ nav:
   - Tutorials:
       - Quickstart: tutorials/quickstart.md
       - Bring your own diagram: tutorials/own_diagram.md
+      - Bounds when nothing is imitable: tutorials/bounds.md
   - Guides:
       - Environments: environments.md
       - Identification: identify.md

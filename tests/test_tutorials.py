@@ -15,7 +15,7 @@ TUTORIALS = sorted((Path(__file__).resolve().parents[1] / "docs" / "tutorials").
 
 
 def test_there_are_tutorials():
-    assert {path.stem for path in TUTORIALS} >= {"quickstart", "own_diagram"}
+    assert {path.stem for path in TUTORIALS} >= {"quickstart", "own_diagram", "bounds"}
 
 
 @pytest.mark.parametrize("path", TUTORIALS, ids=lambda path: path.stem)
