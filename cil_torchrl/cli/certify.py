@@ -7,9 +7,9 @@ import json
 from pathlib import Path
 
 from cil_torchrl.cli._common import add_command, add_env_argument, add_num_envs_argument
-from cil_torchrl.cli.experiment import add_env_arguments
+from cil_torchrl.cli.experiment import add_env_arguments, check_out
 
-__all__ = ["add_parser", "run"]
+__all__ = ["CERTIFICATE_FILENAME", "add_parser", "run"]
 
 _EPILOG = """\
 examples:
@@ -21,17 +21,59 @@ Gaps are causal - naive (the sign of the experiment's `gap`), with 95 % interval
 """
 
 
+#: the file ``--out`` receives
+CERTIFICATE_FILENAME = "certificate.json"
+
+
+def _check_target(out: str | None, force: bool) -> Path | None:
+    """``OUT/certificate.json``, refused before any work when it exists (unless ``force``
+    and it is a certificate this command wrote).
+
+    Raises:
+        ValueError: the target exists (without ``force``), or is not this command's.
+    """
+    if out is None:
+        return None
+    target = check_out(out) / CERTIFICATE_FILENAME
+    if not target.exists() and not target.is_symlink():
+        return target
+    try:
+        record = json.loads(target.read_text(encoding="utf-8"))
+        ours = isinstance(record, dict) and {"env", "certificate"} <= set(record)
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        ours = False
+    if not ours or target.is_symlink():
+        raise ValueError(
+            f"{target} exists and is not a certificate cil-torchrl wrote; choose another --out"
+        )
+    if not force:
+        raise ValueError(
+            f"{target} already holds a certificate; choose another --out, or pass --force to "
+            "replace it"
+        )
+    return target
+
+
 def run(args: argparse.Namespace) -> int:
     import torch
 
     from cil_torchrl import envs
     from cil_torchrl.evaluation import certify, to_jsonable
+    from cil_torchrl.evaluation.report import atomic_write_text
     from cil_torchrl.pipeline.experiment import (
         CERTIFICATE_SEED_OFFSET,
         EVAL_SEED_OFFSET,
         ExperimentConfig,
     )
 
+    for flag, value in (
+        ("--num-envs", args.num_envs),
+        ("--episodes", args.episodes),
+        ("--eval-episodes", args.eval_episodes),
+    ):
+        if value < 1:
+            raise ValueError(f"{flag} must be >= 1, got {value}")
+    target = _check_target(args.out, args.force)
     torch.set_num_threads(1)
     env_kwargs = {"fog": args.fog} if args.fog is not None else {}
     if args.brake_light is not None:
@@ -70,13 +112,10 @@ def run(args: argparse.Namespace) -> int:
     for key in ("expert", "oracle_causal", "oracle_naive", "oracle_gap", "first_order"):
         est = record["certificate"][key]
         print(f"{key:<14} {est['mean']:10.2f}  [{est['ci95'][0]:.2f}, {est['ci95'][1]:.2f}]")
-    if args.out is not None:
-        out = Path(args.out)
-        out.mkdir(parents=True, exist_ok=True)
-        (out / "certificate.json").write_text(
-            json.dumps(to_jsonable(record), indent=2) + "\n", encoding="utf-8"
-        )
-        print(f"\ncertificate: {out / 'certificate.json'}")
+    if target is not None:
+        target.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(target, json.dumps(to_jsonable(record), indent=2) + "\n")
+        print(f"\ncertificate: {target}")
     return 0
 
 
@@ -114,4 +153,9 @@ def add_parser(subparsers) -> None:
     add_num_envs_argument(parser)
     add_env_arguments(parser)
     parser.add_argument("--out", default=None, help="also write OUT/certificate.json")
+    parser.add_argument(
+        "--force",
+        action="store_true",
+        help="replace a certificate.json an earlier certify wrote in --out",
+    )
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")

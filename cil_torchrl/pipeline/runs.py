@@ -5,9 +5,12 @@ A *run folder* is the ``--out`` of one experiment. Its life:
 1. :meth:`RunFolder.open` claims the folder for a configuration (identified by
    :func:`config_hash`): an absent or empty folder is claimed, a folder already holding the same
    configuration is resumed (or found complete), a folder holding anything else is refused unless
-   ``force=True``, which clears it first. Only folders that a run wrote (they carry the claim
-   file :data:`CLAIM_FILENAME` or a ``results.json``) are ever cleared: ``force`` never deletes an
-   unrelated folder.
+   ``force=True``, which clears it first. Only a folder whose run marker is valid is ever
+   cleared (:func:`check_run_marker`: a claim file :data:`CLAIM_FILENAME` of this library with
+   its manifest of what the library wrote, and a ``results.json``, if any, that parses as this
+   library's results of that same run), and only the entries of the manifest are deleted:
+   ``force`` never deletes a file the library did not write. A symlink anywhere inside the
+   folder is refused (:func:`refuse_symlinks`): a run never writes through one.
 2. The outputs are written into a staging folder inside it (:meth:`RunFolder.staging`) and
    :meth:`RunFolder.commit` renames them into place, ``results.json`` last: ``results.json`` is
    the marker of a complete run, so a run killed at any point leaves either no ``results.json``
@@ -56,6 +59,9 @@ from cil_torchrl.pipeline.dataset import ExpertDataset
 
 __all__ = [
     "CLAIM_FILENAME",
+    "LIBRARY_FOLDERS",
+    "check_run_marker",
+    "refuse_symlinks",
     "RunState",
     "RunConflictError",
     "RESULTS_VERSION",
@@ -68,6 +74,10 @@ __all__ = [
 #: the file that claims a folder for one configuration (written when a run starts)
 CLAIM_FILENAME = ".cil-run.json"
 _STAGING_PREFIX = ".staging-"
+#: the folders a run creates inside its (then empty) ``--out``: listed in every new manifest
+LIBRARY_FOLDERS = ("cache", "logs", "data", "policies")
+#: the claim file's key listing the top-level entries the library wrote (the manifest)
+_MANIFEST_KEY = "written"
 _HASH_CHARS = 16
 
 #: the version of what a configuration's run computes and writes, part of every config hash:
@@ -158,6 +168,109 @@ def config_hash(
     return hashlib.sha256(text.encode()).hexdigest()[:_HASH_CHARS]
 
 
+def refuse_symlinks(path: str | os.PathLike, what: str = "--out") -> None:
+    """Raises when a symbolic link inside the folder ``path`` leads out of it.
+
+    A run writes into, resumes from and clears its folder: through such a link it would write
+    into (or, with ``force``, unlink) something outside it. Links that stay inside the folder
+    (wandb's own ``logs/wandb/latest-run``) are harmless, and the inside of ``logs/wandb`` is
+    wandb's to lay out (it links its core log to the user's cache); ``path`` itself may be a
+    link.
+
+    Raises:
+        RunConflictError: naming the first such link.
+
+    Examples:
+        >>> import os, tempfile, pathlib
+        >>> folder = pathlib.Path(tempfile.mkdtemp())
+        >>> os.symlink(tempfile.gettempdir(), folder / "cache")
+        >>> refuse_symlinks(folder)
+        Traceback (most recent call last):
+        ...
+        cil_torchrl.pipeline.runs.RunConflictError: --out ... holds a symbolic link, cache ...
+    """
+    root = Path(path)
+    if not root.is_dir():
+        return
+    real = root.resolve()
+    for parent, folders, files in os.walk(root):
+        if Path(parent) == root / "logs":
+            folders[:] = [name for name in folders if name != "wandb"]  # checked, not walked
+            files = [*files, *(["wandb"] if (root / "logs" / "wandb").exists() else [])]
+        for name in sorted([*folders, *files]):
+            entry = Path(parent) / name
+            if entry.is_symlink() and not entry.resolve().is_relative_to(real):
+                raise RunConflictError(
+                    f"{what} {root} holds a symbolic link, {entry.relative_to(root)} -> "
+                    f"{os.readlink(entry)}, that leads out of it; a run never writes through "
+                    f"such links: replace it with a real folder or choose another {what}"
+                )
+
+
+def _manifest_entry(name: Any) -> bool:
+    """Whether ``name`` is a top-level entry name a manifest may list (no path, no parent)."""
+    return isinstance(name, str) and name not in ("", ".", "..") and "/" not in name
+
+
+def check_run_marker(path: str | os.PathLike) -> dict[str, Any]:
+    """The claim of a folder a run of this library wrote, verified; raises otherwise.
+
+    The marker is valid when the claim file :data:`CLAIM_FILENAME` is a JSON object with a
+    ``config_hash`` (16 hex digits) and a manifest (``"written"``: the top-level entries the
+    library wrote there), and ``results.json``, when present, is this library's results
+    (:func:`~cil_torchrl.evaluation.load_results`) of that same ``config_hash``.
+
+    Returns:
+        The claim: ``config_hash``, ``config`` and ``written``.
+
+    Raises:
+        RunConflictError: the reason the folder is no verifiable run of this library.
+
+    Examples:
+        >>> import tempfile, pathlib
+        >>> folder = pathlib.Path(tempfile.mkdtemp())
+        >>> _ = (folder / "results.json").write_text('{"accuracy": 0.9}')
+        >>> check_run_marker(folder)
+        Traceback (most recent call last):
+        ...
+        cil_torchrl.pipeline.runs.RunConflictError: it has no claim file .cil-run.json ...
+    """
+    root = Path(path)
+    claim_path = root / CLAIM_FILENAME
+    if not claim_path.is_file() or claim_path.is_symlink():
+        raise RunConflictError(f"it has no claim file {CLAIM_FILENAME} of a cil-torchrl run")
+    try:
+        claim = json.loads(claim_path.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as err:
+        raise RunConflictError(f"its {CLAIM_FILENAME} is not JSON: {err}") from None
+    digest = claim.get("config_hash") if isinstance(claim, dict) else None
+    if not (
+        isinstance(digest, str)
+        and len(digest) == _HASH_CHARS
+        and all(c in "0123456789abcdef" for c in digest)
+    ):
+        raise RunConflictError(f"its {CLAIM_FILENAME} holds no config hash of a cil-torchrl run")
+    written = claim.get(_MANIFEST_KEY)
+    if not isinstance(written, list) or not all(_manifest_entry(n) for n in written):
+        raise RunConflictError(
+            f"its {CLAIM_FILENAME} lists no files the run wrote (an older cil-torchrl, or "
+            "edited), so cil-torchrl cannot tell its files from yours"
+        )
+    results = root / RESULTS_FILENAME
+    if results.exists():
+        try:
+            finished = load_results(results).get("config_hash")
+        except (ValueError, OSError) as err:
+            raise RunConflictError(
+                f"its {RESULTS_FILENAME} is not a cil-torchrl run's: {err}"
+            ) from None
+        if finished != digest:
+            raise RunConflictError(
+                f"its {RESULTS_FILENAME} is of config hash {finished!r}, its claim of {digest!r}"
+            )
+    return claim
+
+
 class RunFolder:
     """The ``--out`` folder of one run of one configuration.
 
@@ -197,7 +310,7 @@ class RunFolder:
         >>> RunFolder(out, {"lr": 0.01}).open()
         Traceback (most recent call last):
         ...
-        cil_torchrl.pipeline.runs.RunConflictError: ... pass --force to clear it and start over
+        cil_torchrl.pipeline.runs.RunConflictError: ... --force to delete what that run wrote (...
     """
 
     def __init__(
@@ -218,19 +331,22 @@ class RunFolder:
         return self.path / RESULTS_FILENAME
 
     def _claimed_hash(self) -> str | None:
-        """The hash the folder is claimed for (claim file, else a finished results.json), if any."""
+        """The hash the folder is claimed for (its claim file's), if any."""
         claim = self.path / CLAIM_FILENAME
-        for source in (claim, self.results_path):
-            if source.is_file():
-                try:
-                    return json.loads(source.read_text(encoding="utf-8")).get("config_hash")
-                except (json.JSONDecodeError, UnicodeDecodeError, AttributeError):
-                    return None
+        if claim.is_file():
+            try:
+                return json.loads(claim.read_text(encoding="utf-8")).get("config_hash")
+            except (json.JSONDecodeError, UnicodeDecodeError, AttributeError):
+                return None
         return None
 
     def is_run_folder(self) -> bool:
-        """Whether a run wrote this folder (it holds a claim file or a results.json)."""
-        return (self.path / CLAIM_FILENAME).is_file() or self.results_path.is_file()
+        """Whether a run of this library verifiably wrote this folder (:func:`check_run_marker`)."""
+        try:
+            check_run_marker(self.path)
+        except RunConflictError:
+            return False
+        return True
 
     def state(self) -> RunState | None:
         """``"new"`` (absent or empty), ``"resume"`` (this config, unfinished), ``"complete"``
@@ -251,50 +367,80 @@ class RunFolder:
         """Claims the folder for this configuration.
 
         Args:
-            force: clear a run folder of another configuration and start over.
+            force: clear a run folder of another configuration (its manifest's entries only)
+                and start over.
 
         Returns:
             ``"new"``, ``"resume"`` or ``"complete"`` (nothing to do).
 
         Raises:
-            RunConflictError: the folder holds another configuration's run (without ``force``),
-                or files no run wrote (always: ``force`` never deletes an unrelated folder).
+            RunConflictError: the folder holds a symbolic link, another configuration's run
+                (without ``force``), or anything that is no verifiable run of this library
+                (always: ``force`` never deletes files the library did not write).
         """
+        refuse_symlinks(self.path)
         state = self.state()
         if state is None:
             if not self.path.is_dir():
                 raise RunConflictError(f"--out {self.path} exists and is not a folder")
-            if not self.is_run_folder():
+            try:
+                claim = check_run_marker(self.path)
+            except RunConflictError as err:
                 raise RunConflictError(
-                    f"--out {self.path} is not empty and holds no cil-torchrl run; choose a new "
-                    "or empty folder (--force clears only folders a run wrote)"
-                )
+                    f"--out {self.path} is not empty and holds no verifiable cil-torchrl run "
+                    f"({err}); choose a new or empty folder. Nothing was changed, and --force "
+                    "would not change that: it clears only what a run of this library wrote"
+                ) from None
             if not force:
-                old = self._claimed_hash() or "unknown"
+                listed = ", ".join(sorted(claim[_MANIFEST_KEY]))
                 raise RunConflictError(
-                    f"--out {self.path} holds a run of another configuration (config hash {old}, "
-                    f"this one is {self.hash}); pass --force to clear it and start over"
+                    f"--out {self.path} holds a run of another configuration (config hash "
+                    f"{claim['config_hash']}, this one is {self.hash}); choose another --out, or "
+                    f"pass --force to delete what that run wrote ({listed}) and start over "
+                    "(nothing else in the folder is touched)"
                 )
             self.clear()
             state = "new"
         if state != "complete":
             self.path.mkdir(parents=True, exist_ok=True)
-            atomic_write_text(
-                self.path / CLAIM_FILENAME,
-                json.dumps({"config_hash": self.hash, "config": self.config}, indent=2) + "\n",
-            )
+            self._write_claim(LIBRARY_FOLDERS if state == "new" else ())
         return state
 
+    def _written(self) -> list[str]:
+        """The manifest of the folder's current claim (empty when there is none)."""
+        try:
+            return list(check_run_marker(self.path)[_MANIFEST_KEY])
+        except RunConflictError:
+            return []
+
+    def _write_claim(self, written: Sequence[str]) -> None:
+        """(Re)writes the claim file, its manifest the old one's plus ``written``."""
+        names = sorted({*self._written(), CLAIM_FILENAME, *written})
+        claim = {"config_hash": self.hash, "config": self.config, _MANIFEST_KEY: names}
+        atomic_write_text(self.path / CLAIM_FILENAME, json.dumps(claim, indent=2) + "\n")
+
     def clear(self) -> None:
-        """Deletes everything in the folder (refused for a folder no run wrote)."""
-        if not self.is_run_folder():
-            raise RunConflictError(f"refusing to clear {self.path}: no cil-torchrl run wrote it")
+        """Deletes what the folder's run wrote: the entries of its manifest, and nothing else.
+
+        Files the library did not write (not in the manifest) are kept.
+
+        Raises:
+            RunConflictError: the folder's run marker is not valid (:func:`check_run_marker`),
+                or it holds a symbolic link.
+        """
+        refuse_symlinks(self.path)
+        try:
+            written = check_run_marker(self.path)[_MANIFEST_KEY]
+        except RunConflictError as err:
+            raise RunConflictError(f"refusing to clear {self.path}: {err}") from None
         # the completion marker goes first, so a clear cut short never leaves a stale "complete" run
         self.results_path.unlink(missing_ok=True)
-        for entry in sorted(self.path.iterdir(), key=lambda p: p.name == CLAIM_FILENAME):
-            if entry.is_dir() and not entry.is_symlink():
+        staged = [p.name for p in self.path.glob(f"{_STAGING_PREFIX}*") if p.is_dir()]
+        for name in sorted({*written, *staged}, key=lambda n: n == CLAIM_FILENAME):
+            entry = self.path / name
+            if entry.is_dir():
                 shutil.rmtree(entry)
-            else:
+            elif entry.exists():
                 entry.unlink()
 
     @contextlib.contextmanager
@@ -312,7 +458,10 @@ class RunFolder:
         Returns:
             The path of ``results.json``.
         """
-        for file in sorted(p for p in stage.rglob("*") if p.is_file()):
+        files = sorted(p for p in stage.rglob("*") if p.is_file())
+        # listed before they land, so a commit cut short leaves nothing unlisted
+        self._write_claim([*{f.relative_to(stage).parts[0] for f in files}, RESULTS_FILENAME])
+        for file in files:
             target = self.path / file.relative_to(stage)
             target.parent.mkdir(parents=True, exist_ok=True)
             os.replace(file, target)

@@ -142,9 +142,93 @@ def test_folder_states_refusal_and_force(tmp_path):
 def test_force_never_clears_a_folder_no_run_wrote(tmp_path):
     (tmp_path / "notes.txt").write_text("mine")
     for force in (False, True):
-        with pytest.raises(RunConflictError, match="holds no cil-torchrl run"):
+        with pytest.raises(RunConflictError, match="holds no verifiable cil-torchrl run"):
             RunFolder(tmp_path, {"lr": 1}).open(force=force)
     assert (tmp_path / "notes.txt").read_text() == "mine"
+
+
+@pytest.mark.parametrize(
+    "marker",
+    [b"", b"not json", b'{"accuracy": 0.9}', json.dumps(RESULTS).encode()],
+    ids=["empty", "not-json", "foreign-json", "results-without-claim"],
+)
+def test_force_refuses_a_folder_whose_run_marker_is_not_valid(tmp_path, marker):
+    # the probe of issue 27: a results.json the library did not write is no run marker
+    (tmp_path / "sub").mkdir()
+    (tmp_path / "notes.txt").write_text("mine")
+    (tmp_path / "sub" / "thesis.tex").write_text("d")
+    (tmp_path / "results.json").write_bytes(marker)
+    for force in (False, True):
+        with pytest.raises(RunConflictError, match="no verifiable cil-torchrl run") as err:
+            RunFolder(tmp_path, {"lr": 1}).open(force=force)
+        assert "pass --force" not in str(err.value)  # the refusal does not point at the flag
+    assert (tmp_path / "notes.txt").read_text() == "mine"
+    assert (tmp_path / "sub" / "thesis.tex").read_text() == "d"
+    assert (tmp_path / "results.json").read_bytes() == marker
+
+
+def test_force_refuses_a_claim_without_a_manifest(tmp_path):
+    run = RunFolder(tmp_path, {"lr": 1})
+    claim = {"config_hash": run.hash, "config": {"lr": 1}}  # an older library's claim
+    (tmp_path / CLAIM_FILENAME).write_text(json.dumps(claim))
+    (tmp_path / "notes.txt").write_text("mine")
+    with pytest.raises(RunConflictError, match="lists no files the run wrote"):
+        RunFolder(tmp_path, {"lr": 2}).open(force=True)
+    assert (tmp_path / "notes.txt").read_text() == "mine"
+
+
+def test_force_deletes_only_what_the_run_wrote(tmp_path):
+    out = tmp_path / "run"
+    run = RunFolder(out, {"lr": 1})
+    run.open()
+    (out / "cache").mkdir()
+    (out / "cache" / "entry.pt").write_bytes(b"x")
+    with run.staging() as stage:
+        (stage / "returns.png").write_bytes(b"png")
+        run.commit(stage, RESULTS)
+    (out / "notes.txt").write_text("mine")  # the user's, added after the run
+    (out / "sub").mkdir()
+    (out / "sub" / "thesis.tex").write_text("d")
+    claim = json.loads((out / CLAIM_FILENAME).read_text())
+    assert claim["written"] == sorted(
+        [CLAIM_FILENAME, "cache", "data", "logs", "policies", "results.json", "returns.png"]
+    )
+    other = RunFolder(out, {"lr": 2})
+    with pytest.raises(RunConflictError, match=r"--force to delete what that run wrote \(.*cache"):
+        other.open()
+    assert other.open(force=True) == "new"
+    assert sorted(p.name for p in out.iterdir()) == [CLAIM_FILENAME, "notes.txt", "sub"]
+    assert (out / "sub" / "thesis.tex").read_text() == "d"
+
+
+def test_force_refuses_results_of_another_claim(tmp_path):
+    run = RunFolder(tmp_path, {"lr": 1})
+    run.open()
+    with run.staging() as stage:
+        run.commit(stage, RESULTS)
+    results = json.loads((tmp_path / "results.json").read_text())
+    (tmp_path / "results.json").write_text(json.dumps({**results, "config_hash": "0" * 16}))
+    with pytest.raises(RunConflictError, match="config hash '0000000000000000'"):
+        RunFolder(tmp_path, {"lr": 2}).open(force=True)
+    assert (tmp_path / "results.json").exists()
+
+
+@pytest.mark.parametrize("inside", ["cache", "logs", "sub/deeper"])
+def test_a_symlink_inside_the_run_folder_is_refused(tmp_path, inside):
+    out, elsewhere = tmp_path / "run", tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    (elsewhere / "precious.txt").write_text("keep")
+    run = RunFolder(out, {"lr": 1})
+    run.open()
+    link = out / inside
+    link.parent.mkdir(parents=True, exist_ok=True)
+    os.symlink(elsewhere, link)
+    for force in (False, True):
+        with pytest.raises(RunConflictError, match=f"symbolic link, {inside} ->"):
+            RunFolder(out, {"lr": 1}).open(force=force)
+        with pytest.raises(RunConflictError, match="symbolic link"):
+            RunFolder(out, {"lr": 2}).open(force=force)
+    assert link.is_symlink() and (elsewhere / "precious.txt").read_text() == "keep"
 
 
 def test_results_file_has_the_ordinary_mode(tmp_path):
