@@ -173,8 +173,8 @@ def refuse_symlinks(path: str | os.PathLike, what: str = "--out") -> None:
 
     A run writes into, resumes from and clears its folder: through such a link it would write
     into (or, with ``force``, unlink) something outside it. Links that stay inside the folder
-    (wandb's own ``logs/wandb/latest-run``) are harmless, and the inside of ``logs/wandb`` is
-    wandb's to lay out (it links its core log to the user's cache); ``path`` itself may be a
+    (wandb's own ``logs/wandb/latest-run``) are harmless, and the inside of any ``logs/wandb``
+    is wandb's to lay out (it links its core log to the user's cache); ``path`` itself may be a
     link.
 
     Raises:
@@ -194,9 +194,9 @@ def refuse_symlinks(path: str | os.PathLike, what: str = "--out") -> None:
         return
     real = root.resolve()
     for parent, folders, files in os.walk(root):
-        if Path(parent) == root / "logs":
-            folders[:] = [name for name in folders if name != "wandb"]  # checked, not walked
-            files = [*files, *(["wandb"] if (root / "logs" / "wandb").exists() else [])]
+        if Path(parent).name == "logs" and "wandb" in folders:  # checked, not walked
+            folders.remove("wandb")
+            files = [*files, "wandb"]
         for name in sorted([*folders, *files]):
             entry = Path(parent) / name
             if entry.is_symlink() and not entry.resolve().is_relative_to(real):

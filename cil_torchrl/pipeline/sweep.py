@@ -35,7 +35,8 @@ from tqdm.auto import tqdm
 import cil_torchrl.envs as envs
 from cil_torchrl.evaluation.report import load_results, to_jsonable
 from cil_torchrl.pipeline.experiment import ExperimentConfig, run_experiment, run_folder
-from cil_torchrl.pipeline.runs import RunConflictError, atomic_write_text
+from cil_torchrl.pipeline.grid_file import check_axis, check_option, load_grid_file
+from cil_torchrl.pipeline.runs import RunConflictError, atomic_write_text, refuse_symlinks
 
 __all__ = ["AXES", "RAY_HINT", "SWEEP_CLAIM", "SweepCell", "SweepGrid", "run_sweep"]
 
@@ -60,15 +61,6 @@ def _env_parameters(env: str) -> frozenset[str]:
         )
     cls = getattr(envs, envs.ENVIRONMENTS[env])
     return frozenset(inspect.signature(cls.__init__).parameters)
-
-
-def _axis(name: str, values: Sequence[Any] | Any) -> tuple[Any, ...]:
-    values = tuple(values) if isinstance(values, (list, tuple)) else (values,)
-    if not values:
-        raise ValueError(f"the sweep axis {name!r} is empty")
-    if len(set(values)) != len(values):
-        raise ValueError(f"the sweep axis {name!r} repeats a value: {list(values)}")
-    return values
 
 
 @dataclasses.dataclass(frozen=True)
@@ -123,12 +115,9 @@ class SweepGrid:
 
     def __post_init__(self) -> None:
         for name in AXES:
-            setattr(self, name, _axis(name, getattr(self, name)))
+            setattr(self, name, check_axis(name, getattr(self, name)))
         for env in self.envs:
             _env_parameters(env)
-        for s in self.strengths:
-            if isinstance(s, bool) or not isinstance(s, (int, float)):
-                raise ValueError(f"strengths must be numbers, got {s!r}")
         owned = sorted(set(self.options) & _GRID_OWNED)
         if owned:
             raise ValueError(
@@ -141,7 +130,10 @@ class SweepGrid:
                 f"unknown sweep options {unknown}: neither experiment settings nor arguments of "
                 f"{list(self.envs)}"
             )
-        self.options = dict(self.options)
+        self.options = {
+            k: check_option(ExperimentConfig, k, v) if k in _CONFIG_FIELDS else v
+            for k, v in self.options.items()
+        }
 
     @classmethod
     def from_file(
@@ -163,25 +155,12 @@ class SweepGrid:
             overrides: axes and options that replace the file's (e.g. given on the command line).
 
         Raises:
-            ValueError: for an unknown suffix, a malformed file or unknown keys.
+            ValueError: for an unknown suffix, a malformed or unsafe file (read by
+                :func:`~cil_torchrl.pipeline.grid_file.load_grid_file`), unknown keys or values
+                of the wrong type.
         """
         path = Path(path)
-        text = path.read_text(encoding="utf-8")
-        if path.suffix in (".yaml", ".yml"):
-            import yaml
-
-            data = yaml.safe_load(text)
-        elif path.suffix == ".toml":
-            import tomllib
-
-            data = tomllib.loads(text)
-        else:
-            raise ValueError(f"a sweep file is .yaml, .yml or .toml, got {path.name}")
-        if not isinstance(data, Mapping):
-            raise ValueError(
-                f"{path} must hold a mapping of axes and options, got {type(data).__name__}"
-            )
-        data = {**data, **dict(overrides or {})}
+        data = {**load_grid_file(path), **dict(overrides or {})}
         if "envs" not in data:
             raise ValueError(f"{path} names no envs")
         axes = {name: data.pop(name) for name in AXES if name in data}
@@ -255,8 +234,17 @@ def _import_ray():
 def _claim(out: Path) -> str:
     """Claims ``out`` for a sweep (refusing a non-empty folder no sweep wrote); its sweep id."""
     claim = out / SWEEP_CLAIM
+    refuse_symlinks(out)
     if claim.is_file():
-        return json.loads(claim.read_text(encoding="utf-8"))["sweep_id"]
+        try:
+            sweep_id = json.loads(claim.read_text(encoding="utf-8")).get("sweep_id")
+        except (json.JSONDecodeError, UnicodeDecodeError, AttributeError):
+            sweep_id = None
+        if not isinstance(sweep_id, str) or not sweep_id:
+            raise RunConflictError(
+                f"{claim} is not a sweep's claim (no sweep_id); choose a new or empty --out"
+            )
+        return sweep_id
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
         raise RunConflictError(
             f"--out {out} is not empty and holds no sweep; choose a new or empty folder"
