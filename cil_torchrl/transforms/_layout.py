@@ -15,6 +15,8 @@ the adjustment sets themselves; nothing per-step or per-history is precomputed.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+import json
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from typing import Any
 
@@ -27,6 +29,8 @@ from cil_torchrl.transforms.keys import VIEW_KEYS, ViewKeys
 from cil_torchrl.variables import Variable
 
 __all__ = [
+    "diagram_fingerprint",
+    "check_view_container",
     "episode_length",
     "set_view_specs",
     "NodeIndex",
@@ -40,6 +44,79 @@ __all__ = [
 
 #: node -> (variable name, time step), the lookup a diagram provides
 NodeIndex = Mapping[str, tuple[str, int]]
+
+
+def diagram_fingerprint(diagram: Any) -> str:
+    """A short SHA-256 of a causal diagram's structure: nodes, edges, latents, times, variables.
+
+    Two diagrams have one fingerprint exactly when they are equal (up to the order edges were
+    given in); a view records the fingerprint of the diagram it was verified on, and refuses an
+    env whose diagram has another (:func:`check_view_container`).
+
+    Examples:
+        >>> from cil_torchrl.identify import CausalDiagram
+        >>> a = CausalDiagram(["Z", "X", "Y"], [("Z", "X"), ("X", "Y")])
+        >>> b = CausalDiagram(["Z", "X", "Y"], [("X", "Y"), ("Z", "X")])
+        >>> diagram_fingerprint(a) == diagram_fingerprint(b), len(diagram_fingerprint(a))
+        (True, 16)
+        >>> diagram_fingerprint(a) == diagram_fingerprint(
+        ...     CausalDiagram(["Z", "X", "Y"], [("Z", "X")])
+        ... )
+        False
+    """
+    data = diagram.to_dict()
+    for key in ("directed", "bidirected"):
+        data[key] = sorted(sorted(e) if key == "bidirected" else list(e) for e in data[key])
+    data["latent"] = sorted(data["latent"])
+    text = json.dumps(data, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def _env_of(container: Any) -> Any:
+    """The innermost env under a transform's container (``TransformedEnv`` / ``Compose``)."""
+    for _ in range(64):  # containers nest a few levels; stay bounded all the same
+        base = getattr(container, "base_env", None)
+        if base is not None:
+            container = base
+        elif container is None or hasattr(container, "causal_diagram"):
+            return container
+        else:
+            container = getattr(container, "container", None)
+    return None
+
+
+def check_view_container(layout: SlotLayout, container: Any) -> None:
+    """Raises unless the env a view is attached to has the diagram (and horizon) it was built on.
+
+    Args:
+        layout: the view's layout (its :attr:`SlotLayout.fingerprint` and horizon).
+        container: what the view is attached to (``Transform.set_container``'s argument).
+
+    Raises:
+        ValueError: the env runs another horizon, or its causal diagram has another
+            fingerprint (another brake light, another env class, ...): the view's π-backdoor
+            verdict does not hold there.
+    """
+    env = _env_of(container)
+    if env is None or layout.fingerprint is None:
+        return
+    horizon = getattr(env, "horizon", None)
+    if horizon is not None and horizon != layout.horizon:
+        raise ValueError(
+            f"this view was built for horizon {layout.horizon}, but the env runs {horizon} steps "
+            "per episode; build the view from this env (AdjustmentSetTransform.from_env(env, ...))"
+        )
+    try:
+        fingerprint = diagram_fingerprint(env.causal_diagram())
+    except (TypeError, ValueError, AttributeError, NotImplementedError):
+        return  # an env that cannot state its diagram: the spec checks still apply
+    if fingerprint != layout.fingerprint:
+        raise ValueError(
+            f"this view was built for another causal diagram (fingerprint {layout.fingerprint}) "
+            f"than {type(env).__name__}'s here ({fingerprint}, e.g. another env, brake light or "
+            "preset): its π-backdoor verdict does not hold on this env; build the view from this "
+            "env (AdjustmentSetTransform.from_env(env, ...))"
+        )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -282,6 +359,13 @@ class SlotLayout:
             )
         index, latent, descendants = resolve_nodes(diagram_or_node_index, variables)
         self.horizon, self.window, self.variables = horizon, window, variables
+        #: :func:`diagram_fingerprint` of the diagram the layout was built on (``None`` when it
+        #: was built on a bare node index)
+        self.fingerprint = (
+            diagram_fingerprint(diagram_or_node_index)
+            if hasattr(diagram_or_node_index, "to_dict")
+            else None
+        )
 
         def lookup(node: str, role: str) -> tuple[str, int]:
             if node not in index:

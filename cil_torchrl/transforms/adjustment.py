@@ -36,6 +36,8 @@ from torchrl.envs.transforms.utils import _get_reset
 from cil_torchrl.transforms._layout import (
     Slot,
     SlotLayout,
+    check_view_container,
+    diagram_fingerprint,
     encode,
     episode_length,
     normalise_z_sets,
@@ -45,7 +47,7 @@ from cil_torchrl.transforms._layout import (
 from cil_torchrl.transforms.keys import VIEW_KEYS, ViewKeys
 from cil_torchrl.variables import Variable
 
-__all__ = ["AdjustmentSetTransform", "learner_steps", "history_length"]
+__all__ = ["AdjustmentSetTransform", "learner_steps", "history_length", "diagram_fingerprint"]
 
 
 class AdjustmentSetTransform(Transform):
@@ -133,6 +135,18 @@ class AdjustmentSetTransform(Transform):
         # per block: [B, rows, width] slot values of the running episodes (TransformedEnv only)
         self._history: list[torch.Tensor] | None = None
         self._n_envs = 0
+
+    def set_container(self, container) -> None:
+        """Attaches the view, refusing an env whose causal diagram is not the one it was built
+        on (:func:`~cil_torchrl.transforms._layout.check_view_container`)."""
+        check_view_container(self.layout, container)
+        super().set_container(container)
+
+    @property
+    def fingerprint(self) -> str | None:
+        """:func:`diagram_fingerprint` of the diagram the view was built on (``None``: a bare
+        node index)."""
+        return self.layout.fingerprint
 
     # ------------------------------------------------------------------ constructors
     @classmethod

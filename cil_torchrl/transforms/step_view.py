@@ -34,6 +34,7 @@ from torchrl.envs.transforms import Transform
 from cil_torchrl.transforms._layout import (
     SlotLayout,
     _width,
+    check_view_container,
     encode,
     episode_length,
     set_view_specs,
@@ -128,6 +129,12 @@ class StepSlotTransform(Transform):
         slot_of_feature = torch.repeat_interleave(torch.arange(len(self._keys)), widths)
         self.register_buffer("_feature_slot", slot_of_feature, persistent=False)
         self._size = int(widths.sum())
+
+    def set_container(self, container) -> None:
+        """Attaches the view, refusing an env whose causal diagram is not the one it was built
+        on (:func:`~cil_torchrl.transforms._layout.check_view_container`)."""
+        check_view_container(self.layout, container)
+        super().set_container(container)
 
     @classmethod
     def from_view(cls, view) -> StepSlotTransform:

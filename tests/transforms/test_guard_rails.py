@@ -13,6 +13,7 @@ from cil_torchrl.envs import HighwayEnv
 from cil_torchrl.identify import find_sequential_pi_backdoor
 from cil_torchrl.policies import make_bc_actor
 from cil_torchrl.transforms import AdjustmentSetTransform, ObservedTensor
+from cil_torchrl.transforms.adjustment import diagram_fingerprint
 
 
 def _highway(horizon: int = 3, batch: int = 4, **kwargs) -> HighwayEnv:
@@ -70,13 +71,12 @@ class TestNotImitable:
 
 class TestHorizonMismatch:
     @pytest.mark.parametrize("env_horizon", [5, 2])
-    def test_a_view_for_another_horizon_is_refused_at_reset(self, env_horizon):
+    def test_a_view_for_another_horizon_is_refused_when_attached(self, env_horizon):
         view = AdjustmentSetTransform.naive(_highway(horizon=3))
-        env = TransformedEnv(_highway(horizon=env_horizon), view)
         with pytest.raises(
             ValueError, match=f"built for horizon 3, but the env runs {env_horizon} steps"
         ):
-            env.rollout(env_horizon)
+            TransformedEnv(_highway(horizon=env_horizon), view)
 
     def test_matching_horizon_runs(self):
         env = _highway(horizon=3)
@@ -134,3 +134,59 @@ class TestStandardTransforms:
             ObservedTensor.from_env(base, out_root="observed")
         with pytest.raises(ValueError, match="at least one observed"):
             ObservedTensor([v for v in base.variables if not v.observed])
+
+
+class TestDiagramFingerprint:
+    """A view refuses an env whose causal diagram is not the one it was verified on (issue 27)."""
+
+    @staticmethod
+    def _exogenous_views():
+        from cil_torchrl.pipeline.experiment import build_views, identify_env
+
+        env = _highway(horizon=3, brake_light="exogenous")
+        return env, build_views(env, identify_env(env))
+
+    @pytest.mark.parametrize("kind", ["physical", "copycat", "racetrack"])
+    def test_a_view_of_the_exogenous_highway_is_refused_elsewhere(self, kind):
+        from cil_torchrl.envs import CopycatHighwayEnv, RacetrackEnv
+        from cil_torchrl.identify import check_z_sets
+
+        env, views = self._exogenous_views()
+        other = {
+            "physical": lambda: _highway(horizon=3, brake_light="physical"),
+            "copycat": lambda: CopycatHighwayEnv(horizon=3, batch_size=[4], seed=0),
+            "racetrack": lambda: RacetrackEnv(horizon=3, batch_size=[4], seed=0),
+        }[kind]()
+        if kind != "racetrack":  # the view's sets are not valid in that env's own diagram
+            check = check_z_sets(
+                other.causal_diagram(),
+                other.action_nodes(),
+                other.outcome_node(),
+                views["causal"].received_z_sets,
+            )
+            assert not check.valid and views["causal"].is_pi_backdoor
+        for view in (views["causal"], views["naive"]):
+            with pytest.raises(ValueError, match="built for another causal diagram") as err:
+                TransformedEnv(other, view.clone())
+            assert type(other).__name__ in str(err.value)
+
+    def test_the_same_diagram_attaches(self):
+        env, views = self._exogenous_views()
+        same = _highway(horizon=3, brake_light="exogenous")
+        assert views["causal"].fingerprint == diagram_fingerprint(same.causal_diagram())
+        rollout = TransformedEnv(same, views["causal"].clone()).rollout(3)
+        assert rollout["observation"].shape[:2] == (4, 3)
+
+    def test_a_step_view_checks_too(self):
+        from cil_torchrl.transforms import StepSlotTransform
+
+        env, views = self._exogenous_views()
+        exact = AdjustmentSetTransform.from_env(
+            env,
+            find_sequential_pi_backdoor(
+                env.causal_diagram(), env.action_nodes(), env.outcome_node()
+            ),
+        )
+        step_view = StepSlotTransform.from_view(exact)
+        with pytest.raises(ValueError, match="built for another causal diagram"):
+            TransformedEnv(_highway(horizon=3, brake_light="physical"), step_view)
