@@ -55,13 +55,11 @@ def diagram_fingerprint(diagram: Any) -> str:
 
     Examples:
         >>> from cil_torchrl.identify import CausalDiagram
-        >>> a = CausalDiagram(["Z", "X", "Y"], [("Z", "X"), ("X", "Y")])
-        >>> b = CausalDiagram(["Z", "X", "Y"], [("X", "Y"), ("Z", "X")])
+        >>> a = CausalDiagram([("Z", "X"), ("X", "Y")])
+        >>> b = CausalDiagram([("X", "Y"), ("Z", "X")], order=["Z", "X", "Y"])
         >>> diagram_fingerprint(a) == diagram_fingerprint(b), len(diagram_fingerprint(a))
         (True, 16)
-        >>> diagram_fingerprint(a) == diagram_fingerprint(
-        ...     CausalDiagram(["Z", "X", "Y"], [("Z", "X")])
-        ... )
+        >>> diagram_fingerprint(a) == diagram_fingerprint(CausalDiagram([("Z", "X"), ("Z", "Y")]))
         False
     """
     data = diagram.to_dict()
