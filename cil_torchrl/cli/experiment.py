@@ -77,6 +77,12 @@ def parse_seeds(text: str) -> tuple[int, ...]:
                 f"--seeds {text}: a single number is a count of seeds (3 means 0,1,2) and "
                 "must be >= 1; for seed 0 alone write --seeds 0,"
             )
+        from cil_torchrl.pipeline.validate import MAX_SEEDS
+
+        if count > MAX_SEEDS:
+            raise argparse.ArgumentTypeError(
+                f"--seeds {text}: at most {MAX_SEEDS:,} training seeds (each trains every method)"
+            )
         seeds = tuple(range(count))
     if any(s < 0 for s in seeds):
         raise argparse.ArgumentTypeError(f"--seeds: seeds must be non-negative, got {text!r}")
@@ -97,6 +103,27 @@ def check_out(out: str | os.PathLike) -> Path:
                 raise ValueError(f"--out {out} {what} a file, not a folder; choose another --out")
             break
     return path
+
+
+def _method_list(text: str) -> list[str]:
+    """``--methods``: a non-empty comma list (``""`` is refused, not read as the default)."""
+    return comma_values(
+        text,
+        str,
+        f"--methods takes a comma list of methods, got {text!r}",
+        f"--methods needs at least one method, got {text!r} (leave it out for the default)",
+    )
+
+
+def _positive_int(text: str) -> int:
+    """An integer ``>= 1`` (``--frames``: 0 is no budget, not the default)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}")
+    return value
 
 
 def _int_list(text: str) -> tuple[int, ...]:
@@ -123,12 +150,10 @@ def cell_settings(args: argparse.Namespace) -> dict[str, Any]:
         if name not in given:
             continue
         value = given[name]
-        if name == "methods":
-            value = value.split(",") if value else None
-        elif name == "no_progress":
+        if name == "no_progress":
             value = not value
         elif name == "frames":
-            value = {"frames": value} if value else {}
+            value = {} if value is None else {"frames": value}
         settings[renamed.get(name, name)] = value
     return settings
 
@@ -237,13 +262,14 @@ def add_cell_options(parser: argparse.ArgumentParser, *, defaults: bool = True) 
     add_simulator_arguments(parser, default=default)
     parser.add_argument(
         "--methods",
+        type=_method_list,
         default=default(None),
         help="comma list of causal-bc, naive-bc, causal-gan, naive-gan, causal-gail, gail, "
         "ppo-reward (default: causal-bc,naive-bc; the GANs for single-step-highway)",
     )
     typed(
         "--frames",
-        int,
+        _positive_int,
         None,
         "env frames for the on-policy baselines gail, causal-gail, ppo-reward (default: 20000)",
     )

@@ -49,6 +49,7 @@ defaults raise :class:`NotImplementedError`.
 from __future__ import annotations
 
 import abc
+import operator
 from collections.abc import Mapping, Sequence
 from types import MappingProxyType
 from typing import TYPE_CHECKING, Any, ClassVar
@@ -63,7 +64,7 @@ from cil_torchrl.variables import Variable
 if TYPE_CHECKING:  # identify never imports torch, envs may import identify
     from cil_torchrl.identify import CausalDiagram
 
-__all__ = ["Variable", "ConfoundedEnv", "CUE_VIEWS", "check_device"]
+__all__ = ["Variable", "ConfoundedEnv", "CUE_VIEWS", "check_device", "check_batch_size"]
 
 #: the cells :meth:`ConfoundedEnv.cue_cells` returns: causal ``Z_t``, naive ``(Z_t, W_t)``,
 #: behaviour ``(Z_t, W_t, U_t)`` (what the expert's cue is drawn given)
@@ -107,6 +108,34 @@ def check_device(device: torch.device | str | None) -> torch.device | None:
             f"device={str(device)!r} requested, but MPS is not available here; use device='cpu'"
         )
     return device
+
+
+def check_batch_size(batch_size: Any) -> torch.Size:
+    """``batch_size`` as a ``torch.Size`` of an env: ``()`` or ``(N,)`` with an integer ``N >= 1``.
+
+    Raises:
+        ValueError: anything else (a bare number, a negative or fractional size, two dims).
+
+    Examples:
+        >>> check_batch_size([4]), check_batch_size(())
+        (torch.Size([4]), torch.Size([]))
+        >>> check_batch_size(-1)
+        Traceback (most recent call last):
+        ...
+        ValueError: batch_size must be () or (N,) with an integer N >= 1 ... got -1
+    """
+    try:
+        if isinstance(batch_size, (str, bytes)) or any(isinstance(n, bool) for n in batch_size):
+            raise TypeError
+        sizes = tuple(operator.index(n) for n in batch_size)  # ints, numpy ints, 0-d tensors
+    except TypeError:
+        sizes = None
+    if sizes is None or len(sizes) > 1 or not all(n >= 1 for n in sizes):
+        raise ValueError(
+            "batch_size must be () or (N,) with an integer N >= 1 (a list or tuple, e.g. [4]), "
+            f"got {batch_size!r}"
+        )
+    return torch.Size(sizes)
 
 
 def binary(name: str, *, observed: bool, description: str) -> Variable:
@@ -212,9 +241,7 @@ class ConfoundedEnv(EnvBase):
             raise ValueError(
                 f"confounding_strength must lie in [0, 1], got {confounding_strength!r}"
             )
-        batch_size = torch.Size(batch_size)
-        if len(batch_size) > 1:
-            raise ValueError(f"batch_size must be () or (N,), got {tuple(batch_size)}")
+        batch_size = check_batch_size(batch_size)
         super().__init__(device=check_device(device), batch_size=batch_size)
         self.horizon = horizon
         self.confounding_strength = strength

@@ -88,6 +88,7 @@ from cil_torchrl.pipeline.runs import (
     field_defaults,
     temporary_sibling,
 )
+from cil_torchrl.pipeline.validate import check_settings
 from cil_torchrl.policies import DISTRIBUTIONS, IMITATORS, sequence_env_transforms
 from cil_torchrl.policies.bc import action_head
 from cil_torchrl.transforms import (
@@ -323,11 +324,12 @@ class ExperimentConfig:
                     f"distribution={self.distribution!r} applies to the BC methods only, not to "
                     f"{others}"
                 )
-        if self.env in envs.ENVIRONMENTS:
-            cls = getattr(envs, envs.ENVIRONMENTS[self.env])
+        cls = getattr(envs, envs.ENVIRONMENTS[self.env]) if self.env in envs.ENVIRONMENTS else None
+        if cls is not None:
             self.preset = cls.check_preset(
                 cls.experiment_preset if self.preset is None else self.preset
             )
+        check_settings(self, cls)  # lr, widths, repeats, budgets, and a memory floor
 
     def env_arguments(self) -> dict[str, Any]:
         """Constructor arguments of the registered env (those its class accepts)."""

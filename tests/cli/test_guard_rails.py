@@ -9,6 +9,15 @@ import pytest
 
 from cil_torchrl.cli import main
 
+
+def exit_code(argv: list[str]) -> int:
+    """``main(argv)``'s status, argparse's own exit (a usage error) included."""
+    try:
+        return main(argv)
+    except SystemExit as stop:
+        return int(stop.code)
+
+
 #: the probe's tiny run
 TINY = [
     "--horizon",
@@ -69,3 +78,28 @@ def test_certify_refuses_zero_sizes(flag, capsys):
     argv = [*CERTIFY, "--num-envs", "4", "--no-progress", flag, "0"]
     assert main(argv) == 2
     assert f"{flag} must be >= 1, got 0" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    "extra, message",
+    [
+        (["--lr", "inf"], "lr must be a finite number > 0, got inf"),
+        (["--lr", "nan"], "lr must be a finite number > 0, got nan"),
+        (["--lr", "-1"], "lr must be a finite number > 0, got -1.0"),
+        (["--hidden", "0"], "every hidden width must be an integer >= 1, got 0"),
+        (["--frames", "0"], "argument --frames: expected an integer >= 1, got '0'"),
+        (["--frames", "-1"], "argument --frames: expected an integer >= 1, got '-1'"),
+        (["--methods", ""], "--methods needs at least one method, got ''"),
+        (["--methods", "causal-bc,causal-bc,naive-bc"], "methods repeat ['causal-bc']"),
+        (["--num-envs", str(10**12)], "needs at least 336 TB of memory (rollout buffer"),
+        (["--hidden", str(10**12)], "needs at least 224 TB of memory (network"),
+        (["--seeds", str(10**12)], "at most 10,000 training seeds"),
+        (["--horizon", str(10**12)], "PB of memory (diagram"),
+    ],
+)
+def test_bad_experiment_options_are_refused_before_out_is_claimed(extra, message, tmp_path, capsys):
+    out = tmp_path / "out"
+    assert exit_code(["experiment", "highway", *TINY, *extra, "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err
+    assert not out.exists()  # the corrected command is not refused as "another configuration"

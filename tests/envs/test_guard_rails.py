@@ -68,3 +68,19 @@ def test_rollouts_and_step_and_maybe_reset_reset_for_you():
         td["action"] = td["expert_action"]
         _, td = env.step_and_maybe_reset(td)
     assert (td["step_count"] <= 2).all()
+
+
+@pytest.mark.parametrize("batch_size", [[-1], -1, [0], [2.5], [2, 2], "4", [True]])
+def test_a_bad_batch_size_is_a_clear_value_error(batch_size):
+    with pytest.raises(
+        ValueError, match=r"batch_size must be \(\) or \(N,\) with an integer N >= 1"
+    ):
+        HighwayEnv(horizon=2, batch_size=batch_size, backend="torch", seed=0)
+
+
+def test_numpy_and_torch_sizes_still_work():
+    import numpy as np
+    import torch
+
+    for batch_size in ([np.int64(3)], torch.Size([3]), (3,)):
+        assert HighwayEnv(horizon=2, batch_size=batch_size, seed=0).batch_size == (3,)
