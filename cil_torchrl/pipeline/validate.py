@@ -76,7 +76,7 @@ def memory_lower_bound(
         >>> from cil_torchrl.envs import HighwayEnv
         >>> need = memory_lower_bound(HighwayEnv.variables, 20, 200, 200, 64, (128, 128))
         >>> sorted(need), format_bytes(sum(need.values()))
-        (['diagram', 'episodes', 'network', 'rollout buffer'], '1.14 MB')
+        (['diagram', 'episodes', 'network', 'rollout buffer'], '1.37 MB')
     """
     per_step = _values_per_step(variables)
     widths = [per_step, *hidden]
