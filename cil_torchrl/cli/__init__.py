@@ -7,6 +7,8 @@ import importlib
 import sys
 from collections.abc import Sequence
 
+from cil_torchrl._signals import TERMINATED, Terminated, sigterm_as_interrupt
+
 __all__ = ["main", "build_parser"]
 
 #: subcommand modules under ``cil_torchrl.cli``; each defines ``add_parser(subparsers)``
@@ -34,7 +36,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        return int(args.func(args) or 0)
+        with sigterm_as_interrupt():  # a kill unwinds like Ctrl-C: nothing half-written is left
+            return int(args.func(args) or 0)
     except (
         ValueError,
         OSError,
@@ -42,14 +45,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     ) as err:  # bad input, an unusable path, a missing extra: a message
         print(f"cil-torchrl {args.command}: error: {err}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        # one line, not a traceback; 130 = 128 + SIGINT, the shell's code for Ctrl-C
-        hint = getattr(args, "interrupted", None)
+    except KeyboardInterrupt as err:
+        # one line, not a traceback; 130 = 128 + SIGINT (Ctrl-C), 143 = 128 + SIGTERM (kill)
+        hint = _interrupt_hint(err) or getattr(args, "interrupted", None)
+        what = "terminated" if isinstance(err, Terminated) else "interrupted"
         print(
-            f"cil-torchrl {args.command}: interrupted" + (f"; {hint}" if hint else ""),
-            file=sys.stderr,
+            f"cil-torchrl {args.command}: {what}" + (f"; {hint}" if hint else ""), file=sys.stderr
         )
-        return 130
+        return 143 if isinstance(err, Terminated) else 130
+
+
+def _interrupt_hint(err: KeyboardInterrupt) -> str | None:
+    """What the interrupted command says it left (a sweep's count of cells), if it said so."""
+    if err.args == (TERMINATED,):
+        return None  # the bare signal: the command's own hint applies
+    return str(err.args[0]) if err.args and isinstance(err.args[0], str) else None
 
 
 if __name__ == "__main__":

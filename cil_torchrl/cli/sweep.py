@@ -101,7 +101,7 @@ def add_parser(subparsers) -> None:
         "as Ray tasks, on a local embedded cluster or an existing one; skip finished cells; merge "
         "the results.",
         _EPILOG,
-        interrupted="the running cells were cancelled; the same command completes the missing ones",
+        interrupted="the same command completes the missing cells",
     )
     parser.add_argument("--grid", default=None, help="a YAML or TOML grid file")
     parser.add_argument(

@@ -20,11 +20,13 @@ The merged outputs (:func:`~cil_torchrl.evaluation.sweep_report.write_sweep_outp
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import inspect
 import json
 import os
 import secrets
+import socket
 import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -33,12 +35,21 @@ from typing import Any
 from tqdm.auto import tqdm
 
 import cil_torchrl.envs as envs
+from cil_torchrl._signals import sigterm_as_interrupt
 from cil_torchrl.evaluation.report import load_results, to_jsonable
 from cil_torchrl.pipeline.experiment import ExperimentConfig, run_experiment, run_folder
 from cil_torchrl.pipeline.grid_file import check_axis, check_option, load_grid_file
 from cil_torchrl.pipeline.runs import RunConflictError, atomic_write_text, refuse_symlinks
 
-__all__ = ["AXES", "RAY_HINT", "SWEEP_CLAIM", "SweepCell", "SweepGrid", "run_sweep"]
+__all__ = [
+    "AXES",
+    "RAY_HINT",
+    "SWEEP_CLAIM",
+    "SweepCell",
+    "SweepGrid",
+    "check_address",
+    "run_sweep",
+]
 
 #: the grid's axes (plural: the file keys and command-line options ``--envs`` ...)
 AXES = ("envs", "presets", "strengths", "fogs", "horizons")
@@ -231,8 +242,8 @@ def _import_ray():
     return ray
 
 
-def _claim(out: Path) -> str:
-    """Claims ``out`` for a sweep (refusing a non-empty folder no sweep wrote); its sweep id."""
+def _claimed_id(out: Path) -> str | None:
+    """The sweep id ``out`` is claimed for (``None``: free to claim); refuses anything else."""
     claim = out / SWEEP_CLAIM
     refuse_symlinks(out)
     if claim.is_file():
@@ -249,9 +260,49 @@ def _claim(out: Path) -> str:
         raise RunConflictError(
             f"--out {out} is not empty and holds no sweep; choose a new or empty folder"
         )
+    return None
+
+
+def _claim(out: Path) -> str:
+    """Claims ``out`` for a sweep (refusing a non-empty folder no sweep wrote); its sweep id."""
+    sweep_id = _claimed_id(out)
+    if sweep_id is not None:
+        return sweep_id
     sweep_id = f"{out.name}-{secrets.token_hex(3)}"
-    atomic_write_text(claim, json.dumps({"sweep_id": sweep_id}) + "\n")
+    atomic_write_text(out / SWEEP_CLAIM, json.dumps({"sweep_id": sweep_id}) + "\n")
     return sweep_id
+
+
+def check_address(address: str | None, timeout: float = 5.0) -> None:
+    """Refuses a Ray address nothing answers at, in ``timeout`` seconds instead of hanging.
+
+    ``None`` (a local cluster) and ``"auto"`` (found by Ray itself, which fails fast) pass;
+    ``HOST:PORT`` and ``ray://HOST:PORT`` must accept a TCP connection.
+
+    Raises:
+        ValueError: a malformed address.
+        ConnectionError: nothing listens there.
+
+    Examples:
+        >>> check_address("127.0.0.1:1", timeout=1.0)
+        Traceback (most recent call last):
+        ...
+        ConnectionError: no Ray cluster answers at 127.0.0.1:1 (...); start one ...
+    """
+    if address is None or address in ("auto", "local"):
+        return
+    target = address.removeprefix("ray://")
+    host, _, port = target.rpartition(":")
+    if not host or not port.isdigit():
+        raise ValueError(f"--address takes 'auto', HOST:PORT or ray://HOST:PORT, got {address!r}")
+    try:
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout):
+            pass
+    except OSError as err:
+        raise ConnectionError(
+            f"no Ray cluster answers at {address} ({err.strerror or err}); start one "
+            "(`ray start --head`) or leave --address out for a local cluster"
+        ) from None
 
 
 def _run_cell(
@@ -306,7 +357,10 @@ def run_sweep(
 
     Raises:
         ImportError: Ray is not installed (the message says how to install it).
-        KeyboardInterrupt: after cancelling the running cells and writing the record so far.
+        KeyboardInterrupt: after cancelling the running cells and writing the record so far
+            (SIGTERM too, as :class:`~cil_torchrl._signals.Terminated`); its message says
+            what was left.
+        ConnectionError: nothing answers at ``address``.
     """
     from cil_torchrl.evaluation.sweep_report import write_sweep_outputs
 
@@ -317,7 +371,8 @@ def run_sweep(
         raise ValueError(f"cpus_per_cell must be > 0, got {cpus_per_cell}")
     out = Path(out)
     cells = grid.cells(out)
-    sweep_id = _claim(out)
+    check_address(address)
+    _claimed_id(out)  # a folder that is no sweep's is refused before Ray starts
     records: dict[str, dict[str, Any]] = {}
     pending = []
     for cell in cells:
@@ -335,36 +390,50 @@ def run_sweep(
     started_here = not ray.is_initialized()
     if started_here:
         env_vars = {"OMP_NUM_THREADS": str(threads), "RL_WARNINGS": "0", "WANDB_SILENT": "true"}
-        ray.init(
-            address=address,
-            include_dashboard=False,
-            log_to_driver=False,
-            runtime_env={"env_vars": env_vars},
-            configure_logging=False,
-        )
-    engine = {
-        "name": "ray",
-        "ray_version": ray.__version__,
-        "address": address or "local",
-        "cluster_cpus": ray.cluster_resources().get("CPU", 0.0),
-        "nodes": len([n for n in ray.nodes() if n.get("Alive")]),
-        "cpus_per_cell": cpus_per_cell,
-        "max_concurrent": max_concurrent,
-    }
-    task = ray.remote(num_cpus=cpus_per_cell, max_retries=0)(_run_cell)
-    limit = max_concurrent or max(1, int(engine["cluster_cpus"] // cpus_per_cell))
-    cache_dir = str(out / "cache")
-    group = sweep_id if grid.options.get("logger", "wandb") == "wandb" else None
-    queue = list(pending)
-    running: dict[Any, SweepCell] = {}
-    bar = tqdm(
-        total=len(cells),
-        initial=len(cells) - len(pending),
-        desc="sweep cells",
-        unit="cell",
-        disable=not progress,
-    )
+        try:
+            ray.init(
+                address=address,
+                include_dashboard=False,
+                log_to_driver=False,
+                runtime_env={"env_vars": env_vars},
+                configure_logging=False,
+            )
+        except KeyboardInterrupt as err:
+            raise type(err)(
+                f"while connecting to Ray ({address or 'a local cluster'}): no cell had started, "
+                "and --out was not touched"
+            ) from None
+    signals = contextlib.ExitStack()
+    sweep_id, bar, running = None, None, {}
     try:
+        signals.enter_context(sigterm_as_interrupt())  # ray.init set a SIGTERM handler of its own
+        engine = {
+            "name": "ray",
+            "ray_version": ray.__version__,
+            "address": address or "local",
+            "cluster_cpus": ray.cluster_resources().get("CPU", 0.0),
+            "nodes": len([n for n in ray.nodes() if n.get("Alive")]),
+            "cpus_per_cell": cpus_per_cell,
+            "max_concurrent": max_concurrent,
+        }
+        if cpus_per_cell > engine["cluster_cpus"]:
+            raise ValueError(
+                f"--cpus-per-cell {cpus_per_cell:g} is more than the cluster's "
+                f"{engine['cluster_cpus']:g} CPUs: no cell could ever start"
+            )
+        sweep_id = _claim(out)  # only once the settings and the cluster have proved usable
+        task = ray.remote(num_cpus=cpus_per_cell, max_retries=0)(_run_cell)
+        limit = max_concurrent or max(1, int(engine["cluster_cpus"] // cpus_per_cell))
+        cache_dir = str(out / "cache")
+        group = sweep_id if grid.options.get("logger", "wandb") == "wandb" else None
+        queue = list(pending)
+        bar = tqdm(
+            total=len(cells),
+            initial=len(cells) - len(pending),
+            desc="sweep cells",
+            unit="cell",
+            disable=not progress,
+        )
         while queue or running:
             while queue and len(running) < limit:
                 cell = queue.pop(0)
@@ -379,24 +448,42 @@ def run_sweep(
                 records[cell.name].update(status="failed", error=_error_line(err))
             bar.update(1)
             bar.set_postfix(failed=sum(r["status"] == "failed" for r in records.values()))
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as err:
         for ref in running:
             ray.cancel(
                 ref
             )  # KeyboardInterrupt inside the task: no results.json, wandb run marked interrupted
         ray.wait(list(running), num_returns=len(running), timeout=60)
-        for cell in [*running.values(), *queue]:
-            records[cell.name]["status"] = "interrupted"
-        raise
+        for name, entry in records.items():
+            if entry["status"] in ("running", "pending"):
+                records[name]["status"] = "interrupted"
+        raise type(err)(_interrupted_summary(records, len(running), sweep_id)) from None
     finally:
-        bar.close()
-        record = {
-            "sweep_id": sweep_id,
-            "grid": grid.to_dict(),
-            "engine": engine,
-            "cells": [records[cell.name] for cell in cells],
-        }
-        write_sweep_outputs(out, record)
+        if bar is not None:
+            bar.close()
+        if sweep_id is not None:
+            record = {
+                "sweep_id": sweep_id,
+                "grid": grid.to_dict(),
+                "engine": engine,
+                "cells": [records[cell.name] for cell in cells],
+            }
+            write_sweep_outputs(out, record)
+        signals.close()
         if started_here:
             ray.shutdown()
     return record
+
+
+def _interrupted_summary(
+    records: Mapping[str, Mapping[str, Any]], cancelled: int, sweep_id: str | None
+) -> str:
+    """What an interrupted sweep left, for its one-line message (true whatever had run)."""
+    if sweep_id is None:
+        return "before any cell started, and --out was not touched"
+    statuses = [r["status"] for r in records.values()]
+    finished = statuses.count("done") + statuses.count("skipped")
+    return (
+        f"{cancelled} running cell(s) cancelled, {finished} of {len(statuses)} complete; the "
+        "same command completes the missing ones"
+    )

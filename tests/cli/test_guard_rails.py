@@ -103,3 +103,36 @@ def test_bad_experiment_options_are_refused_before_out_is_claimed(extra, message
     err = capsys.readouterr().err
     assert message in err and "Traceback" not in err
     assert not out.exists()  # the corrected command is not refused as "another configuration"
+
+
+def test_sigterm_unwinds_like_ctrl_c_and_the_run_resumes_identically(tmp_path, monkeypatch, capsys):
+    import os
+    import signal
+
+    from cil_torchrl.pipeline import experiment as experiment_module
+
+    before = signal.getsignal(signal.SIGTERM)
+    argv = ["experiment", "highway", *TINY, "--no-certificate"]
+    reference = tmp_path / "reference"
+    assert main([*argv, "--out", str(reference)]) == 0
+    real_plots = experiment_module._plots
+
+    def killed_while_publishing(stage, *args):
+        assert stage.name.startswith(".staging-")  # the staging folder exists now ...
+        os.kill(os.getpid(), signal.SIGTERM)
+        raise AssertionError("SIGTERM did not interrupt")
+
+    monkeypatch.setattr(experiment_module, "_plots", killed_while_publishing)
+    out = tmp_path / "run"
+    capsys.readouterr()
+    assert main([*argv, "--out", str(out)]) == 143
+    err = capsys.readouterr().err
+    assert err.startswith("cil-torchrl experiment: terminated; no results.json was written")
+    assert not [p.name for p in out.iterdir() if p.name.startswith(".staging-")]  # ... not now
+    assert not (out / "results.json").exists()
+    assert signal.getsignal(signal.SIGTERM) == before  # the handler was restored
+    monkeypatch.setattr(experiment_module, "_plots", real_plots)
+    assert main([*argv, "--out", str(out)]) == 0  # resumes from the cached seed
+    results, expected = (json.loads((p / "results.json").read_text()) for p in (out, reference))
+    keys = ("expert", "causal", "naive", "gap", "z_sets")
+    assert {k: results[k] for k in keys} == {k: expected[k] for k in keys}

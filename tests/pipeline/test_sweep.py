@@ -169,3 +169,47 @@ def test_the_documented_grid_file_is_a_valid_grid(tmp_path):
     config = cells[0].config
     assert config.episodes == 100 and config.seeds == (0, 1, 2, 3, 4) and config.horizon == 20
     assert config.methods == ("causal-bc", "naive-bc") and config.logger == "wandb"
+
+
+# ---------------------------------------------------------------------------- guard rails
+def test_an_unreachable_address_fails_fast_before_out_is_touched(tmp_path, capsys):
+    import time
+
+    out = tmp_path / "sweep"
+    argv = ["sweep", "--envs", "highway", "--address", "127.0.0.1:1", "--out", str(out)]
+    start = time.monotonic()
+    assert main([*argv, "--no-progress", "--horizon", "3"]) == 2
+    assert time.monotonic() - start < 30  # it hung for > 300 s before
+    assert "no Ray cluster answers at 127.0.0.1:1" in capsys.readouterr().err
+    assert not out.exists()
+
+
+@pytest.mark.slow  # Ray's start on two shared cores
+def test_impossible_cpus_per_cell_are_refused_before_out_is_claimed(tmp_path, ray_cluster):
+    grid = SweepGrid(envs=["highway"], horizons=[3], options=TINY)
+    with pytest.raises(ValueError, match="more than the cluster's 2 CPUs: no cell could ever"):
+        run_sweep(grid, tmp_path / "sweep", cpus_per_cell=1e12, progress=False)
+    assert not (tmp_path / "sweep").exists()
+
+
+@pytest.mark.slow  # Ray's start on two shared cores
+def test_sigterm_marks_the_cells_interrupted_not_running(tmp_path, ray_cluster, monkeypatch):
+    import os
+    import signal
+
+    from cil_torchrl._signals import Terminated
+
+    real_wait = ray_cluster.wait
+
+    def killed_while_waiting(*args, **kwargs):
+        if kwargs.get("timeout") is None:  # the sweep's wait for a cell, not the cancel's
+            os.kill(os.getpid(), signal.SIGTERM)
+        return real_wait(*args, **kwargs)
+
+    monkeypatch.setattr(ray_cluster, "wait", killed_while_waiting)
+    grid = SweepGrid(envs=["highway"], strengths=[0.0, 1.0], horizons=[3], options=TINY)
+    out = tmp_path / "sweep"
+    with pytest.raises(Terminated, match=r"running cell\(s\) cancelled, 0 of 2 complete"):
+        run_sweep(grid, out, max_concurrent=1, progress=False)
+    statuses = [cell["status"] for cell in json.loads((out / "sweep.json").read_text())["cells"]]
+    assert statuses == ["interrupted", "interrupted"]

@@ -1,0 +1,60 @@
+"""SIGTERM handled like SIGINT: raised as an exception where it arrives, so cleanup runs.
+
+A ``kill`` (SIGTERM, what schedulers and ``timeout`` send) would otherwise end the process
+with no ``finally`` block run: staging folders left behind, dashboards not closed, a sweep's
+cells left "running". :func:`sigterm_as_interrupt` turns it into :class:`Terminated`, a
+``KeyboardInterrupt``, so every path that handles Ctrl-C handles it too. This module imports
+nothing heavy, for the command line's entry point.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import signal
+import threading
+from collections.abc import Iterator
+from typing import Any
+
+__all__ = ["TERMINATED", "Terminated", "sigterm_as_interrupt"]
+
+#: the message of a bare :class:`Terminated`
+TERMINATED = "terminated (SIGTERM)"
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM raised where it arrives, to unwind like Ctrl-C (:func:`sigterm_as_interrupt`).
+
+    Every ``except KeyboardInterrupt`` / ``finally`` cleanup (staging folders, the dashboard's
+    failed status, a sweep's interrupted cells) then runs for a ``kill`` as for a Ctrl-C.
+    """
+
+
+def _raise_terminated(signum: int, frame: Any) -> None:
+    raise Terminated(TERMINATED)
+
+
+@contextlib.contextmanager
+def sigterm_as_interrupt() -> Iterator[None]:
+    """Inside the block, SIGTERM raises :class:`Terminated` (a ``KeyboardInterrupt``).
+
+    The previous handler is restored on exit. Outside the main thread (where Python cannot set
+    handlers) the block runs unchanged. Blocks nest: a library that installs its own handler
+    (``ray.init`` does) can be overridden by an inner block.
+
+    Examples:
+        >>> import os, signal
+        >>> try:
+        ...     with sigterm_as_interrupt():
+        ...         os.kill(os.getpid(), signal.SIGTERM)
+        ... except KeyboardInterrupt as err:
+        ...     print(type(err).__name__)
+        Terminated
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGTERM, _raise_terminated)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
