@@ -12,6 +12,8 @@ Examples::
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import itertools
 import json
 
 from cil_torchrl.identify import (
@@ -22,8 +24,9 @@ from cil_torchrl.identify import (
     load_example,
     load_problem,
 )
+from cil_torchrl.identify.result import PrefixZSets
 
-__all__ = ["add_parser", "run"]
+__all__ = ["MAX_PRINTED_CHARS", "add_parser", "format_size", "printable", "run"]
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -81,13 +84,96 @@ def _split(text: str | None) -> list[str] | None:
     return items
 
 
+#: the most characters of conditioning sets printed in full; beyond it the sets are summarised
+#: (text) or given in their prefix form (``--json``), never all held in memory at once
+MAX_PRINTED_CHARS = 50_000_000
+
+
+def printable(text: str) -> str:
+    """``text`` with control characters (ANSI escapes, newlines, ...) shown escaped.
+
+    Examples:
+        >>> printable("evil\x1b[31mRED")
+        'evil\\x1b[31mRED'
+    """
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
+
+
+def _ordered(result, action: str, index) -> tuple[str, ...]:
+    """The set of ``action`` in the diagram's order, built alone (a prefix form is sliced)."""
+    z = result.z_sets
+    if isinstance(z, PrefixZSets):
+        return z.ordered(action)
+    return tuple(sorted(z[action], key=index))
+
+
+def _printed_chars(result) -> int:
+    """Characters the conditioning sets take printed in full (``", "`` between names)."""
+    z = result.z_sets
+    if isinstance(z, PrefixZSets):
+        lengths = list(itertools.accumulate((len(n) + 2 for n in z.base), initial=0))
+        return sum(lengths[z.cut(a)] for a in z)
+    return sum(len(n) + 2 for nodes in z.values() for n in nodes)
+
+
+def _summary(nodes: tuple[str, ...], keep: int = 3) -> str:
+    if len(nodes) <= 2 * keep:
+        return ", ".join(nodes)
+    return f"{', '.join(nodes[:keep])}, ... ({len(nodes) - 2 * keep} more) ..., " + ", ".join(
+        nodes[-keep:]
+    )
+
+
+def _json_document(result, surrogate, index, large: bool) -> dict:
+    """The ``--json`` document; a large sequential answer gives its sets as ``base`` + ``cuts``."""
+    z = result.z_sets
+    if large:
+        if not isinstance(z, PrefixZSets):
+            raise ValueError(
+                f"the conditioning sets would print {format_size(_printed_chars(result))} of "
+                "JSON; too large to hold in memory"
+            )
+        # every set is a prefix of one ordered list: linear in the horizon, not quadratic
+        doc = dataclasses.replace(result, z_sets={}).to_dict()
+        doc["z_sets"] = None
+        doc["z_sets_prefix"] = {"base": list(z.base), "cuts": {a: z.cut(a) for a in z}}
+    else:
+        doc = result.to_dict()
+    if surrogate is not None:
+        doc["surrogate"] = {
+            "found": surrogate.found,
+            "surrogate": sorted(surrogate.surrogate, key=index),
+            "inputs": sorted(surrogate.inputs, key=index),
+            "formula": None if surrogate.formula is None else str(surrogate.formula),
+            "reason": surrogate.reason,
+        }
+    return doc
+
+
+def format_size(chars: int) -> str:
+    """``chars`` characters as a size in MB or GB (one byte each: the names are ASCII)."""
+    return f"{chars / 1e9:.1f} GB" if chars >= 1e9 else f"{chars / 1e6:.1f} MB"
+
+
+def _load(args: argparse.Namespace):
+    """The problem of ``--example`` / ``--graph``; any malformed content is a ValueError."""
+    if args.example:
+        return load_example(args.example)
+    try:
+        return load_problem(args.graph)
+    except (TypeError, KeyError, AttributeError, RecursionError) as err:  # a shape unforeseen
+        raise ValueError(
+            f"{args.graph}: malformed problem file ({type(err).__name__}: {err})"
+        ) from None
+
+
 def run(args: argparse.Namespace) -> int:
     """Runs the subcommand; returns the exit status."""
     if args.list_examples:
         for name, description in list_examples().items():
             print(f"{name:22s} {description}")
         return 0
-    problem = load_example(args.example) if args.example else load_problem(args.graph)
+    problem = _load(args)
     actions = _split(args.actions) or (list(problem.actions) if problem.actions else None)
     outcome = _split(args.outcome) or problem.outcome
     if not actions or not outcome:
@@ -101,27 +187,30 @@ def run(args: argparse.Namespace) -> int:
     else:
         result = find_pi_backdoor(g, actions[0], outcome)
     surrogate = None if result or sequential else find_imitation_surrogate(g, actions[0], outcome)
+    large = _printed_chars(result) > MAX_PRINTED_CHARS
     if args.json:
-        doc = result.to_dict()
-        if surrogate is not None:
-            doc["surrogate"] = {
-                "found": surrogate.found,
-                "surrogate": sorted(surrogate.surrogate, key=g.index),
-                "inputs": sorted(surrogate.inputs, key=g.index),
-                "formula": None if surrogate.formula is None else str(surrogate.formula),
-                "reason": surrogate.reason,
-            }
-        print(json.dumps(doc, indent=2))
+        print(json.dumps(_json_document(result, surrogate, g.index, large), indent=2))
     else:
         print(
-            f"diagram: {problem.name} ({len(g)} nodes, {len(g.directed)} directed, "
+            f"diagram: {printable(problem.name)} ({len(g)} nodes, {len(g.directed)} directed, "
             f"{len(g.bidirected)} bidirected edges)"
         )
-        print(f"actions: {', '.join(result.actions)}    outcome: {', '.join(result.outcome)}")
+        names = ", ".join(map(printable, result.actions))
+        print(f"actions: {names}    outcome: {', '.join(map(printable, result.outcome))}")
         print(f"imitable: {'yes' if result else 'no'} ({result.criterion})")
-        for action, z in result.z_sets.items():
-            print(f"  Z[{action}] = {{{', '.join(sorted(z, key=g.index))}}}")
-        print(f"reason: {result.reason}")
+        if large:
+            print(
+                f"  (the sets would print {format_size(_printed_chars(result))}: each is shown "
+                "by its size, first and last nodes; --json gives them all, as one ordered list "
+                "and a cut per action)"
+            )
+        for action in result.z_sets:  # one set at a time: never all of them in memory
+            nodes = tuple(map(printable, _ordered(result, action, g.index)))
+            shown = (
+                f"{_summary(nodes)}}}  ({len(nodes)} nodes)" if large else f"{', '.join(nodes)}}}"
+            )
+            print(f"  Z[{printable(action)}] = {{{shown}")
+        print(f"reason: {printable(result.reason)}")
         if surrogate is not None:
-            print(f"data-dependent route: {surrogate.reason}")
+            print(f"data-dependent route: {printable(surrogate.reason)}")
     return 0 if result else 1

@@ -81,17 +81,20 @@ def load_problem(path: str | Path) -> Problem:
         raise ValueError(f"{path}: unknown key(s) {unknown}; expected {sorted(_PROBLEM_KEYS)}")
     actions = data.get("actions")
     if actions is not None and (
-        isinstance(actions, str) or not all(isinstance(a, str) for a in actions)
+        not isinstance(actions, list) or not all(isinstance(a, str) for a in actions)
     ):
-        raise ValueError(f"{path}: 'actions' must be a list of node names")
+        raise ValueError(f"{path}: 'actions' must be a list of node names, got {actions!r}")
     outcome = data.get("outcome")
     if isinstance(outcome, list) and all(isinstance(o, str) for o in outcome):
         outcome = tuple(outcome)
     elif outcome is not None and not isinstance(outcome, str):
         raise ValueError(f"{path}: 'outcome' must be a node name or a list of node names")
+    for key in ("name", "description"):
+        if not isinstance(data.get(key, ""), str):
+            raise ValueError(f"{path}: {key!r} must be a string, got {data[key]!r}")
     return Problem(
-        str(data.get("name", path.stem)),
-        str(data.get("description", "")),
+        data.get("name", path.stem),
+        data.get("description", ""),
         CausalDiagram.from_json(data["diagram"]),
         None if actions is None else tuple(actions),
         outcome,

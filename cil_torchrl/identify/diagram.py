@@ -60,6 +60,8 @@ def parse_json(text: str | bytes, malformed: str) -> Any:
         return json.loads(text)
     except json.JSONDecodeError as err:
         raise ValueError(f"{malformed}: {err}") from None
+    except RecursionError:  # a document nested thousands deep: no diagram looks like that
+        raise ValueError(f"{malformed}: nested too deeply") from None
 
 
 def _pairs(edges: Any, what: str) -> list[tuple[str, str]]:
@@ -150,6 +152,8 @@ class CausalDiagram:
             nodes[a] = nodes[b] = None
         order_list = None
         if order is not None:
+            if not isinstance(order, (str, Iterable)):
+                raise ValueError(f"order must be a list of node names, got {order!r}")
             raw = [order] if isinstance(order, str) else list(order)
             order_list = as_node_set(raw, "order")
             if len(raw) != len(order_list):

@@ -136,3 +136,75 @@ def test_sigterm_unwinds_like_ctrl_c_and_the_run_resumes_identically(tmp_path, m
     results, expected = (json.loads((p / "results.json").read_text()) for p in (out, reference))
     keys = ("expert", "causal", "naive", "gap", "z_sets")
     assert {k: results[k] for k in keys} == {k: expected[k] for k in keys}
+
+
+# ---------------------------------------------------------------------------- identify
+def _problem(tmp_path, name="p", **fields):
+    document = {
+        "name": name,
+        "diagram": {"directed": [["Z", "X"], ["Z", "Y"], ["X", "Y"]]},
+        "actions": ["X"],
+        "outcome": "Y",
+        **fields,
+    }
+    path = tmp_path / f"{name}.json"
+    path.write_text(json.dumps(document))
+    return path
+
+
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ("[" * 100_000 + "]" * 100_000, "malformed JSON: nested too deeply"),
+        (None, "'actions' must be a list of node names, got 5"),
+        ('{"diagram": {"directed": [["a", "b"]], "order": 5}}', "order must be a list"),
+        ('{"name": 7, "diagram": {"directed": [["a", "b"]]}}', "'name' must be a string"),
+    ],
+)
+def test_identify_malformed_input_is_a_usage_error_not_not_imitable(
+    tmp_path, capsys, text, message
+):
+    path = _problem(tmp_path, actions=5) if text is None else tmp_path / "bad.json"
+    if text is not None:
+        path.write_text(text)
+    assert main(["identify", "--graph", str(path)]) == 2  # 1 means "not imitable"
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err
+
+
+def test_identify_escapes_control_characters_of_the_graph_name(tmp_path, capsys):
+    path = _problem(tmp_path, name="evil\x1b[31mRED\x1b[0m\nforged: line")
+    assert main(["identify", "--graph", str(path)]) == 0
+    out = capsys.readouterr().out
+    assert "\x1b" not in out and "evil\\x1b[31mRED\\x1b[0m\\nforged: line" in out
+    assert "\nforged" not in out
+
+
+def test_identify_summarises_sets_too_large_to_print(tmp_path, capsys, monkeypatch):
+    from cil_torchrl.cli import identify as identify_cli
+    from cil_torchrl.envs import HighwayEnv
+
+    env = HighwayEnv(horizon=30, brake_light="exogenous")
+    path = tmp_path / "long.json"
+    path.write_text(
+        json.dumps(
+            {
+                "diagram": env.causal_diagram().to_dict(),
+                "actions": env.action_nodes(),
+                "outcome": env.outcome_node(),
+            }
+        )
+    )
+    assert main(["identify", "--graph", str(path), "--json"]) == 0
+    full = json.loads(capsys.readouterr().out)
+    monkeypatch.setattr(identify_cli, "MAX_PRINTED_CHARS", 1_000)  # as if the horizon were huge
+    assert main(["identify", "--graph", str(path)]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert "the sets would print 0.0 MB" in lines[3]
+    last = next(line for line in lines if line.startswith("  Z[X29]"))
+    assert "more) ..." in last and f"({len(full['z_sets']['X29'])} nodes)" in last
+    assert main(["identify", "--graph", str(path), "--json"]) == 0
+    compact = json.loads(capsys.readouterr().out)
+    assert compact["z_sets"] is None and compact["imitable"] is True
+    base, cuts = compact["z_sets_prefix"]["base"], compact["z_sets_prefix"]["cuts"]
+    assert {a: base[:cut] for a, cut in cuts.items()} == full["z_sets"]
