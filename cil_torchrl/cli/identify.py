@@ -93,8 +93,8 @@ def printable(text: str) -> str:
     """``text`` with control characters (ANSI escapes, newlines, ...) shown escaped.
 
     Examples:
-        >>> printable("evil\x1b[31mRED")
-        'evil\\x1b[31mRED'
+        >>> print(printable("evil" + chr(27) + "[31mRED" + chr(10)))
+        evil\\x1b[31mRED\\n
     """
     return "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
 
