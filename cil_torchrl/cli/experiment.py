@@ -347,7 +347,8 @@ def add_cell_options(parser: argparse.ArgumentParser, *, defaults: bool = True) 
     parser.add_argument(
         "--force",
         action="store_true",
-        help="clear an --out that holds a run of other settings and start over",
+        help="replace a run of other settings in --out: delete only what that run wrote (its "
+        "manifest; files it did not write are kept) and start over",
     )
     parser.add_argument(
         "--save-data",

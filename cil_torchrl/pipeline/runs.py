@@ -36,6 +36,7 @@ import dataclasses
 import hashlib
 import json
 import os
+import pickle
 import shutil
 import tempfile
 from collections.abc import Callable, Iterator, Mapping, Sequence
@@ -519,6 +520,34 @@ class RunFolder:
             return self.commit(stage, results)
 
 
+def _load_cached(path: Path) -> dict[str, Any]:
+    """A cached seed result, read with ``weights_only=True`` (no pickled object runs code).
+
+    Raises:
+        ValueError: naming the file, for anything this library does not write there (a
+            pickled object, a truncated or foreign file). Torch's own advice to retry with
+            ``weights_only=False`` is left out: that would run whatever the file holds.
+    """
+    try:
+        value = torch.load(path, weights_only=True)
+    except (pickle.UnpicklingError, RuntimeError, EOFError, ValueError) as err:
+        lines = [line.strip() for line in str(err).splitlines()]
+        detail = next((line for line in lines if "WeightsUnpickler error:" in line), "")
+        detail = detail.split("Please use")[0].replace("WeightsUnpickler error:", "").strip()
+        detail = detail or next((line for line in lines if line), type(err).__name__)
+        if "weights_only" in detail:
+            detail = type(err).__name__
+        raise ValueError(
+            f"the cached seed result {path} is not one cil-torchrl wrote ({detail}); it was not "
+            "loaded, and nothing in it ran. Remove that file to recompute the seed"
+        ) from None
+    if not isinstance(value, dict):
+        raise ValueError(
+            f"the cached seed result {path} holds a {type(value).__name__}, not a dict"
+        )
+    return value
+
+
 class RunCache:
     """Expert datasets and per-seed results that survive an interrupted run.
 
@@ -563,7 +592,7 @@ class RunCache:
         stored."""
         path = self._seed_path(key)
         if path.is_file():
-            return torch.load(path, weights_only=True)
+            return _load_cached(path)
         value = dict(compute())
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = temporary_sibling(path)

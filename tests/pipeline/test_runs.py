@@ -7,6 +7,7 @@ import os
 import stat
 
 import pytest
+import torch
 
 from cil_torchrl.cli import main
 from cil_torchrl.pipeline import ExperimentConfig, run_experiment
@@ -552,3 +553,30 @@ def test_mnist_cli_rerun_says_nothing_to_do_and_refuses_other_settings(
     assert main([*argv, "--strength", "0.5", "--force"]) == 0
     results = json.loads((tmp_path / "r" / "results.json").read_text())
     assert results["confounding_strength"] == 0.5
+
+
+class _RunsCode:
+    def __reduce__(self):
+        return (print, ("this must never run",))
+
+
+@pytest.mark.parametrize(
+    "content, detail",
+    [(None, "Unsupported global: GLOBAL print"), (b"garbage", "not one cil-torchrl wrote")],
+    ids=["pickled-object", "garbage"],
+)
+def test_a_tampered_seed_cache_entry_is_a_clear_error_naming_the_file(
+    tmp_path, capsys, content, detail
+):
+    cache = RunCache(tmp_path)
+    path = tmp_path / "seeds" / "k.pt"
+    path.parent.mkdir()
+    if content is None:
+        torch.save({"returns": _RunsCode()}, path)
+    else:
+        path.write_bytes(content)
+    with pytest.raises(ValueError, match=f"cached seed result {path}") as err:
+        cache.seed_result("k", lambda: {"x": 1})
+    assert detail in str(err.value) and "weights_only" not in str(err.value)
+    assert "this must never run" not in capsys.readouterr().out
+    assert path.exists()  # reported, not silently replaced
