@@ -15,7 +15,7 @@ import threading
 from collections.abc import Iterator
 from typing import Any
 
-__all__ = ["TERMINATED", "Terminated", "sigterm_as_interrupt"]
+__all__ = ["TERMINATED", "Terminated", "sigterm_as_interrupt", "sigterm_received"]
 
 #: the message of a bare :class:`Terminated`
 TERMINATED = "terminated (SIGTERM)"
@@ -29,8 +29,20 @@ class Terminated(KeyboardInterrupt):
     """
 
 
+#: whether SIGTERM arrived inside the latest :func:`sigterm_as_interrupt` block: a library that
+#: catches ``KeyboardInterrupt`` and raises its own (Ray's ``ray.wait`` does) loses the subclass
+_received = False
+
+
 def _raise_terminated(signum: int, frame: Any) -> None:
+    global _received
+    _received = True
     raise Terminated(TERMINATED)
+
+
+def sigterm_received() -> bool:
+    """Whether SIGTERM arrived inside the latest :func:`sigterm_as_interrupt` block."""
+    return _received
 
 
 @contextlib.contextmanager
@@ -50,9 +62,11 @@ def sigterm_as_interrupt() -> Iterator[None]:
         ...     print(type(err).__name__)
         Terminated
     """
+    global _received
     if threading.current_thread() is not threading.main_thread():
         yield
         return
+    _received = False
     previous = signal.signal(signal.SIGTERM, _raise_terminated)
     try:
         yield

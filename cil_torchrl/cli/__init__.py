@@ -7,7 +7,12 @@ import importlib
 import sys
 from collections.abc import Sequence
 
-from cil_torchrl._signals import TERMINATED, Terminated, sigterm_as_interrupt
+from cil_torchrl._signals import (
+    TERMINATED,
+    Terminated,
+    sigterm_as_interrupt,
+    sigterm_received,
+)
 
 __all__ = ["main", "build_parser"]
 
@@ -48,11 +53,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt as err:
         # one line, not a traceback; 130 = 128 + SIGINT (Ctrl-C), 143 = 128 + SIGTERM (kill)
         hint = _interrupt_hint(err) or getattr(args, "interrupted", None)
-        what = "terminated" if isinstance(err, Terminated) else "interrupted"
+        killed = isinstance(err, Terminated) or sigterm_received()
+        what = "terminated" if killed else "interrupted"
         print(
             f"cil-torchrl {args.command}: {what}" + (f"; {hint}" if hint else ""), file=sys.stderr
         )
-        return 143 if isinstance(err, Terminated) else 130
+        return 143 if killed else 130
 
 
 def _interrupt_hint(err: KeyboardInterrupt) -> str | None:

@@ -213,3 +213,6 @@ def test_sigterm_marks_the_cells_interrupted_not_running(tmp_path, ray_cluster, 
         run_sweep(grid, out, max_concurrent=1, progress=False)
     statuses = [cell["status"] for cell in json.loads((out / "sweep.json").read_text())["cells"]]
     assert statuses == ["interrupted", "interrupted"]
+    from cil_torchrl._signals import sigterm_received
+
+    assert sigterm_received()  # what the command line reads for its exit status 143
