@@ -116,12 +116,19 @@ def _printed_chars(result) -> int:
     return sum(len(n) + 2 for nodes in z.values() for n in nodes)
 
 
-def _summary(nodes: tuple[str, ...], keep: int = 3) -> str:
-    if len(nodes) <= 2 * keep:
-        return ", ".join(nodes)
-    return f"{', '.join(nodes[:keep])}, ... ({len(nodes) - 2 * keep} more) ..., " + ", ".join(
-        nodes[-keep:]
-    )
+def _summary(result, action: str, index, keep: int = 3) -> str:
+    """``{first, ... (n more) ..., last}  (size nodes)``, in time independent of the set's size
+    for a prefix form (the sets of a long horizon)."""
+    z = result.z_sets
+    if isinstance(z, PrefixZSets):
+        cut = z.cut(action)
+        head, tail = z.base[: min(keep, cut)], z.base[max(keep, cut - keep) : cut]
+    else:
+        nodes = sorted(z[action], key=index)
+        cut, head, tail = len(nodes), nodes[:keep], nodes[keep:][-keep:]
+    middle = cut - len(head) - len(tail)
+    parts = [*head, *([f"... ({middle} more) ..."] if middle else []), *tail]
+    return f"{{{', '.join(map(printable, parts))}}}  ({cut} nodes)"
 
 
 def _json_document(result, surrogate, index, large: bool) -> dict:
@@ -205,11 +212,11 @@ def run(args: argparse.Namespace) -> int:
                 "and a cut per action)"
             )
         for action in result.z_sets:  # one set at a time: never all of them in memory
-            nodes = tuple(map(printable, _ordered(result, action, g.index)))
-            shown = (
-                f"{_summary(nodes)}}}  ({len(nodes)} nodes)" if large else f"{', '.join(nodes)}}}"
-            )
-            print(f"  Z[{printable(action)}] = {{{shown}")
+            if large:
+                shown = _summary(result, action, g.index)
+            else:
+                shown = "{" + ", ".join(map(printable, _ordered(result, action, g.index))) + "}"
+            print(f"  Z[{printable(action)}] = {shown}")
         print(f"reason: {printable(result.reason)}")
         if surrogate is not None:
             print(f"data-dependent route: {printable(surrogate.reason)}")
