@@ -25,6 +25,7 @@ BEGIN, END = "<!-- layers:begin (scripts/architecture.py) -->", "<!-- layers:end
 #: bottom to top: a layer may import any layer listed before it
 LAYERS = (
     "_io",
+    "_signals",
     "variables",
     "identify",
     "envs",
@@ -42,6 +43,7 @@ LAYERS = (
 #: what each layer is for, one line
 ROLES = {
     "_io": "atomic file primitives (temporary_sibling, atomic_write_text; standard library only)",
+    "_signals": "SIGTERM unwinds like Ctrl-C (standard library only)",
     "variables": "Variable: the descriptor of one SCM node (torch specs only)",
     "identify": "causal diagrams -> π-backdoor / surrogate identification (no torch)",
     "envs": "confounded SCM environments as TorchRL EnvBases",

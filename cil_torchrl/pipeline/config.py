@@ -20,6 +20,7 @@ from typing import Any
 import cil_torchrl.envs as envs
 from cil_torchrl.pipeline.methods import TrainSettings, get_method
 from cil_torchrl.pipeline.runs import RunFolder, config_hash, field_defaults
+from cil_torchrl.pipeline.validate import check_settings
 from cil_torchrl.policies import DISTRIBUTIONS, IMITATORS
 
 __all__ = [
@@ -243,11 +244,12 @@ class ExperimentConfig:
                     f"distribution={self.distribution!r} applies to the BC methods only, not to "
                     f"{others}"
                 )
-        if self.env in envs.ENVIRONMENTS:
-            cls = getattr(envs, envs.ENVIRONMENTS[self.env])
+        cls = getattr(envs, envs.ENVIRONMENTS[self.env]) if self.env in envs.ENVIRONMENTS else None
+        if cls is not None:
             self.preset = cls.check_preset(
                 cls.experiment_preset if self.preset is None else self.preset
             )
+        check_settings(self, cls)  # lr, widths, repeats, budgets, and a memory floor
 
     def env_arguments(self) -> dict[str, Any]:
         """Constructor arguments of the registered env (those its class accepts)."""

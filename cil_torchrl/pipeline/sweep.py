@@ -20,11 +20,13 @@ The merged outputs (:func:`~cil_torchrl.evaluation.sweep_report.write_sweep_outp
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import inspect
 import json
 import os
 import secrets
+import socket
 import time
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
@@ -33,11 +35,24 @@ from typing import Any
 from tqdm.auto import tqdm
 
 import cil_torchrl.envs as envs
-from cil_torchrl.evaluation.report import load_results, to_jsonable
-from cil_torchrl.pipeline.experiment import ExperimentConfig, run_experiment, run_folder
-from cil_torchrl.pipeline.runs import RunConflictError, atomic_write_text
+from cil_torchrl._io import atomic_write_text
+from cil_torchrl._signals import sigterm_as_interrupt
+from cil_torchrl.evaluation.results_io import load_results, to_jsonable
+from cil_torchrl.pipeline.config import ExperimentConfig, run_folder
+from cil_torchrl.pipeline.experiment import run_experiment
+from cil_torchrl.pipeline.grid_file import check_axis, check_option, load_grid_file
+from cil_torchrl.pipeline.runs import RunConflictError, refuse_symlinks
 
-__all__ = ["AXES", "RAY_HINT", "SWEEP_CLAIM", "SweepCell", "SweepGrid", "run_cells", "run_sweep"]
+__all__ = [
+    "AXES",
+    "RAY_HINT",
+    "SWEEP_CLAIM",
+    "SweepCell",
+    "SweepGrid",
+    "check_address",
+    "run_cells",
+    "run_sweep",
+]
 
 #: the grid's axes (plural: the file keys and command-line options ``--envs`` ...)
 AXES = ("envs", "presets", "strengths", "fogs", "horizons")
@@ -60,15 +75,6 @@ def _env_parameters(env: str) -> frozenset[str]:
         )
     cls = getattr(envs, envs.ENVIRONMENTS[env])
     return frozenset(inspect.signature(cls.__init__).parameters)
-
-
-def _axis(name: str, values: Sequence[Any] | Any) -> tuple[Any, ...]:
-    values = tuple(values) if isinstance(values, (list, tuple)) else (values,)
-    if not values:
-        raise ValueError(f"the sweep axis {name!r} is empty")
-    if len(set(values)) != len(values):
-        raise ValueError(f"the sweep axis {name!r} repeats a value: {list(values)}")
-    return values
 
 
 @dataclasses.dataclass(frozen=True)
@@ -123,12 +129,9 @@ class SweepGrid:
 
     def __post_init__(self) -> None:
         for name in AXES:
-            setattr(self, name, _axis(name, getattr(self, name)))
+            setattr(self, name, check_axis(name, getattr(self, name)))
         for env in self.envs:
             _env_parameters(env)
-        for s in self.strengths:
-            if isinstance(s, bool) or not isinstance(s, (int, float)):
-                raise ValueError(f"strengths must be numbers, got {s!r}")
         owned = sorted(set(self.options) & _GRID_OWNED)
         if owned:
             raise ValueError(
@@ -141,7 +144,10 @@ class SweepGrid:
                 f"unknown sweep options {unknown}: neither experiment settings nor arguments of "
                 f"{list(self.envs)}"
             )
-        self.options = dict(self.options)
+        self.options = {
+            k: check_option(ExperimentConfig, k, v) if k in _CONFIG_FIELDS else v
+            for k, v in self.options.items()
+        }
 
     @classmethod
     def from_file(
@@ -163,25 +169,12 @@ class SweepGrid:
             overrides: axes and options that replace the file's (e.g. given on the command line).
 
         Raises:
-            ValueError: for an unknown suffix, a malformed file or unknown keys.
+            ValueError: for an unknown suffix, a malformed or unsafe file (read by
+                :func:`~cil_torchrl.pipeline.grid_file.load_grid_file`), unknown keys or values
+                of the wrong type.
         """
         path = Path(path)
-        text = path.read_text(encoding="utf-8")
-        if path.suffix in (".yaml", ".yml"):
-            import yaml
-
-            data = yaml.safe_load(text)
-        elif path.suffix == ".toml":
-            import tomllib
-
-            data = tomllib.loads(text)
-        else:
-            raise ValueError(f"a sweep file is .yaml, .yml or .toml, got {path.name}")
-        if not isinstance(data, Mapping):
-            raise ValueError(
-                f"{path} must hold a mapping of axes and options, got {type(data).__name__}"
-            )
-        data = {**data, **dict(overrides or {})}
+        data = {**load_grid_file(path), **dict(overrides or {})}
         if "envs" not in data:
             raise ValueError(f"{path} names no envs")
         axes = {name: data.pop(name) for name in AXES if name in data}
@@ -252,18 +245,67 @@ def _import_ray():
     return ray
 
 
-def _claim(out: Path) -> str:
-    """Claims ``out`` for a sweep (refusing a non-empty folder no sweep wrote); its sweep id."""
+def _claimed_id(out: Path) -> str | None:
+    """The sweep id ``out`` is claimed for (``None``: free to claim); refuses anything else."""
     claim = out / SWEEP_CLAIM
+    refuse_symlinks(out)
     if claim.is_file():
-        return json.loads(claim.read_text(encoding="utf-8"))["sweep_id"]
+        try:
+            sweep_id = json.loads(claim.read_text(encoding="utf-8")).get("sweep_id")
+        except (json.JSONDecodeError, UnicodeDecodeError, AttributeError):
+            sweep_id = None
+        if not isinstance(sweep_id, str) or not sweep_id:
+            raise RunConflictError(
+                f"{claim} is not a sweep's claim (no sweep_id); choose a new or empty --out"
+            )
+        return sweep_id
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
         raise RunConflictError(
             f"--out {out} is not empty and holds no sweep; choose a new or empty folder"
         )
+    return None
+
+
+def _claim(out: Path) -> str:
+    """Claims ``out`` for a sweep (refusing a non-empty folder no sweep wrote); its sweep id."""
+    sweep_id = _claimed_id(out)
+    if sweep_id is not None:
+        return sweep_id
     sweep_id = f"{out.name}-{secrets.token_hex(3)}"
-    atomic_write_text(claim, json.dumps({"sweep_id": sweep_id}) + "\n")
+    atomic_write_text(out / SWEEP_CLAIM, json.dumps({"sweep_id": sweep_id}) + "\n")
     return sweep_id
+
+
+def check_address(address: str | None, timeout: float = 5.0) -> None:
+    """Refuses a Ray address nothing answers at, in ``timeout`` seconds instead of hanging.
+
+    ``None`` (a local cluster) and ``"auto"`` (found by Ray itself, which fails fast) pass;
+    ``HOST:PORT`` and ``ray://HOST:PORT`` must accept a TCP connection.
+
+    Raises:
+        ValueError: a malformed address.
+        ConnectionError: nothing listens there.
+
+    Examples:
+        >>> check_address("127.0.0.1:1", timeout=1.0)
+        Traceback (most recent call last):
+        ...
+        ConnectionError: no Ray cluster answers at 127.0.0.1:1 (...); start one ...
+    """
+    if address is None or address in ("auto", "local"):
+        return
+    target = address.removeprefix("ray://")
+    host, _, port = target.rpartition(":")
+    if not host or not port.isdigit():
+        raise ValueError(f"--address takes 'auto', HOST:PORT or ray://HOST:PORT, got {address!r}")
+    try:
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout):
+            pass
+    except OSError as err:
+        raise ConnectionError(
+            f"no Ray cluster answers at {address} ({err.strerror or err}); start one "
+            "(`ray start --head`) or leave --address out for a local cluster"
+        ) from None
 
 
 def _run_cell(
@@ -321,7 +363,10 @@ def run_sweep(
 
     Raises:
         ImportError: Ray is not installed (the message says how to install it).
-        KeyboardInterrupt: after cancelling the running cells and writing the record so far.
+        KeyboardInterrupt: after cancelling the running cells and writing the record so far
+            (SIGTERM too, as :class:`~cil_torchrl._signals.Terminated`); its message says
+            what was left.
+        ConnectionError: nothing answers at ``address``.
     """
     from cil_torchrl.evaluation.sweep_report import write_sweep_outputs
 
@@ -353,21 +398,23 @@ def run_cells(
     progress: bool = True,
     unit: str = "cell",
 ) -> dict[str, Any]:
-    """Runs experiment cells as Ray tasks, resumably; the engine of sweeps and benchmarks.
+    """Runs experiment cells as Ray tasks, resumably: the engine of sweeps and benchmarks.
 
     A cell whose folder is already complete for its configuration is skipped (its results read
     back); the others run at most ``max_concurrent`` at a time, and one cell's failure is
-    reported while the others go on. The record ``{"sweep_id", **describe, "engine", "cells"}``
-    is handed to ``write_outputs(out, record)`` however the run ends (also after Ctrl-C).
+    reported while the others go on. The address, the folder and the cluster's CPUs are checked
+    before ``out`` is claimed. The record ``{"sweep_id", **describe, "engine", "cells"}`` is
+    handed to ``write_outputs(out, record)`` however the run ends (also after Ctrl-C or SIGTERM)
+    once ``out`` is claimed.
 
     Args:
         cells: the experiments, each with its own folder (``cell.config.out``).
-        out: the run's folder, claimed for it (``cache/`` holds the shared expert data).
+        out: the run's folder (``cache/`` holds the shared expert data).
         describe: what the record says the cells are (a sweep's grid, a benchmark's tasks).
         write_outputs: writes the run's merged outputs from the record.
         address, cpus_per_cell, max_concurrent, threads, force, progress: see
             :func:`run_sweep`.
-        unit: what the progress bar counts.
+        unit: what the progress bar and the interrupt message count.
 
     Returns:
         The record.
@@ -375,6 +422,7 @@ def run_cells(
     Raises:
         ImportError: Ray is not installed (the message says how to install it).
         KeyboardInterrupt: after cancelling the running cells and writing the record so far.
+        ConnectionError: nothing answers at ``address``.
     """
     ray = _import_ray()
     if max_concurrent is not None and max_concurrent < 1:
@@ -382,7 +430,8 @@ def run_cells(
     if cpus_per_cell <= 0:
         raise ValueError(f"cpus_per_cell must be > 0, got {cpus_per_cell}")
     out = Path(out)
-    sweep_id = _claim(out)
+    check_address(address)
+    _claimed_id(out)  # a folder that is no sweep's is refused before Ray starts
     records: dict[str, dict[str, Any]] = {}
     pending = []
     for cell in cells:
@@ -400,36 +449,50 @@ def run_cells(
     started_here = not ray.is_initialized()
     if started_here:
         env_vars = {"OMP_NUM_THREADS": str(threads), "RL_WARNINGS": "0", "WANDB_SILENT": "true"}
-        ray.init(
-            address=address,
-            include_dashboard=False,
-            log_to_driver=False,
-            runtime_env={"env_vars": env_vars},
-            configure_logging=False,
-        )
-    engine = {
-        "name": "ray",
-        "ray_version": ray.__version__,
-        "address": address or "local",
-        "cluster_cpus": ray.cluster_resources().get("CPU", 0.0),
-        "nodes": len([n for n in ray.nodes() if n.get("Alive")]),
-        "cpus_per_cell": cpus_per_cell,
-        "max_concurrent": max_concurrent,
-    }
-    task = ray.remote(num_cpus=cpus_per_cell, max_retries=0)(_run_cell)
-    limit = max_concurrent or max(1, int(engine["cluster_cpus"] // cpus_per_cell))
-    cache_dir = str(out / "cache")
-    group = sweep_id if any(cell.config.logger == "wandb" for cell in cells) else None
-    queue = list(pending)
-    running: dict[Any, SweepCell] = {}
-    bar = tqdm(
-        total=len(cells),
-        initial=len(cells) - len(pending),
-        desc=f"{unit}s",
-        unit=unit,
-        disable=not progress,
-    )
+        try:
+            ray.init(
+                address=address,
+                include_dashboard=False,
+                log_to_driver=False,
+                runtime_env={"env_vars": env_vars},
+                configure_logging=False,
+            )
+        except KeyboardInterrupt as err:
+            raise type(err)(
+                f"while connecting to Ray ({address or 'a local cluster'}): no {unit} had started, "
+                "and --out was not touched"
+            ) from None
+    signals = contextlib.ExitStack()
+    sweep_id, bar, running = None, None, {}
     try:
+        signals.enter_context(sigterm_as_interrupt())  # ray.init set a SIGTERM handler of its own
+        engine = {
+            "name": "ray",
+            "ray_version": ray.__version__,
+            "address": address or "local",
+            "cluster_cpus": ray.cluster_resources().get("CPU", 0.0),
+            "nodes": len([n for n in ray.nodes() if n.get("Alive")]),
+            "cpus_per_cell": cpus_per_cell,
+            "max_concurrent": max_concurrent,
+        }
+        if cpus_per_cell > engine["cluster_cpus"]:
+            raise ValueError(
+                f"--cpus-per-cell {cpus_per_cell:g} is more than the cluster's "
+                f"{engine['cluster_cpus']:g} CPUs: no cell could ever start"
+            )
+        sweep_id = _claim(out)  # only once the settings and the cluster have proved usable
+        task = ray.remote(num_cpus=cpus_per_cell, max_retries=0)(_run_cell)
+        limit = max_concurrent or max(1, int(engine["cluster_cpus"] // cpus_per_cell))
+        cache_dir = str(out / "cache")
+        group = sweep_id if any(cell.config.logger == "wandb" for cell in cells) else None
+        queue = list(pending)
+        bar = tqdm(
+            total=len(cells),
+            initial=len(cells) - len(pending),
+            desc=f"{unit}s",
+            unit=unit,
+            disable=not progress,
+        )
         while queue or running:
             while queue and len(running) < limit:
                 cell = queue.pop(0)
@@ -444,24 +507,46 @@ def run_cells(
                 records[cell.name].update(status="failed", error=_error_line(err))
             bar.update(1)
             bar.set_postfix(failed=sum(r["status"] == "failed" for r in records.values()))
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as err:
         for ref in running:
             ray.cancel(
                 ref
             )  # KeyboardInterrupt inside the task: no results.json, wandb run marked interrupted
         ray.wait(list(running), num_returns=len(running), timeout=60)
-        for cell in [*running.values(), *queue]:
-            records[cell.name]["status"] = "interrupted"
-        raise
+        for name, entry in records.items():
+            if entry["status"] in ("running", "pending"):
+                records[name]["status"] = "interrupted"
+        summary = _interrupted_summary(records, len(running), sweep_id, unit)
+        raise type(err)(summary) from None
     finally:
-        bar.close()
-        record = {
-            "sweep_id": sweep_id,
-            **describe,
-            "engine": engine,
-            "cells": [records[cell.name] for cell in cells],
-        }
-        write_outputs(out, record)
+        if bar is not None:
+            bar.close()
+        if sweep_id is not None:
+            record = {
+                "sweep_id": sweep_id,
+                **describe,
+                "engine": engine,
+                "cells": [records[cell.name] for cell in cells],
+            }
+            write_outputs(out, record)
+        signals.close()
         if started_here:
             ray.shutdown()
     return record
+
+
+def _interrupted_summary(
+    records: Mapping[str, Mapping[str, Any]],
+    cancelled: int,
+    sweep_id: str | None,
+    unit: str = "cell",
+) -> str:
+    """What an interrupted run left, for its one-line message (true whatever had run)."""
+    if sweep_id is None:
+        return f"before any {unit} started, and --out was not touched"
+    statuses = [r["status"] for r in records.values()]
+    finished = statuses.count("done") + statuses.count("skipped")
+    return (
+        f"{cancelled} running {unit}(s) cancelled, {finished} of {len(statuses)} complete; the "
+        "same command completes the missing ones"
+    )
