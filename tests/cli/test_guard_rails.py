@@ -115,14 +115,14 @@ def test_sigterm_unwinds_like_ctrl_c_and_the_run_resumes_identically(tmp_path, m
     argv = ["experiment", "highway", *TINY, "--no-certificate"]
     reference = tmp_path / "reference"
     assert main([*argv, "--out", str(reference)]) == 0
-    real_plots = experiment_module._plots
+    real_plots = experiment_module.experiment_figures
 
     def killed_while_publishing(stage, *args):
         assert stage.name.startswith(".staging-")  # the staging folder exists now ...
         os.kill(os.getpid(), signal.SIGTERM)
         raise AssertionError("SIGTERM did not interrupt")
 
-    monkeypatch.setattr(experiment_module, "_plots", killed_while_publishing)
+    monkeypatch.setattr(experiment_module, "experiment_figures", killed_while_publishing)
     out = tmp_path / "run"
     capsys.readouterr()
     assert main([*argv, "--out", str(out)]) == 143
@@ -131,7 +131,7 @@ def test_sigterm_unwinds_like_ctrl_c_and_the_run_resumes_identically(tmp_path, m
     assert not [p.name for p in out.iterdir() if p.name.startswith(".staging-")]  # ... not now
     assert not (out / "results.json").exists()
     assert signal.getsignal(signal.SIGTERM) == before  # the handler was restored
-    monkeypatch.setattr(experiment_module, "_plots", real_plots)
+    monkeypatch.setattr(experiment_module, "experiment_figures", real_plots)
     assert main([*argv, "--out", str(out)]) == 0  # resumes from the cached seed
     results, expected = (json.loads((p / "results.json").read_text()) for p in (out, reference))
     keys = ("expert", "causal", "naive", "gap", "z_sets")
