@@ -41,6 +41,10 @@ __all__ = [
     "validate_leaderboard",
     "render_markdown",
     "render_compact",
+    "README_BEGIN",
+    "README_END",
+    "readme_block",
+    "update_readme",
     "plot_leaderboard",
 ]
 
@@ -310,11 +314,12 @@ def render_markdown(board: Leaderboard, command: str = "cil-torchrl benchmark ru
 
 
 def render_compact(board: Leaderboard) -> str:
-    """The README's table: the ``s = 1`` rows only, with the causal and naive scores, the gap
-    and the winner (at most one row per task; the controls are on the full leaderboard)."""
+    """The README's table: one row per ``s = 1`` task, with the causal and naive scores, the gap,
+    the oracle gap, its ``s = 0`` control's gap (when on the board) and the best method."""
+    controls = {row["control_of"]: row for row in board["rows"] if row["control_of"]}
     lines = [
-        "| task | causal | naive | causal − naive gap | oracle gap | best |",
-        "|---|---|---|---|---|---|",
+        "| task | causal | naive | causal − naive gap | oracle gap | s = 0 control gap | best |",
+        "|---|---|---|---|---|---|---|",
     ]
     for row in board["rows"]:
         if row["strength"] == 0:
@@ -322,21 +327,52 @@ def render_compact(board: Leaderboard) -> str:
         causal = next((m for m in row["methods"] if m["view"] == "causal"), None)
         naive = next((m for m in row["methods"] if m["view"] == "naive"), None)
         digits = _digits(row)
-        lines.append(
-            "| "
-            + " | ".join(
-                [
-                    f"`{row['task']}`",
-                    _score(row, causal["method"]) if causal else "—",
-                    _score(row, naive["method"]) if naive else "—",
-                    _fmt(row["gap"], digits),
-                    _fmt(row["oracle_gap"], digits),
-                    row["winner"],
-                ]
-            )
-            + " |"
-        )
+        control = controls.get(row["task"])
+        cells = [
+            f"`{row['task']}`",
+            _score(row, causal["method"]) if causal else "—",
+            _score(row, naive["method"]) if naive else "—",
+            _fmt(row["gap"], digits),
+            _fmt(row["oracle_gap"], digits),
+            _fmt(control["gap"], digits) if control else "not run",
+            row["winner"],
+        ]
+        lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
+
+
+#: the markers around the README's generated table
+README_BEGIN = "<!-- leaderboard:begin (cil-torchrl benchmark report --readme README.md) -->"
+README_END = "<!-- leaderboard:end -->"
+
+
+def readme_block(text: str) -> str:
+    """The generated table between the README's markers.
+
+    Raises:
+        ValueError: ``text`` has no marked block.
+    """
+    if README_BEGIN not in text or README_END not in text:
+        raise ValueError(f"no {README_BEGIN} ... {README_END} block")
+    return text.split(README_BEGIN, 1)[1].split(README_END, 1)[0].strip("\n") + "\n"
+
+
+def update_readme(path: str | Path, board: Leaderboard) -> bool:
+    """Replaces the marked block of the README at ``path`` with :func:`render_compact`; only the
+    block changes, and a file without the markers is refused untouched. Returns whether the
+    file changed."""
+    from cil_torchrl._io import atomic_write_text
+
+    path = Path(path)
+    text = path.read_text(encoding="utf-8")
+    readme_block(text)  # refuses a file without the block before anything is written
+    head, rest = text.split(README_BEGIN, 1)
+    tail = rest.split(README_END, 1)[1]
+    new = f"{head}{README_BEGIN}\n{render_compact(board)}{README_END}{tail}"
+    if new == text:
+        return False
+    atomic_write_text(path, new)
+    return True
 
 
 def plot_leaderboard(board: Leaderboard, path: str | Path) -> Path:
@@ -356,6 +392,16 @@ def plot_leaderboard(board: Leaderboard, path: str | Path) -> Path:
         1, 2, figsize=(12, 0.45 * max(len(rows), 4) + 1.5), sharey=True, width_ratios=(3, 2)
     )
     width = 0.8 / max(len(methods), 1)
+    views = {m["method"]: m["view"] for row in rows for m in row["methods"]}
+    # the first causal and naive methods get the house's causal / naive colours
+    firsts = {v: next(n for n in methods if views[n] == v) for v in set(views.values())}
+    extra = [n for n in methods if n not in firsts.values()]
+
+    def color(method: str) -> str:
+        if method == firsts.get(views[method]):
+            return method_color(views[method])
+        return method_color(method, extra.index(method))
+
     for j, method in enumerate(methods):
         ys, xs, errs = [], [], []
         for i, row in enumerate(rows):
@@ -369,7 +415,7 @@ def plot_leaderboard(board: Leaderboard, path: str | Path) -> Path:
             errs.append([mean - lo if lo is not None else 0, hi - mean if hi is not None else 0])
         if xs:
             err = list(zip(*errs, strict=True))
-            left.errorbar(xs, ys, xerr=err, fmt="o", label=method, color=method_color(method))
+            left.errorbar(xs, ys, xerr=err, fmt="o", label=method, color=color(method))
     for x, style in ((0, ":"), (100, "--")):
         left.axvline(x, color="grey", linestyle=style, linewidth=1)
     left.set_xlabel("normalised score (0 = random, 100 = expert)")
@@ -393,10 +439,10 @@ def plot_leaderboard(board: Leaderboard, path: str | Path) -> Path:
                 xerr=[[mean - lo], [hi - mean]],
                 fmt=marker,
                 color="black" if label == "trained" else "tab:red",
-                label=label if i == 0 else None,
+                label=(label if label == "trained" else "oracle (certificate)") if i == 0 else None,
             )
     right.axvline(0, color="grey", linewidth=1)
-    right.set_xlabel("causal − naive gap (score points); × = certificate's oracle gap")
+    right.set_xlabel("causal − naive gap (score points)")
     right.legend(loc="lower right", fontsize="small")
     fig.tight_layout()
     path = Path(path)

@@ -212,7 +212,7 @@ def report_folder(out: str | os.PathLike) -> dict[str, Path]:
     """Re-renders the leaderboard of a benchmark folder from its task folders' results.
 
     Raises:
-        ValueError: ``out`` holds no benchmark record.
+        ValueError: ``out`` holds no benchmark record, or a task's results are of another spec.
     """
     out = Path(out)
     path = out / BENCHMARK_RECORD

@@ -74,10 +74,26 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _report(args: argparse.Namespace) -> int:
+    import json
+
+    from cil_torchrl.benchmark.leaderboard import update_readme, validate_leaderboard
     from cil_torchrl.benchmark.run import report_folder
 
-    written = report_folder(args.out)
+    out = Path(args.out)
+    if (out / "benchmark.json").is_file():
+        written = report_folder(out)
+    elif (out / "leaderboard.json").is_file():  # a committed leaderboard, without its runs
+        written = {
+            "leaderboard.json": out / "leaderboard.json",
+            "leaderboard.md": out / "leaderboard.md",
+        }
+    else:
+        raise ValueError(f"{out} holds neither benchmark.json nor leaderboard.json")
     print(written["leaderboard.md"].read_text(encoding="utf-8"))
+    if args.readme is not None:
+        board = validate_leaderboard(json.loads(written["leaderboard.json"].read_text()))
+        changed = update_readme(args.readme, board)
+        print(f"{args.readme}: {'table updated' if changed else 'table already current'}")
     return 0
 
 
@@ -125,6 +141,11 @@ def add_parser(subparsers) -> None:
         "--max-concurrent", type=int, default=None, help="at most this many tasks at once"
     )
     parser.add_argument("--threads", type=int, default=1, help="torch threads per task")
+    parser.add_argument(
+        "--readme",
+        default=None,
+        help="report: rewrite the leaderboard table between this file's markers (README.md)",
+    )
     parser.add_argument(
         "--force", action="store_true", help="clear a task folder holding other settings"
     )

@@ -107,3 +107,39 @@ def test_no_score_where_the_expert_does_not_beat_random():
     row = build_row(task, results)
     assert all(m["score"] is None for m in row["methods"])
     assert row["check"].endswith("the expert does not beat random: no score")
+
+
+def test_the_readme_table_is_the_committed_leaderboard():
+    """README.md's table is what `cil-torchrl benchmark report` renders from leaderboard/."""
+    import json
+    from pathlib import Path
+
+    from cil_torchrl.benchmark.leaderboard import readme_block
+
+    root = Path(__file__).resolve().parents[2]
+    board = validate_leaderboard(
+        json.loads((root / "leaderboard" / "leaderboard.json").read_text())
+    )
+    assert readme_block((root / "README.md").read_text()) == render_compact(board)
+    assert (root / "leaderboard" / "leaderboard.md").read_text().startswith(render_markdown(board))
+    for row in board["rows"]:  # every row is a frozen task of the registry, at its spec
+        assert get_task(row["task"]).spec_hash() == row["spec_hash"]
+        assert row["seeds"] >= 5
+
+
+def test_update_readme_rewrites_only_its_block_and_refuses_a_file_without_one(tmp_path):
+    from cil_torchrl.benchmark.leaderboard import README_BEGIN, README_END, update_readme
+
+    task = get_task("highway/confounded-h20-v1")
+    board = build_leaderboard([build_row(task, _results(task, [90.0] * 5, [80.0] * 5))])
+    readme = tmp_path / "README.md"
+    readme.write_text(f"intro\n{README_BEGIN}\nold\n{README_END}\noutro\n")
+    assert update_readme(readme, board) is True
+    text = readme.read_text()
+    assert text.startswith("intro\n") and text.endswith("outro\n") and "old" not in text
+    assert update_readme(readme, board) is False
+    plain = tmp_path / "plain.md"
+    plain.write_text("mine")
+    with pytest.raises(ValueError, match="no <!-- leaderboard:begin"):
+        update_readme(plain, board)
+    assert plain.read_text() == "mine"
