@@ -536,9 +536,14 @@ def _empty_view_error(env, what: str, reason: str | None = None) -> str | None:
         "the surrogate route (cil_torchrl.identify.find_imitation_surrogate; see the MNIST "
         "experiment)"
     )
+    from cil_torchrl.envs import ENVIRONMENTS  # noqa: PLC0415 (the names, for the hint)
+    from cil_torchrl.identify import not_imitable_hint  # noqa: PLC0415
+
+    kind = type(getattr(env, "base_env", env)).__name__
+    name = next((n for n, cls in ENVIRONMENTS.items() if cls == kind), "ENV")
     return (
         f"{what}. Identification says: {reason}. No π-backdoor imitator exists for this diagram; "
-        f"instead use {' or '.join(options)}"
+        f"instead use {' or '.join(options)}; {not_imitable_hint(name)}"
     )
 
 

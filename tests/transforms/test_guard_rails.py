@@ -190,3 +190,12 @@ class TestDiagramFingerprint:
         step_view = StepSlotTransform.from_view(exact)
         with pytest.raises(ValueError, match="built for another causal diagram"):
             TransformedEnv(_highway(horizon=3, brake_light="physical"), step_view)
+
+
+def test_a_non_imitable_env_points_to_the_bounds_command():
+    from cil_torchrl.envs import HighwayEnv
+    from cil_torchrl.transforms import AdjustmentSetTransform
+
+    env = HighwayEnv(horizon=3, backend="torch", seed=0, brake_light="physical")
+    with pytest.raises(ValueError, match=r"run `cil-torchrl bounds highway` \(docs/bounds.md\)"):
+        AdjustmentSetTransform.from_env(env, env.identify())
