@@ -22,7 +22,7 @@ import time
 from pathlib import Path
 
 import torch
-from _common import RESULTS, add_device_argument, device_of
+from _common import REPO, RESULTS, add_device_argument, device_of
 
 IMPLEMENTATIONS = {
     "for-loop": {"foreach": False},
@@ -121,7 +121,8 @@ def main() -> None:
             f"(max difference {diff:.2e})"
         )
     record = {
-        "settings": vars(args) | {"out": str(args.out), "device": str(device)},
+        # relative to the repository, like run.json's command: a reader's machine has no /work
+        "settings": vars(args) | {"out": os.path.relpath(args.out, REPO), "device": str(device)},
         "rows": rows,
         "load_average_at_end": os.getloadavg(),
     }
