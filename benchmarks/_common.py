@@ -1,9 +1,10 @@
-"""Shared plumbing of the ``benchmarks/run_*.py`` experiment scripts.
+"""Shared plumbing of the ``benchmarks/bench_*.py`` scripts (and, through
+``experiments/_study.py``, of the experiment scripts): device options, headless set-up, and the
+JSON records a script leaves next to its measurements (``run.json``: the exact command line, the
+machine and the wall time).
 
-Every script runs one of the paper's experiments through :func:`cil_torchrl.pipeline.run_experiment`
-(or the MNIST route) at a ``--scale`` (``default``: fits in about ten minutes on two shared CPU
-cores; ``full``: the paper's scale), writes its outputs under ``benchmarks/results/<experiment>/``
-and records the exact command line and wall time next to them (``run.json``).
+``benchmarks/`` holds performance measurements only; their small records live in
+``benchmarks/results/``.
 """
 
 from __future__ import annotations
@@ -11,55 +12,26 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import shutil
 import sys
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
 __all__ = [
     "RESULTS",
     "REPO",
-    "make_parser",
     "add_device_argument",
     "device_of",
     "setup",
-    "headline",
     "write_json",
     "write_run_record",
-    "prune_outputs",
+    "cpu_model",
     "timed",
-    "run_fresh",
 ]
 
 REPO = Path(__file__).resolve().parent.parent
 RESULTS = REPO / "benchmarks" / "results"
-
-#: files of a run_experiment output folder that are kept (small; no datasets or logger runs)
-_KEPT_SUFFIXES = (".json", ".md", ".png")
-
-
-def make_parser(description: str, experiment: str) -> argparse.ArgumentParser:
-    """The options every script shares: ``--scale``, ``--out``, ``--threads``, ``--progress``."""
-    parser = argparse.ArgumentParser(
-        description=description, formatter_class=argparse.ArgumentDefaultsHelpFormatter
-    )
-    parser.add_argument(
-        "--scale",
-        choices=("default", "full"),
-        default="default",
-        help="'default' fits in ~10 min on 2 CPU cores; 'full' is the paper's scale",
-    )
-    parser.add_argument("--out", type=Path, default=RESULTS / experiment, help="output folder")
-    parser.add_argument(
-        "--threads",
-        type=int,
-        default=1,
-        help="torch threads (1 measured fastest on the shared 2-core machine)",
-    )
-    parser.add_argument("--progress", action="store_true", help="progress bars")
-    return parser
 
 
 def add_device_argument(parser: argparse.ArgumentParser, what: str) -> None:
@@ -94,34 +66,6 @@ def setup(threads: int) -> None:
     os.environ.setdefault("WANDB_MODE", "offline")
     os.environ.setdefault("RL_WARNINGS", "0")
     torch.set_num_threads(threads)
-
-
-def headline(
-    results: Mapping[str, Any], keys: tuple[str, ...] = ("expert", "causal", "naive")
-) -> dict[str, Any]:
-    """Mean return and 95 % interval of each method of a results dict, plus the paired gap."""
-    out: dict[str, Any] = {}
-    for key in keys:
-        if key in results:
-            stats = results[key]
-            out[key] = {
-                "mean": stats["mean_return"],
-                "ci95": stats["ci95"],
-                "per_seed": stats.get("per_seed"),
-            }
-            if "l1" in stats:
-                out[key]["l1"] = stats["l1"]
-    if "gap" in results:
-        out["gap"] = {
-            "mean": results["gap"]["mean"],
-            "ci95": results["gap"]["ci95"],
-            "per_seed": results["gap"]["per_seed"],
-        }
-    if "certificate" in results:
-        out["certificate"] = {
-            k: v for k, v in results["certificate"].items() if isinstance(v, Mapping)
-        }
-    return out
 
 
 def write_json(path: Path, data: Any) -> Path:
@@ -184,35 +128,8 @@ def cpu_model() -> str:
     return f"{model} (family {family}, model {fields.get('model')})" if family else model
 
 
-def prune_outputs(out: Path, keep: Sequence[str] = ()) -> None:
-    """Removes from a run_experiment folder everything but its small JSON, Markdown and PNG
-    files and the folders named in ``keep``."""
-    for path in list(out.iterdir()):
-        if path.is_dir() and path.name in keep:
-            continue
-        if path.is_dir():
-            shutil.rmtree(path)
-        elif path.suffix not in _KEPT_SUFFIXES:
-            path.unlink()
-
-
 def timed(fn: Callable[[], Any]) -> tuple[Any, float]:
     """``(fn(), seconds)``."""
     start = time.perf_counter()
     value = fn()
     return value, time.perf_counter() - start
-
-
-def run_fresh(config: Any) -> tuple[dict[str, Any], float]:
-    """``(results, seconds)`` of :func:`~cil_torchrl.pipeline.run_experiment` from scratch.
-
-    A script regenerates (and times) its folder: a run a previous invocation left there is
-    cleared first, so neither its results nor its cached seeds are reused.
-    """
-    from cil_torchrl.pipeline import run_experiment
-    from cil_torchrl.pipeline.experiment import run_folder
-
-    folder = run_folder(config)
-    if folder.path.is_dir() and folder.is_run_folder():
-        folder.clear()
-    return timed(lambda: run_experiment(config))

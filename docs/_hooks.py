@@ -1,7 +1,7 @@
 """mkdocs hook: the repository files a guide links to, outside ``docs/``, join the site.
 
-The guides are written to be read in the repository, where ``[run.json](../benchmarks/...)`` and
-``![](../benchmarks/.../returns.png)`` work. The site is built from ``docs/`` alone, so those links
+The guides are written to be read in the repository, where ``[run.json](../experiments/...)`` and
+``![](../experiments/.../returns.png)`` work. The site is built from ``docs/`` alone, so those links
 would be broken there (and fail ``mkdocs build --strict``). This hook copies each such target into
 the site under ``_repo/<its path in the repository>`` and points the link at the copy; a linked
 Markdown file (a run's ``summary.md``) would become a page of its own with links of its own, so

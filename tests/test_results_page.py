@@ -59,7 +59,8 @@ def test_every_cited_run_record_names_its_command():
     assert records, "docs/results.md cites no run.json (command + wall time of an experiment)"
     for path in records:
         record = json.loads(path.read_text())
-        assert record["command"].startswith("python benchmarks/run_"), path
+        # recorded where the scripts lived then (benchmarks/) or live now (experiments/)
+        assert record["command"].startswith(("python benchmarks/run_", "python experiments/run_"))
         # "custom": a scale whose sizes were overridden on the command line (recorded in settings)
         assert record["scale"] in ("default", "full", "custom"), path
         assert record["scale"] != "custom" or record["settings"], path

@@ -1,8 +1,9 @@
-"""``cil-torchrl bench NAME [ARGS...]``: run one of the repository's benchmark scripts.
+"""``cil-torchrl bench NAME [ARGS...]``: run one of the repository's benchmark or study scripts.
 
-The benchmarks live in ``benchmarks/`` of a source checkout (they write
-``benchmarks/results/``); this subcommand finds them from the current folder upwards and
-runs ``benchmarks/bench_<NAME>.py`` (or ``run_<NAME>.py``) with the remaining arguments.
+They ship with a source checkout, not with the package: performance measurements in
+``benchmarks/bench_<NAME>.py`` and the studies behind ``docs/results.md`` in
+``experiments/run_<NAME>.py``. This subcommand finds the checkout from the current folder upwards
+and runs the script with the remaining arguments.
 """
 
 from __future__ import annotations
@@ -30,9 +31,11 @@ def find_benchmarks(start: Path | None = None) -> Path:
     )
 
 
-def _scripts(folder: Path) -> dict[str, Path]:
+def _scripts(benchmarks: Path) -> dict[str, Path]:
+    """NAME -> script: ``experiments/run_NAME.py`` and ``benchmarks/bench_NAME.py`` (a
+    benchmark wins a name both use)."""
     scripts = {}
-    for prefix in ("run_", "bench_"):
+    for folder, prefix in ((benchmarks.parent / "experiments", "run_"), (benchmarks, "bench_")):
         for path in sorted(folder.glob(f"{prefix}*.py")):
             scripts[path.stem[len(prefix) :]] = path
     return scripts
@@ -64,7 +67,7 @@ def add_parser(subparsers) -> None:
         "bench",
         run,
         "run a benchmark or reproduction script of the checkout",
-        "Run benchmarks/bench_NAME.py or benchmarks/run_NAME.py of the source checkout "
+        "Run benchmarks/bench_NAME.py or experiments/run_NAME.py of the source checkout "
         "(`cil-torchrl bench list` shows them); arguments after NAME go to the script "
         "(`-- --help` for its options).",
     )

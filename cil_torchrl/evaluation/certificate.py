@@ -323,7 +323,8 @@ def first_order_gap(episodes: TensorDictBase, tables: CueTables) -> torch.Tensor
     ``W = L ∧ V``: a lit warning means the tail light is on), the expert never takes the
     light-off action in a ``W = 1`` cell and the term ``(π_c - π_n)(off) · (Q(off) - b)`` is
     dropped, whatever the data size and the smoothing prior
-    (``benchmarks/diag_first_order_support.py``); the oracle gap has no such restriction.
+    (``experiments/diagnostics/diag_first_order_support.py``); the oracle gap has no such
+    restriction.
     """
     mask = episodes.get(VIEW_KEYS.episode_mask)
     actions = episodes.get(_ACTIONS_KEY)  # [E, T, n_cue, *action_shape]

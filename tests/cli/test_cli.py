@@ -239,7 +239,8 @@ def test_bench_lists_scripts(capsys, monkeypatch):
 
     monkeypatch.chdir(REPO_ROOT)
     assert main(["bench", "list"]) == 0
-    assert "envs" in capsys.readouterr().out
+    listing = capsys.readouterr().out
+    assert "bench_envs.py" in listing and "run_highway.py" in listing  # both rooms
     assert main(["bench", "no-such-benchmark"]) == 2
 
 

@@ -1,4 +1,5 @@
-"""benchmarks/diag_racetrack_lapse.py end to end, on a tiny racetrack run with saved policies."""
+"""experiments/diagnostics/diag_racetrack_lapse.py end to end, on a tiny racetrack run with saved
+policies."""
 
 from __future__ import annotations
 
@@ -12,7 +13,9 @@ import pytest
 
 from cil_torchrl.pipeline import ExperimentConfig, run_experiment
 
-SCRIPT = Path(__file__).resolve().parents[2] / "benchmarks" / "diag_racetrack_lapse.py"
+SCRIPT = (
+    Path(__file__).resolve().parents[2] / "experiments" / "diagnostics" / "diag_racetrack_lapse.py"
+)
 
 
 @pytest.fixture(scope="module")
@@ -75,7 +78,7 @@ def test_the_diagnostic_decomposes_every_policy(tiny_run, tmp_path):
         gap["return"], abs=1e-6
     )
     assert json.loads((tmp_path / "diag" / "run.json").read_text())["command"].startswith(
-        "python benchmarks/diag_racetrack_lapse.py"
+        "python experiments/diagnostics/diag_racetrack_lapse.py"
     )
 
 

@@ -90,7 +90,8 @@ def test_missing_per_seed_returns_and_bad_confidence_are_refused():
 
 
 def test_the_script_pools_two_result_folders_and_refuses_a_repeat(tmp_path):
-    """benchmarks/pool_seeds.py on a committed racetrack run and a copy relabelled to seeds 5-9."""
+    """experiments/diagnostics/pool_seeds.py on a committed run (seeds 0-2 of the methods study)
+    and a copy relabelled to seeds 3-5."""
     import json
     import shutil
     import subprocess
@@ -98,15 +99,15 @@ def test_the_script_pools_two_result_folders_and_refuses_a_repeat(tmp_path):
     from pathlib import Path
 
     repo = Path(__file__).resolve().parents[2]
-    source = repo / "benchmarks" / "results" / "racetrack" / "confounded_150_mixture"
+    source = repo / "experiments" / "results" / "methods" / "highway"
     first, second = tmp_path / "a", tmp_path / "b"
     shutil.copytree(source, first)
     results = json.loads((source / "results.json").read_text())
-    results["seeds"] = results["config"]["seeds"] = [5, 6, 7, 8, 9]
+    results["seeds"] = results["config"]["seeds"] = [3, 4, 5]
     results["eval_seeds"] = [s + 1_000_000 for s in results["seeds"]]
     second.mkdir()
     (second / "results.json").write_text(json.dumps(results))
-    script = [sys.executable, str(repo / "benchmarks" / "pool_seeds.py")]
+    script = [sys.executable, str(repo / "experiments" / "diagnostics" / "pool_seeds.py")]
     out = tmp_path / "pooled"
     done = subprocess.run(
         [*script, str(first), str(second), "--looks", "2", "--out", str(out)],
@@ -115,18 +116,18 @@ def test_the_script_pools_two_result_folders_and_refuses_a_repeat(tmp_path):
         check=True,
     )
     pooled = json.loads((out / "pooled.json").read_text())
-    assert pooled["95"]["seeds"] == [0, 1, 2, 3, 4, 5, 6, 7, 8, 9]
+    assert pooled["95"]["seeds"] == [0, 1, 2, 3, 4, 5]
     # the pipeline's gap is taken in float32, the pooled one in float64 from the per-seed means
     gaps = results["gap"]["per_seed"]
     assert pooled["95"]["gap"]["per_seed"] == pytest.approx(gaps + gaps, abs=1e-4)
     assert pooled["95"]["gap"]["mean"] == pytest.approx(results["gap"]["mean"], abs=1e-4)
     assert pooled["bonferroni_2_looks"]["confidence"] == 0.975
-    assert pooled["command"].startswith("python benchmarks/pool_seeds.py")
-    assert "10 seeds" in done.stdout
+    assert pooled["command"].startswith("python experiments/diagnostics/pool_seeds.py")
+    assert "6 seeds" in done.stdout
     again = subprocess.run(
         [*script, str(first), str(first), "--out", str(tmp_path / "x")],
         capture_output=True,
         text=True,
     )
-    assert again.returncode == 2 and "repeats seeds [0, 1, 2, 3, 4]" in again.stderr
+    assert again.returncode == 2 and "repeats seeds [0, 1, 2]" in again.stderr
     assert not (tmp_path / "x").exists()

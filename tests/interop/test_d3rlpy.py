@@ -94,7 +94,7 @@ def _library_return(env, data: ExpertDataset, view, seed: int) -> float:
 def returns(seed: int) -> tuple[dict[str, float], dict[str, float]]:
     """``(d3rlpy, library)`` mean returns per view for training seed ``seed`` (expert data,
     training and evaluation seeded by it); ``MINARI_DATASETS_PATH`` must be set. Also run by
-    ``benchmarks/run_d3rlpy.py`` over five seeds."""
+    ``experiments/run_d3rlpy.py`` over five seeds."""
     torch.manual_seed(seed)
     env = make_env("highway", batch_size=[64], seed=seed, **KWARGS)
     data = ExpertDataset(collect_episodes(env, env.expert_policy(), EPISODES, progress=False))
@@ -112,7 +112,7 @@ def returns(seed: int) -> tuple[dict[str, float], dict[str, float]]:
 def test_d3rlpy_bc_on_each_export_orders_causal_above_naive(tmp_path, monkeypatch):
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path))
     d3, library = returns(0)
-    # one training seed: the ordering, not a significance claim (benchmarks/run_d3rlpy.py
+    # one training seed: the ordering, not a significance claim (experiments/run_d3rlpy.py
     # measures the gap over five seeds)
     assert library["causal"] > library["naive"], library
     assert d3["causal"] > d3["naive"], d3
