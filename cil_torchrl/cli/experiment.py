@@ -116,6 +116,16 @@ def _method_list(text: str) -> list[str]:
     )
 
 
+def _gamma(text: str) -> float:
+    """``--robust-gamma``: a number >= 1 or ``inf``."""
+    from cil_torchrl.bounds import check_gamma
+
+    try:
+        return check_gamma(text)
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
+
+
 def _positive_int(text: str) -> int:
     """An integer ``>= 1`` (``--frames``: 0 is no budget, not the default)."""
     try:
@@ -243,6 +253,7 @@ def add_cell_options(parser: argparse.ArgumentParser, *, defaults: bool = True) 
 
     from cil_torchrl.evaluation import LOGGER_KINDS
     from cil_torchrl.pipeline.config import VIEW_KINDS, ExperimentConfig
+    from cil_torchrl.pipeline.methods import METHODS
     from cil_torchrl.policies import DISTRIBUTIONS, IMITATORS, MIXTURE_COMPONENTS
 
     # each option's default is its ExperimentConfig field's, written once there
@@ -280,8 +291,8 @@ def add_cell_options(parser: argparse.ArgumentParser, *, defaults: bool = True) 
         "--methods",
         type=_method_list,
         default=default(None),
-        help="comma list of causal-bc, naive-bc, causal-gan, naive-gan, causal-gail, gail, "
-        "ppo-reward (default: causal-bc,naive-bc; the GANs for single-step-highway)",
+        help=f"comma list of {', '.join(METHODS)} (default: causal-bc,naive-bc; the GANs for "
+        "single-step-highway)",
     )
     typed(
         "--frames",
@@ -296,6 +307,12 @@ def add_cell_options(parser: argparse.ArgumentParser, *, defaults: bool = True) 
         "processes collecting the seeds' expert data side by side",
         "; worth it on the slow highway-env backend; the data and results are the same for any "
         "number",
+    )
+    field(
+        "--robust-gamma",
+        _gamma,
+        "the sensitivity Γ >= 1 robust-bc guards against: 1 trusts the data as if unconfounded, "
+        "'inf' assumes nothing beyond bounded rewards",
     )
     field("--epochs", int, "max BC epochs, early stopping on validation")
     field(
@@ -392,6 +409,7 @@ _CELL_OPTIONS = (
     "brake_light",
     "methods",
     "frames",
+    "robust_gamma",
     "num_envs",
     "workers",
     "epochs",

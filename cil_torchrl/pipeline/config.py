@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 import cil_torchrl.envs as envs
+from cil_torchrl.bounds import check_gamma
 from cil_torchrl.pipeline.methods import TrainSettings, get_method
 from cil_torchrl.pipeline.runs import RunFolder, config_hash, field_defaults
 from cil_torchrl.pipeline.validate import check_settings
@@ -123,6 +124,9 @@ class ExperimentConfig:
         baseline_options: budget options of the TorchRL baselines (``{"frames": 20000}``; see
             :class:`~cil_torchrl.baselines.GAILConfig`, :class:`~cil_torchrl.baselines.PPOConfig`).
         certificate: also compute the env's bias certificate (envs with the certificate hooks).
+        robust_gamma: the sensitivity Γ ≥ 1 that ``robust-bc`` guards against (``inf``, the
+            default: no assumption beyond bounded rewards, the natural bounds; ``1``: the naive
+            plug-in). Its certificate in ``results.json`` records it.
         workers: processes collecting the seeds' expert data side by side
             (:func:`~cil_torchrl.data.collect_expert_data`; worth it for the slow
             highway-env backend). The episodes, and so every result, are the same for any
@@ -164,6 +168,7 @@ class ExperimentConfig:
     env_kwargs: Mapping[str, Any] = dataclasses.field(default_factory=dict)
     baseline_options: Mapping[str, Any] = dataclasses.field(default_factory=dict)
     certificate: bool = True
+    robust_gamma: float = TrainSettings.robust_gamma
     workers: int = 1
     progress: bool = True
 
@@ -198,6 +203,12 @@ class ExperimentConfig:
                 else ("causal-bc", "naive-bc")
             )
         self.methods = tuple(self.methods)
+        self.robust_gamma = check_gamma(self.robust_gamma)
+        if self.robust_gamma != TrainSettings.robust_gamma and "robust-bc" not in self.methods:
+            raise ValueError(
+                f"robust_gamma={self.robust_gamma:g} applies to robust-bc only, which is not "
+                f"among the methods {list(self.methods)}"
+            )
         for name in self.methods:
             get_method(name)
         views = {get_method(name).view for name in self.methods}
@@ -290,6 +301,7 @@ class ExperimentConfig:
             distribution=self.distribution,
             sequence_batch_size=self.sequence_batch_size,
             baseline=dict(self.baseline_options),
+            robust_gamma=self.robust_gamma,
             progress=self.progress,
         )
 

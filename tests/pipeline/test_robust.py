@@ -59,3 +59,29 @@ def test_robust_bc_runs_through_the_experiment_and_records_its_certificate(tmp_p
         assert -60 <= cert["expert_value"] <= 120 and math.isfinite(cert["trajectory_lower"])
         # a worst case over three steps of rewards in [-20, 40]
         assert 3 * -20 <= cert["worst_case"] <= 3 * 40
+
+
+def test_robust_gamma_reaches_the_certificate_and_is_checked(tmp_path, capsys):
+    """``--robust-gamma`` is the Γ of robust-bc's fit and certificate; at Γ = 2 the worst case
+    can only be as high as or higher than at Γ = ∞ (the uncertainty set shrinks with Γ)."""
+    argv = ["experiment", "highway", "--horizon", "3", "--episodes", "32", "--eval-episodes"]
+    argv += ["16", "--seeds", "1", "--epochs", "1", "--backend", "torch", "--logger", "none"]
+    argv += ["--methods", "causal-bc,naive-bc,robust-bc", "--no-progress", "--no-certificate"]
+    certs = {}
+    for gamma in ("2", "inf"):
+        out = tmp_path / gamma
+        assert main([*argv, "--robust-gamma", gamma, "--out", str(out)]) == 0
+        results = json.loads((out / "results.json").read_text())
+        certs[gamma] = results["robust-bc"]["budget"][0]["certificate"]
+    assert certs["2"]["gamma"] == 2.0 and certs["inf"]["gamma"] == "inf"
+    assert certs["2"]["expert_value"] == certs["inf"]["expert_value"]  # the same data
+    assert certs["2"]["worst_case"] >= certs["inf"]["worst_case"] - 1e-9
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as exit_info:  # argparse refuses it
+        main([*argv, "--robust-gamma", "0.5", "--out", str(tmp_path / "bad")])
+    assert exit_info.value.code == 2
+    assert "gamma must be a number >= 1" in capsys.readouterr().err
+    argv[argv.index("causal-bc,naive-bc,robust-bc")] = "causal-bc,naive-bc"
+    assert main([*argv, "--robust-gamma", "2", "--out", str(tmp_path / "bad")]) == 2
+    assert "applies to robust-bc only" in capsys.readouterr().err
+    assert not (tmp_path / "bad").exists()  # refused before any folder is claimed
