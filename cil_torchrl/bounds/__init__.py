@@ -6,6 +6,8 @@ Pure computation on tabular estimates of the expert's data in the learner's disc
 * :func:`trajectory_bounds` — natural bounds valid for any SCM (no Markov assumption);
 * :func:`dp_bounds` — the Γ-sensitivity bounds by the worst-case dynamic program (Γ = 1 the
   plug-in, Γ = ∞ the natural box);
+* :func:`trajectory_confidence` / :func:`bootstrap_dp_bounds` — the bounds widened by their
+  finite-sample error;
 * :func:`robust_policy`, :func:`fit_robust` and :func:`certify` — the robust imitator and its
   certificate;
 * :class:`TabularSCM` — small SCMs with known latent tables, the brute-force ground truth;
@@ -13,6 +15,11 @@ Pure computation on tabular estimates of the expert's data in the learner's disc
 """
 
 from cil_torchrl.bounds.certificate import RobustCertificate, certify
+from cil_torchrl.bounds.confidence import (
+    bootstrap_dp_bounds,
+    check_confidence,
+    trajectory_confidence,
+)
 from cil_torchrl.bounds.dp import (
     ValueBounds,
     agreement,
@@ -42,6 +49,9 @@ __all__ = [
     "agreement_weights",
     "trajectory_bounds",
     "trajectory_terms",
+    "check_confidence",
+    "trajectory_confidence",
+    "bootstrap_dp_bounds",
     "RobustImitator",
     "fit_robust",
     "RobustCertificate",

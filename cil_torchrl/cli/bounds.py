@@ -56,6 +56,8 @@ def run(args: argparse.Namespace) -> int:
         seeds=args.seeds,
         gammas=args.gammas,
         robust_gamma=args.robust_gamma,
+        confidence=args.confidence,
+        bootstrap=args.bootstrap,
         env_kwargs=env_kwargs if args.env != "xor-bandit" else {},
         num_envs=args.num_envs,
     )
@@ -71,8 +73,8 @@ def run(args: argparse.Namespace) -> int:
 
 
 def add_parser(subparsers) -> None:
-    from cil_torchrl.cli.experiment import parse_seeds
-    from cil_torchrl.pipeline.bounds import BOUNDS_ENVS, DEFAULT_GAMMAS
+    from cil_torchrl.cli.experiment import parse_gamma, parse_seeds
+    from cil_torchrl.pipeline.bounds import BOUNDS_ENVS, DEFAULT_GAMMAS, BoundsConfig
 
     parser = add_command(
         subparsers,
@@ -109,9 +111,23 @@ def add_parser(subparsers) -> None:
     )
     parser.add_argument(
         "--robust-gamma",
-        type=float,
+        type=parse_gamma,
         default=math.inf,
         help="the Γ the robust imitator guards against (default: inf, the natural bounds)",
+    )
+    parser.add_argument(
+        "--confidence",
+        type=float,
+        default=BoundsConfig.confidence,
+        help="nominal coverage of the finite-sample intervals around the plug-in bounds "
+        f"(default: {BoundsConfig.confidence:g})",
+    )
+    parser.add_argument(
+        "--bootstrap",
+        type=int,
+        default=BoundsConfig.bootstrap,
+        help="episode-bootstrap replicates of the DP bounds' intervals (0: none; default: "
+        f"{BoundsConfig.bootstrap})",
     )
     parser.add_argument("--preset", default=None, help="the highway preset (default: paper)")
     parser.add_argument(

@@ -26,6 +26,7 @@ __all__ = [
     "add_env_arguments",
     "run",
     "parse_seeds",
+    "parse_gamma",
     "check_out",
     "add_cell_options",
     "cell_settings",
@@ -116,8 +117,13 @@ def _method_list(text: str) -> list[str]:
     )
 
 
-def _gamma(text: str) -> float:
-    """``--robust-gamma``: a number >= 1 or ``inf``."""
+def parse_gamma(text: str) -> float:
+    """``--robust-gamma``: a number >= 1 or ``inf``.
+
+    Examples:
+        >>> parse_gamma("inf"), parse_gamma("2")
+        (inf, 2.0)
+    """
     from cil_torchrl.bounds import check_gamma
 
     try:
@@ -310,7 +316,7 @@ def add_cell_options(parser: argparse.ArgumentParser, *, defaults: bool = True) 
     )
     field(
         "--robust-gamma",
-        _gamma,
+        parse_gamma,
         "the sensitivity Γ >= 1 robust-bc guards against: 1 trusts the data as if unconfounded, "
         "'inf' assumes nothing beyond bounded rewards",
     )

@@ -221,7 +221,9 @@ class PolicyBounds(TypedDict, total=False):
 
     ``truth`` is the rollout value (``{"mean", "ci95"}`` over seeds); ``trajectory`` the
     assumption-free natural bounds ``[lo, hi]``; ``dp`` the worst-case DP bounds per Γ (keys
-    ``"1"``, ..., ``"inf"``); the ``*_covered`` counts say on how many seeds the truth was inside.
+    ``"1"``, ..., ``"inf"``); the ``*_covered`` counts say on how many seeds the truth was inside,
+    the ``*_ci_covered`` ones the same of the bounds widened by their finite-sample error
+    (:mod:`cil_torchrl.bounds.confidence`; ``dp_ci`` only with a bootstrap).
     The expert's entry has ``truth`` and ``identified`` (its mean return in the data) only.
     """
 
@@ -230,10 +232,13 @@ class PolicyBounds(TypedDict, total=False):
     trajectory: list[float]
     trajectory_covered: int
     trajectory_covered_2se: int
+    trajectory_ci_covered: int
     trajectory_width: float
     dp: dict[str, list[float]]
     dp_covered: dict[str, int]
     dp_covered_at_true_gamma: int
+    dp_ci_covered: dict[str, int]
+    dp_ci_covered_at_true_gamma: int
 
 
 class BoundsResults(TypedDict, total=False):

@@ -26,10 +26,13 @@ from cil_torchrl.bounds import (
     StateSpace,
     TabularPolicy,
     TabularSCM,
+    bootstrap_dp_bounds,
+    check_confidence,
     check_gamma,
     dp_bounds,
     fit_robust,
     known_reward_range,
+    trajectory_confidence,
     trajectory_terms,
     true_gamma,
 )
@@ -72,6 +75,10 @@ class BoundsConfig:
         robust_gamma: the Γ the robust imitator guards against.
         env_kwargs: env arguments (default: the physical brake light, which has no π-backdoor set).
         num_envs: envs stepped side by side.
+        confidence: the nominal coverage of the finite-sample intervals around the plug-in
+            bounds (:mod:`cil_torchrl.bounds.confidence`).
+        bootstrap: episode-bootstrap replicates of the DP bounds' intervals (``0``: none; the
+            trajectory bounds' intervals need none).
 
     Raises:
         ValueError: an unknown env, a bad count, Γ or seed list.
@@ -93,6 +100,8 @@ class BoundsConfig:
     env_kwargs: Mapping[str, Any] = dataclasses.field(default_factory=dict)
     num_envs: int = 100
     backend: str = "torch"
+    confidence: float = 0.95
+    bootstrap: int = 200
     progress: bool = False
 
     def __post_init__(self) -> None:
@@ -120,6 +129,16 @@ class BoundsConfig:
         object.__setattr__(self, "seeds", seeds)
         object.__setattr__(self, "gammas", gammas)
         object.__setattr__(self, "robust_gamma", check_gamma(self.robust_gamma))
+        object.__setattr__(self, "confidence", check_confidence(self.confidence))
+        if (
+            isinstance(self.bootstrap, bool)
+            or not isinstance(self.bootstrap, int)
+            or self.bootstrap == 1
+            or self.bootstrap < 0
+        ):
+            raise ValueError(
+                f"bootstrap must be 0 (none) or an integer >= 2, got {self.bootstrap!r}"
+            )
         kwargs = dict(self.env_kwargs)
         if self.env != "xor-bandit":
             kwargs.setdefault("brake_light", "physical")
@@ -149,6 +168,9 @@ def _bounds_of(episodes: Episodes, model, table, reward_range, config) -> dict[s
         "trajectory_se": [float(lower.std() / n**0.5), float(upper.std() / n**0.5)]
         if n > 1
         else [None, None],
+        "trajectory_ci": list(
+            trajectory_confidence(episodes, table, reward_range, config.confidence)
+        ),
         "dp": {
             _gamma_key(g): list(dp_bounds(model, table, config.horizon, reward_range, g))
             for g in config.gammas
@@ -167,7 +189,8 @@ def bound_policies(
     policy tables and each one's trajectory and DP bounds.
 
     Returns:
-        ``(bounds per policy, the robust imitator, the tables, seconds it took)``.
+        ``(bounds per policy, the robust imitator, the tables, seconds the plug-in bounds took)``
+        (the bootstrap's intervals, ``dp_ci``, are not in that time).
     """
     started = time.perf_counter()
     robust = fit_robust(episodes, n_states, n_actions, reward_range, config.robust_gamma)
@@ -176,7 +199,21 @@ def bound_policies(
         name: _bounds_of(episodes, robust.model, t, reward_range, config)
         for name, t in tables.items()
     }
-    return record, robust, tables, time.perf_counter() - started
+    elapsed = time.perf_counter() - started
+    if config.bootstrap:
+        intervals = bootstrap_dp_bounds(
+            episodes,
+            n_states,
+            n_actions,
+            tables,
+            reward_range,
+            config.gammas,
+            replicates=config.bootstrap,
+            confidence=config.confidence,
+        )
+        for name, per_gamma in intervals.items():
+            record[name]["dp_ci"] = {_gamma_key(g): list(b) for g, b in per_gamma.items()}
+    return record, robust, tables, elapsed
 
 
 def _data_gamma(rollouts, space: StateSpace, n_actions: int) -> float:
@@ -303,18 +340,24 @@ def _aggregate(config: BoundsConfig, runs: list[dict[str, Any]]) -> dict[str, An
             for p in per
         )
         entry["trajectory_width"] = sum(t[1] - t[0] for t in traj) / len(traj)
+        entry["trajectory_ci_covered"] = sum(_covered(p["trajectory_ci"], p["truth"]) for p in per)
         entry["dp"], entry["dp_covered"] = {}, {}
         for g in config.gammas:
             key = _gamma_key(g)
             ends = [p["dp"][key] for p in per]
             entry["dp"][key] = [sum(e[i] for e in ends) / len(ends) for i in (0, 1)]
             entry["dp_covered"][key] = sum(_covered(p["dp"][key], p["truth"]) for p in per)
+            if config.bootstrap:
+                entry.setdefault("dp_ci_covered", {})[key] = sum(
+                    _covered(p["dp_ci"][key], p["truth"]) for p in per
+                )
         # at the true Γ: the natural bounds wherever Γ* is infinite
-        entry["dp_covered_at_true_gamma"] = (
-            entry["dp_covered"]["inf"]
-            if math.isinf(gamma_star)
-            else sum(_covered(_dp_at(p, gamma_star, config), p["truth"]) for p in per)
-        )
+        for kind in ("dp", "dp_ci") if config.bootstrap else ("dp",):
+            entry[f"{kind}_covered_at_true_gamma"] = (
+                entry[f"{kind}_covered"]["inf"]
+                if math.isinf(gamma_star)
+                else sum(_covered(_dp_at(p, gamma_star, config, kind), p["truth"]) for p in per)
+            )
         out[name] = entry
     robust = [r["policies"]["robust-bc"]["truth"] for r in runs]
     out["gaps"] = (
@@ -331,10 +374,13 @@ def _aggregate(config: BoundsConfig, runs: list[dict[str, Any]]) -> dict[str, An
     return out
 
 
-def _dp_at(per_policy: Mapping[str, Any], gamma: float, config: BoundsConfig) -> list[float]:
-    """A seed's DP bounds at the grid's first Γ at or above ``gamma`` (wider: still valid)."""
+def _dp_at(
+    per_policy: Mapping[str, Any], gamma: float, config: BoundsConfig, kind: str = "dp"
+) -> list[float]:
+    """A seed's DP bounds (``kind="dp"``) or their intervals (``"dp_ci"``) at the grid's first
+    Γ at or above ``gamma`` (wider: still valid)."""
     above = [g for g in config.gammas if g >= gamma]
-    return per_policy["dp"][_gamma_key(above[0])]
+    return per_policy[kind][_gamma_key(above[0])]
 
 
 def run_bounds(config: BoundsConfig, *, log=print) -> dict[str, Any]:
@@ -419,7 +465,11 @@ def summarise_bounds(record: Mapping[str, Any]) -> str:
         f"({_shorten(record['identification']['reason'])}). Causal BC: {record['causal-bc']}.",
         f"True Γ (from the latent tables): {s['true_gamma']}.",
         "",
-        "| policy | truth | trajectory bounds (natural) | covered (within 2 SE) | DP natural | "
+        f"Coverage counts seeds whose truth lies in the plug-in bounds, and in parentheses in "
+        f"the bounds widened to their {100 * record['config']['confidence']:g} % finite-sample "
+        "intervals (trajectory: normal; DP: episode bootstrap, where run).",
+        "",
+        "| policy | truth | trajectory bounds (natural) | covered | DP natural | "
         "covered | DP Γ = 1 (plug-in) |",
         "|---|---|---|---|---|---|---|",
     ]
@@ -438,11 +488,13 @@ def summarise_bounds(record: Mapping[str, Any]) -> str:
             )
             continue
         tr, dn, d1 = e["trajectory"], e["dp"]["inf"], e["dp"].get("1")
+        dp_ci = f" ({e['dp_ci_covered']['inf']}/{n})" if "dp_ci_covered" in e else ""
         lines.append(
             f"| {name} | {fmt(e['truth'])} | [{tr[0]:.2f}, {tr[1]:.2f}] | "
-            f"{e['trajectory_covered']}/{n} ({e['trajectory_covered_2se']}/{n}) | "
+            f"{e['trajectory_covered']}/{n} ({e['trajectory_ci_covered']}/{n}) | "
             f"[{dn[0]:.2f}, {dn[1]:.2f}] | "
-            f"{e['dp_covered']['inf']}/{n} | " + (f"{d1[0]:.2f} |" if d1 is not None else "n/a |")
+            f"{e['dp_covered']['inf']}/{n}{dp_ci} | "
+            + (f"{d1[0]:.2f} |" if d1 is not None else "n/a |")
         )
     lines += ["", "Robust imitator's certificate per seed:", ""]
     lines += [f"- seed {r['seed']}: {r['certificate']['message']}" for r in record["runs"]]
