@@ -67,10 +67,10 @@ def trajectory_confidence(
     Examples:
         >>> from cil_torchrl.bounds.scm import TabularSCM
         >>> data = TabularSCM.xor_bandit().sample(1000, 1, torch.Generator().manual_seed(0))
-        >>> uniform = torch.full((1, 2), 0.5)
-        >>> ci = trajectory_confidence(data, uniform, (0.0, 1.0))
-        >>> ci.lower < 0.5 < ci.upper  # the truth of every policy is 0.5
-        True
+        >>> greedy = torch.tensor([[1.0, 0.0]])  # always x = 0; its truth is 0.5
+        >>> ci = trajectory_confidence(data, greedy, (0.0, 1.0))
+        >>> ci.contains(0.5), round(ci.lower, 3), round(ci.upper, 3)
+        (True, 0.49, 1.0)
     """
     z = float(stats.norm.ppf(1.0 - (1.0 - check_confidence(confidence)) / 2.0))
     lower, upper = trajectory_terms(episodes, policy, reward_range)
