@@ -352,6 +352,7 @@ def certify(
     eval_episodes: int = 1000,
     data_seed: int = 0,
     eval_seed: int = 1_000_003,
+    expert_returns: torch.Tensor | None = None,
     progress: bool = False,
 ) -> Certificate:
     """The bias certificate of the env ``make_env`` builds (see the module docstring).
@@ -364,6 +365,10 @@ def certify(
             all on env seed ``eval_seed`` (held out from the data).
         data_seed: seed of the first expert collection.
         eval_seed: seed of the evaluation envs.
+        expert_returns: the expert's ``eval_episodes`` returns on ``make_env(eval_seed)``,
+            already rolled out by the caller, reused rather than repeated (an experiment's
+            evaluation of its first seed is that very rollout: the same factory, env seed and
+            episode count give the same episodes); ``None``: roll it out here.
         progress: progress bars.
 
     Returns:
@@ -411,7 +416,16 @@ def certify(
         finally:
             env.close()
 
-    returns = {view: rollout(view).double() for view in ("expert", "causal", "naive")}
+    returns = {view: rollout(view).double() for view in ("causal", "naive")}
+    if expert_returns is None:
+        returns["expert"] = rollout("expert").double()
+    elif expert_returns.shape != (eval_episodes,):
+        raise ValueError(
+            f"expert_returns must hold the {eval_episodes} evaluation episodes' returns, got "
+            f"shape {tuple(expert_returns.shape)}"
+        )
+    else:
+        returns["expert"] = expert_returns.double()
     return Certificate(
         first_order=_estimate(first_order),
         oracle_causal=_estimate(returns["causal"]),

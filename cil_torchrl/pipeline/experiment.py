@@ -246,6 +246,8 @@ def run_experiment(
                 eval_episodes=config.eval_episodes,
                 data_seed=CERTIFICATE_SEED_OFFSET + seed,
                 eval_seed=EVAL_SEED_OFFSET + seed,
+                # the seed's own expert evaluation is the certificate's expert rollout
+                expert_returns=runs[0].returns["expert"],
                 progress=config.progress,
             ).to_dict()
             dash.log_table(

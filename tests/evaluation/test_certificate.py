@@ -140,3 +140,41 @@ def test_an_env_without_a_cue_is_refused_by_collection_and_oracle():
         collect_cue_data(env, 2)
     with pytest.raises(NotImplementedError, match="MockConfoundedEnv declares no cue"):
         OracleImitator(env, "causal", None)
+
+
+def test_an_experiment_reuses_its_expert_evaluation_as_the_certificates_expert(tmp_path):
+    """The experiment hands its first seed's expert evaluation to the certificate instead of
+    rolling the expert out again: the certificate is the standalone one, bit for bit."""
+    from cil_torchrl.pipeline import EVAL_SEED_OFFSET, ExperimentConfig, run_experiment
+    from cil_torchrl.pipeline.config import CERTIFICATE_SEED_OFFSET
+
+    config = ExperimentConfig(
+        env="highway",
+        horizon=4,
+        episodes=48,
+        eval_episodes=40,
+        seeds=(3,),
+        epochs=1,
+        num_envs=16,
+        logger="none",
+        out=tmp_path / "run",
+        progress=False,
+    )
+    results = run_experiment(config)
+
+    def make_env(seed):  # the experiment's factory: num_envs side by side
+        return HighwayEnv(
+            horizon=4, batch_size=[16], backend="torch", seed=seed, preset="confounded"
+        )
+
+    alone = certify(
+        make_env,
+        episodes=48,
+        eval_episodes=40,
+        data_seed=CERTIFICATE_SEED_OFFSET + 3,
+        eval_seed=EVAL_SEED_OFFSET + 3,
+    ).to_dict()
+    assert results["certificate"] == alone  # every number, exactly
+    assert results["certificate"]["expert"]["mean"] == results["expert"]["per_seed"][0]
+    with pytest.raises(ValueError, match="must hold the 40 evaluation episodes"):
+        certify(make_env, episodes=8, eval_episodes=40, expert_returns=torch.zeros(39))
