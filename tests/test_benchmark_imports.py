@@ -1,5 +1,6 @@
-"""The benchmark scripts import the package lazily, inside functions, so a renamed name breaks
-them only when they run (hours into a run). This check resolves every such import now."""
+"""The benchmark and experiment scripts import the package lazily, inside functions, so a renamed
+name breaks them only when they run (hours into a run). This check resolves every such import
+now."""
 
 from __future__ import annotations
 
@@ -9,7 +10,15 @@ from pathlib import Path
 
 import pytest
 
-BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
+REPO = Path(__file__).resolve().parents[1]
+#: every script of the two rooms: benchmarks/, experiments/ and experiments/diagnostics/
+SCRIPTS = sorted(
+    [
+        *REPO.glob("benchmarks/*.py"),
+        *REPO.glob("experiments/*.py"),
+        *REPO.glob("experiments/*/*.py"),
+    ]
+)
 
 
 def _package_imports(path: Path) -> list[tuple[int, str, str]]:
@@ -33,7 +42,7 @@ def _resolves(module: str, name: str) -> bool:
     )
 
 
-@pytest.mark.parametrize("path", sorted(BENCHMARKS.glob("*.py")), ids=lambda p: p.name)
+@pytest.mark.parametrize("path", SCRIPTS, ids=lambda p: str(p.relative_to(REPO)))
 def test_every_package_import_of_a_benchmark_resolves(path: Path):
     missing = [
         f"{path.name}:{line}: {module}.{name}"
@@ -44,7 +53,7 @@ def test_every_package_import_of_a_benchmark_resolves(path: Path):
 
 
 def test_the_check_sees_lazy_imports_and_catches_a_removed_name(tmp_path):
-    imports = _package_imports(BENCHMARKS / "diag_horizon_gap.py")
+    imports = _package_imports(REPO / "experiments" / "diagnostics" / "diag_horizon_gap.py")
     assert ("cil_torchrl.evaluation", "collect_cue_data") in {
         (module, name) for _, module, name in imports
     }

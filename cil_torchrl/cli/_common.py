@@ -101,9 +101,16 @@ def add_env_argument(parser: argparse.ArgumentParser) -> None:
 def add_num_envs_argument(
     parser: argparse.ArgumentParser, default: Callable[[Any], Any] = _same
 ) -> None:
-    """``--num-envs`` (64); ``default`` maps the default (``sweep`` suppresses it)."""
+    """``--num-envs`` (``ExperimentConfig``'s default); ``default`` maps the default (``sweep``
+    suppresses it)."""
+    from cil_torchrl.pipeline.config import ExperimentConfig
+
+    value = ExperimentConfig.num_envs
     parser.add_argument(
-        "--num-envs", type=int, default=default(64), help="envs stepped side by side (default: 64)"
+        "--num-envs",
+        type=int,
+        default=default(value),
+        help=f"envs stepped side by side (default: {value})",
     )
 
 
@@ -129,11 +136,14 @@ def add_simulator_arguments(
         brake_light_help: its help.
         default: maps each default (``sweep`` suppresses them).
     """
+    from cil_torchrl.envs.backends import BACKEND_NAMES
+    from cil_torchrl.pipeline.config import ExperimentConfig
+
     parser.add_argument(
         "--backend",
-        choices=("torch", "highway-env"),
-        default=default("torch"),
-        help="traffic simulator of the highway envs (default: torch, vectorised)",
+        choices=BACKEND_NAMES,
+        default=default(ExperimentConfig.backend),
+        help=f"traffic simulator of the highway envs (default: {ExperimentConfig.backend})",
     )
     parser.add_argument(
         "--brake-light",

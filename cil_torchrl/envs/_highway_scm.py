@@ -18,7 +18,13 @@ from typing import TYPE_CHECKING
 
 import torch
 
-from cil_torchrl.envs.backends import META_ACTIONS, TrafficBackend, TrafficConfig, make_backend
+from cil_torchrl.envs.backends import (
+    BACKEND_NAMES,
+    META_ACTIONS,
+    TrafficBackend,
+    TrafficConfig,
+    make_backend,
+)
 from cil_torchrl.variables import Variable
 
 if TYPE_CHECKING:
@@ -180,7 +186,7 @@ def build_backend(
                 "traffic_config differs from the given backend's config; pass only one of them"
             )
     else:
-        check_choice("backend", backend, ("highway-env", "torch"))
+        check_choice("backend", backend, BACKEND_NAMES)
         backend = make_backend(backend, batch, resolve_traffic_config(traffic_config), device)
     seconds = horizon / backend.config.policy_frequency
     if seconds > backend.max_episode_seconds:

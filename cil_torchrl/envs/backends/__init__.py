@@ -7,7 +7,17 @@ from cil_torchrl.envs.backends.base import (
     TrafficConfig,
 )
 
-__all__ = ["META_ACTIONS", "TRAFFIC_STATE_KEYS", "TrafficBackend", "TrafficConfig", "make_backend"]
+__all__ = [
+    "BACKEND_NAMES",
+    "META_ACTIONS",
+    "TRAFFIC_STATE_KEYS",
+    "TrafficBackend",
+    "TrafficConfig",
+    "make_backend",
+]
+
+#: the traffic simulators :func:`make_backend` builds
+BACKEND_NAMES = ("torch", "highway-env")
 
 
 def make_backend(name: str, batch_size: int, config: TrafficConfig, device="cpu") -> TrafficBackend:
@@ -20,4 +30,4 @@ def make_backend(name: str, batch_size: int, config: TrafficConfig, device="cpu"
         from cil_torchrl.envs.backends.torch_traffic import TorchTrafficBackend
 
         return TorchTrafficBackend(batch_size, config, device)
-    raise ValueError(f"unknown backend {name!r}; choose 'highway-env' or 'torch'")
+    raise ValueError(f"unknown backend {name!r}; choose one of {list(BACKEND_NAMES)}")
