@@ -32,7 +32,14 @@ from cil_torchrl.evaluation.results_io import load_results, to_jsonable
 from cil_torchrl.pipeline import get_method
 from cil_torchrl.pipeline.sweep import SweepCell, run_cells
 
-__all__ = ["BENCHMARK_RECORD", "run_benchmark", "task_methods", "write_report", "report_folder"]
+__all__ = [
+    "BENCHMARK_RECORD",
+    "run_benchmark",
+    "task_methods",
+    "merge_records",
+    "write_report",
+    "report_folder",
+]
 
 #: the run's record, beside the leaderboard
 BENCHMARK_RECORD = "benchmark.json"
@@ -135,7 +142,9 @@ def run_benchmark(
     by_id = {task.id: task for task in tasks}
 
     def write_outputs(folder: Path, record: Mapping[str, Any]) -> None:
-        write_report(folder, {**record, "cells": [*done, *record["cells"]]}, by_id)
+        write_report(
+            folder, merge_records(folder, {**record, "cells": [*done, *record["cells"]]}), by_id
+        )
 
     return run_cells(
         cells,
@@ -150,6 +159,44 @@ def run_benchmark(
         progress=progress,
         unit="task",
     )
+
+
+def _with_results(out: Path, cell: Mapping[str, Any]) -> dict[str, Any]:
+    """``cell`` with the results its task folder holds now (none: as recorded, without)."""
+    cell = {k: v for k, v in cell.items() if k != "results"}
+    path = out / "tasks" / cell["name"] / "results.json"
+    if path.is_file():
+        cell["results"] = load_results(path)
+    return cell
+
+
+def merge_records(out: str | os.PathLike, record: Mapping[str, Any]) -> dict[str, Any]:
+    """``record`` (one ``benchmark run``) merged into the folder's earlier ``benchmark.json``.
+
+    A benchmark folder accumulates rows: a task this run names takes the place of its earlier
+    entry (or is appended), and a task run before and not now keeps its row, its results read
+    again from its task folder. The run's own keys (its id, engine, ...) are this run's.
+
+    Examples:
+        >>> import tempfile
+        >>> out = Path(tempfile.mkdtemp())
+        >>> one = {"tasks": [{"id": "a/x-v1"}], "cells": [{"name": "a__x-v1"}]}
+        >>> _ = (out / BENCHMARK_RECORD).write_text(json.dumps(one))
+        >>> two = {"tasks": [{"id": "b/x-v1"}], "cells": [{"name": "b__x-v1"}]}
+        >>> [t["id"] for t in merge_records(out, two)["tasks"]]
+        ['a/x-v1', 'b/x-v1']
+    """
+    out = Path(out)
+    path = out / BENCHMARK_RECORD
+    if not path.is_file():
+        return dict(record)
+    earlier = json.loads(path.read_text(encoding="utf-8"))
+    tasks = {t["id"]: t for t in earlier.get("tasks", [])}
+    tasks.update({t["id"]: t for t in record["tasks"]})
+    now = {c["name"] for c in record["cells"]}
+    cells = {c["name"]: _with_results(out, c) for c in earlier.get("cells", [])}
+    cells.update({c["name"]: c for c in record["cells"] if c["name"] in now})
+    return {**record, "tasks": list(tasks.values()), "cells": list(cells.values())}
 
 
 def _atomic_plot(board, path: Path) -> None:
@@ -168,7 +215,8 @@ def write_report(
     Rows follow the record's task order; a task without results (failed, interrupted, pending)
     has no row, and ``leaderboard.md`` lists it as missing. ``tasks`` maps the record's task ids
     to their :class:`~cil_torchrl.benchmark.Task` (default: the registry's); a task whose spec
-    hash is not the one the record ran is refused.
+    hash is not the one the record ran, or that neither knows, has no row either: it is listed
+    as missing, with the reason.
 
     Returns:
         Name -> path of every file written.
@@ -181,12 +229,16 @@ def write_report(
     by_name = {cell["name"]: cell for cell in safe["cells"]}
     rows, missing = [], []
     for entry in safe["tasks"]:
-        task = tasks[entry["id"]] if tasks is not None else get_task(entry["id"])
-        if entry["spec_hash"] != task.spec_hash():
-            raise ValueError(
-                f"{task.id} ran with spec {entry['spec_hash'][:12]}, but the registry's spec is "
-                f"{task.spec_hash()[:12]}: the results belong to another version of the task"
+        task = (tasks or {}).get(entry["id"]) or _registered(entry["id"])
+        if task is None:  # a custom task of an earlier run: its spec cannot be checked
+            missing.append(f"{entry['id']} (not a registered task, not in this run)")
+            continue
+        if entry["spec_hash"] != task.spec_hash():  # results of another version: no row
+            missing.append(
+                f"{task.id} (ran spec {entry['spec_hash'][:12]}, the registry's is "
+                f"{task.spec_hash()[:12]}: re-run it)"
             )
+            continue
         cell = by_name.get(task.folder_name(), {})
         if cell.get("results") is None:
             missing.append(f"{task.id} ({cell.get('status', 'not run')})")
@@ -208,6 +260,13 @@ def write_report(
     return written
 
 
+def _registered(task_id: str) -> Task | None:
+    try:
+        return get_task(task_id)
+    except ValueError:
+        return None
+
+
 def report_folder(out: str | os.PathLike) -> dict[str, Path]:
     """Re-renders the leaderboard of a benchmark folder from its task folders' results.
 
@@ -219,8 +278,5 @@ def report_folder(out: str | os.PathLike) -> dict[str, Path]:
     if not path.is_file():
         raise ValueError(f"{out} holds no {BENCHMARK_RECORD}: run cil-torchrl benchmark run first")
     record = json.loads(path.read_text(encoding="utf-8"))
-    for cell in record["cells"]:
-        results = out / "tasks" / cell["name"] / "results.json"
-        if results.is_file():
-            cell["results"] = load_results(results)
+    record["cells"] = [_with_results(out, cell) for cell in record["cells"]]
     return write_report(out, record)

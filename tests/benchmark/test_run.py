@@ -67,6 +67,19 @@ def test_run_resumes_to_the_same_leaderboard_and_refuses_other_settings(tmp_path
     assert json.loads((out / "leaderboard.json").read_text()) == board
     assert (out / "leaderboard.md").read_text() == markdown
 
+    # one task again, alone: the folder's record keeps both tasks (a board accumulates rows).
+    # These tiny tasks are not in the registry, so the one this run does not name cannot be
+    # checked against its spec: it is listed as missing rather than rendered unchecked (a
+    # registered task keeps its row)
+    alone = run_benchmark([RACETRACK], out, progress=False)
+    assert [c["status"] for c in alone["cells"]] == ["skipped"]
+    assert [t["id"] for t in json.loads((out / "benchmark.json").read_text())["tasks"]] == [
+        HIGHWAY.id,
+        RACETRACK.id,
+    ]
+    assert json.loads((out / "leaderboard.json").read_text())["rows"] == board["rows"][1:]
+    assert "highway/tiny-h3-v1 (not a registered task" in (out / "leaderboard.md").read_text()
+
     # another spec under the same id: refused without force, never silently overwritten
     changed = dataclasses.replace(HIGHWAY, episodes=9)
     refused = run_benchmark([changed], out, progress=False)
@@ -74,6 +87,10 @@ def test_run_resumes_to_the_same_leaderboard_and_refuses_other_settings(tmp_path
     assert "force" in refused["cells"][0]["error"]
     forced = run_benchmark([changed], out, force=True, progress=False)
     assert forced["cells"][0]["status"] == "done"
+    assert [row["task"] for row in json.loads((out / "leaderboard.json").read_text())["rows"]] == [
+        HIGHWAY.id
+    ]
+    assert "racetrack/tiny-h3-v1 (not a registered task" in (out / "leaderboard.md").read_text()
 
 
 def test_a_folder_the_benchmark_did_not_write_is_refused(tmp_path):
