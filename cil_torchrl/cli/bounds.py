@@ -48,6 +48,8 @@ def run(args: argparse.Namespace) -> int:
     env_kwargs = {} if args.preset is None else {"preset": args.preset}
     if args.brake_light is not None:
         env_kwargs["brake_light"] = args.brake_light
+    if args.fog is not None:
+        env_kwargs["fog"] = args.fog
     config = BoundsConfig(
         env=args.env,
         horizon=args.horizon,
@@ -135,6 +137,14 @@ def add_parser(subparsers) -> None:
         choices=("exogenous", "physical"),
         default=None,
         help="the highway brake light (default: physical, not imitable)",
+    )
+    parser.add_argument(
+        "--fog",
+        choices=("per_step", "episode", "markov"),
+        default=None,
+        help="the highway fog process (default: per_step); 'episode' and 'markov' make the "
+        "confounder persistent, which the DP bounds' assumption M does not allow and the "
+        "trajectory bounds do",
     )
     parser.add_argument(
         "--num-envs", type=int, default=100, help="envs stepped side by side (default: 100)"

@@ -58,6 +58,8 @@ def test_bad_arguments_are_refused_by_the_parser(argv, tmp_path):
         ({"episodes": 0}, "episodes must be"),
         ({"seeds": (1, 1)}, "seeds must be distinct"),
         ({"robust_gamma": 0.9}, "gamma must be"),
+        ({"confidence": 1.0}, "confidence must be"),
+        ({"bootstrap": 1}, "bootstrap must be 0"),
     ],
 )
 def test_bad_configs_are_refused(kwargs, match):
@@ -81,6 +83,22 @@ def test_tiny_highway_run_covers_and_is_monotone():
             highs = [entry["dp"][g][1] for g in record["gammas"]]
             assert lows == sorted(lows, reverse=True) and highs == sorted(highs)
             assert 3 * -20 <= lows[-1] <= highs[-1] <= 3 * 40
+            # the finite-sample intervals contain the plug-in bounds at every Γ
+            ci_lo, ci_hi = entry["trajectory_ci"]
+            assert ci_lo <= lo and hi <= ci_hi
+            for g in record["gammas"]:
+                assert entry["dp_ci"][g][0] <= entry["dp"][g][0]
+                assert entry["dp"][g][1] <= entry["dp_ci"][g][1]
+
+
+def test_a_persistent_fog_reaches_the_env(tmp_path):
+    out = tmp_path / "fog"
+    argv = ["bounds", "highway", "--horizon", "3", "--episodes", "16", "--eval-episodes", "8"]
+    argv += ["--seeds", "1", "--fog", "episode", "--bootstrap", "0", "--no-progress"]
+    assert main([*argv, "--out", str(out)]) == 0
+    record = json.loads((out / "bounds.json").read_text())
+    assert record["config"]["env_kwargs"] == {"fog": "episode", "brake_light": "physical"}
+    assert "dp_ci" not in record["runs"][0]["policies"]["naive-bc"]  # no bootstrap asked
 
 
 def test_highway_and_highway_mdp_share_their_episodes():
