@@ -26,7 +26,7 @@ from pathlib import Path
 from typing import Any, TypedDict
 
 from cil_torchrl.benchmark.tasks import Task
-from cil_torchrl.evaluation import mean_ci95
+from cil_torchrl.evaluation import mean_ci95, paired_gap
 from cil_torchrl.evaluation.results import check_typed
 
 __all__ = [
@@ -41,6 +41,7 @@ __all__ = [
     "validate_leaderboard",
     "render_markdown",
     "render_compact",
+    "best_method",
     "README_BEGIN",
     "README_END",
     "readme_block",
@@ -49,7 +50,7 @@ __all__ = [
 ]
 
 #: the layout version of ``leaderboard.json``
-LEADERBOARD_VERSION = 1
+LEADERBOARD_VERSION = 2
 
 
 class Interval(TypedDict):
@@ -86,6 +87,8 @@ class Row(TypedDict):
     gap: Interval
     oracle_gap: Interval | None
     winner: str
+    runner_up: str | None
+    lead: Interval | None
     check: str
 
 
@@ -201,7 +204,17 @@ def build_row(task: Task, results: Mapping[str, Any]) -> Row:
             "ci95": list(oracle["ci95"]),
             "n": int(oracle.get("n", len(task.seeds))),
         }
-    best = max(scores, key=lambda s: s["mean_return"]["mean"])
+    ranked = sorted(scores, key=lambda s: s["mean_return"]["mean"], reverse=True)
+    best, second = ranked[0], (ranked[1] if len(ranked) > 1 else None)
+    lead = None
+    if second is not None:  # paired over the training seeds: every method ran on each seed
+        per_seed = {e.get("method", k): e["per_seed"] for k, e in methods.items()}
+        difference = paired_gap(per_seed[best["method"]], per_seed[second["method"]])
+        lead = {
+            "mean": float(difference["mean"]),
+            "ci95": list(difference["ci95"]),
+            "n": int(difference["n"]),
+        }
     return {
         "task": task.id,
         "spec_hash": task.spec_hash(),
@@ -216,6 +229,8 @@ def build_row(task: Task, results: Mapping[str, Any]) -> Row:
         "gap": gap,
         "oracle_gap": oracle_gap,
         "winner": best["method"],
+        "runner_up": second["method"] if second is not None else None,
+        "lead": lead,
         "check": _check(task, gap, oracle_gap)
         + (
             "" if scorable or random_mean is None else "; the expert does not beat random: no score"
@@ -313,9 +328,27 @@ def render_markdown(board: Leaderboard, command: str = "cil-torchrl benchmark ru
     return "\n".join([*lines, *notes]) + "\n"
 
 
+def best_method(row: Row) -> str:
+    """The row's best method in words: named only when its paired lead over the runner-up
+    excludes 0 over the seeds, a tie otherwise.
+
+    Examples:
+        >>> row = {"winner": "causal-bc", "runner_up": "naive-bc",
+        ...        "lead": {"mean": 2.0, "ci95": [0.5, 3.5], "n": 5}}
+        >>> best_method(row)
+        'causal-bc'
+        >>> best_method(row | {"lead": {"mean": 2.0, "ci95": [-0.5, 4.5], "n": 5}})
+        'tie: causal-bc ≈ naive-bc'
+    """
+    if row["runner_up"] is None or _excludes_zero(row["lead"]):
+        return row["winner"]
+    return f"tie: {row['winner']} ≈ {row['runner_up']}"
+
+
 def render_compact(board: Leaderboard) -> str:
     """The README's table: one row per ``s = 1`` task, with the causal and naive scores, the gap,
-    the oracle gap, its ``s = 0`` control's gap (when on the board) and the best method."""
+    the oracle gap, its ``s = 0`` control's gap (when on the board) and the best method (a tie
+    where its paired lead over the runner-up is not significant)."""
     controls = {row["control_of"]: row for row in board["rows"] if row["control_of"]}
     lines = [
         "| task | causal | naive | causal − naive gap | oracle gap | s = 0 control gap | best |",
@@ -335,7 +368,7 @@ def render_compact(board: Leaderboard) -> str:
             _fmt(row["gap"], digits),
             _fmt(row["oracle_gap"], digits),
             _fmt(control["gap"], digits) if control else "not run",
-            row["winner"],
+            best_method(row),
         ]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"

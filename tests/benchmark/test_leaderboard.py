@@ -53,9 +53,21 @@ def test_a_row_scores_each_seed_against_the_tasks_expert_and_random_returns():
     scores = {m["method"]: m["score"]["mean"] for m in row["methods"]}
     assert scores == {"causal-bc": pytest.approx(94.0), "naive-bc": pytest.approx(80.0)}
     assert row["winner"] == "causal-bc" and row["spec_hash"] == task.spec_hash()
+    assert row["runner_up"] == "naive-bc" and row["lead"]["mean"] == pytest.approx(14.0)
     assert row["gap"]["mean"] == pytest.approx(14.0) and row["seeds"] == 5
     assert row["check"] == "sign agrees with the oracle gap"
     assert row["random"]["mean"] == 0.0
+
+
+def test_best_is_named_only_when_its_lead_is_significant():
+    from cil_torchrl.benchmark.leaderboard import best_method
+
+    task = get_task("highway/confounded-h20-v1")
+    clear = build_row(task, _results(task, [90.0, 92, 94, 96, 98], [80.0, 81, 79, 80, 80]))
+    assert best_method(clear) == "causal-bc"
+    noisy = build_row(task, _results(task, [90.0, 70, 94, 66, 98], [80.0, 81, 79, 80, 80]))
+    assert noisy["winner"] == "naive-bc" or noisy["lead"]["ci95"][0] <= 0
+    assert best_method(noisy).startswith("tie: ")
 
 
 def test_checks_are_reported_as_measured():
