@@ -333,8 +333,11 @@ def best_method(row: Row) -> str:
     excludes 0 over the seeds, a tie otherwise.
 
     Examples:
-        >>> row = {"winner": "causal-bc", "runner_up": "naive-bc",
-        ...        "lead": {"mean": 2.0, "ci95": [0.5, 3.5], "n": 5}}
+        >>> row = {
+        ...     "winner": "causal-bc",
+        ...     "runner_up": "naive-bc",
+        ...     "lead": {"mean": 2.0, "ci95": [0.5, 3.5], "n": 5},
+        ... }
         >>> best_method(row)
         'causal-bc'
         >>> best_method(row | {"lead": {"mean": 2.0, "ci95": [-0.5, 4.5], "n": 5}})

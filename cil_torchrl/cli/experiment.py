@@ -314,11 +314,12 @@ def add_cell_options(parser: argparse.ArgumentParser, *, defaults: bool = True) 
         "; worth it on the slow highway-env backend; the data and results are the same for any "
         "number",
     )
-    field(
+    typed(
         "--robust-gamma",
         parse_gamma,
+        None,
         "the sensitivity Γ >= 1 robust-bc guards against: 1 trusts the data as if unconfounded, "
-        "'inf' assumes nothing beyond bounded rewards",
+        "'inf' assumes nothing beyond bounded rewards (default: inf)",
     )
     field("--epochs", int, "max BC epochs, early stopping on validation")
     field(

@@ -13,6 +13,7 @@ from __future__ import annotations
 import dataclasses
 import inspect
 import json
+import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -124,9 +125,11 @@ class ExperimentConfig:
         baseline_options: budget options of the TorchRL baselines (``{"frames": 20000}``; see
             :class:`~cil_torchrl.baselines.GAILConfig`, :class:`~cil_torchrl.baselines.PPOConfig`).
         certificate: also compute the env's bias certificate (envs with the certificate hooks).
-        robust_gamma: the sensitivity Γ ≥ 1 that ``robust-bc`` guards against (``inf``, the
-            default: no assumption beyond bounded rewards, the natural bounds; ``1``: the naive
-            plug-in). Its certificate in ``results.json`` records it.
+        robust_gamma: the sensitivity Γ ≥ 1 that ``robust-bc`` guards against (``None``, the
+            default, is Γ = ∞: no assumption beyond bounded rewards, the natural bounds; ``1``:
+            the naive plug-in). ``inf`` is stored as ``None``, so the setting survives JSON
+            (which has no infinity) and hashes alike. Its certificate in ``results.json``
+            records it.
         workers: processes collecting the seeds' expert data side by side
             (:func:`~cil_torchrl.data.collect_expert_data`; worth it for the slow
             highway-env backend). The episodes, and so every result, are the same for any
@@ -168,7 +171,7 @@ class ExperimentConfig:
     env_kwargs: Mapping[str, Any] = dataclasses.field(default_factory=dict)
     baseline_options: Mapping[str, Any] = dataclasses.field(default_factory=dict)
     certificate: bool = True
-    robust_gamma: float = TrainSettings.robust_gamma
+    robust_gamma: float | None = None
     workers: int = 1
     progress: bool = True
 
@@ -203,8 +206,10 @@ class ExperimentConfig:
                 else ("causal-bc", "naive-bc")
             )
         self.methods = tuple(self.methods)
-        self.robust_gamma = check_gamma(self.robust_gamma)
-        if self.robust_gamma != TrainSettings.robust_gamma and "robust-bc" not in self.methods:
+        if self.robust_gamma is not None:
+            gamma = check_gamma(self.robust_gamma)
+            self.robust_gamma = None if math.isinf(gamma) else gamma
+        if self.robust_gamma is not None and "robust-bc" not in self.methods:
             raise ValueError(
                 f"robust_gamma={self.robust_gamma:g} applies to robust-bc only, which is not "
                 f"among the methods {list(self.methods)}"
@@ -301,7 +306,7 @@ class ExperimentConfig:
             distribution=self.distribution,
             sequence_batch_size=self.sequence_batch_size,
             baseline=dict(self.baseline_options),
-            robust_gamma=self.robust_gamma,
+            robust_gamma=math.inf if self.robust_gamma is None else self.robust_gamma,
             progress=self.progress,
         )
 
