@@ -204,5 +204,7 @@ def run_seed(
             )
         eval_env.close()
         run.returns[name], run.actions[name] = _rollout_record(rollouts, split)
-        run.confusion[name] = _action_pairs(trained.policy, eval_steps[method.view])
+        with torch.random.fork_rng(devices=[]):  # the random policy samples in any mode
+            torch.manual_seed(eval_seed)
+            run.confusion[name] = _action_pairs(trained.policy, eval_steps[method.view])
     return run
