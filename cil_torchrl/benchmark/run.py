@@ -193,9 +193,8 @@ def merge_records(out: str | os.PathLike, record: Mapping[str, Any]) -> dict[str
     earlier = json.loads(path.read_text(encoding="utf-8"))
     tasks = {t["id"]: t for t in earlier.get("tasks", [])}
     tasks.update({t["id"]: t for t in record["tasks"]})
-    now = {c["name"] for c in record["cells"]}
     cells = {c["name"]: _with_results(out, c) for c in earlier.get("cells", [])}
-    cells.update({c["name"]: c for c in record["cells"] if c["name"] in now})
+    cells.update({c["name"]: c for c in record["cells"]})
     return {**record, "tasks": list(tasks.values()), "cells": list(cells.values())}
 
 
