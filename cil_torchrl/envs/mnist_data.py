@@ -15,6 +15,7 @@ holds the t10k split).
 from __future__ import annotations
 
 import gzip
+import hashlib
 import os
 import struct
 import zlib
@@ -22,7 +23,7 @@ from pathlib import Path
 
 import torch
 
-__all__ = ["MNIST_SPLITS", "load_mnist", "mnist_files"]
+__all__ = ["MNIST_SPLITS", "load_mnist", "mnist_files", "mnist_digest"]
 
 #: split name -> number of examples in the official release
 MNIST_SPLITS = {"train": 60_000, "t10k": 10_000}
@@ -71,6 +72,30 @@ def mnist_files(root: str | os.PathLike, split: str) -> tuple[Path, Path]:
                 f"(the IDX files of the official MNIST release)"
             )
     return paths[0], paths[1]
+
+
+def mnist_digest(root: str | os.PathLike, split: str = "t10k") -> str:
+    """SHA-256 of ``split``'s image and label data (decompressed): what a run read, whatever
+    folder it lies in or whether it is gzip-compressed, so results are keyed by the data, not by
+    its path.
+
+    Raises:
+        ValueError, FileNotFoundError: as :func:`mnist_files`, or a corrupt gzip stream.
+
+    Examples:
+        >>> import gzip, shutil, tempfile
+        >>> from pathlib import Path
+        >>> src = Path(os.environ.get("CIL_MNIST_ROOT", "tests/data/mnist"))
+        >>> raw = Path(tempfile.mkdtemp())
+        >>> for gz in src.glob("t10k-*.gz"):
+        ...     _ = (raw / gz.stem).write_bytes(gzip.decompress(gz.read_bytes()))
+        >>> mnist_digest(src) == mnist_digest(raw)  # moved and decompressed: the same data
+        True
+    """
+    digest = hashlib.sha256()
+    for path in mnist_files(root, split):
+        digest.update(_read_bytes(path))
+    return digest.hexdigest()
 
 
 def _read_bytes(path: Path) -> bytes:

@@ -37,7 +37,7 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
 from cil_torchrl.envs import MNISTDigitsEnv
-from cil_torchrl.envs.mnist_data import load_mnist
+from cil_torchrl.envs.mnist_data import load_mnist, mnist_digest
 from cil_torchrl.evaluation import Results, build_results, l1_distance, load_results
 from cil_torchrl.evaluation.aggregate import aggregate_methods
 from cil_torchrl.evaluation.figures import mnist_figures
@@ -228,25 +228,28 @@ def mnist_run_folder(root: str | Path, **settings: Any) -> RunFolder:
     """The :class:`~cil_torchrl.pipeline.runs.RunFolder` of a :func:`run_mnist_experiment` call.
 
     Args:
-        root: the MNIST folder (hashed as an absolute path: other data, other results).
+        root: the MNIST folder. Its data are hashed, not its path
+            (:func:`~cil_torchrl.envs.mnist_data.mnist_digest`): the same files in another
+            folder are the same run, other files another.
         **settings: the other arguments of :func:`run_mnist_experiment` (its defaults apply;
             a setting at its default is left out of the hash, see
             :func:`~cil_torchrl.pipeline.runs.config_hash`).
 
     Examples:
-        >>> import tempfile
-        >>> out = tempfile.mkdtemp()
-        >>> default = mnist_run_folder("data", out=out).hash
-        >>> default == mnist_run_folder("data", out=out, seeds=[0, 1, 2, 3, 4]).hash
+        >>> import os, tempfile
+        >>> data, out = os.environ.get("CIL_MNIST_ROOT", "tests/data/mnist"), tempfile.mkdtemp()
+        >>> default = mnist_run_folder(data, out=out).hash
+        >>> default == mnist_run_folder(data, out=out, seeds=[0, 1, 2, 3, 4]).hash
         True
-        >>> default == mnist_run_folder("data", out=out, episodes=10).hash
+        >>> default == mnist_run_folder(data, out=out, episodes=10).hash
         False
     """
     signature = inspect.signature(run_mnist_experiment)
     bound = signature.bind(root, **settings)
     bound.apply_defaults()
     config = {k: v for k, v in bound.arguments.items() if k not in _RUN_CONTROL}
-    config.update(env="mnist", root=str(Path(root).resolve()), out=str(config["out"]))
+    config.pop("root")
+    config.update(env="mnist", data=mnist_digest(root, config["split"]), out=str(config["out"]))
     defaults = {
         name: p.default for name, p in signature.parameters.items() if p.default is not p.empty
     }

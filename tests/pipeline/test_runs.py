@@ -463,6 +463,26 @@ def test_mnist_same_config_is_a_noop_other_refused_force_clears(
     assert mnist_seed_calls == [0, 1, 0, 1]
 
 
+def test_mnist_runs_are_keyed_by_the_data_not_its_folder(tmp_path, mnist_root, mnist_seed_calls):
+    """The same IDX files in another folder are the same run (a no-op); other data are not."""
+    import gzip
+    import shutil
+
+    from cil_torchrl.pipeline.mnist import run_mnist_experiment
+
+    out = tmp_path / "run"
+    first = run_mnist_experiment(mnist_root, out=out, **MNIST_SMALL)
+    moved = shutil.copytree(mnist_root, tmp_path / "elsewhere")
+    again = run_mnist_experiment(moved, out=out, **MNIST_SMALL)
+    assert mnist_seed_calls == [0, 1] and again["config_hash"] == first["config_hash"]
+    images = next(moved.glob("t10k-images*.gz"))
+    pixels = bytearray(gzip.decompress(images.read_bytes()))
+    pixels[-1] ^= 0xFF  # one pixel of the last image: other data
+    images.write_bytes(gzip.compress(bytes(pixels)))
+    with pytest.raises(RunConflictError, match="another configuration"):
+        run_mnist_experiment(moved, out=out, **MNIST_SMALL)
+
+
 def test_mnist_kill_between_files_leaves_no_results_and_resume_skips_seeds(
     tmp_path, mnist_root, monkeypatch, mnist_seed_calls
 ):
