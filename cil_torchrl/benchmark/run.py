@@ -80,19 +80,19 @@ def _mnist_root(root: str | os.PathLike | None) -> Path:
 
 def _run_surrogate(task: Task, out: Path, root: Path, force: bool, progress: bool) -> dict:
     from cil_torchrl.pipeline import run_mnist_experiment
+    from cil_torchrl.pipeline.mnist import mnist_run_folder
 
-    folder = out / "tasks" / task.folder_name()
-    results = run_mnist_experiment(
-        root,
-        episodes=task.episodes,
-        eval_episodes=task.eval_episodes,
-        seeds=task.seeds,
-        strength=task.strength,
-        out=folder,
-        force=force,
-        progress=progress,
-    )
-    return {"name": task.folder_name(), "status": "done", "results": results}
+    settings = {
+        "episodes": task.episodes,
+        "eval_episodes": task.eval_episodes,
+        "seeds": task.seeds,
+        "strength": task.strength,
+        "out": out / "tasks" / task.folder_name(),
+    }
+    finished = mnist_run_folder(root, **settings).state() == "complete"
+    results = run_mnist_experiment(root, **settings, force=force, progress=progress)
+    status = "skipped" if finished else "done"  # as the sweep engine says of a finished cell
+    return {"name": task.folder_name(), "status": status, "results": results}
 
 
 def run_benchmark(
