@@ -328,6 +328,15 @@ def render_markdown(board: Leaderboard, command: str = "cil-torchrl benchmark ru
     return "\n".join([*lines, *notes]) + "\n"
 
 
+def _no_control(task_id: str) -> str:
+    """The control cell of a row whose control is not on the board: "not run" where the
+    registry defines one, "—" where the task has none (the ``paper`` suite's)."""
+    from cil_torchrl.benchmark.registry import TASKS
+
+    has_control = any(task.control_of == task_id for task in TASKS.values())
+    return "not run" if has_control else "—"
+
+
 def best_method(row: Row) -> str:
     """The row's best method in words: named only when its paired lead over the runner-up
     excludes 0 over the seeds, a tie otherwise.
@@ -370,7 +379,7 @@ def render_compact(board: Leaderboard) -> str:
             _score(row, naive["method"]) if naive else "—",
             _fmt(row["gap"], digits),
             _fmt(row["oracle_gap"], digits),
-            _fmt(control["gap"], digits) if control else "not run",
+            _fmt(control["gap"], digits) if control else _no_control(row["task"]),
             best_method(row),
         ]
         lines.append("| " + " | ".join(cells) + " |")
