@@ -98,14 +98,18 @@ def headline(
 
 
 def prune_outputs(out: Path, keep: Sequence[str] = ()) -> None:
-    """Removes from a run_experiment folder everything but its small JSON, Markdown and PNG
-    files and the folders named in ``keep``."""
-    for path in list(out.iterdir()):
-        if path.is_dir() and path.name in keep:
+    """Removes from a run_experiment folder the bulk its run wrote: every entry of the run's
+    manifest but its small JSON, Markdown and PNG files and the folders named in ``keep``.
+    Entries the run did not write (a user's files in ``--out``) are never touched."""
+    from cil_torchrl.pipeline.runs import check_run_marker
+
+    for name in check_run_marker(out)["written"]:
+        path = out / name
+        if path.is_symlink() or (path.is_dir() and name in keep):
             continue
         if path.is_dir():
             shutil.rmtree(path)
-        elif path.suffix not in _KEPT_SUFFIXES:
+        elif path.is_file() and path.suffix not in _KEPT_SUFFIXES:
             path.unlink()
 
 
