@@ -17,7 +17,7 @@ Usage::
 
     python experiments/diagnostics/diag_horizon_gap.py  # H = 100, 512 episodes, 10 blocks
     python experiments/diagnostics/diag_horizon_gap.py --horizon 20 --blocks 4
-    python experiments/diagnostics/diag_horizon_gap.py --w-probs 0 1 0 0 --out /tmp/ceiling
+    python experiments/diagnostics/diag_horizon_gap.py --w-probs 0 1 0 0 --out outputs/ceiling
 """
 
 from __future__ import annotations

@@ -29,8 +29,9 @@ Writes ``results.json`` and ``run.json`` under ``--out``.
 Usage::
 
     python experiments/run_racetrack.py --settings confounded --episodes 150 --workers 2 \\
-        --distribution mixture --no-certificate --save-policies --out /tmp/rt
-    python experiments/diagnostics/diag_racetrack_lapse.py /tmp/rt/confounded --out /tmp/rt/lapse
+        --distribution mixture --no-certificate --save-policies --out outputs/rt
+    python experiments/diagnostics/diag_racetrack_lapse.py outputs/rt/confounded \\
+        --out outputs/rt/lapse
 """
 
 from __future__ import annotations
