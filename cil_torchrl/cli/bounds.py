@@ -14,6 +14,7 @@ examples:
   cil-torchrl bounds xor-bandit
   cil-torchrl bounds highway --horizon 20 --episodes 1000 --seeds 5
   cil-torchrl bounds highway-mdp --horizon 100 --gammas 1,2,5,inf --robust-gamma 2
+  cil-torchrl bounds highway --expert-noise 0.3 --gammas 1,2,5,10,20,50,100,inf
 
 The highway envs run with the physical brake light (no π-backdoor set) unless --brake-light says
 otherwise. docs/bounds.md derives every bound and states what each assumes.
@@ -50,6 +51,8 @@ def run(args: argparse.Namespace) -> int:
         env_kwargs["brake_light"] = args.brake_light
     if args.fog is not None:
         env_kwargs["fog"] = args.fog
+    if args.expert_noise is not None:
+        env_kwargs["expert_noise"] = args.expert_noise
     config = BoundsConfig(
         env=args.env,
         horizon=args.horizon,
@@ -145,6 +148,13 @@ def add_parser(subparsers) -> None:
         help="the highway fog process (default: per_step); 'episode' and 'markov' make the "
         "confounder persistent, which the DP bounds' assumption M does not allow and the "
         "trajectory bounds do",
+    )
+    parser.add_argument(
+        "--expert-noise",
+        type=float,
+        default=None,
+        help="the highway expert trembles: a uniformly random action with this probability per "
+        "step (default: 0); the true Γ is then finite, and the DP bounds at it are checked",
     )
     parser.add_argument(
         "--num-envs", type=int, default=100, help="envs stepped side by side (default: 100)"

@@ -12,7 +12,9 @@ Per step ``t`` (the physical traffic state ``S_t`` is the backend's state, laten
   noise);
 * ``A_t`` / ``B_t`` = room to merge left / right of the *perceived* lane — ``S_t, L_t``;
 * ``W_t`` ~ ``Bern(P(W | I_t, U_t))`` dashboard warning — ``I_t, U_t`` (fog-free at strength 0);
-* ``X_t`` = action (expert: ``X_{t-1}, L_{t-1}, L_t, I_t, D_t, A_t, B_t``);
+* ``X_t`` = action (expert: ``X_{t-1}, L_{t-1}, L_t, I_t, D_t, A_t, B_t``); a *trembling*
+  expert (``expert_noise = ε > 0``) instead takes a uniformly random meta-action with probability
+  ``ε``, by exogenous coins drawn per step (the diagram is unchanged);
 * ``S_{t+1}`` = highway-env dynamics of ``S_t`` under ``X_t``;
 * reward ``r_t`` from ``X_t, D_t, A_t, B_t, U_t`` and the ego's speed in ``S_{t+1}``; the outcome
   ``Y_T = Σ_t r_t`` (a crash ends the episode).
@@ -121,6 +123,11 @@ class HighwayEnv(ConfoundedEnv):
         brake_response: the expert obeys the brake light ``"tailgating"`` (reference) or
             ``"always"``.
         fog_faster: reward of FASTER in fog: ``"half_speed"`` (reference) or ``"reckless"`` (-20).
+        expert_noise: ``ε`` in [0, 1]: the expert trembles, taking a uniformly random meta-action
+            with probability ``ε`` at each step (default 0: the rule always). Not part of a
+            preset; with ``ε > 0`` every action has probability at least ``ε / 5`` in every state,
+            so the latent cue moves the expert's odds by a finite factor (the true Γ of
+            ``docs/bounds.md`` is finite). No random number is drawn for it at ``ε = 0``.
 
     Examples:
         >>> env = HighwayEnv(horizon=3, batch_size=[2], backend="torch", seed=0)
@@ -157,6 +164,7 @@ class HighwayEnv(ConfoundedEnv):
         brake_light: str | None = None,
         brake_response: str | None = None,
         fog_faster: str | None = None,
+        expert_noise: float = 0.0,
     ) -> None:
         p = self.preset_arguments(
             preset, u_prob=u_prob, l_dist=l_dist, i_prob=i_prob, w_probs=w_probs, fog=fog,
@@ -175,6 +183,7 @@ class HighwayEnv(ConfoundedEnv):
             "brake_response", p["brake_response"], scm.BRAKE_RESPONSES
         )
         self.fog_faster = scm.check_choice("fog_faster", p["fog_faster"], scm.FOG_FASTER_REWARDS)
+        self.expert_noise = scm.check_probability("expert_noise", expert_noise)
         self.variables = highway_variables(self.traffic_config.lanes_count)
         n = self._init_env(horizon, batch_size, seed, device, confounding_strength, preset)
         self.backend = scm.build_backend(backend, n, traffic_config, self.device, horizon)
@@ -188,6 +197,9 @@ class HighwayEnv(ConfoundedEnv):
         self._prev_action = zeros.clone()
         self._prev_lane = zeros.clone()
         self._has_prev = torch.zeros(n, dtype=torch.bool, device=self.device)
+        # the trembling expert's coins of the current step: whether it trembles, and its action
+        self._tremble = torch.zeros(n, dtype=torch.bool, device=self.device)
+        self._tremble_action = zeros.clone()
 
     # ------------------------------------------------------------------ SCM
     def _sample_nodes(self, state, fog: torch.Tensor) -> dict[str, torch.Tensor]:
@@ -214,7 +226,7 @@ class HighwayEnv(ConfoundedEnv):
     def _expert(self, brake: torch.Tensor | None = None) -> torch.Tensor:
         """The expert's action now, with the brake light ``brake`` (default: the real ``I_t``)."""
         n = self._nodes
-        return scm.expert_action(
+        action = scm.expert_action(
             prev_action=self._prev_action,
             prev_lane=self._prev_lane,
             has_prev=self._has_prev,
@@ -226,6 +238,21 @@ class HighwayEnv(ConfoundedEnv):
             lanes=self.traffic_config.lanes_count,
             brake_response=self.brake_response,
         )
+        if self.expert_noise > 0:  # the same coins whatever the brake light (counterfactuals)
+            action = torch.where(self._tremble, self._tremble_action, action)
+        return action
+
+    def _draw_tremble(self, mask: torch.Tensor | None = None) -> None:
+        """The trembling expert's coins of the new step (of the envs in ``mask``, at a reset)."""
+        if self.expert_noise == 0:
+            return
+        g, n = self.generator, self._tremble.shape
+        tremble = scm.bernoulli(self.expert_noise, n, g)
+        action = torch.randint(self.action.n, n, generator=g, device=g.device)
+        if mask is not None:
+            tremble = torch.where(mask, tremble, self._tremble)
+            action = torch.where(mask, action, self._tremble_action)
+        self._tremble, self._tremble_action = tremble, action
 
     def _publish(self) -> dict[str, torch.Tensor]:
         return {k: v.reshape(self.batch_size) for k, v in self._nodes.items()}
@@ -238,6 +265,7 @@ class HighwayEnv(ConfoundedEnv):
         for name, value in fresh.items():
             self._nodes[name] = torch.where(mask, value, self._nodes[name])
         self._has_prev = self._has_prev & ~mask
+        self._draw_tremble(mask)
         self._nodes["expert_action"] = self._expert()
         return self._publish()
 
@@ -260,6 +288,7 @@ class HighwayEnv(ConfoundedEnv):
         self._prev_action, self._prev_lane = action.clone(), n["L"].clone()
         self._has_prev = torch.ones_like(self._has_prev)
         self._nodes = self._sample_nodes(state, self._fog.step())
+        self._draw_tremble()
         self._nodes["expert_action"] = self._expert()
         return (
             self._publish(),
@@ -302,6 +331,75 @@ class HighwayEnv(ConfoundedEnv):
             "behaviour": 2 * n["W"] + n["U"],
         }
         return {k: v.reshape(self.batch_size) for k, v in cells.items()}
+
+    def expert_latent_cells(self, episodes: TensorDictBase) -> torch.Tensor:
+        """``[N, T]`` long: the cell of what the expert's rule reads beyond a step's observed nodes.
+
+        The rule reads the brake light ``I_t`` and the fog detector ``F_t`` (the lane reading
+        disagrees with the last lane and action) besides ``D_t, A_t, B_t``; the cell is
+        ``2 I_t + F_t``. The traffic and the fog reach the expert's action only through these
+        cells, so they are the latent ``u`` of the true Γ (``docs/bounds.md`` §3).
+
+        Args:
+            episodes: collected ``[N, T]`` episodes of this env (``collect_episodes``' layout).
+
+        Examples:
+            >>> from cil_torchrl.data import collect_episodes
+            >>> env = HighwayEnv(horizon=4, batch_size=[2], backend="torch", seed=0)
+            >>> episodes = collect_episodes(env, env.expert_policy(), 2, progress=False)
+            >>> env.expert_latent_cells(episodes).shape
+            torch.Size([2, 4])
+        """
+        return 2 * episodes.get(("latent", "I")) + self._episode_fog_evidence(episodes).long()
+
+    def expert_propensity(self, episodes: TensorDictBase) -> torch.Tensor:
+        """``[N, T, 5]``: the expert's exact ``P(x | inputs)`` at each step of ``episodes``.
+
+        The rule's action from the step's ``D, A, B``, ``I`` and fog detector (one-hot), mixed
+        with the uniform law by ``expert_noise``: ``(1 - ε) 1[x = rule] + ε / 5``. It depends on
+        the step only through the observed nodes and :meth:`expert_latent_cells`.
+
+        Examples:
+            >>> from cil_torchrl.data import collect_episodes
+            >>> env = HighwayEnv(horizon=4, batch_size=[2], backend="torch", seed=0)
+            >>> episodes = collect_episodes(env, env.expert_policy(), 2, progress=False)
+            >>> p = env.expert_propensity(episodes)  # a deterministic expert: its own actions
+            >>> bool((p.argmax(-1) == episodes["action"]).all()), p.sum(-1).unique().tolist()
+            (True, [1.0])
+        """
+        observed = episodes.get("observed")
+        lane, action = observed.get("L"), episodes.get("action")
+        rule = scm.expert_action(
+            prev_action=action.roll(1, -1),
+            prev_lane=lane.roll(1, -1),
+            has_prev=self._has_previous_step(lane),
+            lane=lane,
+            brake=episodes.get(("latent", "I")).bool(),
+            tailgate=observed.get("D").bool(),
+            left_open=observed.get("A").bool(),
+            right_open=observed.get("B").bool(),
+            lanes=self.traffic_config.lanes_count,
+            brake_response=self.brake_response,
+        )
+        onehot = torch.nn.functional.one_hot(rule, self.action.n).double()
+        return (1 - self.expert_noise) * onehot + self.expert_noise / self.action.n
+
+    @staticmethod
+    def _has_previous_step(lane: torch.Tensor) -> torch.Tensor:
+        has_prev = torch.zeros_like(lane, dtype=torch.bool)
+        has_prev[..., 1:] = True
+        return has_prev
+
+    def _episode_fog_evidence(self, episodes: TensorDictBase) -> torch.Tensor:
+        """``[N, T]`` bool: the expert's fog detector at each step of collected episodes."""
+        lane = episodes.get(("observed", "L"))
+        return scm.fog_evidence(
+            prev_action=episodes.get("action").roll(1, -1),
+            prev_lane=lane.roll(1, -1),
+            has_prev=self._has_previous_step(lane),
+            lane=lane,
+            lanes=self.traffic_config.lanes_count,
+        )
 
     def expert_action_given_cue(self, tensordict: TensorDictBase | None = None) -> torch.Tensor:
         """``[*batch_size, 2]``: the expert's action now with the brake light off and on."""

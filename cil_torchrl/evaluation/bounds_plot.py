@@ -16,7 +16,8 @@ __all__ = ["plot_bounds"]
 def plot_bounds(record: Mapping[str, Any], path: str | os.PathLike) -> Path:
     """One panel per bounded policy: the DP lower and upper bounds (mean over seeds) against Γ
     on a log axis, Γ = ∞ drawn at the right edge, the assumption-free trajectory bounds as a
-    dashed band, the truth as a horizontal line and the expert's identified value dotted.
+    dashed band, the truth as a horizontal line, the expert's identified value dotted and, where
+    it is finite, the true Γ (the largest over seeds) as a vertical line.
 
     Args:
         record: a ``bounds.json`` record (:func:`cil_torchrl.pipeline.bounds.run_bounds`).
@@ -51,6 +52,8 @@ def plot_bounds(record: Mapping[str, Any], path: str | os.PathLike) -> Path:
         truth = truth["mean"] if isinstance(truth, Mapping) else truth
         ax.axhline(truth, color="black", linewidth=1.5, label="truth (rollout)")
         ax.axhline(expert, color="black", linestyle=":", linewidth=1.0, label="expert")
+        if summary.get("true_gamma", "inf") != "inf":
+            ax.axvline(float(summary["true_gamma"]), color="red", linewidth=0.8, label="true Γ")
         ax.set_xscale("log")
         ticks = [*finite, right]
         labels = [f"{g:g}" if g in (1, 2, 5) or g >= 10 else "" for g in finite]

@@ -160,7 +160,9 @@ def _policy_tables(model, robust, n_states: int, n_actions: int) -> dict[str, to
     }
 
 
-def _bounds_of(episodes: Episodes, model, table, reward_range, config) -> dict[str, Any]:
+def _bounds_of(
+    episodes: Episodes, model, table, reward_range, config, true_gamma: float | None
+) -> dict[str, Any]:
     lower, upper = trajectory_terms(episodes, table, reward_range)
     n = lower.numel()
     return {
@@ -175,7 +177,15 @@ def _bounds_of(episodes: Episodes, model, table, reward_range, config) -> dict[s
             _gamma_key(g): list(dp_bounds(model, table, config.horizon, reward_range, g))
             for g in config.gammas
         },
-    }
+    } | (
+        {"dp_true_gamma": list(dp_bounds(model, table, config.horizon, reward_range, true_gamma))}
+        if _finite(true_gamma)
+        else {}
+    )
+
+
+def _finite(gamma: float | None) -> bool:
+    return gamma is not None and not math.isinf(gamma)
 
 
 def bound_policies(
@@ -184,9 +194,11 @@ def bound_policies(
     n_actions: int,
     reward_range: tuple[float, float],
     config: BoundsConfig,
+    true_gamma: float | None = None,
 ) -> tuple[dict[str, Any], Any, dict[str, torch.Tensor], float]:
     """Everything computed from the expert's data alone: the robust imitator, the learner's
-    policy tables and each one's trajectory and DP bounds.
+    policy tables and each one's trajectory and DP bounds (with ``true_gamma``, the simulator's
+    Γ*, when finite: the DP bounds and their interval at it too, ``dp_true_gamma``).
 
     Returns:
         ``(bounds per policy, the robust imitator, the tables, seconds the plug-in bounds took)``
@@ -196,37 +208,43 @@ def bound_policies(
     robust = fit_robust(episodes, n_states, n_actions, reward_range, config.robust_gamma)
     tables = _policy_tables(robust.model, robust, n_states, n_actions)
     record = {
-        name: _bounds_of(episodes, robust.model, t, reward_range, config)
+        name: _bounds_of(episodes, robust.model, t, reward_range, config, true_gamma)
         for name, t in tables.items()
     }
     elapsed = time.perf_counter() - started
     if config.bootstrap:
+        extra = (true_gamma,) if _finite(true_gamma) else ()
         intervals = bootstrap_dp_bounds(
             episodes,
             n_states,
             n_actions,
             tables,
             reward_range,
-            config.gammas,
+            (*config.gammas, *extra),
             replicates=config.bootstrap,
             confidence=config.confidence,
         )
         for name, per_gamma in intervals.items():
-            record[name]["dp_ci"] = {_gamma_key(g): list(b) for g, b in per_gamma.items()}
+            record[name]["dp_ci"] = {_gamma_key(g): list(per_gamma[g]) for g in config.gammas}
+            if extra:
+                record[name]["dp_ci_true_gamma"] = list(per_gamma[true_gamma])
     return record, robust, tables, elapsed
 
 
-def _data_gamma(rollouts, space: StateSpace, n_actions: int) -> float:
-    """Γ* estimated from the expert's data with the latents ``(I, U)`` read from the simulator."""
+def _data_gamma(env, rollouts, space: StateSpace, n_actions: int) -> float:
+    """Γ* of the expert on ``rollouts``: the latent cells the expert reads and its exact
+    propensity in each (``env.expert_latent_cells``, ``env.expert_propensity``: the simulator's
+    truth), with ``P(u | s)`` the cells' frequencies in the data."""
     mask = rollouts.get(VIEW_KEYS.episode_mask)
     s = space.encode(rollouts.select("observed"))[mask]
-    u = (2 * rollouts.get(("latent", "I")) + rollouts.get(("latent", "U")))[mask]
-    x = rollouts.get("action")[mask]
-    counts = torch.zeros(space.n_states, 4, n_actions, dtype=torch.float64)
-    counts.index_put_((s, u, x), torch.ones_like(s, dtype=torch.float64), accumulate=True)
-    su = counts.sum(-1)
-    latent = su / su.sum(1, keepdim=True).clamp(min=1)
-    expert = counts / su[..., None].clamp(min=1)
+    u = env.expert_latent_cells(rollouts)[mask]
+    propensity = env.expert_propensity(rollouts)[mask]
+    counts = torch.zeros(space.n_states, 4, dtype=torch.float64)  # u = 2 I + F
+    counts.index_put_((s, u), torch.ones_like(s, dtype=torch.float64), accumulate=True)
+    totals = torch.zeros(space.n_states, 4, n_actions, dtype=torch.float64)
+    totals.index_put_((s, u), propensity, accumulate=True)
+    latent = counts / counts.sum(1, keepdim=True).clamp(min=1)
+    expert = totals / counts[..., None].clamp(min=1)
     return true_gamma(latent, expert)
 
 
@@ -246,10 +264,11 @@ def _seed_highway(config: BoundsConfig, seed: int) -> dict[str, Any]:
     space = StateSpace.from_env(env)
     n_actions = env.action.n
     rollouts = collect_episodes(env, env.expert_policy(), config.episodes, progress=False)
+    gamma = _data_gamma(env, rollouts, space, n_actions)
     env.close()
     episodes = space.episodes(rollouts)
     record, robust, tables, elapsed = bound_policies(
-        episodes, space.n_states, n_actions, reward_range, config
+        episodes, space.n_states, n_actions, reward_range, config, gamma
     )
     returns = episodes.returns()
     record["expert"] = {"identified": float(returns.mean())}
@@ -281,7 +300,7 @@ def _seed_highway(config: BoundsConfig, seed: int) -> dict[str, Any]:
         "eval_seed": eval_seed,
         "reward_range": list(reward_range),
         "expert_value": float(returns.mean()),
-        "true_gamma": _gamma_key(_data_gamma(rollouts, space, n_actions)),
+        "true_gamma": _gamma_key(gamma),
         "states_seen": int((robust.model.counts.sum(1) > 0).sum()),
         "bounds_time_s": elapsed,
         "certificate": robust.certificate.to_dict(),
@@ -351,13 +370,14 @@ def _aggregate(config: BoundsConfig, runs: list[dict[str, Any]]) -> dict[str, An
                 entry.setdefault("dp_ci_covered", {})[key] = sum(
                     _covered(p["dp_ci"][key], p["truth"]) for p in per
                 )
-        # at the true Γ: the natural bounds wherever Γ* is infinite
+        # at each seed's true Γ: the natural bounds where Γ* is infinite
         for kind in ("dp", "dp_ci") if config.bootstrap else ("dp",):
-            entry[f"{kind}_covered_at_true_gamma"] = (
-                entry[f"{kind}_covered"]["inf"]
-                if math.isinf(gamma_star)
-                else sum(_covered(_dp_at(p, gamma_star, config, kind), p["truth"]) for p in per)
+            entry[f"{kind}_covered_at_true_gamma"] = sum(
+                _covered(p.get(f"{kind}_true_gamma", p[kind]["inf"]), p["truth"]) for p in per
             )
+        if all("dp_true_gamma" in p for p in per):
+            ends = [p["dp_true_gamma"] for p in per]
+            entry["dp_true_gamma"] = [sum(e[i] for e in ends) / len(ends) for i in (0, 1)]
         out[name] = entry
     robust = [r["policies"]["robust-bc"]["truth"] for r in runs]
     out["gaps"] = (
@@ -372,15 +392,6 @@ def _aggregate(config: BoundsConfig, runs: list[dict[str, Any]]) -> dict[str, An
     )
     out["true_gamma"] = _gamma_key(gamma_star)
     return out
-
-
-def _dp_at(
-    per_policy: Mapping[str, Any], gamma: float, config: BoundsConfig, kind: str = "dp"
-) -> list[float]:
-    """A seed's DP bounds (``kind="dp"``) or their intervals (``"dp_ci"``) at the grid's first
-    Γ at or above ``gamma`` (wider: still valid)."""
-    above = [g for g in config.gammas if g >= gamma]
-    return per_policy[kind][_gamma_key(above[0])]
 
 
 def run_bounds(config: BoundsConfig, *, log=print) -> dict[str, Any]:
@@ -463,15 +474,16 @@ def summarise_bounds(record: Mapping[str, Any]) -> str:
         f"{record['eval_episodes']} held-out rollouts per policy and seed. Identification: "
         f"{'imitable' if record['identification']['imitable'] else 'not imitable'} "
         f"({_shorten(record['identification']['reason'])}). Causal BC: {record['causal-bc']}.",
-        f"True Γ (from the latent tables): {s['true_gamma']}.",
+        f"True Γ (from the latent tables): {s['true_gamma']} at most; per seed "
+        f"{', '.join(r['true_gamma'] for r in record['runs'])}.",
         "",
         f"Coverage counts seeds whose truth lies in the plug-in bounds, and in parentheses in "
         f"the bounds widened to their {100 * record['config']['confidence']:g} % finite-sample "
         "intervals (trajectory: normal; DP: episode bootstrap, where run).",
         "",
         "| policy | truth | trajectory bounds (natural) | covered | DP natural | "
-        "covered | DP Γ = 1 (plug-in) |",
-        "|---|---|---|---|---|---|---|",
+        "covered | DP at the true Γ | covered | DP Γ = 1 (plug-in) |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
 
     def fmt(t):
@@ -484,16 +496,24 @@ def summarise_bounds(record: Mapping[str, Any]) -> str:
         e = s[name]
         if name == "expert":
             lines.append(
-                f"| expert | {fmt(e['truth'])} | identified: {e['identified']:.2f} | | | | |"
+                f"| expert | {fmt(e['truth'])} | identified: {e['identified']:.2f} | | | | | | |"
             )
             continue
         tr, dn, d1 = e["trajectory"], e["dp"]["inf"], e["dp"].get("1")
         dp_ci = f" ({e['dp_ci_covered']['inf']}/{n})" if "dp_ci_covered" in e else ""
+        at = e.get("dp_true_gamma")
+        at_ci = (
+            f" ({e['dp_ci_covered_at_true_gamma']}/{n})"
+            if "dp_ci_covered_at_true_gamma" in e
+            else ""
+        )
         lines.append(
             f"| {name} | {fmt(e['truth'])} | [{tr[0]:.2f}, {tr[1]:.2f}] | "
             f"{e['trajectory_covered']}/{n} ({e['trajectory_ci_covered']}/{n}) | "
             f"[{dn[0]:.2f}, {dn[1]:.2f}] | "
             f"{e['dp_covered']['inf']}/{n}{dp_ci} | "
+            + (f"[{at[0]:.2f}, {at[1]:.2f}]" if at is not None else "= natural")
+            + f" | {e['dp_covered_at_true_gamma']}/{n}{at_ci} | "
             + (f"{d1[0]:.2f} |" if d1 is not None else "n/a |")
         )
     lines += ["", "Robust imitator's certificate per seed:", ""]

@@ -102,6 +102,7 @@ def test_horizon_truncates_and_auto_resets():
         {"fog_persistence": -0.1}, {"brake_light": "led"}, {"confounding_strength": 2.0},
         {"traffic_config": {"lane_count": 3}},
         {"traffic_config": {"vehicles_count": 10, "lane_width": 3.5}}, {"horizon": 400},
+        {"expert_noise": 1.5}, {"expert_noise": float("nan")},
     ],
 )  # fmt: skip
 def test_bad_construction_raises_value_error(kwargs):
@@ -153,6 +154,49 @@ def test_expert_and_nodes_follow_the_mechanisms():
     r, x, speed_next = td["next", "reward"][..., 0], td["action"], td["next", "latent", "speed"]
     plain = (x == scm.IDLE) | (x == scm.SLOWER)
     assert torch.allclose(r[plain], speed_next[plain])
+
+
+def test_a_trembling_expert_keeps_the_seeding_and_trembles_at_its_rate():
+    from cil_torchrl.data import collect_episodes
+
+    def episodes(**kwargs):
+        env = HighwayEnv(horizon=10, batch_size=[100], backend="torch", seed=3, **kwargs)
+        return env, collect_episodes(env, env.expert_policy(), 100, progress=False)
+
+    # ε = 0 draws nothing: the episodes are the default env's, bit for bit
+    _, plain = episodes()
+    env, zero = episodes(expert_noise=0.0)
+    assert (plain == zero).all()
+    mask = zero["collector", "mask"]
+    assert torch.equal(env.expert_propensity(zero).argmax(-1)[mask], zero["action"][mask])
+    # ε > 0: the same seed gives the same episodes; the rule is kept with 1 - ε + ε / 5
+    env, shaky = episodes(expert_noise=0.4)
+    _, again = episodes(expert_noise=0.4)
+    assert (shaky == again).all()
+    mask = shaky["collector", "mask"]
+    propensity = env.expert_propensity(shaky)[mask]
+    assert torch.allclose(propensity.sum(-1), torch.ones(()).double())
+    assert set(propensity.unique().tolist()) == pytest.approx([0.08, 0.68])
+    kept = (propensity.argmax(-1) == shaky["action"][mask]).double()
+    n, expected = kept.numel(), 1 - 0.4 + 0.4 / 5
+    assert abs(kept.mean().item() - expected) < 4 * (expected * (1 - expected) / n) ** 0.5
+    # the exogenous coins leave the diagram as it is
+    assert env.identify().imitable == HighwayEnv(horizon=10, backend="torch").identify().imitable
+
+
+def test_a_trembling_expert_trembles_in_its_counterfactuals_too():
+    env = HighwayEnv(
+        horizon=5, batch_size=[64], backend="torch", seed=1, expert_noise=0.5,
+        brake_light="exogenous",
+    )  # fmt: skip
+    td = env.reset()
+    for _ in range(4):
+        both = env.expert_action_given_cue()
+        real = both.gather(-1, td["latent", "I"][..., None])[..., 0]
+        assert torch.equal(real, td["expert_action"])
+        trembled = env._tremble
+        assert torch.equal(both[trembled, 0], both[trembled, 1])  # the coin, not the light
+        td = env.step(td.set("action", td["expert_action"]))["next"]
 
 
 def test_warning_light_carries_fog_information_only_with_confounding():

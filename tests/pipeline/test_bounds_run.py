@@ -109,3 +109,27 @@ def test_highway_and_highway_mdp_share_their_episodes():
         runs.append(collect_episodes(env, env.expert_policy(), 8, progress=False))
     for key in (("observed", "L"), ("observed", "W"), "action", ("next", "reward")):
         assert torch.equal(runs[0][key], runs[1][key])
+
+
+def test_a_trembling_expert_has_a_finite_true_gamma_and_bounds_at_it(tmp_path):
+    """ε = 0.3: Γ* is finite and at most odds(1 - ε + ε/5) / odds(ε/5); the DP bounds at each
+    seed's Γ* lie between the grid's neighbours (monotone in Γ)."""
+    out = tmp_path / "shaky"
+    argv = ["bounds", "highway", "--horizon", "4", "--episodes", "64", "--eval-episodes", "16"]
+    argv += ["--seeds", "2", "--expert-noise", "0.3", "--gammas", "1,5,100,inf"]
+    assert main([*argv, "--bootstrap", "4", "--no-progress", "--out", str(out)]) == 0
+    record = json.loads((out / "bounds.json").read_text())
+    assert record["config"]["env_kwargs"]["expert_noise"] == 0.3
+    cap = (0.76 / 0.24) / (0.06 / 0.94)
+    for run in record["runs"]:
+        gamma = float(run["true_gamma"])
+        assert 5 < gamma <= cap
+        for name in ("naive-bc", "robust-bc", "random"):
+            entry = run["policies"][name]
+            lo, hi = entry["dp_true_gamma"]
+            assert entry["dp"]["100"][0] <= lo <= entry["dp"]["5"][0]
+            assert entry["dp"]["5"][1] <= hi <= entry["dp"]["100"][1]
+            ci_lo, ci_hi = entry["dp_ci_true_gamma"]
+            assert ci_lo <= lo and hi <= ci_hi
+    summary = (out / "summary.md").read_text()
+    assert "DP at the true Γ" in summary and "= natural" not in summary
