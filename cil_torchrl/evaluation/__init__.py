@@ -90,6 +90,7 @@ from cil_torchrl.evaluation.results import (
     Results,
     ViewRecord,
     build_results,
+    validate_bounds,
 )
 
 __all__ = [
@@ -147,6 +148,7 @@ __all__ = [
     "labelled",
     "to_jsonable",
     "validate_results",
+    "validate_bounds",
     "method_names",
     "write_results",
     "load_results",

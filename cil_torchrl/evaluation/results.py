@@ -48,6 +48,7 @@ __all__ = [
     "validate_results",
     "PolicyBounds",
     "BoundsResults",
+    "validate_bounds",
     "build_results",
 ]
 
@@ -224,6 +225,8 @@ class PolicyBounds(TypedDict, total=False):
     ``"1"``, ..., ``"inf"``); the ``*_covered`` counts say on how many seeds the truth was inside,
     the ``*_ci_covered`` ones the same of the bounds widened by their finite-sample error
     (:mod:`cil_torchrl.bounds.confidence`; ``dp_ci`` only with a bootstrap).
+    ``dp_true_gamma`` is the mean of the DP bounds at each seed's own Γ*, where every seed's is
+    finite (the ``*_at_true_gamma`` counts use those, or the natural bounds where Γ* = ∞).
     The expert's entry has ``truth`` and ``identified`` (its mean return in the data) only.
     """
 
@@ -239,6 +242,7 @@ class PolicyBounds(TypedDict, total=False):
     dp_covered_at_true_gamma: int
     dp_ci_covered: dict[str, int]
     dp_ci_covered_at_true_gamma: int
+    dp_true_gamma: list[float]
 
 
 class BoundsResults(TypedDict, total=False):
@@ -248,17 +252,17 @@ class BoundsResults(TypedDict, total=False):
     its robust imitator's ``certificate``) and the ``summary`` (a :class:`PolicyBounds` per policy,
     the paired ``gaps`` of the robust imitator's true return and the ``true_gamma``)."""
 
-    env: str
-    horizon: int
-    episodes: int
+    env: Required[Annotated[str, _non_empty]]
+    horizon: Required[Annotated[int, _at_least(1)]]
+    episodes: Required[Annotated[int, _at_least(1)]]
     eval_episodes: int
-    seeds: list[int]
+    seeds: Required[Annotated[list[int], _training_seeds]]
     eval_seeds: list[int | None]
-    identification: Identification
+    identification: Required[Identification]
     config: dict[str, Any]
-    gammas: list[str]
-    runs: list[dict[str, Any]]
-    summary: dict[str, Any]
+    gammas: Required[list[str]]
+    runs: Required[list[dict[str, Any]]]
+    summary: Required[dict[str, Any]]
     wall_time_s: float
 
 
@@ -452,6 +456,32 @@ def validate_results(results: Mapping[str, Any]) -> None:
     check_typed(results, Results)
     for method in method_names(results):
         check_typed(results[method], MethodResult, f"results[{method!r}]")
+
+
+def validate_bounds(record: Mapping[str, Any]) -> None:
+    """Checks a ``bounds.json`` record against the schema (:class:`BoundsResults`, each policy
+    of its ``summary`` a :class:`PolicyBounds`, its ``gaps`` :class:`Interval` s).
+
+    Raises:
+        ValueError: naming the first missing or malformed entry.
+
+    Examples:
+        >>> validate_bounds({"env": "xor-bandit"})
+        Traceback (most recent call last):
+        ...
+        ValueError: bounds is missing 'horizon', 'episodes', 'seeds', 'identification', ...
+    """
+    check_typed(record, BoundsResults, "bounds")
+    for name, entry in record["summary"].items():
+        where = f"bounds['summary'][{name!r}]"
+        if name == "gaps":
+            check_typed(entry, dict[str, Interval], where)
+        elif name == "true_gamma":
+            check_typed(entry, str, where)
+        else:
+            check_typed(entry, Required[PolicyBounds], where)
+            if "truth" not in entry:
+                raise ValueError(f"{where} is missing 'truth'")
 
 
 def build_results(

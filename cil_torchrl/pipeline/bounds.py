@@ -38,7 +38,7 @@ from cil_torchrl.bounds import (
 )
 from cil_torchrl.data import collect_episodes, episode_returns
 from cil_torchrl.envs import make_env
-from cil_torchrl.evaluation import mean_ci95, paired_gap, to_jsonable
+from cil_torchrl.evaluation import mean_ci95, paired_gap, to_jsonable, validate_bounds
 from cil_torchrl.pipeline.config import EVAL_SEED_OFFSET
 from cil_torchrl.transforms import VIEW_KEYS, AdjustmentSetTransform
 
@@ -538,11 +538,11 @@ def write_bounds(record: Mapping[str, Any], out: str | Path) -> dict[str, Path]:
     from cil_torchrl._io import atomic_write_text
     from cil_torchrl.evaluation.bounds_plot import plot_bounds
 
+    record = to_jsonable(record)
+    validate_bounds(record)  # before anything is written
     out = Path(out)
     paths = {
-        "bounds": atomic_write_text(
-            out / "bounds.json", json.dumps(to_jsonable(record), indent=2) + "\n"
-        ),
+        "bounds": atomic_write_text(out / "bounds.json", json.dumps(record, indent=2) + "\n"),
         "summary": atomic_write_text(out / "summary.md", summarise_bounds(record)),
     }
     paths["plot"] = plot_bounds(record, out / "bounds.png")

@@ -133,3 +133,16 @@ def test_a_trembling_expert_has_a_finite_true_gamma_and_bounds_at_it(tmp_path):
             assert ci_lo <= lo and hi <= ci_hi
     summary = (out / "summary.md").read_text()
     assert "DP at the true Γ" in summary and "= natural" not in summary
+
+
+def test_a_malformed_record_is_refused_before_anything_is_written(tmp_path):
+    from cil_torchrl.pipeline.bounds import write_bounds
+
+    record = run_bounds(BoundsConfig(env="xor-bandit", episodes=50, seeds=(0,)), log=None)
+    broken = {**record, "summary": {**record["summary"], "naive-bc": {"dp": "wide"}}}
+    with pytest.raises(ValueError, match=r"bounds\['summary'\]\['naive-bc'\]"):
+        write_bounds(broken, tmp_path / "out")
+    with pytest.raises(ValueError, match="missing 'seeds'"):
+        write_bounds({k: v for k, v in record.items() if k != "seeds"}, tmp_path / "out")
+    assert not (tmp_path / "out").exists()
+    assert set(write_bounds(record, tmp_path / "out")) == {"bounds", "summary", "plot"}
