@@ -10,7 +10,14 @@
   rows, its markdown and its figure.
 """
 
-from cil_torchrl.benchmark.registry import SUITES, TASKS, get_suite, get_task, resolve_tasks
+from cil_torchrl.benchmark.registry import (
+    SUITES,
+    SUPERSEDED,
+    TASKS,
+    get_suite,
+    get_task,
+    resolve_tasks,
+)
 from cil_torchrl.benchmark.tasks import BC_METHODS, TASK_ID, Protocol, Task
 
 __all__ = [
@@ -20,6 +27,7 @@ __all__ = [
     "Task",
     "TASKS",
     "SUITES",
+    "SUPERSEDED",
     "get_task",
     "get_suite",
     "resolve_tasks",

@@ -232,9 +232,8 @@ def build_row(task: Task, results: Mapping[str, Any]) -> Row:
         "runner_up": second["method"] if second is not None else None,
         "lead": lead,
         "check": _check(task, gap, oracle_gap)
-        + (
-            "" if scorable or random_mean is None else "; the expert does not beat random: no score"
-        ),
+        + ("" if scorable or random_mean is None else "; the expert does not beat random: no score")
+        + _superseded_note(task.id),
     }
 
 
@@ -357,17 +356,28 @@ def best_method(row: Row) -> str:
     return f"tie: {row['winner']} ≈ {row['runner_up']}"
 
 
+def _superseded_note(task_id: str) -> str:
+    """``"; superseded by <id>"`` for a task a later version replaced (else ``""``)."""
+    from cil_torchrl.benchmark.registry import SUPERSEDED
+
+    return f"; superseded by {SUPERSEDED[task_id]}" if task_id in SUPERSEDED else ""
+
+
 def render_compact(board: Leaderboard) -> str:
     """The README's table: one row per ``s = 1`` task, with the causal and naive scores, the gap,
     the oracle gap, its ``s = 0`` control's gap (when on the board) and the best method (a tie
-    where its paired lead over the runner-up is not significant)."""
+    where its paired lead over the runner-up is not significant). A superseded task's row is
+    left out where its successor is on the board."""
+    from cil_torchrl.benchmark.registry import SUPERSEDED
+
+    on_board = {row["task"] for row in board["rows"]}
     controls = {row["control_of"]: row for row in board["rows"] if row["control_of"]}
     lines = [
         "| task | causal | naive | causal − naive gap | oracle gap | s = 0 control gap | best |",
         "|---|---|---|---|---|---|---|",
     ]
     for row in board["rows"]:
-        if row["strength"] == 0:
+        if row["strength"] == 0 or SUPERSEDED.get(row["task"]) in on_board:
             continue
         causal = next((m for m in row["methods"] if m["view"] == "causal"), None)
         naive = next((m for m in row["methods"] if m["view"] == "naive"), None)

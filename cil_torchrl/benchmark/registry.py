@@ -24,20 +24,25 @@ from types import MappingProxyType
 
 from cil_torchrl.benchmark.tasks import Protocol, Task
 
-__all__ = ["TASKS", "SUITES", "get_task", "get_suite", "resolve_tasks"]
+__all__ = ["TASKS", "SUITES", "SUPERSEDED", "get_task", "get_suite", "resolve_tasks"]
 
 _SEEDS = (0, 1, 2, 3, 4)
 _SINGLE_STEP_SEEDS = tuple(range(10))
 
 
-def _pair(setting: str, description: str, **spec) -> tuple[Task, Task]:
-    """The ``s = 1`` task ``<env>/<setting>-v1`` and its control ``<env>/<setting>-s0-v1``."""
+def _pair(setting: str, description: str, version: int = 1, **spec) -> tuple[Task, Task]:
+    """The ``s = 1`` task ``<env>/<setting>-v<version>`` and its control
+    ``<env>/<setting>-s0-v<version>``."""
     env = spec["env"]
     confounded = Task(
-        id=f"{env}/{setting}-v1", description=description, strength=1.0, seeds=_SEEDS, **spec
+        id=f"{env}/{setting}-v{version}",
+        description=description,
+        strength=1.0,
+        seeds=_SEEDS,
+        **spec,
     )
     control = Task(
-        id=f"{env}/{setting}-s0-v1",
+        id=f"{env}/{setting}-s0-v{version}",
         description=f"{description}; s = 0 control",
         strength=0.0,
         seeds=_SEEDS,
@@ -106,12 +111,15 @@ _CORE = (
     ),
     *_pair(
         "confounded-h300",
-        "lunar lander (continuous thrust), confounded preset, the valid current-step view",
+        "lunar lander (continuous thrust), confounded preset, the valid current-step view, "
+        "a mixture head fitted for its whole budget",
+        version=2,
         env="lunar-lander-continuous",
         preset="confounded",
         horizon=300,
         episodes=300,
         eval_episodes=300,
+        protocol=Protocol(epochs=100, patience=100, distribution="mixture"),
         num_envs=100,
     ),
     *_pair(
@@ -233,18 +241,43 @@ _PAPER = (
     ),
 )
 
+#: tasks a later version replaced in their suite: still frozen and runnable by id, so their rows
+#: can be re-derived, but in no suite
+_SUPERSEDED = _pair(
+    "confounded-h300",
+    "lunar lander (continuous thrust), confounded preset, the valid current-step view; "
+    "superseded by -v2: its Gaussian head averages the two modes of the expert's thrust",
+    env="lunar-lander-continuous",
+    preset="confounded",
+    horizon=300,
+    episodes=300,
+    eval_episodes=300,
+    num_envs=100,
+)
+
 #: task id -> :class:`~cil_torchrl.benchmark.Task`
-TASKS = MappingProxyType({task.id: task for task in (*_CORE, *_PAPER)})
-if len(TASKS) != len(_CORE) + len(_PAPER):  # a registry typo
+TASKS = MappingProxyType({task.id: task for task in (*_CORE, *_PAPER, *_SUPERSEDED)})
+if len(TASKS) != len(_CORE) + len(_PAPER) + len(_SUPERSEDED):  # a registry typo
     raise RuntimeError("two benchmark tasks share an id")
 #: suite name -> its task ids, in order
 SUITES = MappingProxyType(
     {
         "core": tuple(task.id for task in _CORE),
         "paper": tuple(task.id for task in _PAPER),
-        "all": tuple(TASKS),
+        "all": tuple(task.id for task in (*_CORE, *_PAPER)),
     }
 )
+#: superseded task id -> the id of the task that replaced it in its suite
+SUPERSEDED = MappingProxyType(
+    {
+        "lunar-lander-continuous/confounded-h300-v1": "lunar-lander-continuous/confounded-h300-v2",
+        "lunar-lander-continuous/confounded-h300-s0-v1": (
+            "lunar-lander-continuous/confounded-h300-s0-v2"
+        ),
+    }
+)
+if set(SUPERSEDED) != {t.id for t in _SUPERSEDED} or not set(SUPERSEDED.values()) <= set(TASKS):
+    raise RuntimeError("a superseded task without its successor")
 
 
 def get_task(task_id: str) -> Task:
@@ -267,7 +300,7 @@ def get_suite(name: str) -> tuple[Task, ...]:
     """The tasks of suite ``name`` (a clear error listing the suites otherwise).
 
     Examples:
-        >>> len(get_suite("core")), len(get_suite("all")) == len(TASKS)
+        >>> len(get_suite("core")), len(get_suite("all")) == len(TASKS) - len(SUPERSEDED)
         (20, True)
     """
     if name not in SUITES:

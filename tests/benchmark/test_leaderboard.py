@@ -96,6 +96,20 @@ def test_rendering_is_a_function_of_the_json_and_the_compact_table_skips_control
     assert "`highway/confounded-h20-s0-v1`" in full and "--tasks TASK_ID" in full
 
 
+def test_a_superseded_task_is_marked_and_leaves_the_compact_table_to_its_successor():
+    old = get_task("lunar-lander-continuous/confounded-h300-v1")
+    new = get_task("lunar-lander-continuous/confounded-h300-v2")
+    old_row = build_row(old, _results(old, [60.0] * 5, [80.0] * 5))
+    assert old_row["check"].endswith("; superseded by " + new.id)
+    alone = render_compact(build_leaderboard([old_row]))
+    assert f"`{old.id}`" in alone  # no successor on the board: the old row stays
+    new_row = build_row(new, _results(new, [90.0, 92, 94, 96, 98], [80.0] * 5))
+    assert "superseded" not in new_row["check"]
+    board = build_leaderboard([old_row, new_row])
+    assert f"`{old.id}`" not in render_compact(board) and f"`{new.id}`" in render_compact(board)
+    assert f"`{old.id}`" in render_markdown(board)  # the full table keeps every row
+
+
 def test_a_malformed_board_or_a_repeated_task_is_refused():
     with pytest.raises(ValueError, match=r"leaderboard\[.rows.\]\[0\] is missing .spec_hash."):
         validate_leaderboard({"version": 1, "rows": [{"task": 3}]})

@@ -8,7 +8,16 @@ from pathlib import Path
 
 import pytest
 
-from cil_torchrl.benchmark import SUITES, TASKS, Protocol, Task, get_suite, get_task, resolve_tasks
+from cil_torchrl.benchmark import (
+    SUITES,
+    SUPERSEDED,
+    TASKS,
+    Protocol,
+    Task,
+    get_suite,
+    get_task,
+    resolve_tasks,
+)
 from cil_torchrl.envs import make_env
 from cil_torchrl.pipeline import build_views, identify_env
 
@@ -30,8 +39,13 @@ def test_a_changed_spec_changes_its_hash_but_not_speed_settings():
 
 def test_ids_are_unique_versioned_and_suites_cover_every_task():
     assert len(set(TASKS)) == len(TASKS)
-    assert all(task.version == 1 for task in TASKS.values())
-    assert set(SUITES["all"]) == set(SUITES["core"]) | set(SUITES["paper"]) == set(TASKS)
+    assert set(SUITES["all"]) == set(SUITES["core"]) | set(SUITES["paper"])
+    assert set(TASKS) == set(SUITES["all"]) | set(SUPERSEDED)  # every task: in a suite, or replaced
+    assert not set(SUPERSEDED) & set(SUITES["all"])
+    for old, new in SUPERSEDED.items():  # the successor is the next version of the same setting
+        assert new in SUITES["all"] and TASKS[new].version == TASKS[old].version + 1
+        assert new.rsplit("-v", 1)[0] == old.rsplit("-v", 1)[0]
+    assert all(task.version == 1 for t, task in TASKS.items() if t not in SUPERSEDED.values())
     core = get_suite("core")
     assert {t.env for t in core} == {
         "highway",
