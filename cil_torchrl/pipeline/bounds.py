@@ -532,7 +532,8 @@ def summarise_bounds(record: Mapping[str, Any]) -> str:
 
 
 def write_bounds(record: Mapping[str, Any], out: str | Path) -> dict[str, Path]:
-    """Write ``bounds.json``, ``summary.md`` and ``bounds.png`` into ``out``."""
+    """Write ``summary.md``, ``bounds.png`` and, last, ``bounds.json`` into ``out`` (an
+    interrupted write leaves no ``bounds.json``: nothing looks finished)."""
     import json
 
     from cil_torchrl._io import atomic_write_text
@@ -542,8 +543,9 @@ def write_bounds(record: Mapping[str, Any], out: str | Path) -> dict[str, Path]:
     validate_bounds(record)  # before anything is written
     out = Path(out)
     paths = {
-        "bounds": atomic_write_text(out / "bounds.json", json.dumps(record, indent=2) + "\n"),
         "summary": atomic_write_text(out / "summary.md", summarise_bounds(record)),
+        "plot": plot_bounds(record, out / "bounds.png"),
     }
-    paths["plot"] = plot_bounds(record, out / "bounds.png")
+    # bounds.json last: it marks the folder finished (a rerun refuses it without --force)
+    paths["bounds"] = atomic_write_text(out / "bounds.json", json.dumps(record, indent=2) + "\n")
     return paths

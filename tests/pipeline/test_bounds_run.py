@@ -146,3 +146,18 @@ def test_a_malformed_record_is_refused_before_anything_is_written(tmp_path):
         write_bounds({k: v for k, v in record.items() if k != "seeds"}, tmp_path / "out")
     assert not (tmp_path / "out").exists()
     assert set(write_bounds(record, tmp_path / "out")) == {"bounds", "summary", "plot"}
+
+
+def test_an_interrupted_write_leaves_nothing_that_looks_finished(tmp_path, monkeypatch):
+    from cil_torchrl.evaluation import bounds_plot
+    from cil_torchrl.pipeline.bounds import write_bounds
+
+    record = run_bounds(BoundsConfig(env="xor-bandit", episodes=50, seeds=(0,)), log=None)
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(bounds_plot, "plot_bounds", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        write_bounds(record, tmp_path / "out")
+    assert not (tmp_path / "out" / "bounds.json").exists()  # the marker of a finished run
