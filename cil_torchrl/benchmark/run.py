@@ -26,7 +26,7 @@ from cil_torchrl.benchmark.leaderboard import (
     plot_leaderboard,
     render_markdown,
 )
-from cil_torchrl.benchmark.registry import get_task
+from cil_torchrl.benchmark.registry import TASKS, get_task
 from cil_torchrl.benchmark.tasks import Task
 from cil_torchrl.evaluation.results_io import load_results, to_jsonable
 from cil_torchrl.pipeline import get_method
@@ -211,7 +211,9 @@ def write_report(
 ) -> dict[str, Path]:
     """Writes ``benchmark.json`` and, from the finished tasks, the leaderboard.
 
-    Rows follow the record's task order; a task without results (failed, interrupted, pending)
+    Rows follow the registry's order (the ``core`` suite, the ``paper`` suite, then superseded
+    tasks; tasks the registry does not know last, in the record's order); a task without results
+    (failed, interrupted, pending)
     has no row, and ``leaderboard.md`` lists it as missing. ``tasks`` maps the record's task ids
     to their :class:`~cil_torchrl.benchmark.Task` (default: the registry's); a task whose spec
     hash is not the one the record ran, or that neither knows, has no row either: it is listed
@@ -227,7 +229,8 @@ def write_report(
     atomic_write_text(written[BENCHMARK_RECORD], json.dumps(safe, indent=2) + "\n")
     by_name = {cell["name"]: cell for cell in safe["cells"]}
     rows, missing = [], []
-    for entry in safe["tasks"]:
+    order = {task_id: i for i, task_id in enumerate(TASKS)}
+    for entry in sorted(safe["tasks"], key=lambda e: order.get(e["id"], len(order))):
         task = (tasks or {}).get(entry["id"]) or _registered(entry["id"])
         if task is None:  # a custom task of an earlier run: its spec cannot be checked
             missing.append(f"{entry['id']} (not a registered task, not in this run)")

@@ -112,3 +112,21 @@ def test_bad_methods_are_refused_before_anything_is_written(tmp_path):
 def test_report_needs_a_benchmark_folder(tmp_path):
     with pytest.raises(ValueError, match="holds no benchmark.json"):
         report_folder(tmp_path)
+
+
+def test_rows_follow_the_registry_whatever_order_the_record_holds(tmp_path):
+    from cil_torchrl.benchmark import get_task
+    from cil_torchrl.benchmark.run import write_report
+    from tests.benchmark.test_leaderboard import _results
+
+    ids = ["lunar-lander-continuous/confounded-h300-v1", "highway/confounded-h20-v1"]
+    tasks = [get_task(task_id) for task_id in ids]  # a superseded task first, a core task last
+    record = {
+        "tasks": [{"id": t.id, "spec_hash": t.spec_hash()} for t in tasks],
+        "cells": [
+            {"name": t.folder_name(), "results": _results(t, [90.0] * 5, [80.0] * 5)} for t in tasks
+        ],
+    }
+    write_report(tmp_path, record)
+    rows = json.loads((tmp_path / "leaderboard.json").read_text())["rows"]
+    assert [row["task"] for row in rows] == ids[::-1]
