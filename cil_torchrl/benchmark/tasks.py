@@ -88,7 +88,8 @@ class Task:
         window: the view's window (``None``: the shortest exact one).
         protocol: the fitting protocol.
         methods: the methods the task trains by default (``random`` is the normalising floor).
-        num_envs: envs stepped side by side (changes speed, never a result).
+        num_envs: envs stepped side by side. Part of the spec: an env's SCM stream is shared by
+            its batch, so another ``num_envs`` gives other (equally distributed) episodes.
         workers: processes collecting expert data (changes speed, never a result).
         route: ``"pi-backdoor"`` or ``"surrogate"`` (MNIST).
         control_of: the id of the ``s = 1`` task this one is the ``s = 0`` control of.
@@ -156,9 +157,9 @@ class Task:
 
     def spec(self) -> dict[str, Any]:
         """Everything the task's results depend on, JSON-ready (its id and version included;
-        not its description, nor ``num_envs`` and ``workers``, which change only speed)."""
+        not its description, nor ``workers``, which changes only speed)."""
         fields = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
-        for name in ("description", "num_envs", "workers"):
+        for name in ("description", "workers"):
             fields.pop(name)
         fields["env_kwargs"] = dict(sorted(self.env_kwargs.items()))
         fields["protocol"] = dataclasses.asdict(self.protocol)

@@ -7,6 +7,7 @@ import json
 from pathlib import Path
 
 import pytest
+import torch
 
 from cil_torchrl.benchmark import (
     SUITES,
@@ -18,7 +19,7 @@ from cil_torchrl.benchmark import (
     get_task,
     resolve_tasks,
 )
-from cil_torchrl.envs import make_env
+from cil_torchrl.envs import HighwayEnv, make_env
 from cil_torchrl.pipeline import build_views, identify_env
 
 FROZEN = json.loads((Path(__file__).parent / "frozen_specs.json").read_text())
@@ -33,8 +34,24 @@ def test_a_changed_spec_changes_its_hash_but_not_speed_settings():
     task = get_task("highway/confounded-h20-v1")
     assert dataclasses.replace(task, episodes=301).spec_hash() != task.spec_hash()
     assert dataclasses.replace(task, protocol=Protocol(patience=11)).spec_hash() != task.spec_hash()
-    assert dataclasses.replace(task, num_envs=7, workers=3).spec_hash() == task.spec_hash()
+    assert dataclasses.replace(task, num_envs=7).spec_hash() != task.spec_hash()
+    assert dataclasses.replace(task, workers=3).spec_hash() == task.spec_hash()
     assert dataclasses.replace(task, description="x").spec_hash() == task.spec_hash()
+
+
+def test_num_envs_is_in_the_spec_because_it_changes_the_episodes():
+    """The SCM's noise comes from one stream per env shared by its batch: the same seed at
+    another batch size gives other episodes. Should episodes ever become a function of their own
+    seed alone, ``num_envs`` may leave the spec (and every hash changes once)."""
+    from cil_torchrl.data import collect_episodes, episode_returns
+
+    returns = []
+    for n in (4, 8):
+        env = HighwayEnv(horizon=5, batch_size=[n], backend="torch", preset="confounded", seed=5)
+        returns.append(
+            episode_returns(collect_episodes(env, env.expert_policy(), 8, progress=False))
+        )
+    assert not torch.equal(*returns)
 
 
 def test_ids_are_unique_versioned_and_suites_cover_every_task():
