@@ -39,6 +39,7 @@ __all__ = [
     "build_row",
     "build_leaderboard",
     "validate_leaderboard",
+    "with_superseded_note",
     "render_markdown",
     "render_compact",
     "best_method",
@@ -361,6 +362,21 @@ def _superseded_note(task_id: str) -> str:
     from cil_torchrl.benchmark.registry import SUPERSEDED
 
     return f"; superseded by {SUPERSEDED[task_id]}" if task_id in SUPERSEDED else ""
+
+
+def with_superseded_note(row: Row) -> Row:
+    """``row`` with its check's superseded note as the registry has it now (a row built before
+    its task was replaced says so once it is).
+
+    Examples:
+        >>> old = {"task": "lunar-lander-continuous/confounded-h300-v1", "check": "control"}
+        >>> with_superseded_note(old)["check"]
+        'control; superseded by lunar-lander-continuous/confounded-h300-v3'
+        >>> with_superseded_note(with_superseded_note(old)) == with_superseded_note(old)
+        True
+    """
+    check = row["check"].split("; superseded by ", 1)[0]
+    return {**row, "check": check + _superseded_note(row["task"])}
 
 
 def render_compact(board: Leaderboard) -> str:

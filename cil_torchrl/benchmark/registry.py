@@ -52,6 +52,9 @@ def _pair(setting: str, description: str, version: int = 1, **spec) -> tuple[Tas
     return confounded, control
 
 
+#: the landers' shared settings (both envs, every version)
+_LANDER = dict(preset="confounded", horizon=300, episodes=300, eval_episodes=300, num_envs=100)
+
 _CORE = (
     *_pair(
         "confounded-h20",
@@ -103,24 +106,16 @@ _CORE = (
         "confounded-h300",
         "lunar lander (discrete), confounded preset, the valid current-step view",
         env="lunar-lander",
-        preset="confounded",
-        horizon=300,
-        episodes=300,
-        eval_episodes=300,
-        num_envs=100,
+        **_LANDER,
     ),
     *_pair(
         "confounded-h300",
         "lunar lander (continuous thrust), confounded preset, the valid current-step view, "
-        "a mixture head fitted for its whole budget",
-        version=2,
+        "the Gaussian head fitted for its whole budget",
+        version=3,
         env="lunar-lander-continuous",
-        preset="confounded",
-        horizon=300,
-        episodes=300,
-        eval_episodes=300,
-        protocol=Protocol(epochs=100, patience=100, distribution="mixture"),
-        num_envs=100,
+        protocol=Protocol(epochs=100, patience=100),
+        **_LANDER,
     ),
     *_pair(
         "copycat-h40",
@@ -243,16 +238,24 @@ _PAPER = (
 
 #: tasks a later version replaced in their suite: still frozen and runnable by id, so their rows
 #: can be re-derived, but in no suite
-_SUPERSEDED = _pair(
-    "confounded-h300",
-    "lunar lander (continuous thrust), confounded preset, the valid current-step view; "
-    "superseded by -v2: its Gaussian head averages the two modes of the expert's thrust",
-    env="lunar-lander-continuous",
-    preset="confounded",
-    horizon=300,
-    episodes=300,
-    eval_episodes=300,
-    num_envs=100,
+_SUPERSEDED = (
+    *_pair(
+        "confounded-h300",
+        "lunar lander (continuous thrust), confounded preset, the valid current-step view; "
+        "superseded: its early stop (patience 10) under-fits the Gaussian head",
+        env="lunar-lander-continuous",
+        **_LANDER,
+    ),
+    *_pair(
+        "confounded-h300",
+        "lunar lander (continuous thrust), confounded preset, the valid current-step view, "
+        "a mixture head fitted for its whole budget; superseded: the mixture fits worse than "
+        "the Gaussian head fitted as long",
+        version=2,
+        env="lunar-lander-continuous",
+        protocol=Protocol(epochs=100, patience=100, distribution="mixture"),
+        **_LANDER,
+    ),
 )
 
 #: task id -> :class:`~cil_torchrl.benchmark.Task`
@@ -270,10 +273,13 @@ SUITES = MappingProxyType(
 #: superseded task id -> the id of the task that replaced it in its suite
 SUPERSEDED = MappingProxyType(
     {
-        "lunar-lander-continuous/confounded-h300-v1": "lunar-lander-continuous/confounded-h300-v2",
-        "lunar-lander-continuous/confounded-h300-s0-v1": (
-            "lunar-lander-continuous/confounded-h300-s0-v2"
-        ),
+        **{
+            f"lunar-lander-continuous/confounded-h300{s0}-v{old}": (
+                f"lunar-lander-continuous/confounded-h300{s0}-v3"
+            )
+            for old in (1, 2)
+            for s0 in ("", "-s0")
+        },
     }
 )
 if set(SUPERSEDED) != {t.id for t in _SUPERSEDED} or not set(SUPERSEDED.values()) <= set(TASKS):

@@ -21,10 +21,13 @@ from typing import Any
 
 from cil_torchrl._io import atomic_write_text, temporary_sibling
 from cil_torchrl.benchmark.leaderboard import (
+    Leaderboard,
+    Row,
     build_leaderboard,
     build_row,
     plot_leaderboard,
     render_markdown,
+    with_superseded_note,
 )
 from cil_torchrl.benchmark.registry import TASKS, get_task
 from cil_torchrl.benchmark.tasks import Task
@@ -204,10 +207,28 @@ def _atomic_plot(board, path: Path) -> None:
     os.replace(tmp, path)
 
 
+def _base_rows(
+    base: Leaderboard, ran: set[str], tasks: Mapping[str, Task] | None, missing: list[str]
+) -> dict[str, Row]:
+    """The rows of ``base`` for tasks not in ``ran`` whose spec is the registry's (each with
+    its superseded note brought up to date); the others are listed in ``missing``."""
+    kept = {}
+    for row in base["rows"]:
+        if row["task"] in ran:
+            continue
+        task = (tasks or {}).get(row["task"]) or _registered(row["task"])
+        if task is None or row["spec_hash"] != task.spec_hash():
+            missing.append(f"{row['task']} (a --base row of another spec or task: re-run it)")
+            continue
+        kept[row["task"]] = with_superseded_note(row)
+    return kept
+
+
 def write_report(
     out: str | os.PathLike,
     record: Mapping[str, Any],
     tasks: Mapping[str, Task] | None = None,
+    base: Leaderboard | None = None,
 ) -> dict[str, Path]:
     """Writes ``benchmark.json`` and, from the finished tasks, the leaderboard.
 
@@ -217,7 +238,9 @@ def write_report(
     has no row, and ``leaderboard.md`` lists it as missing. ``tasks`` maps the record's task ids
     to their :class:`~cil_torchrl.benchmark.Task` (default: the registry's); a task whose spec
     hash is not the one the record ran, or that neither knows, has no row either: it is listed
-    as missing, with the reason.
+    as missing, with the reason. ``base`` (an earlier leaderboard, e.g. the committed one) lends
+    its rows to the tasks this folder has no row for, where their spec is still the registry's:
+    re-running one task updates its row and keeps the others.
 
     Returns:
         Name -> path of every file written.
@@ -246,6 +269,10 @@ def write_report(
             missing.append(f"{task.id} ({cell.get('status', 'not run')})")
             continue
         rows.append(build_row(task, cell["results"]))
+    if base is not None:
+        lent = _base_rows(base, {row["task"] for row in rows}, tasks, missing)
+        rows = sorted([*rows, *lent.values()], key=lambda row: order.get(row["task"], len(order)))
+        missing = [m for m in missing if m.split(" ", 1)[0] not in lent]  # a lent row stands in
     board = build_leaderboard(rows)
     for name, text in (
         ("leaderboard.json", json.dumps(board, indent=2) + "\n"),
@@ -269,8 +296,9 @@ def _registered(task_id: str) -> Task | None:
         return None
 
 
-def report_folder(out: str | os.PathLike) -> dict[str, Path]:
-    """Re-renders the leaderboard of a benchmark folder from its task folders' results.
+def report_folder(out: str | os.PathLike, base: Leaderboard | None = None) -> dict[str, Path]:
+    """Re-renders the leaderboard of a benchmark folder from its task folders' results (and
+    ``base``'s rows for the tasks it has none for: :func:`write_report`).
 
     Raises:
         ValueError: ``out`` holds no benchmark record, or a task's results are of another spec.
@@ -281,4 +309,4 @@ def report_folder(out: str | os.PathLike) -> dict[str, Path]:
         raise ValueError(f"{out} holds no {BENCHMARK_RECORD}: run cil-torchrl benchmark run first")
     record = json.loads(path.read_text(encoding="utf-8"))
     record["cells"] = [_with_results(out, cell) for cell in record["cells"]]
-    return write_report(out, record)
+    return write_report(out, record, base=base)

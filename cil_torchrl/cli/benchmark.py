@@ -16,6 +16,8 @@ examples:
   cil-torchrl benchmark run --tasks highway/confounded-h20-v1 --out outputs/benchmark
   cil-torchrl benchmark run --suite paper --address auto  # on an existing Ray cluster
   cil-torchrl benchmark report --out outputs/benchmark     # re-render the leaderboard
+  cil-torchrl benchmark report --out outputs/benchmark --base leaderboard/leaderboard.json
+                                       # its rows replace theirs in the committed leaderboard
 
 A task fixes its env, preset, strength, horizon, episodes, seeds, view and fitting protocol; its
 spec hash is written into every result. `run` is resumable and Ctrl-C-safe like `sweep`: the same
@@ -80,8 +82,19 @@ def _report(args: argparse.Namespace) -> int:
     from cil_torchrl.benchmark.run import report_folder
 
     out = Path(args.out)
+    base = None
+    if args.base is not None:  # read and checked before anything is written
+        path = Path(args.base)
+        if not path.is_file():
+            raise ValueError(f"--base {path}: no such file")
+        try:
+            base = validate_leaderboard(json.loads(path.read_text(encoding="utf-8")))
+        except json.JSONDecodeError as err:
+            raise ValueError(f"--base {path} is not JSON: {err}") from err
+        if not (out / "benchmark.json").is_file():
+            raise ValueError(f"--base needs a benchmark folder; {out} holds no benchmark.json")
     if (out / "benchmark.json").is_file():
-        written = report_folder(out)
+        written = report_folder(out, base)
     elif (out / "leaderboard.json").is_file():  # a committed leaderboard, without its runs
         written = {
             "leaderboard.json": out / "leaderboard.json",
@@ -145,6 +158,12 @@ def add_parser(subparsers) -> None:
         "--readme",
         default=None,
         help="report: rewrite the leaderboard table between this file's markers (README.md)",
+    )
+    parser.add_argument(
+        "--base",
+        default=None,
+        help="report: an earlier leaderboard.json whose rows stand for the tasks --out has not "
+        "run (rows of another spec are dropped and listed as missing)",
     )
     parser.add_argument(
         "--force", action="store_true", help="clear a task folder holding other settings"

@@ -59,10 +59,12 @@ def test_ids_are_unique_versioned_and_suites_cover_every_task():
     assert set(SUITES["all"]) == set(SUITES["core"]) | set(SUITES["paper"])
     assert set(TASKS) == set(SUITES["all"]) | set(SUPERSEDED)  # every task: in a suite, or replaced
     assert not set(SUPERSEDED) & set(SUITES["all"])
-    for old, new in SUPERSEDED.items():  # the successor is the next version of the same setting
-        assert new in SUITES["all"] and TASKS[new].version == TASKS[old].version + 1
+    for old, new in SUPERSEDED.items():  # the successor: the suite's, later version, same setting
+        assert new in SUITES["all"] and TASKS[new].version > TASKS[old].version
         assert new.rsplit("-v", 1)[0] == old.rsplit("-v", 1)[0]
-    assert all(task.version == 1 for t, task in TASKS.items() if t not in SUPERSEDED.values())
+    for task_id, task in TASKS.items():  # versions count up from 1 without a gap
+        setting = task_id.rsplit("-v", 1)[0]
+        assert all(f"{setting}-v{v}" in TASKS for v in range(1, task.version))
     core = get_suite("core")
     assert {t.env for t in core} == {
         "highway",

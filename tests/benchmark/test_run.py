@@ -130,3 +130,50 @@ def test_rows_follow_the_registry_whatever_order_the_record_holds(tmp_path):
     write_report(tmp_path, record)
     rows = json.loads((tmp_path / "leaderboard.json").read_text())["rows"]
     assert [row["task"] for row in rows] == ids[::-1]
+
+
+def test_report_on_a_base_keeps_its_other_rows_and_replaces_the_rerun_ones(tmp_path):
+    from cil_torchrl.benchmark import get_task
+    from cil_torchrl.benchmark.leaderboard import build_leaderboard, build_row
+    from cil_torchrl.benchmark.run import write_report
+    from tests.benchmark.test_leaderboard import _results
+
+    highway, mdp, v2 = (
+        get_task(t)
+        for t in (
+            "highway/confounded-h20-v1",
+            "highway-mdp/confounded-h100-v1",
+            "lunar-lander-continuous/confounded-h300-v2",
+        )
+    )
+    old_v2 = build_row(v2, _results(v2, [90.0] * 5, [80.0] * 5))
+    old_v2["check"] = old_v2["check"].split(";")[0]  # built before -v3 replaced it
+    stale = {**build_row(mdp, _results(mdp, [90.0] * 5, [80.0] * 5)), "spec_hash": "0" * 64}
+    base = build_leaderboard(
+        [build_row(highway, _results(highway, [70.0] * 5, [60.0] * 5)), stale, old_v2]
+    )
+    new = _results(highway, [95.0, 96, 97, 98, 99], [80.0] * 5)
+    record = {
+        "tasks": [{"id": highway.id, "spec_hash": highway.spec_hash()}],
+        "cells": [{"name": highway.folder_name(), "results": new}],
+    }
+    write_report(tmp_path, record, base=base)
+    rows = json.loads((tmp_path / "leaderboard.json").read_text())["rows"]
+    assert [row["task"] for row in rows] == [highway.id, v2.id]  # registry order
+    assert rows[0] == build_row(highway, new)  # the re-run row, not the base's
+    assert rows[1]["check"].endswith("; superseded by lunar-lander-continuous/confounded-h300-v3")
+    assert f"{mdp.id} (a --base row of another spec" in (tmp_path / "leaderboard.md").read_text()
+
+
+def test_report_base_is_checked_before_anything_is_written(tmp_path, capsys):
+    from cil_torchrl.cli import main
+
+    out = tmp_path / "bench"
+    out.mkdir()
+    (out / "benchmark.json").write_text(json.dumps({"tasks": [], "cells": []}))
+    (tmp_path / "bad.json").write_text("{not json")
+    cases = [(tmp_path / "none.json", "no such file"), (tmp_path / "bad.json", "not JSON")]
+    for base, message in cases:
+        assert main(["benchmark", "report", "--out", str(out), "--base", str(base)]) == 2
+        assert message in capsys.readouterr().err
+    assert sorted(p.name for p in out.iterdir()) == ["benchmark.json"]

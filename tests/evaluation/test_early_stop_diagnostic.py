@@ -3,13 +3,15 @@ stop, and the refusals that come before anything runs."""
 
 from __future__ import annotations
 
+import dataclasses
 import importlib.util
 import sys
 from pathlib import Path
 
 import pytest
 
-from cil_torchrl.benchmark.tasks import Protocol, Task
+from cil_torchrl.benchmark.tasks import Protocol
+from tests.benchmark.test_run import HIGHWAY
 
 SCRIPT = Path(__file__).resolve().parents[2] / "experiments" / "diagnostics" / "diag_early_stop.py"
 
@@ -22,20 +24,12 @@ def _script():
 
 
 def test_fixed_budget_runs_every_epoch_and_agrees_where_early_did_too(tmp_path):
-    task = Task(
-        id="highway/tiny-h3-v1",
-        env="highway",
-        description="tiny",
-        strength=1.0,
-        preset="confounded",
-        horizon=3,
+    task = dataclasses.replace(  # test_run's tiny highway, fitted long enough to stop early
+        HIGHWAY,
         episodes=24,
         eval_episodes=16,
-        seeds=(0, 1, 2, 3, 4),
-        backend="torch",
-        env_kwargs={"brake_light": "exogenous"},
-        protocol=Protocol(epochs=6, patience=1, batch_size=16),
         num_envs=16,
+        protocol=Protocol(epochs=6, patience=1, batch_size=16),
     )
     record = _script().compare(task, tmp_path, progress=False)
     early, fixed = record["early"], record["fixed"]
