@@ -272,7 +272,9 @@ def write_report(
     if base is not None:
         lent = _base_rows(base, {row["task"] for row in rows}, tasks, missing)
         rows = sorted([*rows, *lent.values()], key=lambda row: order.get(row["task"], len(order)))
-        missing = [m for m in missing if m.split(" ", 1)[0] not in lent]  # a lent row stands in
+        missing = [  # a task this folder ran without results: its --base row stands in, said so
+            f"{m}, its --base row shown" if m.split(" ", 1)[0] in lent else m for m in missing
+        ]
     board = build_leaderboard(rows)
     for name, text in (
         ("leaderboard.json", json.dumps(board, indent=2) + "\n"),

@@ -154,15 +154,20 @@ def test_report_on_a_base_keeps_its_other_rows_and_replaces_the_rerun_ones(tmp_p
     )
     new = _results(highway, [95.0, 96, 97, 98, 99], [80.0] * 5)
     record = {
-        "tasks": [{"id": highway.id, "spec_hash": highway.spec_hash()}],
-        "cells": [{"name": highway.folder_name(), "results": new}],
+        "tasks": [{"id": t.id, "spec_hash": t.spec_hash()} for t in (highway, v2)],
+        "cells": [  # -v2 re-run, but failed: its base row stands in, and the report says so
+            {"name": highway.folder_name(), "results": new},
+            {"name": v2.folder_name(), "status": "failed"},
+        ],
     }
     write_report(tmp_path, record, base=base)
     rows = json.loads((tmp_path / "leaderboard.json").read_text())["rows"]
     assert [row["task"] for row in rows] == [highway.id, v2.id]  # registry order
     assert rows[0] == build_row(highway, new)  # the re-run row, not the base's
     assert rows[1]["check"].endswith("; superseded by lunar-lander-continuous/confounded-h300-v3")
-    assert f"{mdp.id} (a --base row of another spec" in (tmp_path / "leaderboard.md").read_text()
+    markdown = (tmp_path / "leaderboard.md").read_text()
+    assert f"{mdp.id} (a --base row of another spec" in markdown
+    assert f"{v2.id} (failed), its --base row shown" in markdown
 
 
 def test_report_base_is_checked_before_anything_is_written(tmp_path, capsys):
