@@ -273,13 +273,11 @@ SUITES = MappingProxyType(
 #: superseded task id -> the id of the task that replaced it in its suite
 SUPERSEDED = MappingProxyType(
     {
-        **{
-            f"lunar-lander-continuous/confounded-h300{s0}-v{old}": (
-                f"lunar-lander-continuous/confounded-h300{s0}-v3"
-            )
-            for old in (1, 2)
-            for s0 in ("", "-s0")
-        },
+        f"lunar-lander-continuous/confounded-h300{s0}-v{old}": (
+            f"lunar-lander-continuous/confounded-h300{s0}-v3"
+        )
+        for old in (1, 2)
+        for s0 in ("", "-s0")
     }
 )
 if set(SUPERSEDED) != {t.id for t in _SUPERSEDED} or not set(SUPERSEDED.values()) <= set(TASKS):

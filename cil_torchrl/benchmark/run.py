@@ -208,17 +208,17 @@ def _atomic_plot(board, path: Path) -> None:
 
 
 def _base_rows(
-    base: Leaderboard, ran: set[str], tasks: Mapping[str, Task] | None, missing: list[str]
+    base: Leaderboard, ran: set[str], tasks: Mapping[str, Task] | None, missing: dict[str, str]
 ) -> dict[str, Row]:
     """The rows of ``base`` for tasks not in ``ran`` whose spec is the registry's (each with
-    its superseded note brought up to date); the others are listed in ``missing``."""
+    its superseded note brought up to date); the others go into ``missing`` (id -> reason)."""
     kept = {}
     for row in base["rows"]:
         if row["task"] in ran:
             continue
         task = (tasks or {}).get(row["task"]) or _registered(row["task"])
         if task is None or row["spec_hash"] != task.spec_hash():
-            missing.append(f"{row['task']} (a --base row of another spec or task: re-run it)")
+            missing[row["task"]] = "a --base row of another spec or task: re-run it"
             continue
         kept[row["task"]] = with_superseded_note(row)
     return kept
@@ -251,36 +251,41 @@ def write_report(
     written = {BENCHMARK_RECORD: out / BENCHMARK_RECORD}
     atomic_write_text(written[BENCHMARK_RECORD], json.dumps(safe, indent=2) + "\n")
     by_name = {cell["name"]: cell for cell in safe["cells"]}
-    rows, missing = [], []
+    rows: list[Row] = []
+    missing: dict[str, str] = {}  # task id -> why it has no row
     order = {task_id: i for i, task_id in enumerate(TASKS)}
-    for entry in sorted(safe["tasks"], key=lambda e: order.get(e["id"], len(order))):
+
+    def rank(task_id: str) -> int:  # the registry's order; unknown tasks last
+        return order.get(task_id, len(order))
+
+    for entry in sorted(safe["tasks"], key=lambda e: rank(e["id"])):
         task = (tasks or {}).get(entry["id"]) or _registered(entry["id"])
         if task is None:  # a custom task of an earlier run: its spec cannot be checked
-            missing.append(f"{entry['id']} (not a registered task, not in this run)")
+            missing[entry["id"]] = "not a registered task, not in this run"
             continue
         if entry["spec_hash"] != task.spec_hash():  # results of another version: no row
-            missing.append(
-                f"{task.id} (ran spec {entry['spec_hash'][:12]}, the registry's is "
-                f"{task.spec_hash()[:12]}: re-run it)"
+            missing[task.id] = (
+                f"ran spec {entry['spec_hash'][:12]}, the registry's is "
+                f"{task.spec_hash()[:12]}: re-run it"
             )
             continue
         cell = by_name.get(task.folder_name(), {})
         if cell.get("results") is None:
-            missing.append(f"{task.id} ({cell.get('status', 'not run')})")
+            missing[task.id] = cell.get("status", "not run")
             continue
         rows.append(build_row(task, cell["results"]))
-    if base is not None:
-        lent = _base_rows(base, {row["task"] for row in rows}, tasks, missing)
-        rows = sorted([*rows, *lent.values()], key=lambda row: order.get(row["task"], len(order)))
-        missing = [  # a task this folder ran without results: its --base row stands in, said so
-            f"{m}, its --base row shown" if m.split(" ", 1)[0] in lent else m for m in missing
-        ]
+    lent = {} if base is None else _base_rows(base, {row["task"] for row in rows}, tasks, missing)
+    rows = sorted([*rows, *lent.values()], key=lambda row: rank(row["task"]))
+    notes = [  # a task this folder ran without results: its --base row stands in, said so
+        f"{task_id} ({why})" + (", its --base row shown" if task_id in lent else "")
+        for task_id, why in missing.items()
+    ]
     board = build_leaderboard(rows)
     for name, text in (
         ("leaderboard.json", json.dumps(board, indent=2) + "\n"),
         (
             "leaderboard.md",
-            render_markdown(board) + (f"\nMissing: {', '.join(missing)}.\n" if missing else ""),
+            render_markdown(board) + (f"\nMissing: {', '.join(notes)}.\n" if notes else ""),
         ),
     ):
         written[name] = out / name
