@@ -382,7 +382,8 @@ def add_cell_options(parser: argparse.ArgumentParser, *, defaults: bool = True) 
         "--force",
         action="store_true",
         help="replace a run of other settings in --out: delete only what that run wrote (its "
-        "manifest; files it did not write are kept) and start over",
+        "manifest: its files, and its folders cache/, logs/, data/, policies/ whole; anything "
+        "else is kept) and start over",
     )
     parser.add_argument(
         "--save-data",

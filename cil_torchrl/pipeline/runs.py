@@ -8,8 +8,10 @@ A *run folder* is the ``--out`` of one experiment. Its life:
    ``force=True``, which clears it first. Only a folder whose run marker is valid is ever
    cleared (:func:`check_run_marker`: a claim file :data:`CLAIM_FILENAME` of this library with
    its manifest of what the library wrote, and a ``results.json``, if any, that parses as this
-   library's results of that same run), and only the entries of the manifest are deleted:
-   ``force`` never deletes a file the library did not write. A symlink anywhere inside the
+   library's results of that same run), and only the top-level entries of the manifest are
+   deleted: ``force`` never deletes a file or folder the library did not create. The folders it
+   creates (:data:`LIBRARY_FOLDERS`) are its own and go whole, with whatever was put inside
+   them; a file of yours is safe anywhere else in the folder. A symlink anywhere inside the
    folder is refused (:func:`refuse_symlinks`): a run never writes through one.
 2. The outputs are written into a staging folder inside it (:meth:`RunFolder.staging`) and
    :meth:`RunFolder.commit` renames them into place, ``results.json`` last: ``results.json`` is
@@ -376,7 +378,7 @@ class RunFolder:
         Raises:
             RunConflictError: the folder holds a symbolic link, another configuration's run
                 (without ``force``), or anything that is no verifiable run of this library
-                (always: ``force`` never deletes files the library did not write).
+                (always: ``force`` never deletes what the library did not create).
         """
         refuse_symlinks(self.path)
         state = self.state()
@@ -397,7 +399,7 @@ class RunFolder:
                     f"--out {self.path} holds a run of another configuration (config hash "
                     f"{claim['config_hash']}, this one is {self.hash}); choose another --out, or "
                     f"pass --force to delete what that run wrote ({listed}) and start over "
-                    "(nothing else in the folder is touched)"
+                    "(its folders with all they hold; nothing else in the folder is touched)"
                 )
             self.clear()
             state = "new"
@@ -422,7 +424,8 @@ class RunFolder:
     def clear(self) -> None:
         """Deletes what the folder's run wrote: the entries of its manifest, and nothing else.
 
-        Files the library did not write (not in the manifest) are kept.
+        Top-level files and folders the library did not create (not in the manifest) are kept;
+        a listed folder (:data:`LIBRARY_FOLDERS`, or one a commit created) goes whole.
 
         Raises:
             RunConflictError: the folder's run marker is not valid (:func:`check_run_marker`),
