@@ -27,6 +27,7 @@ import argparse
 import dataclasses
 import json
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -46,8 +47,8 @@ METHODS = ("causal-bc", "naive-bc")
 LEADERBOARD = REPO / "leaderboard" / "leaderboard.json"
 
 
-def _tasks(parser: argparse.ArgumentParser, ids: str) -> list[Any]:
-    """The tasks named, refused before anything runs when one cannot be compared."""
+def bc_tasks(parser: argparse.ArgumentParser, ids: str) -> list[Any]:
+    """The tasks named, refused through ``parser`` before anything runs when one trains no BC."""
     from cil_torchrl.benchmark import get_task
 
     tasks = []
@@ -58,14 +59,21 @@ def _tasks(parser: argparse.ArgumentParser, ids: str) -> list[Any]:
             parser.error(str(err))
         if task.route != "pi-backdoor":
             parser.error(f"{task_id}: the surrogate route trains no BC with an early stop")
-        if task.protocol.patience >= task.protocol.epochs:
-            parser.error(
-                f"{task_id}: its protocol already fits the whole budget "
-                f"(patience {task.protocol.patience} >= epochs {task.protocol.epochs})"
-            )
         tasks.append(task)
     if not tasks:
         parser.error("--tasks names no task")
+    return tasks
+
+
+def _tasks(parser: argparse.ArgumentParser, ids: str) -> list[Any]:
+    """:func:`bc_tasks`, refusing those whose protocol fits the whole budget already."""
+    tasks = bc_tasks(parser, ids)
+    for task in tasks:
+        if task.protocol.patience >= task.protocol.epochs:
+            parser.error(
+                f"{task.id}: its protocol already fits the whole budget "
+                f"(patience {task.protocol.patience} >= epochs {task.protocol.epochs})"
+            )
     return tasks
 
 
@@ -91,49 +99,71 @@ def _committed_gap(task_id: str) -> float | None:
     return next((row["gap"]["mean"] for row in rows if row["task"] == task_id), None)
 
 
-def compare(task: Any, out: Path, *, progress: bool) -> dict[str, Any]:
-    """Runs ``task`` frozen and with ``patience = epochs``; their per-seed records and paired
-    differences."""
+def compare_protocols(
+    task: Any,
+    out: Path,
+    variant: Callable[[Any], Any],
+    labels: tuple[str, str],
+    *,
+    progress: bool,
+) -> dict[str, Any]:
+    """Runs causal and naive BC of ``task`` frozen (``labels[0]``) and with the protocol
+    ``variant`` makes of its config (``labels[1]``); their per-seed records, the paired
+    differences ``labels[1]`` − ``labels[0]``, and whether the frozen gap is the leaderboard's."""
     import torch
 
     from cil_torchrl.evaluation.metrics import mean_ci95
 
     folder = out / task.folder_name()
-    early = dataclasses.replace(
-        task.config(folder / "early", METHODS, progress=progress), certificate=False
+    frozen = dataclasses.replace(
+        task.config(folder / labels[0], METHODS, progress=progress), certificate=False
     )
-    fixed = dataclasses.replace(early, patience=early.epochs, out=folder / "fixed")
+    changed = dataclasses.replace(variant(frozen), out=folder / labels[1])
     record: dict[str, Any] = {"task": task.id, "spec_hash": task.spec_hash()}
-    for label, config in (("early", early), ("fixed", fixed)):
+    for label, config in zip(labels, (frozen, changed), strict=True):
         results, seconds = run_fresh(config)
         prune_outputs(Path(config.out))
-        record[label] = {"patience": config.patience, "seconds": seconds, **_per_seed(results)}
-        print(f"{task.id} [{label}, patience {config.patience}]: {seconds:.0f} s", flush=True)
-    record["fixed_minus_early"] = {
+        protocol = {key: getattr(config, key) for key in ("patience", "batch_size", "lr")}
+        record[label] = {**protocol, "seconds": seconds, **_per_seed(results)}
+        print(f"{task.id} [{label}, {protocol}]: {seconds:.0f} s", flush=True)
+    record[f"{labels[1]}_minus_{labels[0]}"] = {
         key: mean_ci95(
-            torch.tensor(record["fixed"][key], dtype=torch.float64)
-            - torch.tensor(record["early"][key], dtype=torch.float64)
+            torch.tensor(record[labels[1]][key], dtype=torch.float64)
+            - torch.tensor(record[labels[0]][key], dtype=torch.float64)
         )
         for key in ("causal", "naive", "gap")
     }
     committed = _committed_gap(task.id)
-    early_gap = float(torch.tensor(record["early"]["gap"], dtype=torch.float64).mean())
+    frozen_gap = float(torch.tensor(record[labels[0]]["gap"], dtype=torch.float64).mean())
     record["leaderboard_gap"] = committed
-    record["reproduces_leaderboard"] = committed is not None and abs(early_gap - committed) < 1e-9
+    record["reproduces_leaderboard"] = committed is not None and abs(frozen_gap - committed) < 1e-9
     return record
 
 
-def _print(record: dict[str, Any]) -> None:
+def compare(task: Any, out: Path, *, progress: bool) -> dict[str, Any]:
+    """Runs ``task`` frozen (``"early"``) and with ``patience = epochs`` (``"fixed"``)."""
+    return compare_protocols(
+        task,
+        out,
+        lambda config: dataclasses.replace(config, patience=config.epochs),
+        ("early", "fixed"),
+        progress=progress,
+    )
+
+
+def print_record(record: dict[str, Any], labels: tuple[str, str]) -> None:
+    """The epochs of each fit and the paired differences of one task's record."""
     print(
         f"\n{record['task']}  (frozen gap reproduces the leaderboard: "
         f"{record['reproduces_leaderboard']})"
     )
-    for label in ("early", "fixed"):
+    for label in labels:
         r = record[label]
-        print(f"  {label:5s} epochs causal {r['epochs']['causal']} naive {r['epochs']['naive']}")
-    for key, stats in record["fixed_minus_early"].items():
+        print(f"  {label:11s} epochs causal {r['epochs']['causal']} naive {r['epochs']['naive']}")
+    for key, stats in record[f"{labels[1]}_minus_{labels[0]}"].items():
         low, high = stats["ci95"]
-        print(f"  fixed - early {key:6s} {stats['mean']:+10.4f}  [{low:+.4f}, {high:+.4f}]")
+        difference = f"{labels[1]} - {labels[0]}"
+        print(f"  {difference} {key:6s} {stats['mean']:+10.4f}  [{low:+.4f}, {high:+.4f}]")
 
 
 def main() -> None:
@@ -152,7 +182,7 @@ def main() -> None:
         record = compare(task, args.out, progress=args.progress)
         total += record["early"]["seconds"] + record["fixed"]["seconds"]
         records.append(record)
-        _print(record)
+        print_record(record, ("early", "fixed"))
         write_json(args.out / "results.json", {"tasks": records})  # complete tasks so far
     write_run_record(args.out, "task", total, {"tasks": [t.id for t in tasks], "methods": METHODS})
     print(f"wrote {args.out / 'results.json'}")
