@@ -15,7 +15,13 @@ import threading
 from collections.abc import Iterator
 from typing import Any
 
-__all__ = ["TERMINATED", "Terminated", "sigterm_as_interrupt", "sigterm_received"]
+__all__ = [
+    "TERMINATED",
+    "Terminated",
+    "interrupts_kept",
+    "sigterm_as_interrupt",
+    "sigterm_received",
+]
 
 #: the message of a bare :class:`Terminated`
 TERMINATED = "terminated (SIGTERM)"
@@ -72,3 +78,44 @@ def sigterm_as_interrupt() -> Iterator[None]:
         yield
     finally:
         signal.signal(signal.SIGTERM, previous)
+
+
+def _interrupt_behind(err: BaseException) -> KeyboardInterrupt | None:
+    """The interrupt that ``err`` was raised while unwinding, if any (its ``__context__`` chain)."""
+    seen = set()
+    while err is not None and id(err) not in seen:
+        if isinstance(err, KeyboardInterrupt):
+            return err
+        seen.add(id(err))
+        err = err.__context__
+    return None
+
+
+@contextlib.contextmanager
+def interrupts_kept() -> Iterator[None]:
+    """Inside the block, an error raised while an interrupt unwinds is re-raised as the interrupt.
+
+    tensordict 0.14's ``to_module`` context, which TorchRL's losses and ours enter on every
+    forward, exits a ``BaseException`` that is not an ``Exception`` (Ctrl-C, :class:`Terminated`)
+    by returning a TensorDict, whose truth value Python then takes and tensordict refuses with a
+    ``RuntimeError``. That error would replace the interrupt, so a Ctrl-C during fitting would end
+    in a traceback instead of an interrupted run (``tests/test_signals.py`` pins the shortcoming).
+
+    Examples:
+        >>> try:
+        ...     with interrupts_kept():
+        ...         try:
+        ...             raise KeyboardInterrupt
+        ...         finally:
+        ...             raise RuntimeError("raised while unwinding")
+        ... except KeyboardInterrupt as err:
+        ...     print(type(err).__name__)
+        KeyboardInterrupt
+    """
+    try:
+        yield
+    except Exception as err:
+        interrupt = _interrupt_behind(err)
+        if interrupt is None:
+            raise
+        raise interrupt from None

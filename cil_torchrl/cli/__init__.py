@@ -10,6 +10,7 @@ from collections.abc import Sequence
 from cil_torchrl._signals import (
     TERMINATED,
     Terminated,
+    interrupts_kept,
     sigterm_as_interrupt,
     sigterm_received,
 )
@@ -51,7 +52,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        with sigterm_as_interrupt():  # a kill unwinds like Ctrl-C: nothing half-written is left
+        # a kill unwinds like Ctrl-C (nothing half-written is left), and stays an interrupt
+        with sigterm_as_interrupt(), interrupts_kept():
             return int(args.func(args) or 0)
     except (
         ValueError,

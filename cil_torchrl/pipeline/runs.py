@@ -49,6 +49,7 @@ import torch
 from tensordict import TensorDictBase
 
 from cil_torchrl._io import atomic_write_text, temporary_sibling
+from cil_torchrl._signals import interrupts_kept
 from cil_torchrl.data.dataset import ExpertDataset
 from cil_torchrl.evaluation.logging import Dashboard
 from cil_torchrl.evaluation.report import (
@@ -489,7 +490,8 @@ class RunFolder:
         dash = Dashboard.create(kind, name, self.path / "logs", config=config, **options)
         exit_code = 1  # anything but a clean finish marks the dashboard's run failed
         try:
-            yield dash
+            with interrupts_kept():  # an interrupt inside a TorchRL loss stays one
+                yield dash
             exit_code = 0
         except KeyboardInterrupt:
             exit_code = 130

@@ -8,6 +8,7 @@ import stat
 
 import pytest
 import torch
+from tensordict import TensorDict
 
 from cil_torchrl.cli import main
 from cil_torchrl.pipeline import ExperimentConfig, run_experiment
@@ -321,12 +322,23 @@ def test_interrupted_seed_resumes_from_the_cached_ones(tmp_path, seed_calls):
     assert resumed["gap"] == fresh["gap"]
 
 
-def test_interrupt_marks_the_wandb_run_failed(tmp_path, monkeypatch):
+def _interrupt_inside_to_module() -> None:
+    """Ctrl-C while parameters are swapped in, as in every TorchRL loss (tensordict then raises a
+    RuntimeError in its place: tests/test_signals.py)."""
+    module = torch.nn.Linear(2, 2)
+    with TensorDict.from_module(module).to_module(module):
+        raise KeyboardInterrupt
+
+
+@pytest.mark.parametrize("inside_to_module", [False, True])
+def test_interrupt_marks_the_wandb_run_failed(tmp_path, monkeypatch, inside_to_module):
     monkeypatch.delenv("WANDB_MODE", raising=False)
     out = tmp_path / "run"
 
     def interrupted_env(seed):
         if seed == experiment_module.EVAL_SEED_OFFSET:
+            if inside_to_module:
+                _interrupt_inside_to_module()
             raise KeyboardInterrupt
         return _make_env(seed)
 
@@ -387,6 +399,18 @@ def test_cli_interrupt_is_one_line_and_exit_130(tmp_path, monkeypatch, capsys):
     err = capsys.readouterr().err
     assert code == 130
     assert err.count("\n") == 1 and "interrupted" in err and "resumes" in err
+
+
+def test_cli_interrupt_inside_a_torchrl_loss_is_still_an_interrupt(tmp_path, monkeypatch, capsys):
+    def interrupted(config, **kwargs):
+        _interrupt_inside_to_module()
+
+    monkeypatch.setattr(experiment_module, "run_experiment", interrupted)
+    monkeypatch.setattr("cil_torchrl.pipeline.run_experiment", interrupted)
+    argv = ["experiment", "highway", "--horizon", "2", "--logger", "none", "--no-progress"]
+    code = main([*argv, "--out", str(tmp_path / "r")])
+    err = capsys.readouterr().err
+    assert code == 130 and err.count("\n") == 1 and "interrupted" in err
 
 
 def test_cli_rerun_says_nothing_to_do_and_refuses_other_settings(tmp_path, capsys):
