@@ -113,7 +113,7 @@ def shares(lines: Iterable[str], parts: Mapping[str, str] = PARTS) -> Shares:
         leaf = _FRAME.match(frame)
         file = _short(leaf["file"]) if leaf else "?"
         by_file[file] += n
-        by_package[file.split("/", 1)[0] if "/" in file else file] += n
+        by_package[file.split("/", 1)[0]] += n
         by_function[f"{leaf['function'] if leaf else frame} ({file})"] += n
     if total == 0:
         raise ValueError("the profile holds no samples")

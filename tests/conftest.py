@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import importlib.util
+import sys
 from pathlib import Path
+from types import ModuleType
 
 import pytest
 
@@ -13,6 +16,17 @@ REPO_ROOT = Path(__file__).resolve().parents[1]
 DATA = Path(__file__).resolve().parent / "data"
 MNIST_ROOT = DATA / "mnist"
 PI_BACKDOOR_CASES = DATA / "pi_backdoor_cases.json"
+
+
+def load_script(relative: str | Path) -> ModuleType:
+    """A fresh import of the repository's script ``relative`` (``benchmarks/``, ``experiments/``,
+    ``scripts/``: folders that are no packages), registered under its file's stem so that its
+    dataclasses and pickles resolve."""
+    path = REPO_ROOT / relative
+    spec = importlib.util.spec_from_file_location(path.stem, path)
+    module = sys.modules[path.stem] = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
 @pytest.fixture(scope="session")

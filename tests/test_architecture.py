@@ -3,13 +3,9 @@
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
+from tests.conftest import REPO_ROOT, load_script
 
-ROOT = Path(__file__).resolve().parents[1]
-_spec = importlib.util.spec_from_file_location("architecture", ROOT / "scripts" / "architecture.py")
-architecture = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(architecture)
+architecture = load_script("scripts/architecture.py")
 
 
 def test_the_document_is_current():
@@ -30,6 +26,6 @@ def test_the_check_catches_an_upward_import():
 
 
 def test_identify_never_imports_torch():
-    for path in (ROOT / "cil_torchrl" / "identify").rglob("*.py"):
+    for path in (REPO_ROOT / "cil_torchrl" / "identify").rglob("*.py"):
         text = path.read_text()
         assert "import torch" not in text and "from torch" not in text, path

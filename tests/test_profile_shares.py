@@ -2,18 +2,11 @@
 
 from __future__ import annotations
 
-import importlib.util
-import sys
-
 import pytest
 
-from tests.conftest import REPO_ROOT
+from tests.conftest import load_script
 
-_spec = importlib.util.spec_from_file_location(
-    "profile_shares", REPO_ROOT / "benchmarks" / "profile_shares.py"
-)
-profile_shares = sys.modules["profile_shares"] = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(profile_shares)
+profile_shares = load_script("benchmarks/profile_shares.py")
 
 STACKS = [
     "<module> (/x/bin/cil-torchrl:8);collect_episodes (/r/cil_torchrl/data/collect.py:40);"

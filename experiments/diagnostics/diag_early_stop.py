@@ -58,7 +58,7 @@ def bc_tasks(parser: argparse.ArgumentParser, ids: str) -> list[Any]:
         except (KeyError, ValueError) as err:
             parser.error(str(err))
         if task.route != "pi-backdoor":
-            parser.error(f"{task_id}: the surrogate route trains no BC with an early stop")
+            parser.error(f"{task_id}: the surrogate route trains no BC")
         tasks.append(task)
     if not tasks:
         parser.error("--tasks names no task")

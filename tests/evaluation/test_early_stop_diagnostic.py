@@ -4,23 +4,19 @@ stop, and the refusals that come before anything runs."""
 from __future__ import annotations
 
 import dataclasses
-import importlib.util
 import sys
-from pathlib import Path
 
 import pytest
 
 from cil_torchrl.benchmark.tasks import Protocol
 from tests.benchmark.test_run import HIGHWAY
+from tests.conftest import REPO_ROOT, load_script
 
-SCRIPT = Path(__file__).resolve().parents[2] / "experiments" / "diagnostics" / "diag_early_stop.py"
+SCRIPT = REPO_ROOT / "experiments/diagnostics/diag_early_stop.py"
 
 
 def _script():
-    spec = importlib.util.spec_from_file_location("diag_early_stop", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script(SCRIPT)
 
 
 def test_fixed_budget_runs_every_epoch_and_agrees_where_early_did_too(tmp_path):

@@ -4,24 +4,20 @@ multiple of it, and the refusals that come before anything runs."""
 from __future__ import annotations
 
 import dataclasses
-import importlib.util
 import math
 import sys
-from pathlib import Path
 
 import pytest
 
 from cil_torchrl.benchmark.tasks import Protocol
 from tests.benchmark.test_run import HIGHWAY
+from tests.conftest import REPO_ROOT, load_script
 
-SCRIPT = Path(__file__).resolve().parents[2] / "experiments" / "diagnostics" / "diag_large_batch.py"
+SCRIPT = REPO_ROOT / "experiments/diagnostics/diag_large_batch.py"
 
 
 def _script():
-    spec = importlib.util.spec_from_file_location("diag_large_batch", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script(SCRIPT)
 
 
 def test_large_batch_changes_only_batch_and_lr_and_pairs_the_seeds(tmp_path):
