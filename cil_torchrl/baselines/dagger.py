@@ -89,8 +89,13 @@ class DAggerConfig(TrainingBudget):
         frames_per_batch: env steps per iteration (rounded up to a multiple of the env's batch
             size by the collector); GAIL's default, so one ``--frames`` suits both.
         beta_decay: ``p`` of ``β_i = p^(i-1)``; ``0`` (default) is ``β_1 = 1``, then ``0``.
-        epochs, batch_size, lr, patience: each refit's :func:`~cil_torchrl.policies.fit_bc`
+        epochs, batch_size, lr, patience: each fit's :func:`~cil_torchrl.policies.fit_bc`
             options.
+        refit_epochs: the epoch budget of the refits between the first fit and the last
+            (warm-started, so each only absorbs one iteration's new steps); ``None`` (default):
+            ``epochs`` for every refit. The first fit (BC on the expert's steps) and the last
+            refit, whose iterate is the result, always take ``epochs``. A protocol that fits to
+            the end (``patience == epochs``) would otherwise pay ``iterations + 1`` full fits.
         hidden: the BC network's hidden widths.
         shared: one BC network with a step embedding (``True``) or one head per step.
         distribution: the BC actor's action distribution (``None``: the action's default).
@@ -101,6 +106,8 @@ class DAggerConfig(TrainingBudget):
         >>> config = DAggerConfig(frames=2000, frames_per_batch=500, beta_decay=0.5)
         >>> config.iterations, config.betas
         (4, (0.5, 0.25, 0.125, 0.0625))
+        >>> DAggerConfig(frames=2000, frames_per_batch=500, refit_epochs=5).refit_budgets
+        (5, 5, 5, 100)
     """
 
     frames: int = 5_000
@@ -110,6 +117,7 @@ class DAggerConfig(TrainingBudget):
     batch_size: int = 256
     lr: float = 1e-3
     patience: int | None = 10
+    refit_epochs: int | None = None
     hidden: tuple[int, ...] = (128, 128)
     shared: bool = True
     distribution: str | None = None
@@ -118,6 +126,8 @@ class DAggerConfig(TrainingBudget):
     def __post_init__(self) -> None:
         object.__setattr__(self, "hidden", tuple(self.hidden))
         positive = ("frames", "frames_per_batch", "epochs", "batch_size")
+        if self.refit_epochs is not None:
+            positive = (*positive, "refit_epochs")
         self._check_budget(positive if self.patience is None else (*positive, "patience"))
         if not 0.0 <= self.beta_decay <= 1.0:  # `not` also catches NaN
             raise ValueError(f"beta_decay must lie in [0, 1], got {self.beta_decay!r}")
@@ -133,6 +143,13 @@ class DAggerConfig(TrainingBudget):
         """``β_i`` of the roll-in iterations ``i = 2, ..., iterations + 1`` (:attr:`iterations`
         counts the roll-ins after the expert's data)."""
         return tuple(self.beta_decay ** (i - 1) for i in range(2, self.iterations + 2))
+
+    @property
+    def refit_budgets(self) -> tuple[int, ...]:
+        """The epoch budget of each roll-in iteration's refit: :attr:`refit_epochs` (or
+        :attr:`epochs`), the last refit :attr:`epochs`."""
+        between = self.epochs if self.refit_epochs is None else self.refit_epochs
+        return (*[between] * (self.iterations - 1), self.epochs)
 
 
 class BetaMixture(TensorDictModuleBase):
@@ -363,7 +380,8 @@ def _aggregate(
                     carry,
                 )
                 data = torch.cat([data, labelled])
-                fit = fit_bc(actor, data, seed=settings.seed + i + 1, **fit_options)
+                options = fit_options | {"epochs": settings.refit_budgets[i]}
+                fit = fit_bc(actor, data, seed=settings.seed + i + 1, **options)
                 history.append(
                     _record(
                         frames,

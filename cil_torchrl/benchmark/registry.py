@@ -52,6 +52,16 @@ def _pair(setting: str, description: str, version: int = 1, **spec) -> tuple[Tas
     return confounded, control
 
 
+#: racetrack's shared settings (every version)
+_RACETRACK = dict(
+    env="racetrack",
+    preset="confounded",
+    horizon=200,
+    episodes=150,
+    eval_episodes=150,
+    num_envs=150,
+)
+
 #: the landers' shared settings (both envs, every version)
 _LANDER = dict(preset="confounded", horizon=300, episodes=300, eval_episodes=300, num_envs=100)
 
@@ -93,14 +103,11 @@ _CORE = (
     ),
     *_pair(
         "confounded-h200",
-        "racetrack, confounded preset, mixture steering head fitted for its whole budget",
-        env="racetrack",
-        preset="confounded",
-        horizon=200,
-        episodes=150,
-        eval_episodes=150,
-        protocol=Protocol(epochs=200, patience=200, distribution="mixture"),
-        num_envs=150,
+        "racetrack, confounded preset, mixture steering head fitted for its whole budget; "
+        "DAgger's refits between its first and last at a twentieth of it",
+        version=2,
+        protocol=Protocol(epochs=200, patience=200, distribution="mixture", dagger_refit_epochs=10),
+        **_RACETRACK,
     ),
     *_pair(
         "confounded-h300",
@@ -240,6 +247,13 @@ _PAPER = (
 #: can be re-derived, but in no suite
 _SUPERSEDED = (
     *_pair(
+        "confounded-h200",
+        "racetrack, confounded preset, mixture steering head fitted for its whole budget; "
+        "superseded: DAgger refits it for the whole budget after each of its 20 roll-ins",
+        protocol=Protocol(epochs=200, patience=200, distribution="mixture"),
+        **_RACETRACK,
+    ),
+    *_pair(
         "confounded-h300",
         "lunar lander (continuous thrust), confounded preset, the valid current-step view; "
         "superseded: its early stop (patience 10) under-fits the Gaussian head",
@@ -273,11 +287,17 @@ SUITES = MappingProxyType(
 #: superseded task id -> the id of the task that replaced it in its suite
 SUPERSEDED = MappingProxyType(
     {
-        f"lunar-lander-continuous/confounded-h300{s0}-v{old}": (
-            f"lunar-lander-continuous/confounded-h300{s0}-v3"
-        )
-        for old in (1, 2)
-        for s0 in ("", "-s0")
+        **{
+            f"racetrack/confounded-h200{s0}-v1": f"racetrack/confounded-h200{s0}-v2"
+            for s0 in ("", "-s0")
+        },
+        **{
+            f"lunar-lander-continuous/confounded-h300{s0}-v{old}": (
+                f"lunar-lander-continuous/confounded-h300{s0}-v3"
+            )
+            for old in (1, 2)
+            for s0 in ("", "-s0")
+        },
     }
 )
 if set(SUPERSEDED) != {t.id for t in _SUPERSEDED} or not set(SUPERSEDED.values()) <= set(TASKS):
@@ -288,7 +308,7 @@ def get_task(task_id: str) -> Task:
     """The task called ``task_id`` (a clear error listing the valid ids otherwise).
 
     Examples:
-        >>> get_task("racetrack/confounded-h200-v1").protocol.patience
+        >>> get_task("racetrack/confounded-h200-v2").protocol.patience
         200
         >>> get_task("racetrack/v9")
         Traceback (most recent call last):

@@ -49,6 +49,9 @@ class Protocol:
         imitator: the BC network (``"mlp"`` or a sequence imitator).
         distribution: the BC action distribution (``None``: the action's default).
         baseline_frames: the TorchRL baselines' (GAIL family, PPO, DAgger) budget in env frames.
+        dagger_refit_epochs: the epochs of DAgger's refits between its first fit and its last,
+            each warm-started (``None``: ``epochs``). Added after the first tasks were frozen, so
+            a spec leaves it out at ``None`` and their hashes stand.
 
     Examples:
         >>> Protocol(epochs=200, patience=200, distribution="mixture").patience
@@ -63,9 +66,23 @@ class Protocol:
     imitator: str = "mlp"
     distribution: str | None = None
     baseline_frames: int = 20_000
+    dagger_refit_epochs: int | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "hidden", tuple(self.hidden))
+
+    def spec(self) -> dict[str, Any]:
+        """The protocol's part of a task spec: every field, less those added after the first
+        freeze (:data:`_LATER_FIELDS`) while they hold their default."""
+        fields = dataclasses.asdict(self)
+        for name in _LATER_FIELDS:
+            if fields[name] is None:
+                del fields[name]
+        return fields
+
+
+#: :class:`Protocol` fields added after tasks were frozen: left out of a spec at ``None``
+_LATER_FIELDS = ("dagger_refit_epochs",)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -162,7 +179,7 @@ class Task:
         for name in ("description", "workers"):
             fields.pop(name)
         fields["env_kwargs"] = dict(sorted(self.env_kwargs.items()))
-        fields["protocol"] = dataclasses.asdict(self.protocol)
+        fields["protocol"] = self.protocol.spec()
         fields["eval_seeds"] = list(self.eval_seeds)
         return json.loads(json.dumps(fields, default=list))
 
@@ -213,6 +230,7 @@ class Task:
             out=out,
             env_kwargs=dict(self.env_kwargs),
             baseline_options={"frames": p.baseline_frames},
+            dagger_refit_epochs=p.dagger_refit_epochs,
             certificate=True,
             workers=self.workers,
             progress=progress,

@@ -328,6 +328,13 @@ def add_cell_options(parser: argparse.ArgumentParser, *, defaults: bool = True) 
         "BC epochs without a better validation loss before stopping",
         "; a mixture head on racetrack needs the whole budget, e.g. --epochs 200 --patience 200",
     )
+    typed(
+        "--dagger-refit-epochs",
+        _positive_int,
+        None,
+        "epochs of DAgger's refits between its first fit and its last, each warm-started "
+        "(default: --epochs)",
+    )
     field("--batch-size", int, "BC minibatch size")
     field("--lr", float, "learning rate")
     field("--hidden", _int_list, "hidden widths")
@@ -422,6 +429,7 @@ _CELL_OPTIONS = (
     "workers",
     "epochs",
     "patience",
+    "dagger_refit_epochs",
     "batch_size",
     "lr",
     "hidden",

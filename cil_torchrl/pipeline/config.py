@@ -71,6 +71,7 @@ _NOT_EXPERT_DATA = (
     "patience",
     "window",
     "baseline_options",
+    "dagger_refit_epochs",
     "imitator",
     "distribution",
 )
@@ -124,6 +125,9 @@ class ExperimentConfig:
         env_kwargs: extra env constructor arguments (e.g. ``{"fog": "markov"}``).
         baseline_options: budget options of the TorchRL baselines (``{"frames": 20000}``; see
             :class:`~cil_torchrl.baselines.GAILConfig`, :class:`~cil_torchrl.baselines.PPOConfig`).
+        dagger_refit_epochs: the epochs of DAgger's refits between its first fit and its last,
+            each warm-started (``None``, the default: ``epochs``, as every other fit; see
+            :class:`~cil_torchrl.baselines.DAggerConfig`).
         certificate: also compute the env's bias certificate (envs with the certificate hooks).
         robust_gamma: the sensitivity Γ ≥ 1 that ``robust-bc`` guards against (``None``, the
             default, is Γ = ∞: no assumption beyond bounded rewards, the natural bounds; ``1``:
@@ -170,6 +174,7 @@ class ExperimentConfig:
     save_policies: bool = False
     env_kwargs: Mapping[str, Any] = dataclasses.field(default_factory=dict)
     baseline_options: Mapping[str, Any] = dataclasses.field(default_factory=dict)
+    dagger_refit_epochs: int | None = TrainSettings.dagger_refit_epochs
     certificate: bool = True
     robust_gamma: float | None = None
     workers: int = 1
@@ -199,6 +204,10 @@ class ExperimentConfig:
         ):
             raise ValueError(f"seeds must be distinct non-negative integers, got {self.seeds!r}")
         self.seeds = tuple(seeds)
+        refit = self.dagger_refit_epochs
+        bad = isinstance(refit, bool) or not isinstance(refit, int) or refit < 1
+        if refit is not None and bad:
+            raise ValueError(f"dagger_refit_epochs must be an integer >= 1 or None, got {refit!r}")
         if self.methods is None:
             self.methods = (
                 ("causal-gan", "naive-gan")
@@ -306,6 +315,7 @@ class ExperimentConfig:
             distribution=self.distribution,
             sequence_batch_size=self.sequence_batch_size,
             baseline=dict(self.baseline_options),
+            dagger_refit_epochs=self.dagger_refit_epochs,
             robust_gamma=math.inf if self.robust_gamma is None else self.robust_gamma,
             progress=self.progress,
         )

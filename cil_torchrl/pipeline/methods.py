@@ -114,6 +114,8 @@ class TrainSettings:
         sequence_batch_size: episodes per minibatch of a sequence imitator.
         gan_hidden, gan_epochs, gan_batch_size: the conditional GAN's (reference values).
         baseline: budget options of the TorchRL baselines (``{"frames": 20000}``).
+        dagger_refit_epochs: the epochs of DAgger's refits between its first fit and its last
+            (``None``: ``epochs``; see :class:`~cil_torchrl.baselines.DAggerConfig`).
         robust_gamma: the sensitivity Γ ``robust-bc`` guards against (``inf``: natural bounds).
         progress: progress bars.
 
@@ -135,6 +137,7 @@ class TrainSettings:
     gan_epochs: int = 60
     gan_batch_size: int = 64
     baseline: Mapping[str, Any] = dataclasses.field(default_factory=dict)
+    dagger_refit_epochs: int | None = None
     robust_gamma: float = math.inf
     progress: bool = True
 
@@ -277,6 +280,7 @@ def _baseline_trainer(baseline) -> Trainer:
         if baseline.bc_settings:  # DAgger fits BC: the same settings as the BC methods
             options.update(
                 {name: getattr(settings, name) for name in _BC_SETTINGS},
+                refit_epochs=settings.dagger_refit_epochs,
             )
         options.update(settings.baseline)
         result = baseline.fit(

@@ -89,6 +89,7 @@ def test_config_defaults_are_the_bc_methods_and_bad_values_are_refused():
         ({"beta_decay": 1.5}, "beta_decay"),
         ({"beta_decay": float("nan")}, "beta_decay"),
         ({"patience": 0}, "patience"),
+        ({"refit_epochs": 0}, "refit_epochs"),
         ({"hidden": ()}, "hidden"),
         ({"ppo_epochs": 2}, "unknown training options"),
     ]:
@@ -254,4 +255,21 @@ def test_the_experiments_bc_settings_reach_dagger_through_the_method_registry():
     trained = get_method("naive-dagger").train(context, steps, settings, 4)
     budget = trained.budget
     assert (budget["epochs"], budget["hidden"], budget["lr"]) == (3, (16,), 3e-3)
-    assert budget["frames"] == 64 and budget["seed"] == 4
+    assert budget["frames"] == 64 and budget["seed"] == 4 and budget["refit_epochs"] is None
+    settings = dataclasses.replace(settings, dagger_refit_epochs=1)
+    assert get_method("naive-dagger").train(context, steps, settings, 4).budget["refit_epochs"] == 1
+
+
+def test_refits_between_the_first_fit_and_the_last_take_their_own_budget():
+    """``refit_epochs`` shortens the middle refits only: the first fit (BC) and the last refit
+    (the result) keep ``epochs``; without early stopping each fit runs its whole budget."""
+    env = make_view(ProxyToyEnv, "naive")
+    steps = expert_steps(env, 16)
+    options = dict(frames=128, frames_per_batch=32, epochs=6, patience=None, **SMALL)
+    full = train_dagger(make_view(ProxyToyEnv, "naive"), steps, **options)
+    short = train_dagger(make_view(ProxyToyEnv, "naive"), steps, refit_epochs=2, **options)
+    assert full.history["fit_epochs"].tolist() == [6.0] * 5
+    assert short.history["fit_epochs"].tolist() == [6.0, 2.0, 2.0, 2.0, 6.0]
+    assert short.budget["refit_epochs"] == 2 and full.budget["refit_epochs"] is None
+    assert short.history["steps"].tolist() == full.history["steps"].tolist()  # the same data
+    assert torch.equal(short.history["val"][0], full.history["val"][0])  # the same first fit
