@@ -373,8 +373,8 @@ def add_cell_options(parser: argparse.ArgumentParser, *, defaults: bool = True) 
         "--distribution",
         choices=[d for d in DISTRIBUTIONS if d != "categorical"],
         default=default(field_defaults["distribution"]),
-        help="action distribution of the BC methods for a continuous action: 'normal' (the "
-        "default), 'tanh_normal', or 'mixture' (a mixture of "
+        help="action distribution of the BC methods and DAgger for a continuous action: "
+        "'normal' (the default), 'tanh_normal', or 'mixture' (a mixture of "
         f"{MIXTURE_COMPONENTS} Gaussians, for an expert whose action given the view is "
         "multimodal, as the causal imitator's is when the expert reacts to a hidden cue)",
     )

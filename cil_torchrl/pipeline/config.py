@@ -101,7 +101,8 @@ class ExperimentConfig:
             with the horizon; its recurrent width (the transformer's ``d_model``) is
             ``hidden[0]``, its head's ``hidden[1:]``.
         sequence_batch_size: episodes per minibatch of a sequence imitator.
-        distribution: the BC methods' action distribution (``None``: categorical for discrete
+        distribution: the action distribution of the BC methods and of DAgger, which fits BC's
+            actor (the GAIL family and PPO keep their own; ``None``: categorical for discrete
             actions, Gaussian for continuous ones; ``"normal"``, ``"tanh_normal"`` or
             ``"mixture"`` for continuous ones, see :func:`~cil_torchrl.policies.make_bc_actor`):
             ``"mixture"`` can represent a multimodal ``P(x | Z)``, as the causal imitator's is
@@ -260,14 +261,14 @@ class ExperimentConfig:
                     f"{', '.join(DISTRIBUTIONS)}"
                 )
             others = [
-                name
-                for name in self.methods
-                if self.distribution not in get_method(name).distributions
+                method.name
+                for method in map(get_method, self.methods)
+                if not method.own_actor and self.distribution not in method.distributions
             ]
             if others:
                 raise ValueError(
-                    f"distribution={self.distribution!r} applies to the BC methods only, not to "
-                    f"{others}"
+                    f"distribution={self.distribution!r} applies to the methods that fit BC's "
+                    f"actor only (the GAIL family and PPO keep their own), not to {others}"
                 )
         cls = getattr(envs, envs.ENVIRONMENTS[self.env]) if self.env in envs.ENVIRONMENTS else None
         if cls is not None:

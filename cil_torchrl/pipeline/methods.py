@@ -163,6 +163,9 @@ class Method:
             :data:`~cil_torchrl.policies.IMITATORS` for BC, the MLP only otherwise).
         distributions: the action distributions its actor can take (``settings.distribution``
             other than ``None``; none: the method's own).
+        own_actor: it trains an actor of its own design and budget (the GAIL family, PPO), so
+            the BC imitators' ``distribution`` is not its to take: a run that sets one still
+            trains it, with its own.
 
     Examples:
         >>> method = get_method("causal-bc")
@@ -177,6 +180,7 @@ class Method:
     single_step_only: bool = False
     imitators: tuple[str, ...] = ("mlp",)
     distributions: tuple[str, ...] = ()
+    own_actor: bool = False
 
 
 def _train_bc(context: TrainContext, steps, settings: TrainSettings, seed) -> TrainedPolicy:
@@ -338,7 +342,15 @@ def _registry() -> dict[str, Method]:
             distributions=DISTRIBUTIONS,
         ),
         *(
-            Method(b.name, b.view, _baseline_trainer(b), b.description)
+            Method(
+                b.name,
+                b.view,
+                _baseline_trainer(b),
+                b.description,
+                # DAgger fits BC's actor; the others train their own
+                distributions=DISTRIBUTIONS if b.bc_settings else (),
+                own_actor=not b.bc_settings,
+            )
             for b in BASELINE_METHODS.values()
         ),
     ]

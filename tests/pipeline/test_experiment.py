@@ -277,10 +277,14 @@ def test_config_rejects_bad_imitators():
 def test_config_rejects_bad_distributions(tmp_path):
     with pytest.raises(ValueError, match="unknown distribution 'beta'; choose one of categorical"):
         ExperimentConfig(env="racetrack", distribution="beta")
-    with pytest.raises(ValueError, match=r"BC methods only, not to \['naive-gan'\]"):
+    with pytest.raises(ValueError, match=r"fit BC's actor only .* not to \['naive-gan'\]"):
         ExperimentConfig(
             env="racetrack", distribution="mixture", methods=("causal-bc", "naive-gan")
         )
+    # DAgger fits BC's actor, so it takes the distribution; GAIL and PPO train their own
+    methods = ("causal-bc", "causal-dagger", "naive-dagger", "gail", "causal-gail", "ppo-reward")
+    config = ExperimentConfig(env="racetrack", distribution="mixture", methods=methods)
+    assert config.train_settings().distribution == "mixture"
     # a distribution the env's action cannot take fails before anything is collected or written
     out = tmp_path / "run"
     with pytest.raises(ValueError, match="does not fit highway's discrete action 'X'"):
