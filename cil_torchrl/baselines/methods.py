@@ -24,10 +24,10 @@ from typing import Any, Literal
 from tensordict import TensorDictBase
 from torchrl.envs import EnvBase
 
-from cil_torchrl.baselines.common import BaselineResult
-from cil_torchrl.baselines.dagger import train_dagger
-from cil_torchrl.baselines.gail import train_gail
-from cil_torchrl.baselines.ppo import train_ppo_reward
+from cil_torchrl.baselines.common import BaselineResult, TrainingBudget
+from cil_torchrl.baselines.dagger import DAggerConfig, train_dagger
+from cil_torchrl.baselines.gail import GAILConfig, train_gail
+from cil_torchrl.baselines.ppo import PPOConfig, train_ppo_reward
 from cil_torchrl.transforms import AdjustmentSetTransform
 
 __all__ = ["BaselineMethod", "BASELINE_METHODS"]
@@ -45,6 +45,8 @@ class BaselineMethod:
             :func:`~cil_torchrl.baselines.train_ppo_reward` or
             :func:`~cil_torchrl.baselines.train_dagger`).
         description: one line for reports.
+        config: the budget's dataclass (:class:`~cil_torchrl.baselines.GAILConfig`, ...);
+            :meth:`check` builds it.
         bc_settings: whether it fits BC and so takes the experiment's BC settings (``epochs``,
             ``batch_size``, ``lr``, ``patience``, ``hidden``, ``shared``, ``distribution``), as
             DAgger does; the others take only their budget options.
@@ -55,6 +57,10 @@ class BaselineMethod:
         ('causal', False)
         >>> BASELINE_METHODS["naive-dagger"].bc_settings
         True
+        >>> BASELINE_METHODS["gail"].check(frames=500)
+        Traceback (most recent call last):
+        ...
+        ValueError: frames (500) must be >= frames_per_batch (1000)
     """
 
     name: str
@@ -62,7 +68,13 @@ class BaselineMethod:
     uses_expert: bool
     train: Callable[..., BaselineResult]
     description: str
+    config: type[TrainingBudget]
     bc_settings: bool = False
+
+    def check(self, **options) -> TrainingBudget:
+        """The budget ``options`` make (the same error :meth:`fit` would raise, without
+        training): check a run's options before anything is collected or written."""
+        return self.config.from_options(options)
 
     def transform(
         self, env: EnvBase, z_sets: Any = None, window: int | None = None
@@ -113,15 +125,23 @@ BASELINE_METHODS: dict[str, BaselineMethod] = {
     method.name: method
     for method in (
         BaselineMethod(
-            "causal-gail", "causal", True, train_gail, "GAIL on the π-backdoor view (Z_t only)"
+            "causal-gail",
+            "causal",
+            True,
+            train_gail,
+            "GAIL on the π-backdoor view (Z_t only)",
+            GAILConfig,
         ),
-        BaselineMethod("gail", "naive", True, train_gail, "GAIL on every observed node"),
+        BaselineMethod(
+            "gail", "naive", True, train_gail, "GAIL on every observed node", GAILConfig
+        ),
         BaselineMethod(
             "ppo-reward",
             "naive",
             False,
             train_ppo_reward,
             "PPO on the latent reward, imitator's inputs",
+            PPOConfig,
         ),
         BaselineMethod(
             "causal-dagger",
@@ -129,6 +149,7 @@ BASELINE_METHODS: dict[str, BaselineMethod] = {
             True,
             train_dagger,
             "DAgger on the π-backdoor view: BC refit on its own expert-labelled states",
+            DAggerConfig,
             bc_settings=True,
         ),
         BaselineMethod(
@@ -137,6 +158,7 @@ BASELINE_METHODS: dict[str, BaselineMethod] = {
             True,
             train_dagger,
             "DAgger on every observed node: BC refit on its own expert-labelled states",
+            DAggerConfig,
             bc_settings=True,
         ),
     )

@@ -20,7 +20,7 @@ from typing import Any
 
 import cil_torchrl.envs as envs
 from cil_torchrl.bounds import check_gamma
-from cil_torchrl.pipeline.methods import TrainSettings, get_method
+from cil_torchrl.pipeline.methods import TrainSettings, check_baseline_options, get_method
 from cil_torchrl.pipeline.runs import RunFolder, config_hash, field_defaults
 from cil_torchrl.pipeline.validate import check_settings
 from cil_torchrl.policies import DISTRIBUTIONS, IMITATORS
@@ -276,6 +276,7 @@ class ExperimentConfig:
                 cls.experiment_preset if self.preset is None else self.preset
             )
         check_settings(self, cls)  # lr, widths, repeats, budgets, and a memory floor
+        check_baseline_options(self.methods, self.train_settings())
 
     def env_arguments(self) -> dict[str, Any]:
         """Constructor arguments of the registered env (those its class accepts)."""

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any, Literal
 
 import torch
@@ -275,23 +275,52 @@ def _train_random(context: TrainContext, steps, settings: TrainSettings, seed) -
 _BC_SETTINGS = ("epochs", "batch_size", "lr", "patience", "hidden", "shared", "distribution")
 
 
+def _baseline_options(baseline, settings: TrainSettings, seed: int) -> dict[str, Any]:
+    """The options a :class:`~cil_torchrl.baselines.BaselineMethod` trains with."""
+    options: dict[str, Any] = {"seed": seed}
+    if baseline.bc_settings:  # DAgger fits BC: the same settings as the BC methods
+        options.update(
+            {name: getattr(settings, name) for name in _BC_SETTINGS},
+            refit_epochs=settings.dagger_refit_epochs,
+        )
+    options.update(settings.baseline)
+    return options
+
+
+def check_baseline_options(methods: Sequence[str], settings: TrainSettings) -> None:
+    """Builds the budget of every baseline among ``methods`` from ``settings``, so that a bad
+    budget (an unknown option, ``frames`` below ``frames_per_batch``, ...) fails before any
+    data is collected or any folder written.
+
+    Examples:
+        >>> settings = TrainSettings(baseline={"frames": 500})
+        >>> check_baseline_options(["causal-bc"], settings)  # no baseline: nothing to check
+        >>> check_baseline_options(["causal-bc", "causal-dagger"], settings)
+        Traceback (most recent call last):
+        ...
+        ValueError: causal-dagger: frames (500) must be >= frames_per_batch (1000)
+    """
+    from cil_torchrl.baselines import BASELINE_METHODS
+
+    for name in methods:
+        baseline = BASELINE_METHODS.get(name)
+        if baseline is not None:
+            try:
+                baseline.check(**_baseline_options(baseline, settings, seed=0))
+            except ValueError as error:
+                raise ValueError(f"{name}: {error}") from None
+
+
 def _baseline_trainer(baseline) -> Trainer:
     """Adapts a :class:`~cil_torchrl.baselines.BaselineMethod` (on-policy, in the view env)."""
 
     def train(context: TrainContext, steps, settings: TrainSettings, seed) -> TrainedPolicy:
         env = context.make_env()
-        options: dict[str, Any] = {"seed": seed}
-        if baseline.bc_settings:  # DAgger fits BC: the same settings as the BC methods
-            options.update(
-                {name: getattr(settings, name) for name in _BC_SETTINGS},
-                refit_epochs=settings.dagger_refit_epochs,
-            )
-        options.update(settings.baseline)
         result = baseline.fit(
             env,
             steps if baseline.uses_expert else None,
             progress=settings.progress,
-            **options,
+            **_baseline_options(baseline, settings, seed),
         )
         env.close()
         history = {str(k): v.tolist() for k, v in result.history.items() if v.dim() == 1}

@@ -290,3 +290,24 @@ def test_config_rejects_bad_distributions(tmp_path):
     with pytest.raises(ValueError, match="does not fit highway's discrete action 'X'"):
         run_experiment(_tiny_highway(out, distribution="mixture"))
     assert not out.exists()
+
+
+def test_a_bad_baseline_budget_fails_before_anything_is_collected(tmp_path):
+    """Every baseline's budget is built when the config is: a budget its trainer would refuse
+    after the expert's data were collected is refused first, naming the method."""
+    out = tmp_path / "run"
+    dagger = ("naive-bc", "causal-dagger")
+    with pytest.raises(ValueError, match=r"causal-dagger: frames \(40\) must be >= frames_per"):
+        _tiny_highway(out, methods=dagger, baseline_options={"frames": 40})
+    with pytest.raises(ValueError, match=r"naive-dagger: unknown training options \['ppo_epochs'"):
+        _tiny_highway(
+            out, methods=("causal-gail", "naive-dagger"), baseline_options={"ppo_epochs": 2}
+        )
+    with pytest.raises(ValueError, match="causal-dagger: refit_epochs must be an integer >= 1"):
+        _tiny_highway(out, methods=dagger, baseline_options={"refit_epochs": 0})
+    assert not out.exists() and not any(tmp_path.iterdir())
+    # what the trainers take passes: GAIL's own options, DAgger's refit budget
+    _tiny_highway(
+        out, methods=("causal-gail", "gail"), baseline_options={"frames": 2000, "ppo_epochs": 2}
+    )
+    assert _tiny_highway(out, methods=dagger, dagger_refit_epochs=3).dagger_refit_epochs == 3
