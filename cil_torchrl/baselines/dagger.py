@@ -16,7 +16,8 @@ latents (the brake light, the fog) that no view ever shows the learner. :func:`t
    in after the expert's data);
 3. labels every visited step with the ``"expert_action"`` of that step, appends it to all
    earlier data, and refits the same actor on the aggregate (warm-started from the previous
-   iterate; the fit holds out 10 % and keeps its best validation epoch, as BC's does).
+   iterate; the fit holds out 10 % and keeps its best validation epoch, as BC's does; the refits
+   before the last take ``refit_epochs`` when it is set).
 
 The result's policy is the last iterate, which samples like BC's.
 
