@@ -100,14 +100,18 @@ def headline(
 def prune_outputs(out: Path, keep: Sequence[str] = ()) -> None:
     """Removes from a run_experiment folder the bulk its run wrote: every entry of the run's
     manifest but its small JSON, Markdown and PNG files and the folders named in ``keep``.
-    Entries the run did not write (a user's files in ``--out``) are never touched."""
-    from cil_torchrl.pipeline.runs import check_run_marker
+    Entries the run did not write (a user's files in ``--out``) are never touched, nor, inside
+    the run's folders, files its ledger does not list."""
+    from cil_torchrl.pipeline.runs import LEDGER_FILENAME, Ledger, check_run_marker
 
+    ledger = Ledger(out)
     for name in check_run_marker(out)["written"]:
         path = out / name
-        if path.is_symlink() or (path.is_dir() and name in keep):
+        if path.is_symlink() or (path.is_dir() and name in keep) or name == LEDGER_FILENAME:
             continue
-        if path.is_dir():
+        if path.is_dir() and ledger.path.is_file():
+            ledger.remove(path)
+        elif path.is_dir():  # a run claimed before the ledger existed
             shutil.rmtree(path)
         elif path.is_file() and path.suffix not in _KEPT_SUFFIXES:
             path.unlink()

@@ -36,6 +36,19 @@ def test_prune_keeps_the_small_records_and_every_file_the_run_did_not_write(tmp_
     assert (tmp_path / "notes" / "x.bin").exists()
 
 
+def test_prune_deletes_inside_the_runs_folders_only_what_its_ledger_lists(tmp_path, study):
+    from cil_torchrl.pipeline.runs import LEDGER_FILENAME, RunCache, RunFolder
+
+    run = RunFolder(tmp_path, {"lr": 1})
+    run.open()
+    RunCache(tmp_path / "cache", run.ledger).seed_result("abc", lambda: {"x": 1})
+    (tmp_path / "cache" / "notes.md").write_text("mine")
+    study.prune_outputs(tmp_path)
+    left = sorted(p.relative_to(tmp_path).as_posix() for p in tmp_path.rglob("*"))
+    # the ledger stays: a later --force still tells the run's files from the user's
+    assert left == [".cil-run.json", LEDGER_FILENAME, "cache", "cache/notes.md"]
+
+
 def test_prune_refuses_a_folder_no_run_wrote(tmp_path, study):
     from cil_torchrl.pipeline.runs import RunConflictError
 

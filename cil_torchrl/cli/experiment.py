@@ -388,9 +388,9 @@ def add_cell_options(parser: argparse.ArgumentParser, *, defaults: bool = True) 
     parser.add_argument(
         "--force",
         action="store_true",
-        help="replace a run of other settings in --out: delete only what that run wrote (its "
-        "manifest: its files, and its folders cache/, logs/, data/, policies/ whole; anything "
-        "else is kept) and start over",
+        help="replace a run of other settings in --out: delete only what that run wrote (the "
+        "files its manifest and ledger list, and the folders they leave empty; a file of yours "
+        "stays, even inside cache/, logs/, data/ or policies/) and start over",
     )
     parser.add_argument(
         "--save-data",

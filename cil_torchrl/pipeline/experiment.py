@@ -216,7 +216,7 @@ def run_experiment(
     # the folder is claimed only once the settings have proved valid: a bad setting leaves no --out
     # behind
     folder.open(force)
-    cache = RunCache(out / "cache" if cache_dir is None else cache_dir)
+    cache = RunCache(out / "cache", folder.ledger) if cache_dir is None else RunCache(cache_dir)
     name = (
         f"{config.env}-{config.preset}-s{config.strength:g}"
         if config.preset

@@ -331,7 +331,9 @@ def run_mnist_experiment(
         raise ValueError(f"MNIST: no imitation surrogate: {surrogate.reason}")
     exact = exact_mnist_values(probe)
     folder.open(force)
-    store = RunCache(Path(out) / "cache" if cache_dir is None else cache_dir)
+    store = (
+        RunCache(Path(out) / "cache", folder.ledger) if cache_dir is None else RunCache(cache_dir)
+    )
     classifier = cache(partial(fit_digit_classifier, root, split))  # only if needed
     with folder.dashboard(logger, f"mnist-s{strength:g}", group) as dash:
         seed_runs = cached_seed_results(

@@ -9,10 +9,12 @@ A *run folder* is the ``--out`` of one experiment. Its life:
    cleared (:func:`check_run_marker`: a claim file :data:`CLAIM_FILENAME` of this library with
    its manifest of what the library wrote, and a ``results.json``, if any, that parses as this
    library's results of that same run), and only the top-level entries of the manifest are
-   deleted: ``force`` never deletes a file or folder the library did not create. The folders it
-   creates (:data:`LIBRARY_FOLDERS`) are its own and go whole, with whatever was put inside
-   them; a file of yours is safe anywhere else in the folder. A symlink anywhere inside the
-   folder is refused (:func:`refuse_symlinks`): a run never writes through one.
+   deleted: ``force`` never deletes a file or folder the library did not create. Inside the
+   folders it creates (:data:`LIBRARY_FOLDERS`) it deletes only the files its :class:`Ledger`
+   lists, the files the library wrote there, so a file of yours is safe anywhere in the folder.
+   (A run claimed before the ledger existed has none; its library folders go whole.) A symlink
+   anywhere inside the folder is refused (:func:`refuse_symlinks`): a run never writes through
+   one.
 2. The outputs are written into a staging folder inside it (:meth:`RunFolder.staging`) and
    :meth:`RunFolder.commit` renames them into place, ``results.json`` last: ``results.json`` is
    the marker of a complete run, so a run killed at any point leaves either no ``results.json``
@@ -63,6 +65,8 @@ from cil_torchrl.evaluation.report import (
 __all__ = [
     "CLAIM_FILENAME",
     "LIBRARY_FOLDERS",
+    "LEDGER_FILENAME",
+    "Ledger",
     "check_run_marker",
     "refuse_symlinks",
     "RunState",
@@ -79,6 +83,8 @@ CLAIM_FILENAME = ".cil-run.json"
 _STAGING_PREFIX = ".staging-"
 #: the folders a run creates inside its (then empty) ``--out``: listed in every new manifest
 LIBRARY_FOLDERS = ("cache", "logs", "data", "policies")
+#: the run folder's record of the files the library wrote inside :data:`LIBRARY_FOLDERS`
+LEDGER_FILENAME = ".cil-written"
 #: the claim file's key listing the top-level entries the library wrote (the manifest)
 _MANIFEST_KEY = "written"
 _HASH_CHARS = 16
@@ -104,6 +110,115 @@ class RunConflictError(ValueError):
         ...     print("refused; notes kept:", (folder / "notes.txt").exists())
         refused; notes kept: True
     """
+
+
+class Ledger:
+    """The record of every file the library wrote inside a run folder's :data:`LIBRARY_FOLDERS`.
+
+    One line per file, its path relative to the run folder as a JSON string, appended with a
+    single ``O_APPEND`` write, so processes writing into one run never interleave a line. A
+    file is recorded *after* it lands: a crash in between leaves a file of the library
+    unrecorded, which ``force`` then keeps, and never records one of yours.
+
+    Args:
+        folder: the run folder (the ledger is its :data:`LEDGER_FILENAME`).
+
+    Examples:
+        >>> import tempfile, pathlib
+        >>> out = pathlib.Path(tempfile.mkdtemp())
+        >>> (out / "cache" / "seeds").mkdir(parents=True)
+        >>> _ = (out / "cache" / "seeds" / "a.pt").write_bytes(b"x")
+        >>> ledger = Ledger(out)
+        >>> ledger.record(out / "cache")
+        >>> sorted(ledger.files())
+        ['cache/seeds/a.pt']
+    """
+
+    def __init__(self, folder: str | os.PathLike) -> None:
+        self.folder = Path(folder)
+        self.path = self.folder / LEDGER_FILENAME
+
+    def start(self) -> None:
+        """Creates the (empty) ledger: a run folder that has one lists every library file."""
+        self.path.touch()
+
+    def record(self, *paths: str | os.PathLike) -> None:
+        """Records the files ``paths`` name: a file (or link) itself, a folder every file and
+        link under it."""
+        names = []
+        for path in map(Path, paths):
+            if path.is_dir() and not path.is_symlink():
+                names += sorted(_files_under(path))
+            elif path.exists() or path.is_symlink():
+                names.append(path)
+        if not names:
+            return
+        # led by a newline, so a line a crash cut short ends there and spoils no other
+        text = "".join("\n" + json.dumps(n.relative_to(self.folder).as_posix()) for n in names)
+        fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o666)
+        try:
+            os.write(fd, text.encode())
+        finally:
+            os.close(fd)
+
+    def files(self) -> set[str]:
+        """The recorded paths (relative to the folder); a line that is no path is skipped."""
+        if not self.path.is_file():
+            return set()
+        names = set()
+        for line in self.path.read_text(encoding="utf-8", errors="replace").splitlines():
+            try:
+                name = json.loads(line)
+            except json.JSONDecodeError:
+                continue  # a line cut short by a crash
+            if (
+                isinstance(name, str)
+                and ".." not in Path(name).parts
+                and not Path(name).is_absolute()
+            ):
+                names.add(name)
+        return names
+
+    def remove(self, folder: str | os.PathLike, recorded: set[str] | None = None) -> None:
+        """Deletes the recorded files under ``folder``, then each folder that held one and is
+        left empty (``folder`` too); whatever else is in there stays.
+
+        Args:
+            folder: a folder inside the run folder.
+            recorded: :meth:`files`, when the caller has read them already.
+        """
+        folder = Path(folder)
+        recorded = self.files() if recorded is None else recorded
+        emptied = set()
+        for path in sorted(_files_under(folder)):
+            if path.relative_to(self.folder).as_posix() in recorded:
+                path.unlink()
+                emptied.update(p for p in path.parents if p.is_relative_to(folder))
+        for path in sorted(emptied, key=lambda p: len(p.parts), reverse=True):
+            with contextlib.suppress(OSError):  # not empty: it holds something of yours
+                path.rmdir()
+
+    @contextlib.contextmanager
+    def new_files(self, folder: str | os.PathLike) -> Iterator[None]:
+        """Records the files that appear under ``folder`` while the block runs (for writers
+        the library does not control, such as a dashboard's), however the block ends."""
+        folder = Path(folder)
+        before = _files_under(folder)
+        try:
+            yield
+        finally:
+            self.record(*sorted(_files_under(folder) - before))
+
+
+def _files_under(folder: Path) -> set[Path]:
+    """Every file and link under ``folder`` (links not followed)."""
+    if not folder.is_dir():
+        return set()
+    found = set()
+    for root, dirs, files in os.walk(folder):
+        found.update(Path(root) / n for n in files)
+        found.update(Path(root) / n for n in dirs if (Path(root) / n).is_symlink())
+    return found
 
 
 def field_defaults(cls: type) -> dict[str, Any]:
@@ -307,7 +422,7 @@ class RunFolder:
         ...         },
         ...     )
         >>> sorted(p.name for p in out.iterdir())
-        ['.cil-run.json', 'results.json', 'summary.md']
+        ['.cil-run.json', '.cil-written', 'results.json', 'summary.md']
         >>> RunFolder(out, {"lr": 0.001}).open()
         'complete'
         >>> RunFolder(out, {"lr": 0.01}).open()
@@ -400,14 +515,21 @@ class RunFolder:
                     f"--out {self.path} holds a run of another configuration (config hash "
                     f"{claim['config_hash']}, this one is {self.hash}); choose another --out, or "
                     f"pass --force to delete what that run wrote ({listed}) and start over "
-                    "(its folders with all they hold; nothing else in the folder is touched)"
+                    "(inside its folders, only the files it wrote; nothing else is touched)"
                 )
             self.clear()
             state = "new"
         if state != "complete":
             self.path.mkdir(parents=True, exist_ok=True)
-            self._write_claim(LIBRARY_FOLDERS if state == "new" else ())
+            self._write_claim((*LIBRARY_FOLDERS, LEDGER_FILENAME) if state == "new" else ())
+            if state == "new":
+                self.ledger.start()
         return state
+
+    @property
+    def ledger(self) -> Ledger:
+        """The record of the files the run writes inside its :data:`LIBRARY_FOLDERS`."""
+        return Ledger(self.path)
 
     def _written(self) -> list[str]:
         """The manifest of the folder's current claim (empty when there is none)."""
@@ -425,8 +547,10 @@ class RunFolder:
     def clear(self) -> None:
         """Deletes what the folder's run wrote: the entries of its manifest, and nothing else.
 
-        Top-level files and folders the library did not create (not in the manifest) are kept;
-        a listed folder (:data:`LIBRARY_FOLDERS`, or one a commit created) goes whole.
+        Top-level files and folders the library did not create (not in the manifest) are kept.
+        Inside a folder it created (:data:`LIBRARY_FOLDERS`, or one a commit created) only the
+        files of the :attr:`ledger` are deleted, then the folders they leave empty. (A run
+        claimed before the ledger existed has none: its folders go whole.)
 
         Raises:
             RunConflictError: the folder's run marker is not valid (:func:`check_run_marker`),
@@ -437,12 +561,17 @@ class RunFolder:
             written = check_run_marker(self.path)[_MANIFEST_KEY]
         except RunConflictError as err:
             raise RunConflictError(f"refusing to clear {self.path}: {err}") from None
+        ledger = self.ledger
+        recorded = ledger.files() if ledger.path.is_file() else None
         # the completion marker goes first, so a clear cut short never leaves a stale "complete" run
         self.results_path.unlink(missing_ok=True)
         staged = [p.name for p in self.path.glob(f"{_STAGING_PREFIX}*") if p.is_dir()]
-        for name in sorted({*written, *staged}, key=lambda n: n == CLAIM_FILENAME):
+        last = (LEDGER_FILENAME, CLAIM_FILENAME)  # the records go after what they record
+        for name in sorted({*written, *staged}, key=lambda n: last.index(n) if n in last else -1):
             entry = self.path / name
-            if entry.is_dir():
+            if recorded is not None and entry.is_dir() and not entry.is_symlink():
+                ledger.remove(entry, recorded)
+            elif entry.is_dir():
                 shutil.rmtree(entry)
             elif entry.exists():
                 entry.unlink()
@@ -469,6 +598,8 @@ class RunFolder:
             target = self.path / file.relative_to(stage)
             target.parent.mkdir(parents=True, exist_ok=True)
             os.replace(file, target)
+            if len(file.relative_to(stage).parts) > 1:  # inside a folder: the ledger's to list
+                self.ledger.record(target)
         # written last (and synced with the folder): the marker of a complete run
         return write_results(self.path, {**results, "config_hash": self.hash})
 
@@ -487,17 +618,18 @@ class RunFolder:
         """
         options = {"group": group} if group is not None and kind == "wandb" else {}
         config = {**self.config, "config_hash": self.hash}
-        dash = Dashboard.create(kind, name, self.path / "logs", config=config, **options)
-        exit_code = 1  # anything but a clean finish marks the dashboard's run failed
-        try:
-            with interrupts_kept():  # an interrupt inside a TorchRL loss stays one
-                yield dash
-            exit_code = 0
-        except KeyboardInterrupt:
-            exit_code = 130
-            raise
-        finally:
-            dash.finish(exit_code)
+        with self.ledger.new_files(self.path / "logs"):  # the dashboard's files: its own layout
+            dash = Dashboard.create(kind, name, self.path / "logs", config=config, **options)
+            exit_code = 1  # anything but a clean finish marks the dashboard's run failed
+            try:
+                with interrupts_kept():  # an interrupt inside a TorchRL loss stays one
+                    yield dash
+                exit_code = 0
+            except KeyboardInterrupt:
+                exit_code = 130
+                raise
+            finally:
+                dash.finish(exit_code)
 
     def publish(
         self,
@@ -560,6 +692,8 @@ class RunCache:
 
     Args:
         root: the cache folder (created on first write).
+        ledger: the run folder's :class:`Ledger`, when the cache is that run's ``cache/``: every
+            entry written is recorded there.
 
     Examples:
         >>> import tempfile, torch
@@ -574,8 +708,13 @@ class RunCache:
         (1, True)
     """
 
-    def __init__(self, root: str | os.PathLike) -> None:
+    def __init__(self, root: str | os.PathLike, ledger: Ledger | None = None) -> None:
         self.root = Path(root)
+        self.ledger = ledger
+
+    def _record(self, path: Path) -> None:
+        if self.ledger is not None:
+            self.ledger.record(path)
 
     def _seed_path(self, key: str) -> Path:
         return self.root / "seeds" / f"{key}.pt"
@@ -606,6 +745,7 @@ class RunCache:
         except BaseException:
             tmp.unlink(missing_ok=True)
             raise
+        self._record(path)
         return value
 
     def expert_data(
@@ -628,4 +768,5 @@ class RunCache:
                     raise
         finally:
             shutil.rmtree(tmp, ignore_errors=True)
+        self._record(path)  # recorded twice if two writers raced: one line more, same file
         return episodes

@@ -30,7 +30,7 @@ from cil_torchrl.pipeline.config import (
     seed_key,
 )
 from cil_torchrl.pipeline.methods import TrainContext, get_method
-from cil_torchrl.pipeline.runs import RunCache
+from cil_torchrl.pipeline.runs import Ledger, RunCache
 from cil_torchrl.policies import sequence_env_transforms
 from cil_torchrl.transforms import VIEW_KEYS, learner_episodes, learner_steps
 
@@ -117,22 +117,26 @@ def prefetch_expert_data(
         cache.expert_data(expert_key(config, env_seed, n), lambda e=episodes: e, metadata)
 
 
-def _save_dataset(dataset: ExpertDataset, path: Path) -> None:
-    """``--save-data``: the dataset folder, renamed into place whole (kept when already there)."""
+def _save_dataset(dataset: ExpertDataset, path: Path, ledger: Ledger) -> None:
+    """``--save-data``: the dataset folder, renamed into place whole (kept when already there)
+    and recorded in the run's ledger."""
     if path.is_dir():
         return  # written by an earlier, interrupted attempt at this same configuration
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = temporary_sibling(path)
     dataset.save(tmp)
     tmp.rename(path)
+    ledger.record(path)
 
 
-def _save_policy(policy: torch.nn.Module, path: Path) -> None:
-    """``--save-policies``: one trained policy, written whole and renamed into place."""
+def _save_policy(policy: torch.nn.Module, path: Path, ledger: Ledger) -> None:
+    """``--save-policies``: one trained policy, written whole, renamed into place and recorded
+    in the run's ledger."""
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = temporary_sibling(path)
     torch.save(policy, tmp)
     tmp.rename(path)
+    ledger.record(path)
 
 
 def run_seed(
@@ -154,7 +158,7 @@ def run_seed(
     )
     dataset = ExpertDataset(episodes, {"env": config.env, "seed": seed, "horizon": env.horizon})
     if config.save_data:
-        _save_dataset(dataset, Path(config.out) / "data" / f"seed{seed}")
+        _save_dataset(dataset, Path(config.out) / "data" / f"seed{seed}", Ledger(config.out))
     eval_seed = EVAL_SEED_OFFSET + seed
     expert_eval = _expert_episodes(
         config, make_env, eval_seed, config.eval_episodes, cache, f"seed {seed}: expert eval"
@@ -189,7 +193,9 @@ def run_seed(
         run.history[name], run.budget[name] = trained.history, trained.budget
         if config.save_policies:
             _save_policy(
-                trained.policy, Path(config.out) / "policies" / f"seed{seed}" / f"{name}.pt"
+                trained.policy,
+                Path(config.out) / "policies" / f"seed{seed}" / f"{name}.pt",
+                Ledger(config.out),
             )
         eval_env = make_view_env(eval_seed)
         if config.imitator != "mlp":  # episode starts and the recurrent state, carried step to step

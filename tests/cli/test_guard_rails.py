@@ -54,6 +54,31 @@ def test_force_keeps_the_users_files_in_a_folder_with_a_foreign_results_json(tmp
     assert sorted(p.name for p in out.iterdir()) == ["notes.txt", "results.json", "sub"]
 
 
+def test_force_deletes_the_runs_files_and_keeps_yours_inside_its_folders(tmp_path, capsys):
+    """``--force`` deletes what the old run wrote, down to the file: a file of yours put into
+    its cache, logs, data or policies folders stays, and so do the folders that hold one."""
+    out = tmp_path / "run"
+    base = ["experiment", "highway", *TINY[: TINY.index("--logger")], "--no-progress"]
+    first = [*base, "--save-data", "--save-policies", "--logger", "csv", "--out", str(out)]
+    assert main(first) == 0
+    ours = {p.relative_to(out).as_posix() for p in out.rglob("*") if p.is_file()}
+    assert {"cache", "logs", "data", "policies"} <= {name.split("/")[0] for name in ours}
+    mine = ["cache/notes.md", "logs/my-plot.py", "data/seed0/README", "policies/seed0/best.pt"]
+    for name in mine:
+        (out / name).write_text("mine")
+    second = [*base, "--lr", "0.002", "--logger", "none", "--out", str(out)]
+    assert main(second) == 2  # other settings: refused, nothing touched
+    assert "--force" in capsys.readouterr().err
+    assert main([*second, "--force"]) == 0
+    for name in mine:
+        assert (out / name).read_text() == "mine", name
+    left = {p.relative_to(out).as_posix() for p in out.rglob("*") if p.is_file()}
+    # the new run writes no logs, data or policies, and its seed result under another key
+    old = {n for n in ours if n.startswith(("logs/", "data/", "policies/", "cache/seeds/"))}
+    assert old and not old & left
+    assert {n for n in left if n.startswith(("logs/", "data/", "policies/"))} == set(mine[1:])
+
+
 CERTIFY = ["certify", "highway", "--horizon", "2", "--episodes", "4", "--eval-episodes", "4"]
 
 

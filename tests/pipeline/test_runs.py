@@ -16,6 +16,8 @@ from cil_torchrl.pipeline import experiment as experiment_module
 from cil_torchrl.pipeline import runs as runs_module
 from cil_torchrl.pipeline.runs import (
     CLAIM_FILENAME,
+    LEDGER_FILENAME,
+    Ledger,
     RunCache,
     RunConflictError,
     RunFolder,
@@ -137,7 +139,8 @@ def test_folder_states_refusal_and_force(tmp_path):
         other.open()
     assert (out / "results.json").exists()  # refused: nothing touched
     assert other.open(force=True) == "new"
-    assert sorted(p.name for p in out.iterdir()) == [CLAIM_FILENAME]  # the stale plot is gone
+    # the stale plot is gone; the new claim starts its ledger
+    assert sorted(p.name for p in out.iterdir()) == [CLAIM_FILENAME, LEDGER_FILENAME]
     assert json.loads((out / CLAIM_FILENAME).read_text())["config_hash"] == other.hash
 
 
@@ -183,24 +186,77 @@ def test_force_deletes_only_what_the_run_wrote(tmp_path):
     out = tmp_path / "run"
     run = RunFolder(out, {"lr": 1})
     run.open()
-    (out / "cache").mkdir()
-    (out / "cache" / "entry.pt").write_bytes(b"x")
+    cache = RunCache(out / "cache", run.ledger)
+    cache.seed_result("abc", lambda: {"x": torch.ones(2)})
     with run.staging() as stage:
         (stage / "returns.png").write_bytes(b"png")
+        (stage / "plots").mkdir()
+        (stage / "plots" / "gap.png").write_bytes(b"png")
         run.commit(stage, RESULTS)
     (out / "notes.txt").write_text("mine")  # the user's, added after the run
     (out / "sub").mkdir()
     (out / "sub" / "thesis.tex").write_text("d")
+    # ... and inside the library's own folders, beside and among its files
+    (out / "cache" / "seeds" / "my-notes.md").write_text("mine too")
+    (out / "plots" / "my-figure.pdf").write_bytes(b"pdf")
+    (out / "logs").mkdir()
+    (out / "logs" / "empty-of-mine").mkdir()
     claim = json.loads((out / CLAIM_FILENAME).read_text())
     assert claim["written"] == sorted(
-        [CLAIM_FILENAME, "cache", "data", "logs", "policies", "results.json", "returns.png"]
+        [CLAIM_FILENAME, LEDGER_FILENAME, "cache", "data", "logs", "plots", "policies"]
+        + ["results.json", "returns.png"]
     )
+    assert run.ledger.files() == {"cache/seeds/abc.pt", "plots/gap.png"}
     other = RunFolder(out, {"lr": 2})
     with pytest.raises(RunConflictError, match=r"--force to delete what that run wrote \(.*cache"):
         other.open()
     assert other.open(force=True) == "new"
-    assert sorted(p.name for p in out.iterdir()) == [CLAIM_FILENAME, "notes.txt", "sub"]
-    assert (out / "sub" / "thesis.tex").read_text() == "d"
+    left = sorted(p.relative_to(out).as_posix() for p in out.rglob("*"))
+    assert left == [
+        CLAIM_FILENAME,
+        LEDGER_FILENAME,
+        "cache",
+        "cache/seeds",
+        "cache/seeds/my-notes.md",
+        "logs",
+        "logs/empty-of-mine",
+        "notes.txt",
+        "plots",
+        "plots/my-figure.pdf",
+        "sub",
+        "sub/thesis.tex",
+    ]
+    assert other.ledger.files() == set()  # the new run's ledger starts empty
+
+
+def test_a_run_claimed_before_the_ledger_keeps_the_old_rule(tmp_path):
+    """A claim without a ledger (an older cil-torchrl) cannot tell its files inside its folders
+    from yours: those folders go whole, as they always did; your top-level files stay."""
+    out = tmp_path / "run"
+    run = RunFolder(out, {"lr": 1})
+    run.open()
+    (out / LEDGER_FILENAME).unlink()
+    (out / "cache").mkdir()
+    (out / "cache" / "entry.pt").write_bytes(b"x")
+    (out / "notes.txt").write_text("mine")
+    assert RunFolder(out, {"lr": 2}).open(force=True) == "new"
+    assert sorted(p.name for p in out.iterdir()) == [CLAIM_FILENAME, LEDGER_FILENAME, "notes.txt"]
+
+
+def test_the_ledger_records_after_the_write_and_skips_a_torn_line(tmp_path):
+    ledger = Ledger(tmp_path)
+    ledger.record(tmp_path / "absent.pt")  # nothing there: nothing recorded
+    assert not ledger.path.exists()
+    (tmp_path / "a.pt").write_bytes(b"x")
+    ledger.record(tmp_path / "a.pt")
+    with ledger.path.open("a") as handle:
+        # lines as record() writes them (each led by a newline), then one a crash cut short
+        handle.write('\n"../outside.txt"\n"/etc/passwd"\n"cut sh')  # never paths to delete
+    assert ledger.files() == {"a.pt"}
+    with ledger.new_files(tmp_path / "logs"):
+        (tmp_path / "logs" / "run").mkdir(parents=True)
+        (tmp_path / "logs" / "run" / "events").write_bytes(b"e")
+    assert ledger.files() == {"a.pt", "logs/run/events"}
 
 
 def test_force_refuses_results_of_another_claim(tmp_path):
@@ -244,7 +300,12 @@ def test_results_file_has_the_ordinary_mode(tmp_path):
     finally:
         os.umask(old)
     modes = {p.name: stat.S_IMODE(p.stat().st_mode) for p in path.parent.iterdir()}
-    assert modes == {"results.json": 0o644, "summary.md": 0o644, CLAIM_FILENAME: 0o644}
+    assert modes == {
+        "results.json": 0o644,
+        "summary.md": 0o644,
+        CLAIM_FILENAME: 0o644,
+        LEDGER_FILENAME: 0o644,
+    }
 
 
 def test_cache_entries_are_written_whole(tmp_path, monkeypatch):
