@@ -13,7 +13,6 @@ The record helpers are the benchmarks' (``benchmarks/_common.py``), shared, not 
 from __future__ import annotations
 
 import argparse
-import shutil
 import sys
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -109,10 +108,8 @@ def prune_outputs(out: Path, keep: Sequence[str] = ()) -> None:
         path = out / name
         if path.is_symlink() or (path.is_dir() and name in keep) or name == LEDGER_FILENAME:
             continue
-        if path.is_dir() and ledger.path.is_file():
+        if path.is_dir():
             ledger.remove(path)
-        elif path.is_dir():  # a run claimed before the ledger existed
-            shutil.rmtree(path)
         elif path.is_file() and path.suffix not in _KEPT_SUFFIXES:
             path.unlink()
 

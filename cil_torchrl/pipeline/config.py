@@ -205,10 +205,6 @@ class ExperimentConfig:
         ):
             raise ValueError(f"seeds must be distinct non-negative integers, got {self.seeds!r}")
         self.seeds = tuple(seeds)
-        refit = self.dagger_refit_epochs
-        bad = isinstance(refit, bool) or not isinstance(refit, int) or refit < 1
-        if refit is not None and bad:
-            raise ValueError(f"dagger_refit_epochs must be an integer >= 1 or None, got {refit!r}")
         if self.methods is None:
             self.methods = (
                 ("causal-gan", "naive-gan")

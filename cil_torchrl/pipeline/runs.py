@@ -181,13 +181,18 @@ class Ledger:
 
     def remove(self, folder: str | os.PathLike, recorded: set[str] | None = None) -> None:
         """Deletes the recorded files under ``folder``, then each folder that held one and is
-        left empty (``folder`` too); whatever else is in there stays.
+        left empty (``folder`` too); whatever else is in there stays. Without a ledger (a run
+        claimed before it existed) nothing tells the run's files from yours: ``folder`` goes
+        whole, as it always did.
 
         Args:
             folder: a folder inside the run folder.
             recorded: :meth:`files`, when the caller has read them already.
         """
         folder = Path(folder)
+        if not self.path.is_file():  # a run claimed before the ledger existed: it goes whole
+            shutil.rmtree(folder)
+            return
         recorded = self.files() if recorded is None else recorded
         emptied = set()
         for path in sorted(_files_under(folder)):
@@ -562,17 +567,17 @@ class RunFolder:
         except RunConflictError as err:
             raise RunConflictError(f"refusing to clear {self.path}: {err}") from None
         ledger = self.ledger
-        recorded = ledger.files() if ledger.path.is_file() else None
+        recorded = ledger.files()
         # the completion marker goes first, so a clear cut short never leaves a stale "complete" run
         self.results_path.unlink(missing_ok=True)
         staged = [p.name for p in self.path.glob(f"{_STAGING_PREFIX}*") if p.is_dir()]
         last = (LEDGER_FILENAME, CLAIM_FILENAME)  # the records go after what they record
         for name in sorted({*written, *staged}, key=lambda n: last.index(n) if n in last else -1):
             entry = self.path / name
-            if recorded is not None and entry.is_dir() and not entry.is_symlink():
-                ledger.remove(entry, recorded)
-            elif entry.is_dir():
+            if name in staged:  # a staging folder is the library's alone, made and named by it
                 shutil.rmtree(entry)
+            elif entry.is_dir() and not entry.is_symlink():
+                ledger.remove(entry, recorded)
             elif entry.exists():
                 entry.unlink()
 

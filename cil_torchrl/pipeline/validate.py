@@ -164,7 +164,7 @@ def check_settings(config: Any, env_cls: type | None = None) -> None:
         raise ValueError(f"baseline_options must be a mapping, got {options!r}")
     if "frames" in options:
         _positive_int("baseline_options['frames'] (--frames)", options["frames"])
-    for name in ("horizon", "window"):
+    for name in ("horizon", "window", "dagger_refit_epochs"):  # optional ones
         value = getattr(config, name)
         if value is not None:
             _positive_int(name, value)

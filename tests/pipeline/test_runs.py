@@ -685,3 +685,14 @@ def test_a_tampered_seed_cache_entry_is_a_clear_error_naming_the_file(
     assert detail in str(err.value) and "weights_only" not in str(err.value)
     assert "this must never run" not in capsys.readouterr().out
     assert path.exists()  # reported, not silently replaced
+
+
+def test_force_deletes_a_staging_folder_a_killed_commit_left(tmp_path):
+    out = tmp_path / "run"
+    run = RunFolder(out, {"lr": 1})
+    run.open()
+    stage = out / ".staging-killed"  # what staging() makes, left by a run killed mid-commit
+    stage.mkdir()
+    (stage / "summary.md").write_text("# half")
+    assert RunFolder(out, {"lr": 2}).open(force=True) == "new"
+    assert sorted(p.name for p in out.iterdir()) == [CLAIM_FILENAME, LEDGER_FILENAME]
