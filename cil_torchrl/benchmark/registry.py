@@ -118,10 +118,11 @@ _CORE = (
     *_pair(
         "confounded-h300",
         "lunar lander (continuous thrust), confounded preset, the valid current-step view, "
-        "the Gaussian head fitted for its whole budget",
-        version=3,
+        "the Gaussian head fitted for its whole budget; DAgger's refits between its first and "
+        "last at a twentieth of it",
+        version=4,
         env="lunar-lander-continuous",
-        protocol=Protocol(epochs=100, patience=100),
+        protocol=Protocol(epochs=100, patience=100, dagger_refit_epochs=5),
         **_LANDER,
     ),
     *_pair(
@@ -270,6 +271,16 @@ _SUPERSEDED = (
         protocol=Protocol(epochs=100, patience=100, distribution="mixture"),
         **_LANDER,
     ),
+    *_pair(
+        "confounded-h300",
+        "lunar lander (continuous thrust), confounded preset, the valid current-step view, "
+        "the Gaussian head fitted for its whole budget; superseded: DAgger refits it for the "
+        "whole budget after each of its 20 roll-ins",
+        version=3,
+        env="lunar-lander-continuous",
+        protocol=Protocol(epochs=100, patience=100),
+        **_LANDER,
+    ),
 )
 
 #: task id -> :class:`~cil_torchrl.benchmark.Task`
@@ -293,9 +304,9 @@ SUPERSEDED = MappingProxyType(
         },
         **{
             f"lunar-lander-continuous/confounded-h300{s0}-v{old}": (
-                f"lunar-lander-continuous/confounded-h300{s0}-v3"
+                f"lunar-lander-continuous/confounded-h300{s0}-v4"
             )
-            for old in (1, 2)
+            for old in (1, 2, 3)
             for s0 in ("", "-s0")
         },
     }
