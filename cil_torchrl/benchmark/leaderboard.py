@@ -371,7 +371,7 @@ def with_superseded_note(row: Row) -> Row:
     Examples:
         >>> old = {"task": "lunar-lander-continuous/confounded-h300-v1", "check": "control"}
         >>> with_superseded_note(old)["check"]
-        'control; superseded by lunar-lander-continuous/confounded-h300-v3'
+        'control; superseded by lunar-lander-continuous/confounded-h300-v4'
         >>> with_superseded_note(with_superseded_note(old)) == with_superseded_note(old)
         True
     """

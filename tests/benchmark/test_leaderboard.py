@@ -13,6 +13,7 @@ from cil_torchrl.benchmark.leaderboard import (
     render_markdown,
     validate_leaderboard,
 )
+from cil_torchrl.benchmark.registry import SUPERSEDED
 
 
 def _method(per_seed, method, view):
@@ -98,7 +99,7 @@ def test_rendering_is_a_function_of_the_json_and_the_compact_table_skips_control
 
 def test_a_superseded_task_is_marked_and_leaves_the_compact_table_to_its_successor():
     old = get_task("lunar-lander-continuous/confounded-h300-v1")
-    new = get_task("lunar-lander-continuous/confounded-h300-v3")
+    new = get_task(SUPERSEDED[old.id])
     old_row = build_row(old, _results(old, [60.0] * 5, [80.0] * 5))
     assert old_row["check"].endswith("; superseded by " + new.id)
     alone = render_compact(build_leaderboard([old_row]))

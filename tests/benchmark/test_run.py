@@ -135,6 +135,7 @@ def test_rows_follow_the_registry_whatever_order_the_record_holds(tmp_path):
 def test_report_on_a_base_keeps_its_other_rows_and_replaces_the_rerun_ones(tmp_path):
     from cil_torchrl.benchmark import get_task
     from cil_torchrl.benchmark.leaderboard import build_leaderboard, build_row
+    from cil_torchrl.benchmark.registry import SUPERSEDED
     from cil_torchrl.benchmark.run import write_report
     from tests.benchmark.test_leaderboard import _results
 
@@ -147,7 +148,7 @@ def test_report_on_a_base_keeps_its_other_rows_and_replaces_the_rerun_ones(tmp_p
         )
     )
     old_v2 = build_row(v2, _results(v2, [90.0] * 5, [80.0] * 5))
-    old_v2["check"] = old_v2["check"].split(";")[0]  # built before -v3 replaced it
+    old_v2["check"] = old_v2["check"].split(";")[0]  # built before a later version replaced it
     stale = {**build_row(mdp, _results(mdp, [90.0] * 5, [80.0] * 5)), "spec_hash": "0" * 64}
     base = build_leaderboard(
         [build_row(highway, _results(highway, [70.0] * 5, [60.0] * 5)), stale, old_v2]
@@ -164,7 +165,7 @@ def test_report_on_a_base_keeps_its_other_rows_and_replaces_the_rerun_ones(tmp_p
     rows = json.loads((tmp_path / "leaderboard.json").read_text())["rows"]
     assert [row["task"] for row in rows] == [highway.id, v2.id]  # registry order
     assert rows[0] == build_row(highway, new)  # the re-run row, not the base's
-    assert rows[1]["check"].endswith("; superseded by lunar-lander-continuous/confounded-h300-v3")
+    assert rows[1]["check"].endswith("; superseded by " + SUPERSEDED[v2.id])
     markdown = (tmp_path / "leaderboard.md").read_text()
     assert f"{mdp.id} (a --base row of another spec" in markdown
     assert f"{v2.id} (failed), its --base row shown" in markdown
