@@ -13,8 +13,8 @@ Suites:
 Each task's protocol is the one the earlier runs of ``docs/results.md`` showed it needs; for
 example racetrack's mixture steering head is fitted for its whole budget (``patience = epochs``),
 since BC's default early stop halves its gap. Sizes are chosen so that the ``core`` suite runs on
-a 2-core machine; merge and roundabout step real highway-env (about 5 frames/s), so theirs are
-the smallest.
+a 2-core machine; merge and roundabout step real highway-env (about 126 and 57 frames/s), so
+theirs are the smallest.
 """
 
 from __future__ import annotations
@@ -61,6 +61,15 @@ _RACETRACK = dict(
     eval_episodes=150,
     num_envs=150,
 )
+
+#: merge's and roundabout's settings (every version): highway-env steps them at about 126 and
+#: 57 frames/s, so their sizes are the suite's smallest
+_MERGE = dict(env="merge", preset="confounded", horizon=20, episodes=40, eval_episodes=40,
+              num_envs=8, workers=2)  # fmt: skip
+_ROUNDABOUT = {**_MERGE, "env": "roundabout", "horizon": 11}
+#: their interactive budget: the suite's 20,000 frames scaled by their 40 episodes against
+#: highway's 300, rounded up to whole 1,000-frame iterations
+_ROAD_FRAMES = 3_000
 
 #: the landers' shared settings (both envs, every version)
 _LANDER = dict(preset="confounded", horizon=300, episodes=300, eval_episodes=300, num_envs=100)
@@ -137,25 +146,19 @@ _CORE = (
     ),
     *_pair(
         "confounded-h20",
-        "merge (highway-env merge-v0), confounded preset",
-        env="merge",
-        preset="confounded",
-        horizon=20,
-        episodes=40,
-        eval_episodes=40,
-        num_envs=8,
-        workers=2,
+        "merge (highway-env merge-v0), confounded preset; DAgger, the GAIL family and PPO on "
+        "3,000 frames, the suite's budget scaled with the task's episodes",
+        version=2,
+        protocol=Protocol(baseline_frames=_ROAD_FRAMES),
+        **_MERGE,
     ),
     *_pair(
         "confounded-h11",
-        "roundabout (highway-env roundabout-v0), confounded preset",
-        env="roundabout",
-        preset="confounded",
-        horizon=11,
-        episodes=40,
-        eval_episodes=40,
-        num_envs=8,
-        workers=2,
+        "roundabout (highway-env roundabout-v0), confounded preset; DAgger, the GAIL family and "
+        "PPO on 3,000 frames, the suite's budget scaled with the task's episodes",
+        version=2,
+        protocol=Protocol(baseline_frames=_ROAD_FRAMES),
+        **_ROUNDABOUT,
     ),
     *_pair(
         "confounded",
@@ -281,6 +284,18 @@ _SUPERSEDED = (
         protocol=Protocol(epochs=100, patience=100),
         **_LANDER,
     ),
+    *_pair(
+        "confounded-h20",
+        "merge (highway-env merge-v0), confounded preset; superseded: the suite's 20,000 "
+        "interactive frames cost about 1.5 h a task at highway-env's speed",
+        **_MERGE,
+    ),
+    *_pair(
+        "confounded-h11",
+        "roundabout (highway-env roundabout-v0), confounded preset; superseded: the suite's "
+        "20,000 interactive frames cost about 3 h a task at highway-env's speed",
+        **_ROUNDABOUT,
+    ),
 )
 
 #: task id -> :class:`~cil_torchrl.benchmark.Task`
@@ -307,6 +322,11 @@ SUPERSEDED = MappingProxyType(
                 f"lunar-lander-continuous/confounded-h300{s0}-v4"
             )
             for old in (1, 2, 3)
+            for s0 in ("", "-s0")
+        },
+        **{
+            f"{task}{s0}-v1": f"{task}{s0}-v2"
+            for task in ("merge/confounded-h20", "roundabout/confounded-h11")
             for s0 in ("", "-s0")
         },
     }
