@@ -13,7 +13,7 @@ Suites:
 Each task's protocol is the one the earlier runs of ``docs/results.md`` showed it needs; for
 example racetrack's mixture steering head is fitted for its whole budget (``patience = epochs``),
 since BC's default early stop halves its gap. Sizes are chosen so that the ``core`` suite runs on
-a 2-core machine; merge and roundabout step real highway-env (about 126 and 57 frames/s), so
+a 2-core machine; merge and roundabout step real highway-env (about 143 and 71 frames/s), so
 theirs are the smallest.
 """
 
@@ -62,8 +62,8 @@ _RACETRACK = dict(
     num_envs=150,
 )
 
-#: merge's and roundabout's settings (every version): highway-env steps them at about 126 and
-#: 57 frames/s, so their sizes are the suite's smallest
+#: merge's and roundabout's settings (every version): highway-env steps them at about 143 and
+#: 71 frames/s, so their sizes are the suite's smallest
 _MERGE = dict(env="merge", preset="confounded", horizon=20, episodes=40, eval_episodes=40,
               num_envs=8, workers=2)  # fmt: skip
 _ROUNDABOUT = {**_MERGE, "env": "roundabout", "horizon": 11}
@@ -293,7 +293,7 @@ _SUPERSEDED = (
     *_pair(
         "confounded-h11",
         "roundabout (highway-env roundabout-v0), confounded preset; superseded: the suite's "
-        "20,000 interactive frames cost about 3 h a task at highway-env's speed",
+        "20,000 interactive frames cost about 2.5 h a task at highway-env's speed",
         **_ROUNDABOUT,
     ),
 )
