@@ -154,6 +154,27 @@ def test_the_readme_table_is_the_committed_leaderboard():
         assert row["seeds"] >= 5
 
 
+def test_the_committed_leaderboard_is_complete():
+    """Every suite task has a row; every π-backdoor `core` task carries DAgger in both views, the
+    GAIL family and PPO beside BC (MNIST's surrogate route is a count with nothing to roll in)."""
+    import json
+    from pathlib import Path
+
+    from cil_torchrl.benchmark.registry import SUITES
+
+    root = Path(__file__).resolve().parents[2]
+    rows = {
+        row["task"]: row
+        for row in json.loads((root / "leaderboard" / "leaderboard.json").read_text())["rows"]
+    }
+    assert set(SUITES["all"]) <= set(rows)
+    interactive = {"causal-dagger", "naive-dagger", "causal-gail", "gail", "ppo-reward"}
+    for task_id in SUITES["core"]:
+        if get_task(task_id).route == "pi-backdoor":
+            methods = {method["method"] for method in rows[task_id]["methods"]}
+            assert {"causal-bc", "naive-bc"} | interactive <= methods, task_id
+
+
 def test_update_readme_rewrites_only_its_block_and_refuses_a_file_without_one(tmp_path):
     from cil_torchrl.benchmark.leaderboard import README_BEGIN, README_END, update_readme
 
