@@ -379,21 +379,26 @@ def with_superseded_note(row: Row) -> Row:
     return {**row, "check": check + _superseded_note(row["task"])}
 
 
+def _current_rows(board: Leaderboard) -> list[Row]:
+    """The board's rows less those of superseded tasks whose successor is on the board."""
+    from cil_torchrl.benchmark.registry import SUPERSEDED
+
+    on_board = {row["task"] for row in board["rows"]}
+    return [row for row in board["rows"] if SUPERSEDED.get(row["task"]) not in on_board]
+
+
 def render_compact(board: Leaderboard) -> str:
     """The README's table: one row per ``s = 1`` task, with the causal and naive scores, the gap,
     the oracle gap, its ``s = 0`` control's gap (when on the board) and the best method (a tie
     where its paired lead over the runner-up is not significant). A superseded task's row is
     left out where its successor is on the board."""
-    from cil_torchrl.benchmark.registry import SUPERSEDED
-
-    on_board = {row["task"] for row in board["rows"]}
     controls = {row["control_of"]: row for row in board["rows"] if row["control_of"]}
     lines = [
         "| task | causal | naive | causal − naive gap | oracle gap | s = 0 control gap | best |",
         "|---|---|---|---|---|---|---|",
     ]
-    for row in board["rows"]:
-        if row["strength"] == 0 or SUPERSEDED.get(row["task"]) in on_board:
+    for row in _current_rows(board):
+        if row["strength"] == 0:
             continue
         causal = next((m for m in row["methods"] if m["view"] == "causal"), None)
         naive = next((m for m in row["methods"] if m["view"] == "naive"), None)
@@ -449,7 +454,8 @@ def update_readme(path: str | Path, board: Leaderboard) -> bool:
 def plot_leaderboard(board: Leaderboard, path: str | Path) -> Path:
     """One figure: normalised score per task with intervals, methods side by side; the gap
     panel marks the certificate's oracle gap, in score units (``100 · gap / (R_expert −
-    R_random)``)."""
+    R_random)``). Like the README's table, it leaves out a superseded task whose successor is on
+    the board (the full markdown table keeps every row)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -457,7 +463,7 @@ def plot_leaderboard(board: Leaderboard, path: str | Path) -> Path:
 
     from cil_torchrl.evaluation import method_color
 
-    rows = [row for row in board["rows"] if row["random"] is not None]
+    rows = [row for row in _current_rows(board) if row["random"] is not None]
     methods = _methods({"version": LEADERBOARD_VERSION, "rows": rows})
     fig, (left, right) = plt.subplots(
         1, 2, figsize=(12, 0.45 * max(len(rows), 4) + 1.5), sharey=True, width_ratios=(3, 2)

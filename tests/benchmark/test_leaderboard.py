@@ -6,6 +6,7 @@ import pytest
 
 from cil_torchrl.benchmark import get_task
 from cil_torchrl.benchmark.leaderboard import (
+    _current_rows,
     build_leaderboard,
     build_row,
     normalised_scores,
@@ -109,6 +110,7 @@ def test_a_superseded_task_is_marked_and_leaves_the_compact_table_to_its_success
     board = build_leaderboard([old_row, new_row])
     assert f"`{old.id}`" not in render_compact(board) and f"`{new.id}`" in render_compact(board)
     assert f"`{old.id}`" in render_markdown(board)  # the full table keeps every row
+    assert _current_rows(board) == [new_row]  # what the figure draws, like the README's table
 
 
 def test_a_malformed_board_or_a_repeated_task_is_refused():
