@@ -310,29 +310,21 @@ SUITES = MappingProxyType(
         "all": tuple(task.id for task in (*_CORE, *_PAPER)),
     }
 )
-#: superseded task id -> the id of the task that replaced it in its suite
-SUPERSEDED = MappingProxyType(
-    {
-        **{
-            f"racetrack/confounded-h200{s0}-v1": f"racetrack/confounded-h200{s0}-v2"
-            for s0 in ("", "-s0")
-        },
-        **{
-            f"lunar-lander-continuous/confounded-h300{s0}-v{old}": (
-                f"lunar-lander-continuous/confounded-h300{s0}-v4"
-            )
-            for old in (1, 2, 3)
-            for s0 in ("", "-s0")
-        },
-        **{
-            f"{task}{s0}-v1": f"{task}{s0}-v2"
-            for task in ("merge/confounded-h20", "roundabout/confounded-h11")
-            for s0 in ("", "-s0")
-        },
-    }
-)
-if set(SUPERSEDED) != {t.id for t in _SUPERSEDED} or not set(SUPERSEDED.values()) <= set(TASKS):
+
+
+def _unversioned(task_id: str) -> str:
+    """``task_id`` less its ``-v<N>``: what a superseded task shares with its successor."""
+    return task_id.rsplit("-v", 1)[0]
+
+
+#: each suite task's unversioned id -> its id
+_CURRENT = {_unversioned(task.id): task.id for task in (*_CORE, *_PAPER)}
+if len(_CURRENT) != len(_CORE) + len(_PAPER):  # a registry typo
+    raise RuntimeError("two suite tasks differ only in their version")
+if any(_unversioned(task.id) not in _CURRENT for task in _SUPERSEDED):
     raise RuntimeError("a superseded task without its successor")
+#: superseded task id -> the id of the task that replaced it in its suite
+SUPERSEDED = MappingProxyType({task.id: _CURRENT[_unversioned(task.id)] for task in _SUPERSEDED})
 
 
 def get_task(task_id: str) -> Task:

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 import pytest
 
 from cil_torchrl.benchmark import get_task
@@ -138,19 +141,21 @@ def test_no_score_where_the_expert_does_not_beat_random():
     assert row["check"].endswith("the expert does not beat random: no score")
 
 
+#: the clone's root, which holds README.md and leaderboard/
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _committed_board():
+    return validate_leaderboard(json.loads((ROOT / "leaderboard" / "leaderboard.json").read_text()))
+
+
 def test_the_readme_table_is_the_committed_leaderboard():
     """README.md's table is what `cil-torchrl benchmark report` renders from leaderboard/."""
-    import json
-    from pathlib import Path
-
     from cil_torchrl.benchmark.leaderboard import readme_block
 
-    root = Path(__file__).resolve().parents[2]
-    board = validate_leaderboard(
-        json.loads((root / "leaderboard" / "leaderboard.json").read_text())
-    )
-    assert readme_block((root / "README.md").read_text()) == render_compact(board)
-    assert (root / "leaderboard" / "leaderboard.md").read_text().startswith(render_markdown(board))
+    board = _committed_board()
+    assert readme_block((ROOT / "README.md").read_text()) == render_compact(board)
+    assert (ROOT / "leaderboard" / "leaderboard.md").read_text().startswith(render_markdown(board))
     for row in board["rows"]:  # every row is a frozen task of the registry, at its spec
         assert get_task(row["task"]).spec_hash() == row["spec_hash"]
         assert row["seeds"] >= 5
@@ -159,16 +164,9 @@ def test_the_readme_table_is_the_committed_leaderboard():
 def test_the_committed_leaderboard_is_complete():
     """Every suite task has a row; every π-backdoor `core` task carries DAgger in both views, the
     GAIL family and PPO beside BC (MNIST's surrogate route is a count with nothing to roll in)."""
-    import json
-    from pathlib import Path
-
     from cil_torchrl.benchmark.registry import SUITES
 
-    root = Path(__file__).resolve().parents[2]
-    rows = {
-        row["task"]: row
-        for row in json.loads((root / "leaderboard" / "leaderboard.json").read_text())["rows"]
-    }
+    rows = {row["task"]: row for row in _committed_board()["rows"]}
     assert set(SUITES["all"]) <= set(rows)
     interactive = {"causal-dagger", "naive-dagger", "causal-gail", "gail", "ppo-reward"}
     for task_id in SUITES["core"]:
